@@ -7,7 +7,8 @@
 2. bakes the default model: --model FILE, else `BUILD_DIR/tsplinemm build-model --ict DIR`,
 3. writes OUT/tsplinemm_blender-<version>.zip holding addon/tsplinemm_blender/ (no caches), the
    compiled module under tsplinemm_blender/native/, the model as tsplinemm_blender/models/default.tsmm
-   and the ICT-FaceKit MIT notice (the model is derived from ICT-FaceKit).
+   and the ICT-FaceKit MIT notice (the model is derived from ICT-FaceKit), plus the repository's
+   LICENSE (MIT, the add-on's licence; blender_manifest.toml says SPDX:MIT).
 
 Nothing is written into the add-on source folder: the zip is assembled from the sources directly.
 """
@@ -26,6 +27,7 @@ ADDON_NAME = "tsplinemm_blender"
 ADDON_SRC = os.path.join(REPO, "addon", ADDON_NAME)
 DEFAULT_ICT = os.environ.get("TSPLINEMM_ICT_DIR", os.path.join(REPO, "..", "shared", "ict-facekit", "FaceXModel"))
 MODULE_GLOB = "_tsplinemm.cpython-*.so"
+LICENSE_FILE = os.path.join(REPO, "LICENSE")
 ICT_NOTICE_FALLBACK = """ICT-FaceKit (https://github.com/ICT-VGL/ICT-FaceKit)
 
 MIT License
@@ -129,6 +131,8 @@ def write_zip(out_path, module_path, model_path=None, notice="", src=ADDON_SRC):
                 if rel.split(os.sep)[0] in {"native", "models"}:
                     continue  # only what this script puts there
                 z.write(path, f"{ADDON_NAME}/{rel}")
+            if os.path.exists(LICENSE_FILE):
+                z.write(LICENSE_FILE, f"{ADDON_NAME}/LICENSE")
             z.write(module_path, f"{ADDON_NAME}/native/{os.path.basename(module_path)}")
             if model_path:
                 z.write(model_path, f"{ADDON_NAME}/models/default.tsmm", compress_type=zipfile.ZIP_DEFLATED)
