@@ -1,6 +1,8 @@
 """Makes blend_samples/tsplinemm_sample.blend: a synthetic ICT-FaceKit scan with an expression, the
-T-spline face fitted to it (control cage, SU vertex groups, error heat map, landmarks), a keyframed
-jawOpen coefficient, and the ARKit shape-key export beside it.
+T-spline face fitted to it (control cage, SU vertex groups, error heat map, landmarks) with its
+ARKit shape keys on the surface (Basis = fitted neutral, Scan = fitted expression, one key per
+expression), a keyframed jawOpen coefficient (frames 1-48) and a keyframed blink on the
+eyeBlink_L/R shape keys.
 
     blender -b --factory-startup --python blend_samples/make_samples.py [-- --out FILE --model FILE --ict DIR]
 
@@ -105,9 +107,10 @@ def main():
     if result != {"FINISHED"}:
         raise SystemExit(f"fit failed: {result}")
     print(face.tsplinemm.fit_summary)
-    bpy.ops.tsplinemm.export_shape_keys()
-    export = face.tsplinemm.shape_keys
-    export.location.x += 0.25  # beside the scan
+    if bpy.ops.tsplinemm.export_shape_keys() != {"FINISHED"}:
+        raise SystemExit("shape-key export failed")
+    keys = face.data.shape_keys.key_blocks
+    print(f"{len(keys)} shape keys on '{face.name}': {', '.join(k.name for k in keys[:6])}, ...")
     face.tsplinemm.cage.hide_set(True)
     scan.hide_set(True)
     coll.hide_viewport = True
@@ -118,13 +121,19 @@ def main():
     for frame, value in ((1, 0.0), (24, 0.6), (48, 0.0)):
         item.value = value
         face.keyframe_insert(data_path=f"tsplinemm.expression[{jaw}].value", frame=frame)
+    # ARKit-style shape-key animation on top: a blink (the keys follow the jawOpen coefficient).
+    for name in ("eyeBlink_L", "eyeBlink_R"):
+        if name in keys:
+            for frame, value in ((10, 0.0), (13, 1.0), (16, 0.0)):
+                keys[name].value = value
+                keys[name].keyframe_insert("value", frame=frame)
     bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 48
     bpy.context.scene.frame_set(1)
 
     # A camera and a light so the file renders as is.
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     bpy.context.scene.collection.objects.link(cam)
-    cam.location = (0.12, -0.75, 0.0)
+    cam.location = (0.0, -0.5, -0.02)
     cam.rotation_euler = (math.radians(90), 0, 0)
     bpy.context.scene.camera = cam
     light = bpy.data.objects.new("Light", bpy.data.lights.new("Light", "SUN"))

@@ -15,7 +15,7 @@ bl_info = {
 
 import bpy  # noqa: E402
 
-from . import face, native, operators, panels, preferences, properties  # noqa: E402
+from . import face, landmarks, native, operators, panels, preferences, properties, shape_keys  # noqa: E402,F401
 
 _classes = preferences.classes + properties.classes + operators.classes + panels.classes
 

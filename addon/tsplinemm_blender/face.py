@@ -7,6 +7,11 @@ surface. Coefficients α (identity) and β (expression), per mode and shape unit
 the change of the subspace part, so fitted details and hand edits of the cage are kept. The fit's
 expression detail is stored on the cage as a point attribute, so the neutral (identity-only) face
 is cage - expression part - expression detail; cage edits count as identity.
+
+Shape keys live on the surface (shape_keys.py): once exported, every change of the cage or the
+coefficients re-derives them. While the cage is dragged in the UI only Basis and Scan follow at
+the live rate; the expression keys are re-derived when the edits pause (KEYS_IDLE), before a
+save or a render, and at once in background mode.
 """
 import os
 import time
@@ -16,8 +21,9 @@ import numpy as np
 from bpy.app.handlers import persistent
 from mathutils import Matrix
 
-from . import mesh_data, native, preferences
+from . import mesh_data, native, preferences, shape_keys
 from .properties import SHAPE_UNITS
+from .shape_keys import ShapeKeyError
 
 EXPRESSION_DETAIL = "tsm_expression_detail"
 HEAT_COLOR = "tsm_fit_error"
@@ -76,8 +82,18 @@ class ModelEntry:
         self._expression_basis = np.ascontiguousarray(
             np.asarray(model.expression_basis, np.float64).reshape(self.n, 3, -1))
         self.expression_modes = np.ascontiguousarray(self._expression_basis.transpose(2, 0, 1))  # (N_ex, n, 3)
-        self.eye_distance = float(_eye_distance(self, self.evaluate(self.mean)))
+        self.mean_surface = self.evaluate(self.mean)
+        self.eye_distance = float(_eye_distance(self, self.mean_surface))
         self._fitter = None
+        self._mode_surfaces = None
+        self._expression_index = {name: i for i, name in enumerate(self.expression_names)}
+
+    def mode_surface(self, name):
+        """(V, 3) surface offset of one expression mode (S is linear in P: evaluated once)."""
+        if self._mode_surfaces is None:
+            self._mode_surfaces = np.stack([self.evaluate(mode) for mode in self.expression_modes]) \
+                if len(self.expression_modes) else np.zeros((0, self.vertex_count, 3))
+        return self._mode_surfaces[self._expression_index[name]]
 
     def evaluate(self, control_points):
         """Surface at the template vertices, S = B·P, from the cached basis matrix (~1 ms)."""
@@ -222,7 +238,9 @@ def _read_collection(coll):
     if n:
         coll.foreach_get("value", value)
         coll.foreach_get("units", units)
-    return units.reshape(n, len(SHAPE_UNITS)).astype(np.float64) + value.astype(np.float64)[:, None]
+    # Rounded to float32 like the stored 'synced' values, so equal coefficients compare equal.
+    total = units.reshape(n, len(SHAPE_UNITS)) + value[:, None]
+    return total.astype(np.float32).astype(np.float64)
 
 
 def coefficients(face):
@@ -242,14 +260,38 @@ def _write_collection(coll, values):
         coll.foreach_set("units", np.ascontiguousarray(values, np.float32).reshape(-1))
 
 
-def set_coefficients(face, alpha=None, beta=None, sync_now=True):
-    """Writes α and/or β as per-unit values (global values 0) and re-syncs the face once."""
+def _read_synced(coll):
+    out = np.empty(len(coll) * len(SHAPE_UNITS), np.float32)
+    if len(coll):
+        coll.foreach_get("synced", out)
+    return out.reshape(-1, len(SHAPE_UNITS)).astype(np.float64)
+
+
+def synced_coefficients(face):
+    """(α, β) the cage currently reflects (see TSPLINEMM_PG_coefficient.synced)."""
+    pg = face.tsplinemm
+    return _read_synced(pg.identity), _read_synced(pg.expression)
+
+
+def _write_synced(face, alpha, beta):
+    pg = face.tsplinemm
+    for coll, values in ((pg.identity, alpha), (pg.expression, beta)):
+        if len(coll):
+            coll.foreach_set("synced", np.ascontiguousarray(values, np.float32).reshape(-1))
+    pg.synced_valid = True
+
+
+def set_coefficients(face, alpha=None, beta=None, sync_now=True, cage_follows=True):
+    """Writes α and/or β as per-unit values (global values 0) and re-syncs the face once.
+    cage_follows=False: the caller sets the cage to match them (a fit)."""
     pg = face.tsplinemm
     with suspended():
         if alpha is not None:
             _write_collection(pg.identity, alpha)
         if beta is not None:
             _write_collection(pg.expression, beta)
+        if not cage_follows:
+            _write_synced(face, *coefficients(face))
     if sync_now:
         sync(face)
 
@@ -260,15 +302,23 @@ def coefficients_changed(face):
     request_sync(face)
 
 
+def face_setting_changed(face):
+    """The face's model file or 'Keys Follow the Face' changed: start afresh and sync (all keys)."""
+    if _suspended or face is None or face.tsplinemm.role != "FACE":
+        return
+    reset_state(face)
+    request_sync(face, full=True)
+
+
 # --------------------------------------------------------------------------------------------
 # Cage and surface
 
 
 class _State:
-    __slots__ = ("alpha", "beta", "subspace", "cage")
+    __slots__ = ("cage",)
 
-    def __init__(self, alpha, beta, subspace, cage):
-        self.alpha, self.beta, self.subspace, self.cage = alpha, beta, subspace, cage
+    def __init__(self, cage):
+        self.cage = cage  # the cage the surface was last evaluated from
 
 
 _states = {}  # _key(face) -> _State (runtime only; rebuilt after undo / file load)
@@ -290,43 +340,76 @@ def expression_detail(cage, n):
     return d if d is not None and len(d) == n else np.zeros((n, 3))
 
 
-def sync(face, force=False):
+def sync(face, force=False, full_keys=True):
     """Brings cage and surface in line with the coefficients and the cage (see the module doc).
+    full_keys=False rewrites only the Basis and Scan shape keys (the rest follows later).
     Returns True when the surface was rewritten."""
     entry, cage = check_face(face)
+    pg = face.tsplinemm
     alpha, beta = coefficients(face)
     cage_points = read_cage(cage)
+    if not pg.synced_valid:  # a face saved before the cage's coefficients were recorded
+        with suspended():
+            _write_synced(face, alpha, beta)
     state = _states.get(_key(face))
-    if state is None or state.cage.shape != cage_points.shape or state.alpha.shape != alpha.shape \
-            or state.beta.shape != beta.shape:
-        # Fresh start (new session, undo, file load): cage and coefficients were saved together.
-        state = _State(alpha, beta, entry.subspace(alpha, beta), cage_points)
+    if state is None or state.cage.shape != cage_points.shape:
+        # Fresh start (new session, undo, file load).
+        state = _State(cage_points)
         _states[_key(face)] = state
         force = True
     changed = force
-    if cage.mode != "EDIT" and (not np.array_equal(alpha, state.alpha) or not np.array_equal(beta, state.beta)):
-        sub = entry.subspace(alpha, beta)
-        with suspended():
-            mesh_data.set_coords(cage.data, cage_points + (sub - state.subspace))
-        cage_points = mesh_data.coords(cage.data)
-        state.alpha, state.beta, state.subspace = alpha, beta, sub
-        changed = True
+    if cage.mode != "EDIT":
+        synced_alpha, synced_beta = synced_coefficients(face)
+        if not np.array_equal(alpha, synced_alpha) or not np.array_equal(beta, synced_beta):
+            # float32 storage of both sides: compare and move with what is stored.
+            difference = entry.subspace(alpha, beta) - entry.subspace(synced_alpha, synced_beta)
+            with suspended():
+                mesh_data.set_coords(cage.data, cage_points + difference)
+                _write_synced(face, alpha, beta)
+            cage_points = mesh_data.coords(cage.data)
+            changed = True
     if changed or not np.array_equal(cage_points, state.cage):
         state.cage = cage_points
         if face.mode != "EDIT":
             with suspended():
-                mesh_data.set_coords(face.data, entry.evaluate(cage_points))
+                write_surface(face, entry, cage, cage_points, alpha, beta, full_keys)
         _errors.pop(face.name, None)
         return True
     return False
 
 
+def _neutral_points(entry, cage, cage_points, alpha, beta):
+    expression_part = entry.subspace(alpha, beta) - entry.subspace(alpha, np.zeros_like(beta))
+    return cage_points - expression_part - expression_detail(cage, entry.n)
+
+
 def neutral_control_points(face, entry, cage):
     """Identity-only control points: cage minus the expression part and the expression detail."""
     alpha, beta = coefficients(face)
-    cage_points = read_cage(cage)
-    expression_part = entry.subspace(alpha, beta) - entry.subspace(alpha, np.zeros_like(beta))
-    return cage_points - expression_part - expression_detail(cage, entry.n)
+    return _neutral_points(entry, cage, read_cage(cage), alpha, beta)
+
+
+def write_surface(face, entry, cage, cage_points, alpha, beta, full_keys=True):
+    """The surface from the cage: its vertices, or its derived shape keys when it has them."""
+    pg = face.tsplinemm
+    current = entry.evaluate(cage_points)
+    if not shape_keys.has_derived(face):
+        if len(pg.managed_keys):
+            pg.managed_keys.clear()  # the user removed every shape key
+        shape_keys.write_plain(face, current)
+        return
+    if not pg.shape_keys_live:
+        return  # keys switched off or frozen after a hand edit: the surface stays as it is
+    neutral = entry.evaluate(_neutral_points(entry, cage, cage_points, alpha, beta))
+    notices = shape_keys.update(face, entry, neutral, current, full=full_keys)
+    if notices:
+        pg.shape_key_notice = "; ".join(notices)
+        print(f"T-spline Face '{face.name}': {pg.shape_key_notice}")
+    if full_keys:
+        _keys_pending.discard(face.name)
+    else:
+        _keys_pending.add(face.name)
+        _schedule_keys()
 
 
 def reset_state(face=None):
@@ -374,6 +457,7 @@ def create_face(context, model_path="", matrix=None, name="TSplineFace"):
             pg.identity.add().name = name_
         for name_ in entry.expression_names:
             pg.expression.add().name = name_
+        pg.synced_valid = True  # all zero, as the cage (the mean)
         cpg = cage.tsplinemm
         cpg.role = "CAGE"
         cpg.face = face
@@ -397,15 +481,18 @@ def snapshot(face):
     pg = face.tsplinemm
     snap = {"matrix": face.matrix_world.copy(), "cage": mesh_data.coords(cage.data),
             "surface": mesh_data.coords(face.data), "detail": expression_detail(cage, entry.n),
-            "fit_summary": pg.fit_summary, "attributes": {}}
+            "fit_summary": pg.fit_summary, "attributes": {}, "keys": shape_keys.snapshot(face)}
     for coll in ("identity", "expression"):
         c = getattr(pg, coll)
         value = np.empty(len(c), np.float32)
         units = np.empty(len(c) * len(SHAPE_UNITS), np.float32)
+        synced = np.empty(len(c) * len(SHAPE_UNITS), np.float32)
         if len(c):
             c.foreach_get("value", value)
             c.foreach_get("units", units)
-        snap[coll] = (value, units)
+            c.foreach_get("synced", synced)
+        snap[coll] = (value, units, synced)
+    snap["synced_valid"] = pg.synced_valid
     for name, width in ((HEAT_DISTANCE, 1), (HEAT_COLOR, 4)):
         attr = face.data.attributes.get(name)
         snap["attributes"][name] = None if attr is None else _attribute_values(attr, width)
@@ -428,9 +515,12 @@ def restore(face, snap):
             if len(c):
                 c.foreach_set("value", snap[coll][0])
                 c.foreach_set("units", snap[coll][1])
+                c.foreach_set("synced", snap[coll][2])
+        pg.synced_valid = snap["synced_valid"]
         mesh_data.set_coords(cage.data, snap["cage"])
         mesh_data.set_point_attribute(cage.data, EXPRESSION_DETAIL, snap["detail"])
         mesh_data.set_coords(face.data, snap["surface"])
+        shape_keys.restore(face, snap["keys"])
         face.matrix_world = snap["matrix"]
         pg.fit_summary = snap["fit_summary"]
         for name, values in snap["attributes"].items():
@@ -462,11 +552,10 @@ def apply_fit(face, entry, cage, result, heat_map=False, heat_max=0.0):
     expression detail, surface, and object matrix = model_to_scan (the scan's world frame)."""
     control_points = np.asarray(result["control_points"], np.float64)
     with suspended():
-        set_coefficients(face, result["identity"], result["expression"], sync_now=False)
+        set_coefficients(face, result["identity"], result["expression"], sync_now=False, cage_follows=False)
         mesh_data.set_coords(cage.data, control_points)
         mesh_data.set_point_attribute(cage.data, EXPRESSION_DETAIL, result["expression_detail"])
         face.matrix_world = Matrix(np.asarray(result["model_to_scan"], np.float64).tolist())
-        mesh_data.set_coords(face.data, entry.evaluate(mesh_data.coords(cage.data)))
         distance = np.asarray(result["vertex_distance"], np.float64)
         if heat_map and len(distance) == entry.vertex_count:
             finite = distance[np.isfinite(distance)]
@@ -480,59 +569,56 @@ def apply_fit(face, entry, cage, result, heat_map=False, heat_max=0.0):
     sync(face, force=True)
 
 
-def export_shape_keys(context, face):
-    """Mesh object with shape keys: Basis = neutral identity, Scan = the face as it is, and one key
-    per model expression (its ARKit name) = that expression mode added to the neutral control
-    points, evaluated. Reuses the face's previous export object. Returns it."""
+def export_shape_keys(face, parts=False, overwrite_edited=False, scan_value=1.0):
+    """Derived shape keys on the surface (shape_keys.py): Basis = neutral identity, Scan = the face
+    as it is, one key per model expression (its ARKit name) = that mode on the neutral, and with
+    parts the Mean / Identity / Expression keys. Returns the number of derived keys."""
     entry, cage = check_face(face)
-    neutral = neutral_control_points(face, entry, cage)
-    current = read_cage(cage)
-    mesh = face.data.copy()
-    mesh.name = face.name + "_shape_keys"
-    for name in (HEAT_DISTANCE, HEAT_COLOR, EXPRESSION_DETAIL):
-        mesh_data.remove_attribute(mesh, name)
-    if mesh.shape_keys is not None:
-        raise FaceError("the surface has shape keys of its own; remove them first")
-    mesh_data.set_coords(mesh, entry.evaluate(neutral))
-    obj = face.tsplinemm.shape_keys
-    if obj is not None and obj.name in bpy.data.objects and obj.type == "MESH":
-        old = obj.data
-        obj.data = mesh
-        if old.users == 0:
-            bpy.data.meshes.remove(old)
-        if not obj.users_collection:  # deleted by the user since: link it again
-            _link_like(obj, context, like=face)
-    else:
-        obj = bpy.data.objects.new(face.name + "_shape_keys", mesh)
-        _link_like(obj, context, like=face)
-        face.tsplinemm.shape_keys = obj
-    obj.tsplinemm.role = "SHAPE_KEYS"
-    obj.tsplinemm.face = face
-    obj.matrix_world = face.matrix_world.copy()
-    obj.shape_key_add(name="Basis", from_mix=False)
-    key = obj.shape_key_add(name="Scan", from_mix=False)
-    key.data.foreach_set("co", np.ascontiguousarray(entry.evaluate(current), np.float32).reshape(-1))
-    for name, mode in zip(entry.expression_names, entry.expression_modes):
-        key = obj.shape_key_add(name=name, from_mix=False)
-        key.data.foreach_set("co", np.ascontiguousarray(entry.evaluate(neutral + mode), np.float32).reshape(-1))
-    mesh.shape_keys.use_relative = True
-    mesh.update()
-    return obj
+    if face.mode != "OBJECT":
+        raise FaceError(f"switch '{face.name}' to Object Mode first")
+    alpha, beta = coefficients(face)
+    cage_points = read_cage(cage)
+    neutral = entry.evaluate(_neutral_points(entry, cage, cage_points, alpha, beta))
+    current = entry.evaluate(cage_points)
+    try:
+        with suspended():
+            count = shape_keys.export(face, entry, neutral, current, parts, overwrite_edited, scan_value)
+    except ShapeKeyError as e:
+        raise FaceError(str(e)) from None
+    _keys_pending.discard(face.name)
+    reset_state(face)
+    return count
+
+
+def remove_shape_keys(face):
+    entry, cage = check_face(face)
+    with suspended():
+        removed = shape_keys.remove(face)
+    _keys_pending.discard(face.name)
+    reset_state(face)
+    sync(face, force=True)
+    return removed
 
 
 # --------------------------------------------------------------------------------------------
 # Live editing: handlers, throttled by the preferences' rate
 
 
-_pending = set()
+_pending = {}  # face name -> rewrite every shape key now (True) or only Basis and Scan (False)
 _last_flush = 0.0
 _timer_registered = False
+_keys_pending = set()  # faces whose expression keys wait for a full update
+_keys_timer_registered = False
+KEYS_IDLE = 0.25  # seconds without edits before the expression keys are re-derived
 stats = {"updates": 0, "seconds": 0.0}
 
 
-def request_sync(face):
+def request_sync(face, full=None):
+    """Schedules a sync of the face at the preferences' rate. full: also rewrite every shape key
+    (default: in background mode; in the UI the expression keys follow when the edits pause)."""
     global _timer_registered
-    _pending.add(face.name)
+    full = bpy.app.background if full is None else full
+    _pending[face.name] = _pending.get(face.name, False) or full
     if bpy.app.background:
         flush()
         return
@@ -555,41 +641,96 @@ def _on_timer():
 def flush():
     """Syncs every face with a pending change now."""
     global _last_flush
-    names = list(_pending)
+    pending = dict(_pending)
     _pending.clear()
     _last_flush = time.perf_counter()
-    for name in names:
+    for name, full in pending.items():
         face = bpy.data.objects.get(name)
         if face is None or face.tsplinemm.role != "FACE":
             continue
         start = time.perf_counter()
         try:
-            if sync(face):
+            if sync(face, force=full and name in _keys_pending, full_keys=full):
                 stats["updates"] += 1
                 stats["seconds"] += time.perf_counter() - start
         except (FaceError, native.NativeUnavailable) as e:
             _errors[name] = str(e)
 
 
+def _schedule_keys():
+    global _keys_timer_registered
+    if bpy.app.background:
+        return  # no event loop: request_sync asks for full updates there; saves flush the rest
+    if not _keys_timer_registered:
+        _keys_timer_registered = True
+        bpy.app.timers.register(_on_keys_timer, first_interval=KEYS_IDLE)
+
+
+def _on_keys_timer():
+    global _keys_timer_registered
+    idle = time.perf_counter() - _last_flush
+    if idle < KEYS_IDLE:
+        return KEYS_IDLE - idle  # still editing: look again later
+    _keys_timer_registered = False
+    flush_keys()
+    return None
+
+
+def flush_keys():
+    """Brings every face's shape keys fully up to date (after live edits, before saves/renders)."""
+    flush()
+    names = list(_keys_pending)
+    _keys_pending.clear()
+    for name in names:
+        face = bpy.data.objects.get(name)
+        if face is None or face.tsplinemm.role != "FACE" or face.mode == "EDIT":
+            continue
+        try:
+            sync(face, force=True)
+        except (FaceError, native.NativeUnavailable) as e:
+            _errors[name] = str(e)
+
+
+def keys_pending(face):
+    return face.name in _keys_pending
+
+
 def live_error(face):
     return _errors.get(face.name, "")
 
 
+def _animation_playing():
+    try:
+        return any(w.screen is not None and w.screen.is_animation_playing
+                   for w in bpy.context.window_manager.windows)
+    except Exception:
+        return False
+
+
 @persistent
 def on_depsgraph_update(scene, depsgraph):
-    if _suspended or not scene.tsplinemm.live_update:
+    if _suspended:
         return
-    faces, meshes = set(), set()
+    faces, meshes, moved = set(), set(), []
     for update in depsgraph.updates:
         idb = update.id
         if isinstance(idb, bpy.types.Object):
             obj = idb.original
-            if obj.tsplinemm.role == "CAGE" and update.is_updated_geometry:
+            role = obj.tsplinemm.role
+            if role == "CAGE" and update.is_updated_geometry:
                 face = owner_face(obj)
                 if face is not None:
                     faces.add(face)
+            elif role == "LANDMARK" and update.is_updated_transform:
+                moved.append(obj)
         elif isinstance(idb, bpy.types.Mesh):
             meshes.add(idb.original.name)
+    if moved:
+        from . import landmarks
+
+        landmarks.landmarks_moved(moved)
+    if not scene.tsplinemm.live_update:
+        return
     if meshes:
         for obj in scene.objects:
             if obj.type == "MESH" and obj.tsplinemm.role == "CAGE" and obj.data.name in meshes:
@@ -602,12 +743,44 @@ def on_depsgraph_update(scene, depsgraph):
 
 @persistent
 def on_frame_change(scene, depsgraph=None):
-    """Keyframed or driven coefficients: fcurves set values without update callbacks."""
+    """Keyframed or driven coefficients: fcurves set values without update callbacks. Every shape
+    key follows at once, except during playback in the UI (they catch up when it stops)."""
     if _suspended:
         return
+    full = bpy.app.background or not _animation_playing()
     for obj in scene.objects:
         if obj.tsplinemm.role == "FACE" and obj.animation_data is not None:
-            request_sync(obj)
+            request_sync(obj, full=full)
+
+
+@persistent
+def on_save_or_render(*_args):
+    """Nothing half-updated is saved or rendered."""
+    if _pending or _keys_pending:
+        flush_keys()
+
+
+def check_faces_after_load():
+    """After a file load: a face whose model file is missing (or does not fit) keeps its mesh as
+    saved; say so once, in the console and in the panel."""
+    for obj in bpy.data.objects:
+        if obj.tsplinemm.role != "FACE":
+            continue
+        try:
+            check_face(obj)
+        except (FaceError, native.NativeUnavailable) as e:
+            _errors[obj.name] = (f"{e}. The surface, its shape keys and groups stay as saved and usable; "
+                                 "set the face's Model to a valid .tsmm to edit it again")
+            print(f"T-spline Face '{obj.name}': {_errors[obj.name]}")
+
+
+def _resync_derived_keys():
+    """After undo/redo/load in the UI: re-derive keys a snapshot may hold half-updated."""
+    for obj in bpy.data.objects:
+        if obj.tsplinemm.role == "FACE" and shape_keys.has_derived(obj) and obj.tsplinemm.shape_keys_live:
+            _keys_pending.add(obj.name)
+    if _keys_pending:
+        _schedule_keys()
 
 
 @persistent
@@ -615,7 +788,16 @@ def on_reload(*_args):
     """Undo, redo and file loads replace the data: runtime states start afresh."""
     _states.clear()
     _pending.clear()
+    _keys_pending.clear()
     _errors.clear()
+    if not bpy.app.background:
+        _resync_derived_keys()
+
+
+@persistent
+def on_load(*_args):
+    on_reload()
+    check_faces_after_load()
 
 
 HANDLERS = (
@@ -623,7 +805,9 @@ HANDLERS = (
     (bpy.app.handlers.frame_change_post, on_frame_change),
     (bpy.app.handlers.undo_post, on_reload),
     (bpy.app.handlers.redo_post, on_reload),
-    (bpy.app.handlers.load_post, on_reload),
+    (bpy.app.handlers.load_post, on_load),
+    (bpy.app.handlers.save_pre, on_save_or_render),
+    (bpy.app.handlers.render_init, on_save_or_render),
 )
 
 
@@ -631,17 +815,28 @@ def register():
     for handlers, fn in HANDLERS:
         if fn not in handlers:
             handlers.append(fn)
+    try:
+        check_faces_after_load()  # enabled with faces in the scene
+    except AttributeError:  # bpy.data is restricted while Blender starts up (load_post follows)
+        pass
 
 
 def unregister():
-    global _timer_registered
+    global _timer_registered, _keys_timer_registered
+    try:
+        flush_keys()  # leave no face half-updated behind
+    except Exception as e:  # never block disabling the add-on
+        print(f"T-spline Face: {e}")
     for handlers, fn in HANDLERS:
         # Compare by name too: a reloaded module's function is a different object.
         for h in list(handlers):
             if h is fn or (getattr(h, "__module__", None) == fn.__module__ and h.__name__ == fn.__name__):
                 handlers.remove(h)
-    if _timer_registered and bpy.app.timers.is_registered(_on_timer):
-        bpy.app.timers.unregister(_on_timer)
-    _timer_registered = False
+    for timer in (_on_timer, _on_keys_timer):
+        if bpy.app.timers.is_registered(timer):
+            bpy.app.timers.unregister(timer)
+    _timer_registered = _keys_timer_registered = False
     _states.clear()
     _pending.clear()
+    _keys_pending.clear()
+    _errors.clear()

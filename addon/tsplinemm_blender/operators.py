@@ -304,11 +304,21 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
 
 
 class TSPLINEMM_OT_export_shape_keys(bpy.types.Operator):
-    """Mesh with shape keys: Basis = fitted neutral identity, Scan = the fitted face, and one key per
-    model expression (ARKit names) applied to the fitted identity"""
+    """Shape keys on the face's surface: Basis = fitted neutral identity, Scan = the fitted face, one
+    key per model expression (ARKit names) applied to the identity; they follow later edits"""
     bl_idname = "tsplinemm.export_shape_keys"
     bl_label = "Export Shape Keys"
     bl_options = {"REGISTER", "UNDO"}
+
+    parts: BoolProperty(name="Identity / Expression Parts", default=False,
+                        description="Also write Mean, Identity and Expression keys: Identity and Expression "
+                                    "are relative to Mean, so they hold exactly the identity-only and the "
+                                    "expression-only part of the face")
+    keep_scan_shape: BoolProperty(name="Show the Scan Shape", default=True,
+                                  description="Set the Scan key to 1 so the face still looks as fitted (0: the "
+                                              "neutral Basis, ready for ARKit weights)")
+    overwrite_edited: BoolProperty(name="Overwrite Edited Keys", default=False,
+                                   description="Re-derive keys that were edited by hand (their edits are lost)")
 
     @classmethod
     def poll(cls, context):
@@ -317,11 +327,40 @@ class TSPLINEMM_OT_export_shape_keys(bpy.types.Operator):
     def execute(self, context):
         face = face_logic.active_face(context)
         try:
-            obj = face_logic.export_shape_keys(context, face)
+            count = face_logic.export_shape_keys(face, self.parts, self.overwrite_edited,
+                                                 1.0 if self.keep_scan_shape else 0.0)
         except (FaceError, native.NativeUnavailable) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
-        self.report({"INFO"}, f"'{obj.name}': {len(obj.data.shape_keys.key_blocks)} shape keys")
+        total = len(face.data.shape_keys.key_blocks)
+        self.report({"INFO"}, f"'{face.name}': {count} derived shape keys" +
+                    (f" ({total - count} of your own kept)" if total > count else ""))
+        return {"FINISHED"}
+
+
+class TSPLINEMM_OT_remove_shape_keys(bpy.types.Operator):
+    """Remove the shape keys the add-on derived on the surface (keys of your own and edited keys stay)"""
+    bl_idname = "tsplinemm.remove_shape_keys"
+    bl_label = "Remove Derived Shape Keys"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if not _face_poll(cls, context):
+            return False
+        if not len(face_logic.active_face(context).tsplinemm.managed_keys):
+            cls.poll_message_set("The face has no derived shape keys")
+            return False
+        return True
+
+    def execute(self, context):
+        face = face_logic.active_face(context)
+        try:
+            removed = face_logic.remove_shape_keys(face)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"'{face.name}': removed {removed} shape keys")
         return {"FINISHED"}
 
 
@@ -387,5 +426,6 @@ classes = (
     TSPLINEMM_OT_reset_coefficients,
     TSPLINEMM_OT_fit_scan,
     TSPLINEMM_OT_export_shape_keys,
+    TSPLINEMM_OT_remove_shape_keys,
     TSPLINEMM_OT_place_landmarks,
 )

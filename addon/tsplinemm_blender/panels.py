@@ -132,10 +132,29 @@ class TSPLINEMM_PT_export(_FacePanel, bpy.types.Panel):
     bl_parent_id = "TSPLINEMM_PT_main"
 
     def draw(self, context):
+        layout = self.layout
         face = face_logic.active_face(context)
-        self.layout.operator("tsplinemm.export_shape_keys", icon="SHAPEKEY_DATA")
-        if face.tsplinemm.shape_keys is not None:
-            self.layout.label(text=f"Last export: {face.tsplinemm.shape_keys.name}")
+        pg = face.tsplinemm
+        layout.operator("tsplinemm.export_shape_keys", icon="SHAPEKEY_DATA")
+        derived = len(pg.managed_keys)
+        keys = face.data.shape_keys
+        if not derived:
+            layout.label(text="No shape keys yet (they go on the surface)", icon="INFO")
+            return
+        own = len(keys.key_blocks) - derived if keys is not None else 0
+        layout.label(text=f"{derived} derived keys on '{face.name}'" + (f", {own} of your own" if own > 0 else ""))
+        layout.prop(pg, "shape_keys_live")
+        if face_logic.keys_pending(face):
+            layout.label(text="Expression keys catch up when the edits pause", icon="TIME")
+        edited = [item.name for item in pg.managed_keys if item.edited]
+        if edited:
+            layout.label(text="Edited by hand (kept): " + ", ".join(edited[:4]) + (" ..." if len(edited) > 4 else ""),
+                         icon="ERROR")
+        if pg.shape_key_notice:
+            box = layout.box()
+            for line in preferences.wrap(pg.shape_key_notice, 60):
+                box.label(text=line)
+        layout.operator("tsplinemm.remove_shape_keys", icon="X")
 
 
 classes = (

@@ -18,6 +18,28 @@ def _coefficient_changed(self, context):
     face.coefficients_changed(self.id_data)
 
 
+def _face_setting_changed(self, context):
+    """Model path or 'keys follow the face' changed: bring the face up to date."""
+    from . import face
+
+    face.face_setting_changed(self.id_data)
+
+
+def _symmetry_changed(self, context):
+    from . import landmarks
+
+    landmarks.symmetry_setting_changed(self.id_data)
+
+
+class TSPLINEMM_PG_shape_key(bpy.types.PropertyGroup):
+    """A shape key of the surface that the add-on derives from the face (name = the key's name).
+    crc is the CRC-32 of the coordinates the add-on last wrote: a key whose data no longer has it
+    was edited by hand and is never overwritten silently."""
+    crc: StringProperty(name="CRC-32", default="")
+    edited: BoolProperty(name="Edited by Hand", default=False,
+                         description="The key was changed outside the add-on; it is kept as it is")
+
+
 class TSPLINEMM_PG_coefficient(bpy.types.PropertyGroup):
     """One identity or expression mode: a global weight plus a per-shape-unit weight (paper Eq. 3:
     the coefficient of the mode in unit k is value + units[k]). All keyframable."""
@@ -30,6 +52,11 @@ class TSPLINEMM_PG_coefficient(bpy.types.PropertyGroup):
                                description="Extra weight of this mode per shape unit "
                                            "(A, B1, B2, C, D1, D2, E, F, G)",
                                update=_coefficient_changed)
+    # The effective per-unit coefficients the cage reflects (not animatable, saved and undone with
+    # the face): a change of value/units moves the cage by the subspace difference from these, so
+    # no change is lost after an undo, a file load or while the cage was in Edit Mode.
+    synced: FloatVectorProperty(name="Coefficients of the Cage", size=len(SHAPE_UNITS),
+                                default=(0.0,) * len(SHAPE_UNITS), options={"HIDDEN"})
 
 
 class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
@@ -39,10 +66,12 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
                ("FACE", "Face", "T-spline face surface (holds the coefficients)"),
                ("CAGE", "Control Cage", "Control points of a face"),
                ("LANDMARK", "Landmark", "iBUG-68 landmark on a scan"),
-               ("SHAPE_KEYS", "Shape-key Export", "Mesh with the face's exported shape keys")])
+               # Files made by 0.1.0 before the keys moved onto the surface.
+               ("SHAPE_KEYS", "Shape-key Export (old)", "Mesh with shape keys exported by an older version")])
     model_path: StringProperty(
         name="Model", subtype="FILE_PATH",
-        description="T-spline model (.tsmm) of this face (empty: the add-on's default model)")
+        description="T-spline model (.tsmm) of this face (empty: the add-on's default model)",
+        update=_face_setting_changed)
     cage: PointerProperty(name="Cage", type=bpy.types.Object, description="Control cage of this face")
     face: PointerProperty(name="Face", type=bpy.types.Object, description="Face this object belongs to")
     identity: CollectionProperty(type=TSPLINEMM_PG_coefficient, name="Identity (α)")
@@ -54,7 +83,25 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
     use_landmarks: BoolProperty(name="Use Landmarks", default=True,
                                 description="Start the fit from the placed landmarks")
     landmark_index: IntProperty(name="iBUG-68 Index", default=-1, min=-1, max=67)
-    shape_keys: PointerProperty(name="Shape-key Export", type=bpy.types.Object)
+    landmark_scan: PointerProperty(name="Landmark Scan", type=bpy.types.Object,
+                                   description="Scan the landmark empties sit on")
+    landmarks_symmetric: BoolProperty(
+        name="Symmetric", default=False, update=_symmetry_changed,
+        description="Moving a landmark moves its left/right partner to the mirror position across "
+                    "the scan's symmetry plane (snapped to the scan)")
+    symmetry_point: FloatVectorProperty(name="Symmetry Plane Point", size=3, subtype="XYZ",
+                                        description="A point of the scan's symmetry plane (scan's local frame)")
+    symmetry_normal: FloatVectorProperty(name="Symmetry Plane Normal", size=3, default=(0.0, 0.0, 0.0),
+                                         description="Normal of the scan's symmetry plane (scan's local "
+                                                     "frame, subject's right to left); zero: not estimated")
+    managed_keys: CollectionProperty(type=TSPLINEMM_PG_shape_key, name="Derived Shape Keys")
+    shape_keys_live: BoolProperty(
+        name="Keys Follow the Face", default=True, update=_face_setting_changed,
+        description="Cage edits, sliders and fits re-derive the surface's shape keys (Basis, Scan, "
+                    "expressions); off: the keys and the surface stay as they are")
+    shape_key_notice: StringProperty(name="Shape-key Notice", default="")
+    synced_valid: BoolProperty(name="Cage Coefficients Known", default=False, options={"HIDDEN"},
+                               description="The coefficients' 'synced' values describe the cage")
     fit_summary: StringProperty(name="Last Fit", default="")
     model_summary: StringProperty(name="Model", default="")
 
@@ -66,7 +113,7 @@ class TSPLINEMM_PG_scene(bpy.types.PropertyGroup):
                                     description="Show the 9 shape-unit weights of the active mode")
 
 
-classes = (TSPLINEMM_PG_coefficient, TSPLINEMM_PG_object, TSPLINEMM_PG_scene)
+classes = (TSPLINEMM_PG_coefficient, TSPLINEMM_PG_shape_key, TSPLINEMM_PG_object, TSPLINEMM_PG_scene)
 
 
 def register():

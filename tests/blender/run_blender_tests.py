@@ -5,9 +5,10 @@
 Builds a fresh add-on zip (build_addon.write_zip: the add-on sources, the compiled module from the
 build folder, and a small model built from ICT-FaceKit), installs it with Blender's own
 preferences.addon_install into a temporary user scripts folder (BLENDER_USER_SCRIPTS), then runs
-pytest on tests/blender/test_addon.py in this Blender. TSPLINEMM_ADDON_ZIP=path tests a given zip
+pytest on tests/blender/test_addon*.py in this Blender. TSPLINEMM_ADDON_ZIP=path tests a given zip
 instead (e.g. dist/...zip); TSPLINEMM_BUILD_DIR / TSPLINEMM_ICT_DIR move the build and data folders.
 """
+import glob
 import os
 import shutil
 import sys
@@ -79,8 +80,8 @@ def main():
         os.environ["TSPLINEMM_ICT_DIR"] = ICT_DIR
         import pytest
 
-        code = pytest.main([os.path.join(HERE, "test_addon.py"), "-p", "no:cacheprovider", "--rootdir", REPO,
-                            "-q", "-rs", *argv])
+        tests = sorted(glob.glob(os.path.join(HERE, "test_addon*.py")))
+        code = pytest.main([*tests, "-p", "no:cacheprovider", "--rootdir", REPO, "-q", "-rs", *argv])
     finally:
         if not os.environ.get("TSPLINEMM_KEEP_TMP"):
             shutil.rmtree(tmp, ignore_errors=True)

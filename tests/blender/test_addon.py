@@ -12,210 +12,8 @@ import numpy as np
 import pytest
 from mathutils import Matrix
 
-ADDON = "tsplinemm_blender"
-ADDON_DIR = os.environ.get("TSPLINEMM_TEST_ADDON_DIR", "")
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(REPO, "tests", "fit"))  # synthetic.py
-
-import synthetic as syn  # noqa: E402
-
-SU = ("A", "B1", "B2", "C", "D1", "D2", "E", "F", "G")
-TO_Z_UP = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # ICT (Y up, looking +Z) -> Blender (Z up, -Y)
-
-
-def sub(name):
-    """A submodule of the installed add-on (looked up afresh: tests re-register the add-on)."""
-    return importlib.import_module(f"{ADDON}.{name}")
-
-
-@pytest.fixture(scope="session", autouse=True)
-def addon():
-    if not ADDON_DIR:
-        pytest.fail("run these tests through run_blender_tests.py")
-    mod = addon_utils.enable(ADDON, default_set=True, handle_error=None)
-    assert mod is not None, "the add-on did not enable"
-    return mod
-
-
-@pytest.fixture(scope="session")
-def tsm(addon):
-    return sub("native").get()
-
-
-@pytest.fixture(scope="session")
-def model_path(addon):
-    path = os.path.join(ADDON_DIR, "models", "default.tsmm")
-    assert os.path.exists(path)
-    return path
-
-
-@pytest.fixture(scope="session")
-def model(tsm, model_path):
-    return tsm.load_model(model_path)
-
-
-@pytest.fixture(scope="session")
-def basis(tsm, model):
-    csr = tsm.Basis(model.tmesh).matrix(model.template_params)
-    dense_cols = {}
-
-    def column(j):
-        if j not in dense_cols:
-            rows = np.repeat(np.arange(csr["shape"][0]), np.diff(csr["indptr"]))
-            hit = csr["indices"] == j
-            col = np.zeros(csr["shape"][0])
-            col[rows[hit]] = csr["data"][hit]
-            dense_cols[j] = col
-        return dense_cols[j]
-
-    csr["column"] = column
-    return csr
-
-
-@pytest.fixture(autouse=True)
-def clean_scene():
-    bpy.context.scene.frame_set(1)
-    for obj in list(bpy.data.objects):
-        bpy.data.objects.remove(obj)
-    for coll in list(bpy.data.collections):
-        bpy.data.collections.remove(coll)
-    for mesh in list(bpy.data.meshes):
-        bpy.data.meshes.remove(mesh)
-    for action in list(bpy.data.actions):
-        bpy.data.actions.remove(action)
-    sub("fitting").PROGRESS_HOOKS.clear()
-    yield
-    sub("fitting").PROGRESS_HOOKS.clear()
-
-
-def add_face():
-    assert bpy.ops.tsplinemm.add_face() == {"FINISHED"}
-    face = bpy.context.active_object
-    return face, face.tsplinemm.cage
-
-
-def coords(obj):
-    return sub("mesh_data").coords(obj.data)
-
-
-def world(obj):
-    return sub("mesh_data").world_coords(obj)
-
-
-def select_only(*objs, active=None):
-    for o in bpy.context.view_layer.objects:
-        o.select_set(False)
-    for o in objs:
-        o.select_set(True)
-    bpy.context.view_layer.objects.active = active or objs[0]
-
-
-def mesh_object(name, vertices, faces=None, matrix=None):
-    mesh_data = sub("mesh_data")
-    if faces is None or len(faces) == 0:
-        mesh = bpy.data.meshes.new(name)
-        mesh.vertices.add(len(vertices))
-        mesh.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
-        mesh.update()
-    else:
-        quads = np.column_stack([faces, -np.ones(len(faces), int)])
-        mesh = mesh_data.new_polygon_mesh(name, vertices, quads)
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    if matrix is not None:
-        obj.matrix_world = matrix
-    return obj
-
-
-def fingerprint(obj):
-    """Every array of a mesh object, for byte-for-byte comparisons."""
-    me = obj.data
-    out = {"matrix": np.array(obj.matrix_world).tobytes(), "names": (obj.name, me.name),
-           "attributes": sorted((a.name, a.domain, a.data_type) for a in me.attributes)}
-    for coll, field, width in ((me.vertices, "co", 3), (me.edges, "vertices", 2), (me.loops, "vertex_index", 1),
-                               (me.polygons, "loop_start", 1), (me.polygons, "loop_total", 1)):
-        dtype = np.float32 if field == "co" else np.int32
-        arr = np.empty(len(coll) * width, dtype)
-        coll.foreach_get(field, arr)
-        out[f"{field}{len(out)}"] = arr.tobytes()
-    return out
-
-
-@pytest.fixture(scope="session")
-def facekit(tsm):
-    ict = os.environ.get("TSPLINEMM_ICT_DIR", "")
-    if not os.path.exists(os.path.join(ict, "generic_neutral_mesh.obj")):
-        pytest.skip(f"ICT-FaceKit not found at {ict!r}")
-    return tsm.read_facekit(ict, identity_modes=100, expressions=["jawOpen", "mouthSmile_L"])
-
-
-@pytest.fixture(scope="session")
-def scan_data(facekit):
-    """A random ICT face with an expression, re-triangulated, in mm and a random pose, given to
-    Blender as local coordinates of an object whose matrix turns Y-up into Z-up and moves it."""
-    rng = np.random.default_rng(7)
-    tris = syn.face_triangles(facekit)
-    posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.5, "mouthSmile_L": 0.4})
-    verts, faces = syn.subdivide(posed, tris, rng)
-    pose = syn.random_pose(rng, units=10, max_angle_deg=10)
-    idx, lm = syn.landmark_clicks(facekit, syn.apply(pose, posed), rng)
-    obj_matrix = np.eye(4)
-    obj_matrix[:3, :3] = TO_Z_UP
-    obj_matrix[:3, 3] = (12.0, -30.0, 5.0)
-    truth = syn.apply(obj_matrix, syn.apply(pose, posed))
-    return dict(local=syn.apply(pose, verts), faces=faces, matrix=obj_matrix, truth=truth, truth_faces=tris,
-                landmark_indices=idx, landmarks=syn.apply(obj_matrix, lm),
-                eye=np.linalg.norm(truth[1507] - truth[3721]))
-
-
-def scan_object(scan_data, name="Scan"):
-    return mesh_object(name, scan_data["local"], scan_data["faces"], Matrix(scan_data["matrix"].tolist()))
-
-
-def score(tsm, facekit, fitted, scan_data):
-    return syn.scores(tsm, fitted, scan_data["truth"], scan_data["truth_faces"], syn.face_triangles(facekit),
-                      scan_data["eye"])
-
-
-def place_clicked_landmarks(face, scan_data):
-    """Landmark empties at the synthetic clicks (as a user would place them)."""
-    coll = bpy.data.collections.new("clicks")
-    bpy.context.scene.collection.children.link(coll)
-    for i, p in zip(scan_data["landmark_indices"], scan_data["landmarks"]):
-        e = bpy.data.objects.new(f"LM{i}", None)
-        coll.objects.link(e)
-        e.location = p
-        e.tsplinemm.role = "LANDMARK"
-        e.tsplinemm.landmark_index = int(i)
-        e.tsplinemm.face = face
-    face.tsplinemm.landmarks = coll
-    bpy.context.view_layer.update()
-
-
-def face_state(face):
-    pg = face.tsplinemm
-    state = {"surface": coords(face), "cage": coords(pg.cage), "matrix": np.array(face.matrix_world),
-             "attributes": sorted(a.name for a in face.data.attributes)}
-    for name in ("identity", "expression"):
-        c = getattr(pg, name)
-        v = np.empty(len(c), np.float32)
-        u = np.empty(len(c) * 9, np.float32)
-        c.foreach_get("value", v)
-        c.foreach_get("units", u)
-        state[name] = (v, u)
-    return state
-
-
-def assert_same_state(a, b):
-    for key in a:
-        if isinstance(a[key], tuple):
-            for x, y in zip(a[key], b[key]):
-                np.testing.assert_array_equal(x, y, err_msg=key)
-        elif isinstance(a[key], np.ndarray):
-            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-        else:
-            assert a[key] == b[key], key
-
+from bl_helpers import *  # noqa: F401,F403  (sub, add_face, scan_object, face_state, ...)
+from bl_helpers import ADDON, ADDON_DIR, REPO, SU, syn
 
 # ----------------------------------------------------------------------------------------------
 
@@ -403,27 +201,34 @@ def test_export_shape_keys_of_an_edited_face(model):
     P = coords(cage) + detail
     sub("mesh_data").set_coords(cage.data, P)
     bpy.context.view_layer.update()
+    objects_before = set(bpy.data.objects.keys())
     select_only(face)
     assert bpy.ops.tsplinemm.export_shape_keys() == {"FINISHED"}
-    out = pg.shape_keys
-    keys = out.data.shape_keys.key_blocks
+    assert set(bpy.data.objects.keys()) == objects_before  # on the surface itself, no new object
+    keys = face.data.shape_keys.key_blocks
     assert [k.name for k in keys] == ["Basis", "Scan", *model.expression_names]
-    assert np.allclose(np.array(out.matrix_world), np.array(face.matrix_world))
-
-    def key(name):
-        arr = np.empty(len(out.data.vertices) * 3, np.float32)
-        keys[name].data.foreach_get("co", arr)
-        return arr.reshape(-1, 3)
+    assert face.data.shape_keys.reference_key.name == "Basis" and face.data.shape_keys.use_relative
+    assert all(k.relative_key.name == "Basis" for k in keys)
+    assert keys["Scan"].value == 1.0 and all(k.value == 0.0 for k in keys if k.name not in ("Basis", "Scan"))
 
     neutral = np.asarray(model.control_points_for_units(alpha, np.zeros_like(beta)))
-    np.testing.assert_allclose(key("Basis"), model.evaluate(neutral), atol=2e-4)
-    np.testing.assert_allclose(key("Scan"), model.evaluate(P), atol=2e-4)
+    np.testing.assert_allclose(key_coords(face, "Basis"), model.evaluate(neutral), atol=2e-4)
+    np.testing.assert_allclose(coords(face), model.evaluate(neutral), atol=2e-4)  # vertices = Basis
+    np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(P), atol=2e-4)
     modes = np.asarray(model.expression_basis).T.reshape(n_ex, -1, 3)
     for i, name in enumerate(model.expression_names):
-        np.testing.assert_allclose(key(name), model.evaluate(neutral + modes[i]), atol=2e-4)
-    # A second export reuses the object.
+        np.testing.assert_allclose(key_coords(face, name), model.evaluate(neutral + modes[i]), atol=2e-4)
+    # With Scan at 1 the face still looks as before the export.
+    np.testing.assert_allclose(evaluated_coords(face), model.evaluate(P), atol=2e-4)
+    # Driving an ARKit key adds that expression to what is shown.
+    jaw = list(model.expression_names).index("jawOpen")
+    keys["jawOpen"].value = 1.0
+    np.testing.assert_allclose(evaluated_coords(face), model.evaluate(P + modes[jaw]), atol=3e-4)
+    # A second export reuses the keys.
     assert bpy.ops.tsplinemm.export_shape_keys() == {"FINISHED"}
-    assert pg.shape_keys == out and len([o for o in bpy.data.objects if o.tsplinemm.role == "SHAPE_KEYS"]) == 1
+    assert [k.name for k in face.data.shape_keys.key_blocks] == ["Basis", "Scan", *model.expression_names]
+    assert face.data.shape_keys.key_blocks["jawOpen"].value == 1.0  # weights the user set are kept
+    assert [m.name for m in pg.managed_keys] == ["Basis", "Scan", *model.expression_names]
 
 
 def test_fit_scan_matches_the_fitter_then_exports_and_undoes(tsm, model, facekit, scan_data):
@@ -460,15 +265,12 @@ def test_fit_scan_matches_the_fitter_then_exports_and_undoes(tsm, model, facekit
 
     # Shape keys of the fit: Basis = fitted neutral, Scan = fitted, expressions on the identity.
     assert bpy.ops.tsplinemm.export_shape_keys("EXEC_DEFAULT", True) == {"FINISHED"}
-    out = face.tsplinemm.shape_keys
-    keys = out.data.shape_keys.key_blocks
+    keys = face.data.shape_keys.key_blocks
     assert [k.name for k in keys] == ["Basis", "Scan", *model.expression_names]
-    m = np.array(out.matrix_world)
+    m = np.array(face.matrix_world)
 
     def key_world(name):
-        arr = np.empty(len(out.data.vertices) * 3, np.float32)
-        keys[name].data.foreach_get("co", arr)
-        return syn.apply(m, arr.reshape(-1, 3).astype(np.float64))
+        return syn.apply(m, key_coords(face, name))
 
     tol = 0.01 * scan_data["eye"]
     np.testing.assert_allclose(key_world("Basis"), direct["neutral"], atol=tol)
@@ -481,11 +283,12 @@ def test_fit_scan_matches_the_fitter_then_exports_and_undoes(tsm, model, facekit
     # One undo step reverts the export, one more the fit.
     face_name = face.name
     bpy.ops.ed.undo()
-    assert bpy.data.objects[face_name].tsplinemm.shape_keys is None
+    assert bpy.data.objects[face_name].data.shape_keys is None
+    assert len(bpy.data.objects[face_name].tsplinemm.managed_keys) == 0
     bpy.ops.ed.undo()
     face = bpy.data.objects[face_name]
     assert_same_state(state_before, face_state(face))
-    assert face.tsplinemm.shape_keys is None
+    assert face.data.shape_keys is None
     assert fingerprint(bpy.data.objects["Scan"]) == scan_before
     # ... and the restored face still edits live.
     P = coords(face.tsplinemm.cage)
