@@ -7,6 +7,7 @@ import numpy as np
 
 from . import face as face_logic
 from . import mesh_data, native
+from .landmarks import landmark_objects
 
 METHODS = [
     ("tsmm-ref", "Shape Units + Refinement", "Algorithm 1 (per-SU coefficients) then Algorithm 2 "
@@ -43,14 +44,6 @@ def scan_arrays(scan, depsgraph):
     if not np.isfinite(vertices).all():
         raise ScanError(f"the scan '{scan.name}' has non-finite vertex positions")
     return vertices, tris
-
-
-def landmark_objects(face):
-    coll = face.tsplinemm.landmarks
-    if coll is None:
-        return []
-    return sorted((o for o in coll.all_objects if o.tsplinemm.role == "LANDMARK" and o.tsplinemm.landmark_index >= 0),
-                  key=lambda o: o.tsplinemm.landmark_index)
 
 
 def _world_position(obj):

@@ -5,11 +5,11 @@ import time
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
 from . import face as face_logic
-from . import fitting, mesh_data, native
+from . import fitting, landmarks, native
 from .face import FaceError
 
 
@@ -365,12 +365,32 @@ class TSPLINEMM_OT_remove_shape_keys(bpy.types.Operator):
 
 
 class TSPLINEMM_OT_place_landmarks(bpy.types.Operator):
-    """Place the 68 iBUG landmarks as empties at the face's landmark points, snapped to the scan
-    surface (fit once without landmarks first, or move the face onto the scan)"""
+    """Place iBUG-68 landmark empties on the selected scan for the fit: at the model's landmark points
+    aligned to the scan and projected onto it from the front, so you only adjust them"""
     bl_idname = "tsplinemm.place_landmarks"
     bl_label = "Place Landmarks"
     bl_options = {"REGISTER", "UNDO"}
 
+    landmark_set: EnumProperty(name="Landmarks", items=landmarks.SET_ITEMS, default="REQUIRED")
+    symmetric: BoolProperty(name="Symmetric", default=False,
+                            description="Mirror left/right partners across the scan's symmetry plane, now and "
+                                        "while you move them")
+    source: EnumProperty(name="Start From", default="AUTO", items=[
+        ("AUTO", "Automatic", "The face's landmarks if the face sits on the scan, else the model aligned to the scan"),
+        ("FACE", "Face", "The face's landmark points where the face is now"),
+        ("ALIGN", "Align Model", "The model's mean face aligned to the scan (landmark-free alignment, fast)"),
+        ("FIT", "Quick Fit", "A landmark-free shape-unit fit of the model to the scan (a few seconds; closer "
+         "start, the face itself is not changed)")])
+    only_missing: BoolProperty(name="Only Missing", default=False,
+                               description="Keep the landmarks already placed; add the others of the set")
+    up: FloatVectorProperty(name="Scan Up", size=3, default=(0.0, 0.0, 1.0), subtype="DIRECTION",
+                            description="World direction of the scan's up (for the alignment)")
+    forward: FloatVectorProperty(name="Scan Forward", size=3, default=(0.0, -1.0, 0.0), subtype="DIRECTION",
+                                 description="World direction the scanned face looks at (for the alignment)")
+    front_view: BoolProperty(name="Front View", default=True, options={"SKIP_SAVE"},
+                             description="From the UI: turn the 3D View to look at the scanned face from the front")
+    snap_to_scan: BoolProperty(name="Snap to the Scan", default=True, options={"SKIP_SAVE"},
+                               description="From the UI: snap to faces while you move the empties")
     scan: StringProperty(name="Scan", default="", options={"SKIP_SAVE"},
                          description="Name of the scan object (empty: the selected mesh)")
 
@@ -385,37 +405,129 @@ class TSPLINEMM_OT_place_landmarks(bpy.types.Operator):
             scan = _find_scan(context, face, self.scan)
             if scan.type != "MESH" or len(scan.data.vertices) == 0:
                 raise FaceError(f"the scan '{scan.name}' is not a mesh with vertices")
-        except (FaceError, native.NativeUnavailable) as e:
+            self._info = landmarks.place(context, face, entry, scan, landmarks.SETS[self.landmark_set],
+                                         self.symmetric, self.source, tuple(self.up), tuple(self.forward),
+                                         self.only_missing)
+        except (FaceError, ValueError, native.NativeUnavailable) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
-        surface = mesh_data.world_coords(face)
-        points = surface[entry.landmark_vertices]
-        scan_eval = scan.evaluated_get(context.evaluated_depsgraph_get())
-        to_local = scan_eval.matrix_world.inverted()
-        coll = face.tsplinemm.landmarks
-        if coll is None or coll.name not in bpy.data.collections:
-            coll = bpy.data.collections.new(face.name + "_landmarks")
-            context.scene.collection.children.link(coll)
-            face.tsplinemm.landmarks = coll
-        existing = {o.tsplinemm.landmark_index: o for o in fitting.landmark_objects(face)}
-        size = 0.03 * float(np.linalg.norm(points[36] - points[45])) if len(points) > 45 else 0.01
-        snapped = 0
-        for index, point in enumerate(points):  # 68 landmarks, not a per-vertex loop
-            local = to_local @ Vector(point)
-            hit, location, _normal, _face_index = scan_eval.closest_point_on_mesh(local)
-            world = scan_eval.matrix_world @ location if hit else Vector(point)
-            snapped += bool(hit)
-            empty = existing.get(index)
-            if empty is None:
-                empty = bpy.data.objects.new(f"{face.name}_LM{index:02d}", None)
-                empty.empty_display_type = "SPHERE"
-                coll.objects.link(empty)
-                empty.tsplinemm.role = "LANDMARK"
-                empty.tsplinemm.landmark_index = index
-                empty.tsplinemm.face = face
-            empty.empty_display_size = max(size, 1e-4)
-            empty.matrix_world = Matrix.Translation(world)
-        self.report({"INFO"}, f"{len(points)} landmarks in '{coll.name}', {snapped} snapped to '{scan.name}'")
+        info = self._info
+        text = (f"{info['placed']} landmarks on '{scan.name}' in '{info['collection']}' (from the {info['source']})"
+                + (", symmetric" if self.symmetric else ""))
+        if info["problem"]:
+            self.report({"WARNING"}, text + f"; the fit needs more: {info['problem']}")
+        else:
+            self.report({"INFO"}, text)
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        result = self.execute(context)
+        if "FINISHED" not in result or bpy.app.background:
+            return result
+        face = face_logic.active_face(context)
+        objs = landmarks.landmark_objects(face)
+        for obj in context.selected_objects:
+            obj.select_set(False)
+        first = next((o for o in objs if o.tsplinemm.landmark_index == landmarks.REQUIRED[0]), objs[0] if objs else None)
+        if first is not None and first.visible_get():
+            first.select_set(True)
+            context.view_layer.objects.active = first
+        if self.front_view:
+            _front_view(context, self._info)
+        if self.snap_to_scan:
+            ts = context.scene.tool_settings
+            ts.use_snap = True
+            ts.snap_elements = {"FACE"}
+        self.report({"INFO"}, "Adjust the landmarks (G moves the selected one"
+                    + (", snapping to faces" if self.snap_to_scan else "")
+                    + "); Next Landmark selects the next")
+        return result
+
+
+def _front_view(context, info):
+    areas = [context.area] if context.area is not None and context.area.type == "VIEW_3D" else \
+        [a for a in (context.screen.areas if context.screen else []) if a.type == "VIEW_3D"]
+    for area in areas[:1]:
+        r3d = area.spaces.active.region_3d
+        r3d.view_rotation = landmarks.view_matrix(info["forward"], info["up"]).to_quaternion()
+        r3d.view_perspective = "ORTHO"
+        r3d.view_location = Vector(info["center"])
+        r3d.view_distance = 3.0 * info["eye"]
+
+
+class TSPLINEMM_OT_select_landmark(bpy.types.Operator):
+    """Select a landmark empty of the face (index -1: the next one after the active landmark)"""
+    bl_idname = "tsplinemm.select_landmark"
+    bl_label = "Next Landmark"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: IntProperty(name="iBUG-68 Index", default=-1, min=-1, max=67)
+
+    @classmethod
+    def poll(cls, context):
+        if not _face_poll(cls, context):
+            return False
+        if not landmarks.landmark_objects(face_logic.active_face(context)):
+            cls.poll_message_set("Place landmarks first")
+            return False
+        return True
+
+    def execute(self, context):
+        face = face_logic.active_face(context)
+        objs = landmarks.landmark_objects(face)
+        if self.index >= 0:
+            target = next((o for o in objs if o.tsplinemm.landmark_index == self.index), None)
+            if target is None:
+                self.report({"ERROR"}, f"landmark {self.index} ({landmarks.NAMES[self.index]}) is not placed")
+                return {"CANCELLED"}
+        else:
+            active = context.active_object
+            order = [o.name for o in objs]
+            at = order.index(active.name) if active is not None and active.name in order else -1
+            target = objs[(at + 1) % len(objs)]
+        for obj in context.selected_objects:
+            obj.select_set(False)
+        if not target.visible_get():
+            self.report({"ERROR"}, f"'{target.name}' is hidden")
+            return {"CANCELLED"}
+        target.select_set(True)
+        context.view_layer.objects.active = target
+        self.report({"INFO"}, f"{target.name}")
+        return {"FINISHED"}
+
+
+class TSPLINEMM_OT_mirror_landmarks(bpy.types.Operator):
+    """Mirror landmark empties to their left/right partners across the scan's symmetry plane"""
+    bl_idname = "tsplinemm.mirror_landmarks"
+    bl_label = "Mirror Landmarks"
+    bl_options = {"REGISTER", "UNDO"}
+
+    mode: EnumProperty(name="Mirror", default="ACTIVE", items=[
+        ("ACTIVE", "Selected to Partners", "The selected landmarks onto their partners"),
+        ("RIGHT_TO_LEFT", "Right to Left", "Every subject's-right landmark onto its left partner"),
+        ("LEFT_TO_RIGHT", "Left to Right", "Every subject's-left landmark onto its right partner"),
+        ("AVERAGE", "Average Both Sides", "Partners meet halfway; midline landmarks move onto the plane")])
+
+    @classmethod
+    def poll(cls, context):
+        if not _face_poll(cls, context):
+            return False
+        if not landmarks.landmark_objects(face_logic.active_face(context)):
+            cls.poll_message_set("Place landmarks first")
+            return False
+        return True
+
+    def execute(self, context):
+        face = face_logic.active_face(context)
+        try:
+            moved = landmarks.mirror(face, self.mode, list(context.selected_objects or []))
+        except (ValueError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        if not moved:
+            self.report({"WARNING"}, "nothing to mirror (select landmarks whose partner is placed)")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"{moved} landmarks mirrored")
         return {"FINISHED"}
 
 
@@ -428,4 +540,6 @@ classes = (
     TSPLINEMM_OT_export_shape_keys,
     TSPLINEMM_OT_remove_shape_keys,
     TSPLINEMM_OT_place_landmarks,
+    TSPLINEMM_OT_select_landmark,
+    TSPLINEMM_OT_mirror_landmarks,
 )

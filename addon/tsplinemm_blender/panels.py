@@ -2,7 +2,7 @@
 import bpy
 
 from . import face as face_logic
-from . import fitting, native, preferences
+from . import fitting, landmarks, native, preferences
 from .properties import SHAPE_UNIT_LABELS, SHAPE_UNITS
 
 CATEGORY = "T-spline Face"
@@ -81,10 +81,50 @@ class TSPLINEMM_PT_fit(_FacePanel, bpy.types.Panel):
             op = layout.operator("tsplinemm.fit_scan", text=f"Fit: {label}", icon="MOD_SHRINKWRAP")
             op.method = method
             op.use_landmarks = pg.use_landmarks
-        layout.operator("tsplinemm.place_landmarks", icon="EMPTY_AXIS")
         if pg.fit_summary:
             for line in preferences.wrap(pg.fit_summary, 50):
                 layout.label(text=line)
+
+
+class TSPLINEMM_PT_landmarks(_FacePanel, bpy.types.Panel):
+    bl_label = "Landmarks"
+    bl_parent_id = "TSPLINEMM_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        face = face_logic.active_face(context)
+        pg = face.tsplinemm
+        objs = landmarks.landmark_objects(face)
+        col = layout.column(align=True)
+        for key, label, _ in landmarks.SET_ITEMS:
+            op = col.operator("tsplinemm.place_landmarks", text=f"Place {label}", icon="EMPTY_AXIS")
+            op.landmark_set = key
+            op.symmetric = pg.landmarks_symmetric
+        op = col.operator("tsplinemm.place_landmarks", text="Place Required from a Quick Fit", icon="SHADERFX")
+        op.source = "FIT"
+        op.symmetric = pg.landmarks_symmetric
+        if not objs:
+            layout.label(text="Select the scan too, then place them", icon="INFO")
+            return
+        if pg.landmark_scan is not None:
+            layout.label(text=f"On '{pg.landmark_scan.name}': {len(objs)} placed")
+        problem = landmarks.fit_problem([o.tsplinemm.landmark_index for o in objs])
+        if problem:
+            layout.label(text="Fit needs: " + problem, icon="ERROR")
+        row = layout.row(align=True)
+        row.prop(pg, "landmarks_symmetric")
+        row.operator("tsplinemm.mirror_landmarks", text="Mirror", icon="MOD_MIRROR")
+        layout.operator("tsplinemm.select_landmark", text="Next Landmark", icon="FORWARD").index = -1
+        grid = layout.column(align=True)
+        for obj in objs[:12]:
+            i = obj.tsplinemm.landmark_index
+            row = grid.row(align=True)
+            op = row.operator("tsplinemm.select_landmark", text=f"{i:02d} {landmarks.NAMES[i]}",
+                              icon="RESTRICT_SELECT_OFF" if obj.select_get() else "DOT",
+                              depress=context.active_object == obj)
+            op.index = i
+        if len(objs) > 12:
+            grid.label(text=f"... and {len(objs) - 12} more")
 
 
 def _draw_coefficients(layout, context, face, prop, index_prop):
@@ -92,8 +132,11 @@ def _draw_coefficients(layout, context, face, prop, index_prop):
     coll = getattr(pg, prop)
     if pg.cage is not None and pg.cage.mode == "EDIT":
         layout.label(text="Leave Edit Mode on the cage to use the sliders", icon="INFO")
+    problem = face_logic.live_error(face)
+    if problem:
+        layout.label(text="The face cannot be edited now (see above)", icon="ERROR")
     col = layout.column()
-    col.enabled = pg.cage is None or pg.cage.mode != "EDIT"
+    col.enabled = (pg.cage is None or pg.cage.mode != "EDIT") and not problem
     col.template_list("TSPLINEMM_UL_coefficients", prop, pg, prop, pg, index_prop, rows=4)
     index = getattr(pg, index_prop)
     show = context.scene.tsplinemm.show_unit_sliders
@@ -161,6 +204,7 @@ classes = (
     TSPLINEMM_UL_coefficients,
     TSPLINEMM_PT_main,
     TSPLINEMM_PT_fit,
+    TSPLINEMM_PT_landmarks,
     TSPLINEMM_PT_identity,
     TSPLINEMM_PT_expression,
     TSPLINEMM_PT_export,

@@ -10,7 +10,6 @@ import bmesh
 import bpy
 import numpy as np
 import pytest
-from mathutils import Matrix
 
 from bl_helpers import *  # noqa: F401,F403  (sub, add_face, scan_object, face_state, ...)
 from bl_helpers import ADDON, ADDON_DIR, REPO, SU, syn
@@ -432,7 +431,7 @@ def test_place_landmarks_snaps_to_the_scan(model, scan_data):
     face, cage = add_face()
     scan = scan_object(scan_data)
     select_only(scan, face, active=face)
-    assert bpy.ops.tsplinemm.place_landmarks() == {"FINISHED"}
+    assert bpy.ops.tsplinemm.place_landmarks(landmark_set="ALL") == {"FINISHED"}
     empties = sub("fitting").landmark_objects(face)
     assert [e.tsplinemm.landmark_index for e in empties] == list(range(68))
     scan_eval = scan.evaluated_get(bpy.context.evaluated_depsgraph_get())
@@ -441,8 +440,9 @@ def test_place_landmarks_snaps_to_the_scan(model, scan_data):
         ok, loc, _, _ = scan_eval.closest_point_on_mesh(inv @ e.matrix_world.translation)
         assert ok and (scan_eval.matrix_world @ loc - e.matrix_world.translation).length < 1e-3
     # Placing again moves the same empties.
-    assert bpy.ops.tsplinemm.place_landmarks() == {"FINISHED"}
+    assert bpy.ops.tsplinemm.place_landmarks(landmark_set="ALL") == {"FINISHED"}
     assert len(sub("fitting").landmark_objects(face)) == 68
+    assert len([o for o in bpy.data.objects if o.tsplinemm.role == "LANDMARK"]) == 68
 
 
 # ----------------------------------------------------------------------------------------------
@@ -508,8 +508,8 @@ def draw(cls, context=None):
     return log
 
 
-PANELS = ("TSPLINEMM_PT_main", "TSPLINEMM_PT_fit", "TSPLINEMM_PT_identity", "TSPLINEMM_PT_expression",
-          "TSPLINEMM_PT_export")
+PANELS = ("TSPLINEMM_PT_main", "TSPLINEMM_PT_fit", "TSPLINEMM_PT_landmarks", "TSPLINEMM_PT_identity",
+          "TSPLINEMM_PT_expression", "TSPLINEMM_PT_export")
 
 
 def test_panels_draw_without_a_face():

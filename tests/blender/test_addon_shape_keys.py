@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from bl_helpers import *  # noqa: F401,F403
-from bl_helpers import SU
 
 
 def modes_of(model):
