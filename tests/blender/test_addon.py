@@ -449,65 +449,6 @@ def test_place_landmarks_snaps_to_the_scan(model, scan_data):
 # UI drawing (background mode draws nothing, so panels are drawn into a recording layout that
 # checks every property, operator, operator property and icon name against Blender's RNA).
 
-ICONS = set(bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys())
-
-
-class _OperatorProps:
-    def __init__(self, rna):
-        object.__setattr__(self, "_rna", rna)
-
-    def __setattr__(self, name, value):
-        assert name in self._rna.properties, f"operator has no property {name}"
-
-
-class RecordingLayout:
-    def __init__(self, log):
-        self.log = log
-        self.alert = False
-        self.enabled = True
-        self.active = True
-
-    def _child(self, *args, **kwargs):
-        return RecordingLayout(self.log)
-
-    row = column = box = split = grid_flow = column_flow = _child
-
-    def _icon(self, icon):
-        assert icon in ICONS, f"unknown icon {icon}"
-
-    def label(self, text="", icon="NONE", **kwargs):
-        self._icon(icon)
-        self.log.append(("label", text))
-
-    def separator(self, **kwargs):
-        pass
-
-    def prop(self, data, prop, text=None, icon="NONE", index=-1, **kwargs):
-        self._icon(icon)
-        assert prop in data.bl_rna.properties, f"{data} has no property {prop}"
-        self.log.append(("prop", prop))
-
-    def operator(self, idname, text=None, icon="NONE", **kwargs):
-        self._icon(icon)
-        module, name = idname.split(".")
-        op = getattr(getattr(bpy.ops, module), name)
-        self.log.append(("operator", idname))
-        return _OperatorProps(op.get_rna_type())
-
-    def template_list(self, listtype, list_id, dataptr, propname, active_dataptr, active_propname, **kwargs):
-        assert hasattr(bpy.types, listtype), listtype
-        assert propname in dataptr.bl_rna.properties and active_propname in active_dataptr.bl_rna.properties
-        self.log.append(("list", propname))
-
-
-def draw(cls, context=None):
-    log = []
-    self = type("PanelSelf", (), {})()
-    self.layout = RecordingLayout(log)
-    cls.draw(self, context or bpy.context)
-    return log
-
-
 PANELS = ("TSPLINEMM_PT_main", "TSPLINEMM_PT_fit", "TSPLINEMM_PT_landmarks", "TSPLINEMM_PT_identity",
           "TSPLINEMM_PT_expression", "TSPLINEMM_PT_export")
 
