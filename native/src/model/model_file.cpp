@@ -1,8 +1,12 @@
 #include "tsplinemm/model/model_file.h"
 
+#include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <vector>
 
 #include "tsplinemm/error.h"
 #include "tsplinemm/io/mesh_io.h"
@@ -58,32 +62,129 @@ struct Writer {
   }
 };
 
+// Every array the loader reads: its dtype and column count (0: any). The whole table is checked
+// against the file before the first array is allocated, so a lying header costs nothing.
+struct ArraySpec {
+  const char* name;
+  bool is_double;
+  int64_t cols;
+};
+constexpr ArraySpec kArrays[] = {{"tmesh_domain", true, 4},
+                                 {"tmesh_cells", true, 4},
+                                 {"tmesh_cell_depth", false, 1},
+                                 {"tmesh_knots", true, 2},
+                                 {"tmesh_knot_s", true, 5},
+                                 {"tmesh_knot_t", true, 5},
+                                 {"tmesh_copy_of", false, 1},
+                                 {"tmesh_edges", false, 2},
+                                 {"mean", true, 3},
+                                 {"identity_basis", true, 0},
+                                 {"expression_basis", true, 0},
+                                 {"shape_unit", false, 1},
+                                 {"template_faces", false, 4},
+                                 {"template_params", true, 2},
+                                 {"template_vertex_ids", false, 1},
+                                 {"landmark_vertices", false, 1},
+                                 {"landmark_params", true, 2}};
+// Eigen sizes become int counts in the model's accessors.
+constexpr int64_t kMaxDimension = std::numeric_limits<int>::max();
+// Nesting beyond this is no model header; the limit keeps dump() and friends off deep recursion.
+constexpr int kMaxHeaderDepth = 32;
+
+struct ArrayEntry {
+  int64_t rows = 0, cols = 0;
+  uint64_t offset = 0, nbytes = 0;
+};
+
+// A JSON integer, refusing floats (1e300 would overflow the cast), strings and negatives.
+uint64_t header_count(const nlohmann::json& entry, const char* key, const std::string& where) {
+  const auto it = entry.find(key);
+  if (it == entry.end() || !it->is_number_unsigned())
+    throw Error(where + ": '" + key + "' is not a non-negative whole number");
+  return it->get<uint64_t>();
+}
+
+// Checks one table entry against the spec and the data region [0, span) without allocating.
+ArrayEntry check_entry(const nlohmann::json& entry, const ArraySpec& spec, uint64_t span,
+                       const std::string& what) {
+  const std::string where = what + ": array '" + spec.name + "'";
+  if (!entry.is_object()) throw Error(where + " has a malformed table entry");
+  const auto dtype = entry.find("dtype");
+  const char* wanted = spec.is_double ? "f8" : "i4";
+  if (dtype == entry.end() || !dtype->is_string() || dtype->get<std::string>() != wanted)
+    throw Error(where + " does not have type " + wanted);
+  const auto shape = entry.find("shape");
+  if (shape == entry.end() || !shape->is_array() || shape->size() != 2 ||
+      !(*shape)[0].is_number_unsigned() || !(*shape)[1].is_number_unsigned())
+    throw Error(where + " does not have a 2-D shape of non-negative whole numbers");
+  ArrayEntry e;
+  const uint64_t rows = (*shape)[0].get<uint64_t>(), cols = (*shape)[1].get<uint64_t>();
+  if (rows > kMaxDimension || cols > kMaxDimension)
+    throw Error(where + " claims " + std::to_string(rows) + " x " + std::to_string(cols) +
+                " values, more than this reader supports");
+  e.rows = static_cast<int64_t>(rows);
+  e.cols = static_cast<int64_t>(cols);
+  if (spec.cols != 0 && e.cols != spec.cols)
+    throw Error(where + " has " + std::to_string(e.cols) + " columns, expected " +
+                std::to_string(spec.cols));
+  e.offset = header_count(entry, "offset", where);
+  e.nbytes = header_count(entry, "nbytes", where);
+  uint64_t expected = 0;
+  if (__builtin_mul_overflow(rows, cols, &expected) ||
+      __builtin_mul_overflow(expected, spec.is_double ? 8u : 4u, &expected) || expected != e.nbytes)
+    throw Error(where + ": its shape and byte count disagree (corrupt file)");
+  if (e.offset > span || e.nbytes > span - e.offset)
+    throw Error(where + " does not fit in the file (truncated or corrupt)");
+  return e;
+}
+
 struct Reader {
   const std::string& bytes;
-  size_t data_begin, data_end;
-  std::map<std::string, nlohmann::json> table;
-  std::string what;
+  size_t data_begin;
+  std::map<std::string, ArrayEntry> entries;
 
   template <class Scalar>
   Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic> get_array(const std::string& name) const {
-    const auto it = table.find(name);
-    if (it == table.end()) throw Error(what + " has no array '" + name + "': is it a tsplinemm model?");
-    const auto& e = it->second;
-    const std::string dtype = e.at("dtype").get<std::string>();
-    if (dtype != (std::is_same_v<Scalar, double> ? "f8" : "i4"))
-      throw Error(what + ": array '" + name + "' has type " + dtype);
-    const auto shape = e.at("shape").get<std::vector<int64_t>>();
-    const uint64_t offset = e.at("offset").get<uint64_t>(), nbytes = e.at("nbytes").get<uint64_t>();
-    if (shape.size() != 2 || shape[0] < 0 || shape[1] < 0 || shape[0] > (1ll << 31) ||
-        shape[1] > (1ll << 31) ||
-        static_cast<uint64_t>(shape[0]) * static_cast<uint64_t>(shape[1]) * sizeof(Scalar) != nbytes ||
-        offset > data_end - data_begin || nbytes > data_end - data_begin - offset)
-      throw Error(what + ": array '" + name + "' does not fit in the file (truncated or corrupt)");
-    Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rm(shape[0], shape[1]);
-    if (nbytes) std::memcpy(rm.data(), bytes.data() + data_begin + offset, nbytes);
+    const ArrayEntry& e = entries.at(name);  // present: check_table looked every name up
+    Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rm(e.rows, e.cols);
+    if (e.nbytes) std::memcpy(rm.data(), bytes.data() + data_begin + e.offset, e.nbytes);
     return rm;
   }
 };
+
+// The array table: every array the loader needs, each checked to fit, before any is read.
+std::map<std::string, ArrayEntry> check_table(const nlohmann::json& header, uint64_t span,
+                                              const std::string& what) {
+  const auto arrays = header.find("arrays");
+  if (arrays == header.end() || !arrays->is_array())
+    throw Error(what + " has no array table: is it a tsplinemm model?");
+  std::map<std::string, const nlohmann::json*> by_name;
+  for (const auto& entry : *arrays) {
+    if (!entry.is_object() || !entry.contains("name") || !entry["name"].is_string())
+      throw Error(what + " has an array table entry without a name");
+    by_name[entry["name"].get<std::string>()] = &entry;
+  }
+  std::map<std::string, ArrayEntry> checked;
+  for (const ArraySpec& spec : kArrays) {
+    const auto it = by_name.find(spec.name);
+    if (it == by_name.end())
+      throw Error(what + " has no array '" + spec.name + "': is it a tsplinemm model?");
+    checked[spec.name] = check_entry(*it->second, spec, span, what);
+  }
+  return checked;
+}
+
+std::vector<std::string> header_names(const nlohmann::json& header, const char* key,
+                                      const std::string& what) {
+  const auto it = header.find(key);
+  if (it == header.end() || !it->is_array()) throw Error(what + " has no '" + key + "' list");
+  std::vector<std::string> names;
+  for (const auto& name : *it) {
+    if (!name.is_string()) throw Error(what + ": '" + key + "' holds a non-string");
+    names.push_back(name.get<std::string>());
+  }
+  return names;
+}
 
 }  // namespace
 
@@ -137,8 +238,10 @@ void save_model(const Model& model, const std::string& path) {
 
 Model parse_model(const std::string& bytes, const std::string& what) {
   if (bytes.size() < kPrefix + 8 || std::memcmp(bytes.data(), kMagic, 8) != 0)
-    throw Error(what + " is not a tsplinemm model (no TSMMODEL header); build one with "
-                       "`tsplinemm build-model`");
+    throw Error(what +
+                " is not a tsplinemm model (no TSMMODEL header); build one with "
+                "`tsplinemm build-model`");
+  // The version comes first: a newer layout may change everything after it.
   const uint32_t version = get<uint32_t>(bytes, 8);
   if (version > kModelFileVersion)
     throw Error(what + " was written by a newer tsplinemm (format version " +
@@ -154,76 +257,99 @@ Model parse_model(const std::string& bytes, const std::string& what) {
 
   nlohmann::json header;
   try {
-    header = nlohmann::json::parse(bytes.begin() + kPrefix, bytes.begin() + kPrefix + header_size);
+    const auto limit_depth = [&](int depth, nlohmann::json::parse_event_t, nlohmann::json&) {
+      if (depth > kMaxHeaderDepth)
+        throw Error("nested deeper than " + std::to_string(kMaxHeaderDepth));
+      return true;
+    };
+    header = nlohmann::json::parse(bytes.begin() + kPrefix, bytes.begin() + kPrefix + header_size,
+                                   limit_depth);
   } catch (const std::exception& e) {
     throw Error(what + " has an unreadable header: " + e.what());
   }
+  if (!header.is_object()) throw Error(what + " has a header that is not a JSON object");
+  const size_t data_begin = kPrefix + header_size, data_end = bytes.size() - 8;
+  const Reader r{bytes, data_begin, check_table(header, data_end - data_begin, what)};
+
   Model m;
-  try {
-    Reader r{bytes, kPrefix + header_size, bytes.size() - 8, {}, what};
-    for (const auto& e : header.at("arrays")) r.table[e.at("name").get<std::string>()] = e;
-    const Eigen::MatrixXd domain = r.get_array<double>("tmesh_domain");
-    if (domain.size() != 4) throw Error(what + ": bad T-mesh domain");
-    auto& t = m.tmesh;
-    t.domain = {domain(0), domain(1), domain(2), domain(3)};
-    const Eigen::MatrixXd cells = r.get_array<double>("tmesh_cells");
-    if (cells.cols() != 4 || cells.rows() == 0) throw Error(what + ": bad T-mesh cells");
-    for (int i = 0; i < cells.rows(); ++i)
-      t.cells.push_back({cells(i, 0), cells(i, 1), cells(i, 2), cells(i, 3)});
-    const Eigen::MatrixXi depth = r.get_array<int>("tmesh_cell_depth");
-    t.cell_depth.assign(depth.data(), depth.data() + depth.size());
-    t.knots = r.get_array<double>("tmesh_knots");
-    t.knot_s = r.get_array<double>("tmesh_knot_s");
-    t.knot_t = r.get_array<double>("tmesh_knot_t");
-    t.copy_of = r.get_array<int>("tmesh_copy_of");
-    t.edges = r.get_array<int>("tmesh_edges");
-    m.mean = r.get_array<double>("mean");
-    m.identity_basis = r.get_array<double>("identity_basis");
-    m.expression_basis = r.get_array<double>("expression_basis");
-    m.shape_unit = r.get_array<int>("shape_unit");
-    m.template_faces = r.get_array<int>("template_faces");
-    m.template_params = r.get_array<double>("template_params");
-    m.template_vertex_ids = r.get_array<int>("template_vertex_ids");
-    m.landmark_vertices = r.get_array<int>("landmark_vertices");
-    m.landmark_params = r.get_array<double>("landmark_params");
-    m.identity_names = header.at("identity_names").get<std::vector<std::string>>();
-    m.expression_names = header.at("expression_names").get<std::vector<std::string>>();
-    m.metadata_json = header.value("metadata", nlohmann::json::object()).dump();
-  } catch (const nlohmann::json::exception& e) {
-    throw Error(what + " has a malformed header: " + e.what());
-  }
-  // Consistency: shapes must agree before anyone indexes with them.
-  const int n = static_cast<int>(m.tmesh.knots.rows());
-  const int v = static_cast<int>(m.template_params.rows());
+  const Eigen::MatrixXd domain = r.get_array<double>("tmesh_domain");
+  if (domain.rows() != 1) throw Error(what + ": bad T-mesh domain");
+  auto& t = m.tmesh;
+  t.domain = {domain(0), domain(1), domain(2), domain(3)};
+  const Eigen::MatrixXd cells = r.get_array<double>("tmesh_cells");
+  if (cells.rows() == 0) throw Error(what + ": bad T-mesh cells");
+  for (int i = 0; i < cells.rows(); ++i)
+    t.cells.push_back({cells(i, 0), cells(i, 1), cells(i, 2), cells(i, 3)});
+  const Eigen::MatrixXi depth = r.get_array<int>("tmesh_cell_depth");
+  t.cell_depth.assign(depth.data(), depth.data() + depth.size());
+  t.knots = r.get_array<double>("tmesh_knots");
+  t.knot_s = r.get_array<double>("tmesh_knot_s");
+  t.knot_t = r.get_array<double>("tmesh_knot_t");
+  t.copy_of = r.get_array<int>("tmesh_copy_of");
+  t.edges = r.get_array<int>("tmesh_edges");
+  m.mean = r.get_array<double>("mean");
+  m.identity_basis = r.get_array<double>("identity_basis");
+  m.expression_basis = r.get_array<double>("expression_basis");
+  m.shape_unit = r.get_array<int>("shape_unit");
+  m.template_faces = r.get_array<int>("template_faces");
+  m.template_params = r.get_array<double>("template_params");
+  m.template_vertex_ids = r.get_array<int>("template_vertex_ids");
+  m.landmark_vertices = r.get_array<int>("landmark_vertices");
+  m.landmark_params = r.get_array<double>("landmark_params");
+  m.identity_names = header_names(header, "identity_names", what);
+  m.expression_names = header_names(header, "expression_names", what);
+  const auto metadata = header.find("metadata");
+  m.metadata_json = metadata == header.end() ? "{}" : metadata->dump();
+
+  // Consistency: shapes and indices must agree before anyone indexes with them.
+  const int64_t n = m.tmesh.knots.rows();
+  const int64_t v = m.template_params.rows();
   auto require = [&](bool ok, const char* msg) {
     if (!ok) throw Error(what + " is inconsistent: " + msg);
   };
-  require(n > 0 && m.tmesh.knots.cols() == 2, "T-mesh knots");
+  require(n > 0, "T-mesh knots");
   require(m.tmesh.knot_s.rows() == n && m.tmesh.knot_t.rows() == n, "knot vectors");
   require(m.tmesh.copy_of.size() == n && m.shape_unit.size() == n, "per-control-point arrays");
-  require(m.mean.rows() == n && m.mean.cols() == 3, "mean control points");
+  require(m.mean.rows() == n, "mean control points");
   require(m.identity_basis.rows() == 3 * n || m.identity_basis.cols() == 0, "identity basis");
   require(m.expression_basis.rows() == 3 * n || m.expression_basis.cols() == 0, "expression basis");
-  require(static_cast<int>(m.identity_names.size()) == m.identity_basis.cols(), "identity names");
-  require(static_cast<int>(m.expression_names.size()) == m.expression_basis.cols(),
+  require(static_cast<int64_t>(m.identity_names.size()) == m.identity_basis.cols(),
+          "identity names");
+  require(static_cast<int64_t>(m.expression_names.size()) == m.expression_basis.cols(),
           "expression names");
-  require(m.template_params.cols() == 2 && m.template_vertex_ids.size() == v, "template");
-  require(m.template_faces.cols() == 4, "template faces");
+  require(m.template_vertex_ids.size() == v, "template");
   require(m.landmark_vertices.size() == 68 && m.landmark_params.rows() == 68, "landmarks");
   require((m.shape_unit.array() >= 0).all() && (m.shape_unit.array() < kShapeUnitCount).all(),
           "shape-unit labels");
-  require(m.template_faces.size() == 0 ||
-              ((m.template_faces.array() >= -1).all() && m.template_faces.maxCoeff() < v),
+  // Corners 0..2 are vertices; corner 3 is a vertex or -1 (a triangle).
+  require(m.template_faces.rows() == 0 ||
+              ((m.template_faces.leftCols<3>().array() >= 0).all() &&
+               (m.template_faces.col(3).array() >= -1).all() && m.template_faces.maxCoeff() < v),
           "template face indices");
-  require(m.tmesh.edges.size() == 0 || ((m.tmesh.edges.array() >= 0).all() &&
-                                         m.tmesh.edges.maxCoeff() < n),
+  require(m.tmesh.edges.size() == 0 ||
+              ((m.tmesh.edges.array() >= 0).all() && m.tmesh.edges.maxCoeff() < n),
           "T-mesh edges");
-  require(m.tmesh.copy_of.maxCoeff() < n, "boundary copies");
-  require(m.tmesh.knot_s.allFinite() && m.tmesh.knot_t.allFinite() && m.mean.allFinite(),
+  require((m.tmesh.copy_of.array() >= -1).all() && m.tmesh.copy_of.maxCoeff() < n,
+          "boundary copies");
+  require((m.landmark_vertices.array() >= -1).all() && (m.landmark_vertices.array() < v).all(),
+          "landmark vertices");
+  const auto finite_cells = [&] {
+    for (const auto& c : t.cells)
+      if (!std::isfinite(c.s0) || !std::isfinite(c.t0) || !std::isfinite(c.s1) ||
+          !std::isfinite(c.t1))
+        return false;
+    return domain.allFinite();
+  };
+  require(m.tmesh.knots.allFinite() && m.tmesh.knot_s.allFinite() && m.tmesh.knot_t.allFinite() &&
+              m.mean.allFinite() && finite_cells() && m.identity_basis.allFinite() &&
+              m.expression_basis.allFinite() && m.template_params.allFinite() &&
+              m.landmark_params.allFinite(),
           "non-finite values");
   return m;
 }
 
-Model load_model(const std::string& path) { return parse_model(io::read_file_bytes(path), "'" + path + "'"); }
+Model load_model(const std::string& path) {
+  return parse_model(io::read_file_bytes(path), "'" + path + "'");
+}
 
 }  // namespace tsplinemm::model
