@@ -19,6 +19,19 @@ if(TSPLINEMM_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# libFuzzer targets for every reader (native/fuzz). Everything they link is built with coverage
+# instrumentation, ASan and UBSan, and with assertions on (Eigen's shape checks catch misuse).
+option(TSPLINEMM_FUZZ "Build only the readers' libFuzzer targets (clang)" OFF)
+if(TSPLINEMM_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "TSPLINEMM_FUZZ needs clang's libFuzzer: configure with "
+                        "-DCMAKE_CXX_COMPILER=clang++-14")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined -UNDEBUG)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
 find_package(Python 3.11 EXACT REQUIRED COMPONENTS Interpreter Development.Module)
@@ -44,11 +57,23 @@ function(tsplinemm_layer name)
   target_compile_definitions(tsplinemm_${name} PUBLIC TSPLINEMM_VERSION="${PROJECT_VERSION}")
 endfunction()
 tsplinemm_layer(spline)
-tsplinemm_layer(io tinyobjloader::tinyobjloader_double PNG::PNG)
+if(TSPLINEMM_FUZZ)
+  # An instrumented tinyobjloader, so the OBJ fuzzer sees inside the parser.
+  add_library(tsplinemm_tinyobjloader STATIC ${CMAKE_SOURCE_DIR}/native/fuzz/tinyobjloader_impl.cpp)
+  target_compile_definitions(tsplinemm_tinyobjloader PUBLIC TINYOBJLOADER_USE_DOUBLE)
+  tsplinemm_layer(io tsplinemm_tinyobjloader PNG::PNG)
+else()
+  tsplinemm_layer(io tinyobjloader::tinyobjloader_double PNG::PNG)
+endif()
 tsplinemm_layer(model tsplinemm_spline tsplinemm_io nlohmann_json::nlohmann_json)
 tsplinemm_layer(fit tsplinemm_model nanoflann::nanoflann)
 add_library(tsplinemm_core INTERFACE)
 target_link_libraries(tsplinemm_core INTERFACE tsplinemm_fit tsplinemm_model tsplinemm_io tsplinemm_spline)
+
+if(TSPLINEMM_FUZZ)
+  add_subdirectory(native/fuzz)
+  return()  # a fuzz build holds the libraries and the fuzz targets only
+endif()
 
 file(GLOB TSPLINEMM_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/native/cli/*.cpp)
 add_executable(tsplinemm ${TSPLINEMM_CLI_SOURCES})
@@ -66,6 +91,8 @@ if(GTest_FOUND)
   file(GLOB TSPLINEMM_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/native/tests/*.cpp)
   add_executable(tsplinemm_tests ${TSPLINEMM_TEST_SOURCES})
   target_link_libraries(tsplinemm_tests PRIVATE tsplinemm_core GTest::gtest_main)
+  # test_fuzz_corpus.cpp replays tests/fuzz_corpus/ from the source tree.
+  target_compile_definitions(tsplinemm_tests PRIVATE TSPLINEMM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   if(OSD_CPU_LIBRARY AND OSD_INCLUDE_DIR)
     target_link_libraries(tsplinemm_tests PRIVATE ${OSD_CPU_LIBRARY})
     target_include_directories(tsplinemm_tests PRIVATE ${OSD_INCLUDE_DIR})

@@ -40,8 +40,12 @@ void append_number(std::string& out, double value) {
 }  // namespace
 
 Landmarks read_landmarks(const std::string& path) {
-  std::string text = read_file_bytes(path);
-  if (text.compare(0, 3, "\xEF\xBB\xBF") == 0) text.erase(0, 3);  // UTF-8 byte order mark
+  return parse_landmarks(read_file_bytes(path), path);
+}
+
+// `path` only names the source in messages.
+Landmarks parse_landmarks(std::string_view text, const std::string& path) {
+  if (text.compare(0, 3, "\xEF\xBB\xBF") == 0) text.remove_prefix(3);  // UTF-8 byte order mark
 
   std::vector<int> indices;
   std::vector<std::array<double, 3>> positions;
@@ -51,7 +55,7 @@ Landmarks read_landmarks(const std::string& path) {
   size_t pos = 0;
   for (int line_number = 1; pos < text.size(); ++line_number) {
     size_t newline = text.find('\n', pos);
-    if (newline == std::string::npos) newline = text.size();
+    if (newline == std::string_view::npos) newline = text.size();
     std::string_view line(text.data() + pos, newline - pos);
     pos = newline + 1;
     if (const size_t hash = line.find('#'); hash != std::string_view::npos) {

@@ -672,9 +672,8 @@ void read_ply_ascii(std::string_view bytes, const PlyHeader& header, const PlyLa
   faces.finish();
 }
 
-Mesh read_ply(const std::string& path) {
-  const MappedFile file(path);
-  const std::string_view bytes = file.bytes();
+// `path` only names the source in messages: the bytes may come from a file or from memory.
+Mesh parse_ply(std::string_view bytes, const std::string& path) {
   const PlyHeader header = parse_ply_header(bytes, path);
   const PlyElement* vertex_element = nullptr;
   const PlyElement* face_element = nullptr;
@@ -854,12 +853,11 @@ Mesh read_stl_ascii(std::string_view bytes, const std::string& path) {
   return welder.finish();
 }
 
-Mesh read_stl(const std::string& path) {
-  const MappedFile file(path);
-  const std::string_view bytes = file.bytes();
+Mesh parse_stl(std::string_view bytes, const std::string& path) {
   size_t first = 0;
   while (first < bytes.size() && is_space(bytes[first])) ++first;
-  const bool says_solid = bytes.compare(first, 5, "solid") == 0;
+  // Any case: the ascii reader takes its keywords in any case, so detection must too.
+  const bool says_solid = equals_ignoring_case(bytes.substr(first, 5), "solid");
   if (bytes.size() >= 84) {
     const uint64_t triangles = load<uint32_t>(bytes.data() + 80, !kHostIsLittleEndian);
     const uint64_t needed = 84 + 50 * triangles;
@@ -893,8 +891,7 @@ Mesh read_stl(const std::string& path) {
 // ---------------------------------------------------------------------------------------------
 // OBJ through tinyobjloader (Debian's build is single precision: positions are floats).
 
-Mesh read_obj(const std::string& path) {
-  const std::string text = read_file_bytes(path);
+Mesh parse_obj(const std::string& text, const std::string& path) {
   tinyobj::ObjReaderConfig config;
   config.triangulate = false;  // keep quads; we fan-triangulate ourselves
   config.vertex_color = false;
@@ -903,6 +900,21 @@ Mesh read_obj(const std::string& path) {
     std::string message = reader.Error();
     message.erase(std::remove(message.begin(), message.end(), '\n'), message.end());
     throw Error("'" + path + "': OBJ parse failed: " + message);
+  }
+  // tinyobjloader skips faces of fewer than 3 corners with a warning; refuse them as the PLY
+  // and STL readers do rather than lose them silently.
+  if (reader.Warning().find("Degenerated face") != std::string::npos) {
+    throw Error("'" + path +
+                "': OBJ has a face with fewer than 3 corners (a face needs at least 3)");
+  }
+  // It also stores each face's corner count in one byte: a face of 256+ corners would shift
+  // every later face, so the counts must add up to the corners stored.
+  for (const tinyobj::shape_t& shape : reader.GetShapes()) {
+    size_t corners = 0;
+    for (const auto count : shape.mesh.num_face_vertices) corners += count;
+    if (corners != shape.mesh.indices.size()) {
+      throw Error("'" + path + "': OBJ has a face with more than 255 corners (not supported)");
+    }
   }
   const tinyobj::attrib_t& attrib = reader.GetAttrib();
   Mesh mesh;
@@ -965,6 +977,15 @@ Eigen::MatrixX4i faces_to_write(const Mesh& mesh) {
   out.leftCols<3>() = mesh.faces;
   out.col(3).setConstant(-1);
   return out;
+}
+
+// What every reader promises: at least one vertex and a valid mesh.
+Mesh checked_mesh(Mesh mesh, const std::string& path) {
+  if (mesh.vertices.rows() == 0) {
+    throw Error("scan '" + path + "' has 0 vertices: is the file a point cloud without a header?");
+  }
+  validate_mesh(mesh, "'" + path + "'");
+  return mesh;
 }
 
 }  // namespace
@@ -1070,22 +1091,29 @@ Eigen::MatrixXi triangulate_polygons(const Eigen::MatrixX4i& polygons) {
 
 Mesh read_mesh(const std::string& path) {
   const std::string extension = lowercase(fs::path(path).extension().string());
-  Mesh mesh;
   if (extension == ".obj") {
-    mesh = read_obj(path);
-  } else if (extension == ".ply") {
-    mesh = read_ply(path);
-  } else if (extension == ".stl") {
-    mesh = read_stl(path);
-  } else {
-    throw Error("cannot read '" + path + "': unknown mesh extension '" + extension +
-                "' (use .obj, .ply or .stl)");
+    // tinyobjloader parses a std::string, so read into one instead of mapping.
+    return checked_mesh(parse_obj(read_file_bytes(path), path), path);
   }
-  if (mesh.vertices.rows() == 0) {
-    throw Error("scan '" + path + "' has 0 vertices: is the file a point cloud without a header?");
+  if (extension == ".ply" || extension == ".stl") {
+    const MappedFile file(path);
+    return parse_mesh(file.bytes(), extension == ".ply" ? MeshFormat::kPly : MeshFormat::kStl,
+                      path);
   }
-  validate_mesh(mesh, "'" + path + "'");
-  return mesh;
+  throw Error("cannot read '" + path + "': unknown mesh extension '" + extension +
+              "' (use .obj, .ply or .stl)");
+}
+
+Mesh parse_mesh(std::string_view bytes, MeshFormat format, const std::string& name) {
+  switch (format) {
+    case MeshFormat::kObj:
+      return checked_mesh(parse_obj(std::string(bytes), name), name);
+    case MeshFormat::kPly:
+      return checked_mesh(parse_ply(bytes, name), name);
+    case MeshFormat::kStl:
+      return checked_mesh(parse_stl(bytes, name), name);
+  }
+  throw Error("'" + name + "': unknown mesh format");
 }
 
 void write_obj(const std::string& path, const Mesh& mesh) {

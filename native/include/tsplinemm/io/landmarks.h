@@ -4,6 +4,7 @@
 // separated by whitespace and/or commas.
 #include <Eigen/Core>
 #include <string>
+#include <string_view>
 
 namespace tsplinemm::io {
 
@@ -24,6 +25,12 @@ struct Landmarks {
 /// @throws tsplinemm::Error naming the file and line for a malformed line, an index outside
 ///         0..67, a repeated index, a non-finite value, or a file without landmarks.
 Landmarks read_landmarks(const std::string& path);
+
+/// Parses the text of a landmark file, as read_landmarks does (it calls this).
+/// @param text the file's contents.
+/// @param name how to name the source in error messages (quoted), e.g. the file path.
+/// @throws tsplinemm::Error as read_landmarks; never anything else for any bytes.
+Landmarks parse_landmarks(std::string_view text, const std::string& name);
 
 /// Checks that there is at least one landmark, indices and positions match in length, indices are
 /// in 0..67 without repeats, and positions are finite.

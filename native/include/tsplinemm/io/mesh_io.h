@@ -4,6 +4,7 @@
 // one-line message that names the file.
 #include <Eigen/Core>
 #include <string>
+#include <string_view>
 
 namespace tsplinemm::io {
 
@@ -25,6 +26,9 @@ struct Mesh {
 /// Byte layout for write_ply.
 enum class PlyFormat { kAscii, kBinaryLittleEndian, kBinaryBigEndian };
 
+/// File format for parse_mesh (read_mesh chooses it by extension).
+enum class MeshFormat { kObj, kPly, kStl };
+
 /// Reads a mesh or point cloud, choosing the reader by extension (case-insensitive): .obj, .ply,
 /// .stl. STL triangles are welded (bit-identical corners become one vertex) into an indexed mesh.
 /// OBJ goes through tinyobjloader (its double-precision build); every format keeps full precision.
@@ -32,6 +36,15 @@ enum class PlyFormat { kAscii, kBinaryLittleEndian, kBinaryBigEndian };
 /// @return the mesh, validated: at least one vertex, finite coordinates, face indices in range.
 /// @throws tsplinemm::Error for an unreadable file, an unknown extension, or invalid content.
 Mesh read_mesh(const std::string& path);
+
+/// Parses the bytes of a mesh file, exactly as read_mesh parses the file (read_mesh calls it):
+/// for scans that arrive in memory, and for the fuzz targets.
+/// @param bytes the file's contents; PLY may be ascii or binary, STL ascii or binary.
+/// @param format how to read them.
+/// @param name how to name the source in error messages (quoted), e.g. the file path.
+/// @return the mesh, validated as by read_mesh.
+/// @throws tsplinemm::Error for invalid content; never anything else for any bytes.
+Mesh parse_mesh(std::string_view bytes, MeshFormat format, const std::string& name);
 
 /// Writes a Wavefront OBJ (v, optional vn, f lines; 1-based indices; shortest round-trip decimal).
 /// Writes `polygons` when present, else `faces`. The file is written to a temporary name and
