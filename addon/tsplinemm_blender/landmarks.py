@@ -153,16 +153,18 @@ class ScanSurface:
 
     def project(self, p, forward, reach):
         """The scan point seen at p from the front: first hit of a ray from p + reach * forward
-        toward -forward (closest point when nothing is hit within reach of p)."""
+        toward -forward. Near the silhouette (jaw line, where such rays graze the surface) the hit
+        can land far away: then, or without a hit, the closest scan point is taken."""
+        closest = self.snap(p)
         if self.has_faces:
             origin = self.inverse @ Vector(p + reach * forward)
             direction = (self.inverse.to_3x3() @ Vector(-forward)).normalized()
             ok, loc, _n, _i = self.evaluated.ray_cast(origin, direction)
             if ok:
                 hit = np.array(self.matrix @ loc)
-                if np.linalg.norm(hit - p) <= reach:
+                if np.linalg.norm(hit - p) <= max(2.0 * np.linalg.norm(closest - p), 0.02 * reach):
                     return hit
-        return self.snap(p)
+        return closest
 
 
 # --------------------------------------------------------------------------------------------
