@@ -11,6 +11,8 @@ using Action = std::function<int()>;
 
 /// Adds `bench` (basis build and evaluation timings as JSON).
 void register_bench(CLI::App& app, Action& action);
+/// Adds `bench-fit` (fit timings per stage and peak memory over scan sizes, as JSON).
+void register_bench_fit(CLI::App& app, Action& action);
 /// Adds `demo` (builds a T-mesh and writes an evaluated surface).
 void register_demo(CLI::App& app, Action& action);
 

@@ -12,6 +12,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   tsplinemm::cli::Action action;
   tsplinemm::cli::register_bench(app, action);
+  tsplinemm::cli::register_bench_fit(app, action);
   tsplinemm::cli::register_demo(app, action);
   tsplinemm::cli::register_model_commands(app, action);
   tsplinemm::cli::register_fit(app, action);

@@ -67,6 +67,7 @@ void bind_fit(py::module_& m) {
               const double v = value.cast<double>();
               if (k == "subspace_smoothness") o.subspace.smoothness = v;
               else if (k == "subspace_prior") o.subspace.prior = v;
+              else if (k == "expression_prior") o.subspace.expression_prior = v;
               else if (k == "detail_smoothness") o.details.smoothness = v;
               else if (k == "identity_smoothness") o.details.identity_smoothness = v;
               else if (k == "contour") o.details.contour = v;
@@ -75,6 +76,9 @@ void bind_fit(py::module_& m) {
               else if (k == "trim_factor") o.trim_factor = v;
               else if (k == "unobserved_ridge") o.details.unobserved_ridge = v;
               else if (k == "ridge") o.details.ridge = v;
+              else if (k == "expression_ridge") o.details.expression_ridge = v;
+              else if (k == "active_expression_ridge") o.details.active_expression_ridge = v;
+              else if (k == "detail_tolerance") o.details.tolerance = v;
               else throw Error("unknown tuning option '" + k + "'");
             }
             if (!progress.is_none()) {

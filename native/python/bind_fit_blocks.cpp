@@ -18,6 +18,7 @@
 #include "tsplinemm/fit/align.h"
 #include "tsplinemm/fit/correspond.h"
 #include "tsplinemm/fit/kdtree.h"
+#include "tsplinemm/fit/mesh_distance.h"
 #include "tsplinemm/fit/landmark_align.h"
 #include "tsplinemm/fit/laplacian_edit.h"
 #include "tsplinemm/fit/mesh_edges.h"
@@ -272,6 +273,27 @@ void bind_similarity(py::module_& m) {
       "optional (n,) non-negative weights. Always a proper rotation. Returns a Similarity, or "
       "(Similarity, UmeyamaReport) with return_report=True. ValueError for < 3 points or "
       "collinear points.");
+}
+
+void bind_mesh_distance(py::module_& m) {
+  py::class_<MeshDistance>(m, "MeshDistance",
+                           "A triangle mesh prepared for exact point-to-surface distances.")
+      .def(py::init([](const py::object& vertices, const py::object& faces) {
+             const Eigen::MatrixX3d v = points3(vertices, "vertices");
+             const Eigen::MatrixXi f = int_matrix(faces, "faces", 3);
+             py::gil_scoped_release release;
+             return std::make_unique<MeshDistance>(v, f);
+           }),
+           py::arg("vertices"), py::arg("faces"),
+           "MeshDistance(vertices (V, 3), faces (F, 3)); both are copied.")
+      .def(
+          "distances",
+          [](const MeshDistance& mesh, const py::object& queries) {
+            const Eigen::MatrixX3d q = points3(queries, "queries");
+            py::gil_scoped_release release;
+            return mesh.distances(q);
+          },
+          py::arg("queries"), "Exact distance of each (m, 3) query point to the surface, (m,).");
 }
 
 void bind_index(py::module_& m) {
@@ -821,6 +843,7 @@ void bind_correspond(py::module_& m) {
 void bind_fit_blocks(py::module_& m) {
   bind_similarity(m);
   bind_index(m);
+  bind_mesh_distance(m);
   bind_icp(m);
   bind_landmarks(m);
   bind_correspond(m);

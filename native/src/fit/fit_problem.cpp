@@ -1,5 +1,7 @@
 #include "tsplinemm/fit/fit_problem.h"
 
+#include <algorithm>
+#include <cmath>
 #include <vector>
 
 #include "tsplinemm/error.h"
@@ -10,26 +12,6 @@ namespace {
 
 using Triplets = std::vector<Eigen::Triplet<double>>;
 
-// 5-point Laplacian on a g x g grid (Neumann: missing neighbours are left out).
-Eigen::SparseMatrix<double> grid_laplacian(int g, double h) {
-  Triplets t;
-  for (int j = 0; j < g; ++j)
-    for (int i = 0; i < g; ++i) {
-      const int row = j * g + i;
-      int count = 0;
-      for (auto [di, dj] : {std::pair{1, 0}, {-1, 0}, {0, 1}, {0, -1}}) {
-        const int a = i + di, b = j + dj;
-        if (a < 0 || b < 0 || a >= g || b >= g) continue;
-        t.emplace_back(row, b * g + a, 1.0 / (h * h));
-        ++count;
-      }
-      t.emplace_back(row, row, -count / (h * h));
-    }
-  Eigen::SparseMatrix<double> l(g * g, g * g);
-  l.setFromTriplets(t.begin(), t.end());
-  return l;
-}
-
 // Closed loops of iBUG-68 landmarks that form the contours of Fig. 3.
 const std::vector<std::vector<int>>& contour_loops() {
   static const std::vector<std::vector<int>> loops{
@@ -38,6 +20,34 @@ const std::vector<std::vector<int>>& contour_loops() {
       {48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59},  // outer lips
       {60, 61, 62, 63, 64, 65, 66, 67}};                 // inner lips
   return loops;
+}
+
+// The rows of several operators over the same columns, one under the other.
+spline::SparseMatrixR stack_rows(const std::vector<spline::SparseMatrixR>& parts) {
+  Triplets t;
+  int row0 = 0;
+  for (const auto& m : parts) {
+    for (int r = 0; r < m.outerSize(); ++r)
+      for (spline::SparseMatrixR::InnerIterator it(m, r); it; ++it)
+        t.emplace_back(row0 + r, it.col(), it.value());
+    row0 += static_cast<int>(m.rows());
+  }
+  spline::SparseMatrixR out(row0, parts.front().cols());
+  out.setFromTriplets(t.begin(), t.end());
+  return out;
+}
+
+Eigen::VectorXd expression_activity(const model::Model& model) {
+  const int n = model.control_points();
+  Eigen::VectorXd rms = Eigen::VectorXd::Zero(n);
+  if (model.expression_modes() == 0) return rms;
+  for (int i = 0; i < n; ++i)
+    rms(i) = std::sqrt(model.expression_basis.middleRows<3>(3 * i).squaredNorm() /
+                       model.expression_modes());
+  std::vector<double> sorted(rms.data(), rms.data() + n);
+  std::nth_element(sorted.begin(), sorted.begin() + (9 * n) / 10, sorted.end());
+  const double high = sorted[(9 * n) / 10];
+  return high > 0 ? Eigen::VectorXd((rms / high).cwiseMin(1.0)) : rms;
 }
 
 }  // namespace
@@ -59,24 +69,48 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   for (int j = 0; j < g; ++j)
     for (int i = 0; i < g; ++i)
       grid.row(j * g + i) << d.s0 + d.width() * (i + 0.5) / g, d.t0 + d.height() * (j + 0.5) / g;
-  const Eigen::SparseMatrix<double> lap = basis.matrix(grid, spline::BasisQuantity::laplacian);
-  const Eigen::SparseMatrix<double> bilap = grid_laplacian(g, d.width() / g) * lap;
+  const spline::SparseMatrixR lap = basis.matrix(grid, spline::BasisQuantity::laplacian);
   const double grid_weight = d.width() * d.height() / (g * g);
-  p.smoothness = grid_weight * (Eigen::SparseMatrix<double>(lap.transpose()) * lap +
-                                options.zeta * Eigen::SparseMatrix<double>(bilap.transpose()) * bilap);
-  // Plus one sample at every cell centre (weighted by its area), so the control points of cells
-  // smaller than the grid spacing are held by E_s too rather than left free where data are
-  // missing.
+  // Plus, at every cell centre (weighted by the cell's size): ΔS, so the control stencil_points of cells
+  // smaller than the grid spacing are held by E_s too where data are missing, and ζ Δ²S by the
+  // 5-point Laplacian of ΔS at half the cell's size. A stencil sized to the cell keeps Q_s as
+  // local as the basis (a grid-spaced stencil would couple control stencil_points several fine cells
+  // apart and make every factorisation several times denser).
   const auto& cells = model.tmesh.cells;
-  Eigen::MatrixX2d centres(cells.size(), 2);
-  Eigen::VectorXd area(cells.size());
-  for (size_t c = 0; c < cells.size(); ++c) {
-    centres.row(c) << 0.5 * (cells[c].s0 + cells[c].s1), 0.5 * (cells[c].t0 + cells[c].t1);
-    area(c) = std::sqrt(cells[c].width() * cells[c].height());
+  const int nc = static_cast<int>(cells.size());
+  Eigen::MatrixX2d stencil_points(5 * nc, 2);
+  Eigen::VectorXd size(nc);
+  Triplets stencil;
+  for (int c = 0; c < nc; ++c) {
+    const Eigen::RowVector2d centre(0.5 * (cells[c].s0 + cells[c].s1), 0.5 * (cells[c].t0 + cells[c].t1));
+    const double hs = 0.5 * cells[c].width(), ht = 0.5 * cells[c].height();
+    size(c) = std::sqrt(cells[c].width() * cells[c].height());
+    stencil_points.row(5 * c) = centre;
+    stencil_points.row(5 * c + 1) = centre + Eigen::RowVector2d(hs, 0);
+    stencil_points.row(5 * c + 2) = centre - Eigen::RowVector2d(hs, 0);
+    stencil_points.row(5 * c + 3) = centre + Eigen::RowVector2d(0, ht);
+    stencil_points.row(5 * c + 4) = centre - Eigen::RowVector2d(0, ht);
+    stencil.emplace_back(c, 5 * c, -2.0 / (hs * hs) - 2.0 / (ht * ht));
+    for (int k = 1; k <= 2; ++k) stencil.emplace_back(c, 5 * c + k, 1.0 / (hs * hs));
+    for (int k = 3; k <= 4; ++k) stencil.emplace_back(c, 5 * c + k, 1.0 / (ht * ht));
   }
-  const Eigen::SparseMatrix<double> cell_lap =
-      area.asDiagonal() * Eigen::SparseMatrix<double>(basis.matrix(centres, spline::BasisQuantity::laplacian));
-  p.smoothness += Eigen::SparseMatrix<double>(cell_lap.transpose()) * cell_lap;
+  // Stencil stencil_points on the domain's edge stay inside it (one-sided there).
+  for (int k = 0; k < stencil_points.rows(); ++k) {
+    stencil_points(k, 0) = std::clamp(stencil_points(k, 0), d.s0, d.s1);
+    stencil_points(k, 1) = std::clamp(stencil_points(k, 1), d.t0, d.t1);
+  }
+  const spline::SparseMatrixR point_lap = basis.matrix(stencil_points, spline::BasisQuantity::laplacian);
+  spline::SparseMatrixR five_point(nc, 5 * nc);
+  five_point.setFromTriplets(stencil.begin(), stencil.end());
+  spline::SparseMatrixR centre_pick(nc, 5 * nc);
+  Triplets pick;
+  for (int c = 0; c < nc; ++c) pick.emplace_back(c, 5 * c, 1.0);
+  centre_pick.setFromTriplets(pick.begin(), pick.end());
+  const spline::SparseMatrixR cell_lap = size.asDiagonal() * (centre_pick * point_lap);
+  const spline::SparseMatrixR cell_bilap =
+      (std::sqrt(options.zeta) * size).asDiagonal() * (five_point * point_lap);
+  p.smoothness_rows = stack_rows({std::sqrt(grid_weight) * lap, cell_lap, cell_bilap});
+  p.smoothness = Eigen::SparseMatrix<double>(p.smoothness_rows.transpose()) * p.smoothness_rows;
 
   // E_c (Eq. 8): contour points sampled along each landmark loop, ΔC_j = 2 S(u_j) - S(u_j-1) -
   // S(u_j+1).
@@ -108,6 +142,19 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
 
   p.unit_rows.assign(model::kShapeUnitCount, {});
   for (int i = 0; i < model.control_points(); ++i) p.unit_rows[model.shape_unit(i)].push_back(i);
+  for (int u = 0; u < model::kShapeUnitCount; ++u)
+    if (!p.unit_rows[u].empty()) {
+      p.unit_groups.push_back(p.unit_rows[u]);
+      p.group_unit.push_back(u);
+    }
+
+  p.expression_activity = expression_activity(model);
+  p.modes = stacked_modes(model, true);
+  p.data_modes = masked_mode_rows(p.basis, p.modes, p.unit_groups);
+  const int unknowns = static_cast<int>(p.unit_groups.size()) * p.data_modes.modes;
+  p.smoothness_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
+  add_masked_gram(masked_mode_rows(p.smoothness_rows, p.modes, p.unit_groups), Eigen::VectorXd(),
+                  p.data_modes.modes, 1.0, p.smoothness_gram);
   return p;
 }
 

@@ -336,20 +336,24 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   Eigen::MatrixX3d xi_id = Eigen::MatrixX3d::Zero(model.control_points(), 3);
   Eigen::MatrixX3d xi_ex = xi_id;
   t0 = Clock::now();
+  int detail_iterations = 0;
   if (options.method == FitMethod::tsmm_ref) {
     Eigen::MatrixX3d reference_full = state.control_points;
     Eigen::MatrixX3d reference_identity = state.identity_control_points;
+    DetailOptions detail_options = options.details;
+    detail_options.expressions = options.expressions;
+    DetailRefiner refiner(problem, detail_options);
+    DetailSolution d;
     for (int r = 0; r < options.detail_rounds; ++r) {
       report_progress(options, "refining details", 0.6 + 0.35 * r / options.detail_rounds);
       const Eigen::MatrixX3d surface = problem.basis * (state.control_points + xi_id + xi_ex);
       const Correspondences c = correspond(surface, false);
       const Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
       const auto ts = Clock::now();
-      const DetailSolution d =
-          refine_details(problem, targets, weights, state.control_points,
-                         state.identity_control_points, reference_full, reference_identity,
-                         options.details);
+      d = refiner.solve(targets, weights, state.control_points, state.identity_control_points,
+                        reference_full, reference_identity, r > 0 ? &d : nullptr);
       solve_ms += ms_since(ts);
+      detail_iterations += d.iterations;
       xi_id = d.identity_detail;
       xi_ex = d.expression_detail;
       reference_full = state.control_points + xi_id + xi_ex;
@@ -358,7 +362,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       rounds.push_back({{"stage", "details"},
                         {"data_energy",
                          (weights.asDiagonal() * (fitted - targets).rowwise().squaredNorm()).sum()},
-                        {"inliers", weights.mean()}});
+                        {"inliers", weights.mean()},
+                        {"iterations", d.iterations}});
     }
   }
   stages["details_ms"] = ms_since(t0);

@@ -1,83 +1,153 @@
 #include "tsplinemm/fit/refine_details.h"
 
-#include <Eigen/SparseCholesky>
-
 #include "tsplinemm/error.h"
 
 namespace tsplinemm::fit {
 namespace {
 
-// Appends the entries of m, shifted by (row0, col0), to t.
-void append(std::vector<Eigen::Triplet<double>>& t, const Eigen::SparseMatrix<double>& m, int row0,
-            int col0) {
-  for (int k = 0; k < m.outerSize(); ++k)
-    for (Eigen::SparseMatrix<double>::InnerIterator it(m, k); it; ++it)
-      t.emplace_back(row0 + it.row(), col0 + it.col(), it.value());
+using Sparse = Eigen::SparseMatrix<double>;
+using Solver = Eigen::SimplicialLLT<Sparse>;
+
+Sparse diagonal(const Eigen::VectorXd& d) {
+  Sparse m(d.size(), d.size());
+  m.reserve(Eigen::VectorXi::Ones(d.size()));
+  for (int i = 0; i < d.size(); ++i) m.insert(i, i) = d(i);
+  return m;
+}
+
+// Column-wise inner products of two n x 3 matrices.
+Eigen::RowVector3d dots(const Eigen::MatrixX3d& a, const Eigen::MatrixX3d& b) {
+  return a.cwiseProduct(b).colwise().sum();
+}
+
+void factorize(Solver& solver, bool& analysed, const Sparse& m) {
+  if (!analysed) solver.analyzePattern(m);
+  analysed = true;
+  solver.factorize(m);
+  if (solver.info() != Eigen::Success) throw Error("refine_details: factorisation failed");
 }
 
 }  // namespace
 
-// Eq. (8) with unknowns a = ξ_id, e = ξ_ex (per coordinate, the same matrix):
-//   |W½(B(P_αβ + a + e) - T)|² + μ2 |P_αβ + a + e - S̄1|²_Qs + μ3 |P_α + a - S̄2|²_Qs
-//   + μ4 |a|²_Qc + ρ(|a|² + |e|²).
-// Normal equations [[G + μ3 Qs + μ4 Qc + ρ, G], [G, G + ρ]] [a; e] = [r1 + r2; r1] with
-// G = BᵀWB + μ2 Qs.
+struct DetailRefiner::Solvers {
+  Solver total, identity;
+  bool total_analysed = false, identity_analysed = false;
+};
+
+DetailRefiner::DetailRefiner(const FitProblem& problem, const DetailOptions& options)
+    : problem_(problem), options_(options), solvers_(std::make_unique<Solvers>()) {}
+DetailRefiner::~DetailRefiner() = default;
+
+// Eq. (8) in the unknowns s = ξ_id + ξ_ex (total detail) and e = ξ_ex (per coordinate):
+//   |W½(B(P_αβ + s) - T)|² + μ2 |P_αβ + s - S̄1|²_Qs + μ3 |P_α + s - e - S̄2|²_Qs
+//   + μ4 |s - e|²_Qc + |s - e|²_Ra + |e|²_Re,
+// where the ridges R_a, R_e (diagonal) make the split unique. With C = μ3 Qs + μ4 Qc + R_a the
+// normal equations are [[A1, -C], [-C, C + R_e]] [s; e] = [b1 + b2; -b2], A1 = BᵀWB + μ2 Qs + C.
+// Instead of factorising that 2n x 2n system (its factor is ~8x as costly as an n x n one) we
+// factorise A1 and C + R_e and solve the Schur complement
+//   (C + R_e - C A1⁻¹ C) e = -b2 + C A1⁻¹ (b1 + b2)
+// by conjugate gradients preconditioned with C + R_e: where the data pin s the coupling is weak,
+// where R_e pins e it is weak too, so the preconditioned spectrum is well clustered.
+DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
+                                    const Eigen::MatrixX3d& full_base,
+                                    const Eigen::MatrixX3d& identity_base,
+                                    const Eigen::MatrixX3d& reference_full,
+                                    const Eigen::MatrixX3d& reference_identity,
+                                    const DetailSolution* start) {
+  const FitProblem& p = problem_;
+  const DetailOptions& o = options_;
+  const int n = p.model->control_points();
+  if (targets.rows() != p.basis.rows() || weights.size() != p.basis.rows())
+    throw Error("refine_details: one target and weight per sample are needed");
+  if (!targets.allFinite() || !weights.allFinite())
+    throw Error("refine_details: non-finite targets");
+  const Sparse b = p.basis;
+  const Sparse bt = b.transpose();
+  const Sparse f = bt * weights.asDiagonal() * b;
+  const double data_scale = f.diagonal().sum();
+  const double qs_scale = std::max(1e-300, p.smoothness.diagonal().sum());
+  const double qc_scale = std::max(1e-300, p.contour.diagonal().sum());
+  const double mu2 = o.smoothness * data_scale / qs_scale;
+  const double mu3 = o.identity_smoothness * data_scale / qs_scale;
+  const double mu4 = o.contour * data_scale / qc_scale;
+  const double unit = data_scale / n;
+  // Details only where there are data: a control point whose basis functions meet few valid
+  // correspondences (holes, unseen sides, eye sockets) gets a strong ridge, so the surface
+  // there stays the subspace fit instead of drifting.
+  const Sparse bt2 = bt.cwiseAbs2();
+  const Eigen::VectorXd all = bt2 * Eigen::VectorXd::Ones(b.rows());
+  const Eigen::VectorXd seen = (bt2 * weights).cwiseQuotient(all.cwiseMax(1e-300));
+  Eigen::VectorXd ridge_a(n), ridge_e(n);
+  for (int i = 0; i < n; ++i) {
+    const double unseen = std::clamp(1.0 - seen(i), 0.0, 1.0);
+    ridge_a(i) = unit * (o.ridge + o.unobserved_ridge * unseen);
+    const double active = p.expression_activity.size() ? p.expression_activity(i) : 0.0;
+    ridge_e(i) = ridge_a(i) + unit * (o.expression_ridge * (1.0 - active) +
+                                      o.active_expression_ridge * active);
+  }
+
+  const Eigen::MatrixX3d b1 = bt * (weights.asDiagonal() * (targets - b * full_base)) +
+                              mu2 * (p.smoothness * (reference_full - full_base));
+  const Eigen::MatrixX3d b2 = mu3 * (p.smoothness * (reference_identity - identity_base));
+  const Sparse c = mu3 * p.smoothness + mu4 * p.contour + diagonal(ridge_a);
+  factorize(solvers_->total, solvers_->total_analysed, Sparse(f + mu2 * p.smoothness + c));
+  const Solver& s1 = solvers_->total;
+
+  DetailSolution out;
+  if (!o.expressions) {
+    // Neutral scan: ξ_ex = 0, so the system is A1 s = b1 + b2.
+    out.identity_detail = s1.solve(Eigen::MatrixX3d(b1 + b2));
+    out.expression_detail = Eigen::MatrixX3d::Zero(n, 3);
+    if (!out.identity_detail.allFinite()) throw Error("refine_details: the system could not be solved");
+    return out;
+  }
+
+  const Sparse ce = c + diagonal(ridge_e);
+  factorize(solvers_->identity, solvers_->identity_analysed, ce);
+  const Solver& s2 = solvers_->identity;
+  auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
+    return ce * v - c * s1.solve(Eigen::MatrixX3d(c * v));
+  };
+  const Eigen::MatrixX3d rhs = -b2 + c * s1.solve(Eigen::MatrixX3d(b1 + b2));
+
+  // Preconditioned conjugate gradients, one independent run per coordinate (column).
+  Eigen::MatrixX3d e = start ? start->expression_detail : Eigen::MatrixX3d::Zero(n, 3);
+  Eigen::MatrixX3d r = rhs - schur(e);
+  Eigen::MatrixX3d z = s2.solve(r);
+  Eigen::MatrixX3d d = z;
+  Eigen::RowVector3d rz = dots(r, z);
+  const Eigen::RowVector3d rhs_norm = rhs.colwise().norm().cwiseMax(1e-300);
+  int it = 0;
+  for (; it < o.max_iterations; ++it) {
+    if ((r.colwise().norm().array() / rhs_norm.array()).maxCoeff() < o.tolerance) break;
+    const Eigen::MatrixX3d q = schur(d);
+    const Eigen::RowVector3d dq = dots(d, q);
+    const Eigen::RowVector3d step = (dq.array() > 0).select(rz.array() / dq.array(), 0.0);
+    e += d * step.asDiagonal();
+    r -= q * step.asDiagonal();
+    z = s2.solve(r);
+    const Eigen::RowVector3d rz_next = dots(r, z);
+    const Eigen::RowVector3d beta = (rz.array() > 0).select(rz_next.array() / rz.array(), 0.0);
+    d = z + d * beta.asDiagonal();
+    rz = rz_next;
+  }
+  const Eigen::MatrixX3d s = s1.solve(Eigen::MatrixX3d(b1 + b2 + c * e));
+  out.identity_detail = s - e;
+  out.expression_detail = e;
+  out.iterations = it;
+  if (!s.allFinite() || !e.allFinite()) throw Error("refine_details: the system could not be solved");
+  return out;
+}
+
 DetailSolution refine_details(const FitProblem& problem, const Eigen::MatrixX3d& targets,
                               const Eigen::VectorXd& weights, const Eigen::MatrixX3d& full_base,
                               const Eigen::MatrixX3d& identity_base,
                               const Eigen::MatrixX3d& reference_full,
                               const Eigen::MatrixX3d& reference_identity,
                               const DetailOptions& options) {
-  const int n = problem.model->control_points();
-  if (targets.rows() != problem.basis.rows() || weights.size() != problem.basis.rows())
-    throw Error("refine_details: one target and weight per sample are needed");
-  const Eigen::SparseMatrix<double> b = problem.basis;
-  const Eigen::SparseMatrix<double> bt = b.transpose();
-  const Eigen::SparseMatrix<double> f = bt * weights.asDiagonal() * b;
-  const double data_scale = f.diagonal().sum();
-  const double qs_scale = std::max(1e-300, problem.smoothness.diagonal().sum());
-  const double qc_scale = std::max(1e-300, problem.contour.diagonal().sum());
-  const double mu2 = options.smoothness * data_scale / qs_scale;
-  const double mu3 = options.identity_smoothness * data_scale / qs_scale;
-  const double mu4 = options.contour * data_scale / qc_scale;
-  const double rho = options.ridge * data_scale / n;
-  // Details only where there are data: a control point whose basis functions meet few valid
-  // correspondences (holes, unseen sides, eye sockets) gets a strong ridge, so the surface
-  // there stays the subspace fit instead of drifting.
-  const Eigen::SparseMatrix<double> all = bt * b;
-  Eigen::VectorXd ridge(n);
-  for (int i = 0; i < n; ++i) {
-    const double seen = all.coeff(i, i) > 0 ? f.coeff(i, i) / all.coeff(i, i) : 0.0;
-    ridge(i) = rho + options.unobserved_ridge * (data_scale / n) * (1.0 - seen);
-  }
-
-  const Eigen::SparseMatrix<double> g = f + mu2 * problem.smoothness;
-  Eigen::SparseMatrix<double> diag(n, n);
-  std::vector<Eigen::Triplet<double>> dt;
-  for (int i = 0; i < n; ++i) dt.emplace_back(i, i, ridge(i));
-  diag.setFromTriplets(dt.begin(), dt.end());
-  const Eigen::SparseMatrix<double> top_left =
-      g + mu3 * problem.smoothness + mu4 * problem.contour + diag;
-  const Eigen::SparseMatrix<double> bottom_right = g + diag;
-  std::vector<Eigen::Triplet<double>> t;
-  append(t, top_left, 0, 0);
-  append(t, g, 0, n);
-  append(t, g, n, 0);
-  append(t, bottom_right, n, n);
-  Eigen::SparseMatrix<double> k(2 * n, 2 * n);
-  k.setFromTriplets(t.begin(), t.end());
-
-  const Eigen::MatrixX3d r1 = bt * (weights.asDiagonal() * (targets - b * full_base)) +
-                              mu2 * (problem.smoothness * (reference_full - full_base));
-  const Eigen::MatrixX3d r2 = mu3 * (problem.smoothness * (reference_identity - identity_base));
-  Eigen::MatrixXd rhs(2 * n, 3);
-  rhs.topRows(n) = r1 + r2;
-  rhs.bottomRows(n) = r1;
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(k);
-  if (solver.info() != Eigen::Success) throw Error("refine_details: factorisation failed");
-  const Eigen::MatrixXd x = solver.solve(rhs);
-  if (!x.allFinite()) throw Error("refine_details: the system could not be solved");
-  return {x.topRows(n), x.bottomRows(n)};
+  DetailRefiner refiner(problem, options);
+  return refiner.solve(targets, weights, full_base, identity_base, reference_full,
+                       reference_identity);
 }
 
 }  // namespace tsplinemm::fit

@@ -5,6 +5,7 @@
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
 
+#include "tsplinemm/fit/masked_modes.h"
 #include "tsplinemm/model/morphable_model.h"
 #include "tsplinemm/spline/basis.h"
 
@@ -27,13 +28,27 @@ struct FitProblem {
   spline::SparseMatrixR basis;      ///< B: samples x control points
   Eigen::MatrixXi sample_faces;     ///< triangles over the samples (the template's faces)
   Eigen::VectorXi landmark_samples; ///< sample index of each iBUG-68 landmark (-1: none)
-  /// Q_s = LᵀL + ζ (Δ_h L)ᵀ(Δ_h L): the quadratic form of E_s on control points, where L is the
-  /// Laplacian basis at the grid samples and Δ_h the grid's 5-point Laplacian (for Δ²S).
+  /// Q_s = RᵀR: the quadratic form of E_s on control points (ΔS on a uniform grid and at every
+  /// cell centre, ζ Δ²S by a 5-point stencil of ΔS sized to each cell), area-weighted.
   Eigen::SparseMatrix<double> smoothness;
+  /// R with Q_s = RᵀR: the rows of E_s (grid ΔS, cell-centre ΔS, ζ-weighted Δ²S).
+  spline::SparseMatrixR smoothness_rows;
   /// Q_c = (D₂ B_C)ᵀ(D₂ B_C): second differences along the eye and mouth contour lines.
   Eigen::SparseMatrix<double> contour;
+  /// How much the model's expressions move each control point, in [0, 1] (RMS over the
+  /// expression modes relative to its 90th percentile; 0 everywhere for a model without
+  /// expressions). Algorithm 2 lets expression detail ξ_ex grow only where this is high.
+  Eigen::VectorXd expression_activity;
   /// Control points of each shape unit.
   std::vector<std::vector<int>> unit_rows;
+
+  // Algorithm 1's per-unit subspace through the operators, computed once per model
+  // (masked_modes.h): all modes, identity then expression.
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> modes;  ///< 3n x modes
+  std::vector<std::vector<int>> unit_groups;  ///< the non-empty units' control points
+  std::vector<int> group_unit;                ///< the shape unit of each group
+  MaskedModeRows data_modes;                  ///< B (mask_g ⊙ Y)
+  Eigen::MatrixXd smoothness_gram;            ///< Σ_c (R mask ⊙ Y_c)ᵀ(R mask ⊙ Y_c), lower
 };
 
 /// Builds the operators for a model.

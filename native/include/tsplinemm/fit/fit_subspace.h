@@ -13,6 +13,10 @@ struct SubspaceOptions {
   /// Tikhonov prior on the coefficients, relative to the system's mean diagonal; keeps the
   /// 9(N_id + N_ex) coefficients stable where data are missing.
   double prior = 1e-4;
+  /// The same for the expression coefficients β. Larger than `prior`, so that β explains what
+  /// looks like an expression and not the identity detail the identity modes cannot supply
+  /// (which would then be subtracted from the neutral face).
+  double expression_prior = 1e-4;
   /// Per shape unit (Eq. 3, T-splineMM_SUs) or one global set (Eq. 2, the 3DMM_Glb baseline).
   bool per_unit = true;
   /// Fit expression coefficients β too (false: identity only, for neutral scans).

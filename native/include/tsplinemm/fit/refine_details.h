@@ -2,6 +2,8 @@
 // Algorithm 2, step 3 (paper Sec. 3.3.2, Eq. 8): the detail terms ξ_id, ξ_ex that the subspace
 // cannot supply, with the contour term E_c that keeps identity and expression apart.
 #include <Eigen/Core>
+#include <Eigen/SparseCholesky>
+#include <memory>
 
 #include "tsplinemm/fit/fit_problem.h"
 
@@ -14,24 +16,59 @@ struct DetailOptions {
   double identity_smoothness = 2e-2;
   /// λ4/λ1: E_c, second-order shape of the eye and mouth contours of the identity part.
   double contour = 1.0;
-  /// Small ridge on ξ (relative to the data term's mean diagonal): details stay zero where
-  /// nothing constrains them and the split into ξ_id + ξ_ex is unique.
+  /// Small ridge on ξ_id and ξ_ex (relative to the data term's mean diagonal): details stay
+  /// zero where nothing constrains them.
   double ridge = 1e-6;
   /// Extra ridge, at full strength where a control point's basis meets no valid
   /// correspondence (relative to the data term's mean diagonal).
   double unobserved_ridge = 1.0;
+  /// Ridge on ξ_ex where the model's expressions do not move the face
+  /// (FitProblem::expression_activity = 0), fading to `ridge` where they do: detail on the
+  /// forehead, nose or cheekbones is identity, detail at the mouth and eyes may be either.
+  double expression_ridge = 2.0;
+  /// Ridge on ξ_ex where the expressions move the face most (activity 1): the detail there
+  /// goes to identity unless the contour term E_c pushes it to expression.
+  double active_expression_ridge = 0.0;
+  /// Solve for ξ_ex too (false: neutral scan, ξ_ex = 0).
+  bool expressions = true;
+  /// Relative residual at which the conjugate-gradient solve of the coupled system stops.
+  double tolerance = 1e-8;
+  int max_iterations = 200;
 };
 
 struct DetailSolution {
   Eigen::MatrixX3d identity_detail, expression_detail;  ///< ξ_id, ξ_ex (n x 3)
+  int iterations = 0;                                   ///< conjugate-gradient iterations
 };
 
-/// Solves Eq. (8) for fixed correspondences.
-/// @param targets, weights  T(u_j), w(u_j) in the model's frame
-/// @param full_base         control points S(u; α, β) from Algorithm 1
-/// @param identity_base     control points S(u; α)
-/// @param reference_full    S̄1 (control points), reference of the full surface's E_s
-/// @param reference_identity S̄2, reference of the identity part's E_s
+/// Eq. (8) for a sequence of correspondence sets: keeps the sparse factorisations' symbolic
+/// analysis (the pattern is fixed by the model) so each round only factorises numerically.
+class DetailRefiner {
+ public:
+  DetailRefiner(const FitProblem& problem, const DetailOptions& options = {});
+  ~DetailRefiner();
+
+  /// Solves Eq. (8) for fixed correspondences.
+  /// @param targets, weights  T(u_j), w(u_j) in the model's frame
+  /// @param full_base         control points S(u; α, β) from Algorithm 1
+  /// @param identity_base     control points S(u; α)
+  /// @param reference_full    S̄1 (control points), reference of the full surface's E_s
+  /// @param reference_identity S̄2, reference of the identity part's E_s
+  /// @param start             previous round's solution (warm start) or null
+  DetailSolution solve(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
+                       const Eigen::MatrixX3d& full_base, const Eigen::MatrixX3d& identity_base,
+                       const Eigen::MatrixX3d& reference_full,
+                       const Eigen::MatrixX3d& reference_identity,
+                       const DetailSolution* start = nullptr);
+
+ private:
+  struct Solvers;
+  const FitProblem& problem_;
+  DetailOptions options_;
+  std::unique_ptr<Solvers> solvers_;
+};
+
+/// One solve of Eq. (8) (a DetailRefiner used once).
 DetailSolution refine_details(const FitProblem& problem, const Eigen::MatrixX3d& targets,
                               const Eigen::VectorXd& weights, const Eigen::MatrixX3d& full_base,
                               const Eigen::MatrixX3d& identity_base,

@@ -1,0 +1,223 @@
+// `tsplinemm bench-fit`: wall time, per-stage times and peak memory of `fit` over scans of
+// growing size (synthesised from the model: a random face with expressions, in random pose and
+// millimetres), or of one given scan. Prints one JSON object.
+#include <sys/resource.h>
+
+#include <Eigen/Geometry>
+#include <chrono>
+#include <cstdio>
+#include <algorithm>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <random>
+
+#include "commands.h"
+#include "tsplinemm/error.h"
+#include "tsplinemm/fit/fit_scan.h"
+#include "tsplinemm/io/landmarks.h"
+#include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/model/model_file.h"
+#include "tsplinemm/spline/basis.h"
+
+namespace tsplinemm::cli {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// Peak resident memory of this process so far (Linux reports kilobytes).
+double peak_rss_mb() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return usage.ru_maxrss / 1024.0;
+}
+
+// The template's triangles split k x k in the parameter domain: (k+1)(k+2)/2 barycentric grid
+// points per triangle, shared along edges, so the mesh stays watertight where the template is.
+void subdivide_params(const Eigen::MatrixX2d& params, const Eigen::MatrixXi& tris, int k,
+                      Eigen::MatrixX2d& out_params, Eigen::MatrixXi& out_tris) {
+  std::vector<Eigen::Vector2d> points;
+  for (int v = 0; v < params.rows(); ++v) points.push_back(params.row(v).transpose());
+  std::map<std::pair<int, int>, int> edge_start;  // first inner point of edge (a < b)
+  auto edge_point = [&](int a, int b, int i) {   // point i (1..k-1) from a towards b
+    const bool flip = a > b;
+    const std::pair<int, int> key(std::min(a, b), std::max(a, b));
+    auto it = edge_start.find(key);
+    if (it == edge_start.end()) {
+      it = edge_start.emplace(key, static_cast<int>(points.size())).first;
+      for (int j = 1; j < k; ++j)
+        points.push_back(params.row(key.first).transpose() +
+                         (params.row(key.second) - params.row(key.first)).transpose() * j / k);
+    }
+    return it->second + (flip ? k - i : i) - 1;
+  };
+  std::vector<Eigen::Vector3i> faces;
+  for (int f = 0; f < tris.rows(); ++f) {
+    const int a = tris(f, 0), b = tris(f, 1), c = tris(f, 2);
+    // Grid index (i, j): point a + i/k (b - a) + j/k (c - a), i + j <= k.
+    std::vector<std::vector<int>> id(k + 1, std::vector<int>(k + 1, -1));
+    for (int i = 0; i <= k; ++i)
+      for (int j = 0; i + j <= k; ++j) {
+        if (i == 0 && j == 0) id[i][j] = a;
+        else if (i == k) id[i][j] = b;
+        else if (j == k) id[i][j] = c;
+        else if (j == 0) id[i][j] = edge_point(a, b, i);
+        else if (i == 0) id[i][j] = edge_point(a, c, j);
+        else if (i + j == k) id[i][j] = edge_point(b, c, j);
+        else {
+          id[i][j] = static_cast<int>(points.size());
+          points.push_back(params.row(a).transpose() +
+                           ((params.row(b) - params.row(a)) * i + (params.row(c) - params.row(a)) * j)
+                                   .transpose() / k);
+        }
+      }
+    for (int i = 0; i < k; ++i)
+      for (int j = 0; i + j < k; ++j) {
+        faces.emplace_back(id[i][j], id[i + 1][j], id[i][j + 1]);
+        if (i + j + 1 < k) faces.emplace_back(id[i + 1][j], id[i + 1][j + 1], id[i][j + 1]);
+      }
+  }
+  out_params.resize(points.size(), 2);
+  for (size_t v = 0; v < points.size(); ++v) out_params.row(v) = points[v].transpose();
+  out_tris.resize(faces.size(), 3);
+  for (size_t f = 0; f < faces.size(); ++f) out_tris.row(f) = faces[f].transpose();
+}
+
+struct SyntheticScan {
+  io::Mesh mesh;
+  io::Landmarks landmarks;
+  Eigen::MatrixX3d truth;  ///< the true face at the template vertices (scan frame)
+  double eye_distance = 0;
+};
+
+// A random face of the model (identity from all modes, two expressions at half strength),
+// evaluated on the template split k x k, in millimetres and a random pose.
+SyntheticScan synthesise(const model::Model& m, const spline::Basis& basis, int k, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Eigen::VectorXd alpha(m.identity_modes()), beta = Eigen::VectorXd::Zero(m.expression_modes());
+  for (int i = 0; i < alpha.size(); ++i) alpha(i) = 0.8 * normal(rng);
+  for (int e = 0; e < std::min<int>(2, beta.size()); ++e)
+    beta(std::uniform_int_distribution<int>(0, beta.size() - 1)(rng)) = 0.5;
+  const Eigen::MatrixX3d control = m.control_points_for(alpha, beta);
+  const Eigen::AngleAxis<double> turn(0.25 * normal(rng), Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized());
+  const Eigen::Matrix3d rotation = turn.toRotationMatrix();
+  const Eigen::RowVector3d shift(100 * normal(rng), 100 * normal(rng), 100 * normal(rng));
+  auto pose = [&](const Eigen::MatrixX3d& p) -> Eigen::MatrixX3d {
+    return ((10.0 * p) * rotation.transpose()).rowwise() + shift;  // cm -> mm, rotate, shift
+  };
+  SyntheticScan s;
+  Eigen::MatrixX2d params;
+  subdivide_params(m.template_params, io::triangulate_polygons(m.template_faces), k, params,
+                   s.mesh.faces);
+  s.mesh.vertices = pose(basis.matrix(params) * control);
+  s.truth = pose(basis.matrix(m.template_params) * control);
+  std::vector<int> ids;
+  for (int i = 0; i < m.landmark_params.rows(); ++i)
+    if (m.landmark_vertices(i) >= 0) ids.push_back(i);
+  Eigen::MatrixX2d lp(ids.size(), 2);
+  s.landmarks.indices.resize(ids.size());
+  for (size_t j = 0; j < ids.size(); ++j) {
+    lp.row(j) = m.landmark_params.row(ids[j]);
+    s.landmarks.indices(j) = ids[j];
+  }
+  s.landmarks.positions = pose(basis.matrix(lp) * control);
+  s.eye_distance = (s.truth.row(m.landmark_vertices(36)) - s.truth.row(m.landmark_vertices(45))).norm();
+  return s;
+}
+
+struct BenchFitArgs {
+  std::string model, scan, landmarks, method = "tsmm-ref";
+  std::vector<int> splits{1, 2, 4, 7, 10};
+  int repeats = 1;
+};
+
+int run_bench_fit(const BenchFitArgs& a) {
+  nlohmann::json out;
+  auto t0 = Clock::now();
+  const model::Model m = model::load_model(a.model);
+  out["model_load_ms"] = ms_since(t0);
+  t0 = Clock::now();
+  const fit::FitProblem problem = fit::make_fit_problem(m);
+  out["fit_problem_ms"] = ms_since(t0);
+  out["control_points"] = m.control_points();
+  out["method"] = a.method;
+  fit::FitOptions options;
+  options.method = fit::fit_method_from_name(a.method);
+
+  // The fastest of the repeats: its report, and the fitted face for scoring.
+  auto one_fit = [&](const io::Mesh& scan, const io::Landmarks* lm, Eigen::MatrixX3d* fitted) {
+    nlohmann::json best;
+    for (int r = 0; r < std::max(1, a.repeats); ++r) {
+      const auto tf = Clock::now();
+      const fit::FitResult result = fit::fit_scan(problem, scan, lm, options);
+      const double wall = ms_since(tf);
+      if (best.is_null() || wall < best["fit_ms"].get<double>()) {
+        const nlohmann::json report = nlohmann::json::parse(result.report_json);
+        best = {{"scan_points", scan.vertices.rows()},
+                {"scan_faces", scan.faces.rows()},
+                {"fit_ms", wall},
+                {"stages", report["stages"]},
+                {"converged", report["converged"]}};
+        if (fitted) *fitted = result.fitted;
+      }
+    }
+    // Sizes run in ascending order, so the process's peak so far is this size's peak.
+    best["peak_rss_mb"] = peak_rss_mb();
+    return best;
+  };
+
+  nlohmann::json runs = nlohmann::json::array();
+  if (!a.scan.empty()) {
+    t0 = Clock::now();
+    const io::Mesh scan = io::read_mesh(a.scan);
+    const double read_ms = ms_since(t0);
+    io::Landmarks lm;
+    if (!a.landmarks.empty()) lm = io::read_landmarks(a.landmarks);
+    nlohmann::json run = one_fit(scan, a.landmarks.empty() ? nullptr : &lm, nullptr);
+    run["read_ms"] = read_ms;
+    runs.push_back(run);
+  } else {
+    const spline::Basis basis(m.tmesh);
+    std::vector<int> splits = a.splits;
+    std::sort(splits.begin(), splits.end());
+    for (size_t i = 0; i < splits.size(); ++i) {
+      const SyntheticScan s = synthesise(m, basis, splits[i], 17 + static_cast<unsigned>(i));
+      Eigen::MatrixX3d fitted;
+      nlohmann::json run = one_fit(s.mesh, &s.landmarks, &fitted);
+      run["split"] = splits[i];
+      run["vertex_error_pct_of_eye_distance"] =
+          100.0 * (fitted - s.truth).rowwise().norm().mean() / s.eye_distance;
+      runs.push_back(run);
+    }
+  }
+  out["runs"] = runs;
+  out["peak_rss_mb"] = peak_rss_mb();
+  std::printf("%s\n", out.dump(2).c_str());
+  return 0;
+}
+
+}  // namespace
+
+void register_bench_fit(CLI::App& app, Action& action) {
+  static BenchFitArgs a;
+  auto* cmd = app.add_subcommand(
+      "bench-fit", "Time `fit` (per stage, peak memory) on synthetic scans of growing size or on "
+                   "a given scan; prints JSON");
+  cmd->add_option("--model", a.model, "Model file (.tsmm)")->required();
+  cmd->add_option("--scan", a.scan, "Time this scan instead of synthetic ones");
+  cmd->add_option("--landmarks", a.landmarks, "Landmarks of --scan");
+  cmd->add_option("--method", a.method, "tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments")
+      ->capture_default_str();
+  cmd->add_option("--splits", a.splits,
+                  "Synthetic scans: the template's triangles split k x k for each k (1: ~9.4k "
+                  "points, 2: ~37k, 4: ~150k, 7: ~460k, 10: ~940k)")
+      ->check(CLI::Range(1, 20));
+  cmd->add_option("--repeats", a.repeats, "Fits per scan (the fastest is reported)")
+      ->check(CLI::Range(1, 20));
+  cmd->callback([&action] { action = [] { return run_bench_fit(a); }; });
+}
+
+}  // namespace tsplinemm::cli

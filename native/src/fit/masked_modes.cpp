@@ -1,0 +1,122 @@
+#include "tsplinemm/fit/masked_modes.h"
+
+#include <algorithm>
+
+#include "tsplinemm/error.h"
+
+namespace tsplinemm::fit {
+
+using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+RowMajorMatrix stacked_modes(const model::Model& model, bool expressions) {
+  const int n_id = model.identity_modes();
+  const int n_ex = expressions ? model.expression_modes() : 0;
+  RowMajorMatrix y(3 * model.control_points(), n_id + n_ex);
+  y.leftCols(n_id) = model.identity_basis;
+  if (n_ex) y.rightCols(n_ex) = model.expression_basis;
+  return y;
+}
+
+MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorMatrix& modes,
+                                const std::vector<std::vector<int>>& groups) {
+  const int n = static_cast<int>(op.cols());
+  if (modes.rows() != 3 * n) throw Error("masked_mode_rows: modes do not match the operator");
+  std::vector<int> group_of(n, -1);
+  for (size_t g = 0; g < groups.size(); ++g)
+    for (int i : groups[g]) group_of[i] = static_cast<int>(g);
+
+  const int ng = static_cast<int>(groups.size());
+  MaskedModeRows out;
+  out.modes = static_cast<int>(modes.cols());
+  out.rows.assign(ng, {});
+  // Position of each (row, group) entry in its group, found in one pass over the operator.
+  std::vector<std::vector<std::pair<int, int>>> entries(op.rows());  // (group, position)
+  for (int r = 0; r < op.rows(); ++r) {
+    for (spline::SparseMatrixR::InnerIterator it(op, r); it; ++it) {
+      const int g = group_of[it.col()];
+      if (g < 0) continue;
+      auto& e = entries[r];
+      if (std::none_of(e.begin(), e.end(), [&](auto p) { return p.first == g; })) {
+        e.emplace_back(g, static_cast<int>(out.rows[g].size()));
+        out.rows[g].push_back(r);
+      }
+    }
+  }
+  out.values.resize(ng);
+  for (int g = 0; g < ng; ++g) out.values[g] = Eigen::MatrixXd::Zero(3 * out.rows[g].size(), out.modes);
+
+#pragma omp parallel for schedule(dynamic, 64)
+  for (int r = 0; r < static_cast<int>(op.rows()); ++r) {
+    for (spline::SparseMatrixR::InnerIterator it(op, r); it; ++it) {
+      const int g = group_of[it.col()];
+      if (g < 0) continue;
+      int q = 0;
+      for (auto [eg, eq] : entries[r])
+        if (eg == g) q = eq;
+      for (int c = 0; c < 3; ++c)
+        out.values[g].row(3 * q + c) += it.value() * modes.row(3 * it.col() + c);
+    }
+  }
+
+  // Shared rows of each pair of groups (borders between units).
+  std::vector<std::vector<int>> pair_index(ng, std::vector<int>(ng, -1));
+  for (int r = 0; r < op.rows(); ++r) {
+    const auto& e = entries[r];
+    for (size_t a = 0; a < e.size(); ++a)
+      for (size_t b = 0; b < e.size(); ++b) {
+        if (e[a].first <= e[b].first) continue;
+        int& idx = pair_index[e[a].first][e[b].first];
+        if (idx < 0) {
+          idx = static_cast<int>(out.shared.size());
+          out.shared.push_back({e[a].first, e[b].first, {}, {}});
+        }
+        out.shared[idx].in_g.push_back(e[a].second);
+        out.shared[idx].in_k.push_back(e[b].second);
+      }
+  }
+  return out;
+}
+
+namespace {
+
+// The rows at positions `at` of a group's values, each coordinate row scaled by √w of its
+// operator row.
+Eigen::MatrixXd weighted_rows(const Eigen::MatrixXd& values, const std::vector<int>& group_rows,
+                              const std::vector<int>& at, const Eigen::VectorXd& weights,
+                              int used_modes) {
+  Eigen::MatrixXd out(3 * at.size(), used_modes);
+  for (size_t q = 0; q < at.size(); ++q) {
+    const double w = weights.size() ? std::sqrt(weights(group_rows[at[q]])) : 1.0;
+    out.middleRows<3>(3 * q) = w * values.block(3 * at[q], 0, 3, used_modes);
+  }
+  return out;
+}
+
+}  // namespace
+
+void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights, int used_modes,
+                     double scale, Eigen::MatrixXd& gram) {
+  const int ng = static_cast<int>(rows.rows.size());
+  if (gram.rows() != ng * used_modes || gram.cols() != ng * used_modes || used_modes > rows.modes)
+    throw Error("add_masked_gram: the Gram matrix has the wrong size");
+  // Diagonal blocks: a symmetric rank update (half the work of a full product).
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int g = 0; g < ng; ++g) {
+    std::vector<int> all(rows.rows[g].size());
+    for (size_t q = 0; q < all.size(); ++q) all[q] = static_cast<int>(q);
+    const Eigen::MatrixXd x = weighted_rows(rows.values[g], rows.rows[g], all, weights, used_modes);
+    Eigen::MatrixXd block = Eigen::MatrixXd::Zero(used_modes, used_modes);
+    block.selfadjointView<Eigen::Lower>().rankUpdate(x.transpose(), scale);
+    gram.block(g * used_modes, g * used_modes, used_modes, used_modes).triangularView<Eigen::Lower>() +=
+        block;
+  }
+  // Off-diagonal blocks (g > k): only the rows the two units share.
+  for (const auto& s : rows.shared) {
+    const Eigen::MatrixXd xg = weighted_rows(rows.values[s.g], rows.rows[s.g], s.in_g, weights, used_modes);
+    const Eigen::MatrixXd xk = weighted_rows(rows.values[s.k], rows.rows[s.k], s.in_k, weights, used_modes);
+    gram.block(s.g * used_modes, s.k * used_modes, used_modes, used_modes).noalias() +=
+        scale * xg.transpose() * xk;
+  }
+}
+
+}  // namespace tsplinemm::fit

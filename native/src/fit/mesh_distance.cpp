@@ -1,0 +1,70 @@
+#include "tsplinemm/fit/mesh_distance.h"
+
+#include <cmath>
+
+#include "tsplinemm/error.h"
+
+namespace tsplinemm::fit {
+
+Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                                          const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
+  // Voronoi regions of the vertices, edges and face, in that order.
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return a;
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return b;
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + ab * (d1 / (d1 - d3));
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return c;
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + ac * (d2 / (d2 - d6));
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0)
+    return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+  const double sum = va + vb + vc;
+  if (!(std::abs(sum) > 0)) return a;  // degenerate triangle: its vertices were tried above
+  return a + ab * (vb / sum) + ac * (vc / sum);
+}
+
+MeshDistance::MeshDistance(const Eigen::MatrixX3d& vertices, const Eigen::MatrixXi& faces)
+    : vertices_(vertices), faces_(faces) {
+  if (faces.rows() == 0 || faces.cols() != 3) throw Error("MeshDistance: the mesh has no triangles");
+  if (faces.minCoeff() < 0 || faces.maxCoeff() >= vertices.rows())
+    throw Error("MeshDistance: a face refers to a vertex that does not exist");
+  Eigen::MatrixX3d centroids(faces.rows(), 3);
+  for (int f = 0; f < faces.rows(); ++f) {
+    centroids.row(f) =
+        (vertices.row(faces(f, 0)) + vertices.row(faces(f, 1)) + vertices.row(faces(f, 2))) / 3.0;
+    for (int k = 0; k < 3; ++k)
+      max_radius_ = std::max(max_radius_, (vertices.row(faces(f, k)) - centroids.row(f)).norm());
+  }
+  vertex_index_ = std::make_unique<PointCloudIndex>(vertices);
+  centroid_index_ = std::make_unique<PointCloudIndex>(centroids);
+}
+
+MeshDistance::~MeshDistance() = default;
+
+Eigen::VectorXd MeshDistance::distances(const Eigen::MatrixX3d& queries) const {
+  Eigen::VectorXd out(queries.rows());
+#pragma omp parallel for schedule(dynamic, 256)
+  for (int q = 0; q < static_cast<int>(queries.rows()); ++q) {
+    const Eigen::Vector3d p = queries.row(q).transpose();
+    double nearest_sq = 0;
+    vertex_index_->nearest(p, &nearest_sq);
+    double best = nearest_sq;
+    for (const auto& [f, unused] : centroid_index_->within_radius(p, std::sqrt(nearest_sq) + max_radius_)) {
+      const Eigen::Vector3d x = closest_point_on_triangle(
+          p, vertices_.row(faces_(f, 0)).transpose(), vertices_.row(faces_(f, 1)).transpose(),
+          vertices_.row(faces_(f, 2)).transpose());
+      best = std::min(best, (x - p).squaredNorm());
+    }
+    out(q) = std::sqrt(best);
+  }
+  return out;
+}
+
+}  // namespace tsplinemm::fit

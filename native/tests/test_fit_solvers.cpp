@@ -1,0 +1,297 @@
+// Algorithm 1 and 2 solvers against brute-force dense solves of the same energies (Eqs. 7, 8)
+// on a small synthetic model, and the exact point-to-mesh distance against brute force.
+#include <gtest/gtest.h>
+
+#include <Eigen/Cholesky>
+#include <random>
+
+#include "tsplinemm/fit/fit_problem.h"
+#include "tsplinemm/fit/fit_subspace.h"
+#include "tsplinemm/fit/mesh_distance.h"
+#include "tsplinemm/fit/refine_details.h"
+
+namespace {
+
+using namespace tsplinemm;
+using Dense = Eigen::MatrixXd;
+
+// A 6 x 6-cell regular T-mesh with random modes, three shape units (by s) and a 15 x 15 grid
+// of template vertices.
+model::Model small_model(int identity_modes, int expression_modes, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  auto random = [&](int rows, int cols) {
+    Dense m(rows, cols);
+    for (int i = 0; i < m.size(); ++i) m.data()[i] = normal(rng);
+    return m;
+  };
+  model::Model m;
+  m.tmesh = spline::regular_tmesh({0, 0, 1, 1}, 6, 6);
+  const int n = m.control_points();
+  m.mean.resize(n, 3);
+  for (int i = 0; i < n; ++i)
+    m.mean.row(i) << m.tmesh.knots(i, 0), m.tmesh.knots(i, 1),
+        0.2 * std::sin(3 * m.tmesh.knots(i, 0)) * std::cos(2 * m.tmesh.knots(i, 1));
+  m.identity_basis = 0.05 * random(3 * n, identity_modes);
+  m.expression_basis = 0.05 * random(3 * n, expression_modes);
+  // Expressions only move the half t > 0.5, so the activity map has both ends.
+  for (int i = 0; i < n; ++i)
+    if (m.tmesh.knots(i, 1) < 0.5) m.expression_basis.middleRows<3>(3 * i) *= 0.01;
+  m.shape_unit.resize(n);
+  for (int i = 0; i < n; ++i) {
+    const double s = m.tmesh.knots(i, 0);
+    m.shape_unit(i) = s < 0.33 ? model::kA : s < 0.66 ? model::kC : model::kF;
+  }
+  const int g = 15;
+  m.template_params.resize(g * g, 2);
+  for (int j = 0; j < g; ++j)
+    for (int i = 0; i < g; ++i) m.template_params.row(j * g + i) << (i + 0.5) / g, (j + 0.5) / g;
+  m.template_faces.resize((g - 1) * (g - 1), 4);
+  for (int j = 0; j + 1 < g; ++j)
+    for (int i = 0; i + 1 < g; ++i)
+      m.template_faces.row(j * (g - 1) + i) << j * g + i, j * g + i + 1, (j + 1) * g + i + 1,
+          (j + 1) * g + i;
+  m.landmark_vertices = Eigen::VectorXi::Constant(68, -1);
+  m.landmark_params.resize(68, 2);
+  for (int k = 0; k < 68; ++k)
+    m.landmark_params.row(k) << 0.5 + 0.3 * std::cos(k * 0.4), 0.5 + 0.3 * std::sin(k * 0.7);
+  return m;
+}
+
+// Flattened (3n) vector of an n x 3 matrix, and the operator (A ⊗ I3) on such vectors.
+Eigen::VectorXd flat(const Eigen::MatrixX3d& p) {
+  Eigen::VectorXd v(3 * p.rows());
+  for (int i = 0; i < p.rows(); ++i) v.segment<3>(3 * i) = p.row(i).transpose();
+  return v;
+}
+Dense kron3(const Dense& a) {
+  Dense out = Dense::Zero(3 * a.rows(), 3 * a.cols());
+  for (int i = 0; i < a.rows(); ++i)
+    for (int j = 0; j < a.cols(); ++j)
+      for (int c = 0; c < 3; ++c) out(3 * i + c, 3 * j + c) = a(i, j);
+  return out;
+}
+
+struct Data {
+  Eigen::MatrixX3d targets;
+  Eigen::VectorXd weights;
+};
+
+Data random_data(const fit::FitProblem& p, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  std::uniform_real_distribution<double> uniform(0.0, 1.0);
+  Data d;
+  d.targets = Eigen::MatrixX3d(p.basis * p.model->mean);
+  for (int i = 0; i < d.targets.size(); ++i) d.targets.data()[i] += 0.03 * normal(rng);
+  d.weights.resize(p.basis.rows());
+  for (int j = 0; j < d.weights.size(); ++j) d.weights(j) = uniform(rng) < 0.2 ? 0.0 : 1.0;
+  return d;
+}
+
+TEST(FitSubspace, PerUnitSolutionEqualsDenseSolveOfEquation7) {
+  const model::Model m = small_model(4, 3, 1);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  const Data d = random_data(p, 2);
+  const Eigen::MatrixX3d reference = m.mean + 0.01 * Eigen::MatrixX3d::Ones(m.control_points(), 3);
+  for (bool expressions : {true, false}) {
+    fit::SubspaceOptions o;
+    o.expressions = expressions;
+    o.prior = 1e-3;
+    o.expression_prior = 3e-2;
+    const fit::SubspaceSolution sol = fit::fit_subspace(p, d.targets, d.weights, reference, o);
+
+    // Brute force: P = P̄ + M x with M the masked modes, unit by unit.
+    const int n = m.control_points(), n_id = m.identity_modes();
+    const int modes = n_id + (expressions ? m.expression_modes() : 0);
+    const int ng = static_cast<int>(p.unit_groups.size());
+    ASSERT_EQ(ng, 3);
+    Dense y(3 * n, modes);
+    y.leftCols(n_id) = m.identity_basis;
+    if (expressions) y.rightCols(modes - n_id) = m.expression_basis;
+    Dense masked = Dense::Zero(3 * n, ng * modes);
+    for (int g = 0; g < ng; ++g)
+      for (int i : p.unit_groups[g]) masked.block(3 * i, g * modes, 3, modes) = y.middleRows<3>(3 * i);
+    const Dense b = kron3(Dense(p.basis)), qs = kron3(Dense(p.smoothness));
+    Eigen::VectorXd w3(3 * d.weights.size());
+    for (int j = 0; j < d.weights.size(); ++j) w3.segment<3>(3 * j).setConstant(d.weights(j));
+    const Dense data = b.transpose() * w3.asDiagonal() * b;
+    const double mu = o.smoothness * data.trace() / qs.trace();
+    Dense a = masked.transpose() * (data + mu * qs) * masked;
+    const double mean_diagonal = a.diagonal().mean();
+    for (int g = 0; g < ng; ++g)
+      for (int k = 0; k < modes; ++k)
+        a(g * modes + k, g * modes + k) += (k < n_id ? o.prior : o.expression_prior) * mean_diagonal;
+    const Eigen::VectorXd rhs =
+        masked.transpose() * (b.transpose() * w3.asDiagonal() * (flat(d.targets) - b * flat(m.mean)) +
+                              mu * qs * (flat(reference) - flat(m.mean)));
+    const Eigen::VectorXd x = a.llt().solve(rhs);
+    const Eigen::VectorXd expected = flat(m.mean) + masked * x;
+    EXPECT_LT((flat(sol.control_points) - expected).norm(), 1e-9 * expected.norm()) << expressions;
+    // The identity part drops the expression columns.
+    Eigen::VectorXd x_id = x;
+    for (int g = 0; g < ng; ++g) x_id.segment(g * modes + n_id, modes - n_id).setZero();
+    EXPECT_LT((flat(sol.identity_control_points) - (flat(m.mean) + masked * x_id)).norm(),
+              1e-9 * expected.norm());
+  }
+}
+
+TEST(FitSubspace, GlobalGroupDiffersFromPerUnit) {
+  const model::Model m = small_model(4, 3, 3);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  const Data d = random_data(p, 4);
+  fit::SubspaceOptions per_unit, global;
+  global.per_unit = false;
+  const auto a = fit::fit_subspace(p, d.targets, d.weights, m.mean, per_unit);
+  const auto b = fit::fit_subspace(p, d.targets, d.weights, m.mean, global);
+  EXPECT_EQ(a.identity.cols(), model::kShapeUnitCount);
+  EXPECT_EQ(b.identity.cols(), 1);
+  // Nine times the freedom fits the noise at least as well.
+  EXPECT_LE(a.data_energy, b.data_energy * (1 + 1e-12));
+  EXPECT_GT((a.control_points - b.control_points).norm(), 1e-6);
+}
+
+TEST(FitProblem, ExpressionActivityIsRelativeAndZeroWithoutExpressions) {
+  const model::Model m = small_model(3, 2, 5);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  ASSERT_EQ(p.expression_activity.size(), m.control_points());
+  EXPECT_GE(p.expression_activity.minCoeff(), 0.0);
+  EXPECT_DOUBLE_EQ(p.expression_activity.maxCoeff(), 1.0);
+  for (int i = 0; i < m.control_points(); ++i)
+    if (m.tmesh.knots(i, 1) < 0.5) EXPECT_LT(p.expression_activity(i), 0.1);
+  const model::Model none = small_model(3, 0, 5);
+  EXPECT_EQ(fit::make_fit_problem(none).expression_activity.cwiseAbs().maxCoeff(), 0.0);
+}
+
+// Eq. (8) as one dense 2n x 2n system in (ξ_id, ξ_ex), per coordinate.
+fit::DetailSolution dense_details(const fit::FitProblem& p, const Data& d,
+                                  const Eigen::MatrixX3d& full, const Eigen::MatrixX3d& identity,
+                                  const Eigen::MatrixX3d& ref_full, const Eigen::MatrixX3d& ref_id,
+                                  const fit::DetailOptions& o) {
+  const int n = p.model->control_points();
+  const Dense b = p.basis, qs = p.smoothness, qc = p.contour;
+  const Dense f = b.transpose() * d.weights.asDiagonal() * b;
+  const double unit = f.trace() / n;
+  const double mu2 = o.smoothness * f.trace() / qs.trace(), mu3 = o.identity_smoothness * f.trace() / qs.trace();
+  const double mu4 = o.contour * f.trace() / qc.trace();
+  // With unobserved_ridge = 0 the ridges are ρ and ρ + x (1 - activity) + y activity.
+  const Eigen::VectorXd act = p.expression_activity;
+  const Eigen::VectorXd ra = Eigen::VectorXd::Constant(n, unit * o.ridge);
+  const Eigen::VectorXd re = ra + unit * (o.expression_ridge * (1 - act.array()) +
+                                          o.active_expression_ridge * act.array()).matrix();
+  const Eigen::MatrixX3d r_data = b.transpose() * d.weights.asDiagonal() * (d.targets - b * full);
+  const Eigen::MatrixX3d r_full = r_data + mu2 * qs * (ref_full - full);
+  const Eigen::MatrixX3d r_id = mu3 * qs * (ref_id - identity);
+  fit::DetailSolution out;
+  if (!o.expressions) {
+    const Dense k = f + (mu2 + mu3) * qs + mu4 * qc + Dense(ra.asDiagonal());
+    out.identity_detail = k.llt().solve(Dense(r_full + r_id));
+    out.expression_detail = Eigen::MatrixX3d::Zero(n, 3);
+    return out;
+  }
+  Dense k(2 * n, 2 * n);
+  const Dense g = f + mu2 * qs;
+  k.topLeftCorner(n, n) = g + mu3 * qs + mu4 * qc + Dense(ra.asDiagonal());
+  k.topRightCorner(n, n) = g;
+  k.bottomLeftCorner(n, n) = g;
+  k.bottomRightCorner(n, n) = g + Dense(re.asDiagonal());
+  Dense rhs(2 * n, 3);
+  rhs.topRows(n) = r_full + r_id;
+  rhs.bottomRows(n) = r_full;
+  const Dense x = k.llt().solve(rhs);
+  out.identity_detail = x.topRows(n);
+  out.expression_detail = x.bottomRows(n);
+  return out;
+}
+
+TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
+  const model::Model m = small_model(3, 2, 7);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  const Data d = random_data(p, 8);
+  const int n = m.control_points();
+  const Eigen::MatrixX3d full = m.mean + 0.02 * Eigen::MatrixX3d::Random(n, 3);
+  const Eigen::MatrixX3d identity = m.mean + 0.01 * Eigen::MatrixX3d::Random(n, 3);
+  const Eigen::MatrixX3d ref_full = full + 0.005 * Eigen::MatrixX3d::Random(n, 3);
+  const Eigen::MatrixX3d ref_id = identity + 0.005 * Eigen::MatrixX3d::Random(n, 3);
+  for (bool expressions : {true, false}) {
+    fit::DetailOptions o;
+    o.unobserved_ridge = 0;
+    o.ridge = 1e-4;
+    o.active_expression_ridge = 0.05;
+    o.expressions = expressions;
+    o.tolerance = 1e-12;
+    fit::DetailRefiner refiner(p, o);
+    const fit::DetailSolution got = refiner.solve(d.targets, d.weights, full, identity, ref_full, ref_id);
+    const fit::DetailSolution want = dense_details(p, d, full, identity, ref_full, ref_id, o);
+    const double scale = want.identity_detail.norm() + want.expression_detail.norm();
+    ASSERT_GT(scale, 1e-6);
+    EXPECT_LT((got.identity_detail - want.identity_detail).norm(), 1e-7 * scale) << expressions;
+    EXPECT_LT((got.expression_detail - want.expression_detail).norm(), 1e-7 * scale) << expressions;
+    if (expressions) {
+      EXPECT_GT(got.iterations, 0);
+      EXPECT_LT(got.iterations, o.max_iterations);
+      // A second round from the first round's answer converges at once.
+      const fit::DetailSolution again =
+          refiner.solve(d.targets, d.weights, full, identity, ref_full, ref_id, &got);
+      EXPECT_LE(again.iterations, 2);
+    } else {
+      EXPECT_EQ(got.expression_detail.norm(), 0.0);
+    }
+  }
+}
+
+TEST(RefineDetails, ExpressionRidgeMovesDetailToIdentityWhereExpressionsDoNotAct) {
+  const model::Model m = small_model(3, 2, 9);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  const Data d = random_data(p, 10);
+  const int n = m.control_points();
+  fit::DetailOptions free, pinned;
+  free.expression_ridge = 0;
+  pinned.expression_ridge = 50;
+  const auto a = fit::refine_details(p, d.targets, d.weights, m.mean, m.mean, m.mean, m.mean, free);
+  const auto b = fit::refine_details(p, d.targets, d.weights, m.mean, m.mean, m.mean, m.mean, pinned);
+  double still_a = 0, still_b = 0;
+  for (int i = 0; i < n; ++i)
+    if (p.expression_activity(i) < 0.05) {
+      still_a += a.expression_detail.row(i).squaredNorm();
+      still_b += b.expression_detail.row(i).squaredNorm();
+    }
+  EXPECT_GT(still_a, 0);
+  EXPECT_LT(still_b, 0.05 * still_a);
+}
+
+TEST(MeshDistance, EqualsBruteForceOverAllTriangles) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-1, 1);
+  Eigen::MatrixX3d v(60, 3);
+  for (int i = 0; i < v.size(); ++i) v.data()[i] = u(rng);
+  Eigen::MatrixXi f(80, 3);
+  for (int k = 0; k < f.rows(); ++k) f.row(k) << k % 60, (k * 7 + 1) % 60, (k * 13 + 5) % 60;
+  f.row(0) << 0, 0, 1;  // a degenerate one too
+  Eigen::MatrixX3d q(200, 3);
+  for (int i = 0; i < q.size(); ++i) q.data()[i] = 2 * u(rng);
+  const Eigen::VectorXd got = fit::MeshDistance(v, f).distances(q);
+  for (int i = 0; i < q.rows(); ++i) {
+    double best = 1e300;
+    for (int k = 0; k < f.rows(); ++k) {
+      // Brute force by dense sampling of the triangle plus its exact closest point.
+      const Eigen::Vector3d p = q.row(i).transpose();
+      const Eigen::Vector3d a = v.row(f(k, 0)), b = v.row(f(k, 1)), c = v.row(f(k, 2));
+      best = std::min(best, (fit::closest_point_on_triangle(p, a, b, c) - p).norm());
+      for (int s = 0; s <= 20; ++s)
+        for (int t = 0; s + t <= 20; ++t)
+          EXPECT_LE(got(i), (a + (b - a) * s / 20.0 + (c - a) * t / 20.0 - p).norm() + 1e-12);
+    }
+    EXPECT_NEAR(got(i), best, 1e-12);
+  }
+}
+
+TEST(MeshDistance, RejectsMeshesWithoutTrianglesOrWithBadIndices) {
+  Eigen::MatrixX3d v = Eigen::MatrixX3d::Zero(3, 3);
+  EXPECT_THROW(fit::MeshDistance(v, Eigen::MatrixXi(0, 3)), std::exception);
+  Eigen::MatrixXi bad(1, 3);
+  bad << 0, 1, 3;
+  EXPECT_THROW(fit::MeshDistance(v, bad), std::exception);
+}
+
+}  // namespace
