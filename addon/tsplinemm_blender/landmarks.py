@@ -129,13 +129,20 @@ class ScanSurface:
         self.evaluated = scan.evaluated_get(depsgraph)
         self.matrix = self.evaluated.matrix_world.copy()
         self.inverse = self.matrix.inverted()
-        mesh = self.evaluated.to_mesh()
-        try:
-            self.points = mesh_data.transform(self.matrix, mesh_data.coords(mesh))
-            self.has_faces = len(mesh.polygons) > 0
-        finally:
-            self.evaluated.to_mesh_clear()
+        self.has_faces = len(self.evaluated.data.polygons) > 0
+        self._points = None
         self._index = None
+
+    @property
+    def points(self):
+        """World positions of the scan's (evaluated) vertices, read once when first needed."""
+        if self._points is None:
+            mesh = self.evaluated.to_mesh()
+            try:
+                self._points = mesh_data.transform(self.matrix, mesh_data.coords(mesh))
+            finally:
+                self.evaluated.to_mesh_clear()
+        return self._points
 
     def _nearest_vertex(self, p):
         if self._index is None:
