@@ -90,8 +90,11 @@ def main():
         for m in METHODS:
             r = fitter.fit(verts, faces, idx, lm, method=m)
             s = syn.scores(tsm, r["fitted"], posed, tris, tris, eye)
-            s["identity_pct"] = float(np.linalg.norm(r["neutral"][:syn.NARROW_VERTICES] - neutral[:syn.NARROW_VERTICES],
-                                                     axis=1).mean() / eye * 100)
+            # Identity recovery: the fitted neutral against the true neutral, scored like the
+            # surfaces (both directions); per-vertex error beside it (tangential sliding counts).
+            ident = syn.scores(tsm, r["neutral"], neutral, tris, tris, eye)
+            s["identity_pct"] = ident["surface_pct"]
+            s["identity_correspondence_pct"] = ident["correspondence_pct"]
             results["table3"][m].append(s)
         # Kinect analog: visible side of a neutral face, noise and holes, no faces.
         posed, neutral = syn.draw_face(fk, rng)
@@ -107,20 +110,23 @@ def main():
 
     summary = {}
     lines = ["| method | Table 2 surface % (paper) | Table 2 correspondence % | Table 3 expression surface % | "
-             "Table 3 identity % | Kinect-like surface % | seconds per fit |", "|---|---|---|---|---|---|---|"]
+             "Table 3 identity surface % | Table 3 identity per-vertex % | Kinect-like surface % | seconds per fit |",
+             "|---|---|---|---|---|---|---|---|"]
     for m in METHODS:
         summary[m] = {
             "table2_surface_pct": mean(results["table2"][m], "surface_pct"),
             "table2_correspondence_pct": mean(results["table2"][m], "correspondence_pct"),
             "table3_surface_pct": mean(results["table3"][m], "surface_pct"),
             "table3_identity_pct": mean(results["table3"][m], "identity_pct"),
+            "table3_identity_correspondence_pct": mean(results["table3"][m], "identity_correspondence_pct"),
             "kinect_surface_pct": mean(results["kinect"][m], "surface_pct"),
             "seconds": float(np.mean(results["seconds"][m])),
         }
         s = summary[m]
         lines.append(f"| {m} | {s['table2_surface_pct']:.3f} ({PAPER['table2'][m]}) | "
                      f"{s['table2_correspondence_pct']:.2f} | {s['table3_surface_pct']:.3f} | "
-                     f"{s['table3_identity_pct']:.2f} | {s['kinect_surface_pct']:.3f} | {s['seconds']:.2f} |")
+                     f"{s['table3_identity_pct']:.3f} | {s['table3_identity_correspondence_pct']:.2f} | "
+                     f"{s['kinect_surface_pct']:.3f} | {s['seconds']:.2f} |")
         # Mean distance of each fitted vertex to the true surface (Table 2 scans); red = 1 %.
         model.write_heat_map(heat[m], 1.0, str(out / f"heatmap_{m}.png"))
     table = "\n".join(lines)

@@ -86,13 +86,17 @@ def test_expression_scan_separates_identity(tsm, fitter, facekit):
         r = fitter.fit(verts, faces, idx, lm, method=method)
         fit_err = syn.scores(tsm, r["fitted"], posed, tris, tris, eye)["surface_pct"]
         neutral_err = np.linalg.norm(r["neutral"][:6706] - neutral[:6706], axis=1).mean() / eye * 100
-        errors[method] = (fit_err, neutral_err)
+        neutral_surface = syn.scores(tsm, r["neutral"], neutral, tris, tris, eye)["surface_pct"]
+        errors[method] = (fit_err, neutral_err, neutral_surface)
     posed_err = np.linalg.norm(posed[:6706] - neutral[:6706], axis=1).mean() / eye * 100
     assert errors["tsmm-ref"][0] < 0.6 < errors["3dmm-global"][0], errors
     # The identity part is closer to the true neutral than the expression scan itself and than
     # the global 3DMM's identity (paper Table 3).
     assert errors["tsmm-ref"][1] < 0.75 * posed_err, (errors, posed_err)
     assert errors["tsmm-ref"][1] < errors["3dmm-global"][1], errors
+    # As a surface, the recovered neutral is at most about half as far from the truth (the
+    # issue's target; the per-vertex error above also counts tangential sliding).
+    assert errors["tsmm-ref"][2] < 0.6 * errors["3dmm-global"][2], errors
 
 
 def test_progress_is_reported_and_cancel_stops(tsm, fitter, neutral_scan):

@@ -16,7 +16,7 @@ struct SubspaceOptions {
   /// The same for the expression coefficients β. Larger than `prior`, so that β explains what
   /// looks like an expression and not the identity detail the identity modes cannot supply
   /// (which would then be subtracted from the neutral face).
-  double expression_prior = 1e-4;
+  double expression_prior = 3e-2;
   /// Per shape unit (Eq. 3, T-splineMM_SUs) or one global set (Eq. 2, the 3DMM_Glb baseline).
   bool per_unit = true;
   /// Fit expression coefficients β too (false: identity only, for neutral scans).

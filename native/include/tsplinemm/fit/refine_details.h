@@ -28,11 +28,11 @@ struct DetailOptions {
   double expression_ridge = 2.0;
   /// Ridge on ξ_ex where the expressions move the face most (activity 1): the detail there
   /// goes to identity unless the contour term E_c pushes it to expression.
-  double active_expression_ridge = 0.0;
+  double active_expression_ridge = 0.1;
   /// Solve for ξ_ex too (false: neutral scan, ξ_ex = 0).
   bool expressions = true;
   /// Relative residual at which the conjugate-gradient solve of the coupled system stops.
-  double tolerance = 1e-8;
+  double tolerance = 1e-4;
   int max_iterations = 200;
 };
 
