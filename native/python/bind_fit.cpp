@@ -74,6 +74,7 @@ void bind_fit(py::module_& m) {
               else if (k == "subspace_rounds") o.subspace_rounds = static_cast<int>(v);
               else if (k == "detail_rounds") o.detail_rounds = static_cast<int>(v);
               else if (k == "trim_factor") o.trim_factor = v;
+              else if (k == "max_scan_points") o.prepare.max_points = static_cast<int>(v);
               else if (k == "unobserved_ridge") o.details.unobserved_ridge = v;
               else if (k == "ridge") o.details.ridge = v;
               else if (k == "expression_ridge") o.details.expression_ridge = v;
@@ -118,8 +119,10 @@ void bind_fit(py::module_& m) {
           "method: tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments. progress(stage, fraction)\n"
           "may return False to cancel (raises FitCancelled). Returns a dict: fitted, neutral (template\n"
           "vertices in the scan frame), coefficients, control points, report. tuning: dict of\n"
-          "subspace_smoothness, subspace_prior, detail_smoothness, identity_smoothness, contour,\n"
-          "subspace_rounds, detail_rounds, trim_factor, unobserved_ridge, ridge.");
+          "subspace_smoothness, subspace_prior, expression_prior, detail_smoothness,\n"
+          "identity_smoothness, contour, subspace_rounds, detail_rounds, trim_factor,\n"
+          "unobserved_ridge, ridge, expression_ridge, active_expression_ridge, detail_tolerance,\n"
+          "max_scan_points.");
 }
 
 }  // namespace tsplinemm::python

@@ -153,7 +153,7 @@ def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_
     err = np.linalg.norm(fitted.vertices[:6706] - s["truth"][:6706], axis=1).mean()
     assert err < 0.03 * s["eye"]
     rep = json.loads(report.read_text())
-    for key in ["kdtree_ms", "align_ms", "subspace_ms", "details_ms", "total_ms"]:
+    for key in ["prepare_ms", "kdtree_ms", "align_ms", "subspace_ms", "details_ms", "total_ms"]:
         assert rep["stages"][key] >= 0
     assert rep["converged"] is True and len(rep["rounds"]) >= 2
 

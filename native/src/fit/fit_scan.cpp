@@ -5,12 +5,14 @@
 #include <chrono>
 #include <cmath>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/kdtree.h"
 #include "tsplinemm/fit/landmark_align.h"
 #include "tsplinemm/fit/mesh_edges.h"
 #include "tsplinemm/fit/normals.h"
+#include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/model/shape_units.h"
 
 namespace tsplinemm::fit {
@@ -118,6 +120,30 @@ class VertexBaseline {
   int n_id_ = 0, n_ex_ = 0;
 };
 
+// Landmarks must lie on (or near) the scan: a landmark far from every scan point is a wrong file,
+// wrong units or a typo, and would drag the alignment away.
+void check_landmarks_on_scan(const io::Landmarks& landmarks, const Similarity& from_scan,
+                             const PointCloudIndex& index) {
+  auto position = [&](int ibug) -> std::optional<Eigen::Vector3d> {
+    for (int k = 0; k < landmarks.indices.size(); ++k)
+      if (landmarks.indices(k) == ibug) return Eigen::Vector3d(landmarks.positions.row(k).transpose());
+    return std::nullopt;
+  };
+  const bool outer = position(36) && position(45);
+  const double eye = (*position(outer ? 36 : 39) - *position(outer ? 45 : 42)).norm();
+  if (!(eye > 0)) throw Error("the eye-corner landmarks are at the same position");
+  for (int k = 0; k < landmarks.indices.size(); ++k) {
+    double d2 = 0;
+    index.nearest(from_scan.apply(Eigen::Vector3d(landmarks.positions.row(k).transpose())), &d2);
+    const double pct = 100.0 * std::sqrt(d2) / from_scan.scale / eye;  // in the scan's units
+    if (pct > 25.0)
+      throw Error("landmark " + std::to_string(landmarks.indices(k)) + " is " +
+                  std::to_string(static_cast<int>(pct)) +
+                  " % of the eye-corner distance away from the scan: is it from another scan or "
+                  "in other units?");
+  }
+}
+
 double rms_change(const Eigen::MatrixX3d& a, const Eigen::MatrixX3d& b) {
   return std::sqrt((a - b).rowwise().squaredNorm().mean());
 }
@@ -162,17 +188,27 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                 " points: too few to fit a face");
   report_progress(options, "preparing the scan", 0.0);
 
-  // Scan index, normals and boundary (w = 0 at scan boundaries, Sec. 3.3.3).
+  // Welded, normalised, subsampled scan with normals, boundary flags (w = 0 at scan boundaries,
+  // Sec. 3.3.3) and its KD-tree. Everything below works in its normalised frame.
   auto t0 = Clock::now();
-  const PointCloudIndex index(scan.vertices);
-  stages["kdtree_ms"] = ms_since(t0);
-  t0 = Clock::now();
-  const bool has_faces = scan.faces.rows() > 0;
-  const Eigen::MatrixX3d scan_normals = has_faces ? vertex_normals(scan.vertices, scan.faces)
-                                                  : point_cloud_normals(index, 12, options.forward);
-  Eigen::Matrix<bool, Eigen::Dynamic, 1> scan_boundary;
-  if (has_faces) scan_boundary = boundary_vertex_mask(scan.faces, scan.vertices.rows());
-  stages["normals_ms"] = ms_since(t0);
+  PrepareScanOptions prepare = options.prepare;
+  prepare.forward = options.forward;
+  const PreparedScan prepared = prepare_scan(scan, prepare);
+  const PointCloudIndex& index = *prepared.index;
+  const Eigen::MatrixX3d& scan_points = prepared.points;
+  const Eigen::MatrixX3d& scan_normals = prepared.normals;
+  const Eigen::Matrix<bool, Eigen::Dynamic, 1>& scan_boundary = prepared.boundary;
+  const Similarity from_scan = prepared.to_scan.inverse();
+  stages["prepare_ms"] = ms_since(t0);
+  stages["kdtree_ms"] = prepared.index_ms;
+  report["scan"] = {{"points", prepared.input_points},
+                    {"welded_duplicates", prepared.welded_points},
+                    {"dropped_faces", prepared.dropped_faces},
+                    {"fitted_points", scan_points.rows()},
+                    {"subsampled", prepared.subsampled}};
+  if (scan_points.rows() < 100)
+    throw Error("the scan has only " + std::to_string(scan_points.rows()) +
+                " distinct points: too few to fit a face");
 
   // π: landmarks (Umeyama) or the automatic initialisation, then robust ICP.
   report_progress(options, "aligning", 0.05);
@@ -208,9 +244,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     for (size_t k = 0; k < rows.size(); ++k) {
       ibug(k) = landmarks->indices(rows[k]);
       landmark_samples(k) = problem.landmark_samples(ibug(k));
-      landmark_targets.row(k) = landmarks->positions.row(rows[k]);
+      landmark_targets.row(k) = from_scan.apply(Eigen::Vector3d(landmarks->positions.row(rows[k]).transpose())).transpose();
       model_landmarks.row(k) = mean_surface.row(landmark_samples(k));
     }
+    check_landmarks_on_scan(*landmarks, from_scan, index);
     LandmarkAlignOptions lo;
     lo.mirror_rows = ibug68_mirror_rows(ibug);
     LandmarkAlignReport lr;
@@ -220,15 +257,19 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                   "subject's right outer eye corner, 45 the left");
     report["landmark_rms"] = lr.rms;
   } else {
+    // The unit candidates (mm, cm, m) are about the scan's own units: restate them for the
+    // normalised frame, where one unit is `to_scan.scale` scan units.
+    AutoAlignOptions auto_align = options.auto_align;
+    for (double& u : auto_align.scan_units_per_meter) u *= from_scan.scale;
     AutoAlignReport ar;
-    pose = auto_initial_alignment(mean_surface, index, options.up, options.forward,
-                                  options.auto_align, &ar);
+    pose = auto_initial_alignment(mean_surface, index, options.up, options.forward, auto_align, &ar);
     report["auto_alignment"] = {{"converged", ar.converged},
                                 {"inlier_fraction", ar.inlier_fraction},
-                                {"starts", ar.starts}};
+                                {"starts", ar.starts},
+                                {"scan_units_per_meter", ar.scan_units_per_meter / from_scan.scale}};
   }
   IcpReport icp_report;
-  pose = icp_similarity(mean_surface, mean_normals, index, scan.vertices, scan_normals, pose,
+  pose = icp_similarity(mean_surface, mean_normals, index, scan_points, scan_normals, pose,
                         options.icp, &icp_report);
   stages["align_ms"] = ms_since(t0);
   report["icp"] = {{"iterations", icp_report.iterations},
@@ -262,7 +303,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     }
     CorrespondReport cr;
     const Correspondences c = find_correspondences(
-        pose.apply(surface), problem.sample_faces, index, scan.vertices, scan_normals,
+        pose.apply(surface), problem.sample_faces, index, scan_points, scan_normals,
         scan_boundary, landmark_samples, landmark_targets, Eigen::VectorXd(), co, &cr);
     correspond_ms += ms_since(tc);
     weights = c.weights;
@@ -372,20 +413,22 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   FitResult out;
   out.identity_detail = xi_id;
   out.expression_detail = xi_ex;
+  // π in the normalised frame, then back to the scan's own frame and units.
+  const Similarity model_to_scan = prepared.to_scan.compose(pose);
   if (tspline) {
     out.control_points = state.control_points + xi_id + xi_ex;
     out.identity_control_points = state.identity_control_points + xi_id;
-    out.fitted = pose.apply(Eigen::MatrixX3d(problem.basis * out.control_points));
-    out.neutral = pose.apply(Eigen::MatrixX3d(problem.basis * out.identity_control_points));
+    out.fitted = model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.control_points));
+    out.neutral = model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.identity_control_points));
   } else {
-    out.fitted = pose.apply(state.full);
-    out.neutral = pose.apply(state.identity);
+    out.fitted = model_to_scan.apply(state.full);
+    out.neutral = model_to_scan.apply(state.identity);
   }
   out.identity = state.alpha;
   out.expression = state.beta;
-  out.model_to_scan = pose;
-  const NearestNeighbors nn = index.nearest(out.fitted);
-  out.vertex_distance = nn.squared_distances.cwiseSqrt();
+  out.model_to_scan = model_to_scan;
+  const NearestNeighbors nn = index.nearest(from_scan.apply(out.fitted));
+  out.vertex_distance = prepared.to_scan.scale * nn.squared_distances.cwiseSqrt();
   out.vertex_weight = weights;
   double sum = 0, count = 0;
   for (int v = 0; v < weights.size(); ++v)
@@ -399,10 +442,9 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   report["stages"] = stages;
   report["rounds"] = rounds;
   report["subspace_rounds"] = subspace_rounds;
-  report["model_to_scan"] = similarity_json(pose);
+  report["model_to_scan"] = similarity_json(model_to_scan);
   report["mean_distance"] = mean_distance;
   report["inlier_fraction"] = weights.mean();
-  report["scan_points"] = scan.vertices.rows();
   report["converged"] = out.converged;
   out.report_json = report.dump();
   report_progress(options, "done", 1.0);

@@ -11,6 +11,7 @@
 #include "tsplinemm/fit/correspond.h"
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
+#include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/similarity.h"
 #include "tsplinemm/io/landmarks.h"
@@ -52,6 +53,8 @@ struct FitOptions {
   /// After the first round, pairs farther than this many times the median pair distance get
   /// w = 0.
   double trim_factor = 12.0;
+  /// Welding, normalisation and the point budget for large scans.
+  PrepareScanOptions prepare;
   SubspaceOptions subspace;
   DetailOptions details;
   CorrespondOptions correspond;

@@ -1,0 +1,113 @@
+#include "tsplinemm/fit/prepare_scan.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <unordered_map>
+
+#include "tsplinemm/error.h"
+#include "tsplinemm/fit/kdtree.h"
+#include "tsplinemm/fit/mesh_edges.h"
+#include "tsplinemm/fit/normals.h"
+
+namespace tsplinemm::fit {
+namespace {
+
+// Exact-coordinate key of a vertex (bit pattern, so -0.0 and 0.0 differ; that is harmless).
+struct Key {
+  double x, y, z;
+  bool operator==(const Key& o) const { return std::memcmp(this, &o, sizeof(Key)) == 0; }
+};
+struct KeyHash {
+  size_t operator()(const Key& k) const {
+    uint64_t h = 1469598103934665603ull, w[3];
+    std::memcpy(w, &k, sizeof(w));
+    for (uint64_t v : w) h = (h ^ v) * 1099511628211ull;
+    return static_cast<size_t>(h);
+  }
+};
+
+}  // namespace
+
+PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& options) {
+  io::validate_mesh(scan, "the scan");
+  PreparedScan out;
+  const int n = static_cast<int>(scan.vertices.rows());
+  out.input_points = n;
+
+  // Weld exact duplicates so triangle soups have a connectivity (boundary flags, normals).
+  std::unordered_map<Key, int, KeyHash> first;
+  first.reserve(2 * n);
+  Eigen::VectorXi remap(n);
+  std::vector<int> kept;
+  kept.reserve(n);
+  for (int v = 0; v < n; ++v) {
+    const Key k{scan.vertices(v, 0), scan.vertices(v, 1), scan.vertices(v, 2)};
+    const auto [it, inserted] = first.emplace(k, static_cast<int>(kept.size()));
+    if (inserted) kept.push_back(v);
+    remap(v) = it->second;
+  }
+  out.welded_points = n - static_cast<int>(kept.size());
+  Eigen::MatrixX3d points(kept.size(), 3);
+  for (size_t i = 0; i < kept.size(); ++i) points.row(i) = scan.vertices.row(kept[i]);
+  std::vector<Eigen::Vector3i> faces;
+  faces.reserve(scan.faces.rows());
+  for (int f = 0; f < scan.faces.rows(); ++f) {
+    const Eigen::Vector3i t(remap(scan.faces(f, 0)), remap(scan.faces(f, 1)), remap(scan.faces(f, 2)));
+    if (t(0) == t(1) || t(1) == t(2) || t(0) == t(2)) {
+      ++out.dropped_faces;  // collapsed by welding or degenerate in the file
+      continue;
+    }
+    faces.push_back(t);
+  }
+
+  // Normalise: centre at the mean, scale to RMS radius 1 (relative precision is kept, so any
+  // magnitude the file can hold works the same).
+  const Eigen::RowVector3d centre = points.colwise().mean();
+  points.rowwise() -= centre;
+  const double radius = std::sqrt(points.rowwise().squaredNorm().mean());
+  if (!(radius > 0) || !std::isfinite(radius))
+    throw Error("the scan has no extent (all its points are at the same position)");
+  points /= radius;
+  out.to_scan.scale = radius;
+  out.to_scan.translation = centre.transpose();
+
+  if (!faces.empty()) {
+    Eigen::MatrixXi f(faces.size(), 3);
+    for (size_t k = 0; k < faces.size(); ++k) f.row(k) = faces[k].transpose();
+    out.normals = vertex_normals(points, f);
+    out.boundary = boundary_vertex_mask(f, points.rows());
+  }
+
+  // Subsample evenly (a fixed low-discrepancy selection, so the result is reproducible).
+  const int m = static_cast<int>(points.rows());
+  if (options.max_points > 0 && m > options.max_points) {
+    const double keep = static_cast<double>(options.max_points) / m;
+    std::vector<int> rows;
+    rows.reserve(options.max_points + 1);
+    for (int v = 0; v < m; ++v) {
+      const double r = std::fmod(v * 0.6180339887498949, 1.0);
+      if (r < keep) rows.push_back(v);
+    }
+    Eigen::MatrixX3d p(rows.size(), 3), nn(rows.size(), 3);
+    Eigen::Matrix<bool, Eigen::Dynamic, 1> b(rows.size());
+    for (size_t i = 0; i < rows.size(); ++i) {
+      p.row(i) = points.row(rows[i]);
+      if (out.normals.rows()) nn.row(i) = out.normals.row(rows[i]);
+      if (out.boundary.size()) b(i) = out.boundary(rows[i]);
+    }
+    points = std::move(p);
+    if (out.normals.rows()) out.normals = std::move(nn);
+    if (out.boundary.size()) out.boundary = std::move(b);
+    out.subsampled = true;
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  out.index = std::make_unique<PointCloudIndex>(points);
+  out.index_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  if (out.normals.rows() == 0)
+    out.normals = point_cloud_normals(*out.index, options.normal_neighbors, options.forward);
+  out.points = std::move(points);
+  return out;
+}
+
+}  // namespace tsplinemm::fit

@@ -1,0 +1,96 @@
+"""Hostile scans (issue 6): each gives a correct fit or a clear one-line error, in Python and
+through the CLI (non-zero exit, no partial output)."""
+import subprocess
+
+import numpy as np
+import pytest
+
+import synthetic as syn
+from test_fit_scan import facekit, fitter, model_path, neutral_scan, score  # noqa: F401  (fixtures)
+
+
+def fit(fitter, s, vertices=None, faces=None, landmarks=None, **kw):
+    return fitter.fit(s["vertices"] if vertices is None else vertices,
+                      s["faces"] if faces is None else faces, s["indices"],
+                      s["landmarks"] if landmarks is None else landmarks, identity_only=True, **kw)
+
+
+@pytest.fixture(scope="module")
+def baseline(tsm, fitter, facekit, neutral_scan):
+    return score(tsm, facekit, fit(fitter, neutral_scan), neutral_scan)["surface_pct"]
+
+
+@pytest.mark.parametrize("scale", [1e30, 1e-30])
+def test_extreme_coordinates_fit_like_millimetres(tsm, fitter, facekit, neutral_scan, baseline, scale):
+    s = neutral_scan
+    r = fit(fitter, s, vertices=s["vertices"] * scale, landmarks=s["landmarks"] * scale)
+    assert np.isfinite(r["fitted"]).all()
+    err = score(tsm, facekit, dict(fitted=r["fitted"] / scale), s)["surface_pct"]
+    assert err < baseline * 1.05 + 0.01, (err, baseline)
+
+
+def test_triangle_soup_is_welded(tsm, fitter, facekit, neutral_scan, baseline):
+    # Every triangle with its own three vertices (as STL stores them) and 1,000 zero-area faces.
+    s = neutral_scan
+    soup = s["vertices"][s["faces"].reshape(-1)]
+    faces = np.arange(len(soup)).reshape(-1, 3)
+    degenerate = np.stack([faces[:1000, 0], faces[:1000, 0], faces[:1000, 1]], axis=1)
+    r = fit(fitter, s, vertices=soup, faces=np.vstack([faces, degenerate]))
+    rep = r["report"]["scan"]
+    assert rep["welded_duplicates"] == len(soup) - len(s["vertices"])
+    assert rep["dropped_faces"] == 1000
+    assert score(tsm, facekit, r, s)["surface_pct"] < baseline * 1.05 + 0.01
+
+
+def test_inside_out_and_non_manifold_meshes_fit(tsm, fitter, facekit, neutral_scan, baseline):
+    s = neutral_scan
+    inside_out = s["faces"][:, ::-1]
+    assert score(tsm, facekit, fit(fitter, s, faces=inside_out), s)["surface_pct"] < baseline * 1.05 + 0.01
+    # Fins: a third and fourth triangle on 300 edges, through new vertices off the surface.
+    edges = s["faces"][:300, :2]
+    tips = s["vertices"][edges].mean(axis=1) + 5.0
+    v = np.vstack([s["vertices"], tips])
+    fins = np.column_stack([edges, len(s["vertices"]) + np.arange(300)])
+    r = fit(fitter, s, vertices=v, faces=np.vstack([s["faces"], fins, fins[:, [1, 0, 2]]]))
+    assert score(tsm, facekit, r, s)["surface_pct"] < baseline * 1.2 + 0.02
+
+
+def test_large_point_clouds_are_subsampled_to_the_budget(tsm, fitter, facekit, neutral_scan, baseline):
+    s = neutral_scan
+    r = fit(fitter, s, faces=np.zeros((0, 3), dtype=np.int64), tuning={"max_scan_points": 15000})
+    rep = r["report"]["scan"]
+    assert rep["subsampled"] and 14000 <= rep["fitted_points"] <= 16000 and rep["points"] == len(s["vertices"])
+    assert score(tsm, facekit, r, s)["surface_pct"] < 3 * baseline + 0.1
+
+
+def test_landmarks_outside_the_scan_are_refused(fitter, neutral_scan):
+    s = neutral_scan
+    moved = s["landmarks"].copy()
+    moved[list(s["indices"]).index(30)] += 3 * s["eye"]
+    with pytest.raises(ValueError, match="landmark 30 is .* away from the scan"):
+        fit(fitter, s, landmarks=moved)
+
+
+def test_flat_scans_are_refused(fitter, neutral_scan):
+    with pytest.raises(ValueError, match="no extent|too few"):
+        fitter.fit(np.ones((500, 3)))
+
+
+def test_cli_hostile_inputs_exit_with_one_line_and_no_output(tsm, cli, model_path, neutral_scan, tmp_path):
+    s = neutral_scan
+    scan = tmp_path / "scan.stl"
+    tsm.write_stl(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    far = tmp_path / "far.lm"
+    moved = s["landmarks"] + 10 * s["eye"]
+    tsm.write_landmarks(str(far), s["indices"], moved)
+    out = tmp_path / "fit.obj"
+    run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(far),
+                          "--out", str(out)], capture_output=True, text=True)
+    assert run.returncode != 0
+    assert run.stderr.startswith("tsplinemm: error: landmark") and len(run.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+    # The same STL (a triangle soup on disk) fits.
+    ok = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--out", str(out),
+                         "--identity-only"], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    assert tsm.read_mesh(str(out)).vertices.shape == (9409, 3)
