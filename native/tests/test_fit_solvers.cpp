@@ -295,3 +295,36 @@ TEST(MeshDistance, RejectsMeshesWithoutTrianglesOrWithBadIndices) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(MeshDistance, NearbyTrianglesGiveTheExactClosestPointOnAnEvenMesh) {
+  // A bumpy 30 x 30 height field; queries within a cell's size of it.
+  const int g = 30;
+  Eigen::MatrixX3d v(g * g, 3);
+  for (int j = 0; j < g; ++j)
+    for (int i = 0; i < g; ++i) {
+      const double x = i / (g - 1.0), y = j / (g - 1.0);
+      v.row(j * g + i) << x, y, 0.1 * std::sin(6 * x) * std::cos(5 * y);
+    }
+  Eigen::MatrixXi f(2 * (g - 1) * (g - 1), 3);
+  int k = 0;
+  for (int j = 0; j + 1 < g; ++j)
+    for (int i = 0; i + 1 < g; ++i) {
+      f.row(k++) << j * g + i, j * g + i + 1, (j + 1) * g + i + 1;
+      f.row(k++) << j * g + i, (j + 1) * g + i + 1, (j + 1) * g + i;
+    }
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(0.1, 0.9), h(-0.03, 0.03);
+  Eigen::MatrixX3d q(500, 3);
+  for (int i = 0; i < q.rows(); ++i) {
+    q(i, 0) = u(rng), q(i, 1) = u(rng);
+    q(i, 2) = 0.1 * std::sin(6 * q(i, 0)) * std::cos(5 * q(i, 1)) + h(rng);
+  }
+  const fit::MeshDistance mesh(v, f);
+  const Eigen::MatrixX3d exact = mesh.closest_points(q), near = mesh.closest_points_near(q);
+  EXPECT_LT((exact - near).rowwise().norm().maxCoeff(), 1e-12);
+  EXPECT_LT(((exact - q).rowwise().norm() - mesh.distances(q)).cwiseAbs().maxCoeff(), 1e-12);
+}
+
+}  // namespace

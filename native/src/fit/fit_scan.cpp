@@ -10,6 +10,7 @@
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/kdtree.h"
 #include "tsplinemm/fit/landmark_align.h"
+#include "tsplinemm/fit/mesh_distance.h"
 #include "tsplinemm/fit/mesh_edges.h"
 #include "tsplinemm/fit/normals.h"
 #include "tsplinemm/fit/prepare_scan.h"
@@ -290,6 +291,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                 std::to_string(static_cast<int>(median_pct)) +
                 " % of the eye-corner distance (give landmarks or --up/--forward?)");
 
+  std::unique_ptr<MeshDistance> surface_projector;
+  if (options.project_to_scan_surface && prepared.faces.rows() > 0)
+    surface_projector = std::make_unique<MeshDistance>(scan_points, prepared.faces);
+
   // Correspondences T(u_j), w(u_j) for the current surface (Sec. 3.3.3), in the model frame.
   nlohmann::json rounds = nlohmann::json::array();
   double correspond_ms = 0;
@@ -302,11 +307,22 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       co.nicp.stiffness = {0.05, 0.02};
     }
     CorrespondReport cr;
-    const Correspondences c = find_correspondences(
+    Correspondences c = find_correspondences(
         pose.apply(surface), problem.sample_faces, index, scan_points, scan_normals,
         scan_boundary, landmark_samples, landmark_targets, Eigen::VectorXd(), co, &cr);
-    correspond_ms += ms_since(tc);
     weights = c.weights;
+    // On a triangle mesh the targets go onto the scan's surface itself (the correspondence
+    // search projects onto tangent planes at scan vertices, which a coarse scan's facets miss).
+    if (surface_projector) {
+      std::vector<int> valid;
+      for (int j = 0; j < weights.size(); ++j)
+        if (weights(j) > 0) valid.push_back(j);
+      Eigen::MatrixX3d queries(valid.size(), 3);
+      for (size_t k = 0; k < valid.size(); ++k) queries.row(k) = c.points.row(valid[k]);
+      const Eigen::MatrixX3d on_surface = surface_projector->closest_points_near(queries);
+      for (size_t k = 0; k < valid.size(); ++k) c.points.row(valid[k]) = on_surface.row(k);
+    }
+    correspond_ms += ms_since(tc);
     if (!first) {
       // Once the surface is close, pairs much farther than the typical one are wrong matches
       // (unseen parts of the face meeting the scan's edge, hair, noise): w = 0 (Sec. 3.3.3).

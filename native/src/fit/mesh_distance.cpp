@@ -42,27 +42,72 @@ MeshDistance::MeshDistance(const Eigen::MatrixX3d& vertices, const Eigen::Matrix
     for (int k = 0; k < 3; ++k)
       max_radius_ = std::max(max_radius_, (vertices.row(faces(f, k)) - centroids.row(f)).norm());
   }
+  vertex_face_start_.assign(vertices.rows() + 1, 0);
+  for (int f = 0; f < faces.rows(); ++f)
+    for (int k = 0; k < 3; ++k) ++vertex_face_start_[faces(f, k) + 1];
+  for (int v = 0; v < vertices.rows(); ++v) vertex_face_start_[v + 1] += vertex_face_start_[v];
+  vertex_faces_.resize(vertex_face_start_.back());
+  std::vector<int> fill(vertex_face_start_.begin(), vertex_face_start_.end() - 1);
+  for (int f = 0; f < faces.rows(); ++f)
+    for (int k = 0; k < 3; ++k) vertex_faces_[fill[faces(f, k)]++] = f;
   vertex_index_ = std::make_unique<PointCloudIndex>(vertices);
   centroid_index_ = std::make_unique<PointCloudIndex>(centroids);
 }
 
 MeshDistance::~MeshDistance() = default;
 
+Eigen::Vector3d MeshDistance::closest_point(const Eigen::Vector3d& p) const {
+  double nearest_sq = 0;
+  const int v = vertex_index_->nearest(p, &nearest_sq);
+  Eigen::Vector3d best = vertices_.row(v).transpose();
+  double best_sq = nearest_sq;
+  for (const auto& [f, unused] : centroid_index_->within_radius(p, std::sqrt(nearest_sq) + max_radius_)) {
+    const Eigen::Vector3d x = closest_point_on_triangle(
+        p, vertices_.row(faces_(f, 0)).transpose(), vertices_.row(faces_(f, 1)).transpose(),
+        vertices_.row(faces_(f, 2)).transpose());
+    const double d = (x - p).squaredNorm();
+    if (d < best_sq) best_sq = d, best = x;
+  }
+  return best;
+}
+
 Eigen::VectorXd MeshDistance::distances(const Eigen::MatrixX3d& queries) const {
   Eigen::VectorXd out(queries.rows());
 #pragma omp parallel for schedule(dynamic, 256)
   for (int q = 0; q < static_cast<int>(queries.rows()); ++q) {
     const Eigen::Vector3d p = queries.row(q).transpose();
-    double nearest_sq = 0;
-    vertex_index_->nearest(p, &nearest_sq);
-    double best = nearest_sq;
-    for (const auto& [f, unused] : centroid_index_->within_radius(p, std::sqrt(nearest_sq) + max_radius_)) {
-      const Eigen::Vector3d x = closest_point_on_triangle(
-          p, vertices_.row(faces_(f, 0)).transpose(), vertices_.row(faces_(f, 1)).transpose(),
-          vertices_.row(faces_(f, 2)).transpose());
-      best = std::min(best, (x - p).squaredNorm());
+    out(q) = (closest_point(p) - p).norm();
+  }
+  return out;
+}
+
+Eigen::MatrixX3d MeshDistance::closest_points(const Eigen::MatrixX3d& queries) const {
+  Eigen::MatrixX3d out(queries.rows(), 3);
+#pragma omp parallel for schedule(dynamic, 256)
+  for (int q = 0; q < static_cast<int>(queries.rows()); ++q)
+    out.row(q) = closest_point(queries.row(q).transpose()).transpose();
+  return out;
+}
+
+Eigen::MatrixX3d MeshDistance::closest_points_near(const Eigen::MatrixX3d& queries, int k) const {
+  Eigen::MatrixX3d out(queries.rows(), 3);
+#pragma omp parallel for schedule(dynamic, 256)
+  for (int q = 0; q < static_cast<int>(queries.rows()); ++q) {
+    const Eigen::Vector3d p = queries.row(q).transpose();
+    Eigen::Vector3d best = p;
+    double best_sq = 1e300;
+    for (const auto& [v, d2] : vertex_index_->nearest_k(p, k)) {
+      if (d2 < best_sq) best_sq = d2, best = vertices_.row(v).transpose();
+      for (int i = vertex_face_start_[v]; i < vertex_face_start_[v + 1]; ++i) {
+        const int f = vertex_faces_[i];
+        const Eigen::Vector3d x = closest_point_on_triangle(
+            p, vertices_.row(faces_(f, 0)).transpose(), vertices_.row(faces_(f, 1)).transpose(),
+            vertices_.row(faces_(f, 2)).transpose());
+        const double d = (x - p).squaredNorm();
+        if (d < best_sq) best_sq = d, best = x;
+      }
     }
-    out(q) = std::sqrt(best);
+    out.row(q) = best.transpose();
   }
   return out;
 }

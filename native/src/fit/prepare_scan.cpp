@@ -77,6 +77,7 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
     for (size_t k = 0; k < faces.size(); ++k) f.row(k) = faces[k].transpose();
     out.normals = vertex_normals(points, f);
     out.boundary = boundary_vertex_mask(f, points.rows());
+    out.faces = std::move(f);
   }
 
   // Subsample evenly (a fixed low-discrepancy selection, so the result is reproducible).
@@ -100,6 +101,7 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
     if (out.normals.rows()) out.normals = std::move(nn);
     if (out.boundary.size()) out.boundary = std::move(b);
     out.subsampled = true;
+    out.faces.resize(0, 3);  // the faces referred to the full point set
   }
   const auto t0 = std::chrono::steady_clock::now();
   out.index = std::make_unique<PointCloudIndex>(points);

@@ -53,6 +53,9 @@ struct FitOptions {
   /// After the first round, pairs farther than this many times the median pair distance get
   /// w = 0.
   double trim_factor = 12.0;
+  /// Targets on the scan's triangles (exact closest points) rather than on tangent planes at
+  /// its vertices; only for meshes.
+  bool project_to_scan_surface = true;
   /// Welding, normalisation and the point budget for large scans.
   PrepareScanOptions prepare;
   SubspaceOptions subspace;

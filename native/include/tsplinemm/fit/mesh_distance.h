@@ -3,6 +3,7 @@
 // distance"), by a KD-tree over triangle centroids and exact point-triangle distances.
 #include <Eigen/Core>
 #include <memory>
+#include <vector>
 
 #include "tsplinemm/fit/kdtree.h"
 
@@ -26,10 +27,22 @@ class MeshDistance {
   /// (distance to the nearest vertex + the largest centroid-to-corner radius) of the query.
   Eigen::VectorXd distances(const Eigen::MatrixX3d& queries) const;
 
+  /// The closest point on the surface to every query point (exact, as distances()), in
+  /// parallel.
+  Eigen::MatrixX3d closest_points(const Eigen::MatrixX3d& queries) const;
+
+  /// The closest point among the triangles around the `k` nearest vertices of each query: the
+  /// same as closest_points() except near very large or sliver triangles, and much faster on
+  /// meshes with a few huge triangles (the fitting's projection of targets onto the scan).
+  Eigen::MatrixX3d closest_points_near(const Eigen::MatrixX3d& queries, int k = 6) const;
+
  private:
+  Eigen::Vector3d closest_point(const Eigen::Vector3d& p) const;
+
   Eigen::MatrixX3d vertices_;
   Eigen::MatrixXi faces_;
   double max_radius_ = 0;
+  std::vector<int> vertex_face_start_, vertex_faces_;  ///< faces around each vertex (CSR)
   std::unique_ptr<PointCloudIndex> vertex_index_, centroid_index_;
 };
 
