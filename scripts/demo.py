@@ -79,8 +79,24 @@ def main():
         rows = np.loadtxt(Path(a.scans) / "DemoFaceLandmarks.csv", delimiter=",")
         tsm.write_landmarks(str(mm / "landmarks.txt"), np.array([39, 42, 30, 48, 54]), rows)
         report = fit(cli, a.model, scan, mm / "landmarks.txt", mm)
-        d = np.asarray(report.get("mean_distance", 0.0))
-        summary["meshmonk"] = {"mean_distance_mm_valid_vertices": float(d), "fit_ms": report["stages"]["total_ms"]}
+        # Exact distance of the fitted vertices to the scan's surface. "Skin" = the narrow face
+        # area's vertices in ICT-FaceKit's own fitting set (idx_to_fitting_verts), i.e. without
+        # the eyelid and lip tubes that turn into the eyes and mouth and the nostrils' insides,
+        # which no scan sees.
+        scan_mesh = tsm.read_mesh(str(scan))
+        d = tsm.MeshDistance(scan_mesh.vertices, scan_mesh.faces).distances(
+            tsm.read_mesh(str(mm / "fit.obj")).vertices)
+        fitting = np.asarray(fk.vertex_sets["idx_to_fitting_verts"])
+        skin = fitting[fitting < syn.NARROW_VERTICES]
+        summary["meshmonk"] = {
+            "skin_vertices": int(len(skin)),
+            "skin_mean_distance_mm": float(d[skin].mean()),
+            "skin_median_distance_mm": float(np.median(d[skin])),
+            "skin_p95_distance_mm": float(np.percentile(d[skin], 95)),
+            "narrow_area_mean_distance_mm": float(d[:syn.NARROW_VERTICES].mean()),
+            "fit_ms": report["stages"]["total_ms"],
+            "stages_ms": report["stages"],
+        }
     print(json.dumps(summary, indent=2))
 
 
