@@ -3,7 +3,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <algorithm>
 #include <unordered_map>
+#include <vector>
 
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/kdtree.h"
@@ -27,6 +29,17 @@ struct KeyHash {
   }
 };
 
+// About `budget` of the rows 0..count-1, evenly spread (a fixed low-discrepancy selection, so
+// the result is reproducible); all of them when count <= budget.
+std::vector<int> even_selection(int count, int budget) {
+  std::vector<int> rows;
+  rows.reserve(std::min(count, budget) + 1);
+  const double keep = static_cast<double>(budget) / count;
+  for (int v = 0; v < count; ++v)
+    if (keep >= 1 || std::fmod(v * 0.6180339887498949, 1.0) < keep) rows.push_back(v);
+  return rows;
+}
+
 }  // namespace
 
 PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& options) {
@@ -35,19 +48,26 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
   const int n = static_cast<int>(scan.vertices.rows());
   out.input_points = n;
 
+  // A point cloud over the budget is thinned first: welding or normals on ten million points
+  // would cost more than the fit. (A mesh is welded whole: its faces need every vertex.)
+  const bool mesh = scan.faces.rows() > 0;
+  const std::vector<int> candidates =
+      even_selection(n, mesh || options.max_points <= 0 ? n : options.max_points);
+  out.subsampled = !mesh && static_cast<int>(candidates.size()) < n;
+
   // Weld exact duplicates so triangle soups have a connectivity (boundary flags, normals).
   std::unordered_map<Key, int, KeyHash> first;
-  first.reserve(2 * n);
-  Eigen::VectorXi remap(n);
+  first.reserve(candidates.size());
+  Eigen::VectorXi remap = Eigen::VectorXi::Constant(n, -1);
   std::vector<int> kept;
-  kept.reserve(n);
-  for (int v = 0; v < n; ++v) {
+  kept.reserve(candidates.size());
+  for (int v : candidates) {
     const Key k{scan.vertices(v, 0), scan.vertices(v, 1), scan.vertices(v, 2)};
     const auto [it, inserted] = first.emplace(k, static_cast<int>(kept.size()));
     if (inserted) kept.push_back(v);
     remap(v) = it->second;
   }
-  out.welded_points = n - static_cast<int>(kept.size());
+  out.welded_points = static_cast<int>(candidates.size() - kept.size());
   Eigen::MatrixX3d points(kept.size(), 3);
   for (size_t i = 0; i < kept.size(); ++i) points.row(i) = scan.vertices.row(kept[i]);
   std::vector<Eigen::Vector3i> faces;
@@ -80,16 +100,10 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
     out.faces = std::move(f);
   }
 
-  // Subsample evenly (a fixed low-discrepancy selection, so the result is reproducible).
+  // A mesh over the budget: subsample its (welded) vertices, keeping their normals and flags.
   const int m = static_cast<int>(points.rows());
   if (options.max_points > 0 && m > options.max_points) {
-    const double keep = static_cast<double>(options.max_points) / m;
-    std::vector<int> rows;
-    rows.reserve(options.max_points + 1);
-    for (int v = 0; v < m; ++v) {
-      const double r = std::fmod(v * 0.6180339887498949, 1.0);
-      if (r < keep) rows.push_back(v);
-    }
+    const std::vector<int> rows = even_selection(m, options.max_points);
     Eigen::MatrixX3d p(rows.size(), 3), nn(rows.size(), 3);
     Eigen::Matrix<bool, Eigen::Dynamic, 1> b(rows.size());
     for (size_t i = 0; i < rows.size(); ++i) {
