@@ -80,16 +80,22 @@ MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorM
 namespace {
 
 // The rows at positions `at` of a group's values, each coordinate row scaled by √w of its
-// operator row.
-Eigen::MatrixXd weighted_rows(const Eigen::MatrixXd& values, const std::vector<int>& group_rows,
-                              const std::vector<int>& at, const Eigen::VectorXd& weights,
-                              int used_modes) {
-  Eigen::MatrixXd out(3 * at.size(), used_modes);
+// operator row, written into `out` (reused across calls: no fresh pages per round).
+void weighted_rows(const Eigen::MatrixXd& values, const std::vector<int>& group_rows,
+                   const std::vector<int>& at, const Eigen::VectorXd& weights, int used_modes,
+                   Eigen::MatrixXd& out) {
+  if (out.rows() < static_cast<Eigen::Index>(3 * at.size()) || out.cols() != used_modes)
+    out.resize(3 * at.size(), used_modes);
   for (size_t q = 0; q < at.size(); ++q) {
     const double w = weights.size() ? std::sqrt(weights(group_rows[at[q]])) : 1.0;
     out.middleRows<3>(3 * q) = w * values.block(3 * at[q], 0, 3, used_modes);
   }
-  return out;
+}
+
+std::vector<int> all_positions(size_t count) {
+  std::vector<int> all(count);
+  for (size_t q = 0; q < count; ++q) all[q] = static_cast<int>(q);
+  return all;
 }
 
 }  // namespace
@@ -102,20 +108,27 @@ void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights,
   // Diagonal blocks: a symmetric rank update (half the work of a full product).
 #pragma omp parallel for schedule(dynamic, 1)
   for (int g = 0; g < ng; ++g) {
-    std::vector<int> all(rows.rows[g].size());
-    for (size_t q = 0; q < all.size(); ++q) all[q] = static_cast<int>(q);
-    const Eigen::MatrixXd x = weighted_rows(rows.values[g], rows.rows[g], all, weights, used_modes);
-    Eigen::MatrixXd block = Eigen::MatrixXd::Zero(used_modes, used_modes);
-    block.selfadjointView<Eigen::Lower>().rankUpdate(x.transpose(), scale);
+    static thread_local Eigen::MatrixXd x, block;
+    const Eigen::Index count = 3 * static_cast<Eigen::Index>(rows.rows[g].size());
+    block.setZero(used_modes, used_modes);
+    if (weights.size() == 0 && used_modes == rows.modes) {
+      block.selfadjointView<Eigen::Lower>().rankUpdate(rows.values[g].transpose(), scale);
+    } else {
+      weighted_rows(rows.values[g], rows.rows[g], all_positions(rows.rows[g].size()), weights,
+                    used_modes, x);
+      block.selfadjointView<Eigen::Lower>().rankUpdate(x.topRows(count).transpose(), scale);
+    }
     gram.block(g * used_modes, g * used_modes, used_modes, used_modes).triangularView<Eigen::Lower>() +=
         block;
   }
   // Off-diagonal blocks (g > k): only the rows the two units share.
+  Eigen::MatrixXd xg, xk;
   for (const auto& s : rows.shared) {
-    const Eigen::MatrixXd xg = weighted_rows(rows.values[s.g], rows.rows[s.g], s.in_g, weights, used_modes);
-    const Eigen::MatrixXd xk = weighted_rows(rows.values[s.k], rows.rows[s.k], s.in_k, weights, used_modes);
+    weighted_rows(rows.values[s.g], rows.rows[s.g], s.in_g, weights, used_modes, xg);
+    weighted_rows(rows.values[s.k], rows.rows[s.k], s.in_k, weights, used_modes, xk);
+    const Eigen::Index count = 3 * static_cast<Eigen::Index>(s.in_g.size());
     gram.block(s.g * used_modes, s.k * used_modes, used_modes, used_modes).noalias() +=
-        scale * xg.transpose() * xk;
+        scale * xg.topRows(count).transpose() * xk.topRows(count);
   }
 }
 
