@@ -336,6 +336,11 @@ PlyHeader parse_ply_header(std::string_view bytes, const std::string& path) {
 
 // Where the vertex and face data sit inside their elements.
 struct PlyLayout {
+  // The elements read as vertices and faces (the first of each name; no faces when the first
+  // "face" element is empty). Readers compare addresses, never names, so a repeated or empty
+  // element cannot be taken for the one the indices below describe.
+  const PlyElement* vertex = nullptr;
+  const PlyElement* face = nullptr;
   int x = -1, y = -1, z = -1, nx = -1, ny = -1, nz = -1;  // vertex property indices
   int face_indices = -1;                                  // face list property index
 };
@@ -445,11 +450,10 @@ void read_ply_binary(std::string_view bytes, const PlyHeader& header, const PlyL
   std::vector<int64_t> corners;
   std::vector<const char*> scalar_at;                    // per property: where its bytes start
   std::vector<std::pair<const char*, int64_t>> list_at;  // per property: items start and count
-  bool vertices_done = false, faces_done = false;
 
   for (const PlyElement& element : header.elements) {
-    const bool is_vertex = element.name == "vertex" && !vertices_done;
-    const bool is_face = element.name == "face" && !faces_done;
+    const bool is_vertex = &element == layout.vertex;
+    const bool is_face = &element == layout.face;
     const int face_list = is_face ? layout.face_indices : -1;
     const size_t min_size = min_binary_item_size(element, face_list);
     const size_t remaining = static_cast<size_t>(end - cursor);
@@ -538,11 +542,7 @@ void read_ply_binary(std::string_view bytes, const PlyHeader& header, const PlyL
         faces.add(corners.data(), count, vertex_count < 0 ? kMaxIndex : vertex_count, item, path);
       }
     }
-    if (is_vertex) {
-      vertices_done = true;
-      vertex_count = static_cast<int64_t>(element.count);
-    }
-    if (is_face) faces_done = true;
+    if (is_vertex) vertex_count = static_cast<int64_t>(element.count);
   }
   faces.finish();
 }
@@ -609,11 +609,10 @@ void read_ply_ascii(std::string_view bytes, const PlyHeader& header, const PlyLa
   FaceCollector faces(mesh);
   std::vector<int64_t> corners;
   std::vector<double> scalars;
-  bool vertices_done = false, faces_done = false;
 
   for (const PlyElement& element : header.elements) {
-    const bool is_vertex = element.name == "vertex" && !vertices_done;
-    const bool is_face = element.name == "face" && !faces_done;
+    const bool is_vertex = &element == layout.vertex;
+    const bool is_face = &element == layout.face;
     const int face_list = is_face ? layout.face_indices : -1;
     if (element.properties.empty()) continue;
     // Each value takes at least one character and one separator.
@@ -663,11 +662,7 @@ void read_ply_ascii(std::string_view bytes, const PlyHeader& header, const PlyLa
                   vertex_count < 0 ? kMaxIndex : vertex_count, item, path);
       }
     }
-    if (is_vertex) {
-      vertices_done = true;
-      vertex_count = static_cast<int64_t>(element.count);
-    }
-    if (is_face) faces_done = true;
+    if (is_vertex) vertex_count = static_cast<int64_t>(element.count);
   }
   faces.finish();
 }
@@ -687,6 +682,7 @@ Mesh parse_ply(std::string_view bytes, const std::string& path) {
                 " vertices, more than this reader supports (2^31 - 1)");
   }
   PlyLayout layout;
+  layout.vertex = vertex_element;
   const auto scalar = [&](const char* name) {
     const int k = vertex_element->find(name);
     return k >= 0 && !vertex_element->properties[k].is_list ? k : -1;
@@ -711,6 +707,7 @@ Mesh parse_ply(std::string_view bytes, const std::string& path) {
       throw Error("'" + path + "': PLY face vertex_indices must have an integer item type");
     }
     layout.face_indices = k;
+    layout.face = face_element;
   }
   Mesh mesh;
   if (header.format == PlyFormat::kAscii) {
@@ -889,9 +886,53 @@ Mesh parse_stl(std::string_view bytes, const std::string& path) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// OBJ through tinyobjloader (Debian's build is single precision: positions are floats).
+// OBJ through tinyobjloader (its double-precision build).
 
-Mesh parse_obj(const std::string& text, const std::string& path) {
+// tinyobjloader 2.0.0rc10 has undefined behaviour on inputs a scan never needs (found by
+// fuzz_obj): a signed overflow on number exponents of 9+ digits, and float-to-int casts of
+// `vw` (vertex weight) joint ids. Only v, vn, vt and f lines matter here, so every other line
+// becomes a comment (line numbers stay as they were: tinyobjloader's line breaks are \n, \r
+// and \r\n), and numbers whose exponent is beyond any double are refused before parsing.
+void keep_only_geometry_lines(std::string& text, const std::string& path) {
+  const auto is_blank = [](char c) { return c == ' ' || c == '\t'; };
+  int line = 1;
+  for (size_t pos = 0; pos < text.size(); ++line) {
+    size_t end = text.find_first_of("\r\n", pos);
+    if (end == std::string::npos) end = text.size();
+    size_t first = pos;
+    while (first < end && is_blank(text[first])) ++first;
+    size_t word_end = first;
+    while (word_end < end && !is_blank(text[word_end]) && text[word_end] != '\0') ++word_end;
+    const std::string_view word(text.data() + first, word_end - first);
+    const bool geometry = word_end < end && is_blank(text[word_end]) &&
+                          (word == "v" || word == "vn" || word == "vt" || word == "f");
+    if (!geometry && first < end && text[first] != '#' && text[first] != '\0') {
+      text[first] = '#';
+    }
+    if (geometry && word != "f") {
+      for (size_t i = word_end; i < end && text[i] != '\0'; ++i) {
+        if (text[i] != 'e' && text[i] != 'E') continue;
+        size_t d = i + 1;
+        if (d < end && (text[d] == '+' || text[d] == '-')) ++d;
+        while (d < end && text[d] == '0') ++d;
+        size_t digits = 0;
+        while (d + digits < end && std::isdigit(static_cast<unsigned char>(text[d + digits]))) {
+          ++digits;
+        }
+        if (digits >= 6) {
+          throw Error("'" + path + "' line " + std::to_string(line) +
+                      ": OBJ number with an exponent beyond the range of double");
+        }
+      }
+    }
+    pos = end;
+    if (pos < text.size() && text[pos] == '\r') ++pos;
+    if (pos < text.size() && text[pos] == '\n') ++pos;
+  }
+}
+
+Mesh parse_obj(std::string text, const std::string& path) {
+  keep_only_geometry_lines(text, path);
   tinyobj::ObjReaderConfig config;
   config.triangulate = false;  // keep quads; we fan-triangulate ourselves
   config.vertex_color = false;
