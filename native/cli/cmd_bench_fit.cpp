@@ -214,6 +214,7 @@ void register_bench_fit(CLI::App& app, Action& action) {
   cmd->add_option("--splits", a.splits,
                   "Synthetic scans: the template's triangles split k x k for each k (1: ~9.4k "
                   "points, 2: ~37k, 4: ~150k, 7: ~460k, 10: ~940k)")
+      ->delimiter(',')
       ->check(CLI::Range(1, 20));
   cmd->add_option("--repeats", a.repeats, "Fits per scan (the fastest is reported)")
       ->check(CLI::Range(1, 20));

@@ -1,5 +1,7 @@
 // tsplinemm command line: parses flags, calls the library, prints JSON. Errors are one line on
 // stderr with exit code 2.
+#include <malloc.h>
+
 #include <cstdio>
 #include <exception>
 
@@ -7,6 +9,10 @@
 #include "tsplinemm/error.h"
 
 int main(int argc, char** argv) {
+  // Keep freed blocks up to 32 MB in the heap instead of returning them to the kernel, so the
+  // fitting's per-round matrices reuse pages rather than fault in fresh ones each round.
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);
+  mallopt(M_TRIM_THRESHOLD, 256 << 20);
   CLI::App app{"tsplinemm: T-spline face morphable model (Peng et al., CVPR 2017)"};
   app.set_version_flag("--version", std::string(TSPLINEMM_VERSION));
   app.require_subcommand(1);

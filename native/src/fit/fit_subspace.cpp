@@ -8,15 +8,18 @@
 namespace tsplinemm::fit {
 namespace {
 
-// The (groups · used) square block matrix made of the top-left used x used corners of the
-// blocks of `full` (block size `modes`): the identity-only system from the all-modes one.
-Eigen::MatrixXd leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, int used) {
-  if (used == modes) return full;
-  Eigen::MatrixXd out(groups * used, groups * used);
+// out = scale x the (groups · used) square block matrix made of the top-left used x used corners
+// of the blocks of `full` (block size `modes`): the identity-only system from the all-modes one.
+void scaled_leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, int used,
+                           double scale, Eigen::MatrixXd& out) {
+  if (used == modes) {
+    out.noalias() = scale * full;
+    return;
+  }
+  out.resize(groups * used, groups * used);
   for (int g = 0; g < groups; ++g)
     for (int k = 0; k < groups; ++k)
-      out.block(g * used, k * used, used, used) = full.block(g * modes, k * modes, used, used);
-  return out;
+      out.block(g * used, k * used, used, used) = scale * full.block(g * modes, k * modes, used, used);
 }
 
 }  // namespace
@@ -70,7 +73,10 @@ SubspaceSolution fit_subspace(const FitProblem& problem, const Eigen::MatrixX3d&
   const double mu = options.smoothness * data_trace /
                     std::max(1e-300, problem.smoothness.diagonal().sum());
 
-  Eigen::MatrixXd a = mu * leading_blocks(smoothness_gram, ng, data_modes.modes, modes);
+  // The normal matrix lives in storage reused across rounds: a fresh 10-20 MB matrix per round
+  // costs more in page faults than its Cholesky factorisation.
+  static thread_local Eigen::MatrixXd a;
+  scaled_leading_blocks(smoothness_gram, ng, data_modes.modes, modes, mu, a);
   add_masked_gram(data_modes, weights, modes, 1.0, a);
   const double mean_diagonal = a.diagonal().mean();
   for (int g = 0; g < ng; ++g) {
@@ -90,7 +96,7 @@ SubspaceSolution fit_subspace(const FitProblem& problem, const Eigen::MatrixX3d&
             residual_rhs(i, c) * problem.modes.row(3 * i + c).head(modes).transpose();
 
   // SPD (data + smoothness + prior): blocked Cholesky on the lower triangle.
-  const Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt(a);
+  const Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(a);  // in place
   if (llt.info() != Eigen::Success) throw Error("fit_subspace: the system is not positive definite");
   const Eigen::VectorXd x = llt.solve(rhs_x);
   if (!x.allFinite()) throw Error("fit_subspace: the system could not be solved");
