@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The sanitizer run (scripts/test.sh runs it after the plain tests): an AddressSanitizer +
+# UndefinedBehaviorSanitizer build in build-asan/ (gcc, -DTSPLINEMM_SANITIZE=ON), its native tests
+# under ctest (with leak checking; they include the fuzz-corpus replay and the model-file safety
+# tests), then the module's pytest suite against the ASan module: tests/spline, io, model, fit.
+# tests/blender is left out: Blender's own Python cannot load an ASan-built module.
+# Extra arguments go to pytest.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# -g1 (line tables) is enough for sanitizer stacks and builds much faster than full -g.
+cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+  -DPython_EXECUTABLE=/usr/bin/python3 -DTSPLINEMM_SANITIZE=ON > /dev/null
+cmake --build build-asan -j"$(nproc)"
+
+# Any report fails the run (the build adds -fno-sanitize-recover=undefined), with a stack.
+export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$(nproc)"
+
+# Python itself is not instrumented, so the ASan runtime must be loaded first, and libstdc++ with
+# it (else ASan cannot find __cxa_throw and every C++ exception aborts). CPython does not free
+# everything at exit, so leak checking is off here.
+# Under ASan the suite takes about 3x as long; the slowest accuracy comparisons are left out here
+# (each runs code the remaining tests run too: the fit pipeline for every method, model building,
+# the CLI); the plain run above keeps them all.
+SLOW="test_expression_scan_separates_identity or test_inside_out_and_non_manifold_meshes_fit"
+SLOW+=" or test_extreme_coordinates_fit_like_millimetres or test_triangle_soup_is_welded"
+SLOW+=" or test_ict_face_area_spline_fit_beats_lscm or test_area_aware_parameterisation_beats_lscm"
+SLOW+=" or test_narrow_region_builds"
+LD_PRELOAD="$(gcc -print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)" \
+  ASAN_OPTIONS=detect_leaks=0 TSPLINEMM_BUILD_DIR=build-asan \
+  /usr/bin/python3 -m pytest -q -k "not ($SLOW)" tests/spline tests/io tests/model tests/fit "$@"
