@@ -2,10 +2,11 @@
 # Fuzzes the readers with libFuzzer (clang-14): builds build-fuzz/ (-DTSPLINEMM_FUZZ=ON) and runs
 # each target for SECONDS (default 600), nice'd, one after another.
 #   bash scripts/fuzz.sh [SECONDS] [TARGET ...]     targets: obj ply stl landmarks model
-# The working corpus grows in build-fuzz/corpus/<target>/ (seeded from tests/fuzz_corpus/<target>/,
-# which libFuzzer only reads); a crash, leak, timeout or oversized allocation stops the target and
-# is written to build-fuzz/artifacts/<target>/. Copy every reproducer into tests/fuzz_corpus/<target>/
-# (the replay test in native/tests/test_fuzz_corpus.cpp then keeps it fixed). Logs: build-fuzz/logs/.
+# The working corpus grows in build-fuzz/corpus/<target>/ (seeded from
+# tests/fuzz_corpus/<target>/, which libFuzzer only reads); a crash, leak, timeout or oversized
+# allocation stops the target and is written to build-fuzz/artifacts/<target>/. Copy every
+# reproducer into tests/fuzz_corpus/<target>/ (the replay test in
+# native/tests/test_fuzz_corpus.cpp then keeps it fixed). Logs: build-fuzz/logs/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
