@@ -94,3 +94,9 @@ def test_cli_hostile_inputs_exit_with_one_line_and_no_output(tsm, cli, model_pat
                          "--identity-only"], capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
     assert tsm.read_mesh(str(out)).vertices.shape == (9409, 3)
+
+
+def test_landmark_free_scan_of_no_plausible_size_names_its_size(fitter, neutral_scan):
+    # A face in units that are none of mm, cm, m (1000 x mm) and no landmarks to fix the scale.
+    with pytest.raises(ValueError, match=r"units across\) is not the size of a face"):
+        fitter.fit(neutral_scan["vertices"] * 1000.0, neutral_scan["faces"])

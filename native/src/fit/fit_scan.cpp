@@ -263,7 +263,19 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     AutoAlignOptions auto_align = options.auto_align;
     for (double& u : auto_align.scan_units_per_meter) u *= from_scan.scale;
     AutoAlignReport ar;
-    pose = auto_initial_alignment(mean_surface, index, options.up, options.forward, auto_align, &ar);
+    try {
+      pose = auto_initial_alignment(mean_surface, index, options.up, options.forward, auto_align, &ar);
+    } catch (const Cancelled&) {
+      throw;
+    } catch (const Error& e) {
+      // Its message speaks of the normalised frame; say it in the scan's own units.
+      if (std::string(e.what()).find("no candidate unit") == std::string::npos) throw;
+      const double width = prepared.to_scan.scale *
+                           (scan_points.colwise().maxCoeff() - scan_points.colwise().minCoeff()).norm();
+      throw Error("the scan (" + std::to_string(width) +
+                  " units across) is not the size of a face in mm, cm or m: give landmarks, or "
+                  "check the file's units");
+    }
     report["auto_alignment"] = {{"converged", ar.converged},
                                 {"inlier_fraction", ar.inlier_fraction},
                                 {"starts", ar.starts},
