@@ -198,6 +198,45 @@ TEST(FitNonrigidIcp, PerVertexAndGraphModesFollowADeformation) {
   }
 }
 
+// A later call given the first call's graph uses it (no graph cost) and fits as well as one that
+// builds its own; a graph made for other triangles is ignored (built anew), not misused.
+TEST(FitNonrigidIcp, GraphOfAnEarlierCallIsReused) {
+  const Grid grid = bumpy_grid(30, 30);
+  const Eigen::MatrixX3d target = deform(grid.vertices);
+  const PointCloudIndex index(target);
+  const Eigen::MatrixX3d normals = vertex_normals(target, grid.faces);
+  const Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary = boundary_vertex_mask(grid.faces, target.rows());
+  auto run = [&](const Eigen::MatrixX3d& start, const Eigen::MatrixXi& faces, NicpOptions options,
+                 NicpReport* report) {
+    options.max_nodes = 120;
+    return nonrigid_icp(start, faces, index, target, normals, boundary, Eigen::VectorXi(0),
+                        Eigen::MatrixX3d(0, 3), Eigen::VectorXd(0), options, report);
+  };
+  NicpReport first;
+  run(grid.vertices, grid.faces, {}, &first);
+  ASSERT_TRUE(first.graph);
+  // A second start, moved a little: with the first graph, and with its own.
+  Eigen::MatrixX3d moved = grid.vertices;
+  moved.col(2) += 0.02 * moved.col(0).array().square().matrix();
+  NicpOptions reuse;
+  reuse.graph = first.graph;
+  NicpReport again;
+  const Correspondences a = run(moved, grid.faces, reuse, &again);
+  EXPECT_EQ(again.graph, first.graph);
+  EXPECT_LT(again.graph_ms, first.graph_ms);
+  NicpReport own;
+  const Correspondences b = run(moved, grid.faces, {}, &own);
+  EXPECT_NE(own.graph, first.graph);
+  EXPECT_LT((a.deformed - b.deformed).rowwise().norm().mean(), 0.01);
+  EXPECT_LT(own.rms, 0.01);
+  EXPECT_LT(again.rms, 0.01);
+  // Other triangles (one face dropped): the given graph does not fit and is not used.
+  const Eigen::MatrixXi fewer = grid.faces.topRows(grid.faces.rows() - 1);
+  NicpReport other;
+  run(grid.vertices, fewer, reuse, &other);
+  EXPECT_NE(other.graph, first.graph);
+}
+
 TEST(FitNonrigidIcp, PairsBeyondEpsilonHaveZeroWeight) {
   const Grid grid = bumpy_grid(20, 20);
   Eigen::MatrixX3d target = grid.vertices;

@@ -89,9 +89,52 @@ Data random_data(const fit::FitProblem& p, unsigned seed) {
   return d;
 }
 
+// Brute-force Eq. (7): P = P̄ + M x with M the masked modes, unit by unit; μ and the prior's
+// scale from `scale_weights` (the weights of the round a SubspaceFitter factorised).
+struct DenseSubspace {
+  Eigen::VectorXd control_points, identity_control_points;
+};
+DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d, const Eigen::VectorXd& scale_weights,
+                             const Eigen::MatrixX3d& reference, const fit::SubspaceOptions& o) {
+  const model::Model& m = *p.model;
+  const int n = m.control_points(), n_id = m.identity_modes();
+  const int modes = n_id + (o.expressions ? m.expression_modes() : 0);
+  const int ng = static_cast<int>(p.unit_groups.size());
+  Dense y(3 * n, modes);
+  y.leftCols(n_id) = m.identity_basis;
+  if (o.expressions) y.rightCols(modes - n_id) = m.expression_basis;
+  Dense masked = Dense::Zero(3 * n, ng * modes);
+  for (int g = 0; g < ng; ++g)
+    for (int i : p.unit_groups[g]) masked.block(3 * i, g * modes, 3, modes) = y.middleRows<3>(3 * i);
+  const Dense b = kron3(Dense(p.basis)), qs = kron3(Dense(p.smoothness));
+  auto data_of = [&](const Eigen::VectorXd& w, Eigen::VectorXd& w3) {
+    w3.resize(3 * w.size());
+    for (int j = 0; j < w.size(); ++j) w3.segment<3>(3 * j).setConstant(w(j));
+    return Dense(b.transpose() * w3.asDiagonal() * b);
+  };
+  Eigen::VectorXd w3, scale_w3;
+  const Dense data = data_of(d.weights, w3);
+  const Dense scale_data = data_of(scale_weights, scale_w3);
+  const double mu = o.smoothness * scale_data.trace() / qs.trace();
+  const double mean_diagonal = Dense(masked.transpose() * (scale_data + mu * qs) * masked).diagonal().mean();
+  Dense a = masked.transpose() * (data + mu * qs) * masked;
+  for (int g = 0; g < ng; ++g)
+    for (int k = 0; k < modes; ++k)
+      a(g * modes + k, g * modes + k) += (k < n_id ? o.prior : o.expression_prior) * mean_diagonal;
+  const Eigen::VectorXd rhs =
+      masked.transpose() * (b.transpose() * w3.asDiagonal() * (flat(d.targets) - b * flat(m.mean)) +
+                            mu * qs * (flat(reference) - flat(m.mean)));
+  const Eigen::VectorXd x = a.llt().solve(rhs);
+  // The identity part drops the expression columns.
+  Eigen::VectorXd x_id = x;
+  for (int g = 0; g < ng; ++g) x_id.segment(g * modes + n_id, modes - n_id).setZero();
+  return {flat(m.mean) + masked * x, flat(m.mean) + masked * x_id};
+}
+
 TEST(FitSubspace, PerUnitSolutionEqualsDenseSolveOfEquation7) {
   const model::Model m = small_model(4, 3, 1);
   const fit::FitProblem p = fit::make_fit_problem(m);
+  ASSERT_EQ(p.unit_groups.size(), 3u);
   const Data d = random_data(p, 2);
   const Eigen::MatrixX3d reference = m.mean + 0.01 * Eigen::MatrixX3d::Ones(m.control_points(), 3);
   for (bool expressions : {true, false}) {
@@ -100,40 +143,43 @@ TEST(FitSubspace, PerUnitSolutionEqualsDenseSolveOfEquation7) {
     o.prior = 1e-3;
     o.expression_prior = 3e-2;
     const fit::SubspaceSolution sol = fit::fit_subspace(p, d.targets, d.weights, reference, o);
-
-    // Brute force: P = P̄ + M x with M the masked modes, unit by unit.
-    const int n = m.control_points(), n_id = m.identity_modes();
-    const int modes = n_id + (expressions ? m.expression_modes() : 0);
-    const int ng = static_cast<int>(p.unit_groups.size());
-    ASSERT_EQ(ng, 3);
-    Dense y(3 * n, modes);
-    y.leftCols(n_id) = m.identity_basis;
-    if (expressions) y.rightCols(modes - n_id) = m.expression_basis;
-    Dense masked = Dense::Zero(3 * n, ng * modes);
-    for (int g = 0; g < ng; ++g)
-      for (int i : p.unit_groups[g]) masked.block(3 * i, g * modes, 3, modes) = y.middleRows<3>(3 * i);
-    const Dense b = kron3(Dense(p.basis)), qs = kron3(Dense(p.smoothness));
-    Eigen::VectorXd w3(3 * d.weights.size());
-    for (int j = 0; j < d.weights.size(); ++j) w3.segment<3>(3 * j).setConstant(d.weights(j));
-    const Dense data = b.transpose() * w3.asDiagonal() * b;
-    const double mu = o.smoothness * data.trace() / qs.trace();
-    Dense a = masked.transpose() * (data + mu * qs) * masked;
-    const double mean_diagonal = a.diagonal().mean();
-    for (int g = 0; g < ng; ++g)
-      for (int k = 0; k < modes; ++k)
-        a(g * modes + k, g * modes + k) += (k < n_id ? o.prior : o.expression_prior) * mean_diagonal;
-    const Eigen::VectorXd rhs =
-        masked.transpose() * (b.transpose() * w3.asDiagonal() * (flat(d.targets) - b * flat(m.mean)) +
-                              mu * qs * (flat(reference) - flat(m.mean)));
-    const Eigen::VectorXd x = a.llt().solve(rhs);
-    const Eigen::VectorXd expected = flat(m.mean) + masked * x;
-    EXPECT_LT((flat(sol.control_points) - expected).norm(), 1e-9 * expected.norm()) << expressions;
-    // The identity part drops the expression columns.
-    Eigen::VectorXd x_id = x;
-    for (int g = 0; g < ng; ++g) x_id.segment(g * modes + n_id, modes - n_id).setZero();
-    EXPECT_LT((flat(sol.identity_control_points) - (flat(m.mean) + masked * x_id)).norm(),
-              1e-9 * expected.norm());
+    const DenseSubspace expected = dense_subspace(p, d, d.weights, reference, o);
+    const double scale = expected.control_points.norm();
+    EXPECT_LT((flat(sol.control_points) - expected.control_points).norm(), 1e-9 * scale) << expressions;
+    EXPECT_LT((flat(sol.identity_control_points) - expected.identity_control_points).norm(), 1e-9 * scale);
+    EXPECT_EQ(sol.iterations, 0);
   }
+}
+
+// Later rounds: a few changed weights are solved by conjugate gradients on the first round's
+// factor (μ and prior kept from it); many changed weights refactorise.
+TEST(FitSubspace, LaterRoundsMatchDenseSolveWithTheFactorisedRoundsScale) {
+  const model::Model m = small_model(4, 3, 7);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  const Eigen::MatrixX3d reference = m.mean;
+  fit::SubspaceOptions o;
+  o.tolerance = 1e-12;
+  o.max_iterations = 200;
+  fit::SubspaceFitter fitter(p, o);
+  const Data first = random_data(p, 8);
+  fitter.solve(first.targets, first.weights, reference);
+
+  Data second = random_data(p, 9);  // new targets
+  second.weights = first.weights;
+  for (int j = 0; j < second.weights.size(); j += 19) second.weights(j) = 1 - second.weights(j);
+  const fit::SubspaceSolution sol = fitter.solve(second.targets, second.weights, reference);
+  EXPECT_GT(sol.iterations, 0);
+  const DenseSubspace expected = dense_subspace(p, second, first.weights, reference, o);
+  const double scale = expected.control_points.norm();
+  EXPECT_LT((flat(sol.control_points) - expected.control_points).norm(), 1e-8 * scale);
+  EXPECT_LT((flat(sol.identity_control_points) - expected.identity_control_points).norm(), 1e-8 * scale);
+
+  Data third = random_data(p, 10);  // ~35 % of the weights differ from the first round's
+  const fit::SubspaceSolution fresh = fitter.solve(third.targets, third.weights, reference);
+  EXPECT_EQ(fresh.iterations, 0);
+  const DenseSubspace refactorised = dense_subspace(p, third, third.weights, reference, o);
+  EXPECT_LT((flat(fresh.control_points) - refactorised.control_points).norm(),
+            1e-9 * refactorised.control_points.norm());
 }
 
 TEST(FitSubspace, GlobalGroupDiffersFromPerUnit) {

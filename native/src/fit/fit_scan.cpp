@@ -311,9 +311,11 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   nlohmann::json rounds = nlohmann::json::array();
   double correspond_ms = 0;
   Eigen::VectorXd weights;
+  std::shared_ptr<const NicpGraph> nicp_graph;
   auto correspond = [&](const Eigen::MatrixX3d& surface, bool first) {
     const auto tc = Clock::now();
     CorrespondOptions co = options.correspond;
+    if (!co.nicp.graph) co.nicp.graph = nicp_graph;  // the first round's, for the later ones
     if (!first) {
       co.laplacian_edit = false;  // the surface already carries the scan's expression
       co.nicp.stiffness = {0.05, 0.02};
@@ -323,6 +325,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
         pose.apply(surface), problem.sample_faces, index, scan_points, scan_normals,
         scan_boundary, landmark_samples, landmark_targets, Eigen::VectorXd(), co, &cr);
     weights = c.weights;
+    nicp_graph = cr.nicp.graph;
     // On a triangle mesh the targets go onto the scan's surface itself (the correspondence
     // search projects onto tangent planes at scan vertices, which a coarse scan's facets miss).
     if (surface_projector) {
@@ -359,6 +362,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                                                 options.expressions);
   SubspaceOptions so = options.subspace;
   so.expressions = options.expressions;
+  std::unique_ptr<SubspaceFitter> subspace_fitter;
+  if (tspline) subspace_fitter = std::make_unique<SubspaceFitter>(problem, so);
   SurfaceState state;
   state.full = mean_surface;
   state.identity = mean_surface;
@@ -374,8 +379,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     const auto ts = Clock::now();
     SurfaceState next;
     double data_energy = 0;
+    int subspace_iterations = 0;
     if (tspline) {
-      const SubspaceSolution sol = fit_subspace(problem, targets, weights, state.control_points, so);
+      const SubspaceSolution sol = subspace_fitter->solve(targets, weights, state.control_points);
+      subspace_iterations = sol.iterations;
       next.control_points = sol.control_points;
       next.identity_control_points = sol.identity_control_points;
       next.full = problem.basis * sol.control_points;
@@ -396,7 +403,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     rounds.push_back({{"stage", "subspace"},
                       {"data_energy", data_energy},
                       {"inliers", weights.mean()},
-                      {"change", change}});
+                      {"change", change},
+                      {"iterations", subspace_iterations}});
     if (change < options.tolerance) break;
   }
   stages["subspace_ms"] = ms_since(t0);

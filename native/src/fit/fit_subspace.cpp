@@ -24,13 +24,75 @@ void scaled_leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, i
 
 }  // namespace
 
+struct SubspaceFitter::State {
+  // Groups: the shape units (precomputed in the problem) or one global group (computed here).
+  MaskedModeRows global_data;
+  Eigen::MatrixXd global_smoothness;
+  std::vector<std::vector<int>> global_groups;
+  std::vector<int> global_units{0};
+  const std::vector<std::vector<int>>* groups = nullptr;
+  const std::vector<int>* group_unit = nullptr;
+  const MaskedModeRows* data_modes = nullptr;
+  const Eigen::MatrixXd* smoothness_gram = nullptr;
+  int n_id = 0, n_ex = 0, modes = 0, ng = 0;
+  /// Each sample's data rows: (group, position in the group's rows).
+  std::vector<std::vector<std::pair<int, int>>> sample_rows;
+
+  // The factorised round: L (lower triangle, in place of the normal matrix), its weights, μ and
+  // prior, and the last solution (the next round's starting point).
+  Eigen::MatrixXd factor;
+  bool factored = false;
+  double mu = 0;
+  Eigen::VectorXd factored_weights, prior_diagonal, x;
+
+  auto lower() const { return factor.triangularView<Eigen::Lower>(); }
+  auto upper() const { return factor.transpose().triangularView<Eigen::Upper>(); }  // Lᵀ
+  Eigen::VectorXd precondition(const Eigen::VectorXd& r) const {
+    return upper().solve(Eigen::VectorXd(lower().solve(r)));
+  }
+};
+
+SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions& options)
+    : problem_(problem), options_(options), state_(std::make_unique<State>()) {
+  const model::Model& model = *problem.model;
+  State& st = *state_;
+  if (problem.data_modes.modes != model.identity_modes() + model.expression_modes())
+    throw Error("fit_subspace: the fit problem was made for another model");
+  st.n_id = model.identity_modes();
+  st.n_ex = options.expressions ? model.expression_modes() : 0;
+  st.modes = st.n_id + st.n_ex;
+  if (!options.per_unit) {
+    st.global_groups.push_back({});
+    for (int i = 0; i < model.control_points(); ++i) st.global_groups.back().push_back(i);
+    st.global_data = masked_mode_rows(problem.basis, problem.modes, st.global_groups);
+    st.global_smoothness = Eigen::MatrixXd::Zero(problem.modes.cols(), problem.modes.cols());
+    add_masked_gram(masked_mode_rows(problem.smoothness_rows, problem.modes, st.global_groups),
+                    Eigen::VectorXd(), st.global_data.modes, 1.0, st.global_smoothness);
+  }
+  st.groups = options.per_unit ? &problem.unit_groups : &st.global_groups;
+  st.group_unit = options.per_unit ? &problem.group_unit : &st.global_units;
+  st.data_modes = options.per_unit ? &problem.data_modes : &st.global_data;
+  st.smoothness_gram = options.per_unit ? &problem.smoothness_gram : &st.global_smoothness;
+  st.ng = static_cast<int>(st.groups->size());
+  st.sample_rows.resize(problem.basis.rows());
+  for (int g = 0; g < st.ng; ++g)
+    for (size_t q = 0; q < st.data_modes->rows[g].size(); ++q)
+      st.sample_rows[st.data_modes->rows[g][q]].emplace_back(g, static_cast<int>(q));
+}
+
+SubspaceFitter::~SubspaceFitter() = default;
+
 // Eq. (7): with P(x) = P̄ + Σ_g mask_g ⊙ (Y x_g), E_M is quadratic in x. Its normal matrix is
 //   Σ_c (B mask ⊙ Y_c)ᵀ W (B mask ⊙ Y_c) + μ Σ_c (R mask ⊙ Y_c)ᵀ(R mask ⊙ Y_c)   (Q_s = RᵀR),
 // whose operator rows are precomputed per model (FitProblem::data_modes, smoothness_gram); a
-// round only re-weights the data rows.
-SubspaceSolution fit_subspace(const FitProblem& problem, const Eigen::MatrixX3d& targets,
-                              const Eigen::VectorXd& weights, const Eigen::MatrixX3d& reference,
-                              const SubspaceOptions& options) {
+// round only re-weights the data rows: by the rows of the samples whose weight changed since the
+// factorised round, A = L Lᵀ + Σ_s Δw_s D_sᵀ D_s.
+SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
+                                       const Eigen::VectorXd& weights,
+                                       const Eigen::MatrixX3d& reference) {
+  const FitProblem& problem = problem_;
+  const SubspaceOptions& options = options_;
+  State& st = *state_;
   const model::Model& model = *problem.model;
   const int n = model.control_points();
   const int samples = static_cast<int>(problem.basis.rows());
@@ -39,55 +101,46 @@ SubspaceSolution fit_subspace(const FitProblem& problem, const Eigen::MatrixX3d&
   if (reference.rows() != n) throw Error("fit_subspace: reference has the wrong size");
   if (!targets.allFinite() || !weights.allFinite()) throw Error("fit_subspace: non-finite targets");
   if (weights.sum() < 10) throw Error("too few scan correspondences to fit (is the scan a face?)");
-  if (problem.data_modes.modes != model.identity_modes() + model.expression_modes())
-    throw Error("fit_subspace: the fit problem was made for another model");
+  const auto& groups = *st.groups;
+  const MaskedModeRows& data_modes = *st.data_modes;
+  const int ng = st.ng, modes = st.modes, n_id = st.n_id, n_ex = st.n_ex;
 
-  const int n_id = model.identity_modes();
-  const int n_ex = options.expressions ? model.expression_modes() : 0;
-  const int modes = n_id + n_ex;
+  std::vector<int> changed;
+  if (st.factored)
+    for (int j = 0; j < samples; ++j)
+      if (weights(j) != st.factored_weights(j)) changed.push_back(j);
 
-  // Groups: the shape units (precomputed) or one global group (computed here).
-  MaskedModeRows global_data;
-  Eigen::MatrixXd global_smoothness;
-  std::vector<std::vector<int>> global_groups;
-  std::vector<int> global_units{0};
-  if (!options.per_unit) {
-    global_groups.push_back({});
-    for (int i = 0; i < n; ++i) global_groups.back().push_back(i);
-    global_data = masked_mode_rows(problem.basis, problem.modes, global_groups);
-    global_smoothness = Eigen::MatrixXd::Zero(problem.modes.cols(), problem.modes.cols());
-    add_masked_gram(masked_mode_rows(problem.smoothness_rows, problem.modes, global_groups),
-                    Eigen::VectorXd(), global_data.modes, 1.0, global_smoothness);
-  }
-  const auto& groups = options.per_unit ? problem.unit_groups : global_groups;
-  const auto& group_unit = options.per_unit ? problem.group_unit : global_units;
-  const MaskedModeRows& data_modes = options.per_unit ? problem.data_modes : global_data;
-  const Eigen::MatrixXd& smoothness_gram =
-      options.per_unit ? problem.smoothness_gram : global_smoothness;
-  const int ng = static_cast<int>(groups.size());
-
-  // μ balances E_s against E_f by their traces on the control points.
-  const Eigen::SparseMatrix<double> b = problem.basis;
-  const Eigen::VectorXd row_norms = Eigen::VectorXd(problem.basis.cwiseAbs2() * Eigen::VectorXd::Ones(n));
-  const double data_trace = weights.dot(row_norms);
-  const double mu = options.smoothness * data_trace /
-                    std::max(1e-300, problem.smoothness.diagonal().sum());
-
-  // The normal matrix lives in storage reused across rounds: a fresh 10-20 MB matrix per round
-  // costs more in page faults than its Cholesky factorisation.
-  static thread_local Eigen::MatrixXd a;
-  scaled_leading_blocks(smoothness_gram, ng, data_modes.modes, modes, mu, a);
-  add_masked_gram(data_modes, weights, modes, 1.0, a);
-  const double mean_diagonal = a.diagonal().mean();
-  for (int g = 0; g < ng; ++g) {
-    a.diagonal().segment(g * modes, n_id).array() += options.prior * mean_diagonal;
-    a.diagonal().segment(g * modes + n_id, n_ex).array() += options.expression_prior * mean_diagonal;
-  }
+  auto factorise = [&] {
+    // μ balances E_s against E_f by their traces on the control points.
+    const Eigen::VectorXd row_norms =
+        Eigen::VectorXd(problem.basis.cwiseAbs2() * Eigen::VectorXd::Ones(n));
+    st.mu = options.smoothness * weights.dot(row_norms) /
+            std::max(1e-300, problem.smoothness.diagonal().sum());
+    Eigen::MatrixXd& a = st.factor;
+    scaled_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
+    add_masked_gram(data_modes, weights, modes, 1.0, a);
+    const double mean_diagonal = a.diagonal().mean();
+    st.prior_diagonal.resize(ng * modes);
+    for (int g = 0; g < ng; ++g) {
+      st.prior_diagonal.segment(g * modes, n_id).setConstant(options.prior * mean_diagonal);
+      st.prior_diagonal.segment(g * modes + n_id, n_ex).setConstant(options.expression_prior * mean_diagonal);
+    }
+    a.diagonal() += st.prior_diagonal;
+    // SPD (data + smoothness + prior): blocked Cholesky on the lower triangle, in place.
+    const Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(a);
+    if (llt.info() != Eigen::Success) throw Error("fit_subspace: the system is not positive definite");
+    st.factored = true;
+    st.factored_weights = weights;
+    changed.clear();
+  };
+  const bool refactor = !st.factored || changed.size() > options.max_changed_weights * samples;
+  if (refactor) factorise();
 
   // Right-hand side Σ_c Y_gcᵀ (Bᵀ W (T - B P̄) + μ Q_s (P_ref - P̄))_c.
+  const Eigen::SparseMatrix<double> b = problem.basis;
   const Eigen::MatrixX3d residual_rhs =
       Eigen::MatrixX3d(b.transpose() * (weights.asDiagonal() * (targets - b * model.mean))) +
-      mu * (problem.smoothness * (reference - model.mean));
+      st.mu * (problem.smoothness * (reference - model.mean));
   Eigen::VectorXd rhs_x = Eigen::VectorXd::Zero(ng * modes);
   for (int g = 0; g < ng; ++g)
     for (int i : groups[g])
@@ -95,13 +148,57 @@ SubspaceSolution fit_subspace(const FitProblem& problem, const Eigen::MatrixX3d&
         rhs_x.segment(g * modes, modes) +=
             residual_rhs(i, c) * problem.modes.row(3 * i + c).head(modes).transpose();
 
-  // SPD (data + smoothness + prior): blocked Cholesky on the lower triangle.
-  const Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(a);  // in place
-  if (llt.info() != Eigen::Success) throw Error("fit_subspace: the system is not positive definite");
-  const Eigen::VectorXd x = llt.solve(rhs_x);
-  if (!x.allFinite()) throw Error("fit_subspace: the system could not be solved");
+  // A v = L Lᵀ v + Σ_s Δw_s Σ_c D_sc (D_sc · v), D_sc = the data row of sample s, coordinate c.
+  auto apply = [&](const Eigen::VectorXd& v) -> Eigen::VectorXd {
+    Eigen::VectorXd y = st.lower() * Eigen::VectorXd(st.upper() * v);
+    for (int j : changed) {
+      const double dw = weights(j) - st.factored_weights(j);
+      for (int c = 0; c < 3; ++c) {
+        double dot = 0;
+        for (auto [g, q] : st.sample_rows[j])
+          dot += data_modes.values[g].row(3 * q + c).head(modes).dot(v.segment(g * modes, modes));
+        for (auto [g, q] : st.sample_rows[j])
+          y.segment(g * modes, modes) += dw * dot * data_modes.values[g].row(3 * q + c).head(modes).transpose();
+      }
+    }
+    return y;
+  };
 
   SubspaceSolution out;
+  Eigen::VectorXd x;
+  if (changed.empty()) {
+    x = st.precondition(rhs_x);
+  } else {
+    // Conjugate gradients preconditioned with the factorised round's L Lᵀ, from the last solution.
+    x = st.x;
+    Eigen::VectorXd r = rhs_x - apply(x);
+    Eigen::VectorXd z = st.precondition(r);
+    Eigen::VectorXd d = z;
+    double rz = r.dot(z);
+    const double rhs_norm = std::max(1e-300, rhs_x.norm());
+    int it = 0;
+    for (; it < options.max_iterations && r.norm() > options.tolerance * rhs_norm; ++it) {
+      const Eigen::VectorXd q = apply(d);
+      const double step = rz / d.dot(q);
+      x += step * d;
+      r -= step * q;
+      z = st.precondition(r);
+      const double rz_next = r.dot(z);
+      d = z + (rz_next / rz) * d;
+      rz = rz_next;
+    }
+    out.iterations = it;
+    if (r.norm() > options.tolerance * rhs_norm) {
+      // Too far from the factorised round: start afresh from this round's weights.
+      factorise();
+      x = st.precondition(rhs_x);
+      out.iterations = 0;
+    }
+  }
+  if (!x.allFinite()) throw Error("fit_subspace: the system could not be solved");
+  st.x = x;
+
+  const auto& group_unit = *st.group_unit;
   const int cols = options.per_unit ? model::kShapeUnitCount : 1;
   out.identity = Eigen::MatrixXd::Zero(n_id, cols);
   out.expression = Eigen::MatrixXd::Zero(n_ex, cols);
@@ -122,8 +219,14 @@ SubspaceSolution fit_subspace(const FitProblem& problem, const Eigen::MatrixX3d&
   const Eigen::MatrixX3d diff = problem.basis * out.control_points - targets;
   out.data_energy = (weights.asDiagonal() * diff.rowwise().squaredNorm()).sum();
   const Eigen::MatrixX3d dp = out.control_points - reference;
-  out.smoothness_energy = mu * (dp.transpose() * (problem.smoothness * dp)).trace();
+  out.smoothness_energy = st.mu * (dp.transpose() * (problem.smoothness * dp)).trace();
   return out;
+}
+
+SubspaceSolution fit_subspace(const FitProblem& problem, const Eigen::MatrixX3d& targets,
+                              const Eigen::VectorXd& weights, const Eigen::MatrixX3d& reference,
+                              const SubspaceOptions& options) {
+  return SubspaceFitter(problem, options).solve(targets, weights, reference);
 }
 
 }  // namespace tsplinemm::fit

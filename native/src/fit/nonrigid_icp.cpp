@@ -447,6 +447,33 @@ Correspondences closest_correspondences(const Eigen::MatrixX3d& vertices,
   return out;
 }
 
+struct NicpGraph {
+  int vertices = 0, max_nodes = 0, node_neighbors = 0;
+  Eigen::MatrixXi faces;
+  Graph graph;
+  Pattern pattern;
+};
+
+namespace {
+// Graph and pattern of a template (nodes sampled on `vertices`).
+std::shared_ptr<NicpGraph> build_graph(const Eigen::MatrixX3d& vertices, const Eigen::MatrixXi& faces,
+                                       const NicpOptions& options) {
+  const int n = static_cast<int>(vertices.rows());
+  auto out = std::make_shared<NicpGraph>();
+  out->vertices = n;
+  out->max_nodes = options.max_nodes;
+  out->node_neighbors = options.node_neighbors;
+  out->faces = faces;
+  const Eigen::MatrixX2i edges = mesh_edges(faces, n);
+  out->graph = options.max_nodes >= n
+                   ? per_vertex_graph(n, edges)
+                   : sampled_graph(vertices, edges, options.max_nodes, options.node_neighbors);
+  reorder_nodes(out->graph, n);
+  out->pattern = build_pattern(out->graph, n);
+  return out;
+}
+}  // namespace
+
 Correspondences nonrigid_icp(
     const Eigen::MatrixX3d& template_vertices, const Eigen::MatrixXi& template_faces,
     const PointCloudIndex& target, const Eigen::MatrixX3d& target_points,
@@ -492,14 +519,17 @@ Correspondences nonrigid_icp(
   if (!(radius > 0)) throw Error(caller + ": the template vertices all coincide");
   const Eigen::MatrixX3d normalised = (template_vertices.rowwise() - center) / radius;
 
-  // Graph and pattern (analysed once).
+  // Graph and pattern: the given one when it was made for this template, else built here.
   auto phase = Clock::now();
-  const Eigen::MatrixX2i edges = mesh_edges(template_faces, n);
-  Graph graph = options.max_nodes >= n
-                    ? per_vertex_graph(n, edges)
-                    : sampled_graph(normalised, edges, options.max_nodes, options.node_neighbors);
-  reorder_nodes(graph, n);
-  Pattern pattern = build_pattern(graph, n);
+  std::shared_ptr<const NicpGraph> cached = options.graph;
+  if (!cached || cached->vertices != n || cached->max_nodes != options.max_nodes ||
+      cached->node_neighbors != options.node_neighbors ||
+      cached->faces.rows() != template_faces.rows() || cached->faces.cols() != template_faces.cols() ||
+      cached->faces != template_faces)
+    cached = build_graph(normalised, template_faces, options);
+  local.graph = cached;
+  const Graph& graph = cached->graph;
+  Pattern pattern = cached->pattern;  // its values are rewritten per factorisation
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Upper, Eigen::NaturalOrdering<int>>
       solver;
   solver.analyzePattern(pattern.matrix);

@@ -1,6 +1,7 @@
 #include "tsplinemm/fit/refine_details.h"
 
 #include "tsplinemm/error.h"
+#include "cholesky_solve.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -30,8 +31,8 @@ void factorize(Solver& solver, bool& analysed, const Sparse& m) {
 }  // namespace
 
 struct DetailRefiner::Solvers {
-  Solver total, identity;
-  bool total_analysed = false, identity_analysed = false;
+  Solver total, preconditioner;
+  bool total_analysed = false, preconditioner_analysed = false;
 };
 
 DetailRefiner::DetailRefiner(const FitProblem& problem, const DetailOptions& options)
@@ -46,8 +47,13 @@ DetailRefiner::~DetailRefiner() = default;
 // Instead of factorising that 2n x 2n system (its factor is ~8x as costly as an n x n one) we
 // factorise A1 and C + R_e and solve the Schur complement
 //   (C + R_e - C A1⁻¹ C) e = -b2 + C A1⁻¹ (b1 + b2)
-// by conjugate gradients preconditioned with C + R_e: where the data pin s the coupling is weak,
-// where R_e pins e it is weak too, so the preconditioned spectrum is well clustered.
+// by conjugate gradients. The preconditioner approximates the Schur complement by
+//   R_e + R_a ∥ diag(BᵀWB + μ2 Qs) + (μ2 ∥ μ3) Qs        (a ∥ b = ab / (a + b)):
+// where the data pin s, C A1⁻¹ C is small and the complement is ≈ R_e + C; where they do not
+// (unseen points, rough components the smooth basis hardly sees) A1 ≈ μ2 Qs + C and C - C A1⁻¹ C
+// is the parallel sum of the full surface's and the identity part's terms. The contour term acts
+// on a few hundred rows and is left out (it costs an iteration and keeps the pattern Q_s's).
+// (Reusing the first round's factor for the later rounds costs as many iterations as it saves.)
 DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
                                     const Eigen::MatrixX3d& full_base,
                                     const Eigen::MatrixX3d& identity_base,
@@ -96,24 +102,29 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   DetailSolution out;
   if (!o.expressions) {
     // Neutral scan: ξ_ex = 0, so the system is A1 s = b1 + b2.
-    out.identity_detail = s1.solve(Eigen::MatrixX3d(b1 + b2));
+    out.identity_detail = solve_three(s1, Eigen::MatrixX3d(b1 + b2));
     out.expression_detail = Eigen::MatrixX3d::Zero(n, 3);
     if (!out.identity_detail.allFinite()) throw Error("refine_details: the system could not be solved");
     return out;
   }
 
   const Sparse ce = c + diagonal(ridge_e);
-  factorize(solvers_->identity, solvers_->identity_analysed, ce);
-  const Solver& s2 = solvers_->identity;
+  const Eigen::VectorXd data_diagonal =
+      Eigen::VectorXd(f.diagonal()) + mu2 * Eigen::VectorXd(p.smoothness.diagonal());
+  const Eigen::VectorXd unseen_ridge =
+      ridge_a.cwiseProduct(data_diagonal).cwiseQuotient((data_diagonal + ridge_a).cwiseMax(1e-300));
+  factorize(solvers_->preconditioner, solvers_->preconditioner_analysed,
+            Sparse(mu2 * mu3 / (mu2 + mu3) * p.smoothness + diagonal(ridge_e + unseen_ridge)));
+  const Solver& s2 = solvers_->preconditioner;
   auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
-    return ce * v - c * s1.solve(Eigen::MatrixX3d(c * v));
+    return ce * v - c * solve_three(s1, Eigen::MatrixX3d(c * v));
   };
-  const Eigen::MatrixX3d rhs = -b2 + c * s1.solve(Eigen::MatrixX3d(b1 + b2));
+  const Eigen::MatrixX3d rhs = -b2 + c * solve_three(s1, Eigen::MatrixX3d(b1 + b2));
 
   // Preconditioned conjugate gradients, one independent run per coordinate (column).
   Eigen::MatrixX3d e = start ? start->expression_detail : Eigen::MatrixX3d::Zero(n, 3);
   Eigen::MatrixX3d r = rhs - schur(e);
-  Eigen::MatrixX3d z = s2.solve(r);
+  Eigen::MatrixX3d z = solve_three(s2, r);
   Eigen::MatrixX3d d = z;
   Eigen::RowVector3d rz = dots(r, z);
   const Eigen::RowVector3d rhs_norm = rhs.colwise().norm().cwiseMax(1e-300);
@@ -125,13 +136,13 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     const Eigen::RowVector3d step = (dq.array() > 0).select(rz.array() / dq.array(), 0.0);
     e += d * step.asDiagonal();
     r -= q * step.asDiagonal();
-    z = s2.solve(r);
+    z = solve_three(s2, r);
     const Eigen::RowVector3d rz_next = dots(r, z);
     const Eigen::RowVector3d beta = (rz.array() > 0).select(rz_next.array() / rz.array(), 0.0);
     d = z + d * beta.asDiagonal();
     rz = rz_next;
   }
-  const Eigen::MatrixX3d s = s1.solve(Eigen::MatrixX3d(b1 + b2 + c * e));
+  const Eigen::MatrixX3d s = solve_three(s1, Eigen::MatrixX3d(b1 + b2 + c * e));
   out.identity_detail = s - e;
   out.expression_detail = e;
   out.iterations = it;

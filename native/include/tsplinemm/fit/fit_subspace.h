@@ -2,6 +2,7 @@
 // Algorithm 1, step 3 (paper Sec. 3.3.1, Eq. 7): per-shape-unit coefficients α^j_i, β^j_i that
 // minimise E_M = λ1 E_f + λ2 E_s for fixed correspondences.
 #include <Eigen/Core>
+#include <memory>
 
 #include "tsplinemm/fit/fit_problem.h"
 
@@ -21,6 +22,13 @@ struct SubspaceOptions {
   bool per_unit = true;
   /// Fit expression coefficients β too (false: identity only, for neutral scans).
   bool expressions = true;
+  /// Later rounds of a SubspaceFitter reuse the first round's Cholesky factor as the
+  /// preconditioner of conjugate gradients while at most this fraction of the samples changed
+  /// weight (w is 0 or 1: the change is a low-rank update); beyond it they refactorise.
+  double max_changed_weights = 0.1;
+  /// Relative residual at which those conjugate gradients stop.
+  double tolerance = 1e-5;
+  int max_iterations = 40;
 };
 
 struct SubspaceSolution {
@@ -29,9 +37,36 @@ struct SubspaceSolution {
   /// Control points S(u; α, β) and the identity part S(u; α) (expression removed).
   Eigen::MatrixX3d control_points, identity_control_points;
   double data_energy = 0, smoothness_energy = 0;
+  /// Conjugate-gradient iterations (0: solved by a fresh factorisation).
+  int iterations = 0;
 };
 
-/// Solves Eq. (7) for fixed correspondences.
+/// Eq. (7) for the rounds of Algorithm 1 (fixed model, changing correspondences). The first
+/// round builds the normal matrix and factorises it; a later round differs from it only in the
+/// samples whose weight changed (and in the targets), so it is solved by conjugate gradients
+/// preconditioned with that factor, in a few iterations of O(N²) instead of a new Gram matrix and
+/// an O(N³) factorisation (N = 9 (N_id + N_ex) coefficients). The smoothness weight μ and the
+/// prior are fixed at the factorised round's values so the factor stays exact for them.
+class SubspaceFitter {
+ public:
+  SubspaceFitter(const FitProblem& problem, const SubspaceOptions& options = {});
+  ~SubspaceFitter();
+
+  /// Solves Eq. (7) for fixed correspondences.
+  /// @param targets    T(u_j) per sample, in the model's frame (π already applied)
+  /// @param weights    w(u_j) per sample (0 = missing)
+  /// @param reference  control points of the reference S̄1 in E_s
+  SubspaceSolution solve(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
+                         const Eigen::MatrixX3d& reference);
+
+ private:
+  struct State;
+  const FitProblem& problem_;
+  SubspaceOptions options_;
+  std::unique_ptr<State> state_;
+};
+
+/// Solves Eq. (7) once (a SubspaceFitter used once).
 /// @param problem    operators of the model (make_fit_problem)
 /// @param targets    T(u_j) per sample, in the model's frame (π already applied)
 /// @param weights    w(u_j) per sample (0 = missing)

@@ -20,11 +20,18 @@
 // weights) only refactorises numerically, and inner iterations with unchanged weights only
 // re-solve.
 #include <Eigen/Core>
+#include <memory>
 #include <vector>
 
 #include "tsplinemm/fit/kdtree.h"
 
 namespace tsplinemm::fit {
+
+/// The deformation graph of a template (nodes, node edges, per-vertex blending weights) and the
+/// block pattern of its normal equations. They depend only on the template's triangles and the
+/// shape it was built on, so a template deformed again and again (every round of a scan fit)
+/// passes the first call's graph (NicpReport::graph) to the later ones (NicpOptions::graph).
+struct NicpGraph;
 
 /// Options of nonrigid_icp.
 struct NicpOptions {
@@ -69,6 +76,10 @@ struct NicpOptions {
   int node_neighbors = 3;
   /// Parallel closest-point queries (OpenMP); true by default.
   bool parallel = true;
+  /// The graph of an earlier call on this template (NicpReport::graph; same triangles,
+  /// max_nodes and node_neighbors); null (default) or not matching: built from this call's
+  /// template vertices.
+  std::shared_ptr<const NicpGraph> graph;
 };
 
 /// What nonrigid_icp did.
@@ -86,6 +97,7 @@ struct NicpReport {
   double factorize_ms = 0;   ///< numeric factorisations
   double solve_ms = 0;       ///< triangular solves
   double total_ms = 0;       ///< wall time
+  std::shared_ptr<const NicpGraph> graph;  ///< the graph used (for NicpOptions::graph)
 };
 
 /// Per-template-vertex correspondences (Peng et al. 2017, Sec. 3.3.3).
