@@ -94,7 +94,8 @@ Data random_data(const fit::FitProblem& p, unsigned seed) {
 struct DenseSubspace {
   Eigen::VectorXd control_points, identity_control_points;
 };
-DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d, const Eigen::VectorXd& scale_weights,
+DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
+                             const Eigen::VectorXd& scale_weights,
                              const Eigen::MatrixX3d& reference, const fit::SubspaceOptions& o) {
   const model::Model& m = *p.model;
   const int n = m.control_points(), n_id = m.identity_modes();
@@ -105,7 +106,8 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d, const Eige
   if (o.expressions) y.rightCols(modes - n_id) = m.expression_basis;
   Dense masked = Dense::Zero(3 * n, ng * modes);
   for (int g = 0; g < ng; ++g)
-    for (int i : p.unit_groups[g]) masked.block(3 * i, g * modes, 3, modes) = y.middleRows<3>(3 * i);
+    for (int i : p.unit_groups[g])
+      masked.block(3 * i, g * modes, 3, modes) = y.middleRows<3>(3 * i);
   const Dense b = kron3(Dense(p.basis)), qs = kron3(Dense(p.smoothness));
   auto data_of = [&](const Eigen::VectorXd& w, Eigen::VectorXd& w3) {
     w3.resize(3 * w.size());
@@ -116,7 +118,8 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d, const Eige
   const Dense data = data_of(d.weights, w3);
   const Dense scale_data = data_of(scale_weights, scale_w3);
   const double mu = o.smoothness * scale_data.trace() / qs.trace();
-  const double mean_diagonal = Dense(masked.transpose() * (scale_data + mu * qs) * masked).diagonal().mean();
+  const double mean_diagonal =
+      Dense(masked.transpose() * (scale_data + mu * qs) * masked).diagonal().mean();
   Dense a = masked.transpose() * (data + mu * qs) * masked;
   for (int g = 0; g < ng; ++g)
     for (int k = 0; k < modes; ++k)
@@ -135,19 +138,33 @@ TEST(FitSubspace, PerUnitSolutionEqualsDenseSolveOfEquation7) {
   const model::Model m = small_model(4, 3, 1);
   const fit::FitProblem p = fit::make_fit_problem(m);
   ASSERT_EQ(p.unit_groups.size(), 3u);
-  const Data d = random_data(p, 2);
+  Data d = random_data(p, 2);
   const Eigen::MatrixX3d reference = m.mean + 0.01 * Eigen::MatrixX3d::Ones(m.control_points(), 3);
-  for (bool expressions : {true, false}) {
-    fit::SubspaceOptions o;
-    o.expressions = expressions;
-    o.prior = 1e-3;
-    o.expression_prior = 3e-2;
-    const fit::SubspaceSolution sol = fit::fit_subspace(p, d.targets, d.weights, reference, o);
-    const DenseSubspace expected = dense_subspace(p, d, d.weights, reference, o);
-    const double scale = expected.control_points.norm();
-    EXPECT_LT((flat(sol.control_points) - expected.control_points).norm(), 1e-9 * scale) << expressions;
-    EXPECT_LT((flat(sol.identity_control_points) - expected.identity_control_points).norm(), 1e-9 * scale);
-    EXPECT_EQ(sol.iterations, 0);
+  // 20 % missing (data Gram = all samples' minus the missing ones'), none missing, 60 % missing
+  // (built from the weighted rows).
+  const Eigen::VectorXd some_missing = d.weights;
+  const Eigen::VectorXd none_missing = Eigen::VectorXd::Ones(some_missing.size());
+  const Eigen::VectorXd mostly_missing = [&] {
+    Eigen::VectorXd w = some_missing;
+    for (int j = 1; j < w.size(); j += 2) w(j) = 0;
+    return w;
+  }();
+  for (const Eigen::VectorXd* w : {&some_missing, &none_missing, &mostly_missing}) {
+    d.weights = *w;
+    for (bool expressions : {true, false}) {
+      fit::SubspaceOptions o;
+      o.expressions = expressions;
+      o.prior = 1e-3;
+      o.expression_prior = 3e-2;
+      const fit::SubspaceSolution sol = fit::fit_subspace(p, d.targets, d.weights, reference, o);
+      const DenseSubspace expected = dense_subspace(p, d, d.weights, reference, o);
+      const double scale = expected.control_points.norm();
+      EXPECT_LT((flat(sol.control_points) - expected.control_points).norm(), 1e-9 * scale)
+          << expressions;
+      EXPECT_LT((flat(sol.identity_control_points) - expected.identity_control_points).norm(),
+                1e-9 * scale);
+      EXPECT_EQ(sol.iterations, 0);
+    }
   }
 }
 
@@ -172,7 +189,8 @@ TEST(FitSubspace, LaterRoundsMatchDenseSolveWithTheFactorisedRoundsScale) {
   const DenseSubspace expected = dense_subspace(p, second, first.weights, reference, o);
   const double scale = expected.control_points.norm();
   EXPECT_LT((flat(sol.control_points) - expected.control_points).norm(), 1e-8 * scale);
-  EXPECT_LT((flat(sol.identity_control_points) - expected.identity_control_points).norm(), 1e-8 * scale);
+  EXPECT_LT((flat(sol.identity_control_points) - expected.identity_control_points).norm(),
+            1e-8 * scale);
 
   Data third = random_data(p, 10);  // ~35 % of the weights differ from the first round's
   const fit::SubspaceSolution fresh = fitter.solve(third.targets, third.weights, reference);
@@ -218,13 +236,15 @@ fit::DetailSolution dense_details(const fit::FitProblem& p, const Data& d,
   const Dense b = p.basis, qs = p.smoothness, qc = p.contour;
   const Dense f = b.transpose() * d.weights.asDiagonal() * b;
   const double unit = f.trace() / n;
-  const double mu2 = o.smoothness * f.trace() / qs.trace(), mu3 = o.identity_smoothness * f.trace() / qs.trace();
+  const double mu2 = o.smoothness * f.trace() / qs.trace(),
+               mu3 = o.identity_smoothness * f.trace() / qs.trace();
   const double mu4 = o.contour * f.trace() / qc.trace();
   // With unobserved_ridge = 0 the ridges are ρ and ρ + x (1 - activity) + y activity.
   const Eigen::VectorXd act = p.expression_activity;
   const Eigen::VectorXd ra = Eigen::VectorXd::Constant(n, unit * o.ridge);
-  const Eigen::VectorXd re = ra + unit * (o.expression_ridge * (1 - act.array()) +
-                                          o.active_expression_ridge * act.array()).matrix();
+  const Eigen::VectorXd re =
+      ra + unit * (o.expression_ridge * (1 - act.array()) + o.active_expression_ridge * act.array())
+                      .matrix();
   const Eigen::MatrixX3d r_data = b.transpose() * d.weights.asDiagonal() * (d.targets - b * full);
   const Eigen::MatrixX3d r_full = r_data + mu2 * qs * (ref_full - full);
   const Eigen::MatrixX3d r_id = mu3 * qs * (ref_id - identity);
@@ -267,7 +287,8 @@ TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
     o.expressions = expressions;
     o.tolerance = 1e-12;
     fit::DetailRefiner refiner(p, o);
-    const fit::DetailSolution got = refiner.solve(d.targets, d.weights, full, identity, ref_full, ref_id);
+    const fit::DetailSolution got =
+        refiner.solve(d.targets, d.weights, full, identity, ref_full, ref_id);
     const fit::DetailSolution want = dense_details(p, d, full, identity, ref_full, ref_id, o);
     const double scale = want.identity_detail.norm() + want.expression_detail.norm();
     ASSERT_GT(scale, 1e-6);
@@ -295,7 +316,8 @@ TEST(RefineDetails, ExpressionRidgeMovesDetailToIdentityWhereExpressionsDoNotAct
   free.expression_ridge = 0;
   pinned.expression_ridge = 50;
   const auto a = fit::refine_details(p, d.targets, d.weights, m.mean, m.mean, m.mean, m.mean, free);
-  const auto b = fit::refine_details(p, d.targets, d.weights, m.mean, m.mean, m.mean, m.mean, pinned);
+  const auto b =
+      fit::refine_details(p, d.targets, d.weights, m.mean, m.mean, m.mean, m.mean, pinned);
   double still_a = 0, still_b = 0;
   for (int i = 0; i < n; ++i)
     if (p.expression_activity(i) < 0.05) {

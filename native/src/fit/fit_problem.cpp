@@ -155,6 +155,8 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   p.smoothness_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
   add_masked_gram(masked_mode_rows(p.smoothness_rows, p.modes, p.unit_groups), Eigen::VectorXd(),
                   p.data_modes.modes, 1.0, p.smoothness_gram);
+  p.data_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
+  add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, p.data_gram);
   return p;
 }
 

@@ -8,18 +8,19 @@
 namespace tsplinemm::fit {
 namespace {
 
-// out = scale x the (groups · used) square block matrix made of the top-left used x used corners
-// of the blocks of `full` (block size `modes`): the identity-only system from the all-modes one.
-void scaled_leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, int used,
-                           double scale, Eigen::MatrixXd& out) {
+// out += scale x the (groups · used) square block matrix made of the top-left used x used
+// corners of the blocks of `full` (block size `modes`): the identity-only system from the
+// all-modes one.
+void add_leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, int used, double scale,
+                        Eigen::MatrixXd& out) {
   if (used == modes) {
-    out.noalias() = scale * full;
+    out.noalias() += scale * full;
     return;
   }
-  out.resize(groups * used, groups * used);
   for (int g = 0; g < groups; ++g)
     for (int k = 0; k < groups; ++k)
-      out.block(g * used, k * used, used, used) = scale * full.block(g * modes, k * modes, used, used);
+      out.block(g * used, k * used, used, used) +=
+          scale * full.block(g * modes, k * modes, used, used);
 }
 
 }  // namespace
@@ -34,6 +35,7 @@ struct SubspaceFitter::State {
   const std::vector<int>* group_unit = nullptr;
   const MaskedModeRows* data_modes = nullptr;
   const Eigen::MatrixXd* smoothness_gram = nullptr;
+  const Eigen::MatrixXd* full_data_gram = nullptr;  // per unit only (null: not precomputed)
   int n_id = 0, n_ex = 0, modes = 0, ng = 0;
   /// Each sample's data rows: (group, position in the group's rows).
   std::vector<std::vector<std::pair<int, int>>> sample_rows;
@@ -73,6 +75,8 @@ SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions&
   st.group_unit = options.per_unit ? &problem.group_unit : &st.global_units;
   st.data_modes = options.per_unit ? &problem.data_modes : &st.global_data;
   st.smoothness_gram = options.per_unit ? &problem.smoothness_gram : &st.global_smoothness;
+  if (options.per_unit && problem.data_gram.rows() == problem.smoothness_gram.rows())
+    st.full_data_gram = &problem.data_gram;
   st.ng = static_cast<int>(st.groups->size());
   st.sample_rows.resize(problem.basis.rows());
   for (int g = 0; g < st.ng; ++g)
@@ -117,18 +121,31 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
     st.mu = options.smoothness * weights.dot(row_norms) /
             std::max(1e-300, problem.smoothness.diagonal().sum());
     Eigen::MatrixXd& a = st.factor;
-    scaled_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
-    add_masked_gram(data_modes, weights, modes, 1.0, a);
+    a.setZero(ng * modes, ng * modes);
+    add_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
+    // Data term: the all-samples Gram matrix minus the part of the samples with w < 1 when they
+    // are the minority (the usual scan: 5-20 % missing), else built from the weighted rows.
+    const Eigen::VectorXd shortfall = Eigen::VectorXd::Ones(samples) - weights;
+    const bool subtract = st.full_data_gram && weights.minCoeff() >= 0 && weights.maxCoeff() <= 1 &&
+                          (shortfall.array() > 0).count() < samples / 2;
+    if (subtract) {
+      add_leading_blocks(*st.full_data_gram, ng, data_modes.modes, modes, 1.0, a);
+      add_masked_gram(data_modes, shortfall, modes, -1.0, a);
+    } else {
+      add_masked_gram(data_modes, weights, modes, 1.0, a);
+    }
     const double mean_diagonal = a.diagonal().mean();
     st.prior_diagonal.resize(ng * modes);
     for (int g = 0; g < ng; ++g) {
       st.prior_diagonal.segment(g * modes, n_id).setConstant(options.prior * mean_diagonal);
-      st.prior_diagonal.segment(g * modes + n_id, n_ex).setConstant(options.expression_prior * mean_diagonal);
+      st.prior_diagonal.segment(g * modes + n_id, n_ex)
+          .setConstant(options.expression_prior * mean_diagonal);
     }
     a.diagonal() += st.prior_diagonal;
     // SPD (data + smoothness + prior): blocked Cholesky on the lower triangle, in place.
     const Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(a);
-    if (llt.info() != Eigen::Success) throw Error("fit_subspace: the system is not positive definite");
+    if (llt.info() != Eigen::Success)
+      throw Error("fit_subspace: the system is not positive definite");
     st.factored = true;
     st.factored_weights = weights;
     changed.clear();
@@ -158,7 +175,8 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
         for (auto [g, q] : st.sample_rows[j])
           dot += data_modes.values[g].row(3 * q + c).head(modes).dot(v.segment(g * modes, modes));
         for (auto [g, q] : st.sample_rows[j])
-          y.segment(g * modes, modes) += dw * dot * data_modes.values[g].row(3 * q + c).head(modes).transpose();
+          y.segment(g * modes, modes) +=
+              dw * dot * data_modes.values[g].row(3 * q + c).head(modes).transpose();
       }
     }
     return y;

@@ -43,7 +43,8 @@ MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorM
     }
   }
   out.values.resize(ng);
-  for (int g = 0; g < ng; ++g) out.values[g] = Eigen::MatrixXd::Zero(3 * out.rows[g].size(), out.modes);
+  for (int g = 0; g < ng; ++g)
+    out.values[g] = Eigen::MatrixXd::Zero(3 * out.rows[g].size(), out.modes);
 
 #pragma omp parallel for schedule(dynamic, 64)
   for (int r = 0; r < static_cast<int>(op.rows()); ++r) {
@@ -92,10 +93,27 @@ void weighted_rows(const Eigen::MatrixXd& values, const std::vector<int>& group_
   }
 }
 
-std::vector<int> all_positions(size_t count) {
-  std::vector<int> all(count);
-  for (size_t q = 0; q < count; ++q) all[q] = static_cast<int>(q);
-  return all;
+// Positions q of a group's rows whose weight is not 0 (all of them without weights).
+std::vector<int> weighted_positions(const std::vector<int>& group_rows,
+                                    const Eigen::VectorXd& weights) {
+  std::vector<int> at;
+  at.reserve(group_rows.size());
+  for (size_t q = 0; q < group_rows.size(); ++q)
+    if (weights.size() == 0 || weights(group_rows[q]) != 0) at.push_back(static_cast<int>(q));
+  return at;
+}
+
+// The shared rows of two groups whose weight is not 0.
+void weighted_shared(const MaskedModeRows& rows, const MaskedModeRows::SharedRows& s,
+                     const Eigen::VectorXd& weights, std::vector<int>& in_g,
+                     std::vector<int>& in_k) {
+  in_g.clear();
+  in_k.clear();
+  for (size_t q = 0; q < s.in_g.size(); ++q)
+    if (weights.size() == 0 || weights(rows.rows[s.g][s.in_g[q]]) != 0) {
+      in_g.push_back(s.in_g[q]);
+      in_k.push_back(s.in_k[q]);
+    }
 }
 
 }  // namespace
@@ -105,28 +123,34 @@ void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights,
   const int ng = static_cast<int>(rows.rows.size());
   if (gram.rows() != ng * used_modes || gram.cols() != ng * used_modes || used_modes > rows.modes)
     throw Error("add_masked_gram: the Gram matrix has the wrong size");
-  // Diagonal blocks: a symmetric rank update (half the work of a full product).
+    // Diagonal blocks: a symmetric rank update (half the work of a full product).
 #pragma omp parallel for schedule(dynamic, 1)
   for (int g = 0; g < ng; ++g) {
     static thread_local Eigen::MatrixXd x, block;
-    const Eigen::Index count = 3 * static_cast<Eigen::Index>(rows.rows[g].size());
     block.setZero(used_modes, used_modes);
     if (weights.size() == 0 && used_modes == rows.modes) {
       block.selfadjointView<Eigen::Lower>().rankUpdate(rows.values[g].transpose(), scale);
     } else {
-      weighted_rows(rows.values[g], rows.rows[g], all_positions(rows.rows[g].size()), weights,
-                    used_modes, x);
-      block.selfadjointView<Eigen::Lower>().rankUpdate(x.topRows(count).transpose(), scale);
+      // Rows of weight 0 add nothing: skipped (a scan's missing parts, or the few rows whose
+      // weight changed when the caller updates a Gram matrix).
+      const std::vector<int> at = weighted_positions(rows.rows[g], weights);
+      if (at.empty()) continue;  // (an empty product would trip Eigen's blocking heuristic)
+      weighted_rows(rows.values[g], rows.rows[g], at, weights, used_modes, x);
+      block.selfadjointView<Eigen::Lower>().rankUpdate(
+          x.topRows(3 * static_cast<Eigen::Index>(at.size())).transpose(), scale);
     }
-    gram.block(g * used_modes, g * used_modes, used_modes, used_modes).triangularView<Eigen::Lower>() +=
-        block;
+    gram.block(g * used_modes, g * used_modes, used_modes, used_modes)
+        .triangularView<Eigen::Lower>() += block;
   }
   // Off-diagonal blocks (g > k): only the rows the two units share.
   Eigen::MatrixXd xg, xk;
+  std::vector<int> in_g, in_k;
   for (const auto& s : rows.shared) {
-    weighted_rows(rows.values[s.g], rows.rows[s.g], s.in_g, weights, used_modes, xg);
-    weighted_rows(rows.values[s.k], rows.rows[s.k], s.in_k, weights, used_modes, xk);
-    const Eigen::Index count = 3 * static_cast<Eigen::Index>(s.in_g.size());
+    weighted_shared(rows, s, weights, in_g, in_k);
+    if (in_g.empty()) continue;
+    weighted_rows(rows.values[s.g], rows.rows[s.g], in_g, weights, used_modes, xg);
+    weighted_rows(rows.values[s.k], rows.rows[s.k], in_k, weights, used_modes, xk);
+    const Eigen::Index count = 3 * static_cast<Eigen::Index>(in_g.size());
     gram.block(s.g * used_modes, s.k * used_modes, used_modes, used_modes).noalias() +=
         scale * xg.topRows(count).transpose() * xk.topRows(count);
   }

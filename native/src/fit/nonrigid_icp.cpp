@@ -456,8 +456,8 @@ struct NicpGraph {
 
 namespace {
 // Graph and pattern of a template (nodes sampled on `vertices`).
-std::shared_ptr<NicpGraph> build_graph(const Eigen::MatrixX3d& vertices, const Eigen::MatrixXi& faces,
-                                       const NicpOptions& options) {
+std::shared_ptr<NicpGraph> build_graph(const Eigen::MatrixX3d& vertices,
+                                       const Eigen::MatrixXi& faces, const NicpOptions& options) {
   const int n = static_cast<int>(vertices.rows());
   auto out = std::make_shared<NicpGraph>();
   out->vertices = n;
@@ -524,8 +524,8 @@ Correspondences nonrigid_icp(
   std::shared_ptr<const NicpGraph> cached = options.graph;
   if (!cached || cached->vertices != n || cached->max_nodes != options.max_nodes ||
       cached->node_neighbors != options.node_neighbors ||
-      cached->faces.rows() != template_faces.rows() || cached->faces.cols() != template_faces.cols() ||
-      cached->faces != template_faces)
+      cached->faces.rows() != template_faces.rows() ||
+      cached->faces.cols() != template_faces.cols() || cached->faces != template_faces)
     cached = build_graph(normalised, template_faces, options);
   local.graph = cached;
   const Graph& graph = cached->graph;

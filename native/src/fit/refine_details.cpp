@@ -1,7 +1,11 @@
 #include "tsplinemm/fit/refine_details.h"
 
-#include "tsplinemm/error.h"
+#include <omp.h>
+
+#include <exception>
+
 #include "cholesky_solve.h"
+#include "tsplinemm/error.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -88,23 +92,26 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     const double unseen = std::clamp(1.0 - seen(i), 0.0, 1.0);
     ridge_a(i) = unit * (o.ridge + o.unobserved_ridge * unseen);
     const double active = p.expression_activity.size() ? p.expression_activity(i) : 0.0;
-    ridge_e(i) = ridge_a(i) + unit * (o.expression_ridge * (1.0 - active) +
-                                      o.active_expression_ridge * active);
+    ridge_e(i) = ridge_a(i) +
+                 unit * (o.expression_ridge * (1.0 - active) + o.active_expression_ridge * active);
   }
 
   const Eigen::MatrixX3d b1 = bt * (weights.asDiagonal() * (targets - b * full_base)) +
                               mu2 * (p.smoothness * (reference_full - full_base));
   const Eigen::MatrixX3d b2 = mu3 * (p.smoothness * (reference_identity - identity_base));
   const Sparse c = mu3 * p.smoothness + mu4 * p.contour + diagonal(ridge_a);
-  factorize(solvers_->total, solvers_->total_analysed, Sparse(f + mu2 * p.smoothness + c));
+  const Sparse a1 = f + mu2 * p.smoothness + c;
   const Solver& s1 = solvers_->total;
+  const Solver& s2 = solvers_->preconditioner;
 
   DetailSolution out;
   if (!o.expressions) {
+    factorize(solvers_->total, solvers_->total_analysed, a1);
     // Neutral scan: ξ_ex = 0, so the system is A1 s = b1 + b2.
     out.identity_detail = solve_three(s1, Eigen::MatrixX3d(b1 + b2));
     out.expression_detail = Eigen::MatrixX3d::Zero(n, 3);
-    if (!out.identity_detail.allFinite()) throw Error("refine_details: the system could not be solved");
+    if (!out.identity_detail.allFinite())
+      throw Error("refine_details: the system could not be solved");
     return out;
   }
 
@@ -113,9 +120,32 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
       Eigen::VectorXd(f.diagonal()) + mu2 * Eigen::VectorXd(p.smoothness.diagonal());
   const Eigen::VectorXd unseen_ridge =
       ridge_a.cwiseProduct(data_diagonal).cwiseQuotient((data_diagonal + ridge_a).cwiseMax(1e-300));
-  factorize(solvers_->preconditioner, solvers_->preconditioner_analysed,
-            Sparse(mu2 * mu3 / (mu2 + mu3) * p.smoothness + diagonal(ridge_e + unseen_ridge)));
-  const Solver& s2 = solvers_->preconditioner;
+  const Sparse preconditioner =
+      mu2 * mu3 / (mu2 + mu3) * p.smoothness + diagonal(ridge_e + unseen_ridge);
+  // The two factorisations are independent: one per core when there are two.
+  std::exception_ptr failure;
+#pragma omp parallel sections if (omp_get_max_threads() > 1)
+  {
+#pragma omp section
+    {
+      try {
+        factorize(solvers_->total, solvers_->total_analysed, a1);
+      } catch (...) {
+#pragma omp critical(refine_details_failure)
+        failure = std::current_exception();
+      }
+    }
+#pragma omp section
+    {
+      try {
+        factorize(solvers_->preconditioner, solvers_->preconditioner_analysed, preconditioner);
+      } catch (...) {
+#pragma omp critical(refine_details_failure)
+        failure = std::current_exception();
+      }
+    }
+  }
+  if (failure) std::rethrow_exception(failure);
   auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
     return ce * v - c * solve_three(s1, Eigen::MatrixX3d(c * v));
   };
@@ -146,7 +176,8 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   out.identity_detail = s - e;
   out.expression_detail = e;
   out.iterations = it;
-  if (!s.allFinite() || !e.allFinite()) throw Error("refine_details: the system could not be solved");
+  if (!s.allFinite() || !e.allFinite())
+    throw Error("refine_details: the system could not be solved");
   return out;
 }
 

@@ -49,6 +49,9 @@ struct FitProblem {
   std::vector<int> group_unit;                ///< the shape unit of each group
   MaskedModeRows data_modes;                  ///< B (mask_g ⊙ Y)
   Eigen::MatrixXd smoothness_gram;            ///< Σ_c (R mask ⊙ Y_c)ᵀ(R mask ⊙ Y_c), lower
+  /// Σ_c (B mask ⊙ Y_c)ᵀ(B mask ⊙ Y_c) over every sample (w = 1), lower: a scan that covers
+  /// most of the face gets its data Gram matrix as this minus the few missing samples' part.
+  Eigen::MatrixXd data_gram;
 };
 
 /// Builds the operators for a model.
