@@ -175,6 +175,37 @@ Eigen::MatrixX3d deform(const Eigen::MatrixX3d& v) {
   return out;
 }
 
+// An editor reuses its factorisation for the same handles on the same rest shape moved by a
+// similarity (the cotangent Laplacian does not change), with the same result as a fresh editor;
+// other handles refactorise.
+TEST(FitLaplacianEdit, EditorReusesItsFactorisationForTheSameHandlesAndShape) {
+  const Grid grid = bumpy_grid(25, 25);
+  const Eigen::VectorXi handles = (Eigen::VectorXi(3) << 0, 300, 624).finished();
+  Eigen::MatrixX3d targets(3, 3);
+  for (int k = 0; k < 3; ++k)
+    targets.row(k) = grid.vertices.row(handles(k)) + Eigen::RowVector3d(0, 0, 0.1 * (k + 1));
+  std::mt19937 random(5);
+  const Eigen::Matrix3d r = random_rotation(random);
+  const double scale = 3.0;
+  const Eigen::RowVector3d t(1, -2, 0.5);
+  auto move = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
+    return Eigen::MatrixX3d((scale * v * r.transpose()).rowwise() + t);
+  };
+  LaplacianEditor editor(grid.faces, static_cast<int>(grid.vertices.rows()));
+  LaplacianEditReport first, second, third;
+  editor.edit(grid.vertices, handles, targets, &first);
+  EXPECT_FALSE(first.reused_factorisation);
+  const Eigen::MatrixX3d moved = editor.edit(move(grid.vertices), handles, move(targets), &second);
+  EXPECT_TRUE(second.reused_factorisation);
+  EXPECT_EQ(second.factorize_ms, 0.0);
+  const Eigen::MatrixX3d fresh =
+      laplacian_edit(move(grid.vertices), grid.faces, handles, move(targets));
+  EXPECT_LT((moved - fresh).cwiseAbs().maxCoeff(), 1e-9);
+  const Eigen::VectorXi other = (Eigen::VectorXi(3) << 1, 300, 624).finished();
+  editor.edit(grid.vertices, other, targets, &third);
+  EXPECT_FALSE(third.reused_factorisation);
+}
+
 TEST(FitNonrigidIcp, PerVertexAndGraphModesFollowADeformation) {
   const Grid grid = bumpy_grid(40, 40);
   const Eigen::MatrixX3d target = deform(grid.vertices);
@@ -205,7 +236,8 @@ TEST(FitNonrigidIcp, GraphOfAnEarlierCallIsReused) {
   const Eigen::MatrixX3d target = deform(grid.vertices);
   const PointCloudIndex index(target);
   const Eigen::MatrixX3d normals = vertex_normals(target, grid.faces);
-  const Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary = boundary_vertex_mask(grid.faces, target.rows());
+  const Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary =
+      boundary_vertex_mask(grid.faces, target.rows());
   auto run = [&](const Eigen::MatrixX3d& start, const Eigen::MatrixXi& faces, NicpOptions options,
                  NicpReport* report) {
     options.max_nodes = 120;

@@ -6,6 +6,19 @@
 #include "tsplinemm/error.h"
 
 namespace tsplinemm::fit {
+namespace {
+
+bool made_for(const LaplacianEditor& editor, const Eigen::MatrixXi& faces, int vertices,
+              const LaplacianEditOptions& options) {
+  const LaplacianEditOptions& o = editor.options();
+  return editor.vertex_count() == vertices && editor.faces().rows() == faces.rows() &&
+         editor.faces().cols() == faces.cols() && editor.faces() == faces &&
+         o.weighting == options.weighting && o.handle_weight == options.handle_weight &&
+         o.boundary_weight == options.boundary_weight &&
+         o.rotation_iterations == options.rotation_iterations;
+}
+
+}  // namespace
 
 Correspondences find_correspondences(const Eigen::MatrixX3d& template_vertices,
                                      const Eigen::MatrixXi& template_faces,
@@ -25,8 +38,14 @@ Correspondences find_correspondences(const Eigen::MatrixX3d& template_vertices,
   CorrespondReport local;
   Eigen::MatrixX3d surface = template_vertices;
   if (options.laplacian_edit && landmark_vertices.size() > 0) {
-    surface = laplacian_edit(template_vertices, template_faces, landmark_vertices, landmark_targets,
-                             options.laplacian, &local.laplacian);
+    const LaplacianEditor* kept = options.editor.get();
+    if (kept && made_for(*kept, template_faces, static_cast<int>(template_vertices.rows()),
+                         options.laplacian))
+      surface = options.editor->edit(template_vertices, landmark_vertices, landmark_targets,
+                                     &local.laplacian);
+    else
+      surface = laplacian_edit(template_vertices, template_faces, landmark_vertices,
+                               landmark_targets, options.laplacian, &local.laplacian);
     local.laplacian_used = true;
   }
   Correspondences out;

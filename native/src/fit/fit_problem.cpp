@@ -60,6 +60,8 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   p.basis = basis.matrix(model.template_params);
   p.sample_faces = io::triangulate_polygons(model.template_faces);
   p.landmark_samples = model.landmark_vertices;
+  p.laplacian_editor =
+      std::make_shared<LaplacianEditor>(p.sample_faces, static_cast<int>(p.basis.rows()));
 
   // E_s (Eq. 5) on a uniform grid over the whole domain, so control points no sample reaches
   // (holes, the domain's corners) stay smooth too.
@@ -71,18 +73,19 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
       grid.row(j * g + i) << d.s0 + d.width() * (i + 0.5) / g, d.t0 + d.height() * (j + 0.5) / g;
   const spline::SparseMatrixR lap = basis.matrix(grid, spline::BasisQuantity::laplacian);
   const double grid_weight = d.width() * d.height() / (g * g);
-  // Plus, at every cell centre (weighted by the cell's size): ΔS, so the control stencil_points of cells
-  // smaller than the grid spacing are held by E_s too where data are missing, and ζ Δ²S by the
-  // 5-point Laplacian of ΔS at half the cell's size. A stencil sized to the cell keeps Q_s as
-  // local as the basis (a grid-spaced stencil would couple control stencil_points several fine cells
-  // apart and make every factorisation several times denser).
+  // Plus, at every cell centre (weighted by the cell's size): ΔS, so the control stencil_points of
+  // cells smaller than the grid spacing are held by E_s too where data are missing, and ζ Δ²S by
+  // the 5-point Laplacian of ΔS at half the cell's size. A stencil sized to the cell keeps Q_s as
+  // local as the basis (a grid-spaced stencil would couple control stencil_points several fine
+  // cells apart and make every factorisation several times denser).
   const auto& cells = model.tmesh.cells;
   const int nc = static_cast<int>(cells.size());
   Eigen::MatrixX2d stencil_points(5 * nc, 2);
   Eigen::VectorXd size(nc);
   Triplets stencil;
   for (int c = 0; c < nc; ++c) {
-    const Eigen::RowVector2d centre(0.5 * (cells[c].s0 + cells[c].s1), 0.5 * (cells[c].t0 + cells[c].t1));
+    const Eigen::RowVector2d centre(0.5 * (cells[c].s0 + cells[c].s1),
+                                    0.5 * (cells[c].t0 + cells[c].t1));
     const double hs = 0.5 * cells[c].width(), ht = 0.5 * cells[c].height();
     size(c) = std::sqrt(cells[c].width() * cells[c].height());
     stencil_points.row(5 * c) = centre;
@@ -99,7 +102,8 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
     stencil_points(k, 0) = std::clamp(stencil_points(k, 0), d.s0, d.s1);
     stencil_points(k, 1) = std::clamp(stencil_points(k, 1), d.t0, d.t1);
   }
-  const spline::SparseMatrixR point_lap = basis.matrix(stencil_points, spline::BasisQuantity::laplacian);
+  const spline::SparseMatrixR point_lap =
+      basis.matrix(stencil_points, spline::BasisQuantity::laplacian);
   spline::SparseMatrixR five_point(nc, 5 * nc);
   five_point.setFromTriplets(stencil.begin(), stencil.end());
   spline::SparseMatrixR centre_pick(nc, 5 * nc);
@@ -137,7 +141,8 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   for (size_t k = 0; k < points.size(); ++k) contour_params.row(k) = points[k].transpose();
   Eigen::SparseMatrix<double> second(rows, static_cast<int>(points.size()));
   second.setFromTriplets(d2.begin(), d2.end());
-  const Eigen::SparseMatrix<double> dc = second * Eigen::SparseMatrix<double>(basis.matrix(contour_params));
+  const Eigen::SparseMatrix<double> dc =
+      second * Eigen::SparseMatrix<double>(basis.matrix(contour_params));
   p.contour = Eigen::SparseMatrix<double>(dc.transpose()) * dc;
 
   p.unit_rows.assign(model::kShapeUnitCount, {});

@@ -316,6 +316,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     const auto tc = Clock::now();
     CorrespondOptions co = options.correspond;
     if (!co.nicp.graph) co.nicp.graph = nicp_graph;  // the first round's, for the later ones
+    if (!co.editor) co.editor = problem.laplacian_editor;
     if (!first) {
       co.laplacian_edit = false;  // the surface already carries the scan's expression
       co.nicp.stiffness = {0.05, 0.02};

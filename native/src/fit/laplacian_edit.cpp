@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -71,6 +72,8 @@ struct LaplacianEditor::State {
   Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary;
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
   Eigen::VectorXi analysed_outer, analysed_inner;  // the pattern the solver analysed
+  Eigen::VectorXd factored_values;                 // the matrix the solver factorised
+  std::mutex mutex;                                // one edit at a time
 };
 
 LaplacianEditor::~LaplacianEditor() = default;
@@ -78,6 +81,12 @@ LaplacianEditor::LaplacianEditor(LaplacianEditor&& other) noexcept = default;
 LaplacianEditor& LaplacianEditor::operator=(LaplacianEditor&& other) noexcept = default;
 int LaplacianEditor::vertex_count() const {
   return state_->vertex_count;
+}
+const Eigen::MatrixXi& LaplacianEditor::faces() const {
+  return state_->faces;
+}
+const LaplacianEditOptions& LaplacianEditor::options() const {
+  return state_->options;
 }
 
 LaplacianEditor::LaplacianEditor(const Eigen::MatrixXi& faces, int vertex_count,
@@ -112,6 +121,7 @@ Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
                                        LaplacianEditReport* report) {
   const auto start = std::chrono::steady_clock::now();
   State& st = *state_;
+  const std::lock_guard<std::mutex> lock(st.mutex);
   const int n = st.vertex_count;
   const auto& rings_ = st.rings;
   const auto& faces_ = st.faces;
@@ -202,17 +212,31 @@ Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
   normal.makeCompressed();
   const Eigen::Map<const Eigen::VectorXi> outer(normal.outerIndexPtr(), normal.outerSize() + 1);
   const Eigen::Map<const Eigen::VectorXi> inner(normal.innerIndexPtr(), normal.nonZeros());
-  if (outer.size() != st.analysed_outer.size() || inner.size() != st.analysed_inner.size() ||
-      outer != st.analysed_outer || inner != st.analysed_inner) {
+  bool same_pattern = outer.size() == st.analysed_outer.size() &&
+                      inner.size() == st.analysed_inner.size() && outer == st.analysed_outer &&
+                      inner == st.analysed_inner;
+  if (!same_pattern) {
+    st.factored_values.resize(0);
     solver_.analyzePattern(normal);
     st.analysed_outer = outer;
     st.analysed_inner = inner;
   }
-  const auto factor_start = std::chrono::steady_clock::now();
-  solver_.factorize(normal);
-  const double factorize_ms = ms_since(factor_start);
-  if (solver_.info() != Eigen::Success)
-    throw Error("laplacian_edit: the normal equations could not be factorised");
+  // The same handles on the same rest shape (up to a similarity: the cotangent weights do not
+  // change) give the same matrix up to round-off: its factor is reused.
+  const Eigen::Map<const Eigen::VectorXd> values(normal.valuePtr(), normal.nonZeros());
+  const bool reuse = st.factored_values.size() == values.size() &&
+                     (st.factored_values - values).cwiseAbs().maxCoeff() <=
+                         1e-12 * st.factored_values.cwiseAbs().maxCoeff();
+  double factorize_ms = 0;
+  if (!reuse) {
+    const auto factor_start = std::chrono::steady_clock::now();
+    st.factored_values.resize(0);
+    solver_.factorize(normal);
+    factorize_ms = ms_since(factor_start);
+    if (solver_.info() != Eigen::Success)
+      throw Error("laplacian_edit: the normal equations could not be factorised");
+    st.factored_values = values;
+  }
 
   Eigen::MatrixX3d fixed_rhs = Eigen::MatrixX3d::Zero(n, 3);
   for (Eigen::Index k = 0; k < handles.size(); ++k)
@@ -261,6 +285,7 @@ Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
     report->handle_rms = std::sqrt(sum / static_cast<double>(handles.size()));
     report->handle_max = worst;
     report->factorize_ms = factorize_ms;
+    report->reused_factorisation = reuse;
     report->solves = solves;
     report->elapsed_ms = ms_since(start);
   }

@@ -4,6 +4,7 @@
 // optimal-step nonrigid ICP, then per sample the closest target point T(u_j) and w(u_j) = 1 when
 // it is closer than epsilon (and not at a scan boundary, normals compatible), else 0.
 #include <Eigen/Core>
+#include <memory>
 
 #include "tsplinemm/fit/kdtree.h"
 #include "tsplinemm/fit/laplacian_edit.h"
@@ -16,6 +17,9 @@ struct CorrespondOptions {
   /// Run Laplacian editing first when landmarks are given; true by default.
   bool laplacian_edit = true;
   LaplacianEditOptions laplacian = {};
+  /// An editor kept across calls (for these triangles and `laplacian` options; otherwise a fresh
+  /// one per call): it skips the factorisation when handles and rest shape repeat.
+  std::shared_ptr<LaplacianEditor> editor;
   /// Run nonrigid ICP; true by default (false: closest points of the edited surface only).
   bool nonrigid = true;
   NicpOptions nicp = {};

@@ -4,7 +4,9 @@
 // (Eq. 5) and the contour operator of E_c (Eq. 8).
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
+#include <memory>
 
+#include "tsplinemm/fit/laplacian_edit.h"
 #include "tsplinemm/fit/masked_modes.h"
 #include "tsplinemm/model/morphable_model.h"
 #include "tsplinemm/spline/basis.h"
@@ -25,9 +27,9 @@ struct FitProblemOptions {
 /// the fitted surface comes out at the template vertices in the model's vertex order.
 struct FitProblem {
   const model::Model* model = nullptr;
-  spline::SparseMatrixR basis;      ///< B: samples x control points
-  Eigen::MatrixXi sample_faces;     ///< triangles over the samples (the template's faces)
-  Eigen::VectorXi landmark_samples; ///< sample index of each iBUG-68 landmark (-1: none)
+  spline::SparseMatrixR basis;       ///< B: samples x control points
+  Eigen::MatrixXi sample_faces;      ///< triangles over the samples (the template's faces)
+  Eigen::VectorXi landmark_samples;  ///< sample index of each iBUG-68 landmark (-1: none)
   /// Q_s = RᵀR: the quadratic form of E_s on control points (ΔS on a uniform grid and at every
   /// cell centre, ζ Δ²S by a 5-point stencil of ΔS sized to each cell), area-weighted.
   Eigen::SparseMatrix<double> smoothness;
@@ -52,6 +54,9 @@ struct FitProblem {
   /// Σ_c (B mask ⊙ Y_c)ᵀ(B mask ⊙ Y_c) over every sample (w = 1), lower: a scan that covers
   /// most of the face gets its data Gram matrix as this minus the few missing samples' part.
   Eigen::MatrixXd data_gram;
+  /// Laplacian editor of the samples' triangulation (default options), shared by the fits of
+  /// this model: fits with the same landmark set reuse its factorisation.
+  std::shared_ptr<LaplacianEditor> laplacian_editor;
 };
 
 /// Builds the operators for a model.

@@ -43,14 +43,17 @@ struct LaplacianEditOptions {
 struct LaplacianEditReport {
   double handle_rms = 0;    ///< RMS |v'_k - c_k| over the handles
   double handle_max = 0;    ///< largest |v'_k - c_k|
-  double factorize_ms = 0;  ///< numeric factorisation time
-  double elapsed_ms = 0;    ///< wall time of the edit
-  int solves = 0;           ///< linear solves (1 + rotation_iterations)
+  double factorize_ms = 0;  ///< numeric factorisation time (0 when the last one was reused)
+  bool reused_factorisation = false;  ///< same handles and Laplacian as the editor's last edit
+  double elapsed_ms = 0;              ///< wall time of the edit
+  int solves = 0;                     ///< linear solves (1 + rotation_iterations)
 };
 
 /// Laplacian editor for one triangulation: analyses the sparsity pattern once, then each edit()
-/// only refactorises numerically (the lead's fitting loop edits the same triangulation with new
-/// positions and landmark targets every iteration).
+/// only refactorises numerically, and not at all when the handles and the Laplacian are those of
+/// the last edit (a scan fit edits the model's mean surface, posed, with the scan's landmarks:
+/// fits of many scans with the same landmark set share one factorisation). edit() may be called
+/// from several threads (they take turns).
 class LaplacianEditor {
  public:
   /// @param faces        F x 3 triangles, 0-based, F >= 1.
@@ -76,6 +79,9 @@ class LaplacianEditor {
 
   /// Number of vertices V of the triangulation.
   int vertex_count() const;
+  /// The triangles and options it was made with.
+  const Eigen::MatrixXi& faces() const;
+  const LaplacianEditOptions& options() const;
 
  private:
   struct State;

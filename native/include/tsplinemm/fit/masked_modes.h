@@ -21,8 +21,8 @@ struct MaskedModeRows {
   std::vector<Eigen::MatrixXd> values;
   /// Pairs of groups that share operator rows, with the shared rows' positions in each.
   struct SharedRows {
-    int g = 0, k = 0;              ///< g > k
-    std::vector<int> in_g, in_k;   ///< positions q in rows[g] and rows[k]
+    int g = 0, k = 0;             ///< g > k
+    std::vector<int> in_g, in_k;  ///< positions q in rows[g] and rows[k]
   };
   std::vector<SharedRows> shared;
 };

@@ -91,12 +91,12 @@ struct NicpReport {
   double rms = 0;               ///< RMS |x_i - u_i| over pairs with w = 1 at the end
   double inlier_fraction = 0;   ///< fraction of template vertices with w = 1 at the end
   bool target_normals_flipped = false;
-  double graph_ms = 0;       ///< deformation graph and pattern analysis
-  double correspond_ms = 0;  ///< closest points and weights
-  double assemble_ms = 0;    ///< normal equations
-  double factorize_ms = 0;   ///< numeric factorisations
-  double solve_ms = 0;       ///< triangular solves
-  double total_ms = 0;       ///< wall time
+  double graph_ms = 0;                     ///< deformation graph and pattern analysis
+  double correspond_ms = 0;                ///< closest points and weights
+  double assemble_ms = 0;                  ///< normal equations
+  double factorize_ms = 0;                 ///< numeric factorisations
+  double solve_ms = 0;                     ///< triangular solves
+  double total_ms = 0;                     ///< wall time
   std::shared_ptr<const NicpGraph> graph;  ///< the graph used (for NicpOptions::graph)
 };
 

@@ -27,8 +27,8 @@ struct PreparedScan {
   Eigen::MatrixX3d points;   ///< normalised positions
   Eigen::MatrixX3d normals;  ///< unit normals (mesh: area-weighted; points: PCA, oriented)
   Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary;  ///< on a mesh boundary (empty: point cloud)
-  Eigen::MatrixXi faces;     ///< welded triangles over `points` (empty: point cloud or subsampled)
-  Similarity to_scan;        ///< normalised frame -> the scan's frame
+  Eigen::MatrixXi faces;  ///< welded triangles over `points` (empty: point cloud or subsampled)
+  Similarity to_scan;     ///< normalised frame -> the scan's frame
   std::unique_ptr<PointCloudIndex> index;  ///< KD-tree over `points`
   int input_points = 0, welded_points = 0, dropped_faces = 0;
   bool subsampled = false;
