@@ -34,7 +34,7 @@ void report_progress(const FitOptions& o, const std::string& stage, double fract
 
 // The current surface at the samples: everything a round of a fit produces.
 struct SurfaceState {
-  Eigen::MatrixX3d full, identity;                      // samples x 3, model frame
+  Eigen::MatrixX3d full, identity;                           // samples x 3, model frame
   Eigen::MatrixX3d control_points, identity_control_points;  // T-spline methods only
   Eigen::MatrixXd alpha, beta;
 };
@@ -51,18 +51,22 @@ class VertexBaseline {
     n_ex_ = expressions ? m.expression_modes() : 0;
     modes_.resize(3 * samples, n_id_ + n_ex_);
     for (int k = 0; k < n_id_ + n_ex_; ++k) {
-      const Eigen::MatrixX3d mode = problem.basis * (k < n_id_ ? model::basis_mode(m.identity_basis, k)
-                                                               : model::basis_mode(m.expression_basis, k - n_id_));
+      const Eigen::MatrixX3d mode =
+          problem.basis * (k < n_id_ ? model::basis_mode(m.identity_basis, k)
+                                     : model::basis_mode(m.expression_basis, k - n_id_));
       for (int v = 0; v < samples; ++v) modes_.block<3, 1>(3 * v, k) = mode.row(v).transpose();
     }
     const int segs = segments ? model::kShapeUnitCount : 1;
     blend_ = Eigen::MatrixXd::Zero(samples, segs);
     for (int v = 0; v < samples; ++v)
-      blend_(v, segments ? model::shape_unit_at(m.template_params.row(v).transpose(), m.landmark_params) : 0) = 1;
+      blend_(v, segments
+                    ? model::shape_unit_at(m.template_params.row(v).transpose(), m.landmark_params)
+                    : 0) = 1;
     if (segments) smooth_blend(6);
   }
 
-  SurfaceState solve(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights, double prior) const {
+  SurfaceState solve(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
+                     double prior) const {
     const int samples = static_cast<int>(mean_.rows());
     const int modes = n_id_ + n_ex_;
     SurfaceState s;
@@ -127,7 +131,8 @@ void check_landmarks_on_scan(const io::Landmarks& landmarks, const Similarity& f
                              const PointCloudIndex& index) {
   auto position = [&](int ibug) -> std::optional<Eigen::Vector3d> {
     for (int k = 0; k < landmarks.indices.size(); ++k)
-      if (landmarks.indices(k) == ibug) return Eigen::Vector3d(landmarks.positions.row(k).transpose());
+      if (landmarks.indices(k) == ibug)
+        return Eigen::Vector3d(landmarks.positions.row(k).transpose());
     return std::nullopt;
   };
   const bool outer = position(36) && position(45);
@@ -164,15 +169,20 @@ FitMethod fit_method_from_name(const std::string& name) {
   if (name == "tsmm-su") return FitMethod::tsmm_su;
   if (name == "3dmm-global") return FitMethod::global_3dmm;
   if (name == "3dmm-segments") return FitMethod::segments_3dmm;
-  throw Error("unknown method '" + name + "' (use tsmm-ref, tsmm-su, 3dmm-global or 3dmm-segments)");
+  throw Error("unknown method '" + name +
+              "' (use tsmm-ref, tsmm-su, 3dmm-global or 3dmm-segments)");
 }
 
 std::string fit_method_name(FitMethod m) {
   switch (m) {
-    case FitMethod::tsmm_ref: return "tsmm-ref";
-    case FitMethod::tsmm_su: return "tsmm-su";
-    case FitMethod::global_3dmm: return "3dmm-global";
-    case FitMethod::segments_3dmm: return "3dmm-segments";
+    case FitMethod::tsmm_ref:
+      return "tsmm-ref";
+    case FitMethod::tsmm_su:
+      return "tsmm-su";
+    case FitMethod::global_3dmm:
+      return "3dmm-global";
+    case FitMethod::segments_3dmm:
+      return "3dmm-segments";
   }
   return "?";
 }
@@ -232,8 +242,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     if (!missing.empty()) {
       std::string list;
       for (int m : missing) list += (list.empty() ? "" : ", ") + std::to_string(m);
-      throw Error("the landmarks must include iBUG 30, 48, 54 and the eye corners 36, 45 (or 39, 42)"
-                  " (missing: " + list + ")");
+      throw Error(
+          "the landmarks must include iBUG 30, 48, 54 and the eye corners 36, 45 (or 39, 42)"
+          " (missing: " +
+          list + ")");
     }
     std::vector<int> rows;
     for (int k = 0; k < landmarks->indices.size(); ++k)
@@ -245,7 +257,9 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     for (size_t k = 0; k < rows.size(); ++k) {
       ibug(k) = landmarks->indices(rows[k]);
       landmark_samples(k) = problem.landmark_samples(ibug(k));
-      landmark_targets.row(k) = from_scan.apply(Eigen::Vector3d(landmarks->positions.row(rows[k]).transpose())).transpose();
+      landmark_targets.row(k) =
+          from_scan.apply(Eigen::Vector3d(landmarks->positions.row(rows[k]).transpose()))
+              .transpose();
       model_landmarks.row(k) = mean_surface.row(landmark_samples(k));
     }
     check_landmarks_on_scan(*landmarks, from_scan, index);
@@ -254,8 +268,9 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     LandmarkAlignReport lr;
     pose = landmark_similarity(model_landmarks, landmark_targets, lo, &lr);
     if (lr.mirrored)
-      throw Error("the landmarks look mirrored (left and right swapped?): iBUG 36 is the "
-                  "subject's right outer eye corner, 45 the left");
+      throw Error(
+          "the landmarks look mirrored (left and right swapped?): iBUG 36 is the "
+          "subject's right outer eye corner, 45 the left");
     report["landmark_rms"] = lr.rms;
   } else {
     // The unit candidates (mm, cm, m) are about the scan's own units: restate them for the
@@ -264,22 +279,25 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     for (double& u : auto_align.scan_units_per_meter) u *= from_scan.scale;
     AutoAlignReport ar;
     try {
-      pose = auto_initial_alignment(mean_surface, index, options.up, options.forward, auto_align, &ar);
+      pose =
+          auto_initial_alignment(mean_surface, index, options.up, options.forward, auto_align, &ar);
     } catch (const Cancelled&) {
       throw;
     } catch (const Error& e) {
       // Its message speaks of the normalised frame; say it in the scan's own units.
       if (std::string(e.what()).find("no candidate unit") == std::string::npos) throw;
-      const double width = prepared.to_scan.scale *
-                           (scan_points.colwise().maxCoeff() - scan_points.colwise().minCoeff()).norm();
+      const double width =
+          prepared.to_scan.scale *
+          (scan_points.colwise().maxCoeff() - scan_points.colwise().minCoeff()).norm();
       throw Error("the scan (" + std::to_string(width) +
                   " units across) is not the size of a face in mm, cm or m: give landmarks, or "
                   "check the file's units");
     }
-    report["auto_alignment"] = {{"converged", ar.converged},
-                                {"inlier_fraction", ar.inlier_fraction},
-                                {"starts", ar.starts},
-                                {"scan_units_per_meter", ar.scan_units_per_meter / from_scan.scale}};
+    report["auto_alignment"] = {
+        {"converged", ar.converged},
+        {"inlier_fraction", ar.inlier_fraction},
+        {"starts", ar.starts},
+        {"scan_units_per_meter", ar.scan_units_per_meter / from_scan.scale}};
   }
   IcpReport icp_report;
   pose = icp_similarity(mean_surface, mean_normals, index, scan_points, scan_normals, pose,
@@ -312,19 +330,22 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   double correspond_ms = 0;
   Eigen::VectorXd weights;
   std::shared_ptr<const NicpGraph> nicp_graph;
-  auto correspond = [&](const Eigen::MatrixX3d& surface, bool first) {
+  enum class Round { first, subspace, detail };
+  auto correspond = [&](const Eigen::MatrixX3d& surface, Round round) {
+    const bool first = round == Round::first;
     const auto tc = Clock::now();
     CorrespondOptions co = options.correspond;
     if (!co.nicp.graph) co.nicp.graph = nicp_graph;  // the first round's, for the later ones
     if (!co.editor) co.editor = problem.laplacian_editor;
     if (!first) {
       co.laplacian_edit = false;  // the surface already carries the scan's expression
-      co.nicp.stiffness = {0.05, 0.02};
+      co.nicp.stiffness =
+          round == Round::detail ? options.detail_stiffness : options.subspace_stiffness;
     }
     CorrespondReport cr;
     Correspondences c = find_correspondences(
-        pose.apply(surface), problem.sample_faces, index, scan_points, scan_normals,
-        scan_boundary, landmark_samples, landmark_targets, Eigen::VectorXd(), co, &cr);
+        pose.apply(surface), problem.sample_faces, index, scan_points, scan_normals, scan_boundary,
+        landmark_samples, landmark_targets, Eigen::VectorXd(), co, &cr);
     weights = c.weights;
     nicp_graph = cr.nicp.graph;
     // On a triangle mesh the targets go onto the scan's surface itself (the correspondence
@@ -356,7 +377,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   };
 
   // Algorithm 1 (or the baselines' equivalent loop): correspondences, solve, update S̄1 and π.
-  const bool tspline = options.method == FitMethod::tsmm_ref || options.method == FitMethod::tsmm_su;
+  const bool tspline =
+      options.method == FitMethod::tsmm_ref || options.method == FitMethod::tsmm_su;
   std::unique_ptr<VertexBaseline> baseline;
   if (!tspline)
     baseline = std::make_unique<VertexBaseline>(problem, options.method == FitMethod::segments_3dmm,
@@ -375,7 +397,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   int subspace_rounds = 0;
   for (int r = 0; r < options.subspace_rounds; ++r) {
     report_progress(options, "fitting the shape units", 0.1 + 0.5 * r / options.subspace_rounds);
-    const Correspondences c = correspond(state.full, r == 0);
+    const Correspondences c = correspond(state.full, r == 0 ? Round::first : Round::subspace);
     const Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
     const auto ts = Clock::now();
     SurfaceState next;
@@ -425,7 +447,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     for (int r = 0; r < options.detail_rounds; ++r) {
       report_progress(options, "refining details", 0.6 + 0.35 * r / options.detail_rounds);
       const Eigen::MatrixX3d surface = problem.basis * (state.control_points + xi_id + xi_ex);
-      const Correspondences c = correspond(surface, false);
+      const Correspondences c = correspond(surface, Round::detail);
       const Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
       const auto ts = Clock::now();
       d = refiner.solve(targets, weights, state.control_points, state.identity_control_points,
@@ -456,7 +478,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     out.control_points = state.control_points + xi_id + xi_ex;
     out.identity_control_points = state.identity_control_points + xi_id;
     out.fitted = model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.control_points));
-    out.neutral = model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.identity_control_points));
+    out.neutral =
+        model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.identity_control_points));
   } else {
     out.fitted = model_to_scan.apply(state.full);
     out.neutral = model_to_scan.apply(state.identity);

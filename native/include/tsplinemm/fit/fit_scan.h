@@ -60,7 +60,14 @@ struct FitOptions {
   PrepareScanOptions prepare;
   SubspaceOptions subspace;
   DetailOptions details;
+  /// The first round's correspondences (Laplacian editing + nonrigid ICP with its full
+  /// stiffness schedule). Later rounds start from a surface that already carries the scan's
+  /// expression: no Laplacian editing, and the short schedules below.
   CorrespondOptions correspond;
+  /// Nonrigid ICP stiffness in Algorithm 1's later rounds and in Algorithm 2's rounds (measured
+  /// on the evaluation and the MeshMonk scan: one loose step serves Algorithm 1 best, Algorithm 2's
+  /// detail rounds are better with a stiffer step first).
+  std::vector<double> subspace_stiffness = {0.02}, detail_stiffness = {0.05, 0.02};
   IcpOptions icp;
   AutoAlignOptions auto_align;
   /// Called between stages with (stage, fraction done); returning false cancels (Cancelled).
