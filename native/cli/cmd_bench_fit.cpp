@@ -132,6 +132,7 @@ struct BenchFitArgs {
   std::string model, scan, landmarks, method = "tsmm-ref";
   std::vector<int> splits{1, 2, 4, 7, 10};
   int repeats = 1;
+  int detail_rounds = fit::FitOptions().detail_rounds;
 };
 
 int run_bench_fit(const BenchFitArgs& a) {
@@ -146,6 +147,7 @@ int run_bench_fit(const BenchFitArgs& a) {
   out["method"] = a.method;
   fit::FitOptions options;
   options.method = fit::fit_method_from_name(a.method);
+  options.detail_rounds = a.detail_rounds;
 
   // The fastest of the repeats: its report, and the fitted face for scoring.
   auto one_fit = [&](const io::Mesh& scan, const io::Landmarks* lm, Eigen::MatrixX3d* fitted) {
@@ -218,6 +220,9 @@ void register_bench_fit(CLI::App& app, Action& action) {
       ->check(CLI::Range(1, 20));
   cmd->add_option("--repeats", a.repeats, "Fits per scan (the fastest is reported)")
       ->check(CLI::Range(1, 20));
+  cmd->add_option("--detail-rounds", a.detail_rounds, "Rounds of Algorithm 2")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 10));
   cmd->callback([&action] { action = [] { return run_bench_fit(a); }; });
 }
 

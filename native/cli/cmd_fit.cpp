@@ -17,6 +17,7 @@ struct FitArgs {
   std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report;
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false;
+  int detail_rounds = fit::FitOptions().detail_rounds;
 };
 
 io::Mesh face_mesh(const model::Model& m, const Eigen::MatrixX3d& vertices) {
@@ -37,6 +38,7 @@ int run_fit(const FitArgs& a) {
   options.up = Eigen::Vector3d(a.up[0], a.up[1], a.up[2]);
   options.forward = Eigen::Vector3d(a.forward[0], a.forward[1], a.forward[2]);
   options.expressions = !a.identity_only;
+  options.detail_rounds = a.detail_rounds;
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const fit::FitResult result =
       fit::fit_scan(problem, scan, a.landmarks.empty() ? nullptr : &landmarks, options);
@@ -71,6 +73,11 @@ void register_fit(CLI::App& app, Action& action) {
   cmd->add_option("--up", a.up, "Scan up axis (x y z) for the landmark-free start")->expected(3);
   cmd->add_option("--forward", a.forward, "Scan forward axis (x y z)")->expected(3);
   cmd->add_flag("--identity-only", a.identity_only, "Fit identity only (neutral scans)");
+  cmd->add_option("--detail-rounds", a.detail_rounds,
+                  "Rounds of Algorithm 2 (correspondences + detail solve); 2 is ~2 % more "
+                  "accurate and ~25 % slower")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 10));
   cmd->callback([&action] { action = [] { return run_fit(a); }; });
 }
 

@@ -1,5 +1,7 @@
 #include "tsplinemm/fit/fit_problem.h"
 
+#include "tsplinemm/fit/refine_details.h"
+
 #include <algorithm>
 #include <cmath>
 #include <vector>
@@ -162,6 +164,7 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
                   p.data_modes.modes, 1.0, p.smoothness_gram);
   p.data_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
   add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, p.data_gram);
+  p.detail_operators = std::make_shared<const DetailOperators>(make_detail_operators(p));
   return p;
 }
 

@@ -2,7 +2,9 @@
 
 #include <omp.h>
 
+#include <algorithm>
 #include <exception>
+#include <mutex>
 
 #include "cholesky_solve.h"
 #include "tsplinemm/error.h"
@@ -12,13 +14,6 @@ namespace {
 
 using Sparse = Eigen::SparseMatrix<double>;
 using Solver = Eigen::SimplicialLLT<Sparse>;
-
-Sparse diagonal(const Eigen::VectorXd& d) {
-  Sparse m(d.size(), d.size());
-  m.reserve(Eigen::VectorXi::Ones(d.size()));
-  for (int i = 0; i < d.size(); ++i) m.insert(i, i) = d(i);
-  return m;
-}
 
 // Column-wise inner products of two n x 3 matrices.
 Eigen::RowVector3d dots(const Eigen::MatrixX3d& a, const Eigen::MatrixX3d& b) {
@@ -34,14 +29,85 @@ void factorize(Solver& solver, bool& analysed, const Sparse& m) {
 
 }  // namespace
 
-struct DetailRefiner::Solvers {
+struct DetailSolvers {
   Solver total, preconditioner;
   bool total_analysed = false, preconditioner_analysed = false;
 };
 
+struct DetailSolverPool {
+  std::mutex mutex;
+  std::vector<std::unique_ptr<DetailSolvers>> idle;
+
+  std::unique_ptr<DetailSolvers> take() {
+    const std::lock_guard<std::mutex> lock(mutex);
+    if (idle.empty()) return std::make_unique<DetailSolvers>();
+    std::unique_ptr<DetailSolvers> s = std::move(idle.back());
+    idle.pop_back();
+    return s;
+  }
+  void give_back(std::unique_ptr<DetailSolvers> s) {
+    const std::lock_guard<std::mutex> lock(mutex);
+    idle.push_back(std::move(s));
+  }
+};
+
+DetailOperators make_detail_operators(const FitProblem& problem) {
+  const spline::SparseMatrixR& b = problem.basis;
+  const int n = static_cast<int>(b.cols());
+  DetailOperators ops;
+  // Union of the patterns (sums of absolute values: no entry cancels out).
+  const Sparse abs_b = Sparse(b).cwiseAbs();
+  Sparse identity(n, n);
+  identity.setIdentity();
+  ops.pattern = Sparse(abs_b.transpose() * abs_b) + Sparse(problem.smoothness.cwiseAbs()) +
+                Sparse(problem.contour.cwiseAbs()) + identity;
+  ops.pattern.makeCompressed();
+  const int* outer = ops.pattern.outerIndexPtr();
+  const int* inner = ops.pattern.innerIndexPtr();
+  auto slot = [&](int row, int col) {
+    return static_cast<int>(std::lower_bound(inner + outer[col], inner + outer[col + 1], row) -
+                            inner);
+  };
+  auto scatter = [&](const Sparse& m) {
+    Eigen::VectorXd values = Eigen::VectorXd::Zero(ops.pattern.nonZeros());
+    for (int col = 0; col < m.outerSize(); ++col)
+      for (Sparse::InnerIterator it(m, col); it; ++it)
+        values(slot(static_cast<int>(it.row()), col)) += it.value();
+    return values;
+  };
+  ops.smoothness_values = scatter(problem.smoothness);
+  ops.contour_values = scatter(problem.contour);
+  ops.diagonal_at.resize(n);
+  for (int i = 0; i < n; ++i) ops.diagonal_at[i] = slot(i, i);
+  ops.pair_offset.assign(b.rows() + 1, 0);
+  for (int j = 0; j < b.rows(); ++j) {
+    const int begin = b.outerIndexPtr()[j], end = b.outerIndexPtr()[j + 1];
+    for (int k = begin; k < end; ++k)
+      for (int l = begin; l < end; ++l)
+        ops.pair_at.push_back(slot(b.innerIndexPtr()[k], b.innerIndexPtr()[l]));
+    ops.pair_offset[j + 1] = static_cast<int>(ops.pair_at.size());
+  }
+  std::fill(ops.pattern.valuePtr(), ops.pattern.valuePtr() + ops.pattern.nonZeros(), 0.0);
+  ops.solver_pool = std::make_shared<DetailSolverPool>();
+  return ops;
+}
+
 DetailRefiner::DetailRefiner(const FitProblem& problem, const DetailOptions& options)
-    : problem_(problem), options_(options), solvers_(std::make_unique<Solvers>()) {}
-DetailRefiner::~DetailRefiner() = default;
+    : problem_(problem),
+      options_(options),
+      operators_(problem.detail_operators
+                     ? problem.detail_operators
+                     : std::make_shared<const DetailOperators>(make_detail_operators(problem))),
+      solvers_(operators_->solver_pool->take()) {}
+
+DetailRefiner::~DetailRefiner() {
+  // A refiner whose factorisation failed hands back solvers that are still analysed for the
+  // same patterns: their next factorize() starts afresh.
+  try {
+    if (solvers_) operators_->solver_pool->give_back(std::move(solvers_));
+  } catch (...) {  // out of memory: the solvers are simply dropped
+  }
+}
 
 // Eq. (8) in the unknowns s = ξ_id + ξ_ex (total detail) and e = ξ_ex (per coordinate):
 //   |W½(B(P_αβ + s) - T)|² + μ2 |P_αβ + s - S̄1|²_Qs + μ3 |P_α + s - e - S̄2|²_Qs
@@ -71,10 +137,30 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     throw Error("refine_details: one target and weight per sample are needed");
   if (!targets.allFinite() || !weights.allFinite())
     throw Error("refine_details: non-finite targets");
-  const Sparse b = p.basis;
-  const Sparse bt = b.transpose();
-  const Sparse f = bt * weights.asDiagonal() * b;
-  const double data_scale = f.diagonal().sum();
+  // BᵀWB on the shared pattern, and per control point the share of its basis mass that meets
+  // valid correspondences.
+  const DetailOperators& ops = *operators_;
+  const spline::SparseMatrixR& b = p.basis;
+  Eigen::VectorXd data_values = Eigen::VectorXd::Zero(ops.pattern.nonZeros());
+  Eigen::VectorXd all = Eigen::VectorXd::Zero(n), seen = Eigen::VectorXd::Zero(n);
+  for (int j = 0; j < b.rows(); ++j) {
+    const int begin = b.outerIndexPtr()[j], end = b.outerIndexPtr()[j + 1];
+    const double* value = b.valuePtr();
+    const int* col = b.innerIndexPtr();
+    for (int k = begin; k < end; ++k) {
+      all(col[k]) += value[k] * value[k];
+      seen(col[k]) += weights(j) * value[k] * value[k];
+    }
+    if (weights(j) == 0) continue;
+    const int* at = ops.pair_at.data() + ops.pair_offset[j];
+    for (int k = begin; k < end; ++k) {
+      const double wk = weights(j) * value[k];
+      for (int l = begin; l < end; ++l) data_values(*at++) += wk * value[l];
+    }
+  }
+  double data_scale = 0;
+  for (int i = 0; i < n; ++i) data_scale += data_values(ops.diagonal_at[i]);
+  const Eigen::VectorXd& qs = ops.smoothness_values;
   const double qs_scale = std::max(1e-300, p.smoothness.diagonal().sum());
   const double qc_scale = std::max(1e-300, p.contour.diagonal().sum());
   const double mu2 = o.smoothness * data_scale / qs_scale;
@@ -84,9 +170,7 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   // Details only where there are data: a control point whose basis functions meet few valid
   // correspondences (holes, unseen sides, eye sockets) gets a strong ridge, so the surface
   // there stays the subspace fit instead of drifting.
-  const Sparse bt2 = bt.cwiseAbs2();
-  const Eigen::VectorXd all = bt2 * Eigen::VectorXd::Ones(b.rows());
-  const Eigen::VectorXd seen = (bt2 * weights).cwiseQuotient(all.cwiseMax(1e-300));
+  seen = seen.cwiseQuotient(all.cwiseMax(1e-300));
   Eigen::VectorXd ridge_a(n), ridge_e(n);
   for (int i = 0; i < n; ++i) {
     const double unseen = std::clamp(1.0 - seen(i), 0.0, 1.0);
@@ -95,12 +179,21 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     ridge_e(i) = ridge_a(i) +
                  unit * (o.expression_ridge * (1.0 - active) + o.active_expression_ridge * active);
   }
+  // The matrices of the system, all on the shared pattern.
+  auto on_pattern = [&](const Eigen::VectorXd& values, const Eigen::VectorXd& diagonal) {
+    Sparse m = ops.pattern;
+    Eigen::Map<Eigen::VectorXd> v(m.valuePtr(), m.nonZeros());
+    v = values;
+    for (int i = 0; i < n; ++i) v(ops.diagonal_at[i]) += diagonal(i);
+    return m;
+  };
+  const Eigen::VectorXd c_values = mu3 * qs + mu4 * ops.contour_values;
+  const Sparse c = on_pattern(c_values, ridge_a);
+  const Sparse a1 = on_pattern(data_values + mu2 * qs + c_values, ridge_a);
 
-  const Eigen::MatrixX3d b1 = bt * (weights.asDiagonal() * (targets - b * full_base)) +
+  const Eigen::MatrixX3d b1 = b.transpose() * (weights.asDiagonal() * (targets - b * full_base)) +
                               mu2 * (p.smoothness * (reference_full - full_base));
   const Eigen::MatrixX3d b2 = mu3 * (p.smoothness * (reference_identity - identity_base));
-  const Sparse c = mu3 * p.smoothness + mu4 * p.contour + diagonal(ridge_a);
-  const Sparse a1 = f + mu2 * p.smoothness + c;
   const Solver& s1 = solvers_->total;
   const Solver& s2 = solvers_->preconditioner;
 
@@ -115,13 +208,15 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     return out;
   }
 
-  const Sparse ce = c + diagonal(ridge_e);
-  const Eigen::VectorXd data_diagonal =
-      Eigen::VectorXd(f.diagonal()) + mu2 * Eigen::VectorXd(p.smoothness.diagonal());
+  const Sparse ce = on_pattern(c_values, ridge_a + ridge_e);
+  Eigen::VectorXd data_diagonal(n);
+  for (int i = 0; i < n; ++i)
+    data_diagonal(i) = data_values(ops.diagonal_at[i]) + mu2 * qs(ops.diagonal_at[i]);
   const Eigen::VectorXd unseen_ridge =
       ridge_a.cwiseProduct(data_diagonal).cwiseQuotient((data_diagonal + ridge_a).cwiseMax(1e-300));
-  const Sparse preconditioner =
-      mu2 * mu3 / (mu2 + mu3) * p.smoothness + diagonal(ridge_e + unseen_ridge);
+  // (On Q_s's own pattern: the contour rows' entries would only add fill.)
+  Sparse preconditioner = mu2 * mu3 / (mu2 + mu3) * p.smoothness;
+  preconditioner.diagonal() += ridge_e + unseen_ridge;
   // The two factorisations are independent: one per core when there are two.
   std::exception_ptr failure;
 #pragma omp parallel sections if (omp_get_max_threads() > 1)

@@ -13,6 +13,8 @@
 
 namespace tsplinemm::fit {
 
+struct DetailOperators;  // refine_details.h
+
 /// Options of the smoothness and contour operators.
 struct FitProblemOptions {
   /// Samples per side of the uniform grid over the domain where ΔS is evaluated (Eq. 5).
@@ -57,6 +59,8 @@ struct FitProblem {
   /// Laplacian editor of the samples' triangulation (default options), shared by the fits of
   /// this model: fits with the same landmark set reuse its factorisation.
   std::shared_ptr<LaplacianEditor> laplacian_editor;
+  /// Algorithm 2's sparsity pattern and term positions (refine_details.h).
+  std::shared_ptr<const DetailOperators> detail_operators;
 };
 
 /// Builds the operators for a model.

@@ -41,8 +41,10 @@ struct FitOptions {
   FitMethod method = FitMethod::tsmm_ref;
   /// Scan axes for the landmark-free initialisation (default +Y up, +Z forward).
   Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};
-  /// Rounds of Algorithm 1 and of Algorithm 2 (each re-estimates π and correspondences).
-  int subspace_rounds = 3, detail_rounds = 2;
+  /// Rounds of Algorithm 1 and of Algorithm 2 (each re-estimates π and correspondences). A
+  /// second detail round is ~2 % more accurate on the evaluation and MeshMonk scans and costs
+  /// ~25 % more time.
+  int subspace_rounds = 3, detail_rounds = 1;
   /// Algorithm 1 stops early when the control points move less than this (model units, RMS).
   double tolerance = 1e-3;
   /// Fit expression coefficients (false: identity only, for neutral scans).

@@ -4,6 +4,7 @@
 #include <Eigen/Core>
 #include <Eigen/SparseCholesky>
 #include <memory>
+#include <vector>
 
 #include "tsplinemm/fit/fit_problem.h"
 
@@ -36,6 +37,29 @@ struct DetailOptions {
   int max_iterations = 200;
 };
 
+/// The sparsity pattern shared by Algorithm 2's matrices (BᵀWB, Q_s, Q_c, the ridges) and where
+/// each term lands in it, made once per model (FitProblem::detail_operators): a round fills the
+/// values in one pass over the samples instead of forming sparse products and sums.
+struct DetailSolvers;
+struct DetailSolverPool;
+
+struct DetailOperators {
+  Eigen::SparseMatrix<double> pattern;  ///< n x n, union of the terms' patterns (values 0)
+  Eigen::VectorXd smoothness_values;    ///< Q_s on the pattern's value slots
+  Eigen::VectorXd contour_values;       ///< Q_c likewise
+  std::vector<int> diagonal_at;         ///< slot of (i, i)
+  /// Per sample j (offsets into pair_at): slot of (a_k, a_l) for each pair k, l of the basis
+  /// functions nonzero at u_j, in the order of row j of B (k-major).
+  std::vector<int> pair_offset, pair_at;
+  /// Sparse Cholesky solvers whose symbolic analysis (ordering, elimination tree) is done for
+  /// these patterns: DetailRefiners take one and give it back, so only a model's first fit (or
+  /// the first of fits running at once) pays for the analysis.
+  std::shared_ptr<DetailSolverPool> solver_pool;
+};
+
+/// Builds the operators for a problem (its basis, smoothness and contour).
+DetailOperators make_detail_operators(const FitProblem& problem);
+
 struct DetailSolution {
   Eigen::MatrixX3d identity_detail, expression_detail;  ///< ξ_id, ξ_ex (n x 3)
   int iterations = 0;                                   ///< conjugate-gradient iterations
@@ -62,10 +86,10 @@ class DetailRefiner {
                        const DetailSolution* start = nullptr);
 
  private:
-  struct Solvers;
   const FitProblem& problem_;
   DetailOptions options_;
-  std::unique_ptr<Solvers> solvers_;
+  std::shared_ptr<const DetailOperators> operators_;
+  std::unique_ptr<DetailSolvers> solvers_;
 };
 
 /// One solve of Eq. (8) (a DetailRefiner used once).
