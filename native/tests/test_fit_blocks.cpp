@@ -206,20 +206,33 @@ TEST(FitLaplacianEdit, EditorReusesItsFactorisationForTheSameHandlesAndShape) {
   EXPECT_FALSE(third.reused_factorisation);
 }
 
+// The grid deformed (deform), with what nonrigid ICP needs of a target.
+struct Target {
+  Eigen::MatrixX3d points, normals;
+  PointCloudIndex index;
+  Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary;
+  explicit Target(const Grid& grid)
+      : points(deform(grid.vertices)),
+        normals(vertex_normals(points, grid.faces)),
+        index(points),
+        boundary(boundary_vertex_mask(grid.faces, points.rows())) {}
+  // Nonrigid ICP of a template onto this target, without landmarks.
+  Correspondences nicp(const Eigen::MatrixX3d& start, const Eigen::MatrixXi& faces,
+                       const NicpOptions& options, NicpReport* report) const {
+    return nonrigid_icp(start, faces, index, points, normals, boundary, Eigen::VectorXi(0),
+                        Eigen::MatrixX3d(0, 3), Eigen::VectorXd(0), options, report);
+  }
+};
+
 TEST(FitNonrigidIcp, PerVertexAndGraphModesFollowADeformation) {
   const Grid grid = bumpy_grid(40, 40);
-  const Eigen::MatrixX3d target = deform(grid.vertices);
-  const PointCloudIndex index(target);
-  const Eigen::MatrixX3d normals = vertex_normals(target, grid.faces);
-  const Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary =
-      boundary_vertex_mask(grid.faces, target.rows());
+  const Target t(grid);
+  const auto& boundary = t.boundary;
   for (int nodes : {2000, 150}) {  // >= V: per-vertex transforms; else a deformation graph
     NicpOptions options;
     options.max_nodes = nodes;
     NicpReport report;
-    const Correspondences c = nonrigid_icp(grid.vertices, grid.faces, index, target, normals,
-                                           boundary, Eigen::VectorXi(0), Eigen::MatrixX3d(0, 3),
-                                           Eigen::VectorXd(0), options, &report);
+    const Correspondences c = t.nicp(grid.vertices, grid.faces, options, &report);
     EXPECT_EQ(report.nodes, std::min(nodes, 1600));
     EXPECT_GT(report.inlier_fraction, 0.85);
     EXPECT_LT(report.rms, 0.01);
@@ -233,16 +246,11 @@ TEST(FitNonrigidIcp, PerVertexAndGraphModesFollowADeformation) {
 // builds its own; a graph made for other triangles is ignored (built anew), not misused.
 TEST(FitNonrigidIcp, GraphOfAnEarlierCallIsReused) {
   const Grid grid = bumpy_grid(30, 30);
-  const Eigen::MatrixX3d target = deform(grid.vertices);
-  const PointCloudIndex index(target);
-  const Eigen::MatrixX3d normals = vertex_normals(target, grid.faces);
-  const Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary =
-      boundary_vertex_mask(grid.faces, target.rows());
+  const Target t(grid);
   auto run = [&](const Eigen::MatrixX3d& start, const Eigen::MatrixXi& faces, NicpOptions options,
                  NicpReport* report) {
     options.max_nodes = 120;
-    return nonrigid_icp(start, faces, index, target, normals, boundary, Eigen::VectorXi(0),
-                        Eigen::MatrixX3d(0, 3), Eigen::VectorXd(0), options, report);
+    return t.nicp(start, faces, options, report);
   };
   NicpReport first;
   run(grid.vertices, grid.faces, {}, &first);

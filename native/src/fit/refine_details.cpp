@@ -219,26 +219,20 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   preconditioner.diagonal() += ridge_e + unseen_ridge;
   // The two factorisations are independent: one per core when there are two.
   std::exception_ptr failure;
+  auto factorize_guarded = [&](Solver& solver, bool& analysed, const Sparse& m) {
+    try {
+      factorize(solver, analysed, m);
+    } catch (...) {  // (an exception must not leave an OpenMP section)
+#pragma omp critical(refine_details_failure)
+      failure = std::current_exception();
+    }
+  };
 #pragma omp parallel sections if (omp_get_max_threads() > 1)
   {
 #pragma omp section
-    {
-      try {
-        factorize(solvers_->total, solvers_->total_analysed, a1);
-      } catch (...) {
-#pragma omp critical(refine_details_failure)
-        failure = std::current_exception();
-      }
-    }
+    factorize_guarded(solvers_->total, solvers_->total_analysed, a1);
 #pragma omp section
-    {
-      try {
-        factorize(solvers_->preconditioner, solvers_->preconditioner_analysed, preconditioner);
-      } catch (...) {
-#pragma omp critical(refine_details_failure)
-        failure = std::current_exception();
-      }
-    }
+    factorize_guarded(solvers_->preconditioner, solvers_->preconditioner_analysed, preconditioner);
   }
   if (failure) std::rethrow_exception(failure);
   auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
