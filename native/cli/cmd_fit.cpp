@@ -74,8 +74,8 @@ void register_fit(CLI::App& app, Action& action) {
   cmd->add_option("--forward", a.forward, "Scan forward axis (x y z)")->expected(3);
   cmd->add_flag("--identity-only", a.identity_only, "Fit identity only (neutral scans)");
   cmd->add_option("--detail-rounds", a.detail_rounds,
-                  "Rounds of Algorithm 2 (correspondences + detail solve); 2 is ~2 % more "
-                  "accurate and ~25 % slower")
+                  "Rounds of Algorithm 2 (correspondences + detail solve); 2 lowers the "
+                  "surface error by ~2-3 % and takes ~30 % longer")
       ->capture_default_str()
       ->check(CLI::Range(0, 10));
   cmd->callback([&action] { action = [] { return run_fit(a); }; });

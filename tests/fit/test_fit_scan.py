@@ -158,6 +158,34 @@ def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_
     assert rep["converged"] is True and len(rep["rounds"]) >= 2
 
 
+def test_cli_detail_rounds_sets_algorithm_2s_rounds(tsm, cli, model_path, neutral_scan, tmp_path):
+    s = neutral_scan
+    scan, lm = tmp_path / "scan.ply", tmp_path / "scan.lm"
+    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+
+    def fit(name, *args):
+        out, report = tmp_path / f"{name}.obj", tmp_path / f"{name}.json"
+        run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
+                              "--out", str(out), "--report", str(report), "--identity-only", *args],
+                             capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        rep = json.loads(report.read_text())
+        return tsm.read_mesh(str(out)).vertices, [r["stage"] for r in rep["rounds"]].count("details")
+
+    default, rounds_default = fit("default")
+    two, rounds_two = fit("two", "--detail-rounds", "2")
+    none, rounds_none = fit("none", "--detail-rounds", "0")
+    su, _ = fit("su", "--method", "tsmm-su")
+    assert (rounds_default, rounds_two, rounds_none) == (1, 2, 0)
+    # No detail round is Algorithm 1 alone; detail rounds change the surface.
+    assert np.array_equal(none, su)
+    assert np.abs(two - default).max() > 0 and np.abs(default - none).max() > 0
+    bad = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--out",
+                          str(tmp_path / "bad.obj"), "--detail-rounds", "-1"], capture_output=True, text=True)
+    assert bad.returncode != 0 and not (tmp_path / "bad.obj").exists()
+
+
 def test_cli_fit_errors_leave_no_output(cli, model_path, tmp_path):
     out = tmp_path / "fit.obj"
     empty = tmp_path / "empty.ply"

@@ -42,8 +42,8 @@ struct FitOptions {
   /// Scan axes for the landmark-free initialisation (default +Y up, +Z forward).
   Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};
   /// Rounds of Algorithm 1 and of Algorithm 2 (each re-estimates π and correspondences). A
-  /// second detail round is ~2 % more accurate on the evaluation and MeshMonk scans and costs
-  /// ~25 % more time.
+  /// second detail round lowers the surface error by ~2-3 % on the evaluation's clean and
+  /// expression scans and on MeshMonk (not on depth-camera-like ones) and takes ~30 % longer.
   int subspace_rounds = 3, detail_rounds = 1;
   /// Algorithm 1 stops early when the control points move less than this (model units, RMS).
   double tolerance = 1e-3;
