@@ -1,12 +1,11 @@
 #include "tsplinemm/fit/fit_problem.h"
 
-#include "tsplinemm/fit/refine_details.h"
-
 #include <algorithm>
 #include <cmath>
 #include <vector>
 
 #include "tsplinemm/error.h"
+#include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/io/mesh_io.h"
 
 namespace tsplinemm::fit {
@@ -160,8 +159,7 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   p.data_modes = masked_mode_rows(p.basis, p.modes, p.unit_groups);
   const int unknowns = static_cast<int>(p.unit_groups.size()) * p.data_modes.modes;
   p.smoothness_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
-  add_masked_gram(masked_mode_rows(p.smoothness_rows, p.modes, p.unit_groups), Eigen::VectorXd(),
-                  p.data_modes.modes, 1.0, p.smoothness_gram);
+  add_masked_quadratic_gram(p.smoothness, p.modes, p.unit_groups, p.smoothness_gram);
   p.data_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
   add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, p.data_gram);
   p.detail_operators = std::make_shared<const DetailOperators>(make_detail_operators(p));

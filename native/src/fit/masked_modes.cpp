@@ -156,4 +156,51 @@ void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights,
   }
 }
 
+void add_masked_quadratic_gram(const Eigen::SparseMatrix<double>& q, const RowMajorMatrix& modes,
+                               const std::vector<std::vector<int>>& groups, Eigen::MatrixXd& gram) {
+  const int n = static_cast<int>(q.cols());
+  const int ng = static_cast<int>(groups.size());
+  const int m = static_cast<int>(modes.cols());
+  if (q.rows() != n || modes.rows() != 3 * n)
+    throw Error("add_masked_quadratic_gram: the form does not match the modes");
+  if (gram.rows() != ng * m || gram.cols() != ng * m)
+    throw Error("add_masked_quadratic_gram: the Gram matrix has the wrong size");
+  std::vector<int> group_of(n, -1);
+  for (int g = 0; g < ng; ++g)
+    for (int i : groups[g]) group_of[i] = g;
+      // Per group h and coordinate c: Z = Q (mask_h ⊙ Y_c), kept on the rows it reaches; then
+      // block (g, h) += Σ over those rows i in g of Y_c[i]ᵀ Z[i] (g ≥ h: the lower triangle).
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int h = 0; h < ng; ++h) {
+    std::vector<int> reached;
+    std::vector<int> slot(n, -1);
+    for (int j : groups[h])
+      for (Eigen::SparseMatrix<double>::InnerIterator it(q, j); it; ++it)
+        if (slot[it.row()] < 0 && group_of[it.row()] >= h) {
+          slot[it.row()] = static_cast<int>(reached.size());
+          reached.push_back(static_cast<int>(it.row()));
+        }
+    Eigen::MatrixXd z(reached.size(), m), y(reached.size(), m);
+    for (int c = 0; c < 3; ++c) {
+      z.setZero();
+      for (int j : groups[h])
+        for (Eigen::SparseMatrix<double>::InnerIterator it(q, j); it; ++it)
+          if (slot[it.row()] >= 0) z.row(slot[it.row()]) += it.value() * modes.row(3 * j + c);
+      for (size_t k = 0; k < reached.size(); ++k) y.row(k) = modes.row(3 * reached[k] + c);
+      // Rows grouped by their unit g: one product per (g, h).
+      for (int g = h; g < ng; ++g) {
+        std::vector<int> rows;
+        for (size_t k = 0; k < reached.size(); ++k)
+          if (group_of[reached[k]] == g) rows.push_back(static_cast<int>(k));
+        if (rows.empty()) continue;
+        const Eigen::MatrixXd block = y(rows, Eigen::all).transpose() * z(rows, Eigen::all);
+        if (g == h)
+          gram.block(g * m, h * m, m, m).triangularView<Eigen::Lower>() += block;
+        else
+          gram.block(g * m, h * m, m, m) += block;
+      }
+    }
+  }
+}
+
 }  // namespace tsplinemm::fit

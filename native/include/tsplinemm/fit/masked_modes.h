@@ -5,6 +5,7 @@
 // (data term: O = B; smoothness term: O = the rows of E_s), so they are computed once per model
 // and each round only re-weights them.
 #include <Eigen/Core>
+#include <Eigen/SparseCore>
 #include <vector>
 
 #include "tsplinemm/model/morphable_model.h"
@@ -46,5 +47,16 @@ MaskedModeRows masked_mode_rows(
 /// @param weights per operator row (empty: all 1)
 void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights, int used_modes,
                      double scale, Eigen::MatrixXd& gram);
+
+/// Adds Σ_c (mask_g ⊙ Y_c)ᵀ Q (mask_h ⊙ Y_c) to the lower triangle of `gram` for every pair of
+/// groups: the Gram matrix of O (mask ⊙ Y) for Q = OᵀO, from the n x n form instead of the rows
+/// of O (for E_s's many rows, ~5x faster than masked_mode_rows + add_masked_gram).
+/// @param q       symmetric n x n sparse form (control points)
+/// @param modes   stacked_modes(model, ...)
+/// @param groups  control points of each group (disjoint)
+void add_masked_quadratic_gram(
+    const Eigen::SparseMatrix<double>& q,
+    const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>& modes,
+    const std::vector<std::vector<int>>& groups, Eigen::MatrixXd& gram);
 
 }  // namespace tsplinemm::fit
