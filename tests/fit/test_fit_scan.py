@@ -1,6 +1,7 @@
 """End-to-end fitting on scans generated from ICT-FaceKit (paper Sec. 3.3 and 4)."""
 import json
 import subprocess
+import threading
 
 import numpy as np
 import pytest
@@ -156,6 +157,29 @@ def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_
     for key in ["prepare_ms", "kdtree_ms", "align_ms", "subspace_ms", "details_ms", "total_ms"]:
         assert rep["stages"][key] >= 0
     assert rep["converged"] is True and len(rep["rounds"]) >= 2
+
+
+def test_one_fitter_fits_from_several_threads_at_once(tsm, fitter, facekit, neutral_scan):
+    # The model's shared state (Laplacian editor, pooled detail solvers) must not mix up fits
+    # running at once: each equals the same fit run alone.
+    rng = np.random.default_rng(12)
+    tris = syn.face_triangles(facekit)
+    posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.4})
+    verts, faces = syn.subdivide(posed, tris, rng)
+    idx, lm = syn.landmark_clicks(facekit, posed, rng)
+    s = neutral_scan
+    jobs = [(s["vertices"], s["faces"], s["indices"], s["landmarks"]), (verts, faces, idx, lm)]
+    alone = [fitter.fit(*job)["fitted"] for job in jobs]
+    results = [None] * 4
+    threads = [threading.Thread(target=lambda k=k: results.__setitem__(k, fitter.fit(*jobs[k % 2])["fitted"]))
+               for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for k in range(4):
+        assert results[k] is not None
+        assert np.abs(results[k] - alone[k % 2]).max() < 1e-9 * np.abs(alone[k % 2]).max()
 
 
 def test_cli_detail_rounds_sets_algorithm_2s_rounds(tsm, cli, model_path, neutral_scan, tmp_path):

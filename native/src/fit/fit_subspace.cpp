@@ -68,8 +68,8 @@ SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions&
     for (int i = 0; i < model.control_points(); ++i) st.global_groups.back().push_back(i);
     st.global_data = masked_mode_rows(problem.basis, problem.modes, st.global_groups);
     st.global_smoothness = Eigen::MatrixXd::Zero(problem.modes.cols(), problem.modes.cols());
-    add_masked_gram(masked_mode_rows(problem.smoothness_rows, problem.modes, st.global_groups),
-                    Eigen::VectorXd(), st.global_data.modes, 1.0, st.global_smoothness);
+    add_masked_quadratic_gram(problem.smoothness, problem.modes, st.global_groups,
+                              st.global_smoothness);
   }
   st.groups = options.per_unit ? &problem.unit_groups : &st.global_groups;
   st.group_unit = options.per_unit ? &problem.group_unit : &st.global_units;
@@ -188,7 +188,7 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
     x = st.precondition(rhs_x);
   } else {
     // Conjugate gradients preconditioned with the factorised round's L Lᵀ, from the last solution.
-    x = st.x;
+    x = st.x.size() == rhs_x.size() ? st.x : Eigen::VectorXd::Zero(rhs_x.size());
     Eigen::VectorXd r = rhs_x - apply(x);
     Eigen::VectorXd z = st.precondition(r);
     Eigen::VectorXd d = z;
