@@ -42,10 +42,10 @@ MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorM
       }
     }
   }
-  out.values.resize(ng);
-  for (int g = 0; g < ng; ++g)
-    out.values[g] = Eigen::MatrixXd::Zero(3 * out.rows[g].size(), out.modes);
-
+  // Accumulated row-major (each update is a contiguous row of modes), stored column-major for
+  // the Gram products.
+  std::vector<RowMajorMatrix> values(ng);
+  for (int g = 0; g < ng; ++g) values[g] = RowMajorMatrix::Zero(3 * out.rows[g].size(), out.modes);
 #pragma omp parallel for schedule(dynamic, 64)
   for (int r = 0; r < static_cast<int>(op.rows()); ++r) {
     for (spline::SparseMatrixR::InnerIterator it(op, r); it; ++it) {
@@ -55,8 +55,14 @@ MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorM
       for (auto [eg, eq] : entries[r])
         if (eg == g) q = eq;
       for (int c = 0; c < 3; ++c)
-        out.values[g].row(3 * q + c) += it.value() * modes.row(3 * it.col() + c);
+        values[g].row(3 * q + c) += it.value() * modes.row(3 * it.col() + c);
     }
+  }
+  out.values.resize(ng);
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int g = 0; g < ng; ++g) {
+    out.values[g] = values[g];
+    values[g] = RowMajorMatrix();
   }
 
   // Shared rows of each pair of groups (borders between units).
