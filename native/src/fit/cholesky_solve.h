@@ -17,6 +17,10 @@ Eigen::MatrixX3d solve_three(const Llt& llt, const Eigen::MatrixX3d& b) {
   const int* outer = l.outerIndexPtr();
   const int* inner = l.innerIndexPtr();
   const double* value = l.valuePtr();
+  // The layout below (diagonal first in each column) is Eigen's SimplicialLLT's; should another
+  // Eigen store it otherwise, take its own (slower) solve.
+  for (int j = 0; j < n; ++j)
+    if (outer[j] == outer[j + 1] || inner[outer[j]] != j) return llt.solve(b);
   Rows x(n, 3);
   if (llt.permutationP().size() > 0) {
     const auto& perm = llt.permutationP().indices();

@@ -215,7 +215,7 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   const Eigen::VectorXd unseen_ridge =
       ridge_a.cwiseProduct(data_diagonal).cwiseQuotient((data_diagonal + ridge_a).cwiseMax(1e-300));
   // (On Q_s's own pattern: the contour rows' entries would only add fill.)
-  Sparse preconditioner = mu2 * mu3 / (mu2 + mu3) * p.smoothness;
+  Sparse preconditioner = (mu2 + mu3 > 0 ? mu2 * mu3 / (mu2 + mu3) : 0.0) * p.smoothness;
   preconditioner.diagonal() += ridge_e + unseen_ridge;
   // The two factorisations are independent: one per core when there are two.
   std::exception_ptr failure;
