@@ -36,10 +36,10 @@ void bind_fit(py::module_& m) {
       .def_property_readonly("model", [](const Fitter& f) { return f.model; })
       .def(
           "fit",
-          [](Fitter& self, const Eigen::MatrixXd& vertices, py::object faces, py::object landmark_indices,
-             py::object landmark_positions, const std::string& method, const Eigen::Vector3d& up,
-             const Eigen::Vector3d& forward, bool identity_only, py::object progress,
-             const py::dict& tuning) {
+          [](Fitter& self, const Eigen::MatrixXd& vertices, py::object faces,
+             py::object landmark_indices, py::object landmark_positions, const std::string& method,
+             const Eigen::Vector3d& up, const Eigen::Vector3d& forward, bool identity_only,
+             py::object progress, const py::dict& tuning) {
             if (vertices.cols() != 3) throw Error("vertices must have shape (n, 3)");
             io::Mesh scan;
             scan.vertices = vertices;
@@ -65,22 +65,44 @@ void bind_fit(py::module_& m) {
             for (const auto& [key, value] : tuning) {
               const std::string k = py::str(key);
               const double v = value.cast<double>();
-              if (k == "subspace_smoothness") o.subspace.smoothness = v;
-              else if (k == "subspace_prior") o.subspace.prior = v;
-              else if (k == "expression_prior") o.subspace.expression_prior = v;
-              else if (k == "detail_smoothness") o.details.smoothness = v;
-              else if (k == "identity_smoothness") o.details.identity_smoothness = v;
-              else if (k == "contour") o.details.contour = v;
-              else if (k == "subspace_rounds") o.subspace_rounds = static_cast<int>(v);
-              else if (k == "detail_rounds") o.detail_rounds = static_cast<int>(v);
-              else if (k == "trim_factor") o.trim_factor = v;
-              else if (k == "max_scan_points") o.prepare.max_points = static_cast<int>(v);
-              else if (k == "unobserved_ridge") o.details.unobserved_ridge = v;
-              else if (k == "ridge") o.details.ridge = v;
-              else if (k == "expression_ridge") o.details.expression_ridge = v;
-              else if (k == "active_expression_ridge") o.details.active_expression_ridge = v;
-              else if (k == "detail_tolerance") o.details.tolerance = v;
-              else throw Error("unknown tuning option '" + k + "'");
+              if (k == "subspace_smoothness")
+                o.subspace.smoothness = v;
+              else if (k == "subspace_prior")
+                o.subspace.prior = v;
+              else if (k == "expression_prior")
+                o.subspace.expression_prior = v;
+              else if (k == "detail_smoothness")
+                o.details.smoothness = v;
+              else if (k == "identity_smoothness")
+                o.details.identity_smoothness = v;
+              else if (k == "contour")
+                o.details.contour = v;
+              else if (k == "subspace_rounds")
+                o.subspace_rounds = static_cast<int>(v);
+              else if (k == "detail_rounds")
+                o.detail_rounds = static_cast<int>(v);
+              else if (k == "trim_factor")
+                o.trim_factor = v;
+              else if (k == "max_scan_points")
+                o.prepare.max_points = static_cast<int>(v);
+              else if (k == "unobserved_ridge")
+                o.details.unobserved_ridge = v;
+              else if (k == "ridge")
+                o.details.ridge = v;
+              else if (k == "expression_ridge")
+                o.details.expression_ridge = v;
+              else if (k == "active_expression_ridge")
+                o.details.active_expression_ridge = v;
+              else if (k == "separation_prior")
+                o.separation.prior = v;
+              else if (k == "separation_expression_prior")
+                o.separation.expression_prior = v;
+              else if (k == "separate_identity")
+                o.separation.enabled = v != 0;
+              else if (k == "detail_tolerance")
+                o.details.tolerance = v;
+              else
+                throw Error("unknown tuning option '" + k + "'");
             }
             if (!progress.is_none()) {
               o.progress = [progress](const std::string& stage, double fraction) {
@@ -110,18 +132,21 @@ void bind_fit(py::module_& m) {
             out["report"] = py::module_::import("json").attr("loads")(r.report_json);
             return out;
           },
-          py::arg("vertices"), py::arg("faces") = py::none(), py::arg("landmark_indices") = py::none(),
-          py::arg("landmark_positions") = py::none(), py::arg("method") = "tsmm-ref",
-          py::arg("up") = Eigen::Vector3d(0, 1, 0), py::arg("forward") = Eigen::Vector3d(0, 0, 1),
-          py::arg("identity_only") = false, py::arg("progress") = py::none(),
-          py::arg("tuning") = py::dict(),
+          py::arg("vertices"), py::arg("faces") = py::none(),
+          py::arg("landmark_indices") = py::none(), py::arg("landmark_positions") = py::none(),
+          py::arg("method") = "tsmm-ref", py::arg("up") = Eigen::Vector3d(0, 1, 0),
+          py::arg("forward") = Eigen::Vector3d(0, 0, 1), py::arg("identity_only") = false,
+          py::arg("progress") = py::none(), py::arg("tuning") = py::dict(),
           "Fit a scan (vertices (n, 3), optional triangles (f, 3), optional iBUG-68 landmarks).\n"
           "method: tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments. progress(stage, fraction)\n"
-          "may return False to cancel (raises FitCancelled). Returns a dict: fitted, neutral (template\n"
+          "may return False to cancel (raises FitCancelled). Returns a dict: fitted, neutral "
+          "(template\n"
           "vertices in the scan frame), coefficients, control points, report. tuning: dict of\n"
           "subspace_smoothness, subspace_prior, expression_prior, detail_smoothness,\n"
           "identity_smoothness, contour, subspace_rounds, detail_rounds, trim_factor,\n"
-          "unobserved_ridge, ridge, expression_ridge, active_expression_ridge, detail_tolerance,\n"
+          "unobserved_ridge, ridge, expression_ridge, active_expression_ridge,\n"
+          "separation_prior, separation_expression_prior, separate_identity (0/1), "
+          "detail_tolerance,\n"
           "max_scan_points.");
 }
 

@@ -9,6 +9,7 @@
 #include "tsplinemm/fit/fit_subspace.h"
 #include "tsplinemm/fit/mesh_distance.h"
 #include "tsplinemm/fit/refine_details.h"
+#include "tsplinemm/fit/separate_identity.h"
 
 namespace {
 
@@ -326,6 +327,58 @@ TEST(RefineDetails, ExpressionRidgeMovesDetailToIdentityWhereExpressionsDoNotAct
     }
   EXPECT_GT(still_a, 0);
   EXPECT_LT(still_b, 0.05 * still_a);
+}
+
+// The separation is Eq. (7) on the fitted surface itself (all weights 1, reference = the fit)
+// with the separation's priors; a model's separator is made once and reused.
+TEST(SeparateIdentity, EqualsDenseSolveOnTheFittedSurfaceAndIsSharedPerModel) {
+  const model::Model m = small_model(4, 3, 21);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  std::mt19937 rng(22);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Eigen::MatrixX3d fitted = m.mean;
+  for (int i = 0; i < fitted.size(); ++i) fitted.data()[i] += 0.02 * normal(rng);
+  const fit::SubspaceOptions subspace;
+  const fit::SeparationOptions separation;
+  const auto separator = fit::identity_separator(p, subspace, separation);
+  const fit::IdentitySeparation got = separator->separate(fitted);
+
+  fit::SubspaceOptions o = subspace;
+  o.prior = separation.prior;
+  o.expression_prior = separation.expression_prior;
+  Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
+  const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o);
+  const Eigen::VectorXd expected_offset =
+      expected.control_points - expected.identity_control_points;
+  EXPECT_LT((flat(got.expression_offset) - expected_offset).norm(), 1e-9 * expected_offset.norm());
+  EXPECT_LT((flat(got.identity_control_points) - expected.identity_control_points).norm(),
+            1e-9 * expected.identity_control_points.norm());
+
+  // Shared: the same separator (and the same answer from its kept factor) until a fit asks for
+  // other priors.
+  EXPECT_EQ(fit::identity_separator(p, subspace, separation), separator);
+  EXPECT_EQ((separator->separate(fitted).expression_offset - got.expression_offset).norm(), 0.0);
+  fit::SeparationOptions other = separation;
+  other.expression_prior *= 2;
+  EXPECT_NE(fit::identity_separator(p, subspace, other), separator);
+  EXPECT_TRUE(fit::identity_separator(p, subspace, other)->made_for(p, subspace, other));
+}
+
+// A face that is the mean plus one expression at full weight: the separation takes most of it
+// away as expression and leaves the identity part near the mean.
+TEST(SeparateIdentity, ExpressionOfTheModelIsTakenAsExpression) {
+  const model::Model m = small_model(4, 3, 23);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  const int n = m.control_points();
+  Eigen::MatrixX3d expression(n, 3);
+  for (int i = 0; i < n; ++i)
+    expression.row(i) = m.expression_basis.block<3, 1>(3 * i, 1).transpose();
+  const fit::IdentitySeparation sep =
+      fit::identity_separator(p, {}, {})->separate(Eigen::MatrixX3d(m.mean + expression));
+  EXPECT_LT((sep.expression_offset - expression).norm(), 0.5 * expression.norm());
+  EXPECT_LT((sep.identity_control_points - m.mean).norm(), 0.5 * expression.norm());
+  for (int u = 0; u < sep.expression.cols(); ++u)
+    if (sep.expression.col(u).cwiseAbs().sum() > 0) EXPECT_GT(sep.expression(1, u), 0.5) << u;
 }
 
 TEST(MeshDistance, EqualsBruteForceOverAllTriangles) {

@@ -100,6 +100,31 @@ def test_expression_scan_separates_identity(tsm, fitter, facekit):
     assert errors["tsmm-ref"][2] < 0.6 * errors["3dmm-global"][2], errors
 
 
+
+def test_separation_changes_only_the_split_and_stays_consistent(tsm, fitter, facekit):
+    """The identity separation re-splits the finished fit: the fitted face is the same with and
+    without it, and fitted = identity part + Σ β P_ex + ξ_ex holds for what is returned (the
+    add-on rebuilds the neutral face from exactly these)."""
+    rng = np.random.default_rng(9)
+    tris = syn.face_triangles(facekit)
+    posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.5, "eyeBlink_L": 0.6})
+    verts, faces = syn.subdivide(posed, tris, rng)
+    idx, lm = syn.landmark_clicks(facekit, posed, rng)
+    model = fitter.model
+    for method in ["tsmm-ref", "tsmm-su"]:
+        kept = fitter.fit(verts, faces, idx, lm, method=method, tuning={"separate_identity": 0})
+        r = fitter.fit(verts, faces, idx, lm, method=method)
+        np.testing.assert_allclose(r["fitted"], kept["fitted"], rtol=0, atol=1e-9 * np.abs(posed).max())
+        moved = np.linalg.norm(r["neutral"] - kept["neutral"], axis=1).mean()
+        assert moved > 1e-4 * np.linalg.norm(posed[1507] - posed[3721]), method
+        expression_part = model.control_points_for_units(np.zeros_like(r["identity"]), r["expression"]) - model.mean
+        np.testing.assert_allclose(r["control_points"] - r["identity_control_points"] - r["expression_detail"],
+                                   expression_part, rtol=0, atol=1e-9)
+        identity_part = model.control_points_for_units(r["identity"], np.zeros_like(r["expression"]))
+        np.testing.assert_allclose(r["identity_control_points"] - r["identity_detail"], identity_part,
+                                   rtol=0, atol=1e-9)
+        assert "separation_ms" in r["report"]["stages"]
+
 def test_progress_is_reported_and_cancel_stops(tsm, fitter, neutral_scan):
     s = neutral_scan
     stages = []

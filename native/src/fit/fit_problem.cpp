@@ -6,6 +6,7 @@
 
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/refine_details.h"
+#include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/io/mesh_io.h"
 
 namespace tsplinemm::fit {
@@ -163,6 +164,7 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   p.data_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
   add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, p.data_gram);
   p.detail_operators = std::make_shared<const DetailOperators>(make_detail_operators(p));
+  p.separator_slot = std::make_shared<SeparatorSlot>();
   return p;
 }
 

@@ -470,13 +470,30 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
 
   report_progress(options, "finishing", 0.97);
   FitResult out;
+  out.identity = state.alpha;
+  out.expression = state.beta;
+  if (tspline) {
+    out.control_points = state.control_points + xi_id + xi_ex;
+    out.identity_control_points = state.identity_control_points + xi_id;
+  }
+  // The expression to take away for the neutral face, from the finished fit (the fit itself
+  // stays as it is): the neutral face is the fit minus Σ β P_ex and minus ξ_ex.
+  t0 = Clock::now();
+  if (tspline && options.expressions && options.separation.enabled &&
+      model.expression_modes() > 0) {
+    const IdentitySeparation sep = identity_separator(problem, options.subspace, options.separation)
+                                       ->separate(out.control_points);
+    out.identity = sep.identity;
+    out.expression = sep.expression;
+    out.identity_control_points = out.control_points - sep.expression_offset - xi_ex;
+    xi_id = out.identity_control_points - sep.identity_control_points;
+  }
+  stages["separation_ms"] = ms_since(t0);
   out.identity_detail = xi_id;
   out.expression_detail = xi_ex;
   // π in the normalised frame, then back to the scan's own frame and units.
   const Similarity model_to_scan = prepared.to_scan.compose(pose);
   if (tspline) {
-    out.control_points = state.control_points + xi_id + xi_ex;
-    out.identity_control_points = state.identity_control_points + xi_id;
     out.fitted = model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.control_points));
     out.neutral =
         model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.identity_control_points));
@@ -484,8 +501,6 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     out.fitted = model_to_scan.apply(state.full);
     out.neutral = model_to_scan.apply(state.identity);
   }
-  out.identity = state.alpha;
-  out.expression = state.beta;
   out.model_to_scan = model_to_scan;
   const NearestNeighbors nn = index.nearest(from_scan.apply(out.fitted));
   out.vertex_distance = prepared.to_scan.scale * nn.squared_distances.cwiseSqrt();

@@ -14,6 +14,7 @@
 namespace tsplinemm::fit {
 
 struct DetailOperators;  // refine_details.h
+struct SeparatorSlot;    // separate_identity.h
 
 /// Options of the smoothness and contour operators.
 struct FitProblemOptions {
@@ -61,6 +62,8 @@ struct FitProblem {
   std::shared_ptr<LaplacianEditor> laplacian_editor;
   /// Algorithm 2's sparsity pattern and term positions (refine_details.h).
   std::shared_ptr<const DetailOperators> detail_operators;
+  /// The identity separator of this model's fits (separate_identity.h), made at first use.
+  std::shared_ptr<SeparatorSlot> separator_slot;
 };
 
 /// Builds the operators for a model.

@@ -13,6 +13,7 @@
 #include "tsplinemm/fit/fit_subspace.h"
 #include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/fit/refine_details.h"
+#include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/fit/similarity.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
@@ -62,6 +63,8 @@ struct FitOptions {
   PrepareScanOptions prepare;
   SubspaceOptions subspace;
   DetailOptions details;
+  /// Which part of the fit is expression (expression fits of the T-spline methods).
+  SeparationOptions separation;
   /// The first round's correspondences (Laplacian editing + nonrigid ICP with its full
   /// stiffness schedule). Later rounds start from a surface that already carries the scan's
   /// expression: no Laplacian editing, and the short schedules below.

@@ -1,0 +1,61 @@
+#include "tsplinemm/fit/separate_identity.h"
+
+namespace tsplinemm::fit {
+namespace {
+
+SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
+                                    const SeparationOptions& options) {
+  SubspaceOptions o = subspace;
+  o.prior = options.prior;
+  o.expression_prior = options.expression_prior;
+  o.per_unit = true;
+  o.expressions = true;
+  return o;
+}
+
+}  // namespace
+
+IdentitySeparator::IdentitySeparator(const FitProblem& problem, const SubspaceOptions& subspace,
+                                     const SeparationOptions& options)
+    : problem_(&problem),
+      subspace_(separation_subspace(subspace, options)),
+      fitter_(problem, subspace_) {}
+
+bool IdentitySeparator::made_for(const FitProblem& problem, const SubspaceOptions& subspace,
+                                 const SeparationOptions& options) const {
+  const SubspaceOptions o = separation_subspace(subspace, options);
+  return problem_ == &problem && o.smoothness == subspace_.smoothness &&
+         o.prior == subspace_.prior && o.expression_prior == subspace_.expression_prior;
+}
+
+IdentitySeparation IdentitySeparator::separate(const Eigen::MatrixX3d& control_points) {
+  const FitProblem& p = *problem_;
+  const Eigen::MatrixX3d targets = p.basis * control_points;
+  const Eigen::VectorXd weights = Eigen::VectorXd::Ones(targets.rows());
+  SubspaceSolution sol;
+  {
+    // The fitter keeps its factor (all weights 1: every call reuses it) and its last solution.
+    const std::lock_guard<std::mutex> lock(mutex_);
+    sol = fitter_.solve(targets, weights, control_points);
+  }
+  IdentitySeparation out;
+  out.identity = sol.identity;
+  out.expression = sol.expression;
+  out.identity_control_points = sol.identity_control_points;
+  out.expression_offset = sol.control_points - sol.identity_control_points;
+  return out;
+}
+
+std::shared_ptr<IdentitySeparator> identity_separator(const FitProblem& problem,
+                                                      const SubspaceOptions& subspace,
+                                                      const SeparationOptions& options) {
+  if (!problem.separator_slot)
+    return std::make_shared<IdentitySeparator>(problem, subspace, options);
+  SeparatorSlot& slot = *problem.separator_slot;
+  const std::lock_guard<std::mutex> lock(slot.mutex);
+  if (!slot.separator || !slot.separator->made_for(problem, subspace, options))
+    slot.separator = std::make_shared<IdentitySeparator>(problem, subspace, options);
+  return slot.separator;
+}
+
+}  // namespace tsplinemm::fit
