@@ -97,6 +97,8 @@ void bind_fit(py::module_& m) {
                 o.separation.prior = v;
               else if (k == "separation_expression_prior")
                 o.separation.expression_prior = v;
+              else if (k == "separation_expression_coupling")
+                o.separation.expression_coupling = v;
               else if (k == "separate_identity")
                 o.separation.enabled = v != 0;
               else if (k == "detail_tolerance")
@@ -145,7 +147,8 @@ void bind_fit(py::module_& m) {
           "subspace_smoothness, subspace_prior, expression_prior, detail_smoothness,\n"
           "identity_smoothness, contour, subspace_rounds, detail_rounds, trim_factor,\n"
           "unobserved_ridge, ridge, expression_ridge, active_expression_ridge,\n"
-          "separation_prior, separation_expression_prior, separate_identity (0/1), "
+          "separation_prior, separation_expression_prior, separation_expression_coupling,\n"
+          "separate_identity (0/1), "
           "detail_tolerance,\n"
           "max_scan_points.");
 }

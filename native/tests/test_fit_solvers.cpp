@@ -125,6 +125,12 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
   for (int g = 0; g < ng; ++g)
     for (int k = 0; k < modes; ++k)
       a(g * modes + k, g * modes + k) += (k < n_id ? o.prior : o.expression_prior) * mean_diagonal;
+  // c Σ_g |β_g - β̄|² = c βᵀ ((I - 11ᵀ/ng) ⊗ I) β.
+  for (int g = 0; g < ng; ++g)
+    for (int h = 0; h < ng; ++h)
+      for (int k = n_id; k < modes; ++k)
+        a(g * modes + k, h * modes + k) +=
+            o.expression_coupling * mean_diagonal * ((g == h ? 1.0 : 0.0) - 1.0 / ng);
   const Eigen::VectorXd rhs =
       masked.transpose() * (b.transpose() * w3.asDiagonal() * (flat(d.targets) - b * flat(m.mean)) +
                             mu * qs * (flat(reference) - flat(m.mean)));
@@ -346,6 +352,8 @@ TEST(SeparateIdentity, EqualsDenseSolveOnTheFittedSurfaceAndIsSharedPerModel) {
   fit::SubspaceOptions o = subspace;
   o.prior = separation.prior;
   o.expression_prior = separation.expression_prior;
+  o.expression_coupling = separation.expression_coupling;
+  ASSERT_GT(o.expression_coupling, 0);
   Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
   const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o);
   const Eigen::VectorXd expected_offset =

@@ -142,6 +142,13 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
           .setConstant(options.expression_prior * mean_diagonal);
     }
     a.diagonal() += st.prior_diagonal;
+    if (options.expression_coupling > 0 && n_ex > 0 && ng > 1) {
+      const double c = options.expression_coupling * mean_diagonal;
+      for (int g = 0; g < ng; ++g)
+        for (int k = 0; k < ng; ++k)
+          for (int e = 0; e < n_ex; ++e)
+            a(g * modes + n_id + e, k * modes + n_id + e) += c * ((g == k ? 1.0 : 0.0) - 1.0 / ng);
+    }
     // SPD (data + smoothness + prior): blocked Cholesky on the lower triangle, in place.
     const Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(a);
     if (llt.info() != Eigen::Success)

@@ -8,6 +8,7 @@ SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
   SubspaceOptions o = subspace;
   o.prior = options.prior;
   o.expression_prior = options.expression_prior;
+  o.expression_coupling = options.expression_coupling;
   o.per_unit = true;
   o.expressions = true;
   return o;
@@ -25,7 +26,8 @@ bool IdentitySeparator::made_for(const FitProblem& problem, const SubspaceOption
                                  const SeparationOptions& options) const {
   const SubspaceOptions o = separation_subspace(subspace, options);
   return problem_ == &problem && o.smoothness == subspace_.smoothness &&
-         o.prior == subspace_.prior && o.expression_prior == subspace_.expression_prior;
+         o.prior == subspace_.prior && o.expression_prior == subspace_.expression_prior &&
+         o.expression_coupling == subspace_.expression_coupling;
 }
 
 IdentitySeparation IdentitySeparator::separate(const Eigen::MatrixX3d& control_points) {

@@ -18,6 +18,11 @@ struct SubspaceOptions {
   /// looks like an expression and not the identity detail the identity modes cannot supply
   /// (which would then be subtracted from the neutral face).
   double expression_prior = 3e-2;
+  /// Coupling of the units' expression coefficients, relative to the mean diagonal like the
+  /// priors: c Σ_g |β_g - β̄|² (β̄ the mean over the units). A model's expressions are whole-face
+  /// blend shapes, so units that disagree about an expression's weight are more likely fitting
+  /// something else (used by the identity separation; 0 in Algorithm 1).
+  double expression_coupling = 0.0;
   /// Per shape unit (Eq. 3, T-splineMM_SUs) or one global set (Eq. 2, the 3DMM_Glb baseline).
   bool per_unit = true;
   /// Fit expression coefficients β too (false: identity only, for neutral scans).

@@ -17,11 +17,13 @@ namespace tsplinemm::fit {
 /// into β of the wrong expressions (with negative or > 1 weights) and partly into α. Fitting
 /// the finished surface once more with MAP-strength priors on both leaves the fit itself
 /// untouched and takes away only the expression the model's expressions explain at plausible
-/// weights (on the evaluation's expression scans the identity error drops by ~18 %).
+/// weights, about alike in every unit (on the evaluation's expression scans the identity error
+/// drops by ~20 %).
 struct SeparationOptions {
   bool enabled = true;
-  double prior = 0.1;             ///< on the identity coefficients α
-  double expression_prior = 0.3;  ///< on the expression coefficients β
+  double prior = 0.1;               ///< on the identity coefficients α
+  double expression_prior = 0.1;    ///< on the expression coefficients β
+  double expression_coupling = 10;  ///< of the units' β (SubspaceOptions::expression_coupling)
 };
 
 struct IdentitySeparation {
