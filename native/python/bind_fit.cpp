@@ -4,6 +4,9 @@
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
+#include <map>
+#include <string>
+
 #include "bindings.h"
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/fit_scan.h"
@@ -18,6 +21,39 @@ struct Fitter {
   model::Model model;
   fit::FitProblem problem;
 };
+
+// Tuning options of Fitter.fit (experiments and the evaluation script): name -> setter.
+const std::map<std::string, void (*)(fit::FitOptions&, double)>& tuning_setters() {
+  static const std::map<std::string, void (*)(fit::FitOptions&, double)> setters = {
+      {"subspace_smoothness", [](fit::FitOptions& o, double v) { o.subspace.smoothness = v; }},
+      {"subspace_prior", [](fit::FitOptions& o, double v) { o.subspace.prior = v; }},
+      {"expression_prior", [](fit::FitOptions& o, double v) { o.subspace.expression_prior = v; }},
+      {"detail_smoothness", [](fit::FitOptions& o, double v) { o.details.smoothness = v; }},
+      {"identity_smoothness",
+       [](fit::FitOptions& o, double v) { o.details.identity_smoothness = v; }},
+      {"contour", [](fit::FitOptions& o, double v) { o.details.contour = v; }},
+      {"subspace_rounds",
+       [](fit::FitOptions& o, double v) { o.subspace_rounds = static_cast<int>(v); }},
+      {"detail_rounds",
+       [](fit::FitOptions& o, double v) { o.detail_rounds = static_cast<int>(v); }},
+      {"trim_factor", [](fit::FitOptions& o, double v) { o.trim_factor = v; }},
+      {"max_scan_points",
+       [](fit::FitOptions& o, double v) { o.prepare.max_points = static_cast<int>(v); }},
+      {"unobserved_ridge", [](fit::FitOptions& o, double v) { o.details.unobserved_ridge = v; }},
+      {"ridge", [](fit::FitOptions& o, double v) { o.details.ridge = v; }},
+      {"expression_ridge", [](fit::FitOptions& o, double v) { o.details.expression_ridge = v; }},
+      {"active_expression_ridge",
+       [](fit::FitOptions& o, double v) { o.details.active_expression_ridge = v; }},
+      {"separation_prior", [](fit::FitOptions& o, double v) { o.separation.prior = v; }},
+      {"separation_expression_prior",
+       [](fit::FitOptions& o, double v) { o.separation.expression_prior = v; }},
+      {"separation_expression_coupling",
+       [](fit::FitOptions& o, double v) { o.separation.expression_coupling = v; }},
+      {"separate_identity", [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }},
+      {"detail_tolerance", [](fit::FitOptions& o, double v) { o.details.tolerance = v; }},
+  };
+  return setters;
+}
 
 }  // namespace
 
@@ -64,47 +100,10 @@ void bind_fit(py::module_& m) {
             o.expressions = !identity_only;
             for (const auto& [key, value] : tuning) {
               const std::string k = py::str(key);
-              const double v = value.cast<double>();
-              if (k == "subspace_smoothness")
-                o.subspace.smoothness = v;
-              else if (k == "subspace_prior")
-                o.subspace.prior = v;
-              else if (k == "expression_prior")
-                o.subspace.expression_prior = v;
-              else if (k == "detail_smoothness")
-                o.details.smoothness = v;
-              else if (k == "identity_smoothness")
-                o.details.identity_smoothness = v;
-              else if (k == "contour")
-                o.details.contour = v;
-              else if (k == "subspace_rounds")
-                o.subspace_rounds = static_cast<int>(v);
-              else if (k == "detail_rounds")
-                o.detail_rounds = static_cast<int>(v);
-              else if (k == "trim_factor")
-                o.trim_factor = v;
-              else if (k == "max_scan_points")
-                o.prepare.max_points = static_cast<int>(v);
-              else if (k == "unobserved_ridge")
-                o.details.unobserved_ridge = v;
-              else if (k == "ridge")
-                o.details.ridge = v;
-              else if (k == "expression_ridge")
-                o.details.expression_ridge = v;
-              else if (k == "active_expression_ridge")
-                o.details.active_expression_ridge = v;
-              else if (k == "separation_prior")
-                o.separation.prior = v;
-              else if (k == "separation_expression_prior")
-                o.separation.expression_prior = v;
-              else if (k == "separation_expression_coupling")
-                o.separation.expression_coupling = v;
-              else if (k == "separate_identity")
-                o.separation.enabled = v != 0;
-              else if (k == "detail_tolerance")
-                o.details.tolerance = v;
-              else
+              const auto setter = tuning_setters().find(k);
+              if (setter == tuning_setters().end())
                 throw Error("unknown tuning option '" + k + "'");
+              setter->second(o, value.cast<double>());
             }
             if (!progress.is_none()) {
               o.progress = [progress](const std::string& stage, double fraction) {
