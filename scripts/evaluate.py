@@ -95,6 +95,7 @@ def main():
             ident = syn.scores(tsm, r["neutral"], neutral, tris, tris, eye)
             s["identity_pct"] = ident["surface_pct"]
             s["identity_correspondence_pct"] = ident["correspondence_pct"]
+            s["expressions"] = expr
             results["table3"][m].append(s)
         # Kinect analog: visible side of a neutral face, noise and holes, no faces.
         posed, neutral = syn.draw_face(fk, rng)
@@ -130,7 +131,13 @@ def main():
         # Mean distance of each fitted vertex to the true surface (Table 2 scans); red = 1 %.
         model.write_heat_map(heat[m], 1.0, str(out / f"heatmap_{m}.png"))
     table = "\n".join(lines)
-    (out / "evaluation.json").write_text(json.dumps({"samples": a.samples, "summary": summary}, indent=2))
+    # Per Table 3 scan: its expressions (the held-out one included) and each method's identity
+    # error, to see how the error follows the expression the model does not have.
+    per_scan = [{"expressions": results["table3"][METHODS[0]][i]["expressions"],
+                 "identity_pct": {m: results["table3"][m][i]["identity_pct"] for m in METHODS}}
+                for i in range(a.samples)]
+    (out / "evaluation.json").write_text(json.dumps({"samples": a.samples, "seed": a.seed, "summary": summary,
+                                                     "table3_scans": per_scan}, indent=2))
     (out / "evaluation.md").write_text(table + "\n")
     print(table)
 
