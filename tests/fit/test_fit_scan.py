@@ -100,7 +100,6 @@ def test_expression_scan_separates_identity(tsm, fitter, facekit):
     assert errors["tsmm-ref"][2] < 0.6 * errors["3dmm-global"][2], errors
 
 
-
 def test_separation_changes_only_the_split_and_stays_consistent(tsm, fitter, facekit):
     """The identity separation re-splits the finished fit: the fitted face is the same with and
     without it, and fitted = identity part + Σ β P_ex + ξ_ex holds for what is returned (the
@@ -124,6 +123,7 @@ def test_separation_changes_only_the_split_and_stays_consistent(tsm, fitter, fac
         np.testing.assert_allclose(r["identity_control_points"] - r["identity_detail"], identity_part,
                                    rtol=0, atol=1e-9)
         assert "separation_ms" in r["report"]["stages"]
+
 
 def test_progress_is_reported_and_cancel_stops(tsm, fitter, neutral_scan):
     s = neutral_scan
@@ -185,8 +185,8 @@ def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_
 
 
 def test_one_fitter_fits_from_several_threads_at_once(tsm, fitter, facekit, neutral_scan):
-    # The model's shared state (Laplacian editor, pooled detail solvers) must not mix up fits
-    # running at once: each equals the same fit run alone.
+    # The model's shared state (Laplacian editor, pooled detail solvers, the identity separator)
+    # must not mix up fits running at once: each equals the same fit run alone, neutral included.
     rng = np.random.default_rng(12)
     tris = syn.face_triangles(facekit)
     posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.4})
@@ -194,10 +194,13 @@ def test_one_fitter_fits_from_several_threads_at_once(tsm, fitter, facekit, neut
     idx, lm = syn.landmark_clicks(facekit, posed, rng)
     s = neutral_scan
     jobs = [(s["vertices"], s["faces"], s["indices"], s["landmarks"]), (verts, faces, idx, lm)]
-    alone = [fitter.fit(*job)["fitted"] for job in jobs]
+    def outputs(job):
+        r = fitter.fit(*job)
+        return np.vstack([r["fitted"], r["neutral"]])
+
+    alone = [outputs(job) for job in jobs]
     results = [None] * 4
-    threads = [threading.Thread(target=lambda k=k: results.__setitem__(k, fitter.fit(*jobs[k % 2])["fitted"]))
-               for k in range(4)]
+    threads = [threading.Thread(target=lambda k=k: results.__setitem__(k, outputs(jobs[k % 2]))) for k in range(4)]
     for t in threads:
         t.start()
     for t in threads:
