@@ -18,9 +18,9 @@
 #include "tsplinemm/fit/align.h"
 #include "tsplinemm/fit/correspond.h"
 #include "tsplinemm/fit/kdtree.h"
-#include "tsplinemm/fit/mesh_distance.h"
 #include "tsplinemm/fit/landmark_align.h"
 #include "tsplinemm/fit/laplacian_edit.h"
+#include "tsplinemm/fit/mesh_distance.h"
 #include "tsplinemm/fit/mesh_edges.h"
 #include "tsplinemm/fit/nonrigid_icp.h"
 #include "tsplinemm/fit/normals.h"
@@ -477,6 +477,10 @@ void bind_icp(py::module_& m) {
       .def_readwrite("scale_factors", &AutoAlignOptions::scale_factors)
       .def_readwrite("yaw_degrees", &AutoAlignOptions::yaw_degrees)
       .def_readwrite("pitch_degrees", &AutoAlignOptions::pitch_degrees)
+      .def_readwrite("search_yaw_degrees", &AutoAlignOptions::search_yaw_degrees,
+                     "head turns of the depth-map face search (-50 ... 50)")
+      .def_readwrite("search_pitch_degrees", &AutoAlignOptions::search_pitch_degrees,
+                     "head tilts of the depth-map face search (-30 ... 30)")
       .def_readwrite("max_anchors", &AutoAlignOptions::max_anchors)
       .def_readwrite("anchor_support_radius", &AutoAlignOptions::anchor_support_radius)
       .def_readwrite("anchor_support_points", &AutoAlignOptions::anchor_support_points)

@@ -432,12 +432,20 @@ def test_auto_alignment_other_units(tsm, ict_face, units_per_cm):
     assert np.median(error) < 0.15  # cm
 
 
-def test_auto_alignment_meshmonk_demo_scan(tsm, ict_face, scan_dir):
-    """The demo scan (mm, ~550 mm wide with shoulders and hair): the model's landmarks land
-    within 10 mm of the scan's."""
+@pytest.mark.parametrize("yaw, pitch", [(0, 0), (30, 0), (-45, 0), (60, 0), (-60, 0), (0, 40),
+                                        (0, -40), (30, 25), (-30, -25)])
+def test_auto_alignment_meshmonk_demo_scan(tsm, ict_face, scan_dir, yaw, pitch):
+    """The demo scan (mm, ~550 mm wide with shoulders and hair), also turned and tilted so that a
+    shoulder or the chest comes further forward than the nose: the model's landmarks land within
+    10 mm of the scan's."""
     vertices, _ = ict_face
     scan = np.asarray(tsm.read_mesh(scan_dir / "DemoFace_10K.obj").vertices)
     landmarks = np.loadtxt(scan_dir / "DemoFaceLandmarks.csv", delimiter=",")
+    turn = tsm.Similarity(rotation=euler(yaw=yaw, pitch=pitch))
+    centre = scan.mean(axis=0)
+    scan, landmarks = (turn.apply(p - centre) + centre for p in (scan, landmarks))
+    if abs(yaw) >= 40:  # the scene really has something in front of the nose
+        assert scan[:, 2].max() > landmarks[2, 2] + 10
     found, report = tsm.auto_initial_alignment(vertices, scan, scan_up=[0, 1, 0],
                                                scan_forward=[0, 0, 1])
     assert report.converged and report.inlier_fraction > 0.6
@@ -476,3 +484,10 @@ def test_auto_alignment_rejects_bad_input(tsm, ict_face):
         tsm.auto_initial_alignment(vertices[:, :2], scan)
     with pytest.raises(ValueError, match="at least 10"):
         tsm.auto_initial_alignment(vertices[:5], scan)
+    for field, angles, message in [("search_yaw_degrees", [], ">= 1 entry"),
+                                   ("yaw_degrees", [], ">= 1 entry"),
+                                   ("search_pitch_degrees", [0.0, float("nan")], "finite")]:
+        options = tsm.AutoAlignOptions()
+        setattr(options, field, angles)
+        with pytest.raises(ValueError, match=message):
+            tsm.auto_initial_alignment(vertices, scan, options=options)

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <numeric>
 #include <random>
 #include <string>
@@ -336,6 +337,145 @@ struct Start {
 
 namespace {
 
+// Rotation of the model about its up (yaw) then right (pitch) axis, degrees.
+Eigen::Matrix3d yaw_pitch(double yaw, double pitch) {
+  return Eigen::AngleAxisd(yaw * kPi / 180, Eigen::Vector3d::UnitY()).toRotationMatrix() *
+         Eigen::AngleAxisd(pitch * kPi / 180, Eigen::Vector3d::UnitX()).toRotationMatrix();
+}
+
+// A place for the model's nose tip found by face_anchors.
+struct Anchor {
+  Eigen::Vector3d tip;  // in the aligned frame
+  double yaw = 0, pitch = 0, cost = 0;
+};
+
+// Where the face is, as a 2.5D template match in the aligned frame (the scan's points in the
+// model's axes: x right, y up, z forward). The scan becomes a depth map: square cells of an
+// eighth of a face width, each keeping its most forward point with surface around it (more than
+// support_count - 1 neighbours within support_radius, so isolated outliers in front of the face
+// never count). The model, turned by each yaw and pitch of the search and scaled by `scale`,
+// becomes a depth map of the same cells relative to its tip. Every scan cell is tried as the
+// tip's cell: the depth offset is the median difference over the model's cells, the cost the
+// truncated absolute difference (a cell the scan lacks costs the truncation). The `count`
+// cheapest places at least a third of a face width apart are returned, with their yaw and pitch.
+// Unlike "the most forward point is the nose", this finds a face turned so far that a shoulder,
+// the chest or the chin is further forward than its nose.
+std::vector<Anchor> face_anchors(const Eigen::MatrixX3d& aligned, const PointCloudIndex& scan,
+                                 const Eigen::MatrixX3d& model_points, const Eigen::Vector3d& tip,
+                                 double scale, double face_width, double support_radius,
+                                 int support_count, const std::vector<double>& search_yaw,
+                                 const std::vector<double>& search_pitch, int count) {
+  const Eigen::Vector3d lo = aligned.colwise().minCoeff(), hi = aligned.colwise().maxCoeff();
+  double cell = face_width / 8;
+  // A scene much larger than a face (a full body at this scale) gets coarser cells.
+  constexpr double kMaxCells = 2.5e5;
+  const double area = (hi(0) - lo(0) + cell) * (hi(1) - lo(1) + cell);
+  if (area / (cell * cell) > kMaxCells) cell = std::sqrt(area / kMaxCells);
+  const int nx = static_cast<int>((hi(0) - lo(0)) / cell) + 1;
+  const int ny = static_cast<int>((hi(1) - lo(1)) / cell) + 1;
+  auto cell_of = [&](Eigen::Index i) {
+    const int cx = std::min(nx - 1, static_cast<int>((aligned(i, 0) - lo(0)) / cell));
+    const int cy = std::min(ny - 1, static_cast<int>((aligned(i, 1) - lo(1)) / cell));
+    return cy * nx + cx;
+  };
+  // Points bucketed by cell (counting sort); each cell's supported most forward point.
+  std::vector<int> offset(static_cast<size_t>(nx) * ny + 1, 0);
+  for (Eigen::Index i = 0; i < aligned.rows(); ++i) ++offset[cell_of(i) + 1];
+  for (size_t c = 1; c < offset.size(); ++c) offset[c] += offset[c - 1];
+  std::vector<Eigen::Index> bucket(aligned.rows());
+  std::vector<int> fill(offset.begin(), offset.end() - 1);
+  for (Eigen::Index i = 0; i < aligned.rows(); ++i) bucket[fill[cell_of(i)]++] = i;
+  constexpr int kMaxChecks = 32;  // candidates per cell checked for support
+  constexpr double kNone = -std::numeric_limits<double>::infinity();
+  std::vector<double> depth(static_cast<size_t>(nx) * ny, kNone);
+  std::vector<Eigen::Index> best(depth.size(), -1);
+  for (size_t c = 0; c + 1 < offset.size(); ++c) {
+    const auto first = bucket.begin() + offset[c], last = bucket.begin() + offset[c + 1];
+    const auto checked = first + std::min<std::ptrdiff_t>(kMaxChecks, last - first);
+    std::partial_sort(first, checked, last, [&](Eigen::Index a, Eigen::Index b) {
+      return aligned(a, 2) > aligned(b, 2);
+    });
+    for (auto it = first; it != checked; ++it) {
+      const auto around = scan.nearest_k(scan.point(static_cast<int>(*it)), support_count);
+      if (static_cast<int>(around.size()) == support_count &&
+          around.back().second <= support_radius * support_radius) {
+        best[c] = *it;
+        depth[c] = aligned(*it, 2);
+        break;
+      }
+    }
+  }
+
+  // Model templates: per rotation, the most forward model depth per cell offset from the tip.
+  struct Template {
+    double yaw, pitch;
+    std::vector<int> dx, dy;
+    std::vector<double> z;
+  };
+  std::vector<Template> templates;
+  for (double yaw : search_yaw)
+    for (double pitch : search_pitch) {
+      const Eigen::Matrix3d r = yaw_pitch(yaw, pitch);
+      std::map<std::pair<int, int>, double> front;
+      for (Eigen::Index i = 0; i < model_points.rows(); ++i) {
+        const Eigen::Vector3d q = scale * (r * (model_points.row(i).transpose() - tip));
+        const std::pair<int, int> key(static_cast<int>(std::lround(q(0) / cell)),
+                                      static_cast<int>(std::lround(q(1) / cell)));
+        const auto [it, inserted] = front.emplace(key, q(2));
+        if (!inserted) it->second = std::max(it->second, q(2));
+      }
+      Template t{yaw, pitch, {}, {}, {}};
+      for (const auto& [key, z] : front) {
+        t.dx.push_back(key.first);
+        t.dy.push_back(key.second);
+        t.z.push_back(z);
+      }
+      templates.push_back(std::move(t));
+    }
+
+  const double truncation = 0.1 * face_width;
+  std::vector<Anchor> ranked;
+  std::vector<double> differences;
+  for (int y = 0; y < ny; ++y)
+    for (int x = 0; x < nx; ++x) {
+      if (depth[static_cast<size_t>(y) * nx + x] == kNone) continue;
+      Anchor a;
+      a.cost = std::numeric_limits<double>::infinity();
+      for (const Template& t : templates) {
+        differences.clear();
+        for (size_t k = 0; k < t.z.size(); ++k) {
+          const int cx = x + t.dx[k], cy = y + t.dy[k];
+          if (cx < 0 || cy < 0 || cx >= nx || cy >= ny) continue;
+          const double d = depth[static_cast<size_t>(cy) * nx + cx];
+          if (d != kNone) differences.push_back(d - t.z[k]);
+        }
+        if (4 * differences.size() < t.z.size()) continue;  // most of the face off the scan
+        const double tip_depth = quantile(differences, 0.5);
+        double cost = truncation * static_cast<double>(t.z.size() - differences.size());
+        for (double d : differences) cost += std::min(truncation, std::abs(d - tip_depth));
+        cost /= static_cast<double>(t.z.size());
+        if (cost < a.cost) {
+          a.cost = cost;
+          a.yaw = t.yaw;
+          a.pitch = t.pitch;
+          a.tip = Eigen::Vector3d(lo(0) + (x + 0.5) * cell, lo(1) + (y + 0.5) * cell, tip_depth);
+        }
+      }
+      if (std::isfinite(a.cost)) ranked.push_back(a);
+    }
+  std::sort(ranked.begin(), ranked.end(),
+            [](const Anchor& a, const Anchor& b) { return a.cost < b.cost; });
+  // The cheapest first; a place within a third of a face width of a chosen one is the same face.
+  std::vector<Anchor> chosen;
+  for (const Anchor& a : ranked) {
+    if (static_cast<int>(chosen.size()) == count) break;
+    bool near = false;
+    for (const Anchor& c : chosen) near |= (a.tip - c.tip).head<2>().norm() < face_width / 3;
+    if (!near) chosen.push_back(a);
+  }
+  return chosen;
+}
+
 // auto_initial_alignment on an index of (at most max_scan_points of) the scan.
 Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloudIndex& scan,
                           const Eigen::Vector3d& scan_up, const Eigen::Vector3d& scan_forward,
@@ -361,9 +501,16 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     if (!(u > 0)) throw Error(std::string(caller) + ": scan_units_per_meter entries must be > 0");
   for (double f : options.scale_factors)
     if (!(f > 0)) throw Error(std::string(caller) + ": scale_factors entries must be > 0");
-  if (options.scale_factors.empty() || options.yaw_degrees.empty() || options.pitch_degrees.empty())
+  if (options.scale_factors.empty() || options.yaw_degrees.empty() ||
+      options.pitch_degrees.empty() || options.search_yaw_degrees.empty() ||
+      options.search_pitch_degrees.empty())
     throw Error(std::string(caller) +
-                ": scale_factors, yaw_degrees and pitch_degrees need >= 1 entry");
+                ": scale_factors, yaw_degrees, pitch_degrees, search_yaw_degrees and "
+                "search_pitch_degrees need >= 1 entry");
+  for (const auto* angles : {&options.yaw_degrees, &options.pitch_degrees,
+                             &options.search_yaw_degrees, &options.search_pitch_degrees})
+    for (double a : *angles)
+      if (!std::isfinite(a)) throw Error(std::string(caller) + ": angles must be finite");
   if (options.max_anchors < 1 || options.coarse_points < 10 || options.coarse_iterations < 1 ||
       options.refine_candidates < 1 || options.refine_points < 10 ||
       !(options.refine_score_ratio >= 1))
@@ -410,7 +557,6 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   std::vector<double> sx(aligned.rows());
   for (Eigen::Index i = 0; i < aligned.rows(); ++i) sx[i] = aligned(i, 0);
   const double scan_width = quantile(sx, 0.98) - quantile(sx, 0.02);
-  const double scan_top = aligned.col(1).maxCoeff(), scan_bottom = aligned.col(1).minCoeff();
 
   // Plausible scales.
   std::vector<double> scales;
@@ -427,83 +573,34 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
                 std::to_string(model_width) +
                 " model units; set scan_units_per_meter (and model_units_per_meter)");
 
-  // Starts: for every scale, the forward-most point of each height band of half a face height
-  // that is a local maximum over the bands, most forward first.
-  // Scan points from the most forward, sorted lazily: only the first few thousand are usually
-  // needed, so a partial sort of a growing prefix keeps this O(N log k) for large scans.
-  std::vector<Eigen::Index> by_depth(aligned.rows());
-  std::iota(by_depth.begin(), by_depth.end(), Eigen::Index(0));
-  size_t sorted_prefix = 0;
-  auto sort_prefix = [&](size_t wanted) {
-    wanted = std::min(wanted, by_depth.size());
-    if (wanted <= sorted_prefix) return;
-    std::partial_sort(
-        by_depth.begin() + static_cast<std::ptrdiff_t>(sorted_prefix),
-        by_depth.begin() + static_cast<std::ptrdiff_t>(wanted), by_depth.end(),
-        [&](Eigen::Index a, Eigen::Index b) { return aligned(a, 2) > aligned(b, 2); });
-    sorted_prefix = wanted;
-  };
+  // Starts: for every scale, the model's tip on each of the places face_anchors finds, turned as
+  // it found and by the yaw and pitch offsets around that.
   std::vector<Start> starts;
   const Eigen::MatrixX3d coarse_model = take_rows(
       model_points, fixed_subset(static_cast<int>(model_points.rows()), options.coarse_points));
   for (double s : scales) {
-    const double band = 0.5 * s * model_height;
-    const int bands = std::max(1, static_cast<int>(std::ceil((scan_top - scan_bottom) / band)));
-    // A band's anchor is its most forward point with surface around it (isolated outliers in
-    // front of the face have no neighbours within a few percent of the face width): walk the
-    // points from the most forward, checking at most kMaxChecks candidates per band.
-    constexpr int kMaxChecks = 2000;
-    const double support_radius = options.anchor_support_radius * s * model_width;
-    const int support_count = options.anchor_support_points + 1;  // the point itself included
-    std::vector<Eigen::Index> best(bands, -1);
-    std::vector<int> checks(bands, 0), population(bands, 0);
-    auto band_of = [&](Eigen::Index i) {
-      return std::min(bands - 1, static_cast<int>((scan_top - aligned(i, 1)) / band));
-    };
-    for (Eigen::Index i = 0; i < aligned.rows(); ++i) ++population[band_of(i)];
-    int open_bands = 0;
-    for (int b = 0; b < bands; ++b) open_bands += population[b] > 0;
-    for (size_t k = 0; k < by_depth.size() && open_bands > 0; ++k) {
-      if (k >= sorted_prefix) sort_prefix(std::max<size_t>(8192, 8 * sorted_prefix));
-      const Eigen::Index i = by_depth[k];
-      const int b = band_of(i);
-      if (best[b] >= 0 || checks[b] >= kMaxChecks) continue;
-      const auto around = scan.nearest_k(scan_points.row(i).transpose(), support_count);
-      if (static_cast<int>(around.size()) == support_count &&
-          around.back().second <= support_radius * support_radius) {
-        best[b] = i;
-        --open_bands;
-      } else if (++checks[b] == kMaxChecks || --population[b] == 0) {
-        --open_bands;
-      }
-    }
-    auto depth = [&](int b) {
-      return (b < 0 || b >= bands || best[b] < 0) ? -std::numeric_limits<double>::infinity()
-                                                  : aligned(best[b], 2);
-    };
-    std::vector<int> peaks;
-    for (int b = 0; b < bands; ++b) {
-      if (best[b] >= 0 && depth(b) >= depth(b - 1) && depth(b) >= depth(b + 1)) peaks.push_back(b);
-    }
-    std::sort(peaks.begin(), peaks.end(), [&](int a, int b) { return depth(a) > depth(b); });
-    if (static_cast<int>(peaks.size()) > options.max_anchors) peaks.resize(options.max_anchors);
-    for (int b : peaks) {
-      const Eigen::Vector3d anchor = scan_points.row(best[b]).transpose();
+    const std::vector<Anchor> anchors = face_anchors(
+        aligned, scan, coarse_model, tip, s, s * model_width,
+        options.anchor_support_radius * s * model_width, options.anchor_support_points + 1,
+        options.search_yaw_degrees, options.search_pitch_degrees, options.max_anchors);
+    for (const Anchor& a : anchors) {
       for (double yaw : options.yaw_degrees) {
         for (double pitch : options.pitch_degrees) {
           Start start;
           start.unit_scale = s;
           start.transform.scale = s;
-          start.transform.rotation =
-              axes *
-              Eigen::AngleAxisd(yaw * kPi / 180, Eigen::Vector3d::UnitY()).toRotationMatrix() *
-              Eigen::AngleAxisd(pitch * kPi / 180, Eigen::Vector3d::UnitX()).toRotationMatrix();
-          start.transform.translation = anchor - s * (start.transform.rotation * tip);
+          start.transform.rotation = axes * yaw_pitch(a.yaw + yaw, a.pitch + pitch);
+          start.transform.translation = axes * a.tip - s * (start.transform.rotation * tip);
           starts.push_back(start);
         }
       }
     }
   }
+
+  if (starts.empty())
+    throw Error(std::string(caller) +
+                ": the scan does not look like a face: no part of it is large enough to hold "
+                "the model's face at any plausible unit (give landmarks or --up/--forward?)");
 
   // Coarse ICP from every start, in parallel over the starts.
   const Eigen::MatrixX3d no_normals(0, 3);
@@ -530,6 +627,11 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   std::sort(starts.begin(), starts.end(),
             [](const Start& a, const Start& b) { return a.score < b.score; });
 
+  if (getenv("TSM_DEBUG"))
+    for (int k = 0; k < std::min<int>(12, starts.size()); ++k)
+      fprintf(stderr, "coarse %d %.4f scale %.3f tip %.1f %.1f %.1f\n", k, starts[k].score,
+              starts[k].transform.scale, starts[k].transform.apply(tip)(0),
+              starts[k].transform.apply(tip)(1), starts[k].transform.apply(tip)(2));
   // Refine the best start and up to refine_candidates - 1 other, distinct starts whose coarse
   // score is within refine_score_ratio of it; keep the lowest refined score.
   std::vector<int> chosen;
@@ -574,6 +676,9 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     const Similarity t = run_icp(refine_problem, starts[k].transform, fine, r);
     const double score =
         alignment_score(refine_model, scan, t, options.score_fraction, options.icp.parallel);
+    if (getenv("TSM_DEBUG"))
+      fprintf(stderr, "refined start %d coarse %.4f -> %.4f scale %.3f tip %.1f %.1f %.1f\n", k,
+              starts[k].score, score, t.scale, t.apply(tip)(0), t.apply(tip)(1), t.apply(tip)(2));
     if (score < best_score) {
       best_score = score;
       best = t;
@@ -582,8 +687,7 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   }
   if (!std::isfinite(best_score))
     throw Error(std::string(caller) +
-                ": no start produced an alignment (is the scan empty "
-                "around its forward-most regions?)");
+                ": the scan does not look like a face: no start produced an alignment");
   best_report.source_points_used = static_cast<int>(refine_rows.size());
   if (report) {
     report->converged =

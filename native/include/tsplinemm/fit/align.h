@@ -103,10 +103,15 @@ struct AutoAlignOptions {
   double max_extent_ratio = 12;   ///< a scene at most ~12 face widths wide
   /// Extra scale factors tried around each unit (faces differ in size; ICP refines the rest).
   std::vector<double> scale_factors = {1.0};
-  /// Yaw (about up) and pitch (about the model's x axis) offsets tried, degrees.
-  std::vector<double> yaw_degrees = {0, -25, 25};
-  std::vector<double> pitch_degrees = {0, -20, 20};
-  /// How many forward-most regions of the scan are tried as the nose position; 3 by default.
+  /// Head turns (yaw about up, pitch about the model's x axis, degrees) of the face search: the
+  /// model's depth map so turned is matched against the scan's at every place.
+  std::vector<double> search_yaw_degrees = {-50, -25, 0, 25, 50};
+  std::vector<double> search_pitch_degrees = {-30, -15, 0, 15, 30};
+  /// Yaw and pitch offsets tried around each place's best-matching turn, degrees.
+  std::vector<double> yaw_degrees = {0, -15, 15};
+  std::vector<double> pitch_degrees = {0};
+  /// How many of the best-matching places of the face search (at least a third of a face width
+  /// apart) are tried as the nose position; 3 by default.
   int max_anchors = 3;
   /// An anchor needs more than anchor_support_points scan points within anchor_support_radius x
   /// (model width at the candidate scale), so isolated outliers are never anchors; 0.06 and 4.
@@ -158,11 +163,11 @@ struct AutoAlignReport {
 /// Landmark-free initial pose pi of a face model (Peng et al. 2017, Algorithm 1 step 2, without
 /// landmarks) on a roughly front-facing scan in any units that may hold much more than the face.
 /// Rotates the model so its up (+Y) and forward (+Z) match scan_up and scan_forward, tries the
-/// plausible unit scales, places the model's most forward point (nose tip) on the forward-most
-/// supported point of each height band of the scan that is a local maximum, tries yaw and pitch
-/// offsets, runs a coarse trimmed ICP from every start (model points to their nearest scan points
-/// within the model's neighbourhood, so hair and shoulders are ignored), refines the best and
-/// keeps the lowest trimmed residual.
+/// plausible unit scales, finds where and how turned the face is by matching the model's depth
+/// map against the scan's (so a shoulder or chest further forward than the nose is no decoy),
+/// starts there with yaw and pitch offsets, runs a coarse trimmed ICP from every start (model
+/// points to their nearest scan points within the model's neighbourhood, so hair and shoulders are
+/// ignored), refines the best and keeps the lowest trimmed residual.
 /// @param model_points N x 3 face surface points in the model frame (Y up, face toward +Z).
 /// @param scan         index over the scan points.
 /// @param scan_up      the scan's up direction (need not be unit).
