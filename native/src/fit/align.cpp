@@ -82,8 +82,36 @@ struct Pairs {
   Eigen::VectorXd squared;
   Eigen::VectorXd weight;  // 1 inlier, 0 rejected
   int inliers = 0;
+  int covered = 0;  // source points the scan surrounds (all without a coverage map)
   double median = 0;
   double rms = 0;
+};
+
+// The scan seen from the front (in the model-aligned frame: x right, y up, z forward): square
+// cells across the forward axis, each with its most forward point that has surface around it.
+struct DepthMap {
+  Eigen::Matrix3d axes;  // scan frame -> aligned frame is axesᵀ
+  double cell = 1, x0 = 0, y0 = 0;
+  int nx = 0, ny = 0;
+  std::vector<double> depth;       // -inf where the scan has nothing
+  std::vector<Eigen::Index> best;  // the scan point giving the depth, or -1
+
+  bool has(int x, int y) const {
+    return x >= 0 && y >= 0 && x < nx && y < ny && best[static_cast<size_t>(y) * nx + x] >= 0;
+  }
+  // Whether the scan surrounds the front view of `point` (scan frame): its cell and the eight
+  // around it hold scan points. A model point beyond a cropped scan's edge pairs with the edge
+  // and would drag the model inward (a face-only crop shrinks the model); such pairs are left
+  // out.
+  bool covers(const Eigen::Vector3d& point) const {
+    const Eigen::Vector3d a = axes.transpose() * point;
+    const int x = static_cast<int>(std::floor((a(0) - x0) / cell));
+    const int y = static_cast<int>(std::floor((a(1) - y0) / cell));
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dx = -1; dx <= 1; ++dx)
+        if (!has(x + dx, y + dy)) return false;
+    return true;
+  }
 };
 
 struct IcpProblem {
@@ -91,6 +119,7 @@ struct IcpProblem {
   const Eigen::MatrixX3d& normals;  // of the subset, or empty
   const PointCloudIndex& target;
   const Eigen::MatrixX3d& target_normals;  // or empty
+  const DepthMap* coverage = nullptr;      // pairs only where the scan surrounds the source
 };
 
 // Pairs at transform `t`. `flip` is -1 while undecided, then 0 or 1 (target normals flipped).
@@ -99,13 +128,20 @@ void make_pairs(const IcpProblem& p, const Similarity& t, const IcpOptions& o, i
   out.moved = t.apply(p.source);
   p.target.nearest_into(out.moved, out.index, out.squared, o.parallel);
   const Eigen::Index n = p.source.rows();
-  std::vector<double> squared(out.squared.data(), out.squared.data() + n);
-  const double median_sq = quantile(squared, 0.5);
+  out.weight = Eigen::VectorXd::Ones(n);
+  if (p.coverage)
+    for (Eigen::Index i = 0; i < n; ++i)
+      if (!p.coverage->covers(out.moved.row(i).transpose())) out.weight[i] = 0;
+  std::vector<double> squared;
+  for (Eigen::Index i = 0; i < n; ++i)
+    if (out.weight[i] > 0) squared.push_back(out.squared[i]);
+  out.covered = static_cast<int>(squared.size());
+  const double median_sq = squared.empty() ? 0 : quantile(squared, 0.5);
   out.median = std::sqrt(median_sq);
   double limit_sq = o.trim_factor * o.trim_factor * median_sq;
   if (o.max_distance > 0) limit_sq = std::min(limit_sq, o.max_distance * o.max_distance);
-  out.weight.resize(n);
-  for (Eigen::Index i = 0; i < n; ++i) out.weight[i] = out.squared[i] <= limit_sq ? 1.0 : 0.0;
+  for (Eigen::Index i = 0; i < n; ++i)
+    if (out.squared[i] > limit_sq) out.weight[i] = 0;
 
   const bool normals =
       p.normals.rows() > 0 && p.target_normals.rows() > 0 && o.max_normal_angle_degrees < 180;
@@ -261,7 +297,7 @@ Similarity run_icp(const IcpProblem& p, const Similarity& initial, const IcpOpti
   make_pairs(p, t, o, flip, pairs);
   report.rms = pairs.rms;
   report.median_distance = pairs.median;
-  report.inlier_fraction = n ? static_cast<double>(pairs.inliers) / n : 0;
+  report.inlier_fraction = pairs.covered ? static_cast<double>(pairs.inliers) / pairs.covered : 0;
   report.target_normals_flipped = flip == 1;
   return t;
 }
@@ -330,6 +366,7 @@ double alignment_score(const Eigen::MatrixX3d& points, const PointCloudIndex& sc
 struct Start {
   Similarity transform;
   double unit_scale = 1;  // the scale hypothesis the start came from
+  int map = 0;            // its depth map
   double score = std::numeric_limits<double>::infinity();
 };
 
@@ -349,22 +386,13 @@ struct Anchor {
   double yaw = 0, pitch = 0, cost = 0;
 };
 
-// Where the face is, as a 2.5D template match in the aligned frame (the scan's points in the
-// model's axes: x right, y up, z forward). The scan becomes a depth map: square cells of an
-// eighth of a face width, each keeping its most forward point with surface around it (more than
-// support_count - 1 neighbours within support_radius, so isolated outliers in front of the face
-// never count). The model, turned by each yaw and pitch of the search and scaled by `scale`,
-// becomes a depth map of the same cells relative to its tip. Every scan cell is tried as the
-// tip's cell: the depth offset is the median difference over the model's cells, the cost the
-// truncated absolute difference (a cell the scan lacks costs the truncation). The `count`
-// cheapest places at least a third of a face width apart are returned, with their yaw and pitch.
-// Unlike "the most forward point is the nose", this finds a face turned so far that a shoulder,
-// the chest or the chin is further forward than its nose.
-std::vector<Anchor> face_anchors(const Eigen::MatrixX3d& aligned, const PointCloudIndex& scan,
-                                 const Eigen::MatrixX3d& model_points, const Eigen::Vector3d& tip,
-                                 double scale, double face_width, double support_radius,
-                                 int support_count, const std::vector<double>& search_yaw,
-                                 const std::vector<double>& search_pitch, int count) {
+// The scan's depth map in the aligned frame (its points in the model's axes: x right, y up,
+// z forward; `aligned` = scan points x axes): square cells of an eighth of a face width, each
+// keeping its most forward point with surface around it (more than support_count - 1 neighbours
+// within support_radius, so isolated outliers in front of the face never count).
+DepthMap make_depth_map(const Eigen::MatrixX3d& aligned, const PointCloudIndex& scan,
+                        const Eigen::Matrix3d& axes, double face_width, double support_radius,
+                        int support_count) {
   const Eigen::Vector3d lo = aligned.colwise().minCoeff(), hi = aligned.colwise().maxCoeff();
   double cell = face_width / 8;
   // A scene much larger than a face (a full body at this scale) gets coarser cells.
@@ -386,9 +414,15 @@ std::vector<Anchor> face_anchors(const Eigen::MatrixX3d& aligned, const PointClo
   std::vector<int> fill(offset.begin(), offset.end() - 1);
   for (Eigen::Index i = 0; i < aligned.rows(); ++i) bucket[fill[cell_of(i)]++] = i;
   constexpr int kMaxChecks = 32;  // candidates per cell checked for support
-  constexpr double kNone = -std::numeric_limits<double>::infinity();
-  std::vector<double> depth(static_cast<size_t>(nx) * ny, kNone);
-  std::vector<Eigen::Index> best(depth.size(), -1);
+  DepthMap map;
+  map.axes = axes;
+  map.cell = cell;
+  map.x0 = lo(0);
+  map.y0 = lo(1);
+  map.nx = nx;
+  map.ny = ny;
+  map.depth.assign(static_cast<size_t>(nx) * ny, -std::numeric_limits<double>::infinity());
+  map.best.assign(map.depth.size(), -1);
   for (size_t c = 0; c + 1 < offset.size(); ++c) {
     const auto first = bucket.begin() + offset[c], last = bucket.begin() + offset[c + 1];
     const auto checked = first + std::min<std::ptrdiff_t>(kMaxChecks, last - first);
@@ -399,13 +433,30 @@ std::vector<Anchor> face_anchors(const Eigen::MatrixX3d& aligned, const PointClo
       const auto around = scan.nearest_k(scan.point(static_cast<int>(*it)), support_count);
       if (static_cast<int>(around.size()) == support_count &&
           around.back().second <= support_radius * support_radius) {
-        best[c] = *it;
-        depth[c] = aligned(*it, 2);
+        map.best[c] = *it;
+        map.depth[c] = aligned(*it, 2);
         break;
       }
     }
   }
+  return map;
+}
 
+// Where the face is, as a 2.5D template match on the scan's depth map. The model, turned by each
+// yaw and pitch of the search and scaled by `scale`, becomes a depth map of the same cells
+// relative to its tip. Every scan cell is tried as the tip's cell: the depth offset is the median
+// difference over the model's cells, the cost the truncated absolute difference (a cell the scan
+// lacks costs the truncation). The `count` cheapest places at least a third of a face width apart
+// are returned, with their yaw and pitch. Unlike "the most forward point is the nose", this finds
+// a face turned so far that a shoulder, the chest or the chin is further forward than its nose.
+std::vector<Anchor> face_anchors(const DepthMap& map, const Eigen::MatrixX3d& model_points,
+                                 const Eigen::Vector3d& tip, double scale, double face_width,
+                                 const std::vector<double>& search_yaw,
+                                 const std::vector<double>& search_pitch, int count) {
+  const double cell = map.cell;
+  const int nx = map.nx, ny = map.ny;
+  const std::vector<double>& depth = map.depth;
+  constexpr double kNone = -std::numeric_limits<double>::infinity();
   // Model templates: per rotation, the most forward model depth per cell offset from the tip.
   struct Template {
     double yaw, pitch;
@@ -458,7 +509,7 @@ std::vector<Anchor> face_anchors(const Eigen::MatrixX3d& aligned, const PointClo
           a.cost = cost;
           a.yaw = t.yaw;
           a.pitch = t.pitch;
-          a.tip = Eigen::Vector3d(lo(0) + (x + 0.5) * cell, lo(1) + (y + 0.5) * cell, tip_depth);
+          a.tip = Eigen::Vector3d(map.x0 + (x + 0.5) * cell, map.y0 + (y + 0.5) * cell, tip_depth);
         }
       }
       if (std::isfinite(a.cost)) ranked.push_back(a);
@@ -576,18 +627,22 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   // Starts: for every scale, the model's tip on each of the places face_anchors finds, turned as
   // it found and by the yaw and pitch offsets around that.
   std::vector<Start> starts;
+  std::vector<DepthMap> maps;  // per scale
   const Eigen::MatrixX3d coarse_model = take_rows(
       model_points, fixed_subset(static_cast<int>(model_points.rows()), options.coarse_points));
   for (double s : scales) {
-    const std::vector<Anchor> anchors = face_anchors(
-        aligned, scan, coarse_model, tip, s, s * model_width,
-        options.anchor_support_radius * s * model_width, options.anchor_support_points + 1,
-        options.search_yaw_degrees, options.search_pitch_degrees, options.max_anchors);
+    maps.push_back(make_depth_map(aligned, scan, axes, s * model_width,
+                                  options.anchor_support_radius * s * model_width,
+                                  options.anchor_support_points + 1));
+    const std::vector<Anchor> anchors =
+        face_anchors(maps.back(), coarse_model, tip, s, s * model_width, options.search_yaw_degrees,
+                     options.search_pitch_degrees, options.max_anchors);
     for (const Anchor& a : anchors) {
       for (double yaw : options.yaw_degrees) {
         for (double pitch : options.pitch_degrees) {
           Start start;
           start.unit_scale = s;
+          start.map = static_cast<int>(maps.size()) - 1;
           start.transform.scale = s;
           start.transform.rotation = axes * yaw_pitch(a.yaw + yaw, a.pitch + pitch);
           start.transform.translation = axes * a.tip - s * (start.transform.rotation * tip);
@@ -604,10 +659,10 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
 
   // Coarse ICP from every start, in parallel over the starts.
   const Eigen::MatrixX3d no_normals(0, 3);
-  const IcpProblem coarse_problem{coarse_model, no_normals, scan, no_normals};
 #pragma omp parallel for schedule(dynamic)
   for (int k = 0; k < static_cast<int>(starts.size()); ++k) {
     Start& start = starts[k];
+    const IcpProblem coarse_problem{coarse_model, no_normals, scan, no_normals, &maps[start.map]};
     IcpOptions coarse = options.icp;
     coarse.metric = IcpMetric::point_to_point;
     coarse.max_iterations = options.coarse_iterations;
@@ -627,11 +682,6 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   std::sort(starts.begin(), starts.end(),
             [](const Start& a, const Start& b) { return a.score < b.score; });
 
-  if (getenv("TSM_DEBUG"))
-    for (int k = 0; k < std::min<int>(12, starts.size()); ++k)
-      fprintf(stderr, "coarse %d %.4f scale %.3f tip %.1f %.1f %.1f\n", k, starts[k].score,
-              starts[k].transform.scale, starts[k].transform.apply(tip)(0),
-              starts[k].transform.apply(tip)(1), starts[k].transform.apply(tip)(2));
   // Refine the best start and up to refine_candidates - 1 other, distinct starts whose coarse
   // score is within refine_score_ratio of it; keep the lowest refined score.
   std::vector<int> chosen;
@@ -660,7 +710,7 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     refine_normals =
         take_rows(point_cloud_normals(model_index, 12, Eigen::Vector3d::UnitZ()), refine_rows);
   }
-  const IcpProblem refine_problem{refine_model, refine_normals, scan, no_normals};
+
   Similarity best;
   IcpReport best_report;
   double best_score = std::numeric_limits<double>::infinity();
@@ -673,12 +723,11 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     if (fine.max_scale_change == 0) fine.max_scale_change = 1.6;
     fine.tolerance = std::max(fine.tolerance, 1e-4);
     IcpReport r;
+    const IcpProblem refine_problem{refine_model, refine_normals, scan, no_normals,
+                                    &maps[starts[k].map]};
     const Similarity t = run_icp(refine_problem, starts[k].transform, fine, r);
     const double score =
         alignment_score(refine_model, scan, t, options.score_fraction, options.icp.parallel);
-    if (getenv("TSM_DEBUG"))
-      fprintf(stderr, "refined start %d coarse %.4f -> %.4f scale %.3f tip %.1f %.1f %.1f\n", k,
-              starts[k].score, score, t.scale, t.apply(tip)(0), t.apply(tip)(1), t.apply(tip)(2));
     if (score < best_score) {
       best_score = score;
       best = t;

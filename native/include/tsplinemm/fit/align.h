@@ -58,12 +58,13 @@ struct IcpOptions {
 
 /// What icp_similarity did.
 struct IcpReport {
-  int iterations = 0;                   ///< iterations run
-  bool converged = false;               ///< the tolerance was reached within max_iterations
-  double rms = 0;                       ///< RMS inlier pair distance at the result (target units)
-  double median_distance = 0;           ///< median pair distance at the result (target units)
-  double inlier_fraction = 0;           ///< inlier pairs / source points used, at the result
-  int source_points_used = 0;           ///< size of the source subset
+  int iterations = 0;          ///< iterations run
+  bool converged = false;      ///< the tolerance was reached within max_iterations
+  double rms = 0;              ///< RMS inlier pair distance at the result (target units)
+  double median_distance = 0;  ///< median pair distance at the result (target units)
+  double inlier_fraction = 0;  ///< inlier pairs / source points used (of those the scan surrounds,
+                               ///< in the automatic alignment), at the result
+  int source_points_used = 0;  ///< size of the source subset
   bool target_normals_flipped = false;  ///< auto_flip_normals turned the target normals over
   double elapsed_ms = 0;                ///< wall time
 };
