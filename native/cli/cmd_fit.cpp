@@ -1,7 +1,18 @@
-// `tsplinemm fit`: fits a model to a scan and writes the fitted face (and its neutral part).
+// `tsplinemm fit`: fits a model to a scan and writes the fitted face (and its neutral part);
+// `tsplinemm fit-batch`: the same for a list of scans with one model set-up.
+#include <omp.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+#include <thread>
 
 #include "commands.h"
 #include "tsplinemm/error.h"
@@ -20,6 +31,12 @@ struct FitArgs {
   int detail_rounds = fit::FitOptions().detail_rounds;
 };
 
+struct BatchArgs {
+  FitArgs fit;  // model, method, axes, identity_only, detail_rounds
+  std::string list, out_dir;
+  int jobs = 1;
+};
+
 io::Mesh face_mesh(const model::Model& m, const Eigen::MatrixX3d& vertices) {
   io::Mesh mesh;
   mesh.vertices = vertices;
@@ -28,48 +45,161 @@ io::Mesh face_mesh(const model::Model& m, const Eigen::MatrixX3d& vertices) {
   return mesh;
 }
 
-int run_fit(const FitArgs& a) {
-  const model::Model m = model::load_model(a.model);
-  const io::Mesh scan = io::read_mesh(a.scan);
-  io::Landmarks landmarks;
-  if (!a.landmarks.empty()) landmarks = io::read_landmarks(a.landmarks);
+fit::FitOptions fit_options(const FitArgs& a) {
   fit::FitOptions options;
   options.method = fit::fit_method_from_name(a.method);
   options.up = Eigen::Vector3d(a.up[0], a.up[1], a.up[2]);
   options.forward = Eigen::Vector3d(a.forward[0], a.forward[1], a.forward[2]);
   options.expressions = !a.identity_only;
   options.detail_rounds = a.detail_rounds;
-  const fit::FitProblem problem = fit::make_fit_problem(m);
+  return options;
+}
+
+// Fits one scan and writes its files (out, and neutral_out / report when not empty). Everything
+// is computed before anything is written, and each file is written atomically. Returns the line
+// printed for it.
+nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& problem,
+                             const fit::FitOptions& options, const std::string& scan_path,
+                             const std::string& landmarks_path, const std::string& out,
+                             const std::string& neutral_out, const std::string& report_path) {
+  const io::Mesh scan = io::read_mesh(scan_path);
+  io::Landmarks landmarks;
+  if (!landmarks_path.empty()) landmarks = io::read_landmarks(landmarks_path);
   const fit::FitResult result =
-      fit::fit_scan(problem, scan, a.landmarks.empty() ? nullptr : &landmarks, options);
-  // Everything is computed before anything is written, and each file is written atomically.
-  io::write_obj(a.out, face_mesh(m, result.fitted));
-  if (!a.neutral_out.empty()) io::write_obj(a.neutral_out, face_mesh(m, result.neutral));
+      fit::fit_scan(problem, scan, landmarks_path.empty() ? nullptr : &landmarks, options);
   nlohmann::json report = nlohmann::json::parse(result.report_json);
-  report["output"] = a.out;
-  if (!a.report.empty()) io::write_file_atomically(a.report, report.dump(2) + "\n");
-  std::printf("%s\n", nlohmann::json{{"output", a.out},
-                                     {"mean_distance", report["mean_distance"]},
-                                     {"converged", report["converged"]},
-                                     {"total_ms", report["stages"]["total_ms"]}}
-                          .dump()
-                          .c_str());
+  report["output"] = out;
+  io::write_obj(out, face_mesh(m, result.fitted));
+  if (!neutral_out.empty()) io::write_obj(neutral_out, face_mesh(m, result.neutral));
+  if (!report_path.empty()) io::write_file_atomically(report_path, report.dump(2) + "\n");
+  return {{"output", out},
+          {"mean_distance", report["mean_distance"]},
+          {"converged", report["converged"]},
+          {"total_ms", report["stages"]["total_ms"]}};
+}
+
+int run_fit(const FitArgs& a) {
+  const model::Model m = model::load_model(a.model);
+  const fit::FitOptions options = fit_options(a);
+  const fit::FitProblem problem = fit::make_fit_problem(m);
+  const nlohmann::json line =
+      fit_and_write(m, problem, options, a.scan, a.landmarks, a.out, a.neutral_out, a.report);
+  std::printf("%s\n", line.dump().c_str());
   return 0;
 }
 
-}  // namespace
+struct BatchEntry {
+  std::string scan, landmarks, stem;
+};
 
-void register_fit(CLI::App& app, Action& action) {
-  static FitArgs a;
-  auto* cmd = app.add_subcommand("fit", "Fit the T-spline face model to a scan");
+// The list file: one scan per line, optionally followed by its landmark file (separated by a tab,
+// or by spaces when the paths have none); blank lines and '#' comments are skipped; relative
+// paths are relative to the list file's folder.
+std::vector<BatchEntry> read_batch_list(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw Error("cannot read the scan list '" + path + "'");
+  const std::filesystem::path base = std::filesystem::path(path).parent_path();
+  auto resolve = [&](const std::string& p) {
+    const std::filesystem::path q(p);
+    return (q.is_absolute() || base.empty() ? q : base / q).string();
+  };
+  std::vector<BatchEntry> entries;
+  std::set<std::string> stems;
+  std::string line;
+  for (int number = 1; std::getline(in, line); ++number) {
+    if (const size_t hash = line.find('#'); hash != std::string::npos) line.erase(hash);
+    std::vector<std::string> fields;
+    if (line.find('\t') != std::string::npos) {
+      std::stringstream ss(line);
+      for (std::string f; std::getline(ss, f, '\t');) {
+        f.erase(0, f.find_first_not_of(" \r"));
+        f.erase(f.find_last_not_of(" \r") + 1);
+        if (!f.empty()) fields.push_back(f);
+      }
+    } else {
+      std::stringstream ss(line);
+      for (std::string f; ss >> f;) fields.push_back(f);
+    }
+    if (fields.empty()) continue;
+    if (fields.size() > 2)
+      throw Error(path + ":" + std::to_string(number) +
+                  ": expected 'SCAN [LANDMARKS]' (separate paths with spaces by a tab)");
+    BatchEntry e{resolve(fields[0]), fields.size() > 1 ? resolve(fields[1]) : "",
+                 std::filesystem::path(fields[0]).stem().string()};
+    // Outputs are named after the scan: two scans of the same name would overwrite each other.
+    if (!stems.insert(e.stem).second)
+      throw Error(path + ":" + std::to_string(number) + ": a second scan named '" + e.stem +
+                  "' (outputs are named after the scan)");
+    entries.push_back(std::move(e));
+  }
+  if (entries.empty()) throw Error("the scan list '" + path + "' names no scan");
+  return entries;
+}
+
+// Fits every scan of the list with one model set-up, `jobs` scans at a time (each fit uses its
+// share of the cores). A scan that cannot be fitted is reported and skipped (no file of it is
+// written); the exit code is 2 when any failed.
+int run_fit_batch(const BatchArgs& a) {
+  const auto start = std::chrono::steady_clock::now();
+  const std::vector<BatchEntry> entries = read_batch_list(a.list);
+  const model::Model m = model::load_model(a.fit.model);
+  const fit::FitOptions options = fit_options(a.fit);
+  std::filesystem::create_directories(a.out_dir);
+  const fit::FitProblem problem = fit::make_fit_problem(m);
+  const std::filesystem::path dir(a.out_dir);
+  std::vector<nlohmann::json> results(entries.size());
+  std::atomic<size_t> next{0};
+  std::mutex print;
+  const int jobs = std::clamp(a.jobs, 1, static_cast<int>(entries.size()));
+  const int threads_per_fit = std::max(1, omp_get_num_procs() / jobs);
+  auto worker = [&] {
+    omp_set_num_threads(threads_per_fit);
+    for (size_t k; (k = next++) < entries.size();) {
+      const BatchEntry& e = entries[k];
+      nlohmann::json line;
+      try {
+        line = fit_and_write(
+            m, problem, options, e.scan, e.landmarks, (dir / (e.stem + ".obj")).string(),
+            (dir / (e.stem + "_neutral.obj")).string(), (dir / (e.stem + ".json")).string());
+        line["ok"] = true;
+      } catch (const std::bad_alloc&) {
+        line = {{"ok", false}, {"error", "out of memory"}};
+      } catch (const std::exception& ex) {
+        line = {{"ok", false}, {"error", ex.what()}};
+      }
+      line["scan"] = e.scan;
+      const std::lock_guard<std::mutex> lock(print);
+      std::printf("%s\n", line.dump().c_str());
+      std::fflush(stdout);
+      if (!line["ok"].get<bool>())
+        std::fprintf(stderr, "tsplinemm: error: %s: %s\n", e.scan.c_str(),
+                     line["error"].get<std::string>().c_str());
+      results[k] = std::move(line);
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int j = 1; j < jobs; ++j) pool.emplace_back(worker);
+  worker();
+  for (std::thread& t : pool) t.join();
+  const auto failed = std::count_if(results.begin(), results.end(),
+                                    [](const nlohmann::json& r) { return !r["ok"].get<bool>(); });
+  const nlohmann::json summary = {{"model", a.fit.model},
+                                  {"method", a.fit.method},
+                                  {"scans", results},
+                                  {"fitted", static_cast<long>(results.size()) - failed},
+                                  {"failed", failed},
+                                  {"wall_ms", std::chrono::duration<double, std::milli>(
+                                                  std::chrono::steady_clock::now() - start)
+                                                  .count()}};
+  io::write_file_atomically((dir / "batch.json").string(), summary.dump(2) + "\n");
+  return failed ? 2 : 0;
+}
+
+// The options `fit` and `fit-batch` share.
+void add_fit_options(CLI::App* cmd, FitArgs& a) {
   cmd->add_option("--model", a.model, "Model file (.tsmm)")->required();
-  cmd->add_option("--scan", a.scan, "Scan: OBJ, PLY (ascii/binary) or STL")->required();
-  cmd->add_option("--landmarks", a.landmarks, "Landmark file: lines 'INDEX X Y Z' (iBUG-68)");
   cmd->add_option("--method", a.method, "tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments")
       ->capture_default_str();
-  cmd->add_option("--out", a.out, "Fitted face (OBJ, template vertex order, scan frame)")->required();
-  cmd->add_option("--neutral-out", a.neutral_out, "Identity part, expression removed (OBJ)");
-  cmd->add_option("--report", a.report, "JSON report: timings, energies, pose, residuals");
   cmd->add_option("--up", a.up, "Scan up axis (x y z) for the landmark-free start")->expected(3);
   cmd->add_option("--forward", a.forward, "Scan forward axis (x y z)")->expected(3);
   cmd->add_flag("--identity-only", a.identity_only, "Fit identity only (neutral scans)");
@@ -78,7 +208,39 @@ void register_fit(CLI::App& app, Action& action) {
                   "surface error by ~2-3 % and takes ~30 % longer")
       ->capture_default_str()
       ->check(CLI::Range(0, 10));
+}
+
+}  // namespace
+
+void register_fit(CLI::App& app, Action& action) {
+  static FitArgs a;
+  auto* cmd = app.add_subcommand("fit", "Fit the T-spline face model to a scan");
+  add_fit_options(cmd, a);
+  cmd->add_option("--scan", a.scan, "Scan: OBJ, PLY (ascii/binary) or STL")->required();
+  cmd->add_option("--landmarks", a.landmarks, "Landmark file: lines 'INDEX X Y Z' (iBUG-68)");
+  cmd->add_option("--out", a.out, "Fitted face (OBJ, template vertex order, scan frame)")
+      ->required();
+  cmd->add_option("--neutral-out", a.neutral_out, "Identity part, expression removed (OBJ)");
+  cmd->add_option("--report", a.report, "JSON report: timings, energies, pose, residuals");
   cmd->callback([&action] { action = [] { return run_fit(a); }; });
+
+  static BatchArgs b;
+  auto* batch = app.add_subcommand(
+      "fit-batch",
+      "Fit many scans with one model set-up: per scan OUT_DIR/<name>.obj, <name>_neutral.obj, "
+      "<name>.json, and OUT_DIR/batch.json; a scan that fails is reported and skipped");
+  add_fit_options(batch, b.fit);
+  batch
+      ->add_option("--list", b.list,
+                   "Text file, one scan per line: 'SCAN [LANDMARKS]' (tab-separated if the "
+                   "paths have spaces; '#' comments; paths relative to the list)")
+      ->required();
+  batch->add_option("--out-dir", b.out_dir, "Folder for the outputs (created if missing)")
+      ->required();
+  batch->add_option("--jobs", b.jobs, "Scans fitted at once (they share the cores)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
+  batch->callback([&action] { action = [] { return run_fit_batch(b); }; });
 }
 
 }  // namespace tsplinemm::cli

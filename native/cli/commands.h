@@ -19,7 +19,7 @@ void register_demo(CLI::App& app, Action& action);
 /// Adds `build-model` (ICT-FaceKit -> .tsmm) and `info` (a model's figures as JSON).
 void register_model_commands(CLI::App& app, Action& action);
 
-/// Adds `fit` (scan -> fitted face).
+/// Adds `fit` (scan -> fitted face) and `fit-batch` (a list of scans, one model set-up).
 void register_fit(CLI::App& app, Action& action);
 
 /// The ICT-FaceKit folder when --ict is not given: $TSPLINEMM_ICT_DIR, else

@@ -2,6 +2,7 @@
 import json
 import subprocess
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -258,3 +259,48 @@ def test_cli_fit_errors_leave_no_output(cli, model_path, tmp_path):
     run = subprocess.run([cli, "fit", "--model", str(bad_model), "--scan", str(empty), "--out", str(out)],
                          capture_output=True, text=True)
     assert run.returncode == 2 and "not a tsplinemm model" in run.stderr and not out.exists()
+
+
+def test_cli_fit_batch_fits_a_list_and_skips_bad_scans(tsm, cli, model_path, neutral_scan, tmp_path):
+    s = neutral_scan
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    tsm.write_ply(str(scans / "first.ply"), tsm.Mesh(s["vertices"], s["faces"]))
+    tsm.write_landmarks(str(scans / "first.lm"), s["indices"], s["landmarks"])
+    tsm.write_stl(str(scans / "second.stl"), tsm.Mesh(s["vertices"] + [5.0, 0.0, 0.0], s["faces"]))
+    tsm.write_landmarks(str(scans / "second.lm"), s["indices"], s["landmarks"] + [5.0, 0.0, 0.0])
+    (scans / "broken.ply").write_text("ply\nformat ascii 1.0\nelement vertex 0\nend_header\n")
+    listing = scans / "list.txt"
+    listing.write_text("# scan, landmarks\nfirst.ply\tfirst.lm\n\nbroken.ply\nsecond.stl second.lm\n")
+    out = tmp_path / "out"
+    run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(listing),
+                          "--out-dir", str(out), "--identity-only", "--jobs", "2"],
+                         capture_output=True, text=True)
+    # One scan failed: exit 2, one line about it, the others fitted; nothing of it written.
+    assert run.returncode == 2
+    errors = run.stderr.strip().splitlines()
+    assert len(errors) == 1 and errors[0].startswith("tsplinemm: error:") and "broken.ply" in errors[0]
+    lines = [json.loads(line) for line in run.stdout.splitlines()]
+    assert sorted((Path(r["scan"]).name, r["ok"]) for r in lines) == [
+        ("broken.ply", False), ("first.ply", True), ("second.stl", True)]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["batch.json", "first.json", "first.obj", "first_neutral.obj",
+                     "second.json", "second.obj", "second_neutral.obj"]
+    summary = json.loads((out / "batch.json").read_text())
+    assert (summary["fitted"], summary["failed"]) == (2, 1)
+    # Each output is what `fit` writes for that scan (to rounding: with two jobs each fit runs on
+    # one thread), in that scan's frame (second is moved 5 mm).
+    single = tmp_path / "single.obj"
+    subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scans / "first.ply"),
+                    "--landmarks", str(scans / "first.lm"), "--out", str(single), "--identity-only"],
+                   check=True, capture_output=True)
+    first, second = (tsm.read_mesh(str(out / f"{n}.obj")).vertices for n in ("first", "second"))
+    assert np.abs(first - tsm.read_mesh(str(single)).vertices).max() < 1e-6 * s["eye"]
+    assert np.abs((second - first).mean(axis=0) - [5.0, 0.0, 0.0]).max() < 0.05
+    # Two scans of one name would overwrite each other: refused before anything is fitted.
+    listing.write_text("first.ply\n../scans/first.ply\n")
+    again = tmp_path / "again"
+    run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(listing),
+                          "--out-dir", str(again)], capture_output=True, text=True)
+    assert run.returncode == 2 and "second scan named 'first'" in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1 and not again.exists()

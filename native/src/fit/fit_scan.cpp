@@ -502,8 +502,20 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     out.neutral = model_to_scan.apply(state.identity);
   }
   out.model_to_scan = model_to_scan;
-  const NearestNeighbors nn = index.nearest(from_scan.apply(out.fitted));
-  out.vertex_distance = prepared.to_scan.scale * nn.squared_distances.cwiseSqrt();
+  // To the scan's surface when it has triangles (the nearest vertex of a 10k-vertex scan is
+  // ~2 mm away even from a perfect fit), else to its nearest point.
+  const Eigen::MatrixX3d fitted_normalised = from_scan.apply(out.fitted);
+  if (surface_projector) {
+    out.vertex_distance =
+        prepared.to_scan.scale *
+        (surface_projector->closest_points_near(fitted_normalised) - fitted_normalised)
+            .rowwise()
+            .norm();
+  } else {
+    out.vertex_distance =
+        prepared.to_scan.scale * index.nearest(fitted_normalised).squared_distances.cwiseSqrt();
+  }
+  report["distance_to"] = surface_projector ? "surface" : "points";
   out.vertex_weight = weights;
   double sum = 0, count = 0;
   for (int v = 0; v < weights.size(); ++v)

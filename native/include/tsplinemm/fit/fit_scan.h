@@ -83,7 +83,8 @@ struct FitResult {
   /// The fitted face and its identity part (expression removed) at the template vertices, in
   /// the scan's frame and units.
   Eigen::MatrixX3d fitted, neutral;
-  /// Per-vertex distance of the fitted face to the scan (scan units) and validity (w).
+  /// Per-vertex distance of the fitted face to the scan (scan units: to its surface when it has
+  /// triangles, else to its nearest point) and validity (w).
   Eigen::VectorXd vertex_distance, vertex_weight;
   /// Coefficients α (N_id x 9, or x 1 for the global method) and β.
   Eigen::MatrixXd identity, expression;
