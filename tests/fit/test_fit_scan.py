@@ -101,6 +101,23 @@ def test_expression_scan_separates_identity(tsm, fitter, facekit):
     assert errors["tsmm-ref"][2] < 0.6 * errors["3dmm-global"][2], errors
 
 
+def test_vertex_distance_is_to_the_scan_surface_or_its_points(tsm, fitter, neutral_scan):
+    """The per-vertex error (the add-on's heat map, the report's mean distance) is the distance to
+    the scan's surface for a mesh (not to its nearest vertex, ~the vertex spacing even for a
+    perfect fit), and to its nearest point for a point cloud."""
+    s = neutral_scan
+    mesh = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True)
+    exact = tsm.MeshDistance(s["vertices"], s["faces"]).distances(mesh["fitted"])
+    assert mesh["report"]["distance_to"] == "surface"
+    assert np.quantile(np.abs(mesh["vertex_distance"] - exact), 0.99) < 1e-9 * s["eye"]
+    nearest_vertex = np.sqrt(tsm.PointCloudIndex(s["vertices"]).nearest(mesh["fitted"])[1])
+    assert np.median(mesh["vertex_distance"]) < 0.5 * np.median(nearest_vertex)
+    cloud = fitter.fit(s["vertices"], None, s["indices"], s["landmarks"], identity_only=True)
+    assert cloud["report"]["distance_to"] == "points"
+    nearest = np.sqrt(tsm.PointCloudIndex(s["vertices"]).nearest(cloud["fitted"])[1])
+    assert np.allclose(cloud["vertex_distance"], nearest, rtol=1e-9, atol=1e-12 * s["eye"])
+
+
 def test_separation_changes_only_the_split_and_stays_consistent(tsm, fitter, facekit):
     """The identity separation re-splits the finished fit: the fitted face is the same with and
     without it, and fitted = identity part + Σ β P_ex + ξ_ex holds for what is returned (the
