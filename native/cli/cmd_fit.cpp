@@ -8,9 +8,9 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
-#include <set>
 #include <sstream>
 #include <thread>
 
@@ -92,6 +92,12 @@ struct BatchEntry {
   std::string scan, landmarks, stem;
 };
 
+// The files fit-batch writes for a scan named `stem`, and the summary's name.
+std::vector<std::string> batch_outputs(const std::string& stem) {
+  return {stem + ".obj", stem + "_neutral.obj", stem + ".json"};
+}
+constexpr const char* kBatchSummary = "batch.json";
+
 // The list file: one scan per line, optionally followed by its landmark file (separated by a tab,
 // or by spaces when the paths have none); blank lines and '#' comments are skipped; relative
 // paths are relative to the list file's folder.
@@ -104,7 +110,7 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
     return (q.is_absolute() || base.empty() ? q : base / q).string();
   };
   std::vector<BatchEntry> entries;
-  std::set<std::string> stems;
+  std::map<std::string, int> outputs = {{kBatchSummary, 0}};  // file name -> line naming it
   std::string line;
   for (int number = 1; std::getline(in, line); ++number) {
     if (const size_t hash = line.find('#'); hash != std::string::npos) line.erase(hash);
@@ -126,10 +132,17 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
                   ": expected 'SCAN [LANDMARKS]' (separate paths with spaces by a tab)");
     BatchEntry e{resolve(fields[0]), fields.size() > 1 ? resolve(fields[1]) : "",
                  std::filesystem::path(fields[0]).stem().string()};
-    // Outputs are named after the scan: two scans of the same name would overwrite each other.
-    if (!stems.insert(e.stem).second)
-      throw Error(path + ":" + std::to_string(number) + ": a second scan named '" + e.stem +
-                  "' (outputs are named after the scan)");
+    // Outputs are named after the scan: two scans of the same name (or one named like another's
+    // neutral face, or like the summary) would overwrite each other.
+    for (const std::string& name : batch_outputs(e.stem)) {
+      const auto [it, inserted] = outputs.emplace(name, number);
+      if (!inserted)
+        throw Error(path + ":" + std::to_string(number) + ": the output '" + name + "' of scan '" +
+                    fields[0] + "' is also " +
+                    (it->second ? "an output of line " + std::to_string(it->second)
+                                : std::string("the batch summary")) +
+                    " (outputs are named after the scan)");
+    }
     entries.push_back(std::move(e));
   }
   if (entries.empty()) throw Error("the scan list '" + path + "' names no scan");
@@ -144,7 +157,11 @@ int run_fit_batch(const BatchArgs& a) {
   const std::vector<BatchEntry> entries = read_batch_list(a.list);
   const model::Model m = model::load_model(a.fit.model);
   const fit::FitOptions options = fit_options(a.fit);
-  std::filesystem::create_directories(a.out_dir);
+  std::error_code failed_to_create;
+  std::filesystem::create_directories(a.out_dir, failed_to_create);
+  if (failed_to_create)
+    throw Error("cannot create the output folder '" + a.out_dir +
+                "': " + failed_to_create.message());
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const std::filesystem::path dir(a.out_dir);
   std::vector<nlohmann::json> results(entries.size());
@@ -158,9 +175,9 @@ int run_fit_batch(const BatchArgs& a) {
       const BatchEntry& e = entries[k];
       nlohmann::json line;
       try {
-        line = fit_and_write(
-            m, problem, options, e.scan, e.landmarks, (dir / (e.stem + ".obj")).string(),
-            (dir / (e.stem + "_neutral.obj")).string(), (dir / (e.stem + ".json")).string());
+        const std::vector<std::string> files = batch_outputs(e.stem);
+        line = fit_and_write(m, problem, options, e.scan, e.landmarks, (dir / files[0]).string(),
+                             (dir / files[1]).string(), (dir / files[2]).string());
         line["ok"] = true;
       } catch (const std::bad_alloc&) {
         line = {{"ok", false}, {"error", "out of memory"}};
@@ -191,7 +208,7 @@ int run_fit_batch(const BatchArgs& a) {
                                   {"wall_ms", std::chrono::duration<double, std::milli>(
                                                   std::chrono::steady_clock::now() - start)
                                                   .count()}};
-  io::write_file_atomically((dir / "batch.json").string(), summary.dump(2) + "\n");
+  io::write_file_atomically((dir / kBatchSummary).string(), summary.dump(2) + "\n");
   return failed ? 2 : 0;
 }
 

@@ -314,10 +314,20 @@ def test_cli_fit_batch_fits_a_list_and_skips_bad_scans(tsm, cli, model_path, neu
     first, second = (tsm.read_mesh(str(out / f"{n}.obj")).vertices for n in ("first", "second"))
     assert np.abs(first - tsm.read_mesh(str(single)).vertices).max() < 1e-6 * s["eye"]
     assert np.abs((second - first).mean(axis=0) - [5.0, 0.0, 0.0]).max() < 0.05
-    # Two scans of one name would overwrite each other: refused before anything is fitted.
-    listing.write_text("first.ply\n../scans/first.ply\n")
+    # Scans whose outputs would overwrite each other (the same name, a name like another's neutral
+    # face or like the summary) are refused before anything is fitted; so is an unusable folder.
     again = tmp_path / "again"
+    for text, message in [("first.ply\n../scans/first.ply\n", "'first.obj' of scan '../scans/first.ply'"
+                           " is also an output of line 1"),
+                          ("first.ply\nfirst_neutral.ply\n", "'first_neutral.obj'"),
+                          ("batch.ply\n", "is also the batch summary")]:
+        listing.write_text(text)
+        run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(listing),
+                              "--out-dir", str(again)], capture_output=True, text=True)
+        assert run.returncode == 2 and message in run.stderr, run.stderr
+        assert len(run.stderr.strip().splitlines()) == 1 and not again.exists()
+    listing.write_text("first.ply\n")
     run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(listing),
-                          "--out-dir", str(again)], capture_output=True, text=True)
-    assert run.returncode == 2 and "second scan named 'first'" in run.stderr
-    assert len(run.stderr.strip().splitlines()) == 1 and not again.exists()
+                          "--out-dir", str(scans / "first.ply")], capture_output=True, text=True)
+    assert run.returncode == 2 and "cannot create the output folder" in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1
