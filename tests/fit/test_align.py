@@ -457,15 +457,16 @@ def test_auto_alignment_meshmonk_demo_scan(tsm, ict_face, scan_dir, yaw, pitch):
     assert errors.max() < 10.0
 
 
-def test_auto_alignment_face_only_crop(tsm, ict_face, scan_dir):
-    """A face-only crop of the demo scan (110 mm around the nose tip: no ears, no top of the
+@pytest.mark.parametrize("radius", [90, 110])
+def test_auto_alignment_face_only_crop(tsm, ict_face, scan_dir, radius):
+    """A face-only crop of the demo scan (90 or 110 mm around the nose tip: no ears, no top of the
     forehead, as face scanners often deliver): most of the model lies beyond the scan's edge and
-    is left out of the pairs instead of dragging the model onto the crop (which shrank it by
-    ~20 % and put its nose 5 cm off)."""
+    is left out of the pairs and of the score instead of dragging the model onto the crop (which
+    shrank it by ~20 % and put its nose 5 cm off)."""
     vertices, _ = ict_face
     scan = np.asarray(tsm.read_mesh(scan_dir / "DemoFace_10K.obj").vertices)
     landmarks = np.loadtxt(scan_dir / "DemoFaceLandmarks.csv", delimiter=",")
-    crop = scan[np.linalg.norm(scan - landmarks[2], axis=1) < 110]
+    crop = scan[np.linalg.norm(scan - landmarks[2], axis=1) < radius]
     found, report = tsm.auto_initial_alignment(vertices, crop)
     assert report.converged and report.scan_units_per_meter == pytest.approx(1000, rel=0.1)
     model = vertices[[ICT_INNER_EYE_CORNERS[0], ICT_INNER_EYE_CORNERS[1], ICT_NOSE_TIP,

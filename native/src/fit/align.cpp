@@ -349,13 +349,19 @@ Similarity icp_similarity(const Eigen::MatrixX3d& source, const Eigen::MatrixX3d
 namespace {
 
 // Trimmed RMS (model units) of the model points' distances to the scan at transform t: the
-// `fraction` closest points enter.
+// `fraction` closest points enter; with a coverage map, of the points the scan surrounds only
+// (a face-only crop covers a fraction of the model).
 double alignment_score(const Eigen::MatrixX3d& points, const PointCloudIndex& scan,
-                       const Similarity& t, double fraction, bool parallel) {
+                       const Similarity& t, double fraction, bool parallel,
+                       const DepthMap* coverage = nullptr) {
   Eigen::VectorXi index;
   Eigen::VectorXd squared;
-  scan.nearest_into(t.apply(points), index, squared, parallel);
-  std::vector<double> values(squared.data(), squared.data() + squared.size());
+  const Eigen::MatrixX3d moved = t.apply(points);
+  scan.nearest_into(moved, index, squared, parallel);
+  std::vector<double> values;
+  for (Eigen::Index i = 0; i < squared.size(); ++i)
+    if (!coverage || coverage->covers(moved.row(i).transpose())) values.push_back(squared[i]);
+  if (values.empty()) return std::numeric_limits<double>::infinity();
   std::sort(values.begin(), values.end());
   const size_t keep = std::max<size_t>(1, static_cast<size_t>(fraction * values.size()));
   double sum = 0;
@@ -673,8 +679,8 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     IcpReport ignored;
     try {
       start.transform = run_icp(coarse_problem, start.transform, coarse, ignored);
-      start.score =
-          alignment_score(coarse_model, scan, start.transform, options.score_fraction, false);
+      start.score = alignment_score(coarse_model, scan, start.transform, options.score_fraction,
+                                    false, &maps[start.map]);
     } catch (...) {
       start.score = std::numeric_limits<double>::infinity();
     }
@@ -726,8 +732,8 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     const IcpProblem refine_problem{refine_model, refine_normals, scan, no_normals,
                                     &maps[starts[k].map]};
     const Similarity t = run_icp(refine_problem, starts[k].transform, fine, r);
-    const double score =
-        alignment_score(refine_model, scan, t, options.score_fraction, options.icp.parallel);
+    const double score = alignment_score(refine_model, scan, t, options.score_fraction,
+                                         options.icp.parallel, &maps[starts[k].map]);
     if (score < best_score) {
       best_score = score;
       best = t;
