@@ -168,7 +168,9 @@ struct AutoAlignReport {
 /// map against the scan's (so a shoulder or chest further forward than the nose is no decoy),
 /// starts there with yaw and pitch offsets, runs a coarse trimmed ICP from every start (model
 /// points to their nearest scan points within the model's neighbourhood, so hair and shoulders are
-/// ignored), refines the best and keeps the lowest trimmed residual.
+/// ignored; model points beyond the scan's edge in its front view are left out of the pairs and of
+/// the score, so a face-only crop does not pull the model onto itself), refines the best and
+/// keeps the lowest trimmed residual.
 /// @param model_points N x 3 face surface points in the model frame (Y up, face toward +Z).
 /// @param scan         index over the scan points.
 /// @param scan_up      the scan's up direction (need not be unit).
