@@ -76,6 +76,19 @@ def test_fit_without_landmarks_finds_the_face(tsm, fitter, facekit, neutral_scan
     assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
 
 
+def test_scan_in_a_depth_cameras_frame_needs_its_axes_and_says_which(tsm, fitter, facekit, neutral_scan):
+    """A scan in a depth camera's own frame (y down, face toward -z) is no face for the default
+    axes; the error names the axes to give, and with them the fit lands."""
+    s = neutral_scan
+    flip = np.array([1.0, -1.0, -1.0])
+    with pytest.raises(ValueError, match="does not look like a face.*--up 0 -1 0 --forward 0 0 -1"):
+        fitter.fit(s["vertices"] * flip, s["faces"], method="tsmm-su", identity_only=True)
+    r = fitter.fit(s["vertices"] * flip, s["faces"], method="tsmm-su", identity_only=True,
+                   up=np.array([0.0, -1.0, 0.0]), forward=np.array([0.0, 0.0, -1.0]))
+    r["fitted"] = r["fitted"] * flip  # back in the scan's usual frame for the score
+    assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
+
+
 def test_expression_scan_separates_identity(tsm, fitter, facekit):
     rng = np.random.default_rng(5)
     tris = syn.face_triangles(facekit)

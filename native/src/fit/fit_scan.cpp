@@ -318,8 +318,13 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     throw Error("the scan does not look like a face: after alignment " +
                 std::to_string(static_cast<int>(100 * icp_report.inlier_fraction)) +
                 " % of the model found the scan's surface, at a median distance of " +
-                std::to_string(static_cast<int>(median_pct)) +
-                " % of the eye-corner distance (give landmarks or --up/--forward?)");
+                (median_pct > 100 ? std::string("more than 100")
+                                  : std::to_string(static_cast<int>(median_pct))) +
+                " % of the eye-corner distance " +
+                (landmarks ? std::string("(check the landmarks)")
+                           : std::string("(give landmarks, or the scan's axes with --up/--forward: "
+                                         "a depth camera's own frame is --up 0 -1 0 --forward 0 "
+                                         "0 -1)")));
 
   std::unique_ptr<MeshDistance> surface_projector;
   if (options.project_to_scan_surface && prepared.faces.rows() > 0)
