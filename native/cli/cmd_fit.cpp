@@ -29,6 +29,7 @@ struct FitArgs {
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false;
   int detail_rounds = fit::FitOptions().detail_rounds;
+  CLI::Option *up_option = nullptr, *forward_option = nullptr;  // given on the command line?
 };
 
 struct BatchArgs {
@@ -52,6 +53,9 @@ fit::FitOptions fit_options(const FitArgs& a) {
   options.forward = Eigen::Vector3d(a.forward[0], a.forward[1], a.forward[2]);
   options.expressions = !a.identity_only;
   options.detail_rounds = a.detail_rounds;
+  // Not told the axes: other common conventions are tried when the default finds no face.
+  options.try_common_axes =
+      !(a.up_option && a.up_option->count()) && !(a.forward_option && a.forward_option->count());
   return options;
 }
 
@@ -217,8 +221,12 @@ void add_fit_options(CLI::App* cmd, FitArgs& a) {
   cmd->add_option("--model", a.model, "Model file (.tsmm)")->required();
   cmd->add_option("--method", a.method, "tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments")
       ->capture_default_str();
-  cmd->add_option("--up", a.up, "Scan up axis (x y z) for the landmark-free start")->expected(3);
-  cmd->add_option("--forward", a.forward, "Scan forward axis (x y z)")->expected(3);
+  a.up_option = cmd->add_option("--up", a.up,
+                                "Scan up axis (x y z) for the landmark-free start (not given: "
+                                "+Y, then other common conventions if no face is found)")
+                    ->expected(3);
+  a.forward_option =
+      cmd->add_option("--forward", a.forward, "Scan forward axis (x y z)")->expected(3);
   cmd->add_flag("--identity-only", a.identity_only, "Fit identity only (neutral scans)");
   cmd->add_option("--detail-rounds", a.detail_rounds,
                   "Rounds of Algorithm 2 (correspondences + detail solve); 2 lowers the "

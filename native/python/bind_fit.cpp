@@ -50,6 +50,7 @@ const std::map<std::string, void (*)(fit::FitOptions&, double)>& tuning_setters(
       {"separation_expression_coupling",
        [](fit::FitOptions& o, double v) { o.separation.expression_coupling = v; }},
       {"separate_identity", [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }},
+      {"try_common_axes", [](fit::FitOptions& o, double v) { o.try_common_axes = v != 0; }},
       {"detail_tolerance", [](fit::FitOptions& o, double v) { o.details.tolerance = v; }},
   };
   return setters;
@@ -147,7 +148,8 @@ void bind_fit(py::module_& m) {
           "identity_smoothness, contour, subspace_rounds, detail_rounds, trim_factor,\n"
           "unobserved_ridge, ridge, expression_ridge, active_expression_ridge,\n"
           "separation_prior, separation_expression_prior, separation_expression_coupling,\n"
-          "separate_identity (0/1), "
+          "separate_identity (0/1), try_common_axes (0/1: without landmarks, also try other axis\n"
+          "conventions when up/forward find no face on a mesh), "
           "detail_tolerance,\n"
           "max_scan_points.");
 }

@@ -76,17 +76,40 @@ def test_fit_without_landmarks_finds_the_face(tsm, fitter, facekit, neutral_scan
     assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
 
 
-def test_scan_in_a_depth_cameras_frame_needs_its_axes_and_says_which(tsm, fitter, facekit, neutral_scan):
-    """A scan in a depth camera's own frame (y down, face toward -z) is no face for the default
-    axes; the error names the axes to give, and with them the fit lands."""
+def test_scans_in_other_axis_conventions(tsm, fitter, facekit, neutral_scan):
+    """A mesh in a depth camera's own frame (y down, face toward -z) is no face for the default
+    axes: the error names the axes to give. With them, or when the caller was not told the axes
+    (try_common_axes, the CLI without --up/--forward), it lands, and so does a Z-up export."""
     s = neutral_scan
-    flip = np.array([1.0, -1.0, -1.0])
+    camera = np.diag([1.0, -1.0, -1.0])
+    z_up = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # Y-up -> Z-up, face toward -y
     with pytest.raises(ValueError, match="does not look like a face.*--up 0 -1 0 --forward 0 0 -1"):
-        fitter.fit(s["vertices"] * flip, s["faces"], method="tsmm-su", identity_only=True)
-    r = fitter.fit(s["vertices"] * flip, s["faces"], method="tsmm-su", identity_only=True,
-                   up=np.array([0.0, -1.0, 0.0]), forward=np.array([0.0, 0.0, -1.0]))
-    r["fitted"] = r["fitted"] * flip  # back in the scan's usual frame for the score
-    assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
+        fitter.fit(s["vertices"] @ camera.T, s["faces"], method="tsmm-su", identity_only=True)
+    for turn, up, forward in [(camera, [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]),
+                              (z_up, [0.0, 0.0, 1.0], [0.0, -1.0, 0.0])]:
+        for kwargs in [dict(up=np.array(up), forward=np.array(forward)),
+                       dict(tuning={"try_common_axes": 1})]:
+            r = fitter.fit(s["vertices"] @ turn.T, s["faces"], method="tsmm-su", identity_only=True, **kwargs)
+            r["fitted"] = r["fitted"] @ turn  # back in the scan's usual frame for the score
+            assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
+            if "up" in kwargs or turn is camera:  # (the default axes may find the Z-up face too)
+                assert r["report"]["auto_alignment"]["up"] == up
+                assert r["report"]["auto_alignment"]["forward"] == forward
+
+
+def test_cli_tries_other_axes_only_when_not_given(tsm, cli, model_path, neutral_scan, tmp_path):
+    s = neutral_scan
+    scan = tmp_path / "camera.ply"
+    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"] * [1.0, -1.0, -1.0], s["faces"]))
+    out = tmp_path / "fit.obj"
+    base = [cli, "fit", "--model", str(model_path), "--scan", str(scan), "--out", str(out),
+            "--identity-only", "--method", "tsmm-su"]
+    run = subprocess.run(base + ["--up", "0", "1", "0"], capture_output=True, text=True)
+    assert run.returncode == 2 and "--forward 0 0 -1" in run.stderr and not out.exists()
+    run = subprocess.run(base, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    fitted = tsm.read_mesh(str(out)).vertices * [1.0, -1.0, -1.0]
+    assert np.linalg.norm(fitted[:6706] - s["truth"][:6706], axis=1).mean() < 0.03 * s["eye"]
 
 
 def test_expression_scan_separates_identity(tsm, fitter, facekit):

@@ -272,59 +272,94 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
           "the landmarks look mirrored (left and right swapped?): iBUG 36 is the "
           "subject's right outer eye corner, 45 the left");
     report["landmark_rms"] = lr.rms;
-  } else {
-    // The unit candidates (mm, cm, m) are about the scan's own units: restate them for the
-    // normalised frame, where one unit is `to_scan.scale` scan units.
-    AutoAlignOptions auto_align = options.auto_align;
-    for (double& u : auto_align.scan_units_per_meter) u *= from_scan.scale;
-    AutoAlignReport ar;
-    try {
-      pose =
-          auto_initial_alignment(mean_surface, index, options.up, options.forward, auto_align, &ar);
-    } catch (const Cancelled&) {
-      throw;
-    } catch (const Error& e) {
-      // Its message speaks of the normalised frame; say it in the scan's own units.
-      if (std::string(e.what()).find("no candidate unit") == std::string::npos) throw;
-      const double width =
-          prepared.to_scan.scale *
-          (scan_points.colwise().maxCoeff() - scan_points.colwise().minCoeff()).norm();
-      throw Error("the scan (" + std::to_string(width) +
-                  " units across) is not the size of a face in mm, cm or m: give landmarks, or "
-                  "check the file's units");
-    }
-    report["auto_alignment"] = {
-        {"converged", ar.converged},
-        {"inlier_fraction", ar.inlier_fraction},
-        {"starts", ar.starts},
-        {"scan_units_per_meter", ar.scan_units_per_meter / from_scan.scale}};
   }
+  // Robust ICP from the start, then the "is it a face" check.
   IcpReport icp_report;
-  pose = icp_similarity(mean_surface, mean_normals, index, scan_points, scan_normals, pose,
-                        options.icp, &icp_report);
-  stages["align_ms"] = ms_since(t0);
-  report["icp"] = {{"iterations", icp_report.iterations},
-                   {"converged", icp_report.converged},
-                   {"rms", icp_report.rms},
-                   {"inlier_fraction", icp_report.inlier_fraction}};
-  // A face scan meets the aligned mean face within a few % of the eye-corner distance
-  // (identity differences); anything else is not a face, or the alignment failed.
-  const double eye_model = (mean_surface.row(problem.landmark_samples(36)) -
-                            mean_surface.row(problem.landmark_samples(45)))
-                               .norm();
-  const double median_pct = 100.0 * icp_report.median_distance / (pose.scale * eye_model);
-  report["icp"]["median_distance_pct_of_eye_distance"] = median_pct;
-  if (icp_report.inlier_fraction < 0.3 || median_pct > options.max_alignment_residual_pct)
-    throw Error("the scan does not look like a face: after alignment " +
-                std::to_string(static_cast<int>(100 * icp_report.inlier_fraction)) +
-                " % of the model found the scan's surface, at a median distance of " +
-                (median_pct > 100 ? std::string("more than 100")
-                                  : std::to_string(static_cast<int>(median_pct))) +
-                " % of the eye-corner distance " +
-                (landmarks ? std::string("(check the landmarks)")
-                           : std::string("(give landmarks, or the scan's axes with --up/--forward: "
-                                         "a depth camera's own frame is --up 0 -1 0 --forward 0 "
-                                         "0 -1)")));
+  auto refine_and_check = [&] {
+    pose = icp_similarity(mean_surface, mean_normals, index, scan_points, scan_normals, pose,
+                          options.icp, &icp_report);
+    stages["align_ms"] = ms_since(t0);
+    report["icp"] = {{"iterations", icp_report.iterations},
+                     {"converged", icp_report.converged},
+                     {"rms", icp_report.rms},
+                     {"inlier_fraction", icp_report.inlier_fraction}};
+    // A face scan meets the aligned mean face within a few % of the eye-corner distance
+    // (identity differences); anything else is not a face, or the alignment failed.
+    const double eye_model = (mean_surface.row(problem.landmark_samples(36)) -
+                              mean_surface.row(problem.landmark_samples(45)))
+                                 .norm();
+    const double median_pct = 100.0 * icp_report.median_distance / (pose.scale * eye_model);
+    report["icp"]["median_distance_pct_of_eye_distance"] = median_pct;
+    if (icp_report.inlier_fraction < 0.3 || median_pct > options.max_alignment_residual_pct)
+      throw Error("the scan does not look like a face: after alignment " +
+                  std::to_string(static_cast<int>(100 * icp_report.inlier_fraction)) +
+                  " % of the model found the scan's surface, at a median distance of " +
+                  (median_pct > 100 ? std::string("more than 100")
+                                    : std::to_string(static_cast<int>(median_pct))) +
+                  " % of the eye-corner distance " +
+                  (landmarks
+                       ? std::string("(check the landmarks)")
+                       : std::string("(give landmarks, or the scan's axes with --up/--forward: "
+                                     "a depth camera's own frame is --up 0 -1 0 --forward 0 "
+                                     "0 -1)")));
+  };
+  if (landmarks && landmarks->indices.size() > 0) {
+    refine_and_check();
+  } else {
+    auto start_from = [&](const Eigen::Vector3d& up, const Eigen::Vector3d& forward) {
+      // The unit candidates (mm, cm, m) are about the scan's own units: restate them for the
+      // normalised frame, where one unit is `to_scan.scale` scan units.
+      AutoAlignOptions auto_align = options.auto_align;
+      for (double& u : auto_align.scan_units_per_meter) u *= from_scan.scale;
+      AutoAlignReport ar;
+      try {
+        pose = auto_initial_alignment(mean_surface, index, up, forward, auto_align, &ar);
+      } catch (const Cancelled&) {
+        throw;
+      } catch (const Error& e) {
+        // Its message speaks of the normalised frame; say it in the scan's own units.
+        if (std::string(e.what()).find("no candidate unit") == std::string::npos) throw;
+        const double width =
+            prepared.to_scan.scale *
+            (scan_points.colwise().maxCoeff() - scan_points.colwise().minCoeff()).norm();
+        throw Error("the scan (" + std::to_string(width) +
+                    " units across) is not the size of a face in mm, cm or m: give landmarks, or "
+                    "check the file's units");
+      }
+      report["auto_alignment"] = {
+          {"converged", ar.converged},
+          {"inlier_fraction", ar.inlier_fraction},
+          {"starts", ar.starts},
+          {"scan_units_per_meter", ar.scan_units_per_meter / from_scan.scale},
+          {"up", {up.x(), up.y(), up.z()}},
+          {"forward", {forward.x(), forward.y(), forward.z()}}};
+    };
+    // Without landmarks the axes matter. When none were given, other common conventions are
+    // tried if the default does not find a face: a depth camera's own frame (y down, face
+    // toward -z) and Z-up exports facing -y or +y. Meshes only: a point cloud's normals were
+    // oriented toward `forward` when the scan was prepared.
+    std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> axes = {{options.up, options.forward}};
+    if (options.try_common_axes && prepared.faces.rows() > 0)
+      for (const auto& [u, f] : {std::pair{Eigen::Vector3d(0, -1, 0), Eigen::Vector3d(0, 0, -1)},
+                                 std::pair{Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0, -1, 0)},
+                                 std::pair{Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0, 1, 0)}})
+        if (!(u.isApprox(options.up.normalized()) && f.isApprox(options.forward.normalized())))
+          axes.emplace_back(u, f);
+    std::string first_error;
+    for (size_t k = 0; k < axes.size(); ++k) {
+      try {
+        start_from(axes[k].first, axes[k].second);
+        refine_and_check();
+        break;
+      } catch (const Cancelled&) {
+        throw;
+      } catch (const Error& e) {
+        // The default axes' error speaks for the scan (it names the axes to give).
+        if (k == 0) first_error = e.what();
+        if (k + 1 == axes.size()) throw Error(first_error);
+      }
+    }
+  }
 
   std::unique_ptr<MeshDistance> surface_projector;
   if (options.project_to_scan_surface && prepared.faces.rows() > 0)

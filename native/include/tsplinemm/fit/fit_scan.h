@@ -42,6 +42,10 @@ struct FitOptions {
   FitMethod method = FitMethod::tsmm_ref;
   /// Scan axes for the landmark-free initialisation (default +Y up, +Z forward).
   Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};
+  /// Without landmarks, when `up` / `forward` find no face on a mesh scan, also try a depth
+  /// camera's own frame (-Y up, -Z forward) and Z-up exports facing -Y or +Y (for callers that
+  /// were not told the axes; the report's auto_alignment names the axes used).
+  bool try_common_axes = false;
   /// Rounds of Algorithm 1 and of Algorithm 2 (each re-estimates π and correspondences). A
   /// second detail round lowers the surface error by ~2-3 % on the evaluation's clean and
   /// expression scans and on MeshMonk (not on depth-camera-like ones) and takes ~30 % longer.
