@@ -73,9 +73,24 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
       fit::fit_scan(problem, scan, landmarks_path.empty() ? nullptr : &landmarks, options);
   nlohmann::json report = nlohmann::json::parse(result.report_json);
   report["output"] = out;
-  io::write_obj(out, face_mesh(m, result.fitted));
-  if (!neutral_out.empty()) io::write_obj(neutral_out, face_mesh(m, result.neutral));
-  if (!report_path.empty()) io::write_file_atomically(report_path, report.dump(2) + "\n");
+  // Each file is atomic; should a later one fail (disk full), the earlier ones of this scan go
+  // too, so a scan leaves all of its files or none.
+  std::vector<std::string> written;
+  try {
+    io::write_obj(out, face_mesh(m, result.fitted));
+    written.push_back(out);
+    if (!neutral_out.empty()) {
+      io::write_obj(neutral_out, face_mesh(m, result.neutral));
+      written.push_back(neutral_out);
+    }
+    if (!report_path.empty()) io::write_file_atomically(report_path, report.dump(2) + "\n");
+  } catch (...) {
+    for (const std::string& path : written) {
+      std::error_code ignored;
+      std::filesystem::remove(path, ignored);
+    }
+    throw;
+  }
   return {{"output", out},
           {"mean_distance", report["mean_distance"]},
           {"converged", report["converged"]},

@@ -367,3 +367,16 @@ def test_cli_fit_batch_fits_a_list_and_skips_bad_scans(tsm, cli, model_path, neu
                           "--out-dir", str(scans / "first.ply")], capture_output=True, text=True)
     assert run.returncode == 2 and "cannot create the output folder" in run.stderr
     assert len(run.stderr.strip().splitlines()) == 1
+
+
+def test_cli_fit_that_cannot_write_its_report_leaves_no_face(tsm, cli, model_path, neutral_scan, tmp_path):
+    # The fit succeeds, the report cannot be written: the face files written before it go too.
+    s = neutral_scan
+    scan = tmp_path / "scan.ply"
+    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    out, neutral = tmp_path / "fit.obj", tmp_path / "neutral.obj"
+    run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--out", str(out),
+                          "--neutral-out", str(neutral), "--report", str(tmp_path / "missing" / "r.json"),
+                          "--identity-only", "--method", "tsmm-su"], capture_output=True, text=True)
+    assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1, run.stderr
+    assert not out.exists() and not neutral.exists()

@@ -105,8 +105,10 @@ struct DepthMap {
   // out.
   bool covers(const Eigen::Vector3d& point) const {
     const Eigen::Vector3d a = axes.transpose() * point;
-    const int x = static_cast<int>(std::floor((a(0) - x0) / cell));
-    const int y = static_cast<int>(std::floor((a(1) - y0) / cell));
+    const double fx = std::floor((a(0) - x0) / cell), fy = std::floor((a(1) - y0) / cell);
+    // Off the map (or a diverged transform): not covered, and no out-of-range int conversion.
+    if (!(fx >= -1 && fx <= nx && fy >= -1 && fy <= ny)) return false;
+    const int x = static_cast<int>(fx), y = static_cast<int>(fy);
     for (int dy = -1; dy <= 1; ++dy)
       for (int dx = -1; dx <= 1; ++dx)
         if (!has(x + dx, y + dy)) return false;

@@ -275,6 +275,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   }
   // Robust ICP from the start, then the "is it a face" check.
   IcpReport icp_report;
+  const bool with_landmarks = landmarks && landmarks->indices.size() > 0;
   auto refine_and_check = [&] {
     pose = icp_similarity(mean_surface, mean_normals, index, scan_points, scan_normals, pose,
                           options.icp, &icp_report);
@@ -297,13 +298,13 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                   (median_pct > 100 ? std::string("more than 100")
                                     : std::to_string(static_cast<int>(median_pct))) +
                   " % of the eye-corner distance " +
-                  (landmarks
+                  (with_landmarks
                        ? std::string("(check the landmarks)")
                        : std::string("(give landmarks, or the scan's axes with --up/--forward: "
                                      "a depth camera's own frame is --up 0 -1 0 --forward 0 "
                                      "0 -1)")));
   };
-  if (landmarks && landmarks->indices.size() > 0) {
+  if (with_landmarks) {
     refine_and_check();
   } else {
     auto start_from = [&](const Eigen::Vector3d& up, const Eigen::Vector3d& forward) {
