@@ -3,12 +3,14 @@
 // per-vertex and graph mode, and the boundary / epsilon rules of the correspondences.
 #include <gtest/gtest.h>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Geometry>
 #include <cmath>
 #include <random>
 
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/align.h"
+#include "tsplinemm/fit/dense_cholesky.h"
 #include "tsplinemm/fit/kdtree.h"
 #include "tsplinemm/fit/landmark_align.h"
 #include "tsplinemm/fit/laplacian_edit.h"
@@ -73,6 +75,56 @@ TEST(FitKdTree, NearestMatchesBruteForce) {
     EXPECT_LE(knn.squared_distances(q, 0), knn.squared_distances(q, 3));
   }
   EXPECT_THROW(PointCloudIndex(Eigen::MatrixX3d(0, 3)), tsplinemm::Error);
+}
+
+TEST(FitKdTree, HintedSearchFindsTheSameNearestPoints) {
+  std::mt19937 random(2);
+  std::uniform_real_distribution<double> uniform(-1, 1);
+  Eigen::MatrixX3d points(2000, 3), queries(3000, 3);
+  for (Eigen::Index i = 0; i < points.size(); ++i) points.data()[i] = uniform(random);
+  for (Eigen::Index i = 0; i < queries.size(); ++i) queries.data()[i] = 1.2 * uniform(random);
+  const PointCloudIndex index(points);
+  Eigen::VectorXi plain, hinted;
+  Eigen::VectorXd plain_d2, hinted_d2;
+  index.nearest_into(queries, plain, plain_d2);
+  // Hints anywhere (a poor start), then the answer itself (an ICP loop that has converged).
+  std::uniform_int_distribution<int> any(0, static_cast<int>(points.rows()) - 1);
+  hinted.resize(queries.rows());
+  for (Eigen::Index q = 0; q < queries.rows(); ++q) hinted[q] = any(random);
+  for (int pass = 0; pass < 2; ++pass) {
+    index.nearest_into(queries, hinted, hinted_d2, true, true);
+    EXPECT_EQ(hinted, plain);
+    EXPECT_EQ(hinted_d2, plain_d2);
+  }
+  Eigen::VectorXi short_hints = Eigen::VectorXi::Zero(3);
+  EXPECT_THROW(index.nearest_into(queries, short_hints, hinted_d2, true, true), tsplinemm::Error);
+  Eigen::VectorXi bad_hints = Eigen::VectorXi::Constant(queries.rows(), 2000);
+  EXPECT_THROW(index.nearest_into(queries, bad_hints, hinted_d2, true, true), tsplinemm::Error);
+}
+
+TEST(FitDenseCholesky, EqualsEigensLltAndLeavesTheUpperTriangle) {
+  std::mt19937 random(3);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  for (int n : {1, 5, 64, 129, 300}) {
+    for (int block : {8, 128}) {
+      Eigen::MatrixXd x(n, n + 3);
+      for (Eigen::Index i = 0; i < x.size(); ++i) x.data()[i] = normal(random);
+      const Eigen::MatrixXd spd = x * x.transpose() + 1e-3 * Eigen::MatrixXd::Identity(n, n);
+      Eigen::MatrixXd a = spd;
+      a.triangularView<Eigen::StrictlyUpper>().setConstant(7.0);  // must stay as it is
+      ASSERT_TRUE(tsplinemm::fit::llt_in_place(a, block));
+      const Eigen::MatrixXd l = spd.llt().matrixL();
+      EXPECT_LT((Eigen::MatrixXd(a.triangularView<Eigen::Lower>()) - l).cwiseAbs().maxCoeff(),
+                1e-9 * l.cwiseAbs().maxCoeff())
+          << "n " << n << " block " << block;
+      for (int r = 0; r < n; ++r)
+        for (int c = r + 1; c < n; ++c) ASSERT_EQ(a(r, c), 7.0);
+    }
+  }
+  // Indefinite (the last pivot is negative): reported, not a NaN factor.
+  Eigen::MatrixXd indefinite = Eigen::MatrixXd::Identity(200, 200);
+  indefinite(199, 199) = -1;
+  EXPECT_FALSE(tsplinemm::fit::llt_in_place(indefinite, 64));
 }
 
 TEST(FitSimilarity, UmeyamaIsExact) {

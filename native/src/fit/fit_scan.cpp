@@ -368,7 +368,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
 
   // Correspondences T(u_j), w(u_j) for the current surface (Sec. 3.3.3), in the model frame.
   nlohmann::json rounds = nlohmann::json::array();
-  double correspond_ms = 0;
+  double correspond_ms = 0, laplacian_ms = 0, nicp_ms = 0, projection_ms = 0;
   Eigen::VectorXd weights;
   std::shared_ptr<const NicpGraph> nicp_graph;
   enum class Round { first, subspace, detail };
@@ -389,6 +389,9 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
         landmark_samples, landmark_targets, Eigen::VectorXd(), co, &cr);
     weights = c.weights;
     nicp_graph = cr.nicp.graph;
+    if (cr.laplacian_used) laplacian_ms += cr.laplacian.elapsed_ms;
+    nicp_ms += cr.nicp.total_ms;
+    const auto tp = Clock::now();
     // On a triangle mesh the targets go onto the scan's surface itself (the correspondence
     // search projects onto tangent planes at scan vertices, which a coarse scan's facets miss).
     if (surface_projector) {
@@ -400,6 +403,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       const Eigen::MatrixX3d on_surface = surface_projector->closest_points_near(queries);
       for (size_t k = 0; k < valid.size(); ++k) c.points.row(valid[k]) = on_surface.row(k);
     }
+    projection_ms += ms_since(tp);
     correspond_ms += ms_since(tc);
     if (!first) {
       // Once the surface is close, pairs much farther than the typical one are wrong matches
@@ -563,7 +567,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     if (weights(v) > 0) sum += out.vertex_distance(v), count += 1;
   const double mean_distance = count > 0 ? sum / count : 0;
   out.converged = icp_report.inlier_fraction >= 0.5 && weights.mean() >= 0.3;
-  stages["correspond_ms"] = correspond_ms;
+  stages["correspond_ms"] = correspond_ms;  // of which:
+  stages["laplacian_edit_ms"] = laplacian_ms;
+  stages["nicp_ms"] = nicp_ms;
+  stages["surface_projection_ms"] = projection_ms;
   stages["solve_ms"] = solve_ms;
   stages["total_ms"] = ms_since(t_start);
   report["method"] = fit_method_name(options.method);

@@ -1,9 +1,9 @@
 #include "tsplinemm/fit/fit_subspace.h"
 
-#include <Eigen/Cholesky>
 #include <Eigen/SparseCore>
 
 #include "tsplinemm/error.h"
+#include "tsplinemm/fit/dense_cholesky.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -121,15 +121,24 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
     st.mu = options.smoothness * weights.dot(row_norms) /
             std::max(1e-300, problem.smoothness.diagonal().sum());
     Eigen::MatrixXd& a = st.factor;
-    a.setZero(ng * modes, ng * modes);
-    add_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
     // Data term: the all-samples Gram matrix minus the part of the samples with w < 1 when they
     // are the minority (the usual scan: 5-20 % missing), else built from the weighted rows.
     const Eigen::VectorXd shortfall = Eigen::VectorXd::Ones(samples) - weights;
     const bool subtract = st.full_data_gram && weights.minCoeff() >= 0 && weights.maxCoeff() <= 1 &&
                           (shortfall.array() > 0).count() < samples / 2;
+    if (data_modes.modes == modes) {
+      // One pass over the lower triangle: the factorisation reads nothing else.
+      a.resize(ng * modes, ng * modes);
+      if (subtract)
+        a.triangularView<Eigen::Lower>() = st.mu * *st.smoothness_gram + *st.full_data_gram;
+      else
+        a.triangularView<Eigen::Lower>() = st.mu * *st.smoothness_gram;
+    } else {
+      a.setZero(ng * modes, ng * modes);
+      add_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
+      if (subtract) add_leading_blocks(*st.full_data_gram, ng, data_modes.modes, modes, 1.0, a);
+    }
     if (subtract) {
-      add_leading_blocks(*st.full_data_gram, ng, data_modes.modes, modes, 1.0, a);
       add_masked_gram(data_modes, shortfall, modes, -1.0, a);
     } else {
       add_masked_gram(data_modes, weights, modes, 1.0, a);
@@ -150,9 +159,7 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
             a(g * modes + n_id + e, k * modes + n_id + e) += c * ((g == k ? 1.0 : 0.0) - 1.0 / ng);
     }
     // SPD (data + smoothness + prior): blocked Cholesky on the lower triangle, in place.
-    const Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(a);
-    if (llt.info() != Eigen::Success)
-      throw Error("fit_subspace: the system is not positive definite");
+    if (!llt_in_place(a)) throw Error("fit_subspace: the system is not positive definite");
     st.factored = true;
     st.factored_weights = weights;
     changed.clear();

@@ -103,12 +103,17 @@ NearestNeighbors PointCloudIndex::nearest(const Eigen::MatrixX3d& queries) const
 }
 
 void PointCloudIndex::nearest_into(const Eigen::MatrixX3d& queries, Eigen::VectorXi& indices,
-                                   Eigen::VectorXd& squared_distances, bool parallel) const {
+                                   Eigen::VectorXd& squared_distances, bool parallel,
+                                   bool hinted) const {
   check_queries(queries, "PointCloudIndex::nearest");
   const Eigen::Index m = queries.rows();
+  if (hinted &&
+      (indices.size() != m || (m && (indices.minCoeff() < 0 || indices.maxCoeff() >= size()))))
+    throw Error("PointCloudIndex::nearest: the hints are not one index per query");
   indices.resize(m);
   squared_distances.resize(m);
   const Tree& tree = impl_->tree;
+  const RowPoints& pts = impl_->points;
 #pragma omp parallel for schedule(static) if (parallel && m >= kParallelMinQueries)
   for (Eigen::Index i = 0; i < m; ++i) {
     const double q[3] = {queries(i, 0), queries(i, 1), queries(i, 2)};
@@ -116,6 +121,13 @@ void PointCloudIndex::nearest_into(const Eigen::MatrixX3d& queries, Eigen::Vecto
     double distance = 0;
     nanoflann::KNNResultSet<double, uint32_t> result(1);
     result.init(&index, &distance);
+    if (hinted) {
+      // The hint's own distance bounds the search (nanoflann prunes by the result's worst
+      // distance and only accepts strictly nearer points).
+      index = static_cast<uint32_t>(indices[i]);
+      distance = 0;
+      for (int c = 0; c < 3; ++c) distance += (q[c] - pts(index, c)) * (q[c] - pts(index, c));
+    }
     tree.findNeighbors(result, q, nanoflann::SearchParams());
     indices[i] = static_cast<int>(index);
     squared_distances[i] = distance;

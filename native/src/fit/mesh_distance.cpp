@@ -32,7 +32,8 @@ Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen:
 
 MeshDistance::MeshDistance(const Eigen::MatrixX3d& vertices, const Eigen::MatrixXi& faces)
     : vertices_(vertices), faces_(faces) {
-  if (faces.rows() == 0 || faces.cols() != 3) throw Error("MeshDistance: the mesh has no triangles");
+  if (faces.rows() == 0 || faces.cols() != 3)
+    throw Error("MeshDistance: the mesh has no triangles");
   if (faces.minCoeff() < 0 || faces.maxCoeff() >= vertices.rows())
     throw Error("MeshDistance: a face refers to a vertex that does not exist");
   Eigen::MatrixX3d centroids(faces.rows(), 3);
@@ -61,10 +62,11 @@ Eigen::Vector3d MeshDistance::closest_point(const Eigen::Vector3d& p) const {
   const int v = vertex_index_->nearest(p, &nearest_sq);
   Eigen::Vector3d best = vertices_.row(v).transpose();
   double best_sq = nearest_sq;
-  for (const auto& [f, unused] : centroid_index_->within_radius(p, std::sqrt(nearest_sq) + max_radius_)) {
-    const Eigen::Vector3d x = closest_point_on_triangle(
-        p, vertices_.row(faces_(f, 0)).transpose(), vertices_.row(faces_(f, 1)).transpose(),
-        vertices_.row(faces_(f, 2)).transpose());
+  for (const auto& [f, unused] :
+       centroid_index_->within_radius(p, std::sqrt(nearest_sq) + max_radius_)) {
+    const Eigen::Vector3d x = closest_point_on_triangle(p, vertices_.row(faces_(f, 0)).transpose(),
+                                                        vertices_.row(faces_(f, 1)).transpose(),
+                                                        vertices_.row(faces_(f, 2)).transpose());
     const double d = (x - p).squaredNorm();
     if (d < best_sq) best_sq = d, best = x;
   }
@@ -90,16 +92,26 @@ Eigen::MatrixX3d MeshDistance::closest_points(const Eigen::MatrixX3d& queries) c
 }
 
 Eigen::MatrixX3d MeshDistance::closest_points_near(const Eigen::MatrixX3d& queries, int k) const {
+  const KNearestNeighbors near = vertex_index_->k_nearest(queries, k);
   Eigen::MatrixX3d out(queries.rows(), 3);
 #pragma omp parallel for schedule(dynamic, 256)
   for (int q = 0; q < static_cast<int>(queries.rows()); ++q) {
     const Eigen::Vector3d p = queries.row(q).transpose();
     Eigen::Vector3d best = p;
     double best_sq = 1e300;
-    for (const auto& [v, d2] : vertex_index_->nearest_k(p, k)) {
-      if (d2 < best_sq) best_sq = d2, best = vertices_.row(v).transpose();
+    for (int j = 0; j < near.indices.cols() && near.indices(q, j) >= 0; ++j) {
+      const int v = near.indices(q, j);
+      if (near.squared_distances(q, j) < best_sq)
+        best_sq = near.squared_distances(q, j), best = vertices_.row(v).transpose();
       for (int i = vertex_face_start_[v]; i < vertex_face_start_[v + 1]; ++i) {
         const int f = vertex_faces_[i];
+        // A triangle around a nearer neighbour was tried there (most are shared by 2-3).
+        bool tried = false;
+        for (int e = 0; e < j && !tried; ++e) {
+          const int u = near.indices(q, e);
+          tried = faces_(f, 0) == u || faces_(f, 1) == u || faces_(f, 2) == u;
+        }
+        if (tried) continue;
         const Eigen::Vector3d x = closest_point_on_triangle(
             p, vertices_.row(faces_(f, 0)).transpose(), vertices_.row(faces_(f, 1)).transpose(),
             vertices_.row(faces_(f, 2)).transpose());

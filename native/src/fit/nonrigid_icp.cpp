@@ -332,7 +332,9 @@ void pair_up(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX3d& normals,
              int& flip, Correspondences& out) {
   const Eigen::Index n = vertices.rows();
   Eigen::VectorXd squared;
-  target.nearest_into(vertices, out.target_indices, squared, rules.parallel);
+  // `out` from the last iteration of a loop holds that iteration's pairs: hints for the search.
+  target.nearest_into(vertices, out.target_indices, squared, rules.parallel,
+                      out.target_indices.size() == n);
   const bool test_normals =
       rules.cos_limit >= -1 && normals.rows() == n && target_normals.rows() > 0;
   if (test_normals && flip < 0) {
@@ -676,6 +678,7 @@ Correspondences nonrigid_icp(
   phase = Clock::now();
   Correspondences out;
   out.deformed = deform(x);
+  out.target_indices = pairs.target_indices;
   const Eigen::MatrixX3d normals = vertex_normals(out.deformed, template_faces);
   pair_up(out.deformed, normals, target, target_normals, target_boundary, vertex_weights, rules,
           flip, out);

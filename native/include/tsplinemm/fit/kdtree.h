@@ -66,8 +66,13 @@ class PointCloudIndex {
   /// @param squared_distances receives m squared distances.
   /// @param parallel          false runs on the calling thread (e.g. inside another parallel
   ///                          loop); true uses OpenMP when m is large enough to pay off.
+  /// @param hinted            true: `indices` already holds m valid indices of points near
+  ///                          each query (an ICP loop's last pairs); the search starts with
+  ///                          that point's distance as its bound, so it only visits cells where
+  ///                          something nearer can be: the same answer, found faster.
   void nearest_into(const Eigen::MatrixX3d& queries, Eigen::VectorXi& indices,
-                    Eigen::VectorXd& squared_distances, bool parallel = true) const;
+                    Eigen::VectorXd& squared_distances, bool parallel = true,
+                    bool hinted = false) const;
 
   /// The k nearest indexed points of every query, nearest first, in parallel.
   /// @param queries m x 3 finite positions.
