@@ -97,6 +97,25 @@ def test_scans_in_other_axis_conventions(tsm, fitter, facekit, neutral_scan):
                 assert r["report"]["auto_alignment"]["forward"] == forward
 
 
+def test_point_clouds_in_other_axis_conventions(tsm, fitter, facekit, neutral_scan):
+    """The same for point clouds (a depth camera's output): their normals, oriented toward the
+    default forward axis when the scan is prepared, turn toward each candidate's, and of the
+    candidates that find a face the closest wins (the camera frame can pass for a Z-up cloud)."""
+    s = neutral_scan
+    camera = np.diag([1.0, -1.0, -1.0])
+    z_up = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+    with pytest.raises(ValueError, match="does not look like a face.*--up 0 -1 0 --forward 0 0 -1"):
+        fitter.fit(s["vertices"] @ camera.T, None, method="tsmm-su", identity_only=True)
+    for turn, up, forward in [(camera, [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]),
+                              (z_up, [0.0, 0.0, 1.0], [0.0, -1.0, 0.0])]:
+        r = fitter.fit(s["vertices"] @ turn.T, None, method="tsmm-su", identity_only=True,
+                       tuning={"try_common_axes": 1})
+        r["fitted"] = r["fitted"] @ turn
+        assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
+        assert r["report"]["auto_alignment"]["up"] == up
+        assert r["report"]["auto_alignment"]["forward"] == forward
+
+
 def test_cli_tries_other_axes_only_when_not_given(tsm, cli, model_path, neutral_scan, tmp_path):
     s = neutral_scan
     scan = tmp_path / "camera.ply"

@@ -204,7 +204,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   auto t0 = Clock::now();
   PrepareScanOptions prepare = options.prepare;
   prepare.forward = options.forward;
-  const PreparedScan prepared = prepare_scan(scan, prepare);
+  PreparedScan prepared = prepare_scan(scan, prepare);  // (a cloud's normals may turn below)
   const PointCloudIndex& index = *prepared.index;
   const Eigen::MatrixX3d& scan_points = prepared.points;
   const Eigen::MatrixX3d& scan_normals = prepared.normals;
@@ -337,29 +337,47 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     };
     // Without landmarks the axes matter. When none were given, other common conventions are
     // tried if the default does not find a face: a depth camera's own frame (y down, face
-    // toward -z) and Z-up exports facing -y or +y. Meshes only: a point cloud's normals were
-    // oriented toward `forward` when the scan was prepared.
+    // toward -z) and Z-up exports facing -y or +y. A point cloud's normals, oriented toward
+    // `forward` when the scan was prepared, turn toward each candidate's forward axis.
     std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> axes = {{options.up, options.forward}};
-    if (options.try_common_axes && prepared.faces.rows() > 0)
+    if (options.try_common_axes)
       for (const auto& [u, f] : {std::pair{Eigen::Vector3d(0, -1, 0), Eigen::Vector3d(0, 0, -1)},
                                  std::pair{Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0, -1, 0)},
                                  std::pair{Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0, 1, 0)}})
         if (!(u.isApprox(options.up.normalized()) && f.isApprox(options.forward.normalized())))
           axes.emplace_back(u, f);
+    // The given (or default) axes win when they find a face; otherwise the candidate that
+    // finds one closest (lowest median distance after ICP: a wrong frame can pass the check).
+    struct Found {
+      size_t axes;
+      Similarity pose;
+      IcpReport icp;
+      nlohmann::json icp_json, auto_json;
+      double median_pct;
+    };
+    std::optional<Found> best;
     std::string first_error;
-    for (size_t k = 0; k < axes.size(); ++k) {
+    for (size_t k = 0; k < axes.size() && !(best && best->axes == 0); ++k) {
       try {
+        if (prepared.faces.rows() == 0) orient_normals(prepared.normals, axes[k].second);
         start_from(axes[k].first, axes[k].second);
         refine_and_check();
-        break;
+        const double median_pct = report["icp"]["median_distance_pct_of_eye_distance"];
+        if (!best || median_pct < best->median_pct)
+          best = Found{k, pose, icp_report, report["icp"], report["auto_alignment"], median_pct};
       } catch (const Cancelled&) {
         throw;
       } catch (const Error& e) {
         // The default axes' error speaks for the scan (it names the axes to give).
         if (k == 0) first_error = e.what();
-        if (k + 1 == axes.size()) throw Error(first_error);
       }
     }
+    if (!best) throw Error(first_error);
+    if (prepared.faces.rows() == 0) orient_normals(prepared.normals, axes[best->axes].second);
+    pose = best->pose;
+    icp_report = best->icp;
+    report["icp"] = best->icp_json;
+    report["auto_alignment"] = best->auto_json;
   }
 
   std::unique_ptr<MeshDistance> surface_projector;

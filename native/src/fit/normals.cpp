@@ -58,11 +58,15 @@ Eigen::MatrixX3d point_cloud_normals(const PointCloudIndex& index, int k,
     const Eigen::Vector3d values = eigen.eigenvalues();  // ascending
     // A neighbourhood without a plane (all points on a line or one spot) has no normal.
     if (!(values[1] > 1e-12 * values[2])) continue;
-    Eigen::Vector3d n = eigen.eigenvectors().col(0);
-    if (n.dot(orientation) < 0) n = -n;
-    normals.row(i) = n.transpose();
+    normals.row(i) = eigen.eigenvectors().col(0).transpose();
   }
+  orient_normals(normals, orientation);
   return normals;
+}
+
+void orient_normals(Eigen::MatrixX3d& normals, const Eigen::Vector3d& orientation) {
+  for (Eigen::Index i = 0; i < normals.rows(); ++i)
+    if (normals.row(i).dot(orientation) < 0) normals.row(i) *= -1;
 }
 
 }  // namespace tsplinemm::fit

@@ -27,4 +27,9 @@ Eigen::MatrixX3d vertex_normals(const Eigen::MatrixX3d& vertices, const Eigen::M
 Eigen::MatrixX3d point_cloud_normals(const PointCloudIndex& index, int k = 12,
                                      const Eigen::Vector3d& orientation = Eigen::Vector3d::Zero());
 
+/// Flips each normal whose side is not that of `orientation` (n . orientation < 0), in place:
+/// a point cloud's normals have no side of their own, so a fit that tries another forward axis
+/// turns them toward it.
+void orient_normals(Eigen::MatrixX3d& normals, const Eigen::Vector3d& orientation);
+
 }  // namespace tsplinemm::fit
