@@ -4,6 +4,9 @@
 Table 2 analog: neutral faces from all 100 identity modes, fitted with a model built from 10.
 Table 3 analog: random identity + expressions; the model has only part of the expressions.
 Kinect analog: front-view depth-camera-like point clouds (visible side, noise, holes).
+Expression-free: neutral faces fitted with the expressions on (the usual scan, the default
+fit): the neutral the fit returns against the true one (its own random stream, so the other
+tables do not move with it).
 Errors are % of the outer-eye-corner distance over the narrow face area (vertices 0..6705).
 
     /usr/bin/python3 scripts/evaluate.py [--samples N] [--out out/evaluation]
@@ -45,6 +48,8 @@ def main():
                                                     str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
     ap.add_argument("--out", default=str(REPO / "out" / "evaluation"))
     ap.add_argument("--seed", type=int, default=2017)
+    ap.add_argument("--tuning", default="{}",
+                    help='JSON tuning options for every fit (Fitter.fit), e.g. \'{"separation_nonnegative": 0}\'')
     a = ap.parse_args()
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
@@ -57,13 +62,25 @@ def main():
     held_out = ["mouthFunnel", "cheekPuff_L", "mouthPucker", "browDown_R"]
     fk = tsm.read_facekit(a.ict)
     tris = syn.face_triangles(fk)
-    fitter = tsm.Fitter(tsm.load_model(str(model_id)))
+    tuning = json.loads(a.tuning)
+    model_fitter = tsm.Fitter(tsm.load_model(str(model_id)))
+
+    class TunedFitter:  # every fit with the given tuning
+        model = model_fitter.model
+
+        @staticmethod
+        def fit(*args, **kwargs):
+            return model_fitter.fit(*args, tuning=tuning, **kwargs)
+
+    fitter = TunedFitter()
     model = fitter.model
     rng = np.random.default_rng(a.seed)
+    rng_neutral = np.random.default_rng(a.seed + 1000)
     in_model = ["jawOpen", "mouthSmile_L", "mouthSmile_R", "eyeBlink_L", "browInnerUp_R"]
 
     results = {"table2": {m: [] for m in METHODS}, "table3": {m: [] for m in METHODS},
-               "kinect": {m: [] for m in METHODS}, "seconds": {m: [] for m in METHODS}}
+               "kinect": {m: [] for m in METHODS}, "seconds": {m: [] for m in METHODS},
+               "neutral": {m: [] for m in METHODS}}
     heat = {m: np.zeros(syn.FACE_VERTICES) for m in METHODS}
     for sample in range(a.samples):
         # Table 2: neutral.
@@ -97,6 +114,14 @@ def main():
             s["identity_correspondence_pct"] = ident["correspondence_pct"]
             s["expressions"] = expr
             results["table3"][m].append(s)
+        # Expression-free face, fitted with the expressions on: is its identity kept?
+        posed, neutral = syn.draw_face(fk, rng_neutral)
+        verts, faces = syn.subdivide(posed, tris, rng_neutral)
+        idx, lm = syn.landmark_clicks(fk, posed, rng_neutral)
+        eye = np.linalg.norm(posed[syn.EYE_CORNERS[0]] - posed[syn.EYE_CORNERS[1]])
+        for m in METHODS:
+            r = fitter.fit(verts, faces, idx, lm, method=m)
+            results["neutral"][m].append(syn.scores(tsm, r["neutral"], neutral, tris, tris, eye))
         # Kinect analog: visible side of a neutral face, noise and holes, no faces.
         posed, neutral = syn.draw_face(fk, rng)
         cloud = syn.depth_camera(posed, tris, rng)
@@ -111,8 +136,9 @@ def main():
 
     summary = {}
     lines = ["| method | Table 2 surface % (paper) | Table 2 correspondence % | Table 3 expression surface % | "
-             "Table 3 identity surface % | Table 3 identity per-vertex % | Kinect-like surface % | seconds per fit |",
-             "|---|---|---|---|---|---|---|---|"]
+             "Table 3 identity surface % | Table 3 identity per-vertex % | Kinect-like surface % | seconds per fit | "
+             "expression-free identity surface % |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for m in METHODS:
         summary[m] = {
             "table2_surface_pct": mean(results["table2"][m], "surface_pct"),
@@ -122,12 +148,14 @@ def main():
             "table3_identity_correspondence_pct": mean(results["table3"][m], "identity_correspondence_pct"),
             "kinect_surface_pct": mean(results["kinect"][m], "surface_pct"),
             "seconds": float(np.mean(results["seconds"][m])),
+            "expression_free_identity_pct": mean(results["neutral"][m], "surface_pct"),
         }
         s = summary[m]
         lines.append(f"| {m} | {s['table2_surface_pct']:.3f} ({PAPER['table2'][m]}) | "
                      f"{s['table2_correspondence_pct']:.2f} | {s['table3_surface_pct']:.3f} | "
                      f"{s['table3_identity_pct']:.3f} | {s['table3_identity_correspondence_pct']:.2f} | "
-                     f"{s['kinect_surface_pct']:.3f} | {s['seconds']:.2f} |")
+                     f"{s['kinect_surface_pct']:.3f} | {s['seconds']:.2f} | "
+                     f"{s['expression_free_identity_pct']:.3f} |")
         # Mean distance of each fitted vertex to the true surface (Table 2 scans); red = 1 %.
         model.write_heat_map(heat[m], 1.0, str(out / f"heatmap_{m}.png"))
     table = "\n".join(lines)

@@ -49,6 +49,8 @@ const std::map<std::string, void (*)(fit::FitOptions&, double)>& tuning_setters(
        [](fit::FitOptions& o, double v) { o.separation.expression_prior = v; }},
       {"separation_expression_coupling",
        [](fit::FitOptions& o, double v) { o.separation.expression_coupling = v; }},
+      {"separation_nonnegative",
+       [](fit::FitOptions& o, double v) { o.separation.nonnegative_expressions = v != 0; }},
       {"separate_identity", [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }},
       {"try_common_axes", [](fit::FitOptions& o, double v) { o.try_common_axes = v != 0; }},
       {"detail_tolerance", [](fit::FitOptions& o, double v) { o.details.tolerance = v; }},
@@ -148,8 +150,9 @@ void bind_fit(py::module_& m) {
           "identity_smoothness, contour, subspace_rounds, detail_rounds, trim_factor,\n"
           "unobserved_ridge, ridge, expression_ridge, active_expression_ridge,\n"
           "separation_prior, separation_expression_prior, separation_expression_coupling,\n"
-          "separate_identity (0/1), try_common_axes (0/1: without landmarks, also try other axis\n"
-          "conventions when up/forward find no face on a mesh), "
+          "separation_nonnegative (0/1: blend-shape weights >= 0), separate_identity (0/1),\n"
+          "try_common_axes (0/1: without landmarks, also try other axis conventions when\n"
+          "up/forward find no face), "
           "detail_tolerance,\n"
           "max_scan_points.");
 }

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
+#include <algorithm>
 #include <random>
 
 #include "tsplinemm/fit/fit_problem.h"
@@ -95,9 +96,11 @@ Data random_data(const fit::FitProblem& p, unsigned seed) {
 struct DenseSubspace {
   Eigen::VectorXd control_points, identity_control_points;
 };
+// `held`: coefficients (positions in x) fixed at 0, the rest solved for (the reduced system).
 DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
                              const Eigen::VectorXd& scale_weights,
-                             const Eigen::MatrixX3d& reference, const fit::SubspaceOptions& o) {
+                             const Eigen::MatrixX3d& reference, const fit::SubspaceOptions& o,
+                             const std::vector<int>& held = {}) {
   const model::Model& m = *p.model;
   const int n = m.control_points(), n_id = m.identity_modes();
   const int modes = n_id + (o.expressions ? m.expression_modes() : 0);
@@ -134,7 +137,14 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
   const Eigen::VectorXd rhs =
       masked.transpose() * (b.transpose() * w3.asDiagonal() * (flat(d.targets) - b * flat(m.mean)) +
                             mu * qs * (flat(reference) - flat(m.mean)));
-  const Eigen::VectorXd x = a.llt().solve(rhs);
+  std::vector<int> free;
+  for (int k = 0; k < a.rows(); ++k)
+    if (std::find(held.begin(), held.end(), k) == held.end()) free.push_back(k);
+  const Dense reduced = a(free, free);
+  const Eigen::VectorXd reduced_rhs = rhs(free);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(a.rows());
+  const Eigen::VectorXd x_free = reduced.llt().solve(reduced_rhs);
+  for (size_t k = 0; k < free.size(); ++k) x(free[k]) = x_free(k);
   // The identity part drops the expression columns.
   Eigen::VectorXd x_id = x;
   for (int g = 0; g < ng; ++g) x_id.segment(g * modes + n_id, modes - n_id).setZero();
@@ -345,7 +355,8 @@ TEST(SeparateIdentity, EqualsDenseSolveOnTheFittedSurfaceAndIsSharedPerModel) {
   Eigen::MatrixX3d fitted = m.mean;
   for (int i = 0; i < fitted.size(); ++i) fitted.data()[i] += 0.02 * normal(rng);
   const fit::SubspaceOptions subspace;
-  const fit::SeparationOptions separation;
+  fit::SeparationOptions separation;
+  separation.nonnegative_expressions = false;  // (the constrained solve: the next test)
   const auto separator = fit::identity_separator(p, subspace, separation);
   const fit::IdentitySeparation got = separator->separate(fitted);
 
@@ -370,6 +381,48 @@ TEST(SeparateIdentity, EqualsDenseSolveOnTheFittedSurfaceAndIsSharedPerModel) {
   other.expression_prior *= 2;
   EXPECT_NE(fit::identity_separator(p, subspace, other), separator);
   EXPECT_TRUE(fit::identity_separator(p, subspace, other)->made_for(p, subspace, other));
+}
+
+// Blend-shape weights are >= 0: the separation holds the negative ones at 0, and its answer is
+// the dense solve of the system without them.
+TEST(SeparateIdentity, NonnegativeExpressionsEqualTheReducedDenseSolve) {
+  const model::Model m = small_model(4, 3, 21);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  std::mt19937 rng(24);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Eigen::MatrixX3d fitted = m.mean;
+  for (int i = 0; i < fitted.size(); ++i) fitted.data()[i] += 0.02 * normal(rng);
+  const fit::SubspaceOptions subspace;
+  const fit::SeparationOptions separation;  // nonnegative by default
+  ASSERT_TRUE(separation.nonnegative_expressions);
+  const fit::IdentitySeparation got =
+      fit::identity_separator(p, subspace, separation)->separate(fitted);
+  fit::SeparationOptions unconstrained = separation;
+  unconstrained.nonnegative_expressions = false;
+  const fit::IdentitySeparation free =
+      fit::identity_separator(p, subspace, unconstrained)->separate(fitted);
+  ASSERT_LT(free.expression.minCoeff(), 0) << "the test needs some negative weights";
+  EXPECT_GE(got.expression.minCoeff(), 0.0);
+
+  const int n_id = m.identity_modes(), modes = n_id + m.expression_modes();
+  std::vector<int> held;
+  for (size_t g = 0; g < p.group_unit.size(); ++g)
+    for (int e = 0; e < m.expression_modes(); ++e)
+      if (got.expression(e, p.group_unit[g]) == 0.0)
+        held.push_back(static_cast<int>(g) * modes + n_id + e);
+  ASSERT_FALSE(held.empty());
+  fit::SubspaceOptions o = subspace;
+  o.prior = separation.prior;
+  o.expression_prior = separation.expression_prior;
+  o.expression_coupling = separation.expression_coupling;
+  Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
+  const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o, held);
+  EXPECT_LT((flat(got.identity_control_points) - expected.identity_control_points).norm(),
+            1e-9 * expected.identity_control_points.norm());
+  const Eigen::VectorXd expected_offset =
+      expected.control_points - expected.identity_control_points;
+  EXPECT_LT((flat(got.expression_offset) - expected_offset).norm(),
+            1e-9 * std::max(1e-12, expected_offset.norm()));
 }
 
 // A face that is the mean plus one expression at full weight: the separation takes most of it

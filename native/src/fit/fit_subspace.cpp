@@ -1,6 +1,8 @@
 #include "tsplinemm/fit/fit_subspace.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/SparseCore>
+#include <algorithm>
 
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/dense_cholesky.h"
@@ -228,6 +230,34 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
     }
   }
   if (!x.allFinite()) throw Error("fit_subspace: the system could not be solved");
+  if (options.nonnegative_expressions && n_ex > 0 && changed.empty()) {
+    // Blend-shape weights are >= 0: the negative ones are held at 0 and the rest re-solved
+    // (x = x0 - A⁻¹E λ with Eᵀx = 0 for the held entries E), until none is negative.
+    const Eigen::VectorXd x0 = x;
+    std::vector<int> held;
+    for (int round = 0; round < 8; ++round) {
+      const size_t before = held.size();
+      for (int g = 0; g < ng; ++g)
+        for (int e = 0; e < n_ex; ++e) {
+          const int k = g * modes + n_id + e;
+          if (x(k) < 0 && std::find(held.begin(), held.end(), k) == held.end()) held.push_back(k);
+        }
+      if (held.size() == before) break;
+      const int h = static_cast<int>(held.size());
+      Eigen::MatrixXd columns = Eigen::MatrixXd::Zero(x.size(), h);
+      for (int j = 0; j < h; ++j) columns(held[j], j) = 1;
+      st.lower().solveInPlace(columns);
+      st.upper().solveInPlace(columns);  // A⁻¹E
+      Eigen::MatrixXd m(h, h);
+      Eigen::VectorXd held_x0(h);
+      for (int j = 0; j < h; ++j) {
+        held_x0(j) = x0(held[j]);
+        for (int i = 0; i < h; ++i) m(i, j) = columns(held[i], j);
+      }
+      x = x0 - columns * m.ldlt().solve(held_x0);
+      for (int k : held) x(k) = 0;
+    }
+  }
   st.x = x;
 
   const auto& group_unit = *st.group_unit;

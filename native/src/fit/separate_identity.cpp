@@ -9,6 +9,7 @@ SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
   o.prior = options.prior;
   o.expression_prior = options.expression_prior;
   o.expression_coupling = options.expression_coupling;
+  o.nonnegative_expressions = options.nonnegative_expressions;
   o.per_unit = true;
   o.expressions = true;
   return o;
@@ -27,7 +28,8 @@ bool IdentitySeparator::made_for(const FitProblem& problem, const SubspaceOption
   const SubspaceOptions o = separation_subspace(subspace, options);
   return problem_ == &problem && o.smoothness == subspace_.smoothness &&
          o.prior == subspace_.prior && o.expression_prior == subspace_.expression_prior &&
-         o.expression_coupling == subspace_.expression_coupling;
+         o.expression_coupling == subspace_.expression_coupling &&
+         o.nonnegative_expressions == subspace_.nonnegative_expressions;
 }
 
 IdentitySeparation IdentitySeparator::separate(const Eigen::MatrixX3d& control_points) {

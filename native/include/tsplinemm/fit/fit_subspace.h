@@ -23,6 +23,9 @@ struct SubspaceOptions {
   /// blend shapes, so units that disagree about an expression's weight are more likely fitting
   /// something else (used by the identity separation; 0 in Algorithm 1).
   double expression_coupling = 0.0;
+  /// Hold the expression coefficients β >= 0 (blend-shape weights), for a factorised round's
+  /// weights only (the identity separation); negative ones are set to 0 and the rest re-solved.
+  bool nonnegative_expressions = false;
   /// Per shape unit (Eq. 3, T-splineMM_SUs) or one global set (Eq. 2, the 3DMM_Glb baseline).
   bool per_unit = true;
   /// Fit expression coefficients β too (false: identity only, for neutral scans).

@@ -18,12 +18,15 @@ namespace tsplinemm::fit {
 /// the finished surface once more with MAP-strength priors on both leaves the fit itself
 /// untouched and takes away only the expression the model's expressions explain at plausible
 /// weights, about alike in every unit (on the evaluation's expression scans the identity error
-/// drops by ~20 %).
+/// drops by ~20 %), and never negative: the identity detail the identity modes lack otherwise
+/// leaks into negative weights of the expressions (on expression-free faces the neutral's error
+/// drops by ~30 % with β >= 0).
 struct SeparationOptions {
   bool enabled = true;
-  double prior = 0.1;               ///< on the identity coefficients α
-  double expression_prior = 0.1;    ///< on the expression coefficients β
-  double expression_coupling = 10;  ///< of the units' β (SubspaceOptions::expression_coupling)
+  double prior = 0.1;                   ///< on the identity coefficients α
+  double expression_prior = 0.1;        ///< on the expression coefficients β
+  double expression_coupling = 10;      ///< of the units' β (SubspaceOptions::expression_coupling)
+  bool nonnegative_expressions = true;  ///< β >= 0 (SubspaceOptions::nonnegative_expressions)
 };
 
 struct IdentitySeparation {
