@@ -345,25 +345,37 @@ TEST(RefineDetails, ExpressionRidgeMovesDetailToIdentityWhereExpressionsDoNotAct
   EXPECT_LT(still_b, 0.05 * still_a);
 }
 
+// The model's mean with small random offsets: a fitted surface for the separation tests.
+Eigen::MatrixX3d perturbed_mean(const model::Model& m, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Eigen::MatrixX3d fitted = m.mean;
+  for (int i = 0; i < fitted.size(); ++i) fitted.data()[i] += 0.02 * normal(rng);
+  return fitted;
+}
+
+// Algorithm 1's options with the separation's priors (what the separator solves).
+fit::SubspaceOptions with_separation_priors(fit::SubspaceOptions o,
+                                            const fit::SeparationOptions& separation) {
+  o.prior = separation.prior;
+  o.expression_prior = separation.expression_prior;
+  o.expression_coupling = separation.expression_coupling;
+  return o;
+}
+
 // The separation is Eq. (7) on the fitted surface itself (all weights 1, reference = the fit)
 // with the separation's priors; a model's separator is made once and reused.
 TEST(SeparateIdentity, EqualsDenseSolveOnTheFittedSurfaceAndIsSharedPerModel) {
   const model::Model m = small_model(4, 3, 21);
   const fit::FitProblem p = fit::make_fit_problem(m);
-  std::mt19937 rng(22);
-  std::normal_distribution<double> normal(0.0, 1.0);
-  Eigen::MatrixX3d fitted = m.mean;
-  for (int i = 0; i < fitted.size(); ++i) fitted.data()[i] += 0.02 * normal(rng);
+  const Eigen::MatrixX3d fitted = perturbed_mean(m, 22);
   const fit::SubspaceOptions subspace;
   fit::SeparationOptions separation;
   separation.nonnegative_expressions = false;  // (the constrained solve: the next test)
   const auto separator = fit::identity_separator(p, subspace, separation);
   const fit::IdentitySeparation got = separator->separate(fitted);
 
-  fit::SubspaceOptions o = subspace;
-  o.prior = separation.prior;
-  o.expression_prior = separation.expression_prior;
-  o.expression_coupling = separation.expression_coupling;
+  const fit::SubspaceOptions o = with_separation_priors(subspace, separation);
   ASSERT_GT(o.expression_coupling, 0);
   Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
   const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o);
@@ -388,10 +400,7 @@ TEST(SeparateIdentity, EqualsDenseSolveOnTheFittedSurfaceAndIsSharedPerModel) {
 TEST(SeparateIdentity, NonnegativeExpressionsEqualTheReducedDenseSolve) {
   const model::Model m = small_model(4, 3, 21);
   const fit::FitProblem p = fit::make_fit_problem(m);
-  std::mt19937 rng(24);
-  std::normal_distribution<double> normal(0.0, 1.0);
-  Eigen::MatrixX3d fitted = m.mean;
-  for (int i = 0; i < fitted.size(); ++i) fitted.data()[i] += 0.02 * normal(rng);
+  const Eigen::MatrixX3d fitted = perturbed_mean(m, 24);
   const fit::SubspaceOptions subspace;
   const fit::SeparationOptions separation;  // nonnegative by default
   ASSERT_TRUE(separation.nonnegative_expressions);
@@ -411,10 +420,7 @@ TEST(SeparateIdentity, NonnegativeExpressionsEqualTheReducedDenseSolve) {
       if (got.expression(e, p.group_unit[g]) == 0.0)
         held.push_back(static_cast<int>(g) * modes + n_id + e);
   ASSERT_FALSE(held.empty());
-  fit::SubspaceOptions o = subspace;
-  o.prior = separation.prior;
-  o.expression_prior = separation.expression_prior;
-  o.expression_coupling = separation.expression_coupling;
+  const fit::SubspaceOptions o = with_separation_priors(subspace, separation);
   Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
   const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o, held);
   EXPECT_LT((flat(got.identity_control_points) - expected.identity_control_points).norm(),
