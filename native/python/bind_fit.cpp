@@ -27,6 +27,7 @@ const std::map<std::string, void (*)(fit::FitOptions&, double)>& tuning_setters(
   static const std::map<std::string, void (*)(fit::FitOptions&, double)> setters = {
       {"subspace_smoothness", [](fit::FitOptions& o, double v) { o.subspace.smoothness = v; }},
       {"subspace_prior", [](fit::FitOptions& o, double v) { o.subspace.prior = v; }},
+      {"mirror_weight", [](fit::FitOptions& o, double v) { o.mirror_weight = v; }},
       {"expression_prior", [](fit::FitOptions& o, double v) { o.subspace.expression_prior = v; }},
       {"detail_smoothness", [](fit::FitOptions& o, double v) { o.details.smoothness = v; }},
       {"identity_smoothness",

@@ -15,6 +15,7 @@
 #include "tsplinemm/fit/landmark_align.h"
 #include "tsplinemm/fit/laplacian_edit.h"
 #include "tsplinemm/fit/mesh_edges.h"
+#include "tsplinemm/fit/mirror_targets.h"
 #include "tsplinemm/fit/nonrigid_icp.h"
 #include "tsplinemm/fit/normals.h"
 #include "tsplinemm/fit/similarity.h"
@@ -348,3 +349,89 @@ TEST(FitNonrigidIcp, PairsBeyondEpsilonHaveZeroWeight) {
 }
 
 }  // namespace
+
+namespace {
+
+// Samples of a shape symmetric about x = 0.3, one on the plane, one without a mirror partner.
+Eigen::MatrixX3d symmetric_samples() {
+  Eigen::MatrixX3d p(6, 3);
+  p << 0.3, 0, 0,  // on the plane
+      1.3, 1, 0,   // pair (1, 2)
+      -0.7, 1, 0,  //
+      0.8, 2, 1,   // pair (3, 4)
+      -0.2, 2, 1,  //
+      2.0, 5, 5;   // no partner
+  return p;
+}
+
+}  // namespace
+
+TEST(FitMirrorTargets, FindsMirrorPairsAcrossTheGivenPlane) {
+  const Eigen::VectorXi m = sample_mirrors(symmetric_samples(), 0.3, 1e-9);
+  ASSERT_EQ(m.size(), 6);
+  EXPECT_EQ(m(0), 0);
+  EXPECT_EQ(m(1), 2);
+  EXPECT_EQ(m(2), 1);
+  EXPECT_EQ(m(3), 4);
+  EXPECT_EQ(m(4), 3);
+  EXPECT_EQ(m(5), -1);
+  // Across another plane nothing pairs up (an asymmetric model gets no mirrored targets).
+  const Eigen::VectorXi none = sample_mirrors(symmetric_samples(), 0.0, 1e-3);
+  EXPECT_EQ((none.array() >= 0).count(), 0);
+}
+
+TEST(FitMirrorTargets, OnlySamplesWithoutDataGetTheirMirrorsReflectedCorrection) {
+  const Eigen::VectorXi m = sample_mirrors(symmetric_samples(), 0.3, 1e-9);
+  const Eigen::MatrixX3d surface = Eigen::MatrixX3d::Random(6, 3);
+  Eigen::MatrixX3d targets = Eigen::MatrixX3d::Random(6, 3);
+  const Eigen::MatrixX3d before = targets;
+  Eigen::VectorXd weights(6);
+  weights << 0, 1, 0, 0, 0, 0;  // 2's mirror was seen; 3 and 4 both missing; 0 on the plane
+  EXPECT_EQ(add_mirrored_targets(m, 0.25, surface, targets, weights), 1);
+  EXPECT_DOUBLE_EQ(weights(2), 0.25);
+  // Sample 2 moves as its mirror 1 is asked to, reflected in x.
+  EXPECT_DOUBLE_EQ(targets(2, 0) - surface(2, 0), -(before(1, 0) - surface(1, 0)));
+  EXPECT_DOUBLE_EQ(targets(2, 1) - surface(2, 1), before(1, 1) - surface(1, 1));
+  EXPECT_DOUBLE_EQ(targets(2, 2) - surface(2, 2), before(1, 2) - surface(1, 2));
+  for (int j : {0, 1, 3, 4, 5}) EXPECT_TRUE(targets.row(j) == before.row(j)) << j;
+  EXPECT_EQ(weights(0) + weights(3) + weights(4) + weights(5), 0);
+  EXPECT_EQ(weights(1), 1);  // real data are never replaced
+  // Weight 0 leaves everything as it was; a weight outside [0, 1] is an error.
+  Eigen::VectorXd w2(6);
+  w2 << 0, 1, 0, 0, 0, 0;
+  Eigen::MatrixX3d t2 = before;
+  EXPECT_EQ(add_mirrored_targets(m, 0.0, surface, t2, w2), 0);
+  EXPECT_TRUE(t2 == before);
+  EXPECT_THROW(add_mirrored_targets(m, 1.5, surface, t2, w2), tsplinemm::Error);
+}
+
+TEST(FitMirrorTargets, MissingSideIsTheSeenSideReflectedInTheScansOwnPlane) {
+  // Samples symmetric about x = 0; the "scan" is that shape moved by a rigid transform, so its
+  // symmetry plane is tilted and off-centre; one side is partly missing.
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const int half = 200;
+  Eigen::MatrixX3d samples(2 * half, 3);
+  for (int k = 0; k < half; ++k) {
+    samples.row(k) << 0.1 + std::abs(u(rng)), u(rng), 0.3 * u(rng);
+    samples.row(half + k) << -samples(k, 0), samples(k, 1), samples(k, 2);
+  }
+  const Eigen::VectorXi mirror = sample_mirrors(samples, 0.0, 1e-12);
+  ASSERT_EQ((mirror.array() < 0).count(), 0);
+  Similarity pose;
+  pose.rotation =
+      Eigen::AngleAxisd(0.4, Eigen::Vector3d(0.3, 1, 0.2).normalized()).toRotationMatrix();
+  pose.translation = Eigen::Vector3d(2, -1, 0.5);
+  const Eigen::MatrixX3d truth = pose.apply(samples);
+  Eigen::MatrixX3d targets = truth;
+  Eigen::VectorXd weights = Eigen::VectorXd::Ones(2 * half);
+  for (int k = 0; k < half / 2; ++k) {
+    weights(k) = 0;
+    targets.row(k).setZero();
+  }
+  const Eigen::MatrixX3d surface = Eigen::MatrixX3d::Zero(2 * half, 3);  // not used with a plane
+  EXPECT_EQ(add_mirrored_targets(mirror, 0.5, surface, targets, weights), half / 2);
+  EXPECT_LT((targets - truth).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_DOUBLE_EQ(weights.head(half / 2).maxCoeff(), 0.5);
+  EXPECT_DOUBLE_EQ(weights.tail(2 * half - half / 2).minCoeff(), 1.0);
+}

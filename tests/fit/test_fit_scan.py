@@ -131,6 +131,42 @@ def test_cli_tries_other_axes_only_when_not_given(tsm, cli, model_path, neutral_
     assert np.linalg.norm(fitted[:6706] - s["truth"][:6706], axis=1).mean() < 0.03 * s["eye"]
 
 
+def half_face_scan(facekit, seed):
+    """A random face with one side cut off beyond the outer eye corner, in a random pose."""
+    rng = np.random.default_rng(seed)
+    tris = syn.face_triangles(facekit)
+    face, _ = syn.draw_face(facekit, rng)
+    corner = face[syn.EYE_CORNERS[0], 0]  # iBUG 36
+    keep = face[:, 0] * np.sign(corner) < abs(corner)
+    remap = -np.ones(len(face), int)
+    remap[keep] = np.arange(keep.sum())
+    posed = syn.apply(syn.random_pose(rng, units=10), face)
+    idx, lm = syn.landmark_clicks(facekit, posed, rng)
+    on = keep[facekit.landmarks68[idx]]
+    return dict(vertices=posed[keep], faces=remap[tris[keep[tris].all(axis=1)]], indices=idx[on],
+                landmarks=lm[on], truth=posed, truth_faces=tris, hidden=~keep[:syn.NARROW_VERTICES],
+                eye=np.linalg.norm(posed[syn.EYE_CORNERS[0]] - posed[syn.EYE_CORNERS[1]]))
+
+
+def test_a_scan_missing_one_side_gets_it_from_the_other(tsm, fitter, facekit):
+    """The missing side follows the seen one reflected (mirrored corrections) instead of
+    whatever the subspace does without data; the seen side stays as it was."""
+    errors = {0.0: [], 0.25: []}
+    for seed in (700, 701):
+        scan = half_face_scan(facekit, seed)
+        assert scan["hidden"].mean() > 0.05
+        distance = syn.SurfaceDistance(tsm, scan["truth"], scan["truth_faces"])
+        for weight in errors:
+            r = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"],
+                           identity_only=True, tuning={"mirror_weight": weight})
+            assert (r["report"]["mirrored_samples"] > 100) == (weight > 0)
+            e = distance(r["fitted"][:syn.NARROW_VERTICES]) / scan["eye"] * 100
+            errors[weight].append((e[~scan["hidden"]].mean(), e[scan["hidden"]].mean()))
+    (seen_off, hidden_off), (seen_on, hidden_on) = (np.mean(errors[w], axis=0) for w in errors)
+    assert hidden_on < 0.75 * hidden_off, errors
+    assert seen_on < 1.1 * seen_off, errors
+
+
 def test_expression_scan_separates_identity(tsm, fitter, facekit):
     rng = np.random.default_rng(5)
     tris = syn.face_triangles(facekit)

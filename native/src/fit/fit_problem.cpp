@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "tsplinemm/error.h"
+#include "tsplinemm/fit/mirror_targets.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/io/mesh_io.h"
@@ -62,6 +63,14 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   p.basis = basis.matrix(model.template_params);
   p.sample_faces = io::triangulate_polygons(model.template_faces);
   p.landmark_samples = model.landmark_vertices;
+  {
+    // Mirror pairs of the mean face, within 0.5 % of its size of an exact reflection.
+    const Eigen::MatrixX3d mean_surface = p.basis * model.mean;
+    p.mirror_plane_x = mean_surface.col(0).mean();
+    const double size =
+        (mean_surface.colwise().maxCoeff() - mean_surface.colwise().minCoeff()).norm();
+    p.sample_mirror = sample_mirrors(mean_surface, p.mirror_plane_x, 0.005 * size);
+  }
   p.laplacian_editor =
       std::make_shared<LaplacianEditor>(p.sample_faces, static_cast<int>(p.basis.rows()));
 

@@ -12,6 +12,7 @@
 #include "tsplinemm/fit/landmark_align.h"
 #include "tsplinemm/fit/mesh_distance.h"
 #include "tsplinemm/fit/mesh_edges.h"
+#include "tsplinemm/fit/mirror_targets.h"
 #include "tsplinemm/fit/normals.h"
 #include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/model/shape_units.h"
@@ -457,17 +458,22 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   state.identity_control_points = model.mean;
   t0 = Clock::now();
   double solve_ms = 0;
+  int mirrored = 0;  // samples given a mirrored target in the last round
   int subspace_rounds = 0;
   for (int r = 0; r < options.subspace_rounds; ++r) {
     report_progress(options, "fitting the shape units", 0.1 + 0.5 * r / options.subspace_rounds);
     const Correspondences c = correspond(state.full, r == 0 ? Round::first : Round::subspace);
-    const Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
+    Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
+    Eigen::VectorXd solve_weights = weights;
+    mirrored = add_mirrored_targets(problem.sample_mirror, options.mirror_weight, state.full,
+                                    targets, solve_weights);
     const auto ts = Clock::now();
     SurfaceState next;
     double data_energy = 0;
     int subspace_iterations = 0;
     if (tspline) {
-      const SubspaceSolution sol = subspace_fitter->solve(targets, weights, state.control_points);
+      const SubspaceSolution sol =
+          subspace_fitter->solve(targets, solve_weights, state.control_points);
       subspace_iterations = sol.iterations;
       next.control_points = sol.control_points;
       next.identity_control_points = sol.identity_control_points;
@@ -477,8 +483,9 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       next.beta = sol.expression;
       data_energy = sol.data_energy;
     } else {
-      next = baseline->solve(targets, weights, so.prior);
-      data_energy = (weights.asDiagonal() * (next.full - targets).rowwise().squaredNorm()).sum();
+      next = baseline->solve(targets, solve_weights, so.prior);
+      data_energy =
+          (solve_weights.asDiagonal() * (next.full - targets).rowwise().squaredNorm()).sum();
     }
     solve_ms += ms_since(ts);
     const double change = rms_change(next.full, state.full);
@@ -511,9 +518,12 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       report_progress(options, "refining details", 0.6 + 0.35 * r / options.detail_rounds);
       const Eigen::MatrixX3d surface = problem.basis * (state.control_points + xi_id + xi_ex);
       const Correspondences c = correspond(surface, Round::detail);
-      const Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
+      Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
+      Eigen::VectorXd solve_weights = weights;
+      mirrored = add_mirrored_targets(problem.sample_mirror, options.mirror_weight, surface,
+                                      targets, solve_weights);
       const auto ts = Clock::now();
-      d = refiner.solve(targets, weights, state.control_points, state.identity_control_points,
+      d = refiner.solve(targets, solve_weights, state.control_points, state.identity_control_points,
                         reference_full, reference_identity, r > 0 ? &d : nullptr);
       solve_ms += ms_since(ts);
       detail_iterations += d.iterations;
@@ -598,6 +608,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   report["model_to_scan"] = similarity_json(model_to_scan);
   report["mean_distance"] = mean_distance;
   report["inlier_fraction"] = weights.mean();
+  report["mirrored_samples"] = mirrored;
   report["converged"] = out.converged;
   out.report_json = report.dump();
   report_progress(options, "done", 1.0);
