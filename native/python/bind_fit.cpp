@@ -154,8 +154,8 @@ void bind_fit(py::module_& m) {
           "separation_nonnegative (0/1: blend-shape weights >= 0), separate_identity (0/1),\n"
           "try_common_axes (0/1: without landmarks, also try other axis conventions when\n"
           "up/forward find no face), "
-          "detail_tolerance,\n"
-          "max_scan_points.");
+          "detail_tolerance, mirror_weight (0..1; 0: no mirrored targets for the side a\n"
+          "scan misses), max_scan_points.");
 }
 
 }  // namespace tsplinemm::python
