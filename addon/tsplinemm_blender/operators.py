@@ -168,6 +168,9 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
     method: EnumProperty(name="Method", items=fitting.METHODS, default="tsmm-ref")
     identity_only: BoolProperty(name="Neutral Scan", default=False,
                                 description="Fit identity only (the scan has no expression)")
+    mirror_missing: BoolProperty(name="Complete From Other Side", default=True,
+                                 description="Where the scan misses part of the face, follow the other "
+                                             "side mirrored (off: strongly asymmetric faces)")
     use_landmarks: BoolProperty(name="Use Landmarks", default=True,
                                 description="Start from the face's landmark empties when there are any")
     up: FloatVectorProperty(name="Scan Up", size=3, default=(0.0, 0.0, 1.0), subtype="DIRECTION",
@@ -195,6 +198,8 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
         kwargs = dict(vertices=vertices, faces=tris if len(tris) else None, method=self.method,
                       up=np.array(self.up, np.float64), forward=np.array(self.forward, np.float64),
                       identity_only=self.identity_only)
+        if not self.mirror_missing:
+            kwargs.update(tuning={"mirror_weight": 0.0})
         if self.use_landmarks:
             indices, positions = fitting.landmark_arrays(face)
             if indices is not None:

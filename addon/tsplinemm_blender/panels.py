@@ -77,10 +77,12 @@ class TSPLINEMM_PT_fit(_FacePanel, bpy.types.Panel):
         n_landmarks = len(fitting.landmark_objects(face))
         row = layout.row()
         row.prop(pg, "use_landmarks", text=f"Use Landmarks ({n_landmarks})")
+        layout.prop(pg, "mirror_missing")
         for method, label, _ in fitting.METHODS:
             op = layout.operator("tsplinemm.fit_scan", text=f"Fit: {label}", icon="MOD_SHRINKWRAP")
             op.method = method
             op.use_landmarks = pg.use_landmarks
+            op.mirror_missing = pg.mirror_missing
         if pg.fit_summary:
             for line in preferences.wrap(pg.fit_summary, 50):
                 layout.label(text=line)

@@ -82,6 +82,10 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
                                description="Collection of landmark empties used by Fit Scan")
     use_landmarks: BoolProperty(name="Use Landmarks", default=True,
                                 description="Start the fit from the placed landmarks")
+    mirror_missing: BoolProperty(
+        name="Complete From Other Side", default=True,
+        description="Where the scan misses part of the face, the fit follows the other side mirrored "
+                    "(off: strongly asymmetric faces)")
     landmark_index: IntProperty(name="iBUG-68 Index", default=-1, min=-1, max=67)
     landmark_scan: PointerProperty(name="Landmark Scan", type=bpy.types.Object,
                                    description="Scan the landmark empties sit on")

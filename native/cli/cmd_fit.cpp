@@ -29,11 +29,12 @@ struct FitArgs {
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false;
   int detail_rounds = fit::FitOptions().detail_rounds;
+  double mirror_weight = fit::FitOptions().mirror_weight;
   CLI::Option *up_option = nullptr, *forward_option = nullptr;  // given on the command line?
 };
 
 struct BatchArgs {
-  FitArgs fit;  // model, method, axes, identity_only, detail_rounds
+  FitArgs fit;  // model, method, axes, identity_only, detail_rounds, mirror_weight
   std::string list, out_dir;
   int jobs = 1;
 };
@@ -53,6 +54,7 @@ fit::FitOptions fit_options(const FitArgs& a) {
   options.forward = Eigen::Vector3d(a.forward[0], a.forward[1], a.forward[2]);
   options.expressions = !a.identity_only;
   options.detail_rounds = a.detail_rounds;
+  options.mirror_weight = a.mirror_weight;
   // Not told the axes: other common conventions are tried when the default finds no face.
   options.try_common_axes =
       !(a.up_option && a.up_option->count()) && !(a.forward_option && a.forward_option->count());
@@ -248,6 +250,11 @@ void add_fit_options(CLI::App* cmd, FitArgs& a) {
                   "surface error by ~2-3 % and takes ~30 % longer")
       ->capture_default_str()
       ->check(CLI::Range(0, 10));
+  cmd->add_option("--mirror-weight", a.mirror_weight,
+                  "Weight of the targets mirrored from the other side where the scan misses "
+                  "part of the face (0: off, for strongly asymmetric faces)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 1.0));
 }
 
 }  // namespace

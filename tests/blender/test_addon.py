@@ -312,6 +312,27 @@ def test_cancelled_fit_leaves_everything_unchanged(scan_data):
     assert fingerprint(scan) == scan_before
 
 
+def test_complete_from_other_side_reaches_the_fitter(scan_data, monkeypatch):
+    """The panel's "Complete From Other Side" switch turns the fit's mirrored targets off."""
+    fitting = sub("fitting")
+    calls = []
+
+    class RecordingJob(fitting.FitJob):
+        def __init__(self, fitter, **kwargs):
+            calls.append(kwargs)
+            super().__init__(fitter, **kwargs)
+
+    monkeypatch.setattr(fitting, "FitJob", RecordingJob)
+    face, cage = add_face()
+    scan = scan_object(scan_data)
+    select_only(scan, face, active=face)
+    fitting.PROGRESS_HOOKS.append(lambda stage, fraction: False)  # stop at once
+    for mirror in (True, False):
+        assert bpy.ops.tsplinemm.fit_scan(method="tsmm-su", mirror_missing=mirror) == {"CANCELLED"}
+    assert "tuning" not in calls[0]
+    assert calls[1]["tuning"] == {"mirror_weight": 0.0}
+
+
 def test_fit_job_on_a_worker_thread_cancels(tsm, model, scan_data):
     """The modal operator's path: the fit runs on a thread while the main thread polls."""
     import time
@@ -473,6 +494,7 @@ def test_panels_and_preferences_draw_with_a_face(scan_data):
         logs[name] = draw(cls)
     assert ("label", "Scan: Scan") in logs["TSPLINEMM_PT_fit"]
     assert logs["TSPLINEMM_PT_fit"].count(("operator", "tsplinemm.fit_scan")) == 2
+    assert ("prop", "mirror_missing") in logs["TSPLINEMM_PT_fit"]
     assert ("list", "identity") in logs["TSPLINEMM_PT_identity"]
     assert sum(1 for k, v in logs["TSPLINEMM_PT_expression"] if v == "units") == 9  # the SU sliders
     assert ("operator", "tsplinemm.export_shape_keys") in logs["TSPLINEMM_PT_export"]
