@@ -76,11 +76,12 @@ def main():
     model = fitter.model
     rng = np.random.default_rng(a.seed)
     rng_neutral = np.random.default_rng(a.seed + 1000)
+    rng_half = np.random.default_rng(a.seed + 2000)
     in_model = ["jawOpen", "mouthSmile_L", "mouthSmile_R", "eyeBlink_L", "browInnerUp_R"]
 
     results = {"table2": {m: [] for m in METHODS}, "table3": {m: [] for m in METHODS},
                "kinect": {m: [] for m in METHODS}, "seconds": {m: [] for m in METHODS},
-               "neutral": {m: [] for m in METHODS}}
+               "neutral": {m: [] for m in METHODS}, "half": {m: [] for m in METHODS}}
     heat = {m: np.zeros(syn.FACE_VERTICES) for m in METHODS}
     for sample in range(a.samples):
         # Table 2: neutral.
@@ -131,14 +132,24 @@ def main():
             r = fitter.fit(cloud, None, idx, lm, method=m, identity_only=True)
             results["kinect"][m].append(syn.scores(tsm, r["fitted"], posed, tris, tris, eye))
 
+        # Half face: one side cut off beyond the outer eye corner, scored on the side it misses.
+        half = syn.half_face(fk, rng_half)
+        distance = syn.SurfaceDistance(tsm, half["truth"], half["truth_faces"])
+        for m in METHODS:
+            r = fitter.fit(half["vertices"], half["faces"], half["indices"], half["landmarks"], method=m,
+                           identity_only=True)
+            e = distance(r["fitted"][:syn.NARROW_VERTICES]) / half["eye"] * 100
+            results["half"][m].append({"missing_pct": float(e[half["hidden"]].mean()),
+                                       "seen_pct": float(e[~half["hidden"]].mean())})
+
     def mean(rows, key):
         return float(np.mean([r[key] for r in rows]))
 
     summary = {}
     lines = ["| method | Table 2 surface % (paper) | Table 2 correspondence % | Table 3 expression surface % | "
              "Table 3 identity surface % | Table 3 identity per-vertex % | Kinect-like surface % | seconds per fit | "
-             "expression-free identity surface % |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "expression-free identity surface % | half-face missing side % (seen side) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for m in METHODS:
         summary[m] = {
             "table2_surface_pct": mean(results["table2"][m], "surface_pct"),
@@ -149,13 +160,16 @@ def main():
             "kinect_surface_pct": mean(results["kinect"][m], "surface_pct"),
             "seconds": float(np.mean(results["seconds"][m])),
             "expression_free_identity_pct": mean(results["neutral"][m], "surface_pct"),
+            "half_face_missing_pct": mean(results["half"][m], "missing_pct"),
+            "half_face_seen_pct": mean(results["half"][m], "seen_pct"),
         }
         s = summary[m]
         lines.append(f"| {m} | {s['table2_surface_pct']:.3f} ({PAPER['table2'][m]}) | "
                      f"{s['table2_correspondence_pct']:.2f} | {s['table3_surface_pct']:.3f} | "
                      f"{s['table3_identity_pct']:.3f} | {s['table3_identity_correspondence_pct']:.2f} | "
                      f"{s['kinect_surface_pct']:.3f} | {s['seconds']:.2f} | "
-                     f"{s['expression_free_identity_pct']:.3f} |")
+                     f"{s['expression_free_identity_pct']:.3f} | "
+                     f"{s['half_face_missing_pct']:.3f} ({s['half_face_seen_pct']:.3f}) |")
         # Mean distance of each fitted vertex to the true surface (Table 2 scans); red = 1 %.
         model.write_heat_map(heat[m], 1.0, str(out / f"heatmap_{m}.png"))
     table = "\n".join(lines)

@@ -106,6 +106,24 @@ def depth_camera(vertices, triangles, rng, view=(0.0, 0.0, 1.0), noise_fraction=
     return pts + rng.normal(scale=noise_fraction * extent / np.sqrt(3), size=pts.shape)
 
 
+def half_face(facekit, rng, units=10.0):
+    """A random neutral face with one side cut off beyond the outer eye corner (iBUG 36), in a
+    random pose: the scan (vertices, triangles, landmarks on what is left), the complete truth and
+    which narrow-area vertices the scan misses."""
+    tris = face_triangles(facekit)
+    face, _ = draw_face(facekit, rng)
+    corner = face[EYE_CORNERS[0], 0]
+    keep = face[:, 0] * np.sign(corner) < abs(corner)
+    remap = -np.ones(len(face), int)
+    remap[keep] = np.arange(keep.sum())
+    posed = apply(random_pose(rng, units=units), face)
+    idx, lm = landmark_clicks(facekit, posed, rng)
+    on = keep[facekit.landmarks68[idx]]
+    return dict(vertices=posed[keep], faces=remap[tris[keep[tris].all(axis=1)]], indices=idx[on],
+                landmarks=lm[on], truth=posed, truth_faces=tris, hidden=~keep[:NARROW_VERTICES],
+                eye=np.linalg.norm(posed[EYE_CORNERS[0]] - posed[EYE_CORNERS[1]]))
+
+
 class SurfaceDistance:
     """Distance from points to a triangle mesh, via its densely subdivided vertices and the
     tangent plane there (second-order accurate)."""

@@ -131,29 +131,12 @@ def test_cli_tries_other_axes_only_when_not_given(tsm, cli, model_path, neutral_
     assert np.linalg.norm(fitted[:6706] - s["truth"][:6706], axis=1).mean() < 0.03 * s["eye"]
 
 
-def half_face_scan(facekit, seed):
-    """A random face with one side cut off beyond the outer eye corner, in a random pose."""
-    rng = np.random.default_rng(seed)
-    tris = syn.face_triangles(facekit)
-    face, _ = syn.draw_face(facekit, rng)
-    corner = face[syn.EYE_CORNERS[0], 0]  # iBUG 36
-    keep = face[:, 0] * np.sign(corner) < abs(corner)
-    remap = -np.ones(len(face), int)
-    remap[keep] = np.arange(keep.sum())
-    posed = syn.apply(syn.random_pose(rng, units=10), face)
-    idx, lm = syn.landmark_clicks(facekit, posed, rng)
-    on = keep[facekit.landmarks68[idx]]
-    return dict(vertices=posed[keep], faces=remap[tris[keep[tris].all(axis=1)]], indices=idx[on],
-                landmarks=lm[on], truth=posed, truth_faces=tris, hidden=~keep[:syn.NARROW_VERTICES],
-                eye=np.linalg.norm(posed[syn.EYE_CORNERS[0]] - posed[syn.EYE_CORNERS[1]]))
-
-
 def test_a_scan_missing_one_side_gets_it_from_the_other(tsm, fitter, facekit):
     """The missing side follows the seen one reflected (mirrored corrections) instead of
     whatever the subspace does without data; the seen side stays as it was."""
     errors = {0.0: [], 0.25: []}
     for seed in (700, 701):
-        scan = half_face_scan(facekit, seed)
+        scan = syn.half_face(facekit, np.random.default_rng(seed))
         assert scan["hidden"].mean() > 0.05
         distance = syn.SurfaceDistance(tsm, scan["truth"], scan["truth_faces"])
         for weight in errors:
@@ -319,6 +302,16 @@ def test_one_fitter_fits_from_several_threads_at_once(tsm, fitter, facekit, neut
         assert np.abs(results[k] - alone[k % 2]).max() < 1e-9 * np.abs(alone[k % 2]).max()
 
 
+def cli_identity_fit(tsm, cli, model_path, scan, landmarks, stem, *args):
+    """`tsplinemm fit --identity-only` to STEM.obj / STEM.json: the fitted vertices and the report."""
+    out, report = stem.with_suffix(".obj"), stem.with_suffix(".json")
+    run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(landmarks),
+                          "--out", str(out), "--report", str(report), "--identity-only", *args],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    return tsm.read_mesh(str(out)).vertices, json.loads(report.read_text())
+
+
 def test_cli_detail_rounds_sets_algorithm_2s_rounds(tsm, cli, model_path, neutral_scan, tmp_path):
     s = neutral_scan
     scan, lm = tmp_path / "scan.ply", tmp_path / "scan.lm"
@@ -326,13 +319,8 @@ def test_cli_detail_rounds_sets_algorithm_2s_rounds(tsm, cli, model_path, neutra
     tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
 
     def fit(name, *args):
-        out, report = tmp_path / f"{name}.obj", tmp_path / f"{name}.json"
-        run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
-                              "--out", str(out), "--report", str(report), "--identity-only", *args],
-                             capture_output=True, text=True)
-        assert run.returncode == 0, run.stderr
-        rep = json.loads(report.read_text())
-        return tsm.read_mesh(str(out)).vertices, [r["stage"] for r in rep["rounds"]].count("details")
+        vertices, rep = cli_identity_fit(tsm, cli, model_path, scan, lm, tmp_path / name, *args)
+        return vertices, [r["stage"] for r in rep["rounds"]].count("details")
 
     default, rounds_default = fit("default")
     two, rounds_two = fit("two", "--detail-rounds", "2")
@@ -344,6 +332,26 @@ def test_cli_detail_rounds_sets_algorithm_2s_rounds(tsm, cli, model_path, neutra
     assert np.abs(two - default).max() > 0 and np.abs(default - none).max() > 0
     bad = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--out",
                           str(tmp_path / "bad.obj"), "--detail-rounds", "-1"], capture_output=True, text=True)
+    assert bad.returncode != 0 and not (tmp_path / "bad.obj").exists()
+
+
+def test_cli_mirror_weight_turns_the_mirrored_targets_off(tsm, cli, model_path, facekit, tmp_path):
+    s = syn.half_face(facekit, np.random.default_rng(700))
+    scan, lm = tmp_path / "half.stl", tmp_path / "half.lm"
+    tsm.write_stl(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    distance = syn.SurfaceDistance(tsm, s["truth"], s["truth_faces"])
+
+    def fit(name, *args):
+        vertices, rep = cli_identity_fit(tsm, cli, model_path, scan, lm, tmp_path / name, *args)
+        missing = (distance(np.asarray(vertices)[:syn.NARROW_VERTICES]) / s["eye"] * 100)[s["hidden"]].mean()
+        return rep["mirrored_samples"], missing
+
+    (on, missing_on), (off, missing_off) = fit("on"), fit("off", "--mirror-weight", "0")
+    assert on > 100 and off == 0
+    assert missing_on < 0.75 * missing_off
+    bad = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--out",
+                          str(tmp_path / "bad.obj"), "--mirror-weight", "2"], capture_output=True, text=True)
     assert bad.returncode != 0 and not (tmp_path / "bad.obj").exists()
 
 
