@@ -400,35 +400,40 @@ TEST(SeparateIdentity, EqualsDenseSolveOnTheFittedSurfaceAndIsSharedPerModel) {
 TEST(SeparateIdentity, NonnegativeExpressionsEqualTheReducedDenseSolve) {
   const model::Model m = small_model(4, 3, 21);
   const fit::FitProblem p = fit::make_fit_problem(m);
-  const Eigen::MatrixX3d fitted = perturbed_mean(m, 24);
   const fit::SubspaceOptions subspace;
   const fit::SeparationOptions separation;  // nonnegative by default
   ASSERT_TRUE(separation.nonnegative_expressions);
-  const fit::IdentitySeparation got =
-      fit::identity_separator(p, subspace, separation)->separate(fitted);
   fit::SeparationOptions unconstrained = separation;
   unconstrained.nonnegative_expressions = false;
   const fit::IdentitySeparation free =
-      fit::identity_separator(p, subspace, unconstrained)->separate(fitted);
+      fit::identity_separator(p, subspace, unconstrained)->separate(perturbed_mean(m, 24));
   ASSERT_LT(free.expression.minCoeff(), 0) << "the test needs some negative weights";
-  EXPECT_GE(got.expression.minCoeff(), 0.0);
 
-  const int n_id = m.identity_modes(), modes = n_id + m.expression_modes();
-  std::vector<int> held;
-  for (size_t g = 0; g < p.group_unit.size(); ++g)
-    for (int e = 0; e < m.expression_modes(); ++e)
-      if (got.expression(e, p.group_unit[g]) == 0.0)
-        held.push_back(static_cast<int>(g) * modes + n_id + e);
-  ASSERT_FALSE(held.empty());
+  // One separator for several faces: later ones reuse the A⁻¹ columns earlier ones computed.
+  const auto separator = fit::identity_separator(p, subspace, separation);
   const fit::SubspaceOptions o = with_separation_priors(subspace, separation);
-  Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
-  const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o, held);
-  EXPECT_LT((flat(got.identity_control_points) - expected.identity_control_points).norm(),
-            1e-9 * expected.identity_control_points.norm());
-  const Eigen::VectorXd expected_offset =
-      expected.control_points - expected.identity_control_points;
-  EXPECT_LT((flat(got.expression_offset) - expected_offset).norm(),
-            1e-9 * std::max(1e-12, expected_offset.norm()));
+  const int n_id = m.identity_modes(), modes = n_id + m.expression_modes();
+  for (unsigned seed : {24u, 25u, 26u, 24u}) {
+    const Eigen::MatrixX3d fitted = perturbed_mean(m, seed);
+    const fit::IdentitySeparation got = separator->separate(fitted);
+    EXPECT_GE(got.expression.minCoeff(), 0.0) << seed;
+    std::vector<int> held;
+    for (size_t g = 0; g < p.group_unit.size(); ++g)
+      for (int e = 0; e < m.expression_modes(); ++e)
+        if (got.expression(e, p.group_unit[g]) == 0.0)
+          held.push_back(static_cast<int>(g) * modes + n_id + e);
+    ASSERT_FALSE(held.empty()) << seed;
+    Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
+    const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o, held);
+    EXPECT_LT((flat(got.identity_control_points) - expected.identity_control_points).norm(),
+              1e-9 * expected.identity_control_points.norm())
+        << seed;
+    const Eigen::VectorXd expected_offset =
+        expected.control_points - expected.identity_control_points;
+    EXPECT_LT((flat(got.expression_offset) - expected_offset).norm(),
+              1e-9 * std::max(1e-12, expected_offset.norm()))
+        << seed;
+  }
 }
 
 // A face that is the mean plus one expression at full weight: the separation takes most of it

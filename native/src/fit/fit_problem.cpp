@@ -66,10 +66,9 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   {
     // Mirror pairs of the mean face, within 0.5 % of its size of an exact reflection.
     const Eigen::MatrixX3d mean_surface = p.basis * model.mean;
-    p.mirror_plane_x = mean_surface.col(0).mean();
     const double size =
         (mean_surface.colwise().maxCoeff() - mean_surface.colwise().minCoeff()).norm();
-    p.sample_mirror = sample_mirrors(mean_surface, p.mirror_plane_x, 0.005 * size);
+    p.sample_mirror = sample_mirrors(mean_surface, mean_surface.col(0).mean(), 0.005 * size);
   }
   p.laplacian_editor =
       std::make_shared<LaplacianEditor>(p.sample_faces, static_cast<int>(p.basis.rows()));

@@ -48,6 +48,10 @@ struct SubspaceFitter::State {
   bool factored = false;
   double mu = 0;
   Eigen::VectorXd factored_weights, prior_diagonal, x;
+  // A⁻¹ e_k of the unknowns k held at 0 so far (β >= 0), kept as long as the factor: the
+  // identity separation's factor never changes, so later fits mostly find theirs here.
+  Eigen::MatrixXd inverse_columns;
+  std::vector<int> inverse_slot;  // unknown -> column of inverse_columns, or -1
 
   auto lower() const { return factor.triangularView<Eigen::Lower>(); }
   auto upper() const { return factor.transpose().triangularView<Eigen::Upper>(); }  // Lᵀ
@@ -164,6 +168,8 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
     if (!llt_in_place(a)) throw Error("fit_subspace: the system is not positive definite");
     st.factored = true;
     st.factored_weights = weights;
+    st.inverse_columns.resize(ng * modes, 0);
+    st.inverse_slot.assign(ng * modes, -1);
     changed.clear();
   };
   const bool refactor = !st.factored || changed.size() > options.max_changed_weights * samples;
@@ -244,10 +250,22 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
         }
       if (held.size() == before) break;
       const int h = static_cast<int>(held.size());
-      Eigen::MatrixXd columns = Eigen::MatrixXd::Zero(x.size(), h);
-      for (int j = 0; j < h; ++j) columns(held[j], j) = 1;
-      st.lower().solveInPlace(columns);
-      st.upper().solveInPlace(columns);  // A⁻¹E
+      std::vector<int> missing;
+      for (int k : held)
+        if (st.inverse_slot[k] < 0) missing.push_back(k);
+      if (!missing.empty()) {
+        Eigen::MatrixXd fresh = Eigen::MatrixXd::Zero(x.size(), missing.size());
+        for (size_t j = 0; j < missing.size(); ++j) fresh(missing[j], j) = 1;
+        st.lower().solveInPlace(fresh);
+        st.upper().solveInPlace(fresh);
+        const Eigen::Index first = st.inverse_columns.cols();
+        st.inverse_columns.conservativeResize(Eigen::NoChange, first + fresh.cols());
+        st.inverse_columns.rightCols(fresh.cols()) = fresh;
+        for (size_t j = 0; j < missing.size(); ++j)
+          st.inverse_slot[missing[j]] = static_cast<int>(first + j);
+      }
+      Eigen::MatrixXd columns(x.size(), h);  // A⁻¹E
+      for (int j = 0; j < h; ++j) columns.col(j) = st.inverse_columns.col(st.inverse_slot[held[j]]);
       Eigen::MatrixXd m(h, h);
       Eigen::VectorXd held_x0(h);
       for (int j = 0; j < h; ++j) {

@@ -44,10 +44,9 @@ struct FitProblem {
   /// expression modes relative to its 90th percentile; 0 everywhere for a model without
   /// expressions). Algorithm 2 lets expression detail ξ_ex grow only where this is high.
   Eigen::VectorXd expression_activity;
-  /// Each sample's mirror sample across the mean face's sagittal plane x = mirror_plane_x
-  /// (mirror_targets.h; -1: none).
+  /// Each sample's mirror sample across the mean face's sagittal plane (the plane x = its
+  /// centroid's x; mirror_targets.h; -1: none).
   Eigen::VectorXi sample_mirror;
-  double mirror_plane_x = 0;
   /// Control points of each shape unit.
   std::vector<std::vector<int>> unit_rows;
 
