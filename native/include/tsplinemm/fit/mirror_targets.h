@@ -1,8 +1,8 @@
 #pragma once
 // Faces are nearly mirror-symmetric: where a scan has nothing (one side cut off, turned away
 // from the scanner, covered by hair) but the other side was seen, the seen side reflected in
-// the model's sagittal plane is a far better guess than whatever the subspace does with no data.
-// These weak targets go only to samples with no correspondence of their own.
+// the face's own symmetry plane is a far better guess than whatever the subspace does with no
+// data. These weak targets go only to samples with no correspondence of their own.
 #include <Eigen/Core>
 
 namespace tsplinemm::fit {
