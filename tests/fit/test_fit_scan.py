@@ -132,8 +132,9 @@ def test_cli_tries_other_axes_only_when_not_given(tsm, cli, model_path, neutral_
 
 
 def test_a_scan_missing_one_side_gets_it_from_the_other(tsm, fitter, facekit):
-    """The missing side follows the seen one reflected (mirrored corrections) instead of
-    whatever the subspace does without data; the seen side stays as it was."""
+    """The missing side follows the seen one reflected in the scan's own symmetry plane
+    (mirrored targets) instead of whatever the subspace does without data; the seen side stays
+    as it was."""
     errors = {0.0: [], 0.25: []}
     for seed in (700, 701):
         scan = syn.half_face(facekit, np.random.default_rng(seed))

@@ -63,7 +63,8 @@ struct FitOptions {
   /// Samples the scan does not reach, whose mirror samples it does, take those targets reflected
   /// in the scan's own symmetry plane, with this weight relative to real data
   /// (mirror_targets.h): a scan missing one side of the face gets that side from the other
-  /// (half-face scans: error on the missing side -49 %). 0: off (strongly asymmetric faces).
+  /// (`scripts/evaluate.py`'s half faces: Ref's error on the missing side 2.61 -> 0.91 % of the
+  /// eye distance). 0: off (strongly asymmetric faces).
   double mirror_weight = 0.25;
   /// Targets on the scan's triangles (exact closest points) rather than on tangent planes at
   /// its vertices; only for meshes.
