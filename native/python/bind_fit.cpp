@@ -55,6 +55,7 @@ const std::map<std::string, void (*)(fit::FitOptions&, double)>& tuning_setters(
       {"separate_identity", [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }},
       {"try_common_axes", [](fit::FitOptions& o, double v) { o.try_common_axes = v != 0; }},
       {"detail_tolerance", [](fit::FitOptions& o, double v) { o.details.tolerance = v; }},
+      {"subspace_tolerance", [](fit::FitOptions& o, double v) { o.subspace.tolerance = v; }},
   };
   return setters;
 }
@@ -154,7 +155,8 @@ void bind_fit(py::module_& m) {
           "separation_nonnegative (0/1: blend-shape weights >= 0), separate_identity (0/1),\n"
           "try_common_axes (0/1: without landmarks, also try other axis conventions when\n"
           "up/forward find no face), "
-          "detail_tolerance, mirror_weight (0..1; 0: no mirrored targets for the side a\n"
+          "detail_tolerance, subspace_tolerance, mirror_weight (0..1; 0: no mirrored targets for\n"
+          "the side a "
           "scan misses), max_scan_points.");
 }
 

@@ -188,18 +188,52 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
             residual_rhs(i, c) * problem.modes.row(3 * i + c).head(modes).transpose();
 
   // A v = L Lᵀ v + Σ_s Δw_s Σ_c D_sc (D_sc · v), D_sc = the data row of sample s, coordinate c.
+  // The changed samples' rows are gathered per group into contiguous matrices first (the stored
+  // rows are columns apart), so each product is two dense matrix-vector products per group.
+  struct ChangedRows {
+    std::vector<int> sample;  // position in `changed` of each gathered sample
+    Eigen::MatrixXd rows;     // (3 · samples) x modes
+  };
+  std::vector<ChangedRows> gathered(ng);
+  Eigen::VectorXd delta(3 * changed.size());
+  for (size_t k = 0; k < changed.size(); ++k) {
+    delta.segment<3>(3 * k).setConstant(weights(changed[k]) - st.factored_weights(changed[k]));
+    for (auto [g, q] : st.sample_rows[changed[k]])
+      gathered[g].sample.push_back(static_cast<int>(k));
+  }
+  for (int g = 0; g < ng; ++g) {
+    ChangedRows& cg = gathered[g];
+    cg.rows.resize(3 * cg.sample.size(), modes);
+    std::vector<int> position;  // the changed sample's position among the group's rows
+    for (int k : cg.sample)
+      for (auto [h, q] : st.sample_rows[changed[k]])
+        if (h == g) position.push_back(q);
+    for (int m = 0; m < modes; ++m) {
+      const double* column = data_modes.values[g].col(m).data();
+      double* out = cg.rows.col(m).data();
+      for (size_t i = 0; i < position.size(); ++i)
+        for (int c = 0; c < 3; ++c) out[3 * i + c] = column[3 * position[i] + c];
+    }
+  }
   auto apply = [&](const Eigen::VectorXd& v) -> Eigen::VectorXd {
     Eigen::VectorXd y = st.lower() * Eigen::VectorXd(st.upper() * v);
-    for (int j : changed) {
-      const double dw = weights(j) - st.factored_weights(j);
-      for (int c = 0; c < 3; ++c) {
-        double dot = 0;
-        for (auto [g, q] : st.sample_rows[j])
-          dot += data_modes.values[g].row(3 * q + c).head(modes).dot(v.segment(g * modes, modes));
-        for (auto [g, q] : st.sample_rows[j])
-          y.segment(g * modes, modes) +=
-              dw * dot * data_modes.values[g].row(3 * q + c).head(modes).transpose();
-      }
+    if (changed.empty()) return y;
+    Eigen::VectorXd dv = Eigen::VectorXd::Zero(delta.size());  // D v, then ΔW D v
+    for (int g = 0; g < ng; ++g) {
+      const ChangedRows& cg = gathered[g];
+      if (cg.sample.empty()) continue;
+      const Eigen::VectorXd part = cg.rows * v.segment(g * modes, modes);
+      for (size_t i = 0; i < cg.sample.size(); ++i)
+        dv.segment<3>(3 * cg.sample[i]) += part.segment<3>(3 * i);
+    }
+    dv.array() *= delta.array();
+    for (int g = 0; g < ng; ++g) {
+      const ChangedRows& cg = gathered[g];
+      if (cg.sample.empty()) continue;
+      Eigen::VectorXd part(3 * cg.sample.size());
+      for (size_t i = 0; i < cg.sample.size(); ++i)
+        part.segment<3>(3 * i) = dv.segment<3>(3 * cg.sample[i]);
+      y.segment(g * modes, modes).noalias() += cg.rows.transpose() * part;
     }
     return y;
   };
