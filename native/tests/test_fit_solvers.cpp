@@ -186,35 +186,42 @@ TEST(FitSubspace, PerUnitSolutionEqualsDenseSolveOfEquation7) {
 }
 
 // Later rounds: a few changed weights are solved by conjugate gradients on the first round's
-// factor (μ and prior kept from it); many changed weights refactorise.
+// factor (μ and prior kept from it); many changed weights refactorise. Identity-only fits use
+// the leading columns of the per-model mode rows (the changed rows gathered from those).
 TEST(FitSubspace, LaterRoundsMatchDenseSolveWithTheFactorisedRoundsScale) {
   const model::Model m = small_model(4, 3, 7);
   const fit::FitProblem p = fit::make_fit_problem(m);
   const Eigen::MatrixX3d reference = m.mean;
-  fit::SubspaceOptions o;
-  o.tolerance = 1e-12;
-  o.max_iterations = 200;
-  fit::SubspaceFitter fitter(p, o);
-  const Data first = random_data(p, 8);
-  fitter.solve(first.targets, first.weights, reference);
+  for (bool expressions : {true, false}) {
+    fit::SubspaceOptions o;
+    o.tolerance = 1e-12;
+    o.max_iterations = 200;
+    o.expressions = expressions;
+    fit::SubspaceFitter fitter(p, o);
+    const Data first = random_data(p, 8);
+    fitter.solve(first.targets, first.weights, reference);
 
-  Data second = random_data(p, 9);  // new targets
-  second.weights = first.weights;
-  for (int j = 0; j < second.weights.size(); j += 19) second.weights(j) = 1 - second.weights(j);
-  const fit::SubspaceSolution sol = fitter.solve(second.targets, second.weights, reference);
-  EXPECT_GT(sol.iterations, 0);
-  const DenseSubspace expected = dense_subspace(p, second, first.weights, reference, o);
-  const double scale = expected.control_points.norm();
-  EXPECT_LT((flat(sol.control_points) - expected.control_points).norm(), 1e-8 * scale);
-  EXPECT_LT((flat(sol.identity_control_points) - expected.identity_control_points).norm(),
-            1e-8 * scale);
+    Data second = random_data(p, 9);  // new targets
+    second.weights = first.weights;
+    for (int j = 0; j < second.weights.size(); j += 19) second.weights(j) = 1 - second.weights(j);
+    const fit::SubspaceSolution sol = fitter.solve(second.targets, second.weights, reference);
+    EXPECT_GT(sol.iterations, 0) << expressions;
+    const DenseSubspace expected = dense_subspace(p, second, first.weights, reference, o);
+    const double scale = expected.control_points.norm();
+    EXPECT_LT((flat(sol.control_points) - expected.control_points).norm(), 1e-8 * scale)
+        << expressions;
+    EXPECT_LT((flat(sol.identity_control_points) - expected.identity_control_points).norm(),
+              1e-8 * scale)
+        << expressions;
 
-  Data third = random_data(p, 10);  // ~35 % of the weights differ from the first round's
-  const fit::SubspaceSolution fresh = fitter.solve(third.targets, third.weights, reference);
-  EXPECT_EQ(fresh.iterations, 0);
-  const DenseSubspace refactorised = dense_subspace(p, third, third.weights, reference, o);
-  EXPECT_LT((flat(fresh.control_points) - refactorised.control_points).norm(),
-            1e-9 * refactorised.control_points.norm());
+    Data third = random_data(p, 10);  // ~35 % of the weights differ from the first round's
+    const fit::SubspaceSolution fresh = fitter.solve(third.targets, third.weights, reference);
+    EXPECT_EQ(fresh.iterations, 0) << expressions;
+    const DenseSubspace refactorised = dense_subspace(p, third, third.weights, reference, o);
+    EXPECT_LT((flat(fresh.control_points) - refactorised.control_points).norm(),
+              1e-9 * refactorised.control_points.norm())
+        << expressions;
+  }
 }
 
 TEST(FitSubspace, GlobalGroupDiffersFromPerUnit) {

@@ -208,7 +208,6 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     return out;
   }
 
-  const Sparse ce = on_pattern(c_values, ridge_a + ridge_e);
   Eigen::VectorXd data_diagonal(n);
   for (int i = 0; i < n; ++i)
     data_diagonal(i) = data_values(ops.diagonal_at[i]) + mu2 * qs(ops.diagonal_at[i]);
@@ -236,7 +235,9 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   }
   if (failure) std::rethrow_exception(failure);
   auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
-    return ce * v - c * solve_three(s1, Eigen::MatrixX3d(c * v));
+    // (C + R_e) v - C A1⁻¹ C v, C v computed once.
+    const Eigen::MatrixX3d cv = c * v;
+    return cv + ridge_e.asDiagonal() * v - c * solve_three(s1, cv);
   };
   const Eigen::MatrixX3d rhs = -b2 + c * solve_three(s1, Eigen::MatrixX3d(b1 + b2));
 
