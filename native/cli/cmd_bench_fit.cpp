@@ -4,9 +4,9 @@
 #include <sys/resource.h>
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <algorithm>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -41,7 +41,7 @@ void subdivide_params(const Eigen::MatrixX2d& params, const Eigen::MatrixXi& tri
   std::vector<Eigen::Vector2d> points;
   for (int v = 0; v < params.rows(); ++v) points.push_back(params.row(v).transpose());
   std::map<std::pair<int, int>, int> edge_start;  // first inner point of edge (a < b)
-  auto edge_point = [&](int a, int b, int i) {   // point i (1..k-1) from a towards b
+  auto edge_point = [&](int a, int b, int i) {    // point i (1..k-1) from a towards b
     const bool flip = a > b;
     const std::pair<int, int> key(std::min(a, b), std::max(a, b));
     auto it = edge_start.find(key);
@@ -60,17 +60,24 @@ void subdivide_params(const Eigen::MatrixX2d& params, const Eigen::MatrixXi& tri
     std::vector<std::vector<int>> id(k + 1, std::vector<int>(k + 1, -1));
     for (int i = 0; i <= k; ++i)
       for (int j = 0; i + j <= k; ++j) {
-        if (i == 0 && j == 0) id[i][j] = a;
-        else if (i == k) id[i][j] = b;
-        else if (j == k) id[i][j] = c;
-        else if (j == 0) id[i][j] = edge_point(a, b, i);
-        else if (i == 0) id[i][j] = edge_point(a, c, j);
-        else if (i + j == k) id[i][j] = edge_point(b, c, j);
+        if (i == 0 && j == 0)
+          id[i][j] = a;
+        else if (i == k)
+          id[i][j] = b;
+        else if (j == k)
+          id[i][j] = c;
+        else if (j == 0)
+          id[i][j] = edge_point(a, b, i);
+        else if (i == 0)
+          id[i][j] = edge_point(a, c, j);
+        else if (i + j == k)
+          id[i][j] = edge_point(b, c, j);
         else {
           id[i][j] = static_cast<int>(points.size());
-          points.push_back(params.row(a).transpose() +
-                           ((params.row(b) - params.row(a)) * i + (params.row(c) - params.row(a)) * j)
-                                   .transpose() / k);
+          points.push_back(params.row(a).transpose() + ((params.row(b) - params.row(a)) * i +
+                                                        (params.row(c) - params.row(a)) * j)
+                                                               .transpose() /
+                                                           k);
         }
       }
     for (int i = 0; i < k; ++i)
@@ -102,7 +109,8 @@ SyntheticScan synthesise(const model::Model& m, const spline::Basis& basis, int 
   for (int e = 0; e < std::min<int>(2, beta.size()); ++e)
     beta(std::uniform_int_distribution<int>(0, beta.size() - 1)(rng)) = 0.5;
   const Eigen::MatrixX3d control = m.control_points_for(alpha, beta);
-  const Eigen::AngleAxis<double> turn(0.25 * normal(rng), Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized());
+  const Eigen::AngleAxis<double> turn(
+      0.25 * normal(rng), Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized());
   const Eigen::Matrix3d rotation = turn.toRotationMatrix();
   const Eigen::RowVector3d shift(100 * normal(rng), 100 * normal(rng), 100 * normal(rng));
   auto pose = [&](const Eigen::MatrixX3d& p) -> Eigen::MatrixX3d {
@@ -124,7 +132,8 @@ SyntheticScan synthesise(const model::Model& m, const spline::Basis& basis, int 
     s.landmarks.indices(j) = ids[j];
   }
   s.landmarks.positions = pose(basis.matrix(lp) * control);
-  s.eye_distance = (s.truth.row(m.landmark_vertices(36)) - s.truth.row(m.landmark_vertices(45))).norm();
+  s.eye_distance =
+      (s.truth.row(m.landmark_vertices(36)) - s.truth.row(m.landmark_vertices(45))).norm();
   return s;
 }
 
@@ -197,6 +206,7 @@ int run_bench_fit(const BenchFitArgs& a) {
   }
   out["runs"] = runs;
   out["peak_rss_mb"] = peak_rss_mb();
+  out["huge_pages"] = on_huge_pages();
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
 }
@@ -206,8 +216,9 @@ int run_bench_fit(const BenchFitArgs& a) {
 void register_bench_fit(CLI::App& app, Action& action) {
   static BenchFitArgs a;
   auto* cmd = app.add_subcommand(
-      "bench-fit", "Time `fit` (per stage, peak memory) on synthetic scans of growing size or on "
-                   "a given scan; prints JSON");
+      "bench-fit",
+      "Time `fit` (per stage, peak memory) on synthetic scans of growing size or on "
+      "a given scan; prints JSON");
   cmd->add_option("--model", a.model, "Model file (.tsmm)")->required();
   cmd->add_option("--scan", a.scan, "Time this scan instead of synthetic ones");
   cmd->add_option("--landmarks", a.landmarks, "Landmarks of --scan");

@@ -22,6 +22,10 @@ void register_model_commands(CLI::App& app, Action& action);
 /// Adds `fit` (scan -> fitted face) and `fit-batch` (a list of scans, one model set-up).
 void register_fit(CLI::App& app, Action& action);
 
+/// Whether this process asked glibc for transparent huge pages (main.cpp restarts the command
+/// with GLIBC_TUNABLES=glibc.malloc.hugetlb=1 unless TSPLINEMM_HUGEPAGES=0).
+bool on_huge_pages();
+
 /// The ICT-FaceKit folder when --ict is not given: $TSPLINEMM_ICT_DIR, else
 /// ../shared/ict-facekit/FaceXModel next to the working directory or the repository.
 std::string default_ict_dir();

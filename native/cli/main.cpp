@@ -1,14 +1,51 @@
 // tsplinemm command line: parses flags, calls the library, prints JSON. Errors are one line on
 // stderr with exit code 2.
 #include <malloc.h>
+#include <unistd.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <exception>
+#include <string>
 
 #include "commands.h"
 #include "tsplinemm/error.h"
 
+namespace {
+
+// A fit's per-model set-up fills ~100 MB of fresh matrices once, and on a VM whose page faults
+// are slow (~12 µs per 4 KB page on the machine this was measured on) first touches cost ~0.3 s
+// of a one-shot call. glibc backs its heap with transparent huge pages (the kernel's "madvise"
+// mode, Debian's default) when GLIBC_TUNABLES asks at start-up, so the command restarts itself
+// once with that tunable; TSPLINEMM_HUGEPAGES=0 (or a hugetlb tunable of the caller's own)
+// leaves the process as it is. Results are the same either way; only page sizes differ.
+void restart_on_huge_pages(char** argv) {
+  const char* setting = std::getenv("TSPLINEMM_HUGEPAGES");
+  if (setting && std::string(setting) == "0") return;
+  const char* current = std::getenv("GLIBC_TUNABLES");
+  const std::string before = current ? current : "";
+  if (before.find("glibc.malloc.hugetlb") != std::string::npos) return;
+  const std::string tunables = before + (before.empty() ? "" : ":") + "glibc.malloc.hugetlb=1";
+  if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
+  execv("/proc/self/exe", argv);
+  // Not restarted (no /proc): run on as started.
+  if (current)
+    setenv("GLIBC_TUNABLES", before.c_str(), 1);
+  else
+    unsetenv("GLIBC_TUNABLES");
+}
+
+}  // namespace
+
+namespace tsplinemm::cli {
+bool on_huge_pages() {
+  const char* tunables = std::getenv("GLIBC_TUNABLES");
+  return tunables && std::string(tunables).find("glibc.malloc.hugetlb=1") != std::string::npos;
+}
+}  // namespace tsplinemm::cli
+
 int main(int argc, char** argv) {
+  restart_on_huge_pages(argv);
   // Keep freed blocks up to 32 MB in the heap instead of returning them to the kernel, so the
   // fitting's per-round matrices reuse pages rather than fault in fresh ones each round.
   mallopt(M_MMAP_THRESHOLD, 32 << 20);

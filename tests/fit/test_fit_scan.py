@@ -1,5 +1,6 @@
 """End-to-end fitting on scans generated from ICT-FaceKit (paper Sec. 3.3 and 4)."""
 import json
+import os
 import subprocess
 import threading
 from pathlib import Path
@@ -301,6 +302,30 @@ def test_one_fitter_fits_from_several_threads_at_once(tsm, fitter, facekit, neut
     for k in range(4):
         assert results[k] is not None
         assert np.abs(results[k] - alone[k % 2]).max() < 1e-9 * np.abs(alone[k % 2]).max()
+
+
+def test_cli_restarts_on_huge_pages_with_the_same_fit(tsm, cli, model_path, neutral_scan, tmp_path):
+    """The command line asks glibc for transparent huge pages (a restart with GLIBC_TUNABLES) unless
+    TSPLINEMM_HUGEPAGES=0 or the caller set the tunable: the fit is the same byte for byte."""
+    s = neutral_scan
+    scan, lm = tmp_path / "scan.ply", tmp_path / "scan.lm"
+    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    base = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "TSPLINEMM_HUGEPAGES")}
+    outputs, flags = [], []
+    for extra in ({}, {"TSPLINEMM_HUGEPAGES": "0"}, {"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"}):
+        out = tmp_path / f"fit{len(outputs)}.obj"
+        run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
+                              "--out", str(out), "--identity-only"], capture_output=True, text=True,
+                             env={**base, **extra})
+        assert run.returncode == 0, run.stderr
+        outputs.append(out.read_bytes())
+        bench = subprocess.run([cli, "bench-fit", "--model", str(model_path), "--scan", str(scan), "--landmarks",
+                                str(lm), "--repeats", "1"], capture_output=True, text=True, env={**base, **extra})
+        assert bench.returncode == 0, bench.stderr
+        flags.append(json.loads(bench.stdout)["huge_pages"])
+    assert flags == [True, False, False]
+    assert outputs[0] == outputs[1] == outputs[2]
 
 
 def cli_identity_fit(tsm, cli, model_path, scan, landmarks, stem, *args):

@@ -42,27 +42,30 @@ MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorM
       }
     }
   }
-  // Accumulated row-major (each update is a contiguous row of modes), stored column-major for
-  // the Gram products.
-  std::vector<RowMajorMatrix> values(ng);
-  for (int g = 0; g < ng; ++g) values[g] = RowMajorMatrix::Zero(3 * out.rows[g].size(), out.modes);
-#pragma omp parallel for schedule(dynamic, 64)
-  for (int r = 0; r < static_cast<int>(op.rows()); ++r) {
-    for (spline::SparseMatrixR::InnerIterator it(op, r); it; ++it) {
-      const int g = group_of[it.col()];
-      if (g < 0) continue;
-      int q = 0;
-      for (auto [eg, eq] : entries[r])
-        if (eg == g) q = eq;
-      for (int c = 0; c < 3; ++c)
-        values[g].row(3 * q + c) += it.value() * modes.row(3 * it.col() + c);
-    }
-  }
+  // Per group, a tile of its rows at a time: accumulated row-major (each update is a
+  // contiguous row of modes), then copied into the column-major result the Gram products want.
+  // (No group-sized row-major copy: on this scale, first touches of fresh pages cost as much as
+  // the arithmetic.)
   out.values.resize(ng);
 #pragma omp parallel for schedule(dynamic, 1)
   for (int g = 0; g < ng; ++g) {
-    out.values[g] = values[g];
-    values[g] = RowMajorMatrix();
+    constexpr int kTileRows = 32;  // operator rows per tile (3 coordinate rows each)
+    const std::vector<int>& group_rows = out.rows[g];
+    const Eigen::Index count = static_cast<Eigen::Index>(group_rows.size());
+    Eigen::MatrixXd& values = out.values[g];
+    values.resize(3 * count, out.modes);
+    RowMajorMatrix tile(3 * kTileRows, out.modes);
+    for (Eigen::Index q0 = 0; q0 < count; q0 += kTileRows) {
+      const Eigen::Index q1 = std::min(count, q0 + kTileRows);
+      tile.setZero();
+      for (Eigen::Index q = q0; q < q1; ++q)
+        for (spline::SparseMatrixR::InnerIterator it(op, group_rows[q]); it; ++it) {
+          if (group_of[it.col()] != g) continue;
+          for (int c = 0; c < 3; ++c)
+            tile.row(3 * (q - q0) + c) += it.value() * modes.row(3 * it.col() + c);
+        }
+      values.middleRows(3 * q0, 3 * (q1 - q0)) = tile.topRows(3 * (q1 - q0));
+    }
   }
 
   // Shared rows of each pair of groups (borders between units).

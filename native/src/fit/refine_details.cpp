@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <exception>
+#include <map>
 #include <mutex>
 
 #include "cholesky_solve.h"
@@ -79,13 +80,18 @@ DetailOperators make_detail_operators(const FitProblem& problem) {
   ops.contour_values = scatter(problem.contour);
   ops.diagonal_at.resize(n);
   for (int i = 0; i < n; ++i) ops.diagonal_at[i] = slot(i, i);
-  ops.pair_offset.assign(b.rows() + 1, 0);
+  // Samples in the same T-mesh cell have the same basis functions: their slots are found once.
+  ops.pair_offset.assign(b.rows(), 0);
+  std::map<std::vector<int>, int> block_of;  // basis functions -> offset of their slots
   for (int j = 0; j < b.rows(); ++j) {
-    const int begin = b.outerIndexPtr()[j], end = b.outerIndexPtr()[j + 1];
-    for (int k = begin; k < end; ++k)
-      for (int l = begin; l < end; ++l)
-        ops.pair_at.push_back(slot(b.innerIndexPtr()[k], b.innerIndexPtr()[l]));
-    ops.pair_offset[j + 1] = static_cast<int>(ops.pair_at.size());
+    const int* begin = b.innerIndexPtr() + b.outerIndexPtr()[j];
+    const int* end = b.innerIndexPtr() + b.outerIndexPtr()[j + 1];
+    const auto [known, inserted] =
+        block_of.try_emplace(std::vector<int>(begin, end), static_cast<int>(ops.pair_at.size()));
+    ops.pair_offset[j] = known->second;
+    if (!inserted) continue;
+    for (const int* k = begin; k < end; ++k)
+      for (const int* l = begin; l < end; ++l) ops.pair_at.push_back(slot(*k, *l));
   }
   std::fill(ops.pattern.valuePtr(), ops.pattern.valuePtr() + ops.pattern.nonZeros(), 0.0);
   ops.solver_pool = std::make_shared<DetailSolverPool>();

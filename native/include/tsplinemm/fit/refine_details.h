@@ -49,8 +49,9 @@ struct DetailOperators {
   Eigen::VectorXd smoothness_values;    ///< Q_s on the pattern's value slots
   Eigen::VectorXd contour_values;       ///< Q_c likewise
   std::vector<int> diagonal_at;         ///< slot of (i, i)
-  /// Per sample j (offsets into pair_at): slot of (a_k, a_l) for each pair k, l of the basis
-  /// functions nonzero at u_j, in the order of row j of B (k-major).
+  /// Per sample j, pair_at from pair_offset[j] on: slot of (a_k, a_l) for each pair k, l of the
+  /// basis functions nonzero at u_j, in the order of row j of B (k-major); samples with the same
+  /// basis functions share one block.
   std::vector<int> pair_offset, pair_at;
   /// Sparse Cholesky solvers whose symbolic analysis (ordering, elimination tree) is done for
   /// these patterns: DetailRefiners take one and give it back, so only a model's first fit (or
