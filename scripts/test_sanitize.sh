@@ -21,13 +21,13 @@ ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$
 # Python itself is not instrumented, so the ASan runtime must be loaded first, and libstdc++ with
 # it (else ASan cannot find __cxa_throw and every C++ exception aborts). CPython does not free
 # everything at exit, so leak checking is off here.
-# Under ASan the suite takes about 3x as long; the slowest accuracy comparisons are left out here
-# (each runs code the remaining tests run too: the fit pipeline for every method, model building,
-# the CLI); the plain run above keeps them all.
+# Under ASan the suite takes about 3x as long; the slowest accuracy comparisons and the CLI's
+# huge-pages restart (three CLI fits) are left out here (each runs code the remaining tests run
+# too: the fit pipeline for every method, model building, the CLI); the plain run keeps them all.
 SLOW="test_expression_scan_separates_identity or test_inside_out_and_non_manifold_meshes_fit"
 SLOW+=" or test_extreme_coordinates_fit_like_millimetres or test_triangle_soup_is_welded"
 SLOW+=" or test_ict_face_area_spline_fit_beats_lscm or test_area_aware_parameterisation_beats_lscm"
-SLOW+=" or test_narrow_region_builds"
+SLOW+=" or test_narrow_region_builds or test_cli_restarts_on_huge_pages_with_the_same_fit"
 LD_PRELOAD="$(gcc -print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)" \
   ASAN_OPTIONS=detect_leaks=0 TSPLINEMM_BUILD_DIR=build-asan \
   /usr/bin/python3 -m pytest -q -k "not ($SLOW)" tests/spline tests/io tests/model tests/fit "$@"

@@ -75,6 +75,7 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
       fit::fit_scan(problem, scan, landmarks_path.empty() ? nullptr : &landmarks, options);
   nlohmann::json report = nlohmann::json::parse(result.report_json);
   report["output"] = out;
+  report["huge_pages"] = on_huge_pages();  // the run's memory setting (main.cpp), with its times
   // Each file is atomic; should a later one fail (disk full), the earlier ones of this scan go
   // too, so a scan leaves all of its files or none.
   std::vector<std::string> written;

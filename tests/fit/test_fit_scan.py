@@ -314,16 +314,13 @@ def test_cli_restarts_on_huge_pages_with_the_same_fit(tsm, cli, model_path, neut
     base = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "TSPLINEMM_HUGEPAGES")}
     outputs, flags = [], []
     for extra in ({}, {"TSPLINEMM_HUGEPAGES": "0"}, {"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"}):
-        out = tmp_path / f"fit{len(outputs)}.obj"
+        out, report = tmp_path / f"fit{len(outputs)}.obj", tmp_path / f"fit{len(outputs)}.json"
         run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
-                              "--out", str(out), "--identity-only"], capture_output=True, text=True,
-                             env={**base, **extra})
+                              "--out", str(out), "--report", str(report), "--identity-only"],
+                             capture_output=True, text=True, env={**base, **extra})
         assert run.returncode == 0, run.stderr
         outputs.append(out.read_bytes())
-        bench = subprocess.run([cli, "bench-fit", "--model", str(model_path), "--scan", str(scan), "--landmarks",
-                                str(lm), "--repeats", "1"], capture_output=True, text=True, env={**base, **extra})
-        assert bench.returncode == 0, bench.stderr
-        flags.append(json.loads(bench.stdout)["huge_pages"])
+        flags.append(json.loads(report.read_text())["huge_pages"])
     assert flags == [True, False, False]
     assert outputs[0] == outputs[1] == outputs[2]
 
