@@ -4,6 +4,7 @@
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
+#include <cmath>
 #include <map>
 #include <string>
 
@@ -108,7 +109,10 @@ void bind_fit(py::module_& m) {
               const auto setter = tuning_setters().find(k);
               if (setter == tuning_setters().end())
                 throw Error("unknown tuning option '" + k + "'");
-              setter->second(o, value.cast<double>());
+              const double v = value.cast<double>();
+              if (!std::isfinite(v))
+                throw Error("tuning option '" + k + "' must be a finite number");
+              setter->second(o, v);
             }
             if (!progress.is_none()) {
               o.progress = [progress](const std::string& stage, double fraction) {

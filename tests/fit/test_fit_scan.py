@@ -254,6 +254,11 @@ def test_bad_scans_raise_clear_errors(tsm, fitter, neutral_scan):
         fitter.fit(box)
     with pytest.raises(ValueError, match="unknown method"):
         fitter.fit(s["vertices"], method="magic")
+    with pytest.raises(ValueError, match="unknown tuning option 'smoothnes'"):
+        fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], tuning={"smoothnes": 1})
+    for value in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="tuning option 'subspace_tolerance' must be a finite number"):
+            fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], tuning={"subspace_tolerance": value})
 
 
 def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_scan, tmp_path):
