@@ -26,9 +26,17 @@ void restart_on_huge_pages(char** argv) {
   const std::string before = current ? current : "";
   if (before.find("glibc.malloc.hugetlb") != std::string::npos) return;
   const std::string tunables = before + (before.empty() ? "" : ":") + "glibc.malloc.hugetlb=1";
+  // Started through the dynamic loader (`ld-linux-x86-64.so.2 tsplinemm ...`), /proc/self/exe
+  // is the loader, which would take the subcommand for the program: no restart then.
+  char self[4096];
+  const ssize_t length = readlink("/proc/self/exe", self, sizeof(self) - 1);
+  if (length <= 0) return;
+  const std::string exe(self, static_cast<size_t>(length));
+  const std::string name = exe.substr(exe.find_last_of('/') + 1);
+  if (name.rfind("ld-", 0) == 0 || name.rfind("ld.so", 0) == 0) return;
   if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
-  execv("/proc/self/exe", argv);
-  // Not restarted (no /proc): run on as started.
+  execv(exe.c_str(), argv);
+  // Not restarted: run on as started.
   if (current)
     setenv("GLIBC_TUNABLES", before.c_str(), 1);
   else

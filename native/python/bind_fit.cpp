@@ -161,7 +161,7 @@ void bind_fit(py::module_& m) {
           "up/forward find no face), "
           "detail_tolerance, subspace_tolerance, mirror_weight (0..1; 0: no mirrored targets for\n"
           "the side a "
-          "scan misses), max_scan_points.");
+          "scan misses), max_scan_points; values must be finite numbers.");
 }
 
 }  // namespace tsplinemm::python

@@ -328,6 +328,16 @@ def test_cli_restarts_on_huge_pages_with_the_same_fit(tsm, cli, model_path, neut
         flags.append(json.loads(report.read_text())["huge_pages"])
     assert flags == [True, False, False]
     assert outputs[0] == outputs[1] == outputs[2]
+    # Started through the dynamic loader, /proc/self/exe is the loader: the command runs as started.
+    loaders = sorted(Path("/lib64").glob("ld-linux*.so.*")) + sorted(Path("/lib").glob("ld-linux*.so.*"))
+    if loaders:
+        out, report = tmp_path / "loader.obj", tmp_path / "loader.json"
+        run = subprocess.run([str(loaders[0]), cli, "fit", "--model", str(model_path), "--scan", str(scan),
+                              "--landmarks", str(lm), "--out", str(out), "--report", str(report), "--identity-only"],
+                             capture_output=True, text=True, env=base)
+        assert run.returncode == 0, run.stderr
+        assert json.loads(report.read_text())["huge_pages"] is False
+        assert out.read_bytes() == outputs[0]
 
 
 def cli_identity_fit(tsm, cli, model_path, scan, landmarks, stem, *args):
