@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <map>
+#include <sstream>
 #include <string>
 
 #include "bindings.h"
@@ -23,42 +24,60 @@ struct Fitter {
   fit::FitProblem problem;
 };
 
-// Tuning options of Fitter.fit (experiments and the evaluation script): name -> setter.
-const std::map<std::string, void (*)(fit::FitOptions&, double)>& tuning_setters() {
-  static const std::map<std::string, void (*)(fit::FitOptions&, double)> setters = {
-      {"subspace_smoothness", [](fit::FitOptions& o, double v) { o.subspace.smoothness = v; }},
-      {"subspace_prior", [](fit::FitOptions& o, double v) { o.subspace.prior = v; }},
-      {"mirror_weight", [](fit::FitOptions& o, double v) { o.mirror_weight = v; }},
-      {"expression_prior", [](fit::FitOptions& o, double v) { o.subspace.expression_prior = v; }},
-      {"detail_smoothness", [](fit::FitOptions& o, double v) { o.details.smoothness = v; }},
+// Tuning options of Fitter.fit (experiments and the evaluation script): name -> the range a
+// value must lie in (outside it a fit would fail deep inside a solver, or never end) and its
+// setter. Weights and priors are >= 0; switches 0 or 1.
+struct TuningOption {
+  double min, max;
+  void (*set)(fit::FitOptions&, double);
+};
+constexpr double kHuge = 1e300;
+
+const std::map<std::string, TuningOption>& tuning_options() {
+  static const std::map<std::string, TuningOption> options = {
+      {"subspace_smoothness",
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.subspace.smoothness = v; }}},
+      {"subspace_prior", {0, kHuge, [](fit::FitOptions& o, double v) { o.subspace.prior = v; }}},
+      {"mirror_weight", {0, 1, [](fit::FitOptions& o, double v) { o.mirror_weight = v; }}},
+      {"expression_prior",
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.subspace.expression_prior = v; }}},
+      {"detail_smoothness",
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.smoothness = v; }}},
       {"identity_smoothness",
-       [](fit::FitOptions& o, double v) { o.details.identity_smoothness = v; }},
-      {"contour", [](fit::FitOptions& o, double v) { o.details.contour = v; }},
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.identity_smoothness = v; }}},
+      {"contour", {0, kHuge, [](fit::FitOptions& o, double v) { o.details.contour = v; }}},
       {"subspace_rounds",
-       [](fit::FitOptions& o, double v) { o.subspace_rounds = static_cast<int>(v); }},
+       {1, 100, [](fit::FitOptions& o, double v) { o.subspace_rounds = static_cast<int>(v); }}},
       {"detail_rounds",
-       [](fit::FitOptions& o, double v) { o.detail_rounds = static_cast<int>(v); }},
-      {"trim_factor", [](fit::FitOptions& o, double v) { o.trim_factor = v; }},
+       {0, 10, [](fit::FitOptions& o, double v) { o.detail_rounds = static_cast<int>(v); }}},
+      {"trim_factor", {1, kHuge, [](fit::FitOptions& o, double v) { o.trim_factor = v; }}},
       {"max_scan_points",
-       [](fit::FitOptions& o, double v) { o.prepare.max_points = static_cast<int>(v); }},
-      {"unobserved_ridge", [](fit::FitOptions& o, double v) { o.details.unobserved_ridge = v; }},
-      {"ridge", [](fit::FitOptions& o, double v) { o.details.ridge = v; }},
-      {"expression_ridge", [](fit::FitOptions& o, double v) { o.details.expression_ridge = v; }},
+       {1000, 1e9,
+        [](fit::FitOptions& o, double v) { o.prepare.max_points = static_cast<int>(v); }}},
+      {"unobserved_ridge",
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.unobserved_ridge = v; }}},
+      {"ridge", {0, kHuge, [](fit::FitOptions& o, double v) { o.details.ridge = v; }}},
+      {"expression_ridge",
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.expression_ridge = v; }}},
       {"active_expression_ridge",
-       [](fit::FitOptions& o, double v) { o.details.active_expression_ridge = v; }},
-      {"separation_prior", [](fit::FitOptions& o, double v) { o.separation.prior = v; }},
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.active_expression_ridge = v; }}},
+      {"separation_prior",
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.prior = v; }}},
       {"separation_expression_prior",
-       [](fit::FitOptions& o, double v) { o.separation.expression_prior = v; }},
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.expression_prior = v; }}},
       {"separation_expression_coupling",
-       [](fit::FitOptions& o, double v) { o.separation.expression_coupling = v; }},
+       {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.expression_coupling = v; }}},
       {"separation_nonnegative",
-       [](fit::FitOptions& o, double v) { o.separation.nonnegative_expressions = v != 0; }},
-      {"separate_identity", [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }},
-      {"try_common_axes", [](fit::FitOptions& o, double v) { o.try_common_axes = v != 0; }},
-      {"detail_tolerance", [](fit::FitOptions& o, double v) { o.details.tolerance = v; }},
-      {"subspace_tolerance", [](fit::FitOptions& o, double v) { o.subspace.tolerance = v; }},
+       {0, 1, [](fit::FitOptions& o, double v) { o.separation.nonnegative_expressions = v != 0; }}},
+      {"separate_identity",
+       {0, 1, [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }}},
+      {"jaw_start", {0, 1, [](fit::FitOptions& o, double v) { o.jaw_start = v != 0; }}},
+      {"try_common_axes", {0, 1, [](fit::FitOptions& o, double v) { o.try_common_axes = v != 0; }}},
+      {"detail_tolerance", {0, 1, [](fit::FitOptions& o, double v) { o.details.tolerance = v; }}},
+      {"subspace_tolerance",
+       {0, 1, [](fit::FitOptions& o, double v) { o.subspace.tolerance = v; }}},
   };
-  return setters;
+  return options;
 }
 
 }  // namespace
@@ -106,13 +125,21 @@ void bind_fit(py::module_& m) {
             o.expressions = !identity_only;
             for (const auto& [key, value] : tuning) {
               const std::string k = py::str(key);
-              const auto setter = tuning_setters().find(k);
-              if (setter == tuning_setters().end())
+              const auto option = tuning_options().find(k);
+              if (option == tuning_options().end())
                 throw Error("unknown tuning option '" + k + "'");
               const double v = value.cast<double>();
               if (!std::isfinite(v))
                 throw Error("tuning option '" + k + "' must be a finite number");
-              setter->second(o, v);
+              const TuningOption& t = option->second;
+              if (v < t.min || v > t.max) {
+                std::ostringstream range;
+                range << "tuning option '" << k << "' must be "
+                      << (t.max == kHuge ? "at least " : "in [") << t.min;
+                if (t.max != kHuge) range << ", " << t.max << "]";
+                throw Error(range.str() + " (got " + py::str(value).cast<std::string>() + ")");
+              }
+              t.set(o, v);
             }
             if (!progress.is_none()) {
               o.progress = [progress](const std::string& stage, double fraction) {

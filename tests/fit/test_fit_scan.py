@@ -152,6 +152,31 @@ def test_a_scan_missing_one_side_gets_it_from_the_other(tsm, fitter, facekit):
     assert seen_on < 1.1 * seen_off, errors
 
 
+def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, facekit, neutral_scan):
+    """Without landmarks an open mouth's lips and chin slid when the fit started from the closed
+    mean face; the start now takes the jaw opening that meets the scan best (and a closed mouth
+    stays closed)."""
+    rng = np.random.default_rng(23)
+    tris = syn.face_triangles(facekit)
+    posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.7})
+    verts, faces = syn.subdivide(posed, tris, rng)
+    pose = syn.random_pose(rng, units=10)
+    truth = syn.apply(pose, posed)
+    eye = np.linalg.norm(truth[1507] - truth[3721])
+    mouth = np.linalg.norm(truth[:6706, None] - truth[facekit.landmarks68[48:68]][None], axis=2).min(1) < 0.3 * eye
+    errors = {}
+    for on in (0, 1):
+        r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-su", tuning={"jaw_start": on})
+        errors[on] = np.linalg.norm(r["fitted"][:6706] - truth[:6706], axis=1)[mouth].mean() / eye * 100
+        assert ("jaw_open" in r["report"]["auto_alignment"]) == bool(on)
+    assert r["report"]["auto_alignment"]["jaw_open"] >= 0.4
+    assert len(r["report"]["auto_alignment"]["jaw_scores"]) == 6
+    assert errors[1] < 0.6 * errors[0], errors
+    s = neutral_scan
+    r = fitter.fit(s["vertices"], s["faces"], method="tsmm-su")
+    assert r["report"]["auto_alignment"]["jaw_open"] == 0
+
+
 def test_expression_scan_separates_identity(tsm, fitter, facekit):
     rng = np.random.default_rng(5)
     tris = syn.face_triangles(facekit)
@@ -259,6 +284,14 @@ def test_bad_scans_raise_clear_errors(tsm, fitter, neutral_scan):
     for value in (float("nan"), float("inf")):
         with pytest.raises(ValueError, match="tuning option 'subspace_tolerance' must be a finite number"):
             fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], tuning={"subspace_tolerance": value})
+    # Out of range: a negative prior failed inside a solver ("not positive definite"), a billion
+    # detail rounds never ended.
+    for key, value, message in [("subspace_prior", -1, r"at least 0 \(got -1\)"),
+                                ("detail_rounds", 1e9, r"in \[0, 10\]"),
+                                ("subspace_rounds", 0, r"in \[1, 100\]"),
+                                ("mirror_weight", 2, r"in \[0, 1\]")]:
+        with pytest.raises(ValueError, match=f"tuning option '{key}' must be {message}"):
+            fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], tuning={key: value})
 
 
 def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_scan, tmp_path):

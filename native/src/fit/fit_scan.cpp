@@ -195,6 +195,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   nlohmann::json report;
   nlohmann::json stages;
   io::validate_mesh(scan, "the scan");
+  if (options.subspace_rounds < 1 || options.detail_rounds < 0)
+    throw Error("fit_scan: subspace_rounds must be >= 1 and detail_rounds >= 0");
   if (scan.vertices.rows() < 100)
     throw Error("the scan has only " + std::to_string(scan.vertices.rows()) +
                 " points: too few to fit a face");
@@ -380,6 +382,24 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     report["icp"] = best->icp_json;
     report["auto_alignment"] = best->auto_json;
   }
+  Eigen::MatrixX3d start = model.mean;
+  const auto jaw =
+      std::find(model.expression_names.begin(), model.expression_names.end(), "jawOpen");
+  if (!with_landmarks && options.jaw_start && options.expressions &&
+      jaw != model.expression_names.end()) {
+    const auto tj = Clock::now();
+    const int jaw_mode = static_cast<int>(jaw - model.expression_names.begin());
+    const JawStart js =
+        choose_jaw_start(problem, jaw_mode, index, scan_points, scan_normals, scan_boundary, pose,
+                         options.icp, options.correspond.nicp, options.jaw);
+    if (js.weight != 0) {
+      pose = js.pose;
+      start += js.weight * model::basis_mode(model.expression_basis, jaw_mode);
+    }
+    report["auto_alignment"]["jaw_open"] = js.weight;
+    report["auto_alignment"]["jaw_scores"] = js.scores;
+    stages["jaw_start_ms"] = ms_since(tj);
+  }
 
   std::unique_ptr<MeshDistance> surface_projector;
   if (options.project_to_scan_surface && prepared.faces.rows() > 0)
@@ -452,9 +472,9 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   std::unique_ptr<SubspaceFitter> subspace_fitter;
   if (tspline) subspace_fitter = std::make_unique<SubspaceFitter>(problem, so);
   SurfaceState state;
-  state.full = mean_surface;
+  state.full = problem.basis * start;
   state.identity = mean_surface;
-  state.control_points = model.mean;
+  state.control_points = start;
   state.identity_control_points = model.mean;
   t0 = Clock::now();
   double solve_ms = 0;

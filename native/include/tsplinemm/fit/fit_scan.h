@@ -11,6 +11,7 @@
 #include "tsplinemm/fit/correspond.h"
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
+#include "tsplinemm/fit/jaw_start.h"
 #include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
@@ -85,6 +86,10 @@ struct FitOptions {
   std::vector<double> subspace_stiffness = {0.02}, detail_stiffness = {0.05, 0.02};
   IcpOptions icp;
   AutoAlignOptions auto_align;
+  /// Without landmarks, an expression fit starts from the jaw opening of the mean face that
+  /// best meets the scan (jaw_start.h; models with a "jawOpen" expression). Off: the mean face.
+  bool jaw_start = true;
+  JawStartOptions jaw;
   /// Called between stages with (stage, fraction done); returning false cancels (Cancelled).
   std::function<bool(const std::string&, double)> progress;
 };

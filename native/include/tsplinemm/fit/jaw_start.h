@@ -1,0 +1,53 @@
+#pragma once
+// How far the jaw is open where a landmark-free fit starts. Nonrigid ICP (Sec. 3.3.3) needs a
+// start close to the scan; without landmarks nothing but the surface places the mouth, and
+// from the closed mean face an open jaw's lips and chin slide (generated scans, jawOpen 0.6:
+// the mouth's correspondence error 6 % of the eye distance, 1 % with landmarks). A few jaw
+// openings of the mean face are aligned to the scan and the one that meets it best wins.
+#include <Eigen/Core>
+#include <vector>
+
+#include "tsplinemm/fit/align.h"
+#include "tsplinemm/fit/fit_problem.h"
+#include "tsplinemm/fit/kdtree.h"
+#include "tsplinemm/fit/nonrigid_icp.h"
+
+namespace tsplinemm::fit {
+
+struct JawStartOptions {
+  /// Weights of the jaw-opening expression tried besides 0 (the mean face).
+  std::vector<double> weights = {0.2, 0.4, 0.6, 0.8, 1.0};
+  /// Each sample's distance to the scan counts up to this fraction of the eye-corner distance
+  /// (so what the scan lacks weighs as much for every candidate).
+  double clamp = 0.1;
+  /// An opening wins over the mean face only if it meets the scan this much better (relative).
+  double margin = 0.03;
+  /// Robust ICP steps per opening, from the mean face's pose (more change the choice little).
+  int icp_iterations = 3;
+};
+
+struct JawStart {
+  double weight = 0;  ///< the winning jaw-opening weight (0: the mean face)
+  Similarity pose;    ///< its pose, refined by robust ICP
+  /// Per candidate (0 first, then options.weights): mean clamped distance in eye distances.
+  std::vector<double> scores;
+};
+
+/// Picks the jaw opening of the mean face that best meets the scan (landmark-free fits).
+/// @param problem         the model's sampling (mean, basis, sample faces, landmark samples).
+/// @param jaw_mode        index of the jaw-opening expression (ARKit "jawOpen") in the model.
+/// @param index           KD-tree over scan_points.
+/// @param scan_points     M x 3 scan points (the frame the pose maps the model into).
+/// @param scan_normals    M x 3 scan normals or empty.
+/// @param scan_boundary   M boundary flags or empty.
+/// @param pose            the mean face's aligned pose (the candidates' ICP starts there).
+/// @param icp             options of the candidates' robust similarity ICP.
+/// @param pairing         closest-point pairing rules for the scores (distance, normals).
+/// @param options         see JawStartOptions.
+JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode, const PointCloudIndex& index,
+                          const Eigen::MatrixX3d& scan_points, const Eigen::MatrixX3d& scan_normals,
+                          const Eigen::Matrix<bool, Eigen::Dynamic, 1>& scan_boundary,
+                          const Similarity& pose, const IcpOptions& icp, const NicpOptions& pairing,
+                          const JawStartOptions& options = {});
+
+}  // namespace tsplinemm::fit
