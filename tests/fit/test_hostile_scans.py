@@ -100,3 +100,20 @@ def test_landmark_free_scan_of_no_plausible_size_names_its_size(fitter, neutral_
     # A face in units that are none of mm, cm, m (1000 x mm) and no landmarks to fix the scale.
     with pytest.raises(ValueError, match=r"units across\) is not the size of a face"):
         fitter.fit(neutral_scan["vertices"] * 1000.0, neutral_scan["faces"])
+
+
+def test_sparse_point_clouds_fit(tsm, fitter, scan_dir):
+    """A sparse cloud's points lie far apart, so the aligned face is far from the nearest one
+    even where it meets the surface: 1,500 points of the MeshMonk scan (about 400 on the face) put
+    the median at ~7 % of the eye distance, beyond the 6 % at which the "is it a face" check
+    refused them. It now allows for half the scan's point spacing; the fit stays within ~1 mm of
+    the full scan's surface (1.04 mm; 0.78 mm with 2,000 points and the default model)."""
+    mesh = tsm.read_mesh(str(scan_dir / "DemoFace_10K.obj"))
+    rows = np.loadtxt(scan_dir / "DemoFaceLandmarks.csv", delimiter=",")
+    surface = tsm.MeshDistance(mesh.vertices, mesh.faces)
+    keep = np.random.default_rng(0).choice(len(mesh.vertices), 1500, replace=False)
+    r = fitter.fit(np.asarray(mesh.vertices)[keep], None, np.array([39, 42, 30, 48, 54]), rows,
+                   identity_only=True)
+    icp = r["report"]["icp"]
+    assert icp["median_distance_pct_of_eye_distance"] > 6 and icp["scan_spacing_pct_of_eye_distance"] > 5
+    assert surface.distances(r["fitted"][:syn.NARROW_VERTICES]).mean() < 1.3

@@ -126,6 +126,24 @@ class VertexBaseline {
   int n_id_ = 0, n_ex_ = 0;
 };
 
+// The scan's typical point spacing where the posed samples meet it: the median distance from
+// the scan points nearest to (a subset of) the samples to their own nearest neighbours.
+double point_spacing(const Eigen::MatrixX3d& posed_samples, const PointCloudIndex& index) {
+  const Eigen::Index step = std::max<Eigen::Index>(1, posed_samples.rows() / 1000);
+  Eigen::MatrixX3d queries((posed_samples.rows() + step - 1) / step, 3);
+  for (Eigen::Index i = 0; i < queries.rows(); ++i) queries.row(i) = posed_samples.row(i * step);
+  const NearestNeighbors near = index.nearest(queries);
+  Eigen::MatrixX3d scan_points(queries.rows(), 3);
+  for (Eigen::Index i = 0; i < queries.rows(); ++i)
+    scan_points.row(i) = index.point(near.indices(i)).transpose();
+  const KNearestNeighbors neighbours = index.k_nearest(scan_points, 2);
+  if (neighbours.squared_distances.cols() < 2) return 0;
+  std::vector<double> d(neighbours.squared_distances.rows());
+  for (size_t i = 0; i < d.size(); ++i) d[i] = std::sqrt(neighbours.squared_distances(i, 1));
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return d[d.size() / 2];
+}
+
 // Landmarks must lie on (or near) the scan: a landmark far from every scan point is a wrong file,
 // wrong units or a typo, and would drag the alignment away.
 void check_landmarks_on_scan(const io::Landmarks& landmarks, const Similarity& from_scan,
@@ -294,7 +312,14 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                                  .norm();
     const double median_pct = 100.0 * icp_report.median_distance / (pose.scale * eye_model);
     report["icp"]["median_distance_pct_of_eye_distance"] = median_pct;
-    if (icp_report.inlier_fraction < 0.3 || median_pct > options.max_alignment_residual_pct)
+    // A sparse scan's points lie far apart, so even a well aligned face is far from the nearest
+    // one (a 2,000-point cloud of the MeshMonk scan: 6 %): half the scan's point spacing there
+    // is allowed on top.
+    const double spacing_pct =
+        100.0 * point_spacing(pose.apply(mean_surface), index) / (pose.scale * eye_model);
+    report["icp"]["scan_spacing_pct_of_eye_distance"] = spacing_pct;
+    if (icp_report.inlier_fraction < 0.3 ||
+        median_pct > options.max_alignment_residual_pct + 0.5 * spacing_pct)
       throw Error("the scan does not look like a face: after alignment " +
                   std::to_string(static_cast<int>(100 * icp_report.inlier_fraction)) +
                   " % of the model found the scan's surface, at a median distance of " +
