@@ -185,10 +185,11 @@ void bind_fit(py::module_& m) {
           "separation_prior, separation_expression_prior, separation_expression_coupling,\n"
           "separation_nonnegative (0/1: blend-shape weights >= 0), separate_identity (0/1),\n"
           "try_common_axes (0/1: without landmarks, also try other axis conventions when\n"
-          "up/forward find no face), "
-          "detail_tolerance, subspace_tolerance, mirror_weight (0..1; 0: no mirrored targets for\n"
-          "the side a "
-          "scan misses), max_scan_points; values must be finite numbers.");
+          "up/forward find no face), jaw_start (0/1: without landmarks, start from the jaw\n"
+          "opening that meets the scan best), detail_tolerance, subspace_tolerance (0..1),\n"
+          "mirror_weight (0..1; 0: no mirrored targets for the side a scan misses),\n"
+          "max_scan_points; values must be finite numbers in the option's range (weights and\n"
+          "priors >= 0, subspace_rounds 1..100, detail_rounds 0..10, trim_factor >= 1).");
 }
 
 }  // namespace tsplinemm::python
