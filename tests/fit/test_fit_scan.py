@@ -98,6 +98,25 @@ def test_scans_in_other_axis_conventions(tsm, fitter, facekit, neutral_scan):
                 assert r["report"]["auto_alignment"]["forward"] == forward
 
 
+def test_a_scan_facing_the_other_way_is_found_from_its_front(tsm, fitter, facekit, neutral_scan):
+    """Y up but the face toward -z: from the default +z the model met the back of the face's
+    shell, passed the face check with its normals opposed, and the fit then failed ("too few
+    scan correspondences"). When the axes were not given, opposed normals now also try the
+    reversed forward axis and the closer alignment wins; an inside-out mesh facing +z keeps +z."""
+    s = neutral_scan
+    turn = np.diag([-1.0, 1.0, -1.0])
+    # Told the default axes, the fit names the problem in one line (no solver's message).
+    with pytest.raises(ValueError, match="does not look like a face.*--up/--forward"):
+        fitter.fit(s["vertices"] @ turn.T, s["faces"], method="tsmm-su", identity_only=True)
+    for vertices, faces, forward in [(s["vertices"] @ turn.T, s["faces"], [0.0, 0.0, -1.0]),
+                                     (s["vertices"], s["faces"][:, ::-1], [0.0, 0.0, 1.0])]:
+        r = fitter.fit(vertices, faces, method="tsmm-su", identity_only=True, tuning={"try_common_axes": 1})
+        assert r["report"]["auto_alignment"]["forward"] == forward
+        if forward[2] < 0:
+            r["fitted"] = r["fitted"] @ turn
+        assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
+
+
 def test_point_clouds_in_other_axis_conventions(tsm, fitter, facekit, neutral_scan):
     """The same for point clouds (a depth camera's output): their normals, oriented toward the
     default forward axis when the scan is prepared, turn toward each candidate's, and of the

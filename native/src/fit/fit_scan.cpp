@@ -297,6 +297,13 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   // Robust ICP from the start, then the "is it a face" check.
   IcpReport icp_report;
   const bool with_landmarks = landmarks && landmarks->indices.size() > 0;
+  auto not_a_face_hint = [&] {
+    return with_landmarks ? std::string("(check the landmarks)")
+                          : std::string(
+                                "(give landmarks, or the scan's axes with --up/--forward: "
+                                "a depth camera's own frame is --up 0 -1 0 --forward 0 "
+                                "0 -1)");
+  };
   auto refine_and_check = [&] {
     pose = icp_similarity(mean_surface, mean_normals, index, scan_points, scan_normals, pose,
                           options.icp, &icp_report);
@@ -325,12 +332,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                   " % of the model found the scan's surface, at a median distance of " +
                   (median_pct > 100 ? std::string("more than 100")
                                     : std::to_string(static_cast<int>(median_pct))) +
-                  " % of the eye-corner distance " +
-                  (with_landmarks
-                       ? std::string("(check the landmarks)")
-                       : std::string("(give landmarks, or the scan's axes with --up/--forward: "
-                                     "a depth camera's own frame is --up 0 -1 0 --forward 0 "
-                                     "0 -1)")));
+                  " % of the eye-corner distance " + not_a_face_hint());
   };
   if (with_landmarks) {
     refine_and_check();
@@ -364,12 +366,14 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
           {"forward", {forward.x(), forward.y(), forward.z()}}};
     };
     // Without landmarks the axes matter. When none were given, other common conventions are
-    // tried if the default does not find a face: a depth camera's own frame (y down, face
-    // toward -z) and Z-up exports facing -y or +y. A point cloud's normals, oriented toward
-    // `forward` when the scan was prepared, turn toward each candidate's forward axis.
+    // tried if the default does not find a face: the face toward -z, a depth camera's own frame
+    // (y down, face toward -z) and Z-up exports facing -y or +y. A point cloud's normals, oriented
+    // toward `forward` when the scan was prepared, turn toward each candidate's forward axis.
     std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> axes = {{options.up, options.forward}};
     if (options.try_common_axes)
-      for (const auto& [u, f] : {std::pair{Eigen::Vector3d(0, -1, 0), Eigen::Vector3d(0, 0, -1)},
+      for (const auto& [u, f] : {std::pair{Eigen::Vector3d(options.up.normalized()),
+                                           Eigen::Vector3d(-options.forward.normalized())},
+                                 std::pair{Eigen::Vector3d(0, -1, 0), Eigen::Vector3d(0, 0, -1)},
                                  std::pair{Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0, -1, 0)},
                                  std::pair{Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0, 1, 0)}})
         if (!(u.isApprox(options.up.normalized()) && f.isApprox(options.forward.normalized())))
@@ -385,12 +389,21 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     };
     std::optional<Found> best;
     std::string first_error;
-    for (size_t k = 0; k < axes.size() && !(best && best->axes == 0); ++k) {
+    // ... unless the model met the scan with its normals opposed: it may have found the back
+    // of a scan that faces the other way (or an inside-out mesh), so the reversed forward axis
+    // (candidate 1) is tried too and the closer wins.
+    bool default_opposed = false;  // the default axes found a face with opposed normals
+    auto settled = [&](size_t k) {
+      if (best && best->axes == 0 && !default_opposed) return true;
+      return default_opposed && k > 1;
+    };
+    for (size_t k = 0; k < axes.size() && !settled(k); ++k) {
       try {
         if (prepared.faces.rows() == 0) orient_normals(prepared.normals, axes[k].second);
         start_from(axes[k].first, axes[k].second);
         refine_and_check();
         const double median_pct = report["icp"]["median_distance_pct_of_eye_distance"];
+        if (k == 0) default_opposed = icp_report.target_normals_flipped;
         if (!best || median_pct < best->median_pct)
           best = Found{k, pose, icp_report, report["icp"], report["auto_alignment"], median_pct};
       } catch (const Cancelled&) {
@@ -512,6 +525,12 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     Eigen::VectorXd solve_weights = weights;
     mirrored = add_mirrored_targets(problem.sample_mirror, options.mirror_weight, state.full,
                                     targets, solve_weights);
+    // The alignment passed the check but the surface meets almost nothing it could match (the
+    // back of a scan facing the other way, say).
+    if (r == 0 && solve_weights.sum() < 0.05 * solve_weights.size())
+      throw Error("the scan does not look like a face: after alignment only " +
+                  std::to_string(static_cast<int>(100 * solve_weights.mean())) +
+                  " % of the model found matching scan surface " + not_a_face_hint());
     const auto ts = Clock::now();
     SurfaceState next;
     double data_energy = 0;
