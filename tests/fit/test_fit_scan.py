@@ -174,7 +174,8 @@ def test_a_scan_missing_one_side_gets_it_from_the_other(tsm, fitter, facekit):
 def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, facekit, neutral_scan):
     """Without landmarks an open mouth's lips and chin slid when the fit started from the closed
     mean face; the start now takes the jaw opening that meets the scan best (and a closed mouth
-    stays closed)."""
+    stays closed, also with a hole between the lips: with a 3 % margin this scan started with
+    its jaw 0.6 open)."""
     rng = np.random.default_rng(23)
     tris = syn.face_triangles(facekit)
     posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.7})
@@ -191,8 +192,15 @@ def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, faceki
     assert r["report"]["auto_alignment"]["jaw_open"] >= 0.4
     assert len(r["report"]["auto_alignment"]["jaw_scores"]) == 6
     assert errors[1] < 0.6 * errors[0], errors
+    # A closed mouth stays closed, also when the scanner left a hole between the lips.
     s = neutral_scan
     r = fitter.fit(s["vertices"], s["faces"], method="tsmm-su")
+    assert r["report"]["auto_alignment"]["jaw_open"] == 0
+    lips = s["truth"][facekit.landmarks68[[62, 66]]].mean(axis=0)
+    kept = np.linalg.norm(s["vertices"] - lips, axis=1) > 0.25 * s["eye"]
+    remap = np.cumsum(kept) - 1
+    faces = remap[s["faces"][kept[s["faces"]].all(axis=1)]]
+    r = fitter.fit(s["vertices"][kept], faces, method="tsmm-su")
     assert r["report"]["auto_alignment"]["jaw_open"] == 0
 
 

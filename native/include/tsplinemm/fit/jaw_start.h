@@ -21,7 +21,10 @@ struct JawStartOptions {
   /// (so what the scan lacks weighs as much for every candidate).
   double clamp = 0.1;
   /// An opening wins over the mean face only if it meets the scan this much better (relative).
-  double margin = 0.03;
+  /// Generated scans: open jaws (0.3-0.8) score 12-34 % better; a closed mouth with a scanner's
+  /// hole between the lips up to 7 % (the open lips then pair with the hole's rim), and starting
+  /// that face with its jaw open more than doubles the correspondence error.
+  double margin = 0.1;
   /// Robust ICP steps per opening, from the mean face's pose (more change the choice little).
   int icp_iterations = 3;
 };
