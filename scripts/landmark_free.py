@@ -4,9 +4,11 @@ modes) and expressions (the jaw open on half of them), re-triangulated, in mm an
 fitted by `tsmm-ref` without landmarks, with and without the jaw-opening start (jaw_start.h).
 Errors in % of the outer-eye-corner distance over the narrow face area: surface (both ways),
 per-vertex correspondence, and correspondence around the mouth (within 30 % of the eye distance
-of a mouth landmark). Prints JSON.
+of a mouth landmark). With --lip-holes N, also N closed-mouth faces with a hole of 15, 25 and 35 %
+of the eye distance cut between the lips (as scanners leave there), which must keep the jaw
+closed: the jaw opening chosen and how much better than the mean face it scored. Prints JSON.
 
-    /usr/bin/python3 scripts/landmark_free.py [--samples 8] [--seed 0] [--model out/model.tsmm]
+    /usr/bin/python3 scripts/landmark_free.py [--samples 8] [--lip-holes 6] [--seed 0] [--model out/model.tsmm]
 """
 import argparse
 import json
@@ -28,6 +30,7 @@ def main():
                                                     str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
     ap.add_argument("--samples", type=int, default=8)
+    ap.add_argument("--lip-holes", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     sys.path.insert(0, a.build)
@@ -62,10 +65,39 @@ def main():
             rows[key].append(s)
             scan[key] = s
         scans.append(scan)
+    holes = []
+    for _ in range(a.lip_holes):
+        expressions = {str(n): float(rng.uniform(0.3, 0.9)) for n in rng.choice(others, 1)}
+        posed, _ = syn.draw_face(fk, rng, expressions=expressions)
+        verts, faces = syn.subdivide(posed, tris, rng)
+        pose = syn.random_pose(rng, units=10.0)
+        scan, truth = syn.apply(pose, verts), syn.apply(pose, posed)
+        eye = np.linalg.norm(truth[syn.EYE_CORNERS[0]] - truth[syn.EYE_CORNERS[1]])
+        lips = truth[fk.landmarks68[[62, 66]]].mean(axis=0)
+        for radius in (0.15, 0.25, 0.35):
+            kept = np.linalg.norm(scan - lips, axis=1) > radius * eye
+            remap = np.cumsum(kept) - 1
+            hole = {"expressions": expressions, "radius": radius}
+            try:
+                r = fitter.fit(scan[kept], remap[faces[kept[faces].all(axis=1)]], method="tsmm-su",
+                               tuning={"subspace_rounds": 1})
+            except ValueError as e:  # the landmark-free start can fail on a large hole
+                hole["error"] = str(e)
+                holes.append(hole)
+                continue
+            scores = r["report"]["auto_alignment"]["jaw_scores"]
+            hole.update(jaw_open=r["report"]["auto_alignment"]["jaw_open"],
+                        best_gain_pct=100 * (1 - min(scores) / scores[0]))
+            holes.append(hole)
     summary = {k: {m: float(np.mean([s[m] for s in v])) for m in ("surface_pct", "correspondence_pct",
                                                                      "mouth_correspondence_pct")}
-               for k, v in rows.items()}
-    print(json.dumps({"samples": a.samples, "seed": a.seed, "mean": summary, "scans": scans}, indent=1))
+               for k, v in rows.items() if v}
+    fitted = [h for h in holes if "error" not in h]
+    opened = sum(h["jaw_open"] > 0 for h in fitted)
+    print(json.dumps({"samples": a.samples, "seed": a.seed, "mean": summary,
+                      "lip_holes_opened": f"{opened} of {len(fitted)} ({len(holes) - len(fitted)} failed)",
+                      "lip_holes_best_gain_pct": max((h["best_gain_pct"] for h in fitted), default=None),
+                      "scans": scans, "lip_holes": holes}, indent=1))
 
 
 if __name__ == "__main__":
