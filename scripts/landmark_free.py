@@ -72,14 +72,10 @@ def main():
         verts, faces = syn.subdivide(posed, tris, rng)
         pose = syn.random_pose(rng, units=10.0)
         scan, truth = syn.apply(pose, verts), syn.apply(pose, posed)
-        eye = np.linalg.norm(truth[syn.EYE_CORNERS[0]] - truth[syn.EYE_CORNERS[1]])
-        lips = truth[fk.landmarks68[[62, 66]]].mean(axis=0)
         for radius in (0.15, 0.25, 0.35):
-            kept = np.linalg.norm(scan - lips, axis=1) > radius * eye
-            remap = np.cumsum(kept) - 1
             hole = {"expressions": expressions, "radius": radius}
             try:
-                r = fitter.fit(scan[kept], remap[faces[kept[faces].all(axis=1)]], method="tsmm-su",
+                r = fitter.fit(*syn.cut_lip_hole(fk, scan, faces, truth, radius), method="tsmm-su",
                                tuning={"subspace_rounds": 1})
             except ValueError as e:  # the landmark-free start can fail on a large hole
                 hole["error"] = str(e)

@@ -106,6 +106,29 @@ def depth_camera(vertices, triangles, rng, view=(0.0, 0.0, 1.0), noise_fraction=
     return pts + rng.normal(scale=noise_fraction * extent / np.sqrt(3), size=pts.shape)
 
 
+def cut_lip_hole(facekit, vertices, faces, truth, radius):
+    """The scan (vertices, triangles) with a hole of `radius` x the eye-corner distance cut
+    between the lips of the true surface (`truth`, template vertices), as scanners leave there."""
+    eye = np.linalg.norm(truth[EYE_CORNERS[0]] - truth[EYE_CORNERS[1]])
+    lips = truth[facekit.landmarks68[[62, 66]]].mean(axis=0)
+    kept = np.linalg.norm(vertices - lips, axis=1) > radius * eye
+    remap = np.cumsum(kept) - 1
+    return vertices[kept], remap[faces[kept[faces].all(axis=1)]]
+
+
+def smiling_face_with_lip_hole(facekit, seed, radius):
+    """A random identity smiling on one side (facekit with mouthSmile_L and _R), re-triangulated,
+    in mm and a random pose, with a hole of `radius` x the eye distance cut between the lips.
+    Returns (scan vertices, triangles, true surface)."""
+    rng = np.random.default_rng(seed)
+    smile = {str(rng.choice(["mouthSmile_L", "mouthSmile_R"])): float(rng.uniform(0.4, 0.9))}
+    posed, _ = draw_face(facekit, rng, expressions=smile)
+    verts, faces = subdivide(posed, face_triangles(facekit), rng)
+    pose = random_pose(rng, units=10.0)
+    truth = apply(pose, posed)
+    return (*cut_lip_hole(facekit, apply(pose, verts), faces, truth, radius), truth)
+
+
 def half_face(facekit, rng, units=10.0):
     """A random neutral face with one side cut off beyond the outer eye corner (iBUG 36), in a
     random pose: the scan (vertices, triangles, landmarks on what is left), the complete truth and

@@ -8,6 +8,7 @@ scan (mm) checked against its own five landmarks.
 """
 import numpy as np
 import pytest
+import synthetic as syn
 
 # ICT-FaceKit README, "Multi-PIE 68 point facial landmarks indices" (0-based iBUG -> ICT vertex).
 ICT_NOSE_TIP = 4857  # iBUG 30
@@ -473,6 +474,27 @@ def test_auto_alignment_face_only_crop(tsm, ict_face, scan_dir, radius):
                       ICT_MOUTH_CORNERS[0], ICT_MOUTH_CORNERS[1]]]
     errors = np.linalg.norm(found.apply(model) - landmarks, axis=1)
     assert errors[2] < 5.0 and errors.max() < 10.0
+
+
+@pytest.fixture(scope="module")
+def smiling_facekit(tsm, ict_dir):
+    return tsm.read_facekit(ict_dir, identity_modes=100, expressions=["mouthSmile_L", "mouthSmile_R"])
+
+
+@pytest.mark.parametrize("seed", [13, 23, 25])
+def test_auto_alignment_smiling_face_with_a_hole_between_the_lips(tsm, ict_face, smiling_facekit, seed):
+    """A face-sized scan in mm also fits a model at a tenth of its size (cm) somewhere on its
+    surface. The coarse stage ranked that wrong unit first on these smiling faces with a hole
+    between the lips (and one of them then refined better than the right unit's best coarse
+    start): the refined scale came out at 64-137 scan units per metre instead of ~1000, and the
+    fit then collapsed. Each unit's starts are now refined, and the larger unit wins a near tie."""
+    vertices, _ = ict_face
+    scan, _, truth = syn.smiling_face_with_lip_hole(smiling_facekit, seed, 0.35)
+    found, report = tsm.auto_initial_alignment(vertices, scan)
+    assert report.scan_units_per_meter == pytest.approx(1000, rel=0.25)
+    # (a start for the fit: the generic neutral on another identity, smiling; ~5 mm measured,
+    # 70-76 mm with the wrong unit)
+    assert np.median(np.linalg.norm(found.apply(vertices) - truth, axis=1)) < 10.0  # mm
 
 
 def test_auto_alignment_uses_the_given_axes(tsm, ict_face):

@@ -196,12 +196,25 @@ def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, faceki
     s = neutral_scan
     r = fitter.fit(s["vertices"], s["faces"], method="tsmm-su")
     assert r["report"]["auto_alignment"]["jaw_open"] == 0
-    lips = s["truth"][facekit.landmarks68[[62, 66]]].mean(axis=0)
-    kept = np.linalg.norm(s["vertices"] - lips, axis=1) > 0.25 * s["eye"]
-    remap = np.cumsum(kept) - 1
-    faces = remap[s["faces"][kept[s["faces"]].all(axis=1)]]
-    r = fitter.fit(s["vertices"][kept], faces, method="tsmm-su")
+    r = fitter.fit(*syn.cut_lip_hole(facekit, s["vertices"], s["faces"], s["truth"], 0.25),
+                   method="tsmm-su")
     assert r["report"]["auto_alignment"]["jaw_open"] == 0
+
+
+def test_landmark_free_fit_of_a_smiling_face_with_a_hole_between_the_lips(tsm, fitter, ict_dir):
+    """Smiling faces with a hole of 35 % of the eye distance between the lips, without landmarks:
+    the automatic alignment took a model a tenth of the face's size (the wrong unit), the
+    refining ICP then shrank it to a point and the fit failed ("only 0 % of the model found
+    matching scan surface"). They now fit like any landmark-free scan."""
+    facekit = tsm.read_facekit(ict_dir, identity_modes=100, expressions=["mouthSmile_L", "mouthSmile_R"])
+    tris = syn.face_triangles(facekit)
+    for seed, radius in ((25, 0.4), (37, 0.35)):  # 2 of 120 such scans failed (seeds 0-39)
+        verts, faces, truth = syn.smiling_face_with_lip_hole(facekit, seed, radius)
+        r = fitter.fit(verts, faces, method="tsmm-su")
+        assert r["report"]["auto_alignment"]["scan_units_per_meter"] == pytest.approx(1000, rel=0.25)
+        eye = np.linalg.norm(truth[syn.EYE_CORNERS[0]] - truth[syn.EYE_CORNERS[1]])
+        # against the complete face, the lips in the hole included
+        assert syn.scores(tsm, r["fitted"], truth, tris, tris, eye)["surface_pct"] < 1.5
 
 
 def test_expression_scan_separates_identity(tsm, fitter, facekit):

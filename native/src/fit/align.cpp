@@ -690,24 +690,40 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   std::sort(starts.begin(), starts.end(),
             [](const Start& a, const Start& b) { return a.score < b.score; });
 
-  // Refine the best start and up to refine_candidates - 1 other, distinct starts whose coarse
-  // score is within refine_score_ratio of it; keep the lowest refined score.
+  // Refine the best start and up to refine_candidates - 1 other, distinct starts of its unit whose
+  // coarse score is within refine_score_ratio of it, and so for every larger unit; a smaller
+  // unit's best start only. Per unit, because the coarse stage's few points and iterations can
+  // rank a wrong unit first (a model 10x too small lies flat on a patch of cheek and scores
+  // better than the right one still settling on a smiling face with a hole between the lips);
+  // the refined scores tell them apart (below).
   std::vector<int> chosen;
-  for (int k = 0; k < static_cast<int>(starts.size()) &&
-                  static_cast<int>(chosen.size()) < options.refine_candidates;
-       ++k) {
-    if (!std::isfinite(starts[k].score)) break;
-    if (!chosen.empty() && starts[k].score > options.refine_score_ratio * starts[0].score) break;
-    bool distinct = true;
-    for (int c : chosen) {
-      const double apart = (starts[k].transform.apply(tip) - starts[c].transform.apply(tip)).norm();
-      const double angle =
-          Eigen::AngleAxisd(starts[k].transform.rotation.transpose() * starts[c].transform.rotation)
-              .angle();
-      if (apart < 0.05 * starts[c].transform.scale * model_width && angle < 5 * kPi / 180)
-        distinct = false;
+  std::vector<double> units;
+  for (const Start& s : starts)
+    if (std::find(units.begin(), units.end(), s.unit_scale) == units.end())
+      units.push_back(s.unit_scale);
+  for (double unit : units) {
+    const int most = unit >= units[0] ? options.refine_candidates : 1;
+    std::vector<int> of_unit;
+    for (int k = 0; k < static_cast<int>(starts.size()) && static_cast<int>(of_unit.size()) < most;
+         ++k) {
+      if (starts[k].unit_scale != unit) continue;
+      if (!std::isfinite(starts[k].score)) break;
+      if (!of_unit.empty() &&
+          starts[k].score > options.refine_score_ratio * starts[of_unit[0]].score)
+        break;
+      bool distinct = true;
+      for (int c : of_unit) {
+        const double apart =
+            (starts[k].transform.apply(tip) - starts[c].transform.apply(tip)).norm();
+        const double angle = Eigen::AngleAxisd(starts[k].transform.rotation.transpose() *
+                                               starts[c].transform.rotation)
+                                 .angle();
+        if (apart < 0.05 * starts[c].transform.scale * model_width && angle < 5 * kPi / 180)
+          distinct = false;
+      }
+      if (distinct) of_unit.push_back(k);
     }
-    if (distinct) chosen.push_back(k);
+    chosen.insert(chosen.end(), of_unit.begin(), of_unit.end());
   }
   const std::vector<int> refine_rows =
       fixed_subset(static_cast<int>(model_points.rows()), options.refine_points);
@@ -719,9 +735,12 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
         take_rows(point_cloud_normals(model_index, 12, Eigen::Vector3d::UnitZ()), refine_rows);
   }
 
-  Similarity best;
-  IcpReport best_report;
-  double best_score = std::numeric_limits<double>::infinity();
+  struct Refined {
+    double unit = 0, score = std::numeric_limits<double>::infinity();
+    Similarity transform;
+    IcpReport report;
+  };
+  std::vector<Refined> refined;
   for (int k : chosen) {
     IcpOptions fine = options.icp;
     fine.metric =
@@ -730,18 +749,32 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
       fine.max_distance = options.neighbourhood * starts[k].unit_scale * model_width;
     if (fine.max_scale_change == 0) fine.max_scale_change = 1.6;
     fine.tolerance = std::max(fine.tolerance, 1e-4);
-    IcpReport r;
+    Refined f;
+    f.unit = starts[k].unit_scale;
     const IcpProblem refine_problem{refine_model, refine_normals, scan, no_normals,
                                     &maps[starts[k].map]};
-    const Similarity t = run_icp(refine_problem, starts[k].transform, fine, r);
-    const double score = alignment_score(refine_model, scan, t, options.score_fraction,
-                                         options.icp.parallel, &maps[starts[k].map]);
-    if (score < best_score) {
-      best_score = score;
-      best = t;
-      best_report = r;
-    }
+    f.transform = run_icp(refine_problem, starts[k].transform, fine, f.report);
+    f.score = alignment_score(refine_model, scan, f.transform, options.score_fraction,
+                              options.icp.parallel, &maps[starts[k].map]);
+    refined.push_back(f);
   }
+  // The lowest refined score wins, except that a larger unit (the model bigger in the scan) wins
+  // when its score is within refine_score_ratio of it: two units fit only a scan about one face
+  // wide at the larger one, which is then a face scan, not a room ten faces wide with a face in
+  // it (a model at a tenth of the size lies on a patch of a smiling face with a hole between the
+  // lips about as well as the right one on the whole face).
+  double lowest = std::numeric_limits<double>::infinity();
+  for (const Refined& f : refined) lowest = std::min(lowest, f.score);
+  const Refined* chosen_fit = nullptr;
+  for (const Refined& f : refined)
+    if (std::isfinite(f.score) && f.score <= options.refine_score_ratio * lowest &&
+        (!chosen_fit || f.unit > chosen_fit->unit ||
+         (f.unit == chosen_fit->unit && f.score < chosen_fit->score)))
+      chosen_fit = &f;
+  const double best_score =
+      chosen_fit ? chosen_fit->score : std::numeric_limits<double>::infinity();
+  const Similarity best = chosen_fit ? chosen_fit->transform : Similarity{};
+  IcpReport best_report = chosen_fit ? chosen_fit->report : IcpReport{};
   if (!std::isfinite(best_score))
     throw Error(std::string(caller) +
                 ": the scan does not look like a face: no start produced an alignment");
