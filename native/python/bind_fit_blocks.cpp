@@ -471,7 +471,7 @@ void bind_icp(py::module_& m) {
       .def_readwrite("model_units_per_meter", &AutoAlignOptions::model_units_per_meter,
                      "100 for a model in cm (ICT)")
       .def_readwrite("scan_units_per_meter", &AutoAlignOptions::scan_units_per_meter,
-                     "candidate scan units per metre ([1000, 100, 1])")
+                     "candidate scan units per metre ([1000, 100, 39.37, 1]: mm, cm, inches, m)")
       .def_readwrite("min_extent_ratio", &AutoAlignOptions::min_extent_ratio)
       .def_readwrite("max_extent_ratio", &AutoAlignOptions::max_extent_ratio)
       .def_readwrite("scale_factors", &AutoAlignOptions::scale_factors)
@@ -539,7 +539,7 @@ void bind_icp(py::module_& m) {
       py::arg("model_points"), py::arg("scan"), py::arg("scan_up") = Eigen::Vector3d(0, 1, 0),
       py::arg("scan_forward") = Eigen::Vector3d(0, 0, 1), py::arg("options") = py::none(),
       "Landmark-free pose of a face model ((n, 3), Y up, face toward +Z) on a roughly "
-      "front-facing scan ((m, 3) points or a PointCloudIndex) in mm, cm or m. Returns "
+      "front-facing scan ((m, 3) points or a PointCloudIndex) in mm, cm, inches or m. Returns "
       "(Similarity model->scan, AutoAlignReport).");
 }
 

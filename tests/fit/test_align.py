@@ -422,9 +422,9 @@ def test_auto_alignment_synthetic_scene(tsm, ict_face, seed):
     assert report.scan_units_per_meter == pytest.approx(100 * truth.scale, rel=0.01)
 
 
-@pytest.mark.parametrize("units_per_cm", [1.0, 0.01])
+@pytest.mark.parametrize("units_per_cm", [1.0, 1 / 2.54, 0.01])
 def test_auto_alignment_other_units(tsm, ict_face, units_per_cm):
-    """The same scene in cm and in m: the unit hypothesis changes, the fit does not."""
+    """The same scene in cm, inches and m: the unit hypothesis changes, the fit does not."""
     vertices, _ = ict_face
     scan, truth = face_scene(tsm, ict_face, 5, units_per_cm=units_per_cm)
     found, report = tsm.auto_initial_alignment(vertices, tsm.PointCloudIndex(scan))

@@ -97,9 +97,21 @@ def test_cli_hostile_inputs_exit_with_one_line_and_no_output(tsm, cli, model_pat
 
 
 def test_landmark_free_scan_of_no_plausible_size_names_its_size(fitter, neutral_scan):
-    # A face in units that are none of mm, cm, m (1000 x mm) and no landmarks to fix the scale.
+    # A face in units that are none of mm, cm, inches, m (1000 x mm) and no landmarks to fix the scale.
     with pytest.raises(ValueError, match=r"units across\) is not the size of a face"):
         fitter.fit(neutral_scan["vertices"] * 1000.0, neutral_scan["faces"])
+
+
+@pytest.mark.parametrize("units_per_mm", [0.1, 1 / 25.4, 0.001])  # cm, inches, m
+def test_landmark_free_scan_in_other_units_fits_like_millimetres(fitter, neutral_scan, units_per_mm):
+    """Without landmarks the scan's unit is guessed from the face's size: cm, inches (STL files
+    often are; refused as "not the size of a face" before) and m fit as the same scan in mm."""
+    s = neutral_scan
+    mm = fitter.fit(s["vertices"], s["faces"], method="tsmm-su", identity_only=True)
+    r = fitter.fit(s["vertices"] * units_per_mm, s["faces"], method="tsmm-su", identity_only=True)
+    assert r["report"]["auto_alignment"]["scan_units_per_meter"] == pytest.approx(
+        mm["report"]["auto_alignment"]["scan_units_per_meter"] * units_per_mm, rel=1e-3)
+    assert np.abs(r["fitted"] / units_per_mm - mm["fitted"]).max() < 0.01  # mm
 
 
 def test_sparse_point_clouds_fit(tsm, fitter, scan_dir):

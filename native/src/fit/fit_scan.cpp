@@ -338,8 +338,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     refine_and_check();
   } else {
     auto start_from = [&](const Eigen::Vector3d& up, const Eigen::Vector3d& forward) {
-      // The unit candidates (mm, cm, m) are about the scan's own units: restate them for the
-      // normalised frame, where one unit is `to_scan.scale` scan units.
+      // The unit candidates (mm, cm, inches, m) are about the scan's own units: restate them for
+      // the normalised frame, where one unit is `to_scan.scale` scan units.
       AutoAlignOptions auto_align = options.auto_align;
       for (double& u : auto_align.scan_units_per_meter) u *= from_scan.scale;
       AutoAlignReport ar;
@@ -353,9 +353,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
         const double width =
             prepared.to_scan.scale *
             (scan_points.colwise().maxCoeff() - scan_points.colwise().minCoeff()).norm();
-        throw Error("the scan (" + std::to_string(width) +
-                    " units across) is not the size of a face in mm, cm or m: give landmarks, or "
-                    "check the file's units");
+        throw Error(
+            "the scan (" + std::to_string(width) +
+            " units across) is not the size of a face in mm, cm, inches or m: give landmarks, or "
+            "check the file's units");
       }
       report["auto_alignment"] = {
           {"converged", ar.converged},

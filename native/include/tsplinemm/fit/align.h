@@ -92,14 +92,16 @@ Similarity icp_similarity(const Eigen::MatrixX3d& source, const Eigen::MatrixX3d
                           const IcpOptions& options = {}, IcpReport* report = nullptr);
 
 /// Options of auto_initial_alignment. Defaults suit a face model in cm (ICT-FaceKit: Y up, face
-/// toward +Z) and scans in mm, cm or m holding a face and possibly much more (hair, shoulders).
+/// toward +Z) and scans in mm, cm, inches or m holding a face and possibly much more (hair,
+/// shoulders).
 struct AutoAlignOptions {
   /// Model units per metre: 100 for a model in cm (ICT-FaceKit), 1000 for mm.
   double model_units_per_meter = 100;
-  /// Candidate scan units, as units per metre: mm, cm, m by default. A candidate is tried when
+  /// Candidate scan units, as units per metre: mm, cm, inches (STL files often are), m by
+  /// default. A candidate is tried when
   /// it makes the scan's robust lateral extent between min_extent_ratio and max_extent_ratio
   /// times the model's width.
-  std::vector<double> scan_units_per_meter = {1000, 100, 1};
+  std::vector<double> scan_units_per_meter = {1000, 100, 1000 / 25.4, 1};
   double min_extent_ratio = 0.6;  ///< a scan holds at least most of a face
   double max_extent_ratio = 12;   ///< a scene at most ~12 face widths wide
   /// Extra scale factors tried around each unit (faces differ in size; ICP refines the rest).
