@@ -173,13 +173,34 @@ def main():
         # Mean distance of each fitted vertex to the true surface (Table 2 scans); red = 1 %.
         model.write_heat_map(heat[m], 1.0, str(out / f"heatmap_{m}.png"))
     table = "\n".join(lines)
+    # The ordering scan by scan: for each pair of neighbours in Glb > Segs > SUs > Ref, the mean
+    # per-scan difference (coarser minus finer, > 0 = the paper's order) with its standard error,
+    # and on how many scans the finer method is ahead; a difference within ~2 standard errors is
+    # a tie on this many samples.
+    columns = [("Table 2 surface", "table2", "surface_pct"), ("Table 3 expression", "table3", "surface_pct"),
+               ("Table 3 identity", "table3", "identity_pct"), ("Kinect-like", "kinect", "surface_pct"),
+               ("half-face missing side", "half", "missing_pct")]
+    pairs = list(zip(METHODS[:-1], METHODS[1:]))
+    paired = {}
+    order = ["", "| pair | " + " | ".join(c[0] for c in columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for coarse, fine in pairs:
+        cells = []
+        for label, key, field in columns:
+            d = np.array([c[field] - f[field] for c, f in zip(results[key][coarse], results[key][fine])])
+            se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+            paired[f"{coarse} - {fine}: {label}"] = {"mean": float(d.mean()), "se": se,
+                                                    "finer_ahead": int((d > 0).sum()), "scans": len(d)}
+            cells.append(f"{d.mean():+.3f} ± {se:.3f} ({(d > 0).sum()}/{len(d)})")
+        order.append(f"| {coarse} − {fine} | " + " | ".join(cells) + " |")
+    table += "\n" + "\n".join(order)
     # Per Table 3 scan: its expressions (the held-out one included) and each method's identity
     # error, to see how the error follows the expression the model does not have.
     per_scan = [{"expressions": results["table3"][METHODS[0]][i]["expressions"],
                  "identity_pct": {m: results["table3"][m][i]["identity_pct"] for m in METHODS}}
                 for i in range(a.samples)]
     (out / "evaluation.json").write_text(json.dumps({"samples": a.samples, "seed": a.seed, "summary": summary,
-                                                     "table3_scans": per_scan}, indent=2))
+                                                     "ordering_paired": paired, "table3_scans": per_scan},
+                                                    indent=2))
     (out / "evaluation.md").write_text(table + "\n")
     print(table)
 
