@@ -759,10 +759,11 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     refined.push_back(f);
   }
   // The lowest refined score wins, except that a larger unit (the model bigger in the scan) wins
-  // when its score is within refine_score_ratio of it: two units fit only a scan about one face
-  // wide at the larger one, which is then a face scan, not a room ten faces wide with a face in
-  // it (a model at a tenth of the size lies on a patch of a smiling face with a hole between the
-  // lips about as well as the right one on the whole face).
+  // when its score is within refine_score_ratio of it. Where two units both fit the scan's size,
+  // it is a face (or a head and shoulders) at the larger one and a scene several face widths
+  // across at the smaller one; a small model finds some patch of a face to lie on (at a tenth of
+  // the size, on a smiling face with a hole between the lips, about as well as the right one on
+  // the whole face), while a model too big for the face fits clearly worse.
   double lowest = std::numeric_limits<double>::infinity();
   for (const Refined& f : refined) lowest = std::min(lowest, f.score);
   const Refined* chosen_fit = nullptr;
