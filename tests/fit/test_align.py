@@ -485,9 +485,9 @@ def smiling_facekit(tsm, ict_dir):
 def test_auto_alignment_smiling_face_with_a_hole_between_the_lips(tsm, ict_face, smiling_facekit, seed):
     """A face-sized scan in mm also fits a model at a tenth of its size (cm) somewhere on its
     surface. The coarse stage ranked that wrong unit first on these smiling faces with a hole
-    between the lips (and one of them then refined better than the right unit's best coarse
-    start): the refined scale came out at 64-137 scan units per metre instead of ~1000, and the
-    fit then collapsed. Each unit's starts are now refined, and the larger unit wins a near tie."""
+    between the lips: 64-137 scan units per metre instead of ~1000 (such a start made the fit
+    collapse: test_fit_scan.py's lip-hole test). Every unit's best starts are now refined, and the
+    larger unit wins a near tie."""
     vertices, _ = ict_face
     scan, _, truth = syn.smiling_face_with_lip_hole(smiling_facekit, seed, 0.35)
     found, report = tsm.auto_initial_alignment(vertices, scan)
