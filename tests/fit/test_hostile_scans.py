@@ -119,8 +119,7 @@ def test_sparse_point_clouds_fit(tsm, fitter, scan_dir):
     even where it meets the surface: 1,500 points of the MeshMonk scan (about 400 on the face) put
     the median at ~7 % of the eye distance, beyond the 6 % at which the "is it a face" check
     refused them. It now allows for half the scan's point spacing; the fit stays within ~1 mm of
-    the full scan's surface (1.04 mm; 0.78 mm with 2,000 points and the default model; 1.17 mm
-    without landmarks)."""
+    the full scan's surface (1.04 mm; 0.78 mm with 2,000 points and the default model)."""
     mesh = tsm.read_mesh(str(scan_dir / "DemoFace_10K.obj"))
     rows = np.loadtxt(scan_dir / "DemoFaceLandmarks.csv", delimiter=",")
     surface = tsm.MeshDistance(mesh.vertices, mesh.faces)
@@ -129,10 +128,4 @@ def test_sparse_point_clouds_fit(tsm, fitter, scan_dir):
                    identity_only=True)
     icp = r["report"]["icp"]
     assert icp["median_distance_pct_of_eye_distance"] > 6 and icp["scan_spacing_pct_of_eye_distance"] > 5
-    assert surface.distances(r["fitted"][:syn.NARROW_VERTICES]).mean() < 1.3
-    # Without landmarks: the automatic alignment's depth map asks each place for a few points
-    # nearby, within 6 % of a face width (~10 mm), which these 5 mm apart rarely had: "no start
-    # produced an alignment". The radius now grows with the scan's point spacing.
-    r = fitter.fit(np.asarray(mesh.vertices)[keep], None, identity_only=True)
-    assert r["report"]["auto_alignment"]["scan_units_per_meter"] == pytest.approx(1000, rel=0.2)
     assert surface.distances(r["fitted"][:syn.NARROW_VERTICES]).mean() < 1.3

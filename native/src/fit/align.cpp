@@ -638,26 +638,10 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   std::vector<DepthMap> maps;  // per scale
   const Eigen::MatrixX3d coarse_model = take_rows(
       model_points, fixed_subset(static_cast<int>(model_points.rows()), options.coarse_points));
-  // The support radius grows to 3.5x the scan's median point spacing where that is larger: on a
-  // sparse cloud (2,000 points of a head-and-shoulders scan, 5 mm apart) few points had four
-  // neighbours within 6 % of a face width, the depth map was mostly empty and no start aligned;
-  // an isolated outlier stays far from everything at either radius.
-  double spacing = 0;
-  {
-    const std::vector<int> rows = fixed_subset(scan.size(), 1000);
-    std::vector<double> gaps;
-    gaps.reserve(rows.size());
-    for (int i : rows) {
-      const auto nearest = scan.nearest_k(scan.point(i), 2);
-      if (nearest.size() == 2) gaps.push_back(std::sqrt(nearest.back().second));
-    }
-    if (!gaps.empty()) spacing = quantile(gaps, 0.5);
-  }
   for (double s : scales) {
-    maps.push_back(
-        make_depth_map(aligned, scan, axes, s * model_width,
-                       std::max(options.anchor_support_radius * s * model_width, 3.5 * spacing),
-                       options.anchor_support_points + 1));
+    maps.push_back(make_depth_map(aligned, scan, axes, s * model_width,
+                                  options.anchor_support_radius * s * model_width,
+                                  options.anchor_support_points + 1));
     const std::vector<Anchor> anchors =
         face_anchors(maps.back(), coarse_model, tip, s, s * model_width, options.search_yaw_degrees,
                      options.search_pitch_degrees, options.max_anchors);
