@@ -692,10 +692,12 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
 
   // Refine the best start and up to refine_candidates - 1 other, distinct starts of its unit whose
   // coarse score is within refine_score_ratio of it, and so for every larger unit; a smaller
-  // unit's best start only. Per unit, because the coarse stage's few points and iterations can
-  // rank a wrong unit first (a model 10x too small lies flat on a patch of cheek and scores
-  // better than the right one still settling on a smiling face with a hole between the lips);
-  // the refined scores tell them apart (below).
+  // unit's best start only, and only when it too is within refine_score_ratio of the best. Per
+  // unit, because the coarse stage's few points and iterations can rank a wrong unit first (a
+  // model 10x too small lies flat on a patch of cheek and scores better than the right one still
+  // settling on a smiling face with a hole between the lips); the refined scores tell them apart
+  // (below). A smaller unit far behind cannot win there, as a larger unit is preferred within
+  // that ratio, so refining it would only cost time (on every axis candidate of a scan).
   std::vector<int> chosen;
   std::vector<double> units;
   for (const Start& s : starts)
@@ -708,8 +710,9 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
          ++k) {
       if (starts[k].unit_scale != unit) continue;
       if (!std::isfinite(starts[k].score)) break;
-      if (!of_unit.empty() &&
-          starts[k].score > options.refine_score_ratio * starts[of_unit[0]].score)
+      const double reference = of_unit.empty() ? starts[0].score : starts[of_unit[0]].score;
+      if ((unit < units[0] || !of_unit.empty()) &&
+          starts[k].score > options.refine_score_ratio * reference)
         break;
       bool distinct = true;
       for (int c : of_unit) {
