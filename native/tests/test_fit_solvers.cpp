@@ -100,7 +100,8 @@ struct DenseSubspace {
 DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
                              const Eigen::VectorXd& scale_weights,
                              const Eigen::MatrixX3d& reference, const fit::SubspaceOptions& o,
-                             const std::vector<int>& held = {}) {
+                             const std::vector<int>& held = {},
+                             const Eigen::MatrixX3d* gap_reference = nullptr) {
   const model::Model& m = *p.model;
   const int n = m.control_points(), n_id = m.identity_modes();
   const int modes = n_id + (o.expressions ? m.expression_modes() : 0);
@@ -134,9 +135,19 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
       for (int k = n_id; k < modes; ++k)
         a(g * modes + k, h * modes + k) +=
             o.expression_coupling * mean_diagonal * ((g == h ? 1.0 : 0.0) - 1.0 / ng);
-  const Eigen::VectorXd rhs =
+  Eigen::VectorXd rhs =
       masked.transpose() * (b.transpose() * w3.asDiagonal() * (flat(d.targets) - b * flat(m.mean)) +
                             mu * qs * (flat(reference) - flat(m.mean)));
+  if (o.contour_gaps > 0) {
+    // μ_g |G (P - P_g)|², on the expression part only when the openings come from the mean.
+    const Dense qg = kron3(Dense(p.contour_gaps));
+    const double mu_g = o.contour_gaps * scale_data.trace() / qg.trace();
+    Dense gap_masked = masked;
+    if (o.contour_gaps_from_mean)
+      for (int g = 0; g < ng; ++g) gap_masked.middleCols(g * modes, n_id).setZero();
+    a += mu_g * gap_masked.transpose() * qg * gap_masked;
+    rhs += mu_g * gap_masked.transpose() * qg * (flat(*gap_reference) - flat(m.mean));
+  }
   std::vector<int> free;
   for (int k = 0; k < a.rows(); ++k)
     if (std::find(held.begin(), held.end(), k) == held.end()) free.push_back(k);
@@ -367,6 +378,8 @@ fit::SubspaceOptions with_separation_priors(fit::SubspaceOptions o,
   o.prior = separation.prior;
   o.expression_prior = separation.expression_prior;
   o.expression_coupling = separation.expression_coupling;
+  o.contour_gaps = separation.contour_gaps;
+  o.contour_gaps_from_mean = separation.contour_gaps_from_mean;
   return o;
 }
 
@@ -385,12 +398,19 @@ TEST(SeparateIdentity, EqualsDenseSolveOnTheFittedSurfaceAndIsSharedPerModel) {
   const fit::SubspaceOptions o = with_separation_priors(subspace, separation);
   ASSERT_GT(o.expression_coupling, 0);
   Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
-  const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o);
+  ASSERT_GT(o.contour_gaps, 0);
+  const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o, {}, &fitted);
   const Eigen::VectorXd expected_offset =
       expected.control_points - expected.identity_control_points;
   EXPECT_LT((flat(got.expression_offset) - expected_offset).norm(), 1e-9 * expected_offset.norm());
   EXPECT_LT((flat(got.identity_control_points) - expected.identity_control_points).norm(),
             1e-9 * expected.identity_control_points.norm());
+  // (The contour-gap term is part of that solve: without it the answer is another.)
+  fit::SubspaceOptions no_gaps = o;
+  no_gaps.contour_gaps = 0;
+  const DenseSubspace without = dense_subspace(p, d, d.weights, fitted, no_gaps);
+  EXPECT_GT((without.control_points - without.identity_control_points - expected_offset).norm(),
+            1e-4 * expected_offset.norm());
 
   // Shared: the same separator (and the same answer from its kept factor) until a fit asks for
   // other priors.
@@ -431,7 +451,7 @@ TEST(SeparateIdentity, NonnegativeExpressionsEqualTheReducedDenseSolve) {
           held.push_back(static_cast<int>(g) * modes + n_id + e);
     ASSERT_FALSE(held.empty()) << seed;
     Data d{Eigen::MatrixX3d(p.basis * fitted), Eigen::VectorXd::Ones(p.basis.rows())};
-    const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o, held);
+    const DenseSubspace expected = dense_subspace(p, d, d.weights, fitted, o, held, &fitted);
     EXPECT_LT((flat(got.identity_control_points) - expected.identity_control_points).norm(),
               1e-9 * expected.identity_control_points.norm())
         << seed;

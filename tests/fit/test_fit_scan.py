@@ -242,6 +242,38 @@ def test_expression_scan_separates_identity(tsm, fitter, facekit):
     assert errors["tsmm-ref"][2] < 0.6 * errors["3dmm-global"][2], errors
 
 
+def test_neutral_face_has_its_mouth_closed(tsm, fitter, facekit):
+    """A neutral face has its mouth closed (paper Sec. 3.3.2): the identity separation holds the
+    neutral's inner-lip and eyelid openings to its identity part's and the units to one weight
+    per blend shape. Before, on these jaw-open scans the units' least-squares weights of the
+    open jaw fell to 0.52-0.67 of the true 0.7 and the rest stayed in the neutral face as an open
+    mouth (measured: neutral error 0.437 / 0.628 / 0.383 % before, 0.344 / 0.467 / 0.296 % now;
+    the inner lips 2.70 / 5.34 / 2.06 % of the eye distance off the true neutral's opening
+    before, 1.90 / 4.28 / 1.77 % now)."""
+    tris = syn.face_triangles(facekit)
+    lips = facekit.landmarks68[[61, 62, 63]], facekit.landmarks68[[67, 66, 65]]
+    before = {"separation_contour_gaps": 0, "separation_expression_coupling": 10}
+    gaps = []
+    for seed in (1, 2, 3):
+        rng = np.random.default_rng(seed)
+        posed, neutral = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.7, "mouthSmile_L": 0.4})
+        verts, faces = syn.subdivide(posed, tris, rng)
+        idx, lm = syn.landmark_clicks(facekit, posed, rng)
+        eye = np.linalg.norm(posed[syn.EYE_CORNERS[0]] - posed[syn.EYE_CORNERS[1]])
+
+        def opening(v):
+            return np.linalg.norm(v[lips[0]] - v[lips[1]], axis=1).mean() / eye * 100
+
+        errors = []
+        for tuning in ({}, before):
+            r = fitter.fit(verts, faces, idx, lm, method="tsmm-ref", tuning=tuning)
+            errors.append(syn.scores(tsm, r["neutral"], neutral, tris, tris, eye)["surface_pct"])
+            gaps.append(abs(opening(r["neutral"]) - opening(neutral)))
+        assert errors[0] < 0.85 * errors[1], (seed, errors)
+    now, then = np.mean(gaps[0::2]), np.mean(gaps[1::2])
+    assert now < 0.85 * then, gaps
+
+
 def test_vertex_distance_is_to_the_scan_surface_or_its_points(tsm, fitter, neutral_scan):
     """The per-vertex error (the add-on's heat map, the report's mean distance) is the distance to
     the scan's surface for a mesh (not to its nearest vertex, ~the vertex spacing even for a

@@ -155,6 +155,21 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
       second * Eigen::SparseMatrix<double>(basis.matrix(contour_params));
   p.contour = Eigen::SparseMatrix<double>(dc.transpose()) * dc;
 
+  // The contours' openings: facing landmarks of the inner lips and of each eye's lids.
+  {
+    const std::vector<std::pair<int, int>> facing{{61, 67}, {62, 66}, {63, 65}, {37, 41},
+                                                  {38, 40}, {43, 47}, {44, 46}};
+    const spline::SparseMatrixR at = basis.matrix(model.landmark_params);
+    Triplets t;
+    for (size_t k = 0; k < facing.size(); ++k)
+      for (auto [landmark, sign] : {std::pair{facing[k].first, 1.0}, {facing[k].second, -1.0}})
+        for (spline::SparseMatrixR::InnerIterator it(at, landmark); it; ++it)
+          t.emplace_back(static_cast<int>(k), static_cast<int>(it.col()), sign * it.value());
+    Eigen::SparseMatrix<double> gaps(static_cast<int>(facing.size()), model.control_points());
+    gaps.setFromTriplets(t.begin(), t.end());
+    p.contour_gaps = Eigen::SparseMatrix<double>(gaps.transpose()) * gaps;
+  }
+
   p.unit_rows.assign(model::kShapeUnitCount, {});
   for (int i = 0; i < model.control_points(); ++i) p.unit_rows[model.shape_unit(i)].push_back(i);
   for (int u = 0; u < model::kShapeUnitCount; ++u)

@@ -620,7 +620,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   if (tspline && options.expressions && options.separation.enabled &&
       model.expression_modes() > 0) {
     const IdentitySeparation sep = identity_separator(problem, options.subspace, options.separation)
-                                       ->separate(out.control_points);
+                                       ->separate(out.control_points, &xi_ex);
     out.identity = sep.identity;
     out.expression = sep.expression;
     out.identity_control_points = out.control_points - sep.expression_offset - xi_ex;

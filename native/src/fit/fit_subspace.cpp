@@ -38,6 +38,8 @@ struct SubspaceFitter::State {
   const MaskedModeRows* data_modes = nullptr;
   const Eigen::MatrixXd* smoothness_gram = nullptr;
   const Eigen::MatrixXd* full_data_gram = nullptr;  // per unit only (null: not precomputed)
+  Eigen::MatrixXd gap_gram;  // Σ_c (G mask ⊙ Y_c)ᵀ(G mask ⊙ Y_c), lower (contour_gaps > 0)
+  double gap_mu = 0;
   int n_id = 0, n_ex = 0, modes = 0, ng = 0;
   /// Each sample's data rows: (group, position in the group's rows).
   std::vector<std::vector<std::pair<int, int>>> sample_rows;
@@ -84,6 +86,13 @@ SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions&
   if (options.per_unit && problem.data_gram.rows() == problem.smoothness_gram.rows())
     st.full_data_gram = &problem.data_gram;
   st.ng = static_cast<int>(st.groups->size());
+  if (options.contour_gaps > 0) {
+    const int unknowns = st.ng * problem.modes.cols();
+    st.gap_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
+    auto modes = problem.modes;
+    if (options.contour_gaps_from_mean) modes.leftCols(model.identity_modes()).setZero();
+    add_masked_quadratic_gram(problem.contour_gaps, modes, *st.groups, st.gap_gram);
+  }
   st.sample_rows.resize(problem.basis.rows());
   for (int g = 0; g < st.ng; ++g)
     for (size_t q = 0; q < st.data_modes->rows[g].size(); ++q)
@@ -99,7 +108,8 @@ SubspaceFitter::~SubspaceFitter() = default;
 // factorised round, A = L Lᵀ + Σ_s Δw_s D_sᵀ D_s.
 SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
                                        const Eigen::VectorXd& weights,
-                                       const Eigen::MatrixX3d& reference) {
+                                       const Eigen::MatrixX3d& reference,
+                                       const Eigen::MatrixX3d* gap_reference) {
   const FitProblem& problem = problem_;
   const SubspaceOptions& options = options_;
   State& st = *state_;
@@ -110,6 +120,9 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
     throw Error("fit_subspace: one target and weight per sample are needed");
   if (reference.rows() != n) throw Error("fit_subspace: reference has the wrong size");
   if (!targets.allFinite() || !weights.allFinite()) throw Error("fit_subspace: non-finite targets");
+  const bool gaps = options.contour_gaps > 0;
+  if (gaps && (!gap_reference || gap_reference->rows() != n))
+    throw Error("fit_subspace: the contour-gap term needs its reference control points");
   if (weights.sum() < 10) throw Error("too few scan correspondences to fit (is the scan a face?)");
   const auto& groups = *st.groups;
   const MaskedModeRows& data_modes = *st.data_modes;
@@ -126,6 +139,9 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
         Eigen::VectorXd(problem.basis.cwiseAbs2() * Eigen::VectorXd::Ones(n));
     st.mu = options.smoothness * weights.dot(row_norms) /
             std::max(1e-300, problem.smoothness.diagonal().sum());
+    st.gap_mu = gaps ? options.contour_gaps * weights.dot(row_norms) /
+                           std::max(1e-300, problem.contour_gaps.diagonal().sum())
+                     : 0.0;
     Eigen::MatrixXd& a = st.factor;
     // Data term: the all-samples Gram matrix minus the part of the samples with w < 1 when they
     // are the minority (the usual scan: 5-20 % missing), else built from the weighted rows.
@@ -150,6 +166,8 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
       add_masked_gram(data_modes, weights, modes, 1.0, a);
     }
     const double mean_diagonal = a.diagonal().mean();
+    // (After the mean diagonal: the priors stay what they are without the gap term.)
+    if (gaps) add_leading_blocks(st.gap_gram, ng, data_modes.modes, modes, st.gap_mu, a);
     st.prior_diagonal.resize(ng * modes);
     for (int g = 0; g < ng; ++g) {
       st.prior_diagonal.segment(g * modes, n_id).setConstant(options.prior * mean_diagonal);
@@ -186,6 +204,19 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
       for (int c = 0; c < 3; ++c)
         rhs_x.segment(g * modes, modes) +=
             residual_rhs(i, c) * problem.modes.row(3 * i + c).head(modes).transpose();
+  if (gaps) {
+    // Σ_c Y_gcᵀ (μ_g Q_g (P_g - P̄))_c, over the expression modes only when from the mean.
+    const Eigen::MatrixX3d gap_rhs =
+        st.gap_mu * (problem.contour_gaps * (*gap_reference - model.mean));
+    const int first = options.contour_gaps_from_mean ? n_id : 0;
+    for (int g = 0; g < ng; ++g)
+      for (int i : groups[g])
+        for (int c = 0; c < 3; ++c)
+          if (gap_rhs(i, c) != 0)
+            rhs_x.segment(g * modes + first, modes - first) +=
+                gap_rhs(i, c) *
+                problem.modes.row(3 * i + c).segment(first, modes - first).transpose();
+  }
 
   // A v = L Lᵀ v + Σ_s Δw_s Σ_c D_sc (D_sc · v), D_sc = the data row of sample s, coordinate c.
   // The changed samples' rows are gathered per group into contiguous matrices first (the stored

@@ -1,9 +1,9 @@
 #include "tsplinemm/fit/prepare_scan.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
-#include <algorithm>
 #include <unordered_map>
 #include <vector>
 
@@ -73,7 +73,8 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
   std::vector<Eigen::Vector3i> faces;
   faces.reserve(scan.faces.rows());
   for (int f = 0; f < scan.faces.rows(); ++f) {
-    const Eigen::Vector3i t(remap(scan.faces(f, 0)), remap(scan.faces(f, 1)), remap(scan.faces(f, 2)));
+    const Eigen::Vector3i t(remap(scan.faces(f, 0)), remap(scan.faces(f, 1)),
+                            remap(scan.faces(f, 2)));
     if (t(0) == t(1) || t(1) == t(2) || t(0) == t(2)) {
       ++out.dropped_faces;  // collapsed by welding or degenerate in the file
       continue;
@@ -119,7 +120,8 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
   }
   const auto t0 = std::chrono::steady_clock::now();
   out.index = std::make_unique<PointCloudIndex>(points);
-  out.index_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  out.index_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   if (out.normals.rows() == 0)
     out.normals = point_cloud_normals(*out.index, options.normal_neighbors, options.forward);
   out.points = std::move(points);

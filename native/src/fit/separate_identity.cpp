@@ -10,6 +10,8 @@ SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
   o.expression_prior = options.expression_prior;
   o.expression_coupling = options.expression_coupling;
   o.nonnegative_expressions = options.nonnegative_expressions;
+  o.contour_gaps = options.contour_gaps;
+  o.contour_gaps_from_mean = options.contour_gaps_from_mean;
   o.per_unit = true;
   o.expressions = true;
   return o;
@@ -29,18 +31,23 @@ bool IdentitySeparator::made_for(const FitProblem& problem, const SubspaceOption
   return problem_ == &problem && o.smoothness == subspace_.smoothness &&
          o.prior == subspace_.prior && o.expression_prior == subspace_.expression_prior &&
          o.expression_coupling == subspace_.expression_coupling &&
-         o.nonnegative_expressions == subspace_.nonnegative_expressions;
+         o.nonnegative_expressions == subspace_.nonnegative_expressions &&
+         o.contour_gaps == subspace_.contour_gaps &&
+         o.contour_gaps_from_mean == subspace_.contour_gaps_from_mean;
 }
 
-IdentitySeparation IdentitySeparator::separate(const Eigen::MatrixX3d& control_points) {
+IdentitySeparation IdentitySeparator::separate(const Eigen::MatrixX3d& control_points,
+                                               const Eigen::MatrixX3d* expression_detail) {
   const FitProblem& p = *problem_;
   const Eigen::MatrixX3d targets = p.basis * control_points;
   const Eigen::VectorXd weights = Eigen::VectorXd::Ones(targets.rows());
+  const Eigen::MatrixX3d gap_reference =
+      expression_detail ? Eigen::MatrixX3d(control_points - *expression_detail) : control_points;
   SubspaceSolution sol;
   {
     // The fitter keeps its factor (all weights 1: every call reuses it) and its last solution.
     const std::lock_guard<std::mutex> lock(mutex_);
-    sol = fitter_.solve(targets, weights, control_points);
+    sol = fitter_.solve(targets, weights, control_points, &gap_reference);
   }
   IdentitySeparation out;
   out.identity = sol.identity;

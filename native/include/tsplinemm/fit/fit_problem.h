@@ -40,6 +40,9 @@ struct FitProblem {
   spline::SparseMatrixR smoothness_rows;
   /// Q_c = (D₂ B_C)ᵀ(D₂ B_C): second differences along the eye and mouth contour lines.
   Eigen::SparseMatrix<double> contour;
+  /// Q_g = GᵀG, G the differences S(u_a) - S(u_b) of facing landmarks of those contours (upper
+  /// and lower inner lip, upper and lower eyelids): how far the mouth and eyes are open.
+  Eigen::SparseMatrix<double> contour_gaps;
   /// How much the model's expressions move each control point, in [0, 1] (RMS over the
   /// expression modes relative to its 90th percentile; 0 everywhere for a model without
   /// expressions). Algorithm 2 lets expression detail ξ_ex grow only where this is high.

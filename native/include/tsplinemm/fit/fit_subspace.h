@@ -23,6 +23,13 @@ struct SubspaceOptions {
   /// blend shapes, so units that disagree about an expression's weight are more likely fitting
   /// something else (used by the identity separation; 0 in Algorithm 1).
   double expression_coupling = 0.0;
+  /// Weight of a contour-opening term |G (P - P_g)|² (FitProblem::contour_gaps = GᵀG; P_g given
+  /// to solve), relative to E_f by their traces like `smoothness`: the identity separation holds
+  /// the neutral's mouth and eye openings to its identity part's (0: no such term).
+  double contour_gaps = 0.0;
+  /// The gap term on the expression part only, |G (P̄ + Σ β P_ex - P_g)|²: P - P_g's openings
+  /// then come from the mean face instead of from the identity part (false).
+  bool contour_gaps_from_mean = false;
   /// Hold the expression coefficients β >= 0 (blend-shape weights), for a factorised round's
   /// weights only (the identity separation); negative ones are set to 0 and the rest re-solved.
   bool nonnegative_expressions = false;
@@ -64,8 +71,10 @@ class SubspaceFitter {
   /// @param targets    T(u_j) per sample, in the model's frame (π already applied)
   /// @param weights    w(u_j) per sample (0 = missing)
   /// @param reference  control points of the reference S̄1 in E_s
+  /// @param gap_reference  P_g of the contour-gap term (needed when options.contour_gaps > 0)
   SubspaceSolution solve(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
-                         const Eigen::MatrixX3d& reference);
+                         const Eigen::MatrixX3d& reference,
+                         const Eigen::MatrixX3d* gap_reference = nullptr);
 
  private:
   struct State;

@@ -23,10 +23,21 @@ namespace tsplinemm::fit {
 /// drops by ~30 % with β >= 0).
 struct SeparationOptions {
   bool enabled = true;
-  double prior = 0.1;                   ///< on the identity coefficients α
-  double expression_prior = 0.1;        ///< on the expression coefficients β
-  double expression_coupling = 10;      ///< of the units' β (SubspaceOptions::expression_coupling)
+  double prior = 0.1;             ///< on the identity coefficients α
+  double expression_prior = 0.1;  ///< on the expression coefficients β
+  /// Of the units' β (SubspaceOptions::expression_coupling): strong enough that the units agree
+  /// on each whole-face blend shape's weight (10 let a unit's β of an open jaw fall to 0.5 of
+  /// the 0.7 the mouth showed, the rest of the opening left in the neutral face).
+  double expression_coupling = 1000;
   bool nonnegative_expressions = true;  ///< β >= 0 (SubspaceOptions::nonnegative_expressions)
+  /// A neutral face has its mouth closed and its eyes at rest (paper Sec. 3.3.2): the identity
+  /// detail (fit - identity part - expression) must not open or close them, so the gaps between
+  /// facing inner-lip and eyelid landmarks of the identity part + expression match the fit's
+  /// (SubspaceOptions::contour_gaps). Without it an open jaw the least-squares β underrates stays
+  /// in the neutral face as an open mouth.
+  double contour_gaps = 0.3;
+  /// Those openings from the mean face instead of from the identity part (SubspaceOptions).
+  bool contour_gaps_from_mean = false;
 };
 
 struct IdentitySeparation {
@@ -49,8 +60,11 @@ class IdentitySeparator {
                     const SeparationOptions& options);
 
   /// Splits fitted control points into identity and expression (thread-safe).
-  /// @param control_points  P of the fitted face S(u; α, β, ξ_id, ξ_ex), model frame
-  IdentitySeparation separate(const Eigen::MatrixX3d& control_points);
+  /// @param control_points     P of the fitted face S(u; α, β, ξ_id, ξ_ex), model frame
+  /// @param expression_detail  its ξ_ex (the contour gaps of P - ξ_ex are the ones to explain);
+  ///                           null: zero
+  IdentitySeparation separate(const Eigen::MatrixX3d& control_points,
+                              const Eigen::MatrixX3d* expression_detail = nullptr);
 
   /// Whether this separator was made for `problem` with these options.
   bool made_for(const FitProblem& problem, const SubspaceOptions& subspace,
