@@ -71,8 +71,6 @@ const std::map<std::string, TuningOption>& tuning_options() {
        {0, 1, [](fit::FitOptions& o, double v) { o.separation.nonnegative_expressions = v != 0; }}},
       {"separation_contour_gaps",
        {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.contour_gaps = v; }}},
-      {"separation_gaps_from_mean",
-       {0, 1, [](fit::FitOptions& o, double v) { o.separation.contour_gaps_from_mean = v != 0; }}},
       {"separate_identity",
        {0, 1, [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }}},
       {"jaw_start", {0, 1, [](fit::FitOptions& o, double v) { o.jaw_start = v != 0; }}},

@@ -139,14 +139,11 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
       masked.transpose() * (b.transpose() * w3.asDiagonal() * (flat(d.targets) - b * flat(m.mean)) +
                             mu * qs * (flat(reference) - flat(m.mean)));
   if (o.contour_gaps > 0) {
-    // μ_g |G (P - P_g)|², on the expression part only when the openings come from the mean.
+    // μ_g |G (P - P_g)|² (the identity separation's contour gaps).
     const Dense qg = kron3(Dense(p.contour_gaps));
     const double mu_g = o.contour_gaps * scale_data.trace() / qg.trace();
-    Dense gap_masked = masked;
-    if (o.contour_gaps_from_mean)
-      for (int g = 0; g < ng; ++g) gap_masked.middleCols(g * modes, n_id).setZero();
-    a += mu_g * gap_masked.transpose() * qg * gap_masked;
-    rhs += mu_g * gap_masked.transpose() * qg * (flat(*gap_reference) - flat(m.mean));
+    a += mu_g * masked.transpose() * qg * masked;
+    rhs += mu_g * masked.transpose() * qg * (flat(*gap_reference) - flat(m.mean));
   }
   std::vector<int> free;
   for (int k = 0; k < a.rows(); ++k)
@@ -379,7 +376,6 @@ fit::SubspaceOptions with_separation_priors(fit::SubspaceOptions o,
   o.expression_prior = separation.expression_prior;
   o.expression_coupling = separation.expression_coupling;
   o.contour_gaps = separation.contour_gaps;
-  o.contour_gaps_from_mean = separation.contour_gaps_from_mean;
   return o;
 }
 

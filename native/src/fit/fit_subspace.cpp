@@ -89,9 +89,7 @@ SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions&
   if (options.contour_gaps > 0) {
     const int unknowns = st.ng * problem.modes.cols();
     st.gap_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
-    auto modes = problem.modes;
-    if (options.contour_gaps_from_mean) modes.leftCols(model.identity_modes()).setZero();
-    add_masked_quadratic_gram(problem.contour_gaps, modes, *st.groups, st.gap_gram);
+    add_masked_quadratic_gram(problem.contour_gaps, problem.modes, *st.groups, st.gap_gram);
   }
   st.sample_rows.resize(problem.basis.rows());
   for (int g = 0; g < st.ng; ++g)
@@ -195,28 +193,17 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
 
   // Right-hand side Σ_c Y_gcᵀ (Bᵀ W (T - B P̄) + μ Q_s (P_ref - P̄))_c.
   const Eigen::SparseMatrix<double> b = problem.basis;
-  const Eigen::MatrixX3d residual_rhs =
+  // (+ μ_g Q_g (P_g - P̄) of the contour-gap term.)
+  Eigen::MatrixX3d residual_rhs =
       Eigen::MatrixX3d(b.transpose() * (weights.asDiagonal() * (targets - b * model.mean))) +
       st.mu * (problem.smoothness * (reference - model.mean));
+  if (gaps) residual_rhs += st.gap_mu * (problem.contour_gaps * (*gap_reference - model.mean));
   Eigen::VectorXd rhs_x = Eigen::VectorXd::Zero(ng * modes);
   for (int g = 0; g < ng; ++g)
     for (int i : groups[g])
       for (int c = 0; c < 3; ++c)
         rhs_x.segment(g * modes, modes) +=
             residual_rhs(i, c) * problem.modes.row(3 * i + c).head(modes).transpose();
-  if (gaps) {
-    // Σ_c Y_gcᵀ (μ_g Q_g (P_g - P̄))_c, over the expression modes only when from the mean.
-    const Eigen::MatrixX3d gap_rhs =
-        st.gap_mu * (problem.contour_gaps * (*gap_reference - model.mean));
-    const int first = options.contour_gaps_from_mean ? n_id : 0;
-    for (int g = 0; g < ng; ++g)
-      for (int i : groups[g])
-        for (int c = 0; c < 3; ++c)
-          if (gap_rhs(i, c) != 0)
-            rhs_x.segment(g * modes + first, modes - first) +=
-                gap_rhs(i, c) *
-                problem.modes.row(3 * i + c).segment(first, modes - first).transpose();
-  }
 
   // A v = L Lᵀ v + Σ_s Δw_s Σ_c D_sc (D_sc · v), D_sc = the data row of sample s, coordinate c.
   // The changed samples' rows are gathered per group into contiguous matrices first (the stored

@@ -11,7 +11,6 @@ SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
   o.expression_coupling = options.expression_coupling;
   o.nonnegative_expressions = options.nonnegative_expressions;
   o.contour_gaps = options.contour_gaps;
-  o.contour_gaps_from_mean = options.contour_gaps_from_mean;
   o.per_unit = true;
   o.expressions = true;
   return o;
@@ -32,8 +31,7 @@ bool IdentitySeparator::made_for(const FitProblem& problem, const SubspaceOption
          o.prior == subspace_.prior && o.expression_prior == subspace_.expression_prior &&
          o.expression_coupling == subspace_.expression_coupling &&
          o.nonnegative_expressions == subspace_.nonnegative_expressions &&
-         o.contour_gaps == subspace_.contour_gaps &&
-         o.contour_gaps_from_mean == subspace_.contour_gaps_from_mean;
+         o.contour_gaps == subspace_.contour_gaps;
 }
 
 IdentitySeparation IdentitySeparator::separate(const Eigen::MatrixX3d& control_points,

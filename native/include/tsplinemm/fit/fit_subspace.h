@@ -27,9 +27,6 @@ struct SubspaceOptions {
   /// to solve), relative to E_f by their traces like `smoothness`: the identity separation holds
   /// the neutral's mouth and eye openings to its identity part's (0: no such term).
   double contour_gaps = 0.0;
-  /// The gap term on the expression part only, |G (P̄ + Σ β P_ex - P_g)|²: P - P_g's openings
-  /// then come from the mean face instead of from the identity part (false).
-  bool contour_gaps_from_mean = false;
   /// Hold the expression coefficients β >= 0 (blend-shape weights), for a factorised round's
   /// weights only (the identity separation); negative ones are set to 0 and the rest re-solved.
   bool nonnegative_expressions = false;

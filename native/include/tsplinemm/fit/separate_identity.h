@@ -36,8 +36,6 @@ struct SeparationOptions {
   /// (SubspaceOptions::contour_gaps). Without it an open jaw the least-squares β underrates stays
   /// in the neutral face as an open mouth.
   double contour_gaps = 0.3;
-  /// Those openings from the mean face instead of from the identity part (SubspaceOptions).
-  bool contour_gaps_from_mean = false;
 };
 
 struct IdentitySeparation {
