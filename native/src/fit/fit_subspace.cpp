@@ -16,7 +16,7 @@ namespace {
 void add_leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, int used, double scale,
                         Eigen::MatrixXd& out) {
   if (used == modes) {
-    out.noalias() += scale * full;
+    out.triangularView<Eigen::Lower>() += scale * full;  // (the upper part is never read)
     return;
   }
   for (int g = 0; g < groups; ++g)
