@@ -25,9 +25,11 @@ ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$
 # huge-pages restart (three CLI fits) are left out here (each runs code the remaining tests run
 # too: the fit pipeline for every method, model building, the CLI), and so are the landmark-free
 # fits of whole lip-hole and other-unit scans (test_align.py tests the unit choice under ASan on
-# the alignment itself) and the two fits over every axis convention of meshes and point clouds
-# (the scan facing the other way and the CLI's axis search still run each candidate's alignment
-# here); the plain run keeps them all.
+# the alignment itself), the two fits over every axis convention of meshes and point clouds and
+# the scan facing the other way (the CLI's axis search still runs each candidate's alignment
+# here), the comparison of two separations on jaw-open scans (the separation with its contour-gap
+# term runs in test_separation_changes_only_the_split_and_stays_consistent and in the native
+# SeparateIdentity tests) and the CLI's --detail-rounds pair of fits; the plain run keeps them all.
 SLOW="test_expression_scan_separates_identity or test_inside_out_and_non_manifold_meshes_fit"
 SLOW+=" or test_extreme_coordinates_fit_like_millimetres or test_triangle_soup_is_welded"
 SLOW+=" or test_ict_face_area_spline_fit_beats_lscm or test_area_aware_parameterisation_beats_lscm"
@@ -35,6 +37,8 @@ SLOW+=" or test_narrow_region_builds or test_cli_restarts_on_huge_pages_with_the
 SLOW+=" or test_landmark_free_fit_of_a_smiling_face_with_a_hole_between_the_lips"
 SLOW+=" or test_landmark_free_scan_in_other_units_fits_like_millimetres"
 SLOW+=" or test_scans_in_other_axis_conventions or test_point_clouds_in_other_axis_conventions"
+SLOW+=" or test_a_scan_facing_the_other_way_is_found_from_its_front"
+SLOW+=" or test_neutral_face_has_its_mouth_closed or test_cli_detail_rounds_sets_algorithm_2s_rounds"
 LD_PRELOAD="$(gcc -print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)" \
   ASAN_OPTIONS=detect_leaks=0 TSPLINEMM_BUILD_DIR=build-asan \
   /usr/bin/python3 -m pytest -q -k "not ($SLOW)" tests/spline tests/io tests/model tests/fit "$@"
