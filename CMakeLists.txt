@@ -78,10 +78,15 @@ endif()
 file(GLOB TSPLINEMM_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/native/cli/*.cpp)
 add_executable(tsplinemm ${TSPLINEMM_CLI_SOURCES})
 target_link_libraries(tsplinemm PRIVATE tsplinemm_core CLI11::CLI11 nlohmann_json::nlohmann_json)
-set_target_properties(tsplinemm PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+# One translation unit for the subcommands: CLI11 2.1 is header-only and costs ~8 s of compiling
+# per file that includes it (a third of a clean build's CPU time went to the CLI's 7 files).
+set_target_properties(tsplinemm PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}
+                                           UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
 
 file(GLOB TSPLINEMM_PY_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/native/python/*.cpp)
-pybind11_add_module(_tsplinemm ${TSPLINEMM_PY_SOURCES})
+# NO_EXTRAS: without pybind11's link-time optimisation, whose serial link step took ~35 s of a
+# clean build; the bindings are thin (the numerical code is in the layers, built without it).
+pybind11_add_module(_tsplinemm NO_EXTRAS ${TSPLINEMM_PY_SOURCES})
 target_link_libraries(_tsplinemm PRIVATE tsplinemm_core)
 set_target_properties(_tsplinemm PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 

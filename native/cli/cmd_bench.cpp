@@ -10,15 +10,10 @@
 #include "commands.h"
 #include "tsplinemm/spline/basis.h"
 #include "tsplinemm/spline/tmesh.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::cli {
 namespace {
-
-using Clock = std::chrono::steady_clock;
-
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
 
 // Best of `repeats` runs: the least disturbed measurement on a shared machine.
 template <class F>
@@ -65,7 +60,8 @@ int run_bench(bool json_only, int target_controls) {
   }
   spline::TMeshOptions options;
   options.max_points_per_cell = k;
-  const double tmesh_ms = best_ms(3, [&] { tmesh = spline::build_tmesh(template_points, options); });
+  const double tmesh_ms =
+      best_ms(3, [&] { tmesh = spline::build_tmesh(template_points, options); });
   const spline::Basis basis(tmesh);
 
   std::mt19937 rng(11);

@@ -18,14 +18,10 @@
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/spline/basis.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::cli {
 namespace {
-
-using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 // Peak resident memory of this process so far (Linux reports kilobytes).
 double peak_rss_mb() {

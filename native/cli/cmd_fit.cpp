@@ -20,6 +20,7 @@
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/model_file.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::cli {
 namespace {
@@ -175,7 +176,7 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
 // share of the cores). A scan that cannot be fitted is reported and skipped (no file of it is
 // written); the exit code is 2 when any failed.
 int run_fit_batch(const BatchArgs& a) {
-  const auto start = std::chrono::steady_clock::now();
+  const auto start = Clock::now();
   const std::vector<BatchEntry> entries = read_batch_list(a.list);
   const model::Model m = model::load_model(a.fit.model);
   const fit::FitOptions options = fit_options(a.fit);
@@ -222,14 +223,10 @@ int run_fit_batch(const BatchArgs& a) {
   for (std::thread& t : pool) t.join();
   const auto failed = std::count_if(results.begin(), results.end(),
                                     [](const nlohmann::json& r) { return !r["ok"].get<bool>(); });
-  const nlohmann::json summary = {{"model", a.fit.model},
-                                  {"method", a.fit.method},
-                                  {"scans", results},
-                                  {"fitted", static_cast<long>(results.size()) - failed},
-                                  {"failed", failed},
-                                  {"wall_ms", std::chrono::duration<double, std::milli>(
-                                                  std::chrono::steady_clock::now() - start)
-                                                  .count()}};
+  const nlohmann::json summary = {
+      {"model", a.fit.model}, {"method", a.fit.method},
+      {"scans", results},     {"fitted", static_cast<long>(results.size()) - failed},
+      {"failed", failed},     {"wall_ms", ms_since(start)}};
   io::write_file_atomically((dir / kBatchSummary).string(), summary.dump(2) + "\n");
   return failed ? 2 : 0;
 }

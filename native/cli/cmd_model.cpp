@@ -11,13 +11,14 @@
 #include "tsplinemm/model/facekit.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/model/model_pictures.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::cli {
 namespace {
 
 struct BuildArgs {
-  std::string ict, out, su_map, error_map, expressions = "all", region = "full",
-      parameterisation = "area-aware";
+  std::string ict, out, su_map, error_map;
+  std::string expressions = "all", region = "full", parameterisation = "area-aware";
   int identity_modes = -1, max_points_per_cell = 0, target_control_points = 3300;
 };
 
@@ -34,7 +35,8 @@ nlohmann::json model_info(const model::Model& m) {
   nlohmann::json units;
   for (int j = 0; j < model::kShapeUnitCount; ++j)
     units[model::shape_unit_names()[j]] = (m.shape_unit.array() == j).count();
-  const nlohmann::json meta = nlohmann::json::parse(m.metadata_json.empty() ? "{}" : m.metadata_json);
+  const nlohmann::json meta =
+      nlohmann::json::parse(m.metadata_json.empty() ? "{}" : m.metadata_json);
   nlohmann::json info{{"control_points", m.control_points()},
                       {"cells", m.tmesh.cells.size()},
                       {"shape_units", units},
@@ -49,7 +51,7 @@ nlohmann::json model_info(const model::Model& m) {
 }
 
 int run_build(const BuildArgs& a) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = Clock::now();
   model::FaceKitOptions read;
   read.identity_mode_count = a.identity_modes;
   model::BuildOptions build;
@@ -72,13 +74,14 @@ int run_build(const BuildArgs& a) {
   build.target_control_points = a.target_control_points;
   const std::string ict = a.ict.empty() ? default_ict_dir() : a.ict;
   const model::FaceKit facekit = model::read_facekit(ict, read);
-  const double read_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double read_s = seconds_since(t0);
   model::BuildReport report;
   const model::Model m = model::build_model(facekit, build, &report);
   model::save_model(m, a.out);
   const std::string su_map =
-      a.su_map.empty() ? (std::filesystem::path(a.out).replace_extension("").string() + "_shape_units.png")
-                       : a.su_map;
+      a.su_map.empty()
+          ? (std::filesystem::path(a.out).replace_extension("").string() + "_shape_units.png")
+          : a.su_map;
   model::write_shape_unit_map(m, su_map);
   if (!a.error_map.empty())
     model::write_template_heat_map(m, report.vertex_error_pct, 1.0, a.error_map);
@@ -93,7 +96,7 @@ int run_build(const BuildArgs& a) {
   out["shape_unit_map"] = su_map;
   out["file_bytes"] = std::filesystem::file_size(a.out);
   out["seconds_read"] = read_s;
-  out["seconds_total"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  out["seconds_total"] = seconds_since(t0);
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
 }
@@ -102,28 +105,36 @@ int run_build(const BuildArgs& a) {
 
 void register_model_commands(CLI::App& app, Action& action) {
   static BuildArgs a;
-  auto* build = app.add_subcommand("build-model", "Build a T-spline morphable model from ICT-FaceKit");
-  build->add_option("--ict", a.ict, "ICT-FaceKit FaceXModel folder (default: $TSPLINEMM_ICT_DIR or ../shared/ict-facekit/FaceXModel)");
+  auto* build =
+      app.add_subcommand("build-model", "Build a T-spline morphable model from ICT-FaceKit");
+  build->add_option("--ict", a.ict,
+                    "ICT-FaceKit FaceXModel folder (default: $TSPLINEMM_ICT_DIR or "
+                    "../shared/ict-facekit/FaceXModel)");
   build->add_option("--out", a.out, "Model file to write (.tsmm)")->required();
   build->add_option("--identity-modes", a.identity_modes, "Number of identity modes (default: all)")
       ->check(CLI::Range(0, 100000));
   build->add_option("--expressions", a.expressions, "all, or a comma-separated list of ARKit names")
       ->capture_default_str();
-  build->add_option("--region", a.region, "Face region: full (vertices 0..9408) or narrow (0..6705)")
+  build
+      ->add_option("--region", a.region, "Face region: full (vertices 0..9408) or narrow (0..6705)")
       ->capture_default_str();
-  build->add_option("--max-points-per-cell", a.max_points_per_cell,
-                    "Quad-tree threshold K (default: chosen for --control-points)")
+  build
+      ->add_option("--max-points-per-cell", a.max_points_per_cell,
+                   "Quad-tree threshold K (default: chosen for --control-points)")
       ->check(CLI::Range(1, 100000));
-  build->add_option("--control-points", a.target_control_points,
-                    "Control-point budget used to choose K")
+  build
+      ->add_option("--control-points", a.target_control_points,
+                   "Control-point budget used to choose K")
       ->capture_default_str()
       ->check(CLI::Range(16, 1000000));
-  build->add_option("--parameterisation", a.parameterisation,
-                    "area-aware (flip-free, holes capped) or lscm (the paper's conformal map)")
+  build
+      ->add_option("--parameterisation", a.parameterisation,
+                   "area-aware (flip-free, holes capped) or lscm (the paper's conformal map)")
       ->capture_default_str();
   build->add_option("--su-map", a.su_map, "PNG of the shape-unit map (default: next to --out)");
-  build->add_option("--error-map", a.error_map,
-                    "PNG heat map of the mean-face reconstruction error (red = 1 % of the eye distance)");
+  build->add_option(
+      "--error-map", a.error_map,
+      "PNG heat map of the mean-face reconstruction error (red = 1 % of the eye distance)");
   build->callback([&action] { action = [] { return run_build(a); }; });
 
   static std::string model_path;

@@ -12,7 +12,8 @@ std::string default_ict_dir() {
   // The repository sits next to shared/: try the working directory and its parents.
   std::error_code ec;
   for (fs::path dir = fs::current_path(ec); !dir.empty(); dir = dir.parent_path()) {
-    if (fs::exists(dir / relative / "generic_neutral_mesh.obj", ec)) return (dir / relative).string();
+    if (fs::exists(dir / relative / "generic_neutral_mesh.obj", ec))
+      return (dir / relative).string();
     if (dir == dir.parent_path()) break;
   }
   return (fs::path("..") / relative).string();

@@ -14,16 +14,12 @@
 
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/normals.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::fit {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-
-double elapsed_ms_since(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
-      .count();
-}
 
 // A fixed pseudo-random subset of 0..n-1 of size min(n, count) (all when count <= 0), sorted;
 // the same on every call so results are reproducible.
@@ -310,7 +306,7 @@ Similarity icp_similarity(const Eigen::MatrixX3d& source, const Eigen::MatrixX3d
                           const PointCloudIndex& target, const Eigen::MatrixX3d& target_points,
                           const Eigen::MatrixX3d& target_normals, const Similarity& initial,
                           const IcpOptions& options, IcpReport* report) {
-  const auto start = std::chrono::steady_clock::now();
+  const auto start = Clock::now();
   if (source.rows() < 3)
     throw Error("icp_similarity: need at least 3 source points, got " +
                 std::to_string(source.rows()));
@@ -343,7 +339,7 @@ Similarity icp_similarity(const Eigen::MatrixX3d& source, const Eigen::MatrixX3d
   IcpReport local;
   const Similarity result = run_icp(problem, initial, options, local);
   local.source_points_used = static_cast<int>(rows.size());
-  local.elapsed_ms = elapsed_ms_since(start);
+  local.elapsed_ms = ms_since(start);
   if (report) *report = local;
   return result;
 }
@@ -539,7 +535,7 @@ std::vector<Anchor> face_anchors(const DepthMap& map, const Eigen::MatrixX3d& mo
 Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloudIndex& scan,
                           const Eigen::Vector3d& scan_up, const Eigen::Vector3d& scan_forward,
                           const AutoAlignOptions& options, AutoAlignReport* report,
-                          std::chrono::steady_clock::time_point start_time) {
+                          Clock::time_point start_time) {
   const char* caller = "auto_initial_alignment";
   if (model_points.rows() < 10)
     throw Error(std::string(caller) + ": need at least 10 model points, got " +
@@ -794,7 +790,7 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     report->refined = static_cast<int>(chosen.size());
     report->units_tried = static_cast<int>(scales.size() / options.scale_factors.size());
     report->icp = best_report;
-    report->elapsed_ms = elapsed_ms_since(start_time);
+    report->elapsed_ms = ms_since(start_time);
   }
   return best;
 }
@@ -805,7 +801,7 @@ Similarity auto_initial_alignment(const Eigen::MatrixX3d& model_points, const Po
                                   const Eigen::Vector3d& scan_up,
                                   const Eigen::Vector3d& scan_forward,
                                   const AutoAlignOptions& options, AutoAlignReport* report) {
-  const auto start = std::chrono::steady_clock::now();
+  const auto start = Clock::now();
   if (options.max_scan_points < 1000)
     throw Error("auto_initial_alignment: max_scan_points must be >= 1000");
   if (scan.size() <= options.max_scan_points)

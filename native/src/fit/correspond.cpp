@@ -4,6 +4,7 @@
 #include <string>
 
 #include "tsplinemm/error.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -30,7 +31,7 @@ Correspondences find_correspondences(const Eigen::MatrixX3d& template_vertices,
                                      const Eigen::MatrixX3d& landmark_targets,
                                      const Eigen::VectorXd& vertex_weights,
                                      const CorrespondOptions& options, CorrespondReport* report) {
-  const auto start = std::chrono::steady_clock::now();
+  const auto start = Clock::now();
   if (landmark_targets.rows() != landmark_vertices.size())
     throw Error("find_correspondences: " + std::to_string(landmark_vertices.size()) +
                 " landmark vertices but " + std::to_string(landmark_targets.rows()) +
@@ -59,8 +60,7 @@ Correspondences find_correspondences(const Eigen::MatrixX3d& template_vertices,
                                   target_boundary, vertex_weights, options.nicp, &flipped);
     local.nicp.target_normals_flipped = flipped;
   }
-  local.total_ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  local.total_ms = ms_since(start);
   if (report) *report = local;
   return out;
 }

@@ -16,14 +16,10 @@
 #include "tsplinemm/fit/normals.h"
 #include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/model/shape_units.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::fit {
 namespace {
-
-using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 // Landmarks every fit with landmarks needs: nose tip and mouth corners, plus the outer (36, 45)
 // or the inner (39, 42) eye corners.

@@ -16,6 +16,7 @@
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/mesh_edges.h"
 #include "tsplinemm/fit/normals.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -24,11 +25,6 @@ namespace {
 // vertices no handle reaches (a component without handles stays where it is), far below any
 // term that matters.
 constexpr double kRestRegularisation = 1e-13;
-
-double ms_since(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
-      .count();
-}
 
 double cotangent(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   const double cross = a.cross(b).norm();
@@ -119,7 +115,7 @@ Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
                                        const Eigen::VectorXi& handles,
                                        const Eigen::MatrixX3d& targets,
                                        LaplacianEditReport* report) {
-  const auto start = std::chrono::steady_clock::now();
+  const auto start = Clock::now();
   State& st = *state_;
   const std::lock_guard<std::mutex> lock(st.mutex);
   const int n = st.vertex_count;
@@ -229,7 +225,7 @@ Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
                          1e-12 * st.factored_values.cwiseAbs().maxCoeff();
   double factorize_ms = 0;
   if (!reuse) {
-    const auto factor_start = std::chrono::steady_clock::now();
+    const auto factor_start = Clock::now();
     st.factored_values.resize(0);
     solver_.factorize(normal);
     factorize_ms = ms_since(factor_start);

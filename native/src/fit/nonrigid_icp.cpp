@@ -18,21 +18,17 @@
 #include "tsplinemm/error.h"
 #include "tsplinemm/fit/mesh_edges.h"
 #include "tsplinemm/fit/normals.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::fit {
 namespace {
 
-using Clock = std::chrono::steady_clock;
 using BoolVector = Eigen::Matrix<bool, Eigen::Dynamic, 1>;
 constexpr double kPi = 3.14159265358979323846;
 
 // Pull of every transform toward its previous value: keeps the normal equations positive
 // definite for nodes no data reaches (an isolated vertex), negligible otherwise.
 constexpr double kRegularisation = 1e-8;
-
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
 
 // ---------------------------------------------------------------------------------------------
 // Deformation graph

@@ -11,6 +11,7 @@
 #include "tsplinemm/fit/kdtree.h"
 #include "tsplinemm/fit/mesh_edges.h"
 #include "tsplinemm/fit/normals.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -118,10 +119,9 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
     out.subsampled = true;
     out.faces.resize(0, 3);  // the faces referred to the full point set
   }
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = Clock::now();
   out.index = std::make_unique<PointCloudIndex>(points);
-  out.index_ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  out.index_ms = ms_since(t0);
   if (out.normals.rows() == 0)
     out.normals = point_cloud_normals(*out.index, options.normal_neighbors, options.forward);
   out.points = std::move(points);

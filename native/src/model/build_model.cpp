@@ -9,17 +9,13 @@
 #include "tsplinemm/error.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/shape_units.h"
-#include "tsplinemm/spline/basis.h"
 #include "tsplinemm/spline/arap.h"
+#include "tsplinemm/spline/basis.h"
 #include "tsplinemm/spline/lscm.h"
+#include "tsplinemm/timing.h"
 
 namespace tsplinemm::model {
 namespace {
-
-using Clock = std::chrono::steady_clock;
-double seconds_since(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
 
 constexpr int kFullFaceVertices = 9409;    // ICT face area: vertices 0..9408
 constexpr int kNarrowFaceVertices = 6706;  // ICT narrow face area: vertices 0..6705
@@ -63,7 +59,8 @@ Eigen::SparseMatrix<double> thin_plate_form(const spline::Basis& basis) {
     for (int j = 0; j < 3; ++j)
       for (int i = 0; i < 3; ++i) {
         const size_t row = 9 * c + 3 * j + i;
-        samples.row(row) << cells[c].s0 + g[i] * cells[c].width(), cells[c].t0 + g[j] * cells[c].height();
+        samples.row(row) << cells[c].s0 + g[i] * cells[c].width(),
+            cells[c].t0 + g[j] * cells[c].height();
         weight(row) = std::sqrt(gw[i] * gw[j] * cells[c].width() * cells[c].height());
       }
   const auto m = basis.matrices(samples, {spline::BasisQuantity::d_ss, spline::BasisQuantity::d_st,
@@ -142,8 +139,7 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   const auto t_param = Clock::now();
   // All-quad regions go in as quads: the flatteners split each along its shorter diagonal.
   const bool all_quads = (model.template_faces.col(3).array() >= 0).all();
-  const Eigen::MatrixXi flat_faces =
-      all_quads ? Eigen::MatrixXi(model.template_faces) : triangles;
+  const Eigen::MatrixXi flat_faces = all_quads ? Eigen::MatrixXi(model.template_faces) : triangles;
   Eigen::MatrixX2d uv = options.parameterisation == Parameterisation::lscm
                             ? spline::lscm(shape, flat_faces, pin_a, pin_b)
                             : spline::arap_parameterisation(shape, flat_faces, pin_a, pin_b);
@@ -217,7 +213,8 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   model.identity_basis.resize(3 * n, n_id);
   model.identity_names = facekit.identity_names;
   model.identity_names.resize(n_id);
-  for (int i = 0; i < n_id; ++i) model.identity_basis.col(i) = flatten(controls.middleCols(3 + 3 * i, 3));
+  for (int i = 0; i < n_id; ++i)
+    model.identity_basis.col(i) = flatten(controls.middleCols(3 + 3 * i, 3));
   model.expression_basis.resize(3 * n, n_ex);
   for (int e = 0; e < n_ex; ++e) {
     model.expression_basis.col(e) = flatten(controls.middleCols(3 + 3 * (n_id + e), 3));
@@ -248,7 +245,8 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
     double total = 0;
     for (int m = 0; m < count; ++m)
       for (int v = 0; v < narrow; ++v)
-        total += (reconstructed.block<1, 3>(v, 3 * (first + m)) - targets.block<1, 3>(v, 3 * (first + m)))
+        total += (reconstructed.block<1, 3>(v, 3 * (first + m)) -
+                  targets.block<1, 3>(v, 3 * (first + m)))
                      .norm();
     return 100.0 * total / (count * narrow) / rep.eye_corner_distance;
   };
@@ -260,7 +258,8 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
     int nearest = 0;
     double best = 1e300;
     for (int l = 0; l < 68; ++l) {
-      const double dd = (facekit.neutral.row(v) - facekit.neutral.row(facekit.landmarks68(l))).squaredNorm();
+      const double dd =
+          (facekit.neutral.row(v) - facekit.neutral.row(facekit.landmarks68(l))).squaredNorm();
       if (dd < best) best = dd, nearest = l;
     }
     auto& g = by_group[landmark_group(nearest)];
@@ -287,10 +286,11 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   meta["licence"] = kIctNotice;
   meta["units"] = "cm";
   meta["region"] = options.region == FaceRegion::narrow ? "narrow" : "full";
-  meta["parameterisation"] =
-      std::string(options.parameterisation == Parameterisation::lscm ? "LSCM" : "area-aware (SLIM, capped holes)") +
-      " of neutral + " + options.parameterisation_expression +
-      ", iBUG 36 -> (0,0), 45 -> (1,0), forehead toward +t";
+  meta["parameterisation"] = std::string(options.parameterisation == Parameterisation::lscm
+                                             ? "LSCM"
+                                             : "area-aware (SLIM, capped holes)") +
+                             " of neutral + " + options.parameterisation_expression +
+                             ", iBUG 36 -> (0,0), 45 -> (1,0), forehead toward +t";
   meta["lscm_mean_angle_error_deg"] = distortion.mean_angle_error * 180.0 / M_PI;
   meta["lscm_flipped_triangles"] = distortion.flipped_count;
   meta["max_points_per_cell"] = k;
