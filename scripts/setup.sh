@@ -3,6 +3,9 @@
 # the main job. Safe to run again: packages already installed are not touched.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# ccache (if installed) hashes paths relative to the clone, so a fresh clone in another folder
+# reuses an earlier clone's objects.
+export CCACHE_BASEDIR="$PWD"
 
 PACKAGES=(
   cmake ninja-build g++ ccache             # build tools

@@ -5,6 +5,7 @@
 # Extra arguments go to the plain pytest run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+export CCACHE_BASEDIR="$PWD"  # as in setup.sh
 cmake --build build -j"$(nproc)"
 ctest --test-dir build --output-on-failure -j"$(nproc)"
 /usr/bin/python3 -m pytest -q tests "$@"

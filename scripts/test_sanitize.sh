@@ -7,10 +7,13 @@
 # Extra arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# As in setup.sh; the prefix map keeps the clone's path out of the debug info, so that ccache
+# need not hash the build folder either.
+export CCACHE_BASEDIR="$PWD"
 
 # -g1 (line tables) is enough for sanitizer stacks and builds much faster than full -g.
 cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG -fdebug-prefix-map=$PWD=." \
   -DPython_EXECUTABLE=/usr/bin/python3 -DTSPLINEMM_SANITIZE=ON > /dev/null
 cmake --build build-asan -j"$(nproc)"
 
