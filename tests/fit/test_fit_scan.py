@@ -124,7 +124,10 @@ def test_point_clouds_in_other_axis_conventions(tsm, fitter, facekit, neutral_sc
     s = neutral_scan
     camera = np.diag([1.0, -1.0, -1.0])
     z_up = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
-    with pytest.raises(ValueError, match="does not look like a face.*--up 0 -1 0 --forward 0 0 -1"):
+    # Turned away, the model is stopped by the alignment check (its ICP may not shrink it toward a
+    # point, whose residual is small in scan units), not later by finding nothing to match.
+    with pytest.raises(ValueError, match="does not look like a face: after alignment [0-9]+ % of the model "
+                                         "found the scan's surface.*--up 0 -1 0 --forward 0 0 -1"):
         fitter.fit(s["vertices"] @ camera.T, None, method="tsmm-su", identity_only=True)
     for turn, up, forward in [(camera, [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]),
                               (z_up, [0.0, 0.0, 1.0], [0.0, -1.0, 0.0])]:

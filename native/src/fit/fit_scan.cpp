@@ -321,8 +321,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     const double spacing_pct =
         100.0 * point_spacing(pose.apply(mean_surface), index) / (pose.scale * eye_model);
     report["icp"]["scan_spacing_pct_of_eye_distance"] = spacing_pct;
-    if (icp_report.inlier_fraction < 0.3 ||
-        median_pct > options.max_alignment_residual_pct + 0.5 * spacing_pct)
+    // (The allowance is capped: a spacing of a quarter of the eye distance is no face scan.)
+    const double allowed_pct = options.max_alignment_residual_pct +
+                               0.5 * std::min(spacing_pct, 4 * options.max_alignment_residual_pct);
+    if (!(icp_report.inlier_fraction >= 0.3) || !(median_pct <= allowed_pct))
       throw Error("the scan does not look like a face: after alignment " +
                   std::to_string(static_cast<int>(100 * icp_report.inlier_fraction)) +
                   " % of the model found the scan's surface, at a median distance of " +

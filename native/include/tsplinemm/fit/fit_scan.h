@@ -84,7 +84,14 @@ struct FitOptions {
   /// on the evaluation and the MeshMonk scan: one loose step serves Algorithm 1 best, Algorithm 2's
   /// detail rounds are better with a stiffer step first).
   std::vector<double> subspace_stiffness = {0.02}, detail_stiffness = {0.05, 0.02};
-  IcpOptions icp;
+  /// The similarity ICP after the initial alignment. Its scale may change by at most 2x from
+  /// the start (landmarks or the unit candidate): a model facing away from the scan otherwise
+  /// shrinks toward a point, whose residual in scan units is small.
+  IcpOptions icp = [] {
+    IcpOptions o;
+    o.max_scale_change = 2;
+    return o;
+  }();
   AutoAlignOptions auto_align;
   /// Without landmarks, an expression fit starts from the jaw opening of the mean face that
   /// best meets the scan (jaw_start.h; models with a "jawOpen" expression). Off: the mean face.
