@@ -32,7 +32,10 @@ ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$
 # the scan facing the other way (the CLI's axis search still runs each candidate's alignment
 # here), the comparison of two separations on jaw-open scans (the separation with its contour-gap
 # term runs in test_separation_changes_only_the_split_and_stays_consistent and in the native
-# SeparateIdentity tests) and the CLI's --detail-rounds pair of fits; the plain run keeps them all.
+# SeparateIdentity tests) and the CLI's --detail-rounds pair of fits; and (thirteenth session, on a
+# VM where this run took 19 min) the fits from several threads at once (ASan does not see races),
+# the point budget's subsampling with its baseline fit, the scan missing one side and the CLI's
+# --mirror-weight pair (the mirrored targets run in every fit). The plain run keeps them all.
 SLOW="test_expression_scan_separates_identity or test_inside_out_and_non_manifold_meshes_fit"
 SLOW+=" or test_extreme_coordinates_fit_like_millimetres or test_triangle_soup_is_welded"
 SLOW+=" or test_ict_face_area_spline_fit_beats_lscm or test_area_aware_parameterisation_beats_lscm"
@@ -42,6 +45,10 @@ SLOW+=" or test_landmark_free_scan_in_other_units_fits_like_millimetres"
 SLOW+=" or test_scans_in_other_axis_conventions or test_point_clouds_in_other_axis_conventions"
 SLOW+=" or test_a_scan_facing_the_other_way_is_found_from_its_front"
 SLOW+=" or test_neutral_face_has_its_mouth_closed or test_cli_detail_rounds_sets_algorithm_2s_rounds"
+SLOW+=" or test_one_fitter_fits_from_several_threads_at_once"
+SLOW+=" or test_large_point_clouds_are_subsampled_to_the_budget"
+SLOW+=" or test_a_scan_missing_one_side_gets_it_from_the_other"
+SLOW+=" or test_cli_mirror_weight_turns_the_mirrored_targets_off"
 LD_PRELOAD="$(gcc -print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)" \
   ASAN_OPTIONS=detect_leaks=0 TSPLINEMM_BUILD_DIR=build-asan \
   /usr/bin/python3 -m pytest -q -k "not ($SLOW)" tests/spline tests/io tests/model tests/fit "$@"
