@@ -36,19 +36,29 @@ ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$
 # VM where this run took 19 min) the fits from several threads at once (ASan does not see races),
 # the point budget's subsampling with its baseline fit, the scan missing one side and the CLI's
 # --mirror-weight pair (the mirrored targets run in every fit). The plain run keeps them all.
-SLOW="test_expression_scan_separates_identity or test_inside_out_and_non_manifold_meshes_fit"
-SLOW+=" or test_extreme_coordinates_fit_like_millimetres or test_triangle_soup_is_welded"
-SLOW+=" or test_ict_face_area_spline_fit_beats_lscm or test_area_aware_parameterisation_beats_lscm"
-SLOW+=" or test_narrow_region_builds or test_cli_restarts_on_huge_pages_with_the_same_fit"
-SLOW+=" or test_landmark_free_fit_of_a_smiling_face_with_a_hole_between_the_lips"
-SLOW+=" or test_landmark_free_scan_in_other_units_fits_like_millimetres"
-SLOW+=" or test_scans_in_other_axis_conventions or test_point_clouds_in_other_axis_conventions"
-SLOW+=" or test_a_scan_facing_the_other_way_is_found_from_its_front"
-SLOW+=" or test_neutral_face_has_its_mouth_closed or test_cli_detail_rounds_sets_algorithm_2s_rounds"
-SLOW+=" or test_one_fitter_fits_from_several_threads_at_once"
-SLOW+=" or test_large_point_clouds_are_subsampled_to_the_budget"
-SLOW+=" or test_a_scan_missing_one_side_gets_it_from_the_other"
-SLOW+=" or test_cli_mirror_weight_turns_the_mirrored_targets_off"
+SLOW_TESTS=(
+  test_expression_scan_separates_identity
+  test_inside_out_and_non_manifold_meshes_fit
+  test_extreme_coordinates_fit_like_millimetres
+  test_triangle_soup_is_welded
+  test_ict_face_area_spline_fit_beats_lscm
+  test_area_aware_parameterisation_beats_lscm
+  test_narrow_region_builds
+  test_cli_restarts_on_huge_pages_with_the_same_fit
+  test_landmark_free_fit_of_a_smiling_face_with_a_hole_between_the_lips
+  test_landmark_free_scan_in_other_units_fits_like_millimetres
+  test_scans_in_other_axis_conventions
+  test_point_clouds_in_other_axis_conventions
+  test_a_scan_facing_the_other_way_is_found_from_its_front
+  test_neutral_face_has_its_mouth_closed
+  test_cli_detail_rounds_sets_algorithm_2s_rounds
+  test_one_fitter_fits_from_several_threads_at_once
+  test_large_point_clouds_are_subsampled_to_the_budget
+  test_a_scan_missing_one_side_gets_it_from_the_other
+  test_cli_mirror_weight_turns_the_mirrored_targets_off
+)
+SLOW=$(printf ' or %s' "${SLOW_TESTS[@]}")
+SLOW=${SLOW# or }
 LD_PRELOAD="$(gcc -print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)" \
   ASAN_OPTIONS=detect_leaks=0 TSPLINEMM_BUILD_DIR=build-asan \
   /usr/bin/python3 -m pytest -q -k "not ($SLOW)" tests/spline tests/io tests/model tests/fit "$@"
