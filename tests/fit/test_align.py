@@ -294,6 +294,28 @@ def test_icp_recovers_perturbed_similarity(tsm, ict_face, seed, metric):
     assert report.rms < 1.0
 
 
+def test_icp_scale_bound_keeps_a_model_turned_away_from_shrinking(tsm, ict_face):
+    """A point cloud facing -z whose normals were turned toward +z (the default forward axis),
+    met by a model facing +z: with a free scale the ICP shrinks the model toward a point, whose
+    small residual in scan units could pass for a fit; max_scale_change (the fit uses 2) holds it."""
+    vertices, faces = ict_face
+    camera = np.diag([1.0, -1.0, -1.0])
+    target = (10.0 * vertices) @ camera.T
+    target_normals = tsm.vertex_normals(target, faces)
+    target_normals[target_normals[:, 2] < 0] *= -1
+    initial = tsm.Similarity(scale=10.0, rotation=np.eye(3),
+                             translation=target.mean(0) - 10.0 * vertices.mean(0))
+    scales = {}
+    for bound in [0.0, 2.0]:
+        found, _ = tsm.icp_similarity(vertices, tsm.PointCloudIndex(target), tsm.vertex_normals(vertices, faces),
+                                      target_normals, initial=initial,
+                                      options=tsm.IcpOptions(metric=tsm.IcpMetric.point_to_plane,
+                                                             max_scale_change=bound))
+        scales[bound] = found.scale
+    assert scales[0.0] < 0.1  # collapsed: the case the bound is for
+    assert 5.0 - 1e-9 <= scales[2.0] <= 20.0 + 1e-9
+
+
 def test_icp_point_to_plane_with_normals(tsm, ict_face):
     vertices, faces = ict_face
     rng = np.random.default_rng(11)
