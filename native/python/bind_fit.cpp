@@ -74,6 +74,8 @@ const std::map<std::string, TuningOption>& tuning_options() {
       {"separate_identity",
        {0, 1, [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }}},
       {"jaw_start", {0, 1, [](fit::FitOptions& o, double v) { o.jaw_start = v != 0; }}},
+      {"segments_as_shape_units",
+       {0, 1, [](fit::FitOptions& o, double v) { o.segments_as_shape_units = v != 0; }}},
       {"try_common_axes", {0, 1, [](fit::FitOptions& o, double v) { o.try_common_axes = v != 0; }}},
       {"detail_tolerance", {0, 1, [](fit::FitOptions& o, double v) { o.details.tolerance = v; }}},
       {"subspace_tolerance",
@@ -190,6 +192,8 @@ void bind_fit(py::module_& m) {
           "up/forward find no face), jaw_start (0/1: without landmarks, start from the jaw\n"
           "opening that meets the scan best), detail_tolerance, subspace_tolerance (0..1),\n"
           "mirror_weight (0..1; 0: no mirrored targets for the side a scan misses),\n"
+          "segments_as_shape_units (0/1: 3dmm-segments on the nine shape units instead of\n"
+          "Blanz & Vetter's four segments),\n"
           "max_scan_points; values must be finite numbers in the option's range (weights and\n"
           "priors >= 0, subspace_rounds 1..100, detail_rounds 0..10, trim_factor >= 1).");
 }

@@ -62,9 +62,16 @@ def test_methods_rank_as_in_the_paper_on_a_neutral_scan(tsm, fitter, facekit, ne
         assert r["converged"]
         assert r["fitted"].shape == (9409, 3)
         errors[method] = score(tsm, facekit, r, s)["surface_pct"]
-    # Paper Table 2: local units beat the global 3DMM and refinement beats everything by far.
-    # (Measured here: SUs and segments are within ~2 % of each other; see the README.)
-    assert errors["3dmm-global"] > 1.2 * max(errors["3dmm-segments"], errors["tsmm-su"]), errors
+    # The nine shape units as the 3DMM's segments instead of Blanz & Vetter's four.
+    r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], method="3dmm-segments",
+                   identity_only=True, tuning={"segments_as_shape_units": 1})
+    errors["3dmm-segments, nine units"] = score(tsm, facekit, r, s)["surface_pct"]
+    # Paper Table 2: Glb > Segs > SUs > Ref, refinement ahead of everything by far (measured
+    # here 0.81 / 0.59 / 0.50 / 0.11 %). The SUs' lead over the segments is their finer
+    # division: the vertex model on the same nine units is as good as the SUs (0.50 %).
+    assert errors["3dmm-global"] > 1.2 * errors["3dmm-segments"], errors
+    assert errors["3dmm-segments"] > 1.1 * errors["tsmm-su"], errors
+    assert errors["3dmm-segments, nine units"] < 0.95 * errors["3dmm-segments"], errors
     assert errors["tsmm-ref"] < 0.5 * min(errors["3dmm-segments"], errors["tsmm-su"]), errors
     assert errors["tsmm-ref"] < 0.3, errors
 

@@ -38,9 +38,28 @@ struct SurfaceState {
 
 // Vertex-space baselines (Sec. 4): the model's mean and modes evaluated at the samples, fitted
 // per segment (one segment = 3DMM_Glb) and blended with smoothed segment indicators.
+// Blanz & Vetter's segments (1999, Sec. 3: eyes, nose, mouth and the surrounding region) from
+// the shape units: the eye-and-brow bands, the nose, the lips with the chin below them, the rest.
+int blanz_vetter_segment(int unit) {
+  switch (unit) {
+    case model::kB1:
+    case model::kB2:
+      return 0;
+    case model::kC:
+      return 1;
+    case model::kE:
+    case model::kF:
+      return 2;
+    default:
+      return 3;
+  }
+}
+
 class VertexBaseline {
  public:
-  VertexBaseline(const FitProblem& problem, bool segments, bool expressions) : problem_(problem) {
+  enum class Segments { none, blanz_vetter, shape_units };
+  VertexBaseline(const FitProblem& problem, Segments segments, bool expressions)
+      : problem_(problem) {
     const model::Model& m = *problem.model;
     const int samples = static_cast<int>(problem.basis.rows());
     mean_ = problem.basis * m.mean;
@@ -53,13 +72,18 @@ class VertexBaseline {
                                      : model::basis_mode(m.expression_basis, k - n_id_));
       for (int v = 0; v < samples; ++v) modes_.block<3, 1>(3 * v, k) = mode.row(v).transpose();
     }
-    const int segs = segments ? model::kShapeUnitCount : 1;
+    const int segs = segments == Segments::none          ? 1
+                     : segments == Segments::shape_units ? model::kShapeUnitCount
+                                                         : 4;
     blend_ = Eigen::MatrixXd::Zero(samples, segs);
-    for (int v = 0; v < samples; ++v)
-      blend_(v, segments
-                    ? model::shape_unit_at(m.template_params.row(v).transpose(), m.landmark_params)
-                    : 0) = 1;
-    if (segments) smooth_blend(6);
+    for (int v = 0; v < samples; ++v) {
+      const int unit =
+          model::shape_unit_at(m.template_params.row(v).transpose(), m.landmark_params);
+      blend_(v, segments == Segments::none          ? 0
+                : segments == Segments::shape_units ? unit
+                                                    : blanz_vetter_segment(unit)) = 1;
+    }
+    if (segments != Segments::none) smooth_blend(6);
   }
 
   SurfaceState solve(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
@@ -502,8 +526,12 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       options.method == FitMethod::tsmm_ref || options.method == FitMethod::tsmm_su;
   std::unique_ptr<VertexBaseline> baseline;
   if (!tspline)
-    baseline = std::make_unique<VertexBaseline>(problem, options.method == FitMethod::segments_3dmm,
-                                                options.expressions);
+    baseline = std::make_unique<VertexBaseline>(
+        problem,
+        options.method != FitMethod::segments_3dmm ? VertexBaseline::Segments::none
+        : options.segments_as_shape_units          ? VertexBaseline::Segments::shape_units
+                                                   : VertexBaseline::Segments::blanz_vetter,
+        options.expressions);
   SubspaceOptions so = options.subspace;
   so.expressions = options.expressions;
   std::unique_ptr<SubspaceFitter> subspace_fitter;

@@ -41,6 +41,10 @@ class Cancelled : public Error {
 
 struct FitOptions {
   FitMethod method = FitMethod::tsmm_ref;
+  /// Segments of 3DMM_Segs: Blanz & Vetter's four (eyes, nose, mouth, the rest; their 1999
+  /// paper, Sec. 3), the baseline the T-spline paper's Table 2 compares with, or the nine shape
+  /// units themselves (what the T-mesh adds besides the finer division).
+  bool segments_as_shape_units = false;
   /// Scan axes for the landmark-free initialisation (default +Y up, +Z forward).
   Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};
   /// Without landmarks, when `up` / `forward` find no face on a mesh scan, also try a depth
