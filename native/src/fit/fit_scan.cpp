@@ -2,6 +2,7 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <nlohmann/json.hpp>
@@ -36,24 +37,13 @@ struct SurfaceState {
   Eigen::MatrixXd alpha, beta;
 };
 
-// Vertex-space baselines (Sec. 4): the model's mean and modes evaluated at the samples, fitted
-// per segment (one segment = 3DMM_Glb) and blended with smoothed segment indicators.
 // Blanz & Vetter's segments (1999, Sec. 3: eyes, nose, mouth and the surrounding region) from
 // the shape units: the eye-and-brow bands, the nose, the lips with the chin below them, the rest.
-int blanz_vetter_segment(int unit) {
-  switch (unit) {
-    case model::kB1:
-    case model::kB2:
-      return 0;
-    case model::kC:
-      return 1;
-    case model::kE:
-    case model::kF:
-      return 2;
-    default:
-      return 3;
-  }
-}
+// Per shape unit A, B1, B2, C, D1, D2, E, F, G.
+constexpr std::array<int, model::kShapeUnitCount> kBlanzVetterSegment = {3, 0, 0, 1, 3, 3, 2, 2, 3};
+
+// Vertex-space baselines (Sec. 4): the model's mean and modes evaluated at the samples, fitted
+// per segment (one segment = 3DMM_Glb) and blended with smoothed segment indicators.
 
 class VertexBaseline {
  public:
@@ -81,7 +71,7 @@ class VertexBaseline {
           model::shape_unit_at(m.template_params.row(v).transpose(), m.landmark_params);
       blend_(v, segments == Segments::none          ? 0
                 : segments == Segments::shape_units ? unit
-                                                    : blanz_vetter_segment(unit)) = 1;
+                                                    : kBlanzVetterSegment[unit]) = 1;
     }
     if (segments != Segments::none) smooth_blend(6);
   }
