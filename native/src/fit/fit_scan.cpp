@@ -40,11 +40,11 @@ struct SurfaceState {
 // Blanz & Vetter's segments (1999, Sec. 3: eyes, nose, mouth and the surrounding region) from
 // the shape units: the eye-and-brow bands, the nose, the lips with the chin below them, the rest.
 // Per shape unit A, B1, B2, C, D1, D2, E, F, G.
+constexpr int kBlanzVetterSegmentCount = 4;
 constexpr std::array<int, model::kShapeUnitCount> kBlanzVetterSegment = {3, 0, 0, 1, 3, 3, 2, 2, 3};
 
 // Vertex-space baselines (Sec. 4): the model's mean and modes evaluated at the samples, fitted
 // per segment (one segment = 3DMM_Glb) and blended with smoothed segment indicators.
-
 class VertexBaseline {
  public:
   enum class Segments { none, blanz_vetter, shape_units };
@@ -64,7 +64,7 @@ class VertexBaseline {
     }
     const int segs = segments == Segments::none          ? 1
                      : segments == Segments::shape_units ? model::kShapeUnitCount
-                                                         : 4;
+                                                         : kBlanzVetterSegmentCount;
     blend_ = Eigen::MatrixXd::Zero(samples, segs);
     for (int v = 0; v < samples; ++v) {
       const int unit =

@@ -43,7 +43,7 @@ struct FitOptions {
   FitMethod method = FitMethod::tsmm_ref;
   /// Segments of 3DMM_Segs: Blanz & Vetter's four (eyes, nose, mouth, the rest; their 1999
   /// paper, Sec. 3), the baseline the T-spline paper's Table 2 compares with, or the nine shape
-  /// units themselves (what the T-mesh adds besides the finer division).
+  /// units themselves (the vertex model and the T-mesh compared on the same division).
   bool segments_as_shape_units = false;
   /// Scan axes for the landmark-free initialisation (default +Y up, +Z forward).
   Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};
