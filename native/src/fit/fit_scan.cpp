@@ -67,11 +67,13 @@ class VertexBaseline {
                                                          : kBlanzVetterSegmentCount;
     blend_ = Eigen::MatrixXd::Zero(samples, segs);
     for (int v = 0; v < samples; ++v) {
-      const int unit =
-          model::shape_unit_at(m.template_params.row(v).transpose(), m.landmark_params);
-      blend_(v, segments == Segments::none          ? 0
-                : segments == Segments::shape_units ? unit
-                                                    : kBlanzVetterSegment[unit]) = 1;
+      int segment = 0;  // the global model's one segment needs no unit lookup
+      if (segments != Segments::none) {
+        const int unit =
+            model::shape_unit_at(m.template_params.row(v).transpose(), m.landmark_params);
+        segment = segments == Segments::shape_units ? unit : kBlanzVetterSegment[unit];
+      }
+      blend_(v, segment) = 1;
     }
     if (segments != Segments::none) smooth_blend(6);
   }
