@@ -21,6 +21,7 @@ cmake --build build-asan -j"$(nproc)"
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$(nproc)"
 
+# Its own temporary and cache folders: scripts/test.sh runs it beside the plain pytest run.
 # Python itself is not instrumented, so the ASan runtime must be loaded first, and libstdc++ with
 # it (else ASan cannot find __cxa_throw and every C++ exception aborts). CPython does not free
 # everything at exit, so leak checking is off here.
@@ -35,7 +36,10 @@ ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$
 # SeparateIdentity tests) and the CLI's --detail-rounds pair of fits; and (thirteenth session, on a
 # VM where this run took 19 min) the fits from several threads at once (ASan does not see races),
 # the point budget's subsampling with its baseline fit, the scan missing one side and the CLI's
-# --mirror-weight pair (the mirrored targets run in every fit). The plain run keeps them all.
+# --mirror-weight pair (the mirrored targets run in every fit); and (fifteenth session) the
+# flattening of ICT's face area (every model build here runs the same ARAP on it) and the
+# separation's with/without comparison (the separation runs in every fit with expressions, e.g.
+# the jaw-start fits, and in the native SeparateIdentity tests). The plain run keeps them all.
 SLOW_TESTS=(
   test_expression_scan_separates_identity
   test_inside_out_and_non_manifold_meshes_fit
@@ -56,9 +60,12 @@ SLOW_TESTS=(
   test_large_point_clouds_are_subsampled_to_the_budget
   test_a_scan_missing_one_side_gets_it_from_the_other
   test_cli_mirror_weight_turns_the_mirrored_targets_off
+  test_ict_face_area_is_flattened_without_folds
+  test_separation_changes_only_the_split_and_stays_consistent
 )
 SLOW=$(printf ' or %s' "${SLOW_TESTS[@]}")
 SLOW=${SLOW# or }
 LD_PRELOAD="$(gcc -print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)" \
   ASAN_OPTIONS=detect_leaks=0 TSPLINEMM_BUILD_DIR=build-asan \
-  /usr/bin/python3 -m pytest -q -k "not ($SLOW)" tests/spline tests/io tests/model tests/fit "$@"
+  /usr/bin/python3 -m pytest -q --basetemp build-asan/pytest-tmp -o cache_dir=build-asan/pytest-cache \
+  -k "not ($SLOW)" tests/spline tests/io tests/model tests/fit "$@"

@@ -4,7 +4,9 @@ The build folder defaults to ./build (the README's build) and can be moved with
 TSPLINEMM_BUILD_DIR; the data folders default to ../shared next to the repository and can be
 moved with TSPLINEMM_ICT_DIR / TSPLINEMM_SCAN_DIR.
 """
+import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -47,3 +49,16 @@ def scan_dir():
     if not (SCAN_DIR / "DemoFace_10K.obj").exists():
         pytest.skip(f"MeshMonk scan folder not found at {SCAN_DIR} (set TSPLINEMM_SCAN_DIR)")
     return SCAN_DIR
+
+
+@pytest.fixture(scope="session")
+def small_model(cli, ict_dir, tmp_path_factory):
+    """The limited subspace of the paper's Table 2 (10 identity modes, two expressions), built
+    once per run by the CLI: (path, the build's JSON report). The model and fit tests share it;
+    under the sanitizers a build takes ~40 s."""
+    out = tmp_path_factory.mktemp("model") / "small.tsmm"
+    run = subprocess.run([cli, "build-model", "--ict", str(ict_dir), "--out", str(out),
+                          "--identity-modes", "10", "--expressions", "jawOpen,mouthSmile_L"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    return out, json.loads(run.stdout)

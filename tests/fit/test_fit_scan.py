@@ -22,12 +22,9 @@ def facekit(tsm, ict_dir):
 
 
 @pytest.fixture(scope="module")
-def model_path(cli, ict_dir, tmp_path_factory):
+def model_path(small_model):
     """Limited subspace (10 identity modes, two expressions), as in the paper's Table 2."""
-    out = tmp_path_factory.mktemp("fitmodel") / "m.tsmm"
-    subprocess.run([cli, "build-model", "--ict", str(ict_dir), "--out", str(out), "--identity-modes", "10",
-                    "--expressions", "jawOpen,mouthSmile_L"], check=True, capture_output=True)
-    return out
+    return small_model[0]
 
 
 @pytest.fixture(scope="module")

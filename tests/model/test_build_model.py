@@ -8,17 +8,6 @@ import pytest
 
 
 @pytest.fixture(scope="module")
-def small_model(cli, ict_dir, tmp_path_factory):
-    """A model with 10 identity modes and two expressions, built by the CLI."""
-    out = tmp_path_factory.mktemp("model") / "small.tsmm"
-    run = subprocess.run([cli, "build-model", "--ict", str(ict_dir), "--out", str(out),
-                          "--identity-modes", "10", "--expressions", "jawOpen,mouthSmile_L"],
-                         capture_output=True, text=True)
-    assert run.returncode == 0, run.stderr
-    return out, json.loads(run.stdout)
-
-
-@pytest.fixture(scope="module")
 def facekit(tsm, ict_dir):
     return tsm.read_facekit(ict_dir, identity_modes=10, expressions=["jawOpen", "mouthSmile_L"])
 
