@@ -157,4 +157,5 @@ def main():
         print(f"wrote {args.render}")
 
 
-main()
+if __name__ == "__main__":  # scripts/bench_addon.py imports enable_addon
+    main()

@@ -116,24 +116,17 @@ def test_moving_one_cage_vertex_changes_only_its_support(model, basis):
     np.testing.assert_allclose(coords(cage), P, atol=1e-5)
 
 
-def test_live_update_rate_with_the_bundled_model(model):
-    """Cage edit -> depsgraph handler -> S = B·P -> surface written, measured end to end."""
-    import time
-
+def test_cage_edits_update_the_surface_with_the_bundled_model(model):
+    """Cage edit -> depsgraph handler -> S = B·P -> surface written, edit after edit (the rate is
+    measured by scripts/bench_addon.py)."""
     face, cage = add_face()
     P = coords(cage)
     mesh_data = sub("mesh_data")
-    rounds = 40
-    start = time.perf_counter()
-    for k in range(rounds):
-        P[100] += 0.01
+    for k in range(5):
+        P[100 + k] += 0.01
         mesh_data.set_coords(cage.data, P)
         bpy.context.view_layer.update()
-    rate = rounds / (time.perf_counter() - start)
-    print(f"\nlive edit: {rate:.0f} updates/s ({model.mean.shape[0]} control points, "
-          f"{model.template_params.shape[0]} vertices)")
-    np.testing.assert_allclose(coords(face), model.evaluate(P), atol=1e-4)
-    assert rate > 20
+        np.testing.assert_allclose(coords(face), model.evaluate(P), atol=1e-4)
 
 
 def test_coefficient_sliders_and_keyframes_update_the_surface(model):

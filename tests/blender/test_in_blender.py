@@ -21,3 +21,31 @@ def test_addon_suite_passes_inside_blender():
     sys.stdout.write(output[-4000:])
     assert proc.returncode == 0, f"Blender tests failed (exit {proc.returncode}):\n{output[-20000:]}"
     assert " passed" in output and "pytest exit code 0" in output
+
+
+def run_addon_bench(*args):
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    return subprocess.run(["blender", "-b", "--factory-startup", "--python-exit-code", "1", "--python",
+                           str(HERE.parent.parent / "scripts" / "bench_addon.py"), "--", *args],
+                          env=env, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.skipif(shutil.which("blender") is None, reason="`blender` is not installed (Debian package blender)")
+def test_addon_benchmark_measures_the_bundled_models_face(small_model, tmp_path):
+    """scripts/bench_addon.py (the README's add-on figures): JSON for the face it built, its keys
+    derived from the cage (the script checks the Scan key against S = B·P); a missing model is
+    one line and a non-zero exit."""
+    import json
+
+    path, built = small_model
+    proc = run_addon_bench("--model", str(path), "--rounds", "2", "--repeats", "1")
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    report = json.loads(proc.stdout[proc.stdout.index("{\n"):proc.stdout.rindex("}") + 1])
+    assert report["control_points"] == built["control_points"]
+    assert report["surface_vertices"] == 9409
+    assert report["shape_keys"] == 2 + 2  # Basis, Scan, jawOpen, mouthSmile_L
+    for key in ("plain_updates_per_s", "live_keys_updates_per_s", "full_updates_per_s", "catch_up_ms", "export_s"):
+        assert report[key] > 0
+    missing = run_addon_bench("--model", str(tmp_path / "none.tsmm"))
+    assert missing.returncode != 0 and "none.tsmm not found" in missing.stdout + missing.stderr

@@ -1,0 +1,129 @@
+"""Add-on benchmark in background Blender: how fast the face follows its control cage, with and
+without its derived ARKit shape keys, and how long a shape-key export takes. Prints JSON.
+
+    blender -b --factory-startup --python scripts/bench_addon.py -- [--model out/model.tsmm] [--rounds 40]
+
+Measured (each the median of --repeats runs of --rounds cage edits of one control point):
+- plain_updates_per_s: cage edit -> depsgraph handler -> S = B·P -> surface written, no keys;
+- export_s: Export Shape Keys (Basis, Scan and one key per expression) on a posed face;
+- live_keys_updates_per_s: with the keys, what a drag in the UI rewrites (Basis and Scan);
+- catch_up_ms: the re-derivation of the other keys when the edits pause;
+- full_updates_per_s: every key re-derived on each edit (background mode, scripts, renders).
+The add-on is used from addon/ with build/'s native module, as in blend_samples/make_samples.py.
+"""
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+import bpy
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, os.path.join(REPO, "blend_samples"))
+
+from make_samples import enable_addon  # noqa: E402
+
+
+def parse():
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    ap = argparse.ArgumentParser(prog="bench_addon.py")
+    ap.add_argument("--model", default=os.path.join(REPO, "out", "model.tsmm"),
+                    help="model file (default: out/model.tsmm from scripts/setup.sh)")
+    ap.add_argument("--rounds", type=int, default=40, help="cage edits per run (default 40)")
+    ap.add_argument("--repeats", type=int, default=5, help="runs per figure; the median is reported")
+    return ap.parse_args(argv)
+
+
+def median_seconds(repeats, run):
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def main():
+    args = parse()
+    if not os.path.isfile(args.model):
+        raise SystemExit(f"bench_addon.py: model file {args.model} not found (run scripts/setup.sh or pass --model)")
+    if args.rounds < 1 or args.repeats < 1:
+        raise SystemExit("bench_addon.py: --rounds and --repeats must be >= 1")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    enable_addon()
+    os.environ["TSPLINEMM_MODEL"] = os.path.abspath(args.model)
+    from tsplinemm_blender import face as face_mod
+    from tsplinemm_blender import mesh_data
+
+    assert bpy.ops.tsplinemm.add_face() == {"FINISHED"}
+    face = bpy.context.active_object
+    cage = face.tsplinemm.cage
+    points = mesh_data.coords(cage.data)
+    step = 1e-4 * np.ptp(points, axis=0).max()  # a small drag of one control point
+
+    def edit(then):
+        def run():
+            for _ in range(args.rounds):
+                points[100, 0] += step
+                mesh_data.set_coords(cage.data, points)
+                then()
+        return run
+
+    # Cage -> surface through the depsgraph handler (no keys yet).
+    plain = median_seconds(args.repeats, edit(bpy.context.view_layer.update))
+
+    # A posed face (an expression coefficient set), then its ARKit shape keys.
+    face.tsplinemm.expression[0].value = 0.5
+    bpy.context.view_layer.update()
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o == face)
+    bpy.context.view_layer.objects.active = face
+    export = []
+    for _ in range(args.repeats):
+        start = time.perf_counter()
+        if bpy.ops.tsplinemm.export_shape_keys() != {"FINISHED"}:
+            raise SystemExit("bench_addon.py: the shape-key export failed")
+        export.append(time.perf_counter() - start)
+    keys = len(face.data.shape_keys.key_blocks)
+
+    # With the keys: a drag rewrites Basis and Scan; the others catch up when it pauses.
+    live = median_seconds(args.repeats, edit(lambda: face_mod.sync(face, full_keys=False)))
+    if not face_mod.keys_pending(face):
+        raise SystemExit("bench_addon.py: the live edits left no keys to catch up")
+    catch_up = []
+    for _ in range(args.repeats):
+        edit(lambda: face_mod.sync(face, full_keys=False))()
+        start = time.perf_counter()
+        face_mod.flush_keys()
+        catch_up.append(time.perf_counter() - start)
+        if face_mod.keys_pending(face):
+            raise SystemExit("bench_addon.py: keys still pending after the catch-up")
+    full = median_seconds(args.repeats, edit(bpy.context.view_layer.update))
+
+    # The benchmark checks that it measured what it says: the keys ended up derived from the cage.
+    surface = face_mod.get_model(face_mod.model_path_of(face)).evaluate(mesh_data.coords(cage.data))
+    scan_key = face.data.shape_keys.key_blocks["Scan"]
+    scan_coords = np.empty(len(scan_key.data) * 3, np.float32)
+    scan_key.data.foreach_get("co", scan_coords)
+    if not np.allclose(scan_coords.reshape(-1, 3), surface, atol=1e-3 * np.ptp(surface)):
+        raise SystemExit("bench_addon.py: the Scan key does not follow the cage")
+
+    print(json.dumps({
+        "control_points": len(cage.data.vertices),
+        "surface_vertices": len(face.data.vertices),
+        "shape_keys": keys,
+        "rounds": args.rounds,
+        "repeats": args.repeats,
+        "plain_updates_per_s": args.rounds / plain,
+        "export_s": statistics.median(export),
+        "live_keys_updates_per_s": args.rounds / live,
+        "catch_up_ms": 1000 * statistics.median(catch_up),
+        "full_updates_per_s": args.rounds / full,
+    }, indent=2))
+
+
+main()
