@@ -8,15 +8,22 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).resolve().parent
+needs_blender = pytest.mark.skipif(shutil.which("blender") is None,
+                                   reason="`blender` is not installed (Debian package blender)")
 
 
-@pytest.mark.skipif(shutil.which("blender") is None, reason="`blender` is not installed (Debian package blender)")
-def test_addon_suite_passes_inside_blender():
-    command = ["blender", "-b", "--factory-startup", "--python-exit-code", "1",
-               "--python", str(HERE / "run_blender_tests.py")]
+def run_blender(script, *args):
+    """`blender -b` running a Python script from the repository, with Blender's own Python."""
     env = dict(os.environ)
     env.pop("PYTHONPATH", None)  # Blender's Python must not pick up this interpreter's packages
-    proc = subprocess.run(command, cwd=HERE.parent.parent, env=env, capture_output=True, text=True, timeout=600)
+    return subprocess.run(["blender", "-b", "--factory-startup", "--python-exit-code", "1",
+                           "--python", str(script), "--", *args],
+                          cwd=HERE.parent.parent, env=env, capture_output=True, text=True, timeout=600)
+
+
+@needs_blender
+def test_addon_suite_passes_inside_blender():
+    proc = run_blender(HERE / "run_blender_tests.py")
     output = proc.stdout + proc.stderr
     sys.stdout.write(output[-4000:])
     assert proc.returncode == 0, f"Blender tests failed (exit {proc.returncode}):\n{output[-20000:]}"
@@ -24,15 +31,11 @@ def test_addon_suite_passes_inside_blender():
 
 
 def run_addon_bench(*args):
-    env = dict(os.environ)
-    env.pop("PYTHONPATH", None)
-    return subprocess.run(["blender", "-b", "--factory-startup", "--python-exit-code", "1", "--python",
-                           str(HERE.parent.parent / "scripts" / "bench_addon.py"), "--", *args],
-                          env=env, capture_output=True, text=True, timeout=600)
+    return run_blender(HERE.parent.parent / "scripts" / "bench_addon.py", *args)
 
 
-@pytest.mark.skipif(shutil.which("blender") is None, reason="`blender` is not installed (Debian package blender)")
-def test_addon_benchmark_measures_the_bundled_models_face(small_model, tmp_path):
+@needs_blender
+def test_addon_benchmark_reports_the_face_of_the_model_it_is_given(small_model, tmp_path):
     """scripts/bench_addon.py (the README's add-on figures): JSON for the face it built, its keys
     derived from the cage (the script checks the Scan key against S = B·P); a missing model is
     one line and a non-zero exit."""
