@@ -12,7 +12,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export CCACHE_BASEDIR="$PWD"  # as in setup.sh
 # The two runs share the cores: OpenMP threads waiting for work sleep instead of spinning on a
-# core the other run needs (fresh clone: 12.4 min against 13.0; 21.1 CPU-minutes against 23.3).
+# core the other run needs (fresh clone: 11.4-12.4 min against 13.0; 19.7-21.1 CPU-minutes against
+# 23.3).
 export OMP_WAIT_POLICY=PASSIVE
 cmake --build build -j"$(nproc)"
 ctest --test-dir build --output-on-failure -j"$(nproc)"
