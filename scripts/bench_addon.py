@@ -59,7 +59,12 @@ def main():
     from tsplinemm_blender import face as face_mod
     from tsplinemm_blender import mesh_data
 
-    assert bpy.ops.tsplinemm.add_face() == {"FINISHED"}
+    try:  # the operator reports a bad model file as a RuntimeError with the add-on's message
+        added = bpy.ops.tsplinemm.add_face()
+    except RuntimeError as e:
+        raise SystemExit(f"bench_addon.py: {str(e).strip().removeprefix('Error: ')}")
+    if added != {"FINISHED"}:
+        raise SystemExit("bench_addon.py: Add T-spline Face did not finish")
     face = bpy.context.active_object
     cage = face.tsplinemm.cage
     points = mesh_data.coords(cage.data)

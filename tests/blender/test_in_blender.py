@@ -37,8 +37,8 @@ def run_addon_bench(*args):
 @needs_blender
 def test_addon_benchmark_reports_the_face_of_the_model_it_is_given(small_model, tmp_path):
     """scripts/bench_addon.py (the README's add-on figures): JSON for the face it built, its keys
-    derived from the cage (the script checks the Scan key against S = B·P); a missing model is
-    one line and a non-zero exit."""
+    derived from the cage (the script checks the Scan key against S = B·P); a missing or broken
+    model file is one line and a non-zero exit."""
     import json
 
     path, built = small_model
@@ -52,3 +52,8 @@ def test_addon_benchmark_reports_the_face_of_the_model_it_is_given(small_model, 
         assert report[key] > 0
     missing = run_addon_bench("--model", str(tmp_path / "none.tsmm"))
     assert missing.returncode != 0 and "none.tsmm not found" in missing.stdout + missing.stderr
+    (tmp_path / "junk.tsmm").write_text("not a model\n")
+    junk = run_addon_bench("--model", str(tmp_path / "junk.tsmm"))
+    output = junk.stdout + junk.stderr
+    assert junk.returncode != 0 and "bench_addon.py: " in output and "not a tsplinemm model" in output
+    assert "Traceback" not in output
