@@ -6,9 +6,13 @@ Errors in % of the outer-eye-corner distance over the narrow face area: surface 
 per-vertex correspondence, and correspondence around the mouth (within 30 % of the eye distance
 of a mouth landmark). With --lip-holes N, also N closed-mouth faces with a hole of 15, 25 and 35 %
 of the eye distance cut between the lips (as scanners leave there), which must keep the jaw
-closed: the jaw opening chosen and how much better than the mean face it scored. Prints JSON.
+closed: the jaw opening chosen and how much better than the mean face it scored. With --crops N,
+also the automatic alignment alone (auto_initial_alignment, ICT's generic neutral face area as the
+model) on N face-area-only scans of other people (seeds 0..N-1 of synthetic.face_area_scan: random
+identity, two random expressions, mm, random pose), with and without the start centred on a scan
+about one face wide: how many started more than 10 mm (median over the face) off. Prints JSON.
 
-    /usr/bin/python3 scripts/landmark_free.py [--samples 8] [--lip-holes 6] [--seed 0] [--model out/model.tsmm]
+    /usr/bin/python3 scripts/landmark_free.py [--samples 8] [--lip-holes 6] [--crops 120] [--seed 0] [--model out/model.tsmm]
 """
 import argparse
 import json
@@ -31,6 +35,7 @@ def main():
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
     ap.add_argument("--samples", type=int, default=8)
     ap.add_argument("--lip-holes", type=int, default=0)
+    ap.add_argument("--crops", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     sys.path.insert(0, a.build)
@@ -85,6 +90,26 @@ def main():
             hole.update(jaw_open=r["report"]["auto_alignment"]["jaw_open"],
                         best_gain_pct=100 * (1 - min(scores) / scores[0]))
             holes.append(hole)
+    crops = {}
+    if a.crops:
+        crop_kit = tsm.read_facekit(a.ict, identity_modes=100,
+                                    expressions=["mouthSmile_L", "mouthSmile_R", "jawOpen", "eyeBlink_L",
+                                                 "mouthPucker", "browInnerUp_L"])
+        generic = np.asarray(tsm.read_mesh(str(Path(a.ict) / "generic_neutral_mesh.obj")).vertices)
+        generic = generic[:syn.FACE_VERTICES]
+        for name, ratio in (("centred_start", tsm.AutoAlignOptions().face_crop_extent_ratio),
+                            ("depth_map_search_only", 0.0)):
+            options = tsm.AutoAlignOptions()
+            options.face_crop_extent_ratio = ratio
+            errors = []
+            for seed in range(a.crops):
+                scan, _, truth = syn.face_area_scan(crop_kit, seed)
+                found, _ = tsm.auto_initial_alignment(generic, scan, options=options)
+                errors.append(float(np.median(np.linalg.norm(found.apply(generic) - truth, axis=1))))
+            crops[name] = {"off_by_more_than_10mm": int(sum(e > 10 for e in errors)),
+                           "median_error_mm": float(np.median(errors)),
+                           "worst_error_mm": float(max(errors)),
+                           "seeds_off": [i for i, e in enumerate(errors) if e > 10]}
     summary = {k: {m: float(np.mean([s[m] for s in v])) for m in ("surface_pct", "correspondence_pct",
                                                                      "mouth_correspondence_pct")}
                for k, v in rows.items() if v}
@@ -93,7 +118,7 @@ def main():
     print(json.dumps({"samples": a.samples, "seed": a.seed, "mean": summary,
                       "lip_holes_opened": f"{opened} of {len(fitted)} ({len(holes) - len(fitted)} failed)",
                       "lip_holes_best_gain_pct": max((h["best_gain_pct"] for h in fitted), default=None),
-                      "scans": scans, "lip_holes": holes}, indent=1))
+                      "face_area_crops": crops, "scans": scans, "lip_holes": holes}, indent=1))
 
 
 if __name__ == "__main__":

@@ -482,6 +482,9 @@ void bind_icp(py::module_& m) {
       .def_readwrite("search_pitch_degrees", &AutoAlignOptions::search_pitch_degrees,
                      "head tilts of the depth-map face search (-30 ... 30)")
       .def_readwrite("max_anchors", &AutoAlignOptions::max_anchors)
+      .def_readwrite("face_crop_extent_ratio", &AutoAlignOptions::face_crop_extent_ratio,
+                     "a scan at most this many model widths wide also gets a start with the "
+                     "model centred on it (1.5; 0: never)")
       .def_readwrite("anchor_support_radius", &AutoAlignOptions::anchor_support_radius)
       .def_readwrite("anchor_support_points", &AutoAlignOptions::anchor_support_points)
       .def_readwrite("coarse_points", &AutoAlignOptions::coarse_points)

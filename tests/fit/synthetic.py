@@ -129,6 +129,19 @@ def smiling_face_with_lip_hole(facekit, seed, radius):
     return (*cut_lip_hole(facekit, apply(pose, verts), faces, truth, radius), truth)
 
 
+def face_area_scan(facekit, seed):
+    """Another person's face area only (as face scanners crop it): a random identity of all 100
+    modes with two random expressions of `facekit`'s, re-triangulated, in mm in a random pose.
+    Returns (scan vertices, triangles, true surface)."""
+    rng = np.random.default_rng(seed)
+    expressions = {str(n): float(rng.uniform(0.2, 0.9))
+                   for n in rng.choice(list(facekit.expression_names), 2, replace=False)}
+    posed, _ = draw_face(facekit, rng, expressions=expressions)
+    verts, faces = subdivide(posed, face_triangles(facekit), rng)
+    pose = random_pose(rng, units=10.0)
+    return apply(pose, verts), faces, apply(pose, posed)
+
+
 def half_face(facekit, rng, units=10.0):
     """A random neutral face with one side cut off beyond the outer eye corner (iBUG 36), in a
     random pose: the scan (vertices, triangles, landmarks on what is left), the complete truth and

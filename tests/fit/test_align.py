@@ -499,6 +499,33 @@ def test_auto_alignment_face_only_crop(tsm, ict_face, scan_dir, radius):
 
 
 @pytest.fixture(scope="module")
+def expressive_facekit(tsm, ict_dir):
+    return tsm.read_facekit(ict_dir, identity_modes=100,
+                            expressions=["mouthSmile_L", "mouthSmile_R", "jawOpen", "eyeBlink_L",
+                                         "mouthPucker", "browInnerUp_L"])
+
+
+@pytest.mark.parametrize("seed", [1, 3, 21, 30, 33, 37])
+def test_auto_alignment_face_area_scans_of_other_people(tsm, ict_face, expressive_facekit, seed):
+    """On a scan that is only the face the depth-map search has nothing around the face to rule
+    out a model turned 50 degrees on one cheek, which matched about as well as the face itself.
+    11 of 120 such scans (seeds 0-119; these among them) started 10-58 mm off, and a fit then
+    put the face on a cheek; 1 of 120 (15 mm) with a start that centres the model on the scan
+    (AutoAlignOptions.face_crop_extent_ratio)."""
+    vertices, _ = ict_face
+    scan, _, truth = syn.face_area_scan(expressive_facekit, seed)
+    found, report = tsm.auto_initial_alignment(vertices, scan)
+    assert report.scan_units_per_meter == pytest.approx(1000, rel=0.2)
+    # (the generic neutral on another person with expressions: 3-6 mm is a good start)
+    assert np.median(np.linalg.norm(found.apply(vertices) - truth, axis=1)) < 8.0  # mm
+    options = tsm.AutoAlignOptions()
+    options.face_crop_extent_ratio = 0.0  # the depth-map search alone
+    found, _ = tsm.auto_initial_alignment(vertices, scan, options=options)
+    if seed == 1:  # the worst of them
+        assert np.median(np.linalg.norm(found.apply(vertices) - truth, axis=1)) > 20.0
+
+
+@pytest.fixture(scope="module")
 def smiling_facekit(tsm, ict_dir):
     return tsm.read_facekit(ict_dir, identity_modes=100, expressions=["mouthSmile_L", "mouthSmile_R"])
 
@@ -553,3 +580,7 @@ def test_auto_alignment_rejects_bad_input(tsm, ict_face):
         setattr(options, field, angles)
         with pytest.raises(ValueError, match=message):
             tsm.auto_initial_alignment(vertices, scan, options=options)
+    options = tsm.AutoAlignOptions()
+    options.face_crop_extent_ratio = -1.0
+    with pytest.raises(ValueError, match="face_crop_extent_ratio"):
+        tsm.auto_initial_alignment(vertices, scan, options=options)

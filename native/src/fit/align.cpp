@@ -575,6 +575,8 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   if (!(options.anchor_support_radius > 0) || options.anchor_support_points < 0)
     throw Error(std::string(caller) +
                 ": anchor_support_radius must be > 0 and anchor_support_points >= 0");
+  if (!(options.face_crop_extent_ratio >= 0))
+    throw Error(std::string(caller) + ": face_crop_extent_ratio must be >= 0");
   if (!(options.neighbourhood > 0) || !(options.score_fraction > 0) || options.score_fraction > 1)
     throw Error(std::string(caller) + ": neighbourhood must be > 0 and score_fraction in (0, 1]");
   if (!(options.min_extent_ratio > 0) || !(options.max_extent_ratio > options.min_extent_ratio))
@@ -613,6 +615,19 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
   for (Eigen::Index i = 0; i < aligned.rows(); ++i) sx[i] = aligned(i, 0);
   const double scan_width = quantile(sx, 0.98) - quantile(sx, 0.02);
 
+  // Robust centres (2-98 % extents; the median depth) of the scan and of the model.
+  const auto robust_centre = [](const Eigen::MatrixX3d& points) {
+    Eigen::Vector3d c;
+    for (int axis = 0; axis < 3; ++axis) {
+      std::vector<double> v(points.rows());
+      for (Eigen::Index i = 0; i < points.rows(); ++i) v[i] = points(i, axis);
+      c(axis) = axis < 2 ? 0.5 * (quantile(v, 0.02) + quantile(v, 0.98)) : quantile(v, 0.5);
+    }
+    return c;
+  };
+  const Eigen::Vector3d scan_centre = robust_centre(aligned),
+                        model_centre = robust_centre(model_points);
+
   // Plausible scales.
   std::vector<double> scales;
   for (double units : options.scan_units_per_meter) {
@@ -638,9 +653,17 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     maps.push_back(make_depth_map(aligned, scan, axes, s * model_width,
                                   options.anchor_support_radius * s * model_width,
                                   options.anchor_support_points + 1));
-    const std::vector<Anchor> anchors =
+    std::vector<Anchor> anchors =
         face_anchors(maps.back(), coarse_model, tip, s, s * model_width, options.search_yaw_degrees,
                      options.search_pitch_degrees, options.max_anchors);
+    // A scan about one face wide at this unit is the face (a face scanner's crop): the model
+    // centred on it, facing forward, is one more start. The depth-map search alone is weak
+    // there: nothing around the face tells a turned model on one cheek from the face itself.
+    if (scan_width <= options.face_crop_extent_ratio * s * model_width) {
+      Anchor centred;
+      centred.tip = scan_centre + s * (tip - model_centre);
+      anchors.push_back(centred);
+    }
     for (const Anchor& a : anchors) {
       for (double yaw : options.yaw_degrees) {
         for (double pitch : options.pitch_degrees) {

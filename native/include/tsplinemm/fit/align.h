@@ -116,6 +116,10 @@ struct AutoAlignOptions {
   /// How many of the best-matching places of the face search (at least a third of a face width
   /// apart) are tried as the nose position; 3 by default.
   int max_anchors = 3;
+  /// A scan at most this many model widths wide (at a candidate unit) also gets a start with the
+  /// model centred on it, facing forward: a face-only crop, where the depth-map search ranks a
+  /// turned model on one cheek about as well as the face. 1.5 by default.
+  double face_crop_extent_ratio = 1.5;
   /// An anchor needs more than anchor_support_points scan points within anchor_support_radius x
   /// (model width at the candidate scale), so isolated outliers are never anchors; 0.06 and 4.
   double anchor_support_radius = 0.06;
