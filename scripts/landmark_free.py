@@ -38,6 +38,8 @@ def main():
     ap.add_argument("--crops", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
+    if min(a.samples, a.lip_holes, a.crops) < 0:
+        ap.error("--samples, --lip-holes and --crops must be >= 0")
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
 
@@ -92,9 +94,7 @@ def main():
             holes.append(hole)
     crops = {}
     if a.crops:
-        crop_kit = tsm.read_facekit(a.ict, identity_modes=100,
-                                    expressions=["mouthSmile_L", "mouthSmile_R", "jawOpen", "eyeBlink_L",
-                                                 "mouthPucker", "browInnerUp_L"])
+        crop_kit = tsm.read_facekit(a.ict, identity_modes=100, expressions=syn.FACE_AREA_EXPRESSIONS)
         generic = np.asarray(tsm.read_mesh(str(Path(a.ict) / "generic_neutral_mesh.obj")).vertices)
         generic = generic[:syn.FACE_VERTICES]
         for name, ratio in (("centred_start", tsm.AutoAlignOptions().face_crop_extent_ratio),

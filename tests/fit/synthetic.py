@@ -129,6 +129,11 @@ def smiling_face_with_lip_hole(facekit, seed, radius):
     return (*cut_lip_hole(facekit, apply(pose, verts), faces, truth, radius), truth)
 
 
+# The expressions face_area_scan draws from (a facekit read with these).
+FACE_AREA_EXPRESSIONS = ["mouthSmile_L", "mouthSmile_R", "jawOpen", "eyeBlink_L", "mouthPucker",
+                         "browInnerUp_L"]
+
+
 def face_area_scan(facekit, seed):
     """Another person's face area only (as face scanners crop it): a random identity of all 100
     modes with two random expressions of `facekit`'s, re-triangulated, in mm in a random pose.

@@ -500,9 +500,7 @@ def test_auto_alignment_face_only_crop(tsm, ict_face, scan_dir, radius):
 
 @pytest.fixture(scope="module")
 def expressive_facekit(tsm, ict_dir):
-    return tsm.read_facekit(ict_dir, identity_modes=100,
-                            expressions=["mouthSmile_L", "mouthSmile_R", "jawOpen", "eyeBlink_L",
-                                         "mouthPucker", "browInnerUp_L"])
+    return tsm.read_facekit(ict_dir, identity_modes=100, expressions=syn.FACE_AREA_EXPRESSIONS)
 
 
 @pytest.mark.parametrize("seed", [1, 3, 21, 30, 33, 37])
@@ -518,10 +516,10 @@ def test_auto_alignment_face_area_scans_of_other_people(tsm, ict_face, expressiv
     assert report.scan_units_per_meter == pytest.approx(1000, rel=0.2)
     # (the generic neutral on another person with expressions: 3-6 mm is a good start)
     assert np.median(np.linalg.norm(found.apply(vertices) - truth, axis=1)) < 8.0  # mm
-    options = tsm.AutoAlignOptions()
-    options.face_crop_extent_ratio = 0.0  # the depth-map search alone
-    found, _ = tsm.auto_initial_alignment(vertices, scan, options=options)
-    if seed == 1:  # the worst of them
+    if seed == 1:  # the worst of them, with the depth-map search alone
+        options = tsm.AutoAlignOptions()
+        options.face_crop_extent_ratio = 0.0
+        found, _ = tsm.auto_initial_alignment(vertices, scan, options=options)
         assert np.median(np.linalg.norm(found.apply(vertices) - truth, axis=1)) > 20.0
 
 

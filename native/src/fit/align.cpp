@@ -8,6 +8,7 @@
 #include <limits>
 #include <map>
 #include <numeric>
+#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -625,8 +626,9 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     }
     return c;
   };
-  const Eigen::Vector3d scan_centre = robust_centre(aligned),
-                        model_centre = robust_centre(model_points);
+  // Where the model's tip goes when the model is centred on the scan (scaled by the unit);
+  // computed once, for the first unit at which the scan is about one face wide.
+  std::optional<Eigen::Vector3d> centred_offset, scan_centre;
 
   // Plausible scales.
   std::vector<double> scales;
@@ -660,8 +662,12 @@ Similarity align_on_index(const Eigen::MatrixX3d& model_points, const PointCloud
     // centred on it, facing forward, is one more start. The depth-map search alone is weak
     // there: nothing around the face tells a turned model on one cheek from the face itself.
     if (scan_width <= options.face_crop_extent_ratio * s * model_width) {
+      if (!scan_centre) {
+        scan_centre = robust_centre(aligned);
+        centred_offset = tip - robust_centre(model_points);
+      }
       Anchor centred;
-      centred.tip = scan_centre + s * (tip - model_centre);
+      centred.tip = *scan_centre + s * *centred_offset;
       anchors.push_back(centred);
     }
     for (const Anchor& a : anchors) {
