@@ -81,18 +81,15 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
   // too, so a scan leaves all of its files or none.
   std::vector<std::string> written;
   try {
-    io::write_obj(out, face_mesh(m, result.fitted));
+    io::write_mesh(out, face_mesh(m, result.fitted));
     written.push_back(out);
     if (!neutral_out.empty()) {
-      io::write_obj(neutral_out, face_mesh(m, result.neutral));
+      io::write_mesh(neutral_out, face_mesh(m, result.neutral));
       written.push_back(neutral_out);
     }
     if (!report_path.empty()) io::write_file_atomically(report_path, report.dump(2) + "\n");
   } catch (...) {
-    for (const std::string& path : written) {
-      std::error_code ignored;
-      std::filesystem::remove(path, ignored);
-    }
+    for (const std::string& path : written) io::remove_written(path);
     throw;
   }
   return {{"output", out},
@@ -102,6 +99,10 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
 }
 
 int run_fit(const FitArgs& a) {
+  check_outputs({{"--out", a.out, true},
+                 {"--neutral-out", a.neutral_out, true},
+                 {"--report", a.report, false}},
+                {{"--scan", a.scan}, {"--landmarks", a.landmarks}, {"--model", a.model}});
   const model::Model m = model::load_model(a.model);
   const fit::FitOptions options = fit_options(a);
   const fit::FitProblem problem = fit::make_fit_problem(m);
@@ -178,15 +179,28 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
 int run_fit_batch(const BatchArgs& a) {
   const auto start = Clock::now();
   const std::vector<BatchEntry> entries = read_batch_list(a.list);
-  const model::Model m = model::load_model(a.fit.model);
-  const fit::FitOptions options = fit_options(a.fit);
   std::error_code failed_to_create;
   std::filesystem::create_directories(a.out_dir, failed_to_create);
   if (failed_to_create)
     throw Error("cannot create the output folder '" + a.out_dir +
                 "': " + failed_to_create.message());
-  const fit::FitProblem problem = fit::make_fit_problem(m);
   const std::filesystem::path dir(a.out_dir);
+  // No output may be a scan or landmark file of the list (a list in the output folder naming
+  // scans there), the list or the model.
+  std::vector<std::pair<std::string, std::string>> inputs = {{"--list", a.list},
+                                                             {"--model", a.fit.model}};
+  for (const BatchEntry& e : entries) {
+    inputs.emplace_back("scan", e.scan);
+    inputs.emplace_back("landmark", e.landmarks);
+  }
+  std::vector<OutputFile> outputs = {{"the batch summary", (dir / kBatchSummary).string()}};
+  for (const BatchEntry& e : entries)
+    for (const std::string& name : batch_outputs(e.stem))
+      outputs.push_back({"an output of scan '" + e.scan + "'", (dir / name).string()});
+  check_outputs(outputs, inputs);
+  const model::Model m = model::load_model(a.fit.model);
+  const fit::FitOptions options = fit_options(a.fit);
+  const fit::FitProblem problem = fit::make_fit_problem(m);
   std::vector<nlohmann::json> results(entries.size());
   std::atomic<size_t> next{0};
   std::mutex print;
@@ -263,9 +277,12 @@ void register_fit(CLI::App& app, Action& action) {
   add_fit_options(cmd, a);
   cmd->add_option("--scan", a.scan, "Scan: OBJ, PLY (ascii/binary) or STL")->required();
   cmd->add_option("--landmarks", a.landmarks, "Landmark file: lines 'INDEX X Y Z' (iBUG-68)");
-  cmd->add_option("--out", a.out, "Fitted face (OBJ, template vertex order, scan frame)")
+  cmd->add_option("--out", a.out,
+                  "Fitted face (.obj, .ply or .stl by extension; template vertex order, scan "
+                  "frame)")
       ->required();
-  cmd->add_option("--neutral-out", a.neutral_out, "Identity part, expression removed (OBJ)");
+  cmd->add_option("--neutral-out", a.neutral_out,
+                  "Identity part, expression removed (.obj, .ply or .stl)");
   cmd->add_option("--report", a.report, "JSON report: timings, energies, pose, residuals");
   cmd->callback([&action] { action = [] { return run_fit(a); }; });
 

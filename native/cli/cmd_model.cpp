@@ -52,6 +52,9 @@ nlohmann::json model_info(const model::Model& m) {
 
 int run_build(const BuildArgs& a) {
   const auto t0 = Clock::now();
+  check_outputs({{"--out", a.out}}, {});
+  // A model without identity modes has nothing for Algorithm 1 to fit.
+  if (a.identity_modes == 0) throw Error("--identity-modes must be at least 1 (got 0)");
   model::FaceKitOptions read;
   read.identity_mode_count = a.identity_modes;
   model::BuildOptions build;

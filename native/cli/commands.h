@@ -3,6 +3,8 @@
 #include <CLI/CLI.hpp>
 #include <functional>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace tsplinemm::cli {
 
@@ -25,6 +27,21 @@ void register_fit(CLI::App& app, Action& action);
 /// Whether this process asked glibc for transparent huge pages (main.cpp restarts the command
 /// with GLIBC_TUNABLES=glibc.malloc.hugetlb=1 unless TSPLINEMM_HUGEPAGES=0).
 bool on_huge_pages();
+
+/// A file a command will write: the flag that names it and its path.
+struct OutputFile {
+  std::string flag, path;
+  bool mesh = false;  ///< written by io::write_mesh: its extension must name a mesh format
+};
+
+/// Checks a command's output files before it does any work, so a mistake costs no fit and no
+/// file: every output's folder exists, a mesh output names .obj, .ply or .stl, and no output is
+/// one of the inputs (the scan, landmarks, model or list; also through links) or another output.
+/// @param outputs what the command will write (empty paths are skipped).
+/// @param inputs  (flag, path) of what it reads (empty paths are skipped).
+/// @throws tsplinemm::Error naming the first problem.
+void check_outputs(const std::vector<OutputFile>& outputs,
+                   const std::vector<std::pair<std::string, std::string>>& inputs);
 
 /// The ICT-FaceKit folder when --ict is not given: $TSPLINEMM_ICT_DIR, else
 /// ../shared/ict-facekit/FaceXModel next to the working directory or the repository.

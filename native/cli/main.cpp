@@ -70,7 +70,22 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version
+    // One line like every other error (CLI11's own are two, with exit codes above 100).
+    std::string message = e.what();
+    if (argc > 1 && argv[1][0] != '-') {
+      // A mistyped command: CLI11 would only say that one is required.
+      std::string names;
+      bool known = false;
+      for (const CLI::App* sub : app.get_subcommands([](CLI::App*) { return true; })) {
+        known = known || sub->get_name() == argv[1];
+        names += (names.empty() ? "" : ", ") + sub->get_name();
+      }
+      if (!known)
+        message = "unknown command '" + std::string(argv[1]) + "' (commands: " + names + ")";
+    }
+    std::fprintf(stderr, "tsplinemm: error: %s (see --help)\n", message.c_str());
+    return 2;
   }
   try {
     return action ? action() : 0;

@@ -520,6 +520,13 @@ def test_cli_fit_errors_leave_no_output(cli, model_path, tmp_path):
         assert run.returncode != 0
         assert run.stderr.startswith("tsplinemm: error:") and len(run.stderr.strip().splitlines()) == 1
         assert not out.exists()
+    # Command-line mistakes are one line too, exit 2.
+    for args, message in [(["fitt"], "unknown command 'fitt'"), (["fit", "--model", str(model_path)], "--scan"),
+                          (["fit", "--model", str(model_path), "--scan", "s.obj", "--out", "o.obj", "--bogus"],
+                           "--bogus")]:
+        run = subprocess.run([cli, *args], capture_output=True, text=True)
+        assert run.returncode == 2 and message in run.stderr, run.stderr
+        assert run.stderr.startswith("tsplinemm: error:") and len(run.stderr.strip().splitlines()) == 1
     bad_model = tmp_path / "bad.tsmm"
     bad_model.write_bytes(b"garbage")
     run = subprocess.run([cli, "fit", "--model", str(bad_model), "--scan", str(empty), "--out", str(out)],
@@ -588,8 +595,72 @@ def test_cli_fit_that_cannot_write_its_report_leaves_no_face(tsm, cli, model_pat
     scan = tmp_path / "scan.ply"
     tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
     out, neutral = tmp_path / "fit.obj", tmp_path / "neutral.obj"
+    # /dev/full accepts the open and fails the write (ENOSPC), after the fit: a disk that fills up.
     run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--out", str(out),
-                          "--neutral-out", str(neutral), "--report", str(tmp_path / "missing" / "r.json"),
+                          "--neutral-out", str(neutral), "--report", "/dev/full",
                           "--identity-only", "--method", "tsmm-su"], capture_output=True, text=True)
     assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1, run.stderr
-    assert not out.exists() and not neutral.exists()
+    assert "'/dev/full' failed" in run.stderr
+    assert not out.exists() and not neutral.exists() and Path("/dev/full").exists()
+
+
+def test_cli_refuses_outputs_that_would_overwrite_inputs_before_fitting(tsm, cli, model_path, neutral_scan,
+                                                                       tmp_path):
+    s = neutral_scan
+    scan, lm = tmp_path / "scan.obj", tmp_path / "scan.lm"
+    tsm.write_obj(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "link.obj").symlink_to(scan)
+    before = {p: p.read_bytes() for p in (scan, lm, model_path)}
+    fit = [cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm)]
+    for args, message in [
+        (["--out", str(scan)], "is the --scan file"),
+        (["--out", str(tmp_path / "sub" / ".." / "scan.obj")], "is the --scan file"),
+        (["--out", str(tmp_path / "link.obj")], "is the --scan file"),
+        (["--out", str(tmp_path / "f.obj"), "--report", str(lm)], "is the --landmarks file"),
+        (["--out", str(tmp_path / "f.obj"), "--neutral-out", str(tmp_path / "f.obj")], "is also --out"),
+        (["--out", str(tmp_path / "f.obj"), "--report", str(tmp_path / "f.obj")], "is also --out"),
+        (["--out", str(tmp_path / "f.txt")], "unknown mesh extension '.txt'"),
+        (["--out", str(tmp_path / "missing" / "f.obj")], "does not exist"),
+        (["--out", str(tmp_path / "f.obj"), "--report", str(tmp_path / "missing" / "r.json")], "does not exist"),
+        (["--out", str(tmp_path / "sub")], "is a folder"),
+    ]:
+        run = subprocess.run(fit + args, capture_output=True, text=True)
+        assert run.returncode == 2 and message in run.stderr, (args, run.stderr)
+        assert run.stderr.startswith("tsplinemm: error:") and len(run.stderr.strip().splitlines()) == 1
+    assert all(p.read_bytes() == b for p, b in before.items())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.obj", "scan.lm", "scan.obj", "sub"]
+    assert (tmp_path / "link.obj").is_symlink()
+    # fit-batch: a list in the output folder naming the scans there.
+    (tmp_path / "list.txt").write_text("scan.obj scan.lm\n")
+    run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(tmp_path / "list.txt"),
+                          "--out-dir", str(tmp_path)], capture_output=True, text=True)
+    assert run.returncode == 2 and "is the scan file" in run.stderr, run.stderr
+    assert all(p.read_bytes() == b for p, b in before.items()) and not (tmp_path / "batch.json").exists()
+
+
+def test_cli_writes_the_format_the_extension_names_and_through_links(tsm, cli, model_path, neutral_scan, tmp_path):
+    s = neutral_scan
+    scan = tmp_path / "scan.ply"
+    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    target = tmp_path / "faces" / "fitted.ply"
+    target.parent.mkdir()
+    (tmp_path / "fit.ply").symlink_to(target)  # a link to a file not written yet
+    run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--out",
+                          str(tmp_path / "fit.ply"), "--neutral-out", str(tmp_path / "neutral.STL"),
+                          "--report", "/dev/stdout", "--identity-only", "--method", "tsmm-su"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    # The report went to stdout (before the summary line), the link stays a link to the face.
+    report = json.loads(run.stdout[:run.stdout.rindex("\n{")])
+    assert report["method"] == "tsmm-su"
+    assert (tmp_path / "fit.ply").is_symlink() and target.read_bytes().startswith(b"ply\n")
+    stl = (tmp_path / "neutral.STL").read_bytes()
+    fitted, neutral = tsm.read_mesh(str(target)), tsm.read_mesh(str(tmp_path / "neutral.STL"))
+    assert len(stl) == 84 + 50 * len(neutral.faces) and not stl.startswith(b"solid")
+    assert fitted.vertices.shape == (syn.FACE_VERTICES, 3) and neutral.vertices.shape == (syn.FACE_VERTICES, 3)
+    # An identity-only fit is its own neutral face (STL stores single precision and welds its
+    # triangles' corners in the order they come).
+    _, squared = tsm.PointCloudIndex(fitted.vertices).nearest(neutral.vertices)
+    assert np.sqrt(squared).max() < 1e-5 * np.abs(fitted.vertices).max()

@@ -113,12 +113,17 @@ def test_cli_errors_are_one_line_and_leave_no_file(cli, ict_dir, tmp_path):
         (["--ict", str(tmp_path)], "generic_neutral_mesh"),
         (["--ict", str(ict_dir), "--expressions", "notAnExpression"], "notAnExpression"),
         (["--ict", str(ict_dir), "--region", "ears"], "full or narrow"),
+        (["--ict", str(ict_dir), "--identity-modes", "0"], "at least 1"),
     ]:
         run = subprocess.run([cli, "build-model", "--out", str(out), *args], capture_output=True, text=True)
         assert run.returncode != 0
         assert message in run.stderr
         assert len(run.stderr.strip().splitlines()) == 1
         assert not out.exists()
+    # A folder that is not there is found before the model is built.
+    run = subprocess.run([cli, "build-model", "--ict", str(ict_dir), "--out", str(tmp_path / "missing" / "m.tsmm")],
+                         capture_output=True, text=True)
+    assert run.returncode == 2 and "does not exist" in run.stderr and not (tmp_path / "missing").exists()
     run = subprocess.run([cli, "info", str(tmp_path / "none.tsmm")], capture_output=True, text=True)
     assert run.returncode == 2 and run.stderr.startswith("tsplinemm: error:")
 

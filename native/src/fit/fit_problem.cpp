@@ -57,6 +57,8 @@ Eigen::VectorXd expression_activity(const model::Model& model) {
 
 FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& options) {
   if (options.smoothness_grid < 4) throw Error("smoothness_grid must be at least 4");
+  if (model.identity_modes() < 1)
+    throw Error("the model has no identity modes: rebuild it with --identity-modes 1 or more");
   FitProblem p;
   p.model = &model;
   const spline::Basis basis(model.tmesh);

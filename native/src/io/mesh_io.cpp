@@ -16,6 +16,7 @@
 #include <cstring>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <string_view>
 #include <type_traits>
 #include <vector>
@@ -1057,9 +1058,48 @@ std::string read_file_bytes(const std::string& path) {
   return bytes;
 }
 
+std::string write_destination(const std::string& path) {
+  std::error_code ec;
+  const fs::file_status status = fs::status(path, ec);  // through links
+  if (fs::exists(status)) {
+    // A terminal or pipe keeps its own name (/dev/stdout leads to a pipe without a path).
+    if (!fs::is_regular_file(status)) return path;
+    const fs::path resolved = fs::canonical(path, ec);
+    return ec ? path : resolved.string();
+  }
+  // Not there yet: links are followed by hand, so a link to a file to be written resolves too.
+  fs::path p = path;
+  for (int hops = 0; hops < 40 && fs::is_symlink(fs::symlink_status(p, ec)); ++hops) {
+    const fs::path target = fs::read_symlink(p, ec);
+    if (ec) break;
+    p = target.is_absolute() ? target : p.parent_path() / target;
+  }
+  return p.string();
+}
+
+void remove_written(const std::string& path) {
+  std::error_code ec;
+  const std::string destination = write_destination(path);
+  if (fs::is_regular_file(fs::symlink_status(destination, ec))) fs::remove(destination, ec);
+}
+
 void write_file_atomically(const std::string& path, const std::string& bytes) {
+  std::error_code ec;
+  // A symbolic link is written through (renaming onto it would replace the link itself), and
+  // what is not a regular file (a terminal, a pipe, /dev/stdout) is written as it is: there is
+  // nothing to rename onto and nothing a partial write could leave behind.
+  const std::string destination = write_destination(path);
+  const fs::file_status status = fs::status(destination, ec);
+  if (fs::exists(status) && !fs::is_regular_file(status)) {
+    if (fs::is_directory(status)) throw Error("cannot write '" + path + "': it is a folder");
+    std::FILE* stream = std::fopen(destination.c_str(), "wb");
+    if (!stream) throw Error("cannot write '" + path + "': " + std::strerror(errno));
+    const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), stream) == bytes.size();
+    if (std::fclose(stream) != 0 || !ok) throw Error("writing '" + path + "' failed");
+    return;
+  }
   // The pid keeps two processes writing the same path from sharing a temp file.
-  const std::string temp = path + ".tmp-" + std::to_string(::getpid());
+  const std::string temp = destination + ".tmp-" + std::to_string(::getpid());
   std::FILE* file = std::fopen(temp.c_str(), "wb");
   if (!file) {
     throw Error("cannot write '" + path + "': " + std::strerror(errno) +
@@ -1071,7 +1111,7 @@ void write_file_atomically(const std::string& path, const std::string& bytes) {
     std::remove(temp.c_str());
     throw Error("writing '" + path + "' failed (disk full?)");
   }
-  if (std::rename(temp.c_str(), path.c_str()) != 0) {
+  if (std::rename(temp.c_str(), destination.c_str()) != 0) {
     const std::string reason = std::strerror(errno);
     std::remove(temp.c_str());
     throw Error("cannot move the output into place at '" + path + "': " + reason);
@@ -1278,6 +1318,33 @@ void write_stl(const std::string& path, const Mesh& mesh) {
     store<uint16_t>(out, 0, swap);
   }
   write_file_atomically(path, out);
+}
+
+std::optional<MeshFormat> mesh_format_of(const std::string& path) {
+  const std::string extension = lowercase(fs::path(path).extension().string());
+  if (extension == ".obj") return MeshFormat::kObj;
+  if (extension == ".ply") return MeshFormat::kPly;
+  if (extension == ".stl") return MeshFormat::kStl;
+  return std::nullopt;
+}
+
+void write_mesh(const std::string& path, const Mesh& mesh) {
+  const std::optional<MeshFormat> format = mesh_format_of(path);
+  if (!format)
+    throw Error("cannot write '" + path + "': unknown mesh extension '" +
+                fs::path(path).extension().string() + "' (use .obj, .ply or .stl)");
+  switch (*format) {
+    case MeshFormat::kObj:
+      return write_obj(path, mesh);
+    case MeshFormat::kPly:
+      return write_ply(path, mesh);
+    case MeshFormat::kStl: {
+      // STL holds triangles only: quads are split.
+      Mesh triangles = mesh;
+      if (triangles.polygons.rows() > 0) triangles.faces = triangulate_polygons(mesh.polygons);
+      return write_stl(path, triangles);
+    }
+  }
 }
 
 }  // namespace tsplinemm::io

@@ -162,6 +162,8 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
 
   // Targets: the neutral, then every identity and expression mode (3 columns each).
   const int n_id = static_cast<int>(facekit.identity_modes.size());
+  // Without identity modes there is no identity subspace to fit (Algorithm 1 has no α).
+  if (n_id == 0) throw Error("a model needs at least one identity mode (got 0)");
   std::vector<int> kept_expressions;
   for (int e = 0; e < static_cast<int>(facekit.expression_modes.size()); ++e) {
     const std::string& name = facekit.expression_names[e];

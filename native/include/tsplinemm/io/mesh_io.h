@@ -3,6 +3,7 @@
 // (ascii, binary), read into one indexed value type. Every failure throws tsplinemm::Error with a
 // one-line message that names the file.
 #include <Eigen/Core>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -67,6 +68,17 @@ void write_ply(const std::string& path, const Mesh& mesh,
 /// @param mesh the mesh to write; it must have triangles.
 void write_stl(const std::string& path, const Mesh& mesh);
 
+/// The mesh format a path's extension names (case-insensitive .obj, .ply, .stl), if any.
+/// @param path a file path.
+std::optional<MeshFormat> mesh_format_of(const std::string& path);
+
+/// Writes a mesh in the format its extension names: OBJ, binary PLY, or binary STL (quads split
+/// into triangles). Atomic like write_obj.
+/// @param path the destination file (.obj, .ply or .stl, case-insensitive).
+/// @param mesh the mesh to write.
+/// @throws tsplinemm::Error for another extension or a failed write.
+void write_mesh(const std::string& path, const Mesh& mesh);
+
 /// Checks a mesh's invariants: at least one vertex, finite coordinates, faces F x 3 with indices in
 /// range, polygons with 3 or 4 valid corners, normals empty or N x 3.
 /// @param mesh the mesh to check.
@@ -91,8 +103,20 @@ std::string read_file_bytes(const std::string& path);
 /// @throws tsplinemm::Error as read_file_bytes(path).
 void read_file_bytes(const std::string& path, std::string* bytes);
 
+/// The file a write to `path` changes: `path`, or where its symbolic links lead (also when that
+/// file does not exist yet).
+/// @param path a file path.
+std::string write_destination(const std::string& path);
+
+/// Removes what a write to `path` wrote (the file write_destination names) when it is a regular
+/// file; leaves links, terminals and pipes alone.
+/// @param path a path given to a writer.
+void remove_written(const std::string& path);
+
 /// Writes `bytes` to a temporary file beside `path` and renames it into place, so a failure never
-/// leaves a partial file at `path`.
+/// leaves a partial file at `path`. A symbolic link is written through (the file it points to is
+/// replaced, the link stays); a path that is not a regular file (a terminal, a pipe) is written
+/// in place.
 /// @param path the destination file.
 /// @param bytes the complete file contents.
 void write_file_atomically(const std::string& path, const std::string& bytes);
