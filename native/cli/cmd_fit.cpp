@@ -137,6 +137,7 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
   std::map<std::string, int> outputs = {{kBatchSummary, 0}};  // file name -> line naming it
   std::string line;
   for (int number = 1; std::getline(in, line); ++number) {
+    if (number == 1 && line.rfind("\xEF\xBB\xBF", 0) == 0) line.erase(0, 3);  // UTF-8 BOM
     if (const size_t hash = line.find('#'); hash != std::string::npos) line.erase(hash);
     std::vector<std::string> fields;
     if (line.find('\t') != std::string::npos) {

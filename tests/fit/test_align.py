@@ -480,6 +480,23 @@ def test_auto_alignment_meshmonk_demo_scan(tsm, ict_face, scan_dir, yaw, pitch):
     assert errors.max() < 10.0
 
 
+def test_auto_alignment_ignores_stray_points_far_away(tsm, ict_face, scan_dir):
+    """Scanner noise: three points 100-400 m from the demo scan (mm) took the depth map's extents
+    with them, its cells outgrew the face and no start was found ("no start produced an
+    alignment"); now the model's landmarks land on the scan's as without them."""
+    vertices, _ = ict_face
+    scan = np.asarray(tsm.read_mesh(scan_dir / "DemoFace_10K.obj").vertices)
+    stray = np.vstack([scan, [[1e5, 1e5, 1e5], [-4e5, 2e5, 0], [3e5, -1e5, -2e5]]])
+    landmarks = np.loadtxt(scan_dir / "DemoFaceLandmarks.csv", delimiter=",")
+    found, report = tsm.auto_initial_alignment(vertices, stray, scan_up=[0, 1, 0], scan_forward=[0, 0, 1])
+    assert report.inlier_fraction > 0.6
+    assert report.scan_units_per_meter == pytest.approx(1000, rel=0.2)
+    model = vertices[[ICT_INNER_EYE_CORNERS[0], ICT_INNER_EYE_CORNERS[1], ICT_NOSE_TIP,
+                      ICT_MOUTH_CORNERS[0], ICT_MOUTH_CORNERS[1]]]
+    errors = np.linalg.norm(found.apply(model) - landmarks, axis=1)
+    assert errors[2] < 5.0 and errors.max() < 10.0
+
+
 @pytest.mark.parametrize("radius", [90, 110])
 def test_auto_alignment_face_only_crop(tsm, ict_face, scan_dir, radius):
     """A face-only crop of the demo scan (90 or 110 mm around the nose tip: no ears, no top of the

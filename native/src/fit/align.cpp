@@ -398,7 +398,18 @@ struct Anchor {
 DepthMap make_depth_map(const Eigen::MatrixX3d& aligned, const PointCloudIndex& scan,
                         const Eigen::Matrix3d& axes, double face_width, double support_radius,
                         int support_count) {
-  const Eigen::Vector3d lo = aligned.colwise().minCoeff(), hi = aligned.colwise().maxCoeff();
+  // A few stray points metres away (scanner noise) would make the map so large that its cells
+  // outgrow the face: where the extents are more than twice those without the farthest 0.1 % on
+  // each side, the map covers only the latter, and points beyond are left out of it.
+  Eigen::Vector3d lo = aligned.colwise().minCoeff(), hi = aligned.colwise().maxCoeff();
+  for (int axis = 0; axis < 2; ++axis) {
+    std::vector<double> v(aligned.col(axis).data(), aligned.col(axis).data() + aligned.rows());
+    const double low = quantile(v, 0.001), high = quantile(std::move(v), 0.999);
+    if (hi(axis) - lo(axis) > 2 * (high - low)) {
+      lo(axis) = low;
+      hi(axis) = high;
+    }
+  }
   double cell = face_width / 8;
   // A scene much larger than a face (a full body at this scale) gets coarser cells.
   constexpr double kMaxCells = 2.5e5;
@@ -407,17 +418,22 @@ DepthMap make_depth_map(const Eigen::MatrixX3d& aligned, const PointCloudIndex& 
   const int nx = static_cast<int>((hi(0) - lo(0)) / cell) + 1;
   const int ny = static_cast<int>((hi(1) - lo(1)) / cell) + 1;
   auto cell_of = [&](Eigen::Index i) {
-    const int cx = std::min(nx - 1, static_cast<int>((aligned(i, 0) - lo(0)) / cell));
-    const int cy = std::min(ny - 1, static_cast<int>((aligned(i, 1) - lo(1)) / cell));
+    const double x = aligned(i, 0), y = aligned(i, 1);
+    if (!(x >= lo(0) && x <= hi(0) && y >= lo(1) && y <= hi(1))) return -1;
+    const int cx = std::min(nx - 1, static_cast<int>((x - lo(0)) / cell));
+    const int cy = std::min(ny - 1, static_cast<int>((y - lo(1)) / cell));
     return cy * nx + cx;
   };
   // Points bucketed by cell (counting sort); each cell's supported most forward point.
   std::vector<int> offset(static_cast<size_t>(nx) * ny + 1, 0);
-  for (Eigen::Index i = 0; i < aligned.rows(); ++i) ++offset[cell_of(i) + 1];
+  std::vector<int> cells(aligned.rows());
+  for (Eigen::Index i = 0; i < aligned.rows(); ++i)
+    if ((cells[i] = cell_of(i)) >= 0) ++offset[cells[i] + 1];
   for (size_t c = 1; c < offset.size(); ++c) offset[c] += offset[c - 1];
-  std::vector<Eigen::Index> bucket(aligned.rows());
+  std::vector<Eigen::Index> bucket(offset.back());
   std::vector<int> fill(offset.begin(), offset.end() - 1);
-  for (Eigen::Index i = 0; i < aligned.rows(); ++i) bucket[fill[cell_of(i)]++] = i;
+  for (Eigen::Index i = 0; i < aligned.rows(); ++i)
+    if (cells[i] >= 0) bucket[fill[cells[i]]++] = i;
   constexpr int kMaxChecks = 32;  // candidates per cell checked for support
   DepthMap map;
   map.axes = axes;
