@@ -632,8 +632,9 @@ def test_cli_refuses_outputs_that_would_overwrite_inputs_before_fitting(tsm, cli
     assert all(p.read_bytes() == b for p, b in before.items())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link.obj", "scan.lm", "scan.obj", "sub"]
     assert (tmp_path / "link.obj").is_symlink()
-    # fit-batch: a list in the output folder naming the scans there.
-    (tmp_path / "list.txt").write_text("scan.obj scan.lm\n")
+    # fit-batch: a list in the output folder naming the scans there (saved with a UTF-8 BOM,
+    # which is not part of the first path).
+    (tmp_path / "list.txt").write_bytes(b"\xef\xbb\xbfscan.obj scan.lm\n")
     run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(tmp_path / "list.txt"),
                           "--out-dir", str(tmp_path)], capture_output=True, text=True)
     assert run.returncode == 2 and "is the scan file" in run.stderr, run.stderr
