@@ -74,6 +74,11 @@ const std::map<std::string, TuningOption>& tuning_options() {
       {"separate_identity",
        {0, 1, [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }}},
       {"jaw_start", {0, 1, [](fit::FitOptions& o, double v) { o.jaw_start = v != 0; }}},
+      {"smile_start",
+       {0, 1,
+        [](fit::FitOptions& o, double v) {
+          if (v == 0) o.jaw.smile_weights.clear();
+        }}},
       {"segments_as_shape_units",
        {0, 1, [](fit::FitOptions& o, double v) { o.segments_as_shape_units = v != 0; }}},
       {"try_common_axes", {0, 1, [](fit::FitOptions& o, double v) { o.try_common_axes = v != 0; }}},
@@ -190,7 +195,8 @@ void bind_fit(py::module_& m) {
           "separation_nonnegative (0/1: blend-shape weights >= 0), separate_identity (0/1),\n"
           "try_common_axes (0/1: without landmarks, also try other axis conventions when\n"
           "up/forward find no face), jaw_start (0/1: without landmarks, start from the jaw\n"
-          "opening that meets the scan best), detail_tolerance, subspace_tolerance (0..1),\n"
+          "opening that meets the scan best), smile_start (0/1: then also from a smile of the\n"
+          "mean face), detail_tolerance, subspace_tolerance (0..1),\n"
           "mirror_weight (0..1; 0: no mirrored targets for the side a scan misses),\n"
           "segments_as_shape_units (0/1: 3dmm-segments on the nine shape units instead of\n"
           "Blanz & Vetter's four segments),\n"

@@ -442,14 +442,22 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       jaw != model.expression_names.end()) {
     const auto tj = Clock::now();
     const int jaw_mode = static_cast<int>(jaw - model.expression_names.begin());
+    std::vector<int> smile_modes;
+    for (const char* name : {"mouthSmile_L", "mouthSmile_R"}) {
+      const auto it = std::find(model.expression_names.begin(), model.expression_names.end(), name);
+      if (it != model.expression_names.end())
+        smile_modes.push_back(static_cast<int>(it - model.expression_names.begin()));
+    }
     const JawStart js =
-        choose_jaw_start(problem, jaw_mode, index, scan_points, scan_normals, scan_boundary, pose,
-                         options.icp, options.correspond.nicp, options.jaw);
-    if (js.weight != 0) {
+        choose_jaw_start(problem, jaw_mode, smile_modes, index, scan_points, scan_normals,
+                         scan_boundary, pose, options.icp, options.correspond.nicp, options.jaw);
+    if (js.weight != 0 || js.smile != 0) {
       pose = js.pose;
       start += js.weight * model::basis_mode(model.expression_basis, jaw_mode);
+      for (int k : smile_modes) start += js.smile * model::basis_mode(model.expression_basis, k);
     }
     report["auto_alignment"]["jaw_open"] = js.weight;
+    report["auto_alignment"]["smile"] = js.smile;
     report["auto_alignment"]["jaw_scores"] = js.scores;
     stages["jaw_start_ms"] = ms_since(tj);
   }

@@ -3,7 +3,10 @@
 // start close to the scan; without landmarks nothing but the surface places the mouth, and
 // from the closed mean face an open jaw's lips and chin slide (generated scans, jawOpen 0.6:
 // the mouth's correspondence error 6 % of the eye distance, 1 % with landmarks). A few jaw
-// openings of the mean face are aligned to the scan and the one that meets it best wins.
+// openings of the mean face are aligned to the scan and the one that meets it best wins; then,
+// with that opening, a few smiles: a smile's mouth corners move up and back along the surface,
+// which closest points do not see, and from the mean face they stayed where a neutral mouth has
+// them (generated smiles 0.4-0.9: the mouth's correspondence error ~4 % of the eye distance).
 #include <Eigen/Core>
 #include <vector>
 
@@ -27,18 +30,26 @@ struct JawStartOptions {
   double margin = 0.1;
   /// Robust ICP steps per opening, from the mean face's pose (more change the choice little).
   int icp_iterations = 3;
+  /// Weights of the smile (the model's mouthSmile_L and mouthSmile_R together) tried with the
+  /// mouth closed and with the best opening; the same margin over the mean face applies.
+  /// Empty: no smile start.
+  std::vector<double> smile_weights = {0.5, 1.0};
 };
 
 struct JawStart {
   double weight = 0;  ///< the winning jaw-opening weight (0: the mean face)
+  double smile = 0;   ///< the winning smile weight (0: none)
   Similarity pose;    ///< its pose, refined by robust ICP
-  /// Per candidate (0 first, then options.weights): mean clamped distance in eye distances.
+  /// Per candidate (the mean face, options.weights, then options.smile_weights with the mouth
+  /// closed and, if it is not 0, with the best opening): mean clamped distance in eye distances.
   std::vector<double> scores;
 };
 
 /// Picks the jaw opening of the mean face that best meets the scan (landmark-free fits).
 /// @param problem         the model's sampling (mean, basis, sample faces, landmark samples).
 /// @param jaw_mode        index of the jaw-opening expression (ARKit "jawOpen") in the model.
+/// @param smile_modes     indices of the smile expressions moved together (ARKit mouthSmile_L
+///                        and mouthSmile_R), or empty: no smile candidates.
 /// @param index           KD-tree over scan_points.
 /// @param scan_points     M x 3 scan points (the frame the pose maps the model into).
 /// @param scan_normals    M x 3 scan normals or empty.
@@ -47,7 +58,8 @@ struct JawStart {
 /// @param icp             options of the candidates' robust similarity ICP.
 /// @param pairing         closest-point pairing rules for the scores (distance, normals).
 /// @param options         see JawStartOptions.
-JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode, const PointCloudIndex& index,
+JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode,
+                          const std::vector<int>& smile_modes, const PointCloudIndex& index,
                           const Eigen::MatrixX3d& scan_points, const Eigen::MatrixX3d& scan_normals,
                           const Eigen::Matrix<bool, Eigen::Dynamic, 1>& scan_boundary,
                           const Similarity& pose, const IcpOptions& icp, const NicpOptions& pairing,
