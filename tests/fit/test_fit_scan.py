@@ -178,27 +178,36 @@ def test_a_scan_missing_one_side_gets_it_from_the_other(tsm, fitter, facekit):
     assert seen_on < 1.1 * seen_off, errors
 
 
-def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, facekit, neutral_scan):
-    """Without landmarks an open mouth's lips and chin slid when the fit started from the closed
-    mean face; the start now takes the jaw opening that meets the scan best (and a closed mouth
-    stays closed, also with a hole between the lips: with a 3 % margin this scan started with
-    its jaw 0.6 open)."""
-    rng = np.random.default_rng(23)
+def landmark_free_mouth_errors(fitter, facekit, seed, expressions, tuning_key):
+    """A generated expression scan (mm, random pose) fitted by tsmm-su without landmarks with the
+    tuning key 0 and 1: per setting the correspondence error around the mouth (within 30 % of
+    the eye distance of a mouth landmark; % of the eye distance) and the automatic alignment's
+    report."""
+    rng = np.random.default_rng(seed)
     tris = syn.face_triangles(facekit)
-    posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.7})
+    posed, _ = syn.draw_face(facekit, rng, expressions=expressions)
     verts, faces = syn.subdivide(posed, tris, rng)
     pose = syn.random_pose(rng, units=10)
     truth = syn.apply(pose, posed)
     eye = np.linalg.norm(truth[1507] - truth[3721])
     mouth = np.linalg.norm(truth[:6706, None] - truth[facekit.landmarks68[48:68]][None], axis=2).min(1) < 0.3 * eye
-    errors = {}
+    errors, reports = {}, {}
     for on in (0, 1):
-        r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-su", tuning={"jaw_start": on})
+        r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-su", tuning={tuning_key: on})
         errors[on] = np.linalg.norm(r["fitted"][:6706] - truth[:6706], axis=1)[mouth].mean() / eye * 100
-        assert ("jaw_open" in r["report"]["auto_alignment"]) == bool(on)
-    assert r["report"]["auto_alignment"]["jaw_open"] >= 0.4
+        reports[on] = r["report"]["auto_alignment"]
+    return errors, reports
+
+
+def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, facekit, neutral_scan):
+    """Without landmarks an open mouth's lips and chin slid when the fit started from the closed
+    mean face; the start now takes the jaw opening that meets the scan best (and a closed mouth
+    stays closed, also with a hole between the lips: with a 3 % margin this scan started with
+    its jaw 0.6 open)."""
+    errors, reports = landmark_free_mouth_errors(fitter, facekit, 23, {"jawOpen": 0.7}, "jaw_start")
+    assert "jaw_open" not in reports[0] and reports[1]["jaw_open"] >= 0.4
     # The mean face, five openings, two smiles with the mouth closed and two with the opening.
-    assert len(r["report"]["auto_alignment"]["jaw_scores"]) == 10
+    assert len(reports[1]["jaw_scores"]) == 10
     assert errors[1] < 0.6 * errors[0], errors
     # A closed mouth stays closed, also when the scanner left a hole between the lips.
     s = neutral_scan
@@ -214,20 +223,8 @@ def test_landmark_free_fit_starts_with_the_scans_smile(tsm, fitter, facekit):
     not see: from the mean face they stayed where a neutral mouth has them. The start now tries
     a smile too (the test model has mouthSmile_L only; with its 10 identity modes the smile wins
     its margin on 1 of 8 such scans, seeds 0-7: this one)."""
-    rng = np.random.default_rng(4)
-    tris = syn.face_triangles(facekit)
-    posed, _ = syn.draw_face(facekit, rng, expressions={"mouthSmile_L": 0.9})
-    verts, faces = syn.subdivide(posed, tris, rng)
-    pose = syn.random_pose(rng, units=10)
-    truth = syn.apply(pose, posed)
-    eye = np.linalg.norm(truth[1507] - truth[3721])
-    mouth = np.linalg.norm(truth[:6706, None] - truth[facekit.landmarks68[48:68]][None], axis=2).min(1) < 0.3 * eye
-    errors, smiles = {}, {}
-    for on in (0, 1):
-        r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-su", tuning={"smile_start": on})
-        errors[on] = np.linalg.norm(r["fitted"][:6706] - truth[:6706], axis=1)[mouth].mean() / eye * 100
-        smiles[on] = r["report"]["auto_alignment"]["smile"]
-    assert smiles[0] == 0 and smiles[1] > 0
+    errors, reports = landmark_free_mouth_errors(fitter, facekit, 4, {"mouthSmile_L": 0.9}, "smile_start")
+    assert reports[0]["smile"] == 0 and reports[1]["smile"] > 0
     assert errors[1] < 0.7 * errors[0], errors
 
 
