@@ -1,6 +1,6 @@
-// libFuzzer target: any bytes as a Wavefront OBJ (tinyobjloader, then our face and index
-// checks). The only acceptable outcomes are a validated mesh or tsplinemm::Error; anything else
-// (a crash, a sanitizer report, another exception, a huge allocation) is a finding.
+// libFuzzer target: any bytes as a Wavefront OBJ (our check pass over the text, tinyobjloader,
+// then our face checks). The only acceptable outcomes are a validated mesh or tsplinemm::Error;
+// anything else (a crash, a sanitizer report, another exception, a huge allocation) is a finding.
 #include <cstddef>
 #include <cstdint>
 #include <string_view>

@@ -47,14 +47,14 @@ def obj_seeds():
     seed("obj", "face_range.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", ("error", "refers to vertex"))
     seed("obj", "words.obj", "hello world\nthis is not a mesh\n", ("error", "0 vertices"))
     seed("obj", "empty.obj", "", ("error", "0 vertices"))
-    seed("obj", "inf.obj", "v 0 0 0\nv 1e999 0 0\n", ("error", "non-finite coordinate"))
+    seed("obj", "inf.obj", "v 0 0 0\nv 1e999 0 0\n", ("error", "line 2: '1e999' is beyond the range of double"))
     seed("obj", "two_corners.obj", "v 0 0 0\nv 1 0 0\nf 1 2\n", ("error", "fewer than 3 corners"))
     big = "".join(f"v {k} {k % 7} 0\n" for k in range(259)) + "f " + " ".join(str(k + 1) for k in range(259)) + "\nf 1 2 3\n"
     seed("obj", "face_259_corners.obj", big, ("error", "more than 255 corners"))
     # tinyobjloader extensions and number forms that hit its undefined behaviour (fuzz_obj).
     seed("obj", "vertex_weights_and_other_lines.obj",
          "v 0 0 0\nv 1 0 0\nv 0 1 0\nvw 0 1e308 1\nvp 0.5 0.5\nl 1 2\np 3\nt crease 1/0/0 5\nf 1 2 3\n", ("ok", 3, 1))
-    seed("obj", "huge_exponent.obj", "v 0 0 0\nv 1 0 0\nv 1e2147483648 0 0\nf 1 2 3\n", ("error", "line 3: OBJ number with an exponent beyond"))
+    seed("obj", "huge_exponent.obj", "v 0 0 0\nv 1 0 0\nv 1e2147483648 0 0\nf 1 2 3\n", ("error", "line 3: '1e2147483648' is beyond the range of double"))
     seed("obj", "cr_line_breaks.obj", "v 0 0 0\rv 1 0 0\r\nv 0 1 0\rf 1 2 3", ("ok", 3, 1))
     seed("obj", "mtllib_elsewhere.obj", "mtllib /etc/passwd\nusemtl root\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", ("ok", 3, 1))
 

@@ -45,8 +45,9 @@ def test_obj_round_trip_keeps_quads(tsm, cube, tmp_path):
     path = tmp_path / "cube.obj"
     tsm.write_obj(path, cube)
     back = tsm.read_mesh(path)
-    # tinyobjloader (Debian build) stores positions as float32.
-    np.testing.assert_allclose(back.vertices, CUBE_VERTICES, rtol=1e-7, atol=1e-6)
+    # tinyobjloader's double build keeps doubles, but its number parser is not correctly rounded:
+    # the shortest round-trip text can come back a few ULPs off (relative error below 1e-15).
+    np.testing.assert_allclose(back.vertices, CUBE_VERTICES, rtol=2e-15, atol=0)
     assert np.array_equal(back.polygons, CUBE_POLYGONS)
     assert np.array_equal(back.faces, cube_triangles())
 
@@ -240,7 +241,7 @@ VALID_PLY_HEADER = "ply\nformat binary_little_endian 1.0\nelement vertex {n}\npr
         ("noext", b"1 2 3\n", "unknown mesh extension"),
         ("words.obj", b"hello world\nthis is not a mesh\n", "0 vertices: is the file a point cloud without a header?"),
         ("face_range.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "refers to vertex"),
-        ("inf.obj", b"v 0 0 0\nv 1e999 0 0\n", "vertex 1 has a non-finite coordinate"),
+        ("inf.obj", b"v 0 0 0\nv 1e999 0 0\n", "line 2: '1e999' is beyond the range of double"),
         ("short.stl", b"\x00" * 40, "not an STL file"),
         ("lying.stl", b"\x00" * 80 + struct.pack("<I", 1000) + b"\x00" * 50, "header says 1000 triangles"),
         ("square.stl", b"solid s\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 1 1 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid\n", "4 vertices"),
@@ -272,6 +273,183 @@ def test_truncated_binary_ply_and_huge_face_list(tsm, cube, tmp_path):
     (tmp_path / "list.ply").write_bytes(header.encode() + body)
     with pytest.raises(ValueError, match="does not fit"):
         tsm.read_mesh(tmp_path / "list.ply")
+
+
+# Three vertices and a face around a line under test (line 4), so errors must name that line.
+def obj_with_line_4(line):
+    return f"v 0 0 0\nv 1 0 0\n# the line under test is next\n{line}\nv 0 1 0\nf 1 2 3\n"
+
+
+@pytest.mark.parametrize(
+    "line, message",
+    [
+        ("v nan 0 0", "vertex 2 has a non-finite coordinate 'nan'"),
+        ("v 0 NaN 0", "vertex 2 has a non-finite coordinate 'NaN'"),
+        ("v 0 0 inf", "vertex 2 has a non-finite coordinate 'inf'"),
+        ("v -inf 0 0", "vertex 2 has a non-finite coordinate '-inf'"),
+        ("v 1.0 abc 2.0", "'abc' is not a number"),
+        ("v 1.0 2.0", "OBJ vertex has 2 numbers (expected x y z, x y z w or x y z r g b)"),
+        ("v 1 2 3 4 5", "OBJ vertex has 5 numbers"),
+        ("v", "OBJ vertex has 0 numbers"),
+        ("v 15.05,29.6,119.7", "'15.05,29.6,119.7' is not a number (separate the numbers with spaces, not commas)"),
+        ("v -61,6823 9,1567 -34,0349", "'-61,6823' is not a number: it looks like a decimal comma"),
+        ("v 0x1p4 0 0", "'0x1p4' is not a number"),
+        ("v 1.5abc 0 0", "'1.5abc' is not a number"),
+        ("v +-1 0 0", "'+-1' is not a number"),
+        ("v 0e2147483648 0 0", "'0e2147483648' has an exponent beyond the range of double"),
+        ("v 0 0e500 0", "'0e500' has an exponent beyond the range of double"),
+        ("v 0 0 0\0", "'0\\0' is not a number"),  # a NUL byte is shown, not cutting the message
+        ("vn 0 0 nan", "normal 0 has a non-finite coordinate 'nan'"),
+        ("vn 0 1", "OBJ normal has 2 numbers (expected x y z)"),
+        ("vt 0.5 zero", "'zero' is not a number"),
+        ("f 1.5 2 3", "face corner '1.5' is not v, v/vt, v//vn or v/vt/vn with whole-number indices"),
+        ("f 1 2 99999999999999999999", "face refers to vertex 99999999999999999999, more than this reader supports"),
+        ("f 1 2 3000000000", "face refers to vertex 3000000000, more than this reader supports"),
+        ("f 0 1 2", "face refers to vertex 0 (OBJ counts from 1)"),
+        ("f 1 2 -3", "face refers to vertex -3 but only 2 come before it"),
+        ("f 1/1/1/1 2 3", "face corner '1/1/1/1' is not v, v/vt"),
+        ("f 1// 2 3", "face corner '1//' is not v, v/vt"),
+        ("f 1/x 2 3", "face corner '1/x' is not v, v/vt"),
+        ("f 1 2", "OBJ face with fewer than 3 corners"),
+        ("f 1 2 9", "face refers to vertex 9 but the file has 3 vertices"),
+    ],
+)
+def test_obj_malformed_numbers_and_indices_are_errors_naming_the_line(tsm, tmp_path, line, message):
+    """Each field is parsed whole: no silent 0 for nan or a word, no missing z, no clamped index."""
+    path = tmp_path / "bad.obj"
+    path.write_text(obj_with_line_4(line))
+    with pytest.raises(ValueError) as error:
+        tsm.read_mesh(path)
+    assert f"'{path}' line 4: {message}" in str(error.value)
+    assert "\n" not in str(error.value)
+
+
+def test_obj_valid_number_and_corner_forms_are_read_exactly(tsm, tmp_path):
+    text = (
+        "# every form a scan exporter writes\r\n"
+        "v 1.5 -2.25 3\r\n"
+        "v\t+1e-3   2E+2\t-0.5 1.0\r\n"  # tabs, extra blanks, exponents, '+', a weight w
+        "v 4 5 6 0.5 0.25 1\r\n"  # colour 0-1
+        "v 7 8 9 255 128 0\r\n"  # colour 0-255
+        "v .5 5. -7e-3  # a comment after the data\r\n"
+        "vt 0 0\r\nvt 1 0 0\r\nvt 0.5\r\n"
+        "vn 0 0 1\r\n"
+        "f 1/1/1 2/2/1 3/3/1\r\n"
+        "f 1//1 3//1 4//1\r\n"
+        "f 1/1 4/2 5/3\r\n"
+        "f -5 -1 -4\r\n"
+        "f 1 2 3 4 5  # a comment after a face\r\n"
+    )
+    path = tmp_path / "forms.obj"
+    path.write_bytes(text.encode())
+    mesh = tsm.read_mesh(path)
+    assert np.array_equal(
+        mesh.vertices, [[1.5, -2.25, 3], [1e-3, 200, -0.5], [4, 5, 6], [7, 8, 9], [0.5, 5, -7e-3]]
+    )
+    assert np.array_equal(
+        mesh.faces, [[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1], [0, 1, 2], [0, 2, 3], [0, 3, 4]]
+    )
+
+
+def test_obj_face_of_more_than_255_corners(tsm, tmp_path):
+    path = tmp_path / "big.obj"
+    path.write_text("".join(f"v {k} {k % 7} 0\n" for k in range(300)) + "f " + " ".join(map(str, range(1, 301))) + "\n")
+    # tinyobjloader stores a face's corner count in one byte; such a face is refused, not misread.
+    with pytest.raises(ValueError, match="OBJ has a face with more than 255 corners"):
+        tsm.read_mesh(path)
+
+
+def ascii_stl(triangles, end="endsolid s\n"):
+    text = "solid s\n"
+    for triangle in triangles:
+        text += "  facet normal 0 0 1\n    outer loop\n"
+        text += "".join("      vertex {} {} {}\n".format(*corner) for corner in triangle)
+        text += "    endloop\n  endfacet\n"
+    return text + end
+
+
+TWO_TRIANGLES = [[(0, 0, 0), (1, 0, 0), (1, 1, 0)], [(0, 0, 0), (1, 1, 0), (0, 1, 0)]]
+ASCII_PLY_TRIANGLE = (
+    "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+    "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
+)
+
+
+@pytest.mark.parametrize(
+    "name, text",
+    [
+        ("first_line_v.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"),
+        ("ascii.ply", ASCII_PLY_TRIANGLE),
+        ("ascii.stl", ascii_stl(TWO_TRIANGLES)),
+        ("crlf.stl", ascii_stl(TWO_TRIANGLES).replace("\n", "\r\n")),
+    ],
+)
+def test_utf8_byte_order_mark_is_skipped_by_every_text_reader(tsm, tmp_path, name, text):
+    plain, marked = tmp_path / f"plain_{name}", tmp_path / f"bom_{name}"
+    plain.write_text(text)
+    marked.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    expected, got = tsm.read_mesh(plain), tsm.read_mesh(marked)
+    assert np.array_equal(got.vertices, expected.vertices)
+    assert np.array_equal(got.faces, expected.faces)
+
+
+def test_binary_stl_header_starting_with_bom_bytes_is_still_binary(tsm, tmp_path):
+    facet = struct.pack("<12fH", 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0)
+    path = tmp_path / "bom_header.stl"
+    path.write_bytes(b"\xef\xbb\xbfsolid binary".ljust(80, b" ") + struct.pack("<I", 1) + facet)
+    assert np.array_equal(tsm.read_mesh(path).vertices, [[0, 0, 0], [2, 0, 0], [0, 3, 0]])
+
+
+@pytest.mark.parametrize(
+    "cut_after, facet_line",
+    [
+        ("  facet normal 0 0 1\n", 9),  # the second facet begins on line 9
+        ("    outer loop\n", 9),
+        ("      vertex 1 1 0\n", 9),
+        ("    endloop\n", 9),
+        ("      vertex 0 1", 9),  # inside a vertex's numbers
+        ("  endfac", 9),
+    ],
+)
+def test_ascii_stl_cut_inside_a_facet_says_truncated(tsm, tmp_path, cut_after, facet_line):
+    text = ascii_stl(TWO_TRIANGLES)
+    second_facet = text.index("facet", text.index("endfacet") + 8)
+    cut = text.index(cut_after, second_facet - 2) + len(cut_after)
+    path = tmp_path / "cut.stl"
+    path.write_text(text[:cut])
+    with pytest.raises(ValueError) as error:
+        tsm.read_mesh(path)
+    assert str(error.value) == (
+        f"'{path}': ASCII STL ends inside a facet (truncated file?): the facet on line {facet_line} has no endfacet"
+    )
+
+
+def test_ascii_stl_without_final_endsolid_is_read(tsm, tmp_path):
+    path = tmp_path / "no_endsolid.stl"
+    path.write_text(ascii_stl(TWO_TRIANGLES, end=""))
+    assert tsm.read_mesh(path).faces.shape == (2, 3)
+
+
+def binary_stl(triangle_count, stored_count, extra=b""):
+    facets = b"".join(struct.pack("<12fH", 0, 0, 1, t, 0, 0, t + 1, 0, 0, t, 1, 0, 0) for t in range(triangle_count))
+    return b"binary".ljust(80, b" ") + struct.pack("<I", stored_count) + facets + extra
+
+
+@pytest.mark.parametrize("triangles, stored", [(3, 1), (3, 0), (2, 1)])
+def test_binary_stl_count_below_the_triangles_held_is_an_error(tsm, tmp_path, triangles, stored):
+    path = tmp_path / "undercount.stl"
+    path.write_bytes(binary_stl(triangles, stored))
+    with pytest.raises(ValueError) as error:
+        tsm.read_mesh(path)
+    assert f"binary STL header says {stored} triangles but the file holds {triangles}" in str(error.value)
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize("extra", [1, 49, 60, 149])
+def test_binary_stl_stray_trailing_bytes_are_accepted(tsm, tmp_path, extra):
+    path = tmp_path / "padded.stl"
+    path.write_bytes(binary_stl(2, 2, extra=b"\0" * extra))
+    assert tsm.read_mesh(path).faces.shape == (2, 3)
 
 
 def test_missing_file_and_folder(tsm, tmp_path):

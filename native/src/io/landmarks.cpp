@@ -6,6 +6,7 @@
 #include <string_view>
 #include <vector>
 
+#include "text_fields.h"
 #include "tsplinemm/error.h"
 #include "tsplinemm/io/mesh_io.h"
 
@@ -25,13 +26,6 @@ std::vector<std::string_view> split_fields(std::string_view line) {
   return fields;
 }
 
-template <typename T>
-bool parse_whole(std::string_view field, T* value) {
-  if (!field.empty() && field[0] == '+') field.remove_prefix(1);  // from_chars rejects '+'
-  const auto [end, error] = std::from_chars(field.data(), field.data() + field.size(), *value);
-  return error == std::errc() && end == field.data() + field.size();
-}
-
 void append_number(std::string& out, double value) {
   char buffer[32];
   out.append(buffer, std::to_chars(buffer, buffer + sizeof buffer, value).ptr);
@@ -45,7 +39,7 @@ Landmarks read_landmarks(const std::string& path) {
 
 // `path` only names the source in messages.
 Landmarks parse_landmarks(std::string_view text, const std::string& path) {
-  if (text.compare(0, 3, "\xEF\xBB\xBF") == 0) text.remove_prefix(3);  // UTF-8 byte order mark
+  text = strip_utf8_bom(text);
 
   std::vector<int> indices;
   std::vector<std::array<double, 3>> positions;

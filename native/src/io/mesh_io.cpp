@@ -8,6 +8,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <charconv>
 #include <cmath>
@@ -15,12 +16,14 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <istream>
 #include <limits>
 #include <optional>
 #include <string_view>
 #include <type_traits>
 #include <vector>
 
+#include "text_fields.h"
 #include "tsplinemm/error.h"
 
 namespace tsplinemm::io {
@@ -260,12 +263,14 @@ std::vector<std::string_view> split_whitespace(std::string_view line) {
 }
 
 PlyHeader parse_ply_header(std::string_view bytes, const std::string& path) {
-  if (!starts_with(bytes, "ply\n") && !starts_with(bytes, "ply\r\n")) {
+  // The header is text even in binary files; offsets stay relative to `bytes`.
+  const size_t bom = bytes.size() - strip_utf8_bom(bytes).size();
+  if (!starts_with(bytes.substr(bom), "ply\n") && !starts_with(bytes.substr(bom), "ply\r\n")) {
     throw Error("'" + path + "' is not a PLY file: it does not start with 'ply'");
   }
   PlyHeader header;
   bool have_format = false;
-  size_t pos = bytes.find('\n') + 1;
+  size_t pos = bytes.find('\n', bom) + 1;
   for (int line_number = 2;; ++line_number) {
     const size_t newline = bytes.find('\n', pos);
     if (newline == std::string_view::npos) {
@@ -567,24 +572,16 @@ class AsciiTokens {
   }
 
   double number(const PlyElement& element, uint64_t item) {
-    std::string_view token = next(element, item);
-    if (!token.empty() && token[0] == '+') token.remove_prefix(1);  // from_chars rejects '+'
+    const std::string_view token = next(element, item);
     double value = 0;
-    const auto [end, error] = std::from_chars(token.data(), token.data() + token.size(), value);
-    if (error != std::errc() || end != token.data() + token.size()) {
-      throw bad_token(token, element, item, "a number");
-    }
+    if (!parse_whole(token, &value)) throw bad_token(token, element, item, "a number");
     return value;
   }
 
   int64_t integer(const PlyElement& element, uint64_t item) {
-    std::string_view token = next(element, item);
-    if (!token.empty() && token[0] == '+') token.remove_prefix(1);
+    const std::string_view token = next(element, item);
     int64_t value = 0;
-    const auto [end, error] = std::from_chars(token.data(), token.data() + token.size(), value);
-    if (error != std::errc() || end != token.data() + token.size()) {
-      throw bad_token(token, element, item, "a whole number");
-    }
+    if (!parse_whole(token, &value)) throw bad_token(token, element, item, "a whole number");
     return value;
   }
 
@@ -819,17 +816,28 @@ Mesh read_stl_ascii(std::string_view bytes, const std::string& path) {
     while (cursor < end && *cursor != '\n') ++cursor;
   };
   int loop_corners = 0;
+  int facet_line = 0;  // where the facet being read began; 0 between facets
+  // A file cut off inside a facet may end anywhere, even inside a vertex's numbers: name the
+  // facet rather than report whatever token came last.
+  const auto truncated = [&]() {
+    return Error("'" + path + "': ASCII STL ends inside a facet (truncated file?)" +
+                 (facet_line
+                      ? ": the facet on line " + std::to_string(facet_line) + " has no endfacet"
+                      : std::string()));
+  };
   for (std::string_view token = next_token(); !token.empty(); token = next_token()) {
     if (equals_ignoring_case(token, "solid") || equals_ignoring_case(token, "endsolid")) {
       skip_line();  // the solid's name may be any text
+    } else if (equals_ignoring_case(token, "facet")) {
+      facet_line = line;
+    } else if (equals_ignoring_case(token, "endfacet")) {
+      facet_line = 0;
     } else if (equals_ignoring_case(token, "vertex")) {
       double xyz[3];
       for (double& value : xyz) {
-        std::string_view number = next_token();
-        if (!number.empty() && number[0] == '+') number.remove_prefix(1);
-        const auto [stop, error] =
-            std::from_chars(number.data(), number.data() + number.size(), value);
-        if (number.empty() || error != std::errc() || stop != number.data() + number.size()) {
+        const std::string_view number = next_token();
+        if (number.empty()) throw truncated();
+        if (!parse_whole(number, &value)) {
           throw Error("'" + path + "' line " + std::to_string(line) +
                       ": STL vertex needs 3 numbers, got '" + std::string(number.substr(0, 40)) +
                       "'");
@@ -845,20 +853,29 @@ Mesh read_stl_ascii(std::string_view bytes, const std::string& path) {
       loop_corners = 0;
     }
   }
-  if (welder.corner_count() % 3 != 0) {
-    throw Error("'" + path + "': ASCII STL ends inside a facet (truncated file?)");
-  }
+  // Only a missing final endsolid is forgiven: every facet read must be complete.
+  if (facet_line != 0 || welder.corner_count() % 3 != 0) throw truncated();
   return welder.finish();
 }
 
 Mesh parse_stl(std::string_view bytes, const std::string& path) {
+  // A byte order mark can only begin an ascii file; the binary checks below see every byte.
+  const std::string_view text = strip_utf8_bom(bytes);
   size_t first = 0;
-  while (first < bytes.size() && is_space(bytes[first])) ++first;
+  while (first < text.size() && is_space(text[first])) ++first;
   // Any case: the ascii reader takes its keywords in any case, so detection must too.
-  const bool says_solid = equals_ignoring_case(bytes.substr(first, 5), "solid");
+  const bool says_solid = equals_ignoring_case(text.substr(first, 5), "solid");
   if (bytes.size() >= 84) {
     const uint64_t triangles = load<uint32_t>(bytes.data() + 80, !kHostIsLittleEndian);
     const uint64_t needed = 84 + 50 * triangles;
+    // Whole triangles past the count mean a wrong count, which would drop them silently; fewer
+    // stray bytes are padding some writers leave. An ascii file cannot match: its bytes 80-83 are
+    // text, a count of at least 0x09090909 triangles (over 7 GB).
+    if (needed < bytes.size() && (bytes.size() - needed) % 50 == 0) {
+      throw Error("'" + path + "': binary STL header says " + std::to_string(triangles) +
+                  " triangles but the file holds " + std::to_string((bytes.size() - 84) / 50) +
+                  " (wrong count in the header, or a damaged file)");
+    }
     // Binary files may begin with "solid" too; the exact size tells them apart.
     if (needed == bytes.size() || (!says_solid && needed < bytes.size())) {
       VertexWelder welder(triangles * 3);
@@ -883,82 +900,273 @@ Mesh parse_stl(std::string_view bytes, const std::string& path) {
     throw Error("'" + path + "' is not an STL file: too short for a binary STL and it does not " +
                 "start with 'solid'");
   }
-  return read_stl_ascii(bytes, path);
+  return read_stl_ascii(text, path);
 }
 
 // ---------------------------------------------------------------------------------------------
-// OBJ through tinyobjloader (its double-precision build).
+// OBJ through tinyobjloader (its double-precision build), after one pass over the text.
 
-// tinyobjloader 2.0.0rc10 has undefined behaviour on inputs a scan never needs (found by
-// fuzz_obj): a signed overflow on number exponents of 9+ digits, and float-to-int casts of
-// `vw` (vertex weight) joint ids. Only v, vn, vt and f lines matter here, so every other line
-// becomes a comment (line numbers stay as they were: tinyobjloader's line breaks are \n, \r
-// and \r\n), and numbers whose exponent is beyond any double are refused before parsing.
-void keep_only_geometry_lines(std::string& text, const std::string& path) {
-  const auto is_blank = [](char c) { return c == ' ' || c == '\t'; };
-  int line = 1;
-  for (size_t pos = 0; pos < text.size(); ++line) {
-    size_t end = text.find_first_of("\r\n", pos);
-    if (end == std::string::npos) end = text.size();
-    size_t first = pos;
-    while (first < end && is_blank(text[first])) ++first;
-    size_t word_end = first;
-    while (word_end < end && !is_blank(text[word_end]) && text[word_end] != '\0') ++word_end;
-    const std::string_view word(text.data() + first, word_end - first);
-    const bool geometry = word_end < end && is_blank(text[word_end]) &&
-                          (word == "v" || word == "vn" || word == "vt" || word == "f");
-    if (!geometry && first < end && text[first] != '#' && text[first] != '\0') {
-      text[first] = '#';
+// tinyobjloader 2.0.0rc10 is lenient where a scan must not be. A number field it cannot read
+// becomes 0 and one with more after the number is cut short ("nan", a word and "0x1p4" give 0,
+// "1,5" gives 1, "1.5abc" gives 1.5), a missing coordinate becomes 0, and face indices go through
+// atoi ("1.5" is 1, an index past the int range wraps, a negative one reaching before the first
+// vertex stays negative). It also has undefined behaviour on inputs a scan never needs (found by
+// fuzz_obj): a signed overflow on exponents past the int range (1e2147483648), and float-to-int
+// casts of `vw` (vertex weight) joint ids. So before it sees the text, prepare_obj_text goes over
+// the lines once:
+//  * every field of a v, vn, vt or f line is checked with parse_field (text_fields.h), and a field
+//    or a count tinyobjloader would misread is an error naming the line;
+//  * every other line becomes a comment (o, g, s, usemtl, mtllib, l, p, vw, ... hold nothing a
+//    scan needs), and a comment after the data of a v, vn, vt or f line is blanked (tinyobjloader
+//    would read its '#' as a face index of 0).
+// Line numbers stay as they were: both take \n, \r\n and a lone \r as line breaks, and ' ' and
+// '\t' as blanks.
+
+// Why an OBJ field is not a number, with a hint for the two usual causes: decimal commas (a German
+// or French locale's export) and commas between the numbers.
+std::string obj_number_problem(std::string_view field, FieldResult result) {
+  const std::string shown = "'" + std::string(field.substr(0, 40)) + "'";
+  if (result == FieldResult::kOutOfRange) return shown + " is beyond the range of double";
+  if (field.find(',') == std::string_view::npos) return shown + " is not a number";
+  std::string dotted(field);
+  std::replace(dotted.begin(), dotted.end(), ',', '.');
+  double value;
+  if (parse_whole(dotted, &value)) {
+    return shown + " is not a number: it looks like a decimal comma (export with '.' as the " +
+           "decimal separator)";
+  }
+  return shown + " is not a number (separate the numbers with spaces, not commas)";
+}
+
+// Whether a number's written exponent is beyond +-400 (`field` is a number parse_field read). No
+// double needs one, but a zero or a long mantissa can carry one ("0e2147483648"), and
+// tinyobjloader computes 5^exponent: past the int range that overflows an int, and past about 440
+// it is inf or 0, so the number comes back as inf, nan or 0.
+bool has_huge_exponent(std::string_view field) {
+  size_t digits = field.size();
+  while (digits > 0 && field[digits - 1] >= '0' && field[digits - 1] <= '9') --digits;
+  size_t mark = digits;
+  if (mark > 0 && (field[mark - 1] == '+' || field[mark - 1] == '-')) --mark;
+  if (mark == 0 || (field[mark - 1] != 'e' && field[mark - 1] != 'E')) return false;
+  while (digits < field.size() && field[digits] == '0') ++digits;
+  const std::string_view exponent = field.substr(digits);
+  return exponent.size() > 3 || (exponent.size() == 3 && exponent > "400");
+}
+
+// Splits a face corner (v, v/vt, v//vn or v/vt/vn) at its slashes; false when it is malformed.
+bool split_face_corner(std::string_view corner, std::string_view parts[3], size_t* count) {
+  *count = 0;
+  for (;;) {
+    const size_t slash = corner.find('/');
+    parts[(*count)++] = corner.substr(0, slash);
+    if (slash == std::string_view::npos) break;
+    if (*count == 3) return false;  // a fourth part
+    corner.remove_prefix(slash + 1);
+  }
+  // Only the vt of v//vn may be empty.
+  return !parts[0].empty() && !parts[*count - 1].empty();
+}
+
+// Character classes for prepare_obj_text's scan.
+enum ObjChar : uint8_t { kPlain, kBlank, kLineBreak, kComment, kExponent, kNul };
+constexpr std::array<ObjChar, 256> kObjChars = [] {
+  std::array<ObjChar, 256> classes{};
+  classes[' '] = classes['\t'] = kBlank;
+  classes['\n'] = classes['\r'] = kLineBreak;
+  classes['#'] = kComment;
+  classes['e'] = classes['E'] = kExponent;
+  classes['\0'] = kNul;
+  return classes;
+}();
+
+// The pass described above, in place. `path` only names the source in messages.
+void prepare_obj_text(std::string* text_in, const std::string& path) {
+  std::string& text = *text_in;
+  int64_t vertex_count = 0, normal_count = 0, texcoord_count = 0;
+  // Faces that refer to a vertex not read yet (allowed: it may come later), as line and greatest
+  // index, checked against the file's vertex count at the end.
+  std::vector<std::pair<int, int64_t>> forward_references;
+  std::vector<std::string_view> fields;
+  int line_number = 0;
+  const auto fail = [&](std::string problem) {
+    // A field quoted in `problem` may hold a NUL byte, which would cut the message short.
+    for (size_t nul = problem.find('\0'); nul != std::string::npos; nul = problem.find('\0', nul)) {
+      problem.replace(nul, 1, "\\0");
     }
-    if (geometry && word != "f") {
-      for (size_t i = word_end; i < end && text[i] != '\0'; ++i) {
-        if (text[i] != 'e' && text[i] != 'E') continue;
-        size_t d = i + 1;
-        if (d < end && (text[d] == '+' || text[d] == '-')) ++d;
-        while (d < end && text[d] == '0') ++d;
-        size_t digits = 0;
-        while (d + digits < end && std::isdigit(static_cast<unsigned char>(text[d + digits]))) {
-          ++digits;
+    return Error("'" + path + "' line " + std::to_string(line_number) + ": " + problem);
+  };
+  const auto numbers = [](size_t count) {
+    return std::to_string(count) + (count == 1 ? " number" : " numbers");
+  };
+  // Checks a 1-based index, or a negative one counting back from the last of the `so_far` read so
+  // far; returns it.
+  const auto check_index = [&](std::string_view corner, std::string_view field, int64_t so_far,
+                               const char* what) -> int64_t {
+    int64_t index = 0;
+    const FieldResult result = parse_field(field, &index);
+    if (result == FieldResult::kNotANumber) {
+      throw fail("face corner '" + std::string(corner.substr(0, 40)) +
+                 "' is not v, v/vt, v//vn or v/vt/vn with whole-number indices");
+    }
+    if (result == FieldResult::kOutOfRange || index > kMaxIndex || index < -kMaxIndex) {
+      throw fail("face refers to " + std::string(what) + " " + std::string(field.substr(0, 40)) +
+                 ", more than this reader supports (2^31 - 1)");
+    }
+    if (index == 0) throw fail("face refers to " + std::string(what) + " 0 (OBJ counts from 1)");
+    if (-index > so_far) {
+      throw fail("face refers to " + std::string(what) + " " + std::to_string(index) +
+                 " but only " + std::to_string(so_far) + " come before it");
+    }
+    return index;
+  };
+
+  // One look at each character: split the line into fields, up to its line break or a '#'. The
+  // string's terminating '\0' (at `stop`) ends the scan; any other '\0' is part of a field.
+  const auto kind = [](const char* c) { return kObjChars[static_cast<unsigned char>(*c)]; };
+  char* const stop = text.data() + text.size();
+  for (char* p = text.data(); p < stop;) {
+    ++line_number;
+    fields.clear();
+    bool exponent = false;  // an 'e' or 'E' somewhere on the line
+    char* comment = nullptr;
+    for (;;) {
+      while (kind(p) == kBlank) ++p;
+      if (kind(p) == kLineBreak || p == stop) break;
+      if (kind(p) == kComment) {
+        comment = p;
+        p = static_cast<char*>(std::memchr(p, '\n', stop - p));
+        if (!p) p = stop;
+        if (void* cr = std::memchr(comment, '\r', p - comment)) p = static_cast<char*>(cr);
+        break;
+      }
+      const char* field = p;
+      for (;; ++p) {
+        const ObjChar c = kind(p);
+        if (c == kPlain || (c == kNul && p != stop)) continue;
+        if (c != kExponent) break;
+        exponent = true;
+      }
+      fields.emplace_back(field, p - field);
+    }
+    char* const line_end = p;
+    if (p < stop && *p == '\r') ++p;
+    if (p < stop && *p == '\n') ++p;
+
+    if (fields.empty()) continue;  // blank, or a comment line
+    const std::string_view keyword = fields[0];
+    const bool has_numbers = keyword == "v" || keyword == "vn" || keyword == "vt";
+    if (!has_numbers && keyword != "f") {
+      text[keyword.data() - text.data()] = '#';
+      continue;
+    }
+    if (comment) std::fill(comment, line_end, ' ');
+    const size_t count = fields.size() - 1;
+
+    if (has_numbers) {
+      for (size_t k = 1; k < fields.size(); ++k) {
+        double value = 0;
+        const FieldResult result = parse_field(fields[k], &value);
+        if (result != FieldResult::kOk) throw fail(obj_number_problem(fields[k], result));
+        if (!std::isfinite(value)) {
+          // Numbered from 0, as validate_mesh numbers vertices.
+          const std::string what = keyword == "v" ? "vertex " + std::to_string(vertex_count)
+                                   : keyword == "vn"
+                                       ? "normal " + std::to_string(normal_count)
+                                       : "texture coordinate " + std::to_string(texcoord_count);
+          throw fail(what + " has a non-finite " + (keyword == "vt" ? "value" : "coordinate") +
+                     " '" + std::string(fields[k].substr(0, 40)) + "'");
         }
-        if (digits >= 6) {
-          throw Error("'" + path + "' line " + std::to_string(line) +
-                      ": OBJ number with an exponent beyond the range of double");
+        if (exponent && has_huge_exponent(fields[k])) {
+          throw fail("'" + std::string(fields[k].substr(0, 40)) +
+                     "' has an exponent beyond the range of double");
         }
       }
+      if (keyword == "v") {
+        // x y z, then an optional weight w or an r g b colour (both unused here).
+        if (count != 3 && count != 4 && count != 6) {
+          throw fail("OBJ vertex has " + numbers(count) +
+                     " (expected x y z, x y z w or x y z r g b)");
+        }
+        ++vertex_count;
+      } else if (keyword == "vn") {
+        if (count != 3) throw fail("OBJ normal has " + numbers(count) + " (expected x y z)");
+        ++normal_count;
+      } else {
+        if (count < 1 || count > 3) {
+          throw fail("OBJ texture coordinate has " + numbers(count) +
+                     " (expected u, u v or u v w)");
+        }
+        ++texcoord_count;
+      }
+      continue;
     }
-    pos = end;
-    if (pos < text.size() && text[pos] == '\r') ++pos;
-    if (pos < text.size() && text[pos] == '\n') ++pos;
+
+    if (count < 3) throw fail("OBJ face with fewer than 3 corners (a face needs at least 3)");
+    int64_t greatest = 0;
+    for (size_t k = 1; k < fields.size(); ++k) {
+      const std::string_view corner = fields[k];
+      std::string_view parts[3];
+      size_t part_count = 0;
+      if (!split_face_corner(corner, parts, &part_count)) {
+        throw fail("face corner '" + std::string(corner.substr(0, 40)) +
+                   "' is not v, v/vt, v//vn or v/vt/vn with whole-number indices");
+      }
+      greatest = std::max(greatest, check_index(corner, parts[0], vertex_count, "vertex"));
+      if (part_count >= 2 && !parts[1].empty()) {
+        check_index(corner, parts[1], texcoord_count, "texture coordinate");
+      }
+      if (part_count == 3) check_index(corner, parts[2], normal_count, "normal");
+    }
+    if (greatest > vertex_count) forward_references.emplace_back(line_number, greatest);
+  }
+
+  for (const auto& [line, index] : forward_references) {
+    if (index > vertex_count) {
+      throw Error("'" + path + "' line " + std::to_string(line) + ": face refers to vertex " +
+                  std::to_string(index) + " but the file has " + std::to_string(vertex_count) +
+                  " vertices");
+    }
   }
 }
 
-Mesh parse_obj(std::string text, const std::string& path) {
-  keep_only_geometry_lines(text, path);
-  tinyobj::ObjReaderConfig config;
-  config.triangulate = false;  // keep quads; we fan-triangulate ourselves
-  config.vertex_color = false;
-  tinyobj::ObjReader reader;
-  if (!reader.ParseFromString(text, "", config)) {
-    std::string message = reader.Error();
-    message.erase(std::remove(message.begin(), message.end(), '\n'), message.end());
-    throw Error("'" + path + "': OBJ parse failed: " + message);
+// `path` only names the source in messages.
+Mesh parse_obj(std::string_view bytes, const std::string& path) {
+  std::string text(strip_utf8_bom(bytes));
+  prepare_obj_text(&text, path);
+  // tinyobjloader reads a stream: one over `text` itself, where ObjReader::ParseFromString would
+  // copy the text into a std::stringbuf first.
+  struct TextBuffer : std::streambuf {
+    explicit TextBuffer(std::string* text) {
+      setg(text->data(), text->data(), text->data() + text->size());
+    }
+  } buffer(&text);
+  std::istream stream(&buffer);
+  tinyobj::attrib_t attrib;
+  std::vector<tinyobj::shape_t> shapes;
+  std::vector<tinyobj::material_t> materials;
+  std::string warning, error;
+  // No material reader (mtllib lines are comments by now); triangulate = false keeps quads, as we
+  // fan-triangulate ourselves; no default vertex colours.
+  if (!tinyobj::LoadObj(&attrib, &shapes, &materials, &warning, &error, &stream, nullptr, false,
+                        false)) {
+    error.erase(std::remove(error.begin(), error.end(), '\n'), error.end());
+    throw Error("'" + path + "': OBJ parse failed: " + error);
   }
-  // tinyobjloader skips faces of fewer than 3 corners with a warning; refuse them as the PLY
-  // and STL readers do rather than lose them silently.
-  if (reader.Warning().find("Degenerated face") != std::string::npos) {
+  // tinyobjloader skips faces of fewer than 3 corners with a warning (the pass above refuses
+  // them first); refuse them as the PLY and STL readers do rather than lose them silently.
+  if (warning.find("Degenerated face") != std::string::npos) {
     throw Error("'" + path +
                 "': OBJ has a face with fewer than 3 corners (a face needs at least 3)");
   }
   // It also stores each face's corner count in one byte: a face of 256+ corners would shift
   // every later face, so the counts must add up to the corners stored.
-  for (const tinyobj::shape_t& shape : reader.GetShapes()) {
+  for (const tinyobj::shape_t& shape : shapes) {
     size_t corners = 0;
     for (const auto count : shape.mesh.num_face_vertices) corners += count;
     if (corners != shape.mesh.indices.size()) {
       throw Error("'" + path + "': OBJ has a face with more than 255 corners (not supported)");
     }
   }
-  const tinyobj::attrib_t& attrib = reader.GetAttrib();
   Mesh mesh;
   const Eigen::Index vertex_count = static_cast<Eigen::Index>(attrib.vertices.size() / 3);
   mesh.vertices =
@@ -972,7 +1180,7 @@ Mesh parse_obj(std::string text, const std::string& path) {
   FaceCollector faces(&mesh);
   std::vector<int64_t> corners;
   uint64_t face = 0;
-  for (const tinyobj::shape_t& shape : reader.GetShapes()) {
+  for (const tinyobj::shape_t& shape : shapes) {
     size_t offset = 0;
     for (const auto face_corners : shape.mesh.num_face_vertices) {
       const size_t corner_count = face_corners;
@@ -1172,14 +1380,12 @@ Eigen::MatrixXi triangulate_polygons(const Eigen::MatrixX4i& polygons) {
 
 Mesh read_mesh(const std::string& path) {
   const std::string extension = lowercase(fs::path(path).extension().string());
-  if (extension == ".obj") {
-    // tinyobjloader parses a std::string, so read into one instead of mapping.
-    return checked_mesh(parse_obj(read_file_bytes(path), path), path);
-  }
-  if (extension == ".ply" || extension == ".stl") {
+  if (extension == ".obj" || extension == ".ply" || extension == ".stl") {
     const MappedFile file(path);
-    return parse_mesh(file.bytes(), extension == ".ply" ? MeshFormat::kPly : MeshFormat::kStl,
-                      path);
+    const MeshFormat format = extension == ".obj"   ? MeshFormat::kObj
+                              : extension == ".ply" ? MeshFormat::kPly
+                                                    : MeshFormat::kStl;
+    return parse_mesh(file.bytes(), format, path);
   }
   throw Error("cannot read '" + path + "': unknown mesh extension '" + extension +
               "' (use .obj, .ply or .stl)");
@@ -1188,7 +1394,7 @@ Mesh read_mesh(const std::string& path) {
 Mesh parse_mesh(std::string_view bytes, MeshFormat format, const std::string& name) {
   switch (format) {
     case MeshFormat::kObj:
-      return checked_mesh(parse_obj(std::string(bytes), name), name);
+      return checked_mesh(parse_obj(bytes, name), name);
     case MeshFormat::kPly:
       return checked_mesh(parse_ply(bytes, name), name);
     case MeshFormat::kStl:

@@ -32,7 +32,10 @@ enum class MeshFormat { kObj, kPly, kStl };
 
 /// Reads a mesh or point cloud, choosing the reader by extension (case-insensitive): .obj, .ply,
 /// .stl. STL triangles are welded (bit-identical corners become one vertex) into an indexed mesh.
-/// OBJ goes through tinyobjloader (its double-precision build); every format keeps full precision.
+/// OBJ goes through tinyobjloader (its double-precision build), whose number parser is not
+/// correctly rounded: a decimal may come back a few ULPs off. PLY and STL keep full precision.
+/// Text numbers must be whole fields (no "1,5", "1.5abc" or missing coordinates) and finite; a
+/// leading UTF-8 byte order mark is skipped.
 /// @param path the file to read.
 /// @return the mesh, validated: at least one vertex, finite coordinates, face indices in range.
 /// @throws tsplinemm::Error for an unreadable file, an unknown extension, or invalid content.
