@@ -180,14 +180,10 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
 int run_fit_batch(const BatchArgs& a) {
   const auto start = Clock::now();
   const std::vector<BatchEntry> entries = read_batch_list(a.list);
-  std::error_code failed_to_create;
-  std::filesystem::create_directories(a.out_dir, failed_to_create);
-  if (failed_to_create)
-    throw Error("cannot create the output folder '" + a.out_dir +
-                "': " + failed_to_create.message());
   const std::filesystem::path dir(a.out_dir);
   // No output may be a scan or landmark file of the list (a list in the output folder naming
-  // scans there), the list or the model.
+  // scans there), the list or the model. Checked before the folder is made, so a refusal leaves
+  // nothing; a folder that is not there yet holds no input to overwrite.
   std::vector<std::pair<std::string, std::string>> inputs = {{"--list", a.list},
                                                              {"--model", a.fit.model}};
   for (const BatchEntry& e : entries) {
@@ -198,7 +194,13 @@ int run_fit_batch(const BatchArgs& a) {
   for (const BatchEntry& e : entries)
     for (const std::string& name : batch_outputs(e.stem))
       outputs.push_back({"an output of scan '" + e.scan + "'", (dir / name).string()});
-  check_outputs(outputs, inputs);
+  std::error_code ec;
+  if (std::filesystem::is_directory(dir, ec)) check_outputs(outputs, inputs);
+  std::error_code failed_to_create;
+  std::filesystem::create_directories(a.out_dir, failed_to_create);
+  if (failed_to_create)
+    throw Error("cannot create the output folder '" + a.out_dir +
+                "': " + failed_to_create.message());
   const model::Model m = model::load_model(a.fit.model);
   const fit::FitOptions options = fit_options(a.fit);
   const fit::FitProblem problem = fit::make_fit_problem(m);

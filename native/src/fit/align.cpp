@@ -401,9 +401,14 @@ DepthMap make_depth_map(const Eigen::MatrixX3d& aligned, const PointCloudIndex& 
   // A few stray points metres away (scanner noise) would make the map so large that its cells
   // outgrow the face: where the extents are more than twice those without the farthest 0.1 % on
   // each side, the map covers only the latter, and points beyond are left out of it.
+  // (Quantiles of at most ~20,000 evenly spaced points: the map is made per candidate unit, and
+  // a million-point cloud need not be copied and partitioned each time.)
   Eigen::Vector3d lo = aligned.colwise().minCoeff(), hi = aligned.colwise().maxCoeff();
+  const Eigen::Index step = std::max<Eigen::Index>(1, aligned.rows() / 20000);
   for (int axis = 0; axis < 2; ++axis) {
-    std::vector<double> v(aligned.col(axis).data(), aligned.col(axis).data() + aligned.rows());
+    std::vector<double> v;
+    v.reserve(aligned.rows() / step + 1);
+    for (Eigen::Index i = 0; i < aligned.rows(); i += step) v.push_back(aligned(i, axis));
     const double low = quantile(v, 0.001), high = quantile(std::move(v), 0.999);
     if (hi(axis) - lo(axis) > 2 * (high - low)) {
       lo(axis) = low;

@@ -3,10 +3,11 @@
 // start close to the scan; without landmarks nothing but the surface places the mouth, and
 // from the closed mean face an open jaw's lips and chin slide (generated scans, jawOpen 0.6:
 // the mouth's correspondence error 6 % of the eye distance, 1 % with landmarks). A few jaw
-// openings of the mean face are aligned to the scan and the one that meets it best wins; then,
-// with that opening, a few smiles: a smile's mouth corners move up and back along the surface,
-// which closest points do not see, and from the mean face they stayed where a neutral mouth has
-// them (generated smiles 0.4-0.9: the mouth's correspondence error ~4 % of the eye distance).
+// openings of the mean face are aligned to the scan and the one that meets it best wins; then
+// a few smiles, with the mouth closed and with the best opening: a smile's mouth corners move up
+// and back along the surface, which closest points do not see, and from the mean face they stayed
+// where a neutral mouth has them (generated smiles 0.4-0.9: the mouth's correspondence error ~4 %
+// of the eye distance).
 #include <Eigen/Core>
 #include <vector>
 
