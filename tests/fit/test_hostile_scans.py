@@ -16,8 +16,13 @@ def fit(fitter, s, vertices=None, faces=None, landmarks=None, **kw):
 
 
 @pytest.fixture(scope="module")
-def baseline(tsm, fitter, facekit, neutral_scan):
-    return score(tsm, facekit, fit(fitter, neutral_scan), neutral_scan)["surface_pct"]
+def clean_fit(fitter, neutral_scan):
+    return np.asarray(fit(fitter, neutral_scan)["fitted"])
+
+
+@pytest.fixture(scope="module")
+def baseline(tsm, facekit, neutral_scan, clean_fit):
+    return score(tsm, facekit, dict(fitted=clean_fit), neutral_scan)["surface_pct"]
 
 
 @pytest.mark.parametrize("scale", [1e30, 1e-30])
@@ -40,6 +45,24 @@ def test_triangle_soup_is_welded(tsm, fitter, facekit, neutral_scan, baseline):
     assert rep["welded_duplicates"] == len(soup) - len(s["vertices"])
     assert rep["dropped_faces"] == 1000
     assert score(tsm, facekit, r, s)["surface_pct"] < baseline * 1.05 + 0.01
+
+
+def test_repeated_faces_are_dropped(fitter, neutral_scan, clean_fit):
+    # Every face twice, once in the other winding: the copies hid the scan's boundary (each edge
+    # looked shared), which moved the fit by ~0.1 mm; now it is the clean scan's fit exactly.
+    s = neutral_scan
+    r = fit(fitter, s, faces=np.vstack([s["faces"], s["faces"][:, ::-1]]))
+    assert r["report"]["scan"]["dropped_faces"] == len(s["faces"])
+    np.testing.assert_array_equal(r["fitted"], clean_fit)
+
+
+def test_a_stray_point_astronomically_far_away_does_not_move_the_fit(fitter, neutral_scan, clean_fit):
+    # The normalisation's mean and RMS radius followed a point 10^10 eye distances away (the face
+    # became 10^-8 of the frame; the fit moved by ~0.6 % of the eye distance).
+    s = neutral_scan
+    far = np.vstack([s["vertices"], s["vertices"][:1] + [1e10 * s["eye"], 0, 0]])
+    moved = np.linalg.norm(np.asarray(fit(fitter, s, vertices=far)["fitted"]) - clean_fit, axis=1)
+    assert moved.max() < 1e-4 * s["eye"]
 
 
 def test_inside_out_and_non_manifold_meshes_fit(tsm, fitter, facekit, neutral_scan, baseline):

@@ -1,10 +1,13 @@
 #include "tsplinemm/fit/prepare_scan.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstring>
 #include <unordered_map>
+#include <unordered_set>
+#include <utility>
 #include <vector>
 
 #include "tsplinemm/error.h"
@@ -21,14 +24,18 @@ struct Key {
   double x, y, z;
   bool operator==(const Key& o) const { return std::memcmp(this, &o, sizeof(Key)) == 0; }
 };
-struct KeyHash {
-  size_t operator()(const Key& k) const {
-    uint64_t h = 1469598103934665603ull, w[3];
-    std::memcpy(w, &k, sizeof(w));
-    for (uint64_t v : w) h = (h ^ v) * 1099511628211ull;
+// FNV-1a over a key's bytes (vertex positions, sorted face indices).
+struct BytesHash {
+  template <class T>
+  size_t operator()(const T& key) const {
+    unsigned char bytes[sizeof(T)];
+    std::memcpy(bytes, &key, sizeof(T));
+    uint64_t h = 1469598103934665603ull;
+    for (unsigned char b : bytes) h = (h ^ b) * 1099511628211ull;
     return static_cast<size_t>(h);
   }
 };
+using FaceKey = std::array<int, 3>;  // a face's vertex indices, sorted
 
 // About `budget` of the rows 0..count-1, evenly spread (a fixed low-discrepancy selection, so
 // the result is reproducible); all of them when count <= budget.
@@ -39,6 +46,41 @@ std::vector<int> even_selection(int count, int budget) {
   for (int v = 0; v < count; ++v)
     if (keep >= 1 || std::fmod(v * 0.6180339887498949, 1.0) < keep) rows.push_back(v);
   return rows;
+}
+
+// Mean and RMS radius of the points, over the points within 10 times the median distance to
+// their coordinate-wise median when some lie beyond: a few stray points 10^9 scan sizes away
+// otherwise set the frame (the face shrank to 1e-8 of it and the fit moved by ~0.7 % of the eye
+// distance). Scans without such points keep the plain mean and RMS bit for bit.
+std::pair<Eigen::RowVector3d, double> robust_centre_and_radius(const Eigen::MatrixX3d& points) {
+  const int n = static_cast<int>(points.rows());
+  const std::vector<int> sample = even_selection(n, 20000);
+  auto median = [](std::vector<double>& v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  Eigen::RowVector3d mid;
+  std::vector<double> values(sample.size());
+  for (int c = 0; c < 3; ++c) {
+    for (size_t i = 0; i < sample.size(); ++i) values[i] = points(sample[i], c);
+    mid(c) = median(values);
+  }
+  for (size_t i = 0; i < sample.size(); ++i) values[i] = (points.row(sample[i]) - mid).norm();
+  const double reach = 10 * median(values);
+  const Eigen::ArrayXd distance = (points.rowwise() - mid).rowwise().norm().array();
+  if (!(reach > 0) || !(distance > reach).any()) {
+    const Eigen::RowVector3d centre = points.colwise().mean();
+    return {centre, std::sqrt((points.rowwise() - centre).rowwise().squaredNorm().mean())};
+  }
+  Eigen::RowVector3d centre = Eigen::RowVector3d::Zero();
+  int inliers = 0;
+  for (int v = 0; v < n; ++v)
+    if (distance(v) <= reach) centre += points.row(v), ++inliers;
+  centre /= inliers;
+  double squares = 0;
+  for (int v = 0; v < n; ++v)
+    if (distance(v) <= reach) squares += (points.row(v) - centre).squaredNorm();
+  return {centre, std::sqrt(squares / inliers)};
 }
 
 }  // namespace
@@ -57,7 +99,7 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
   out.subsampled = !mesh && static_cast<int>(candidates.size()) < n;
 
   // Weld exact duplicates so triangle soups have a connectivity (boundary flags, normals).
-  std::unordered_map<Key, int, KeyHash> first;
+  std::unordered_map<Key, int, BytesHash> first;
   first.reserve(candidates.size());
   Eigen::VectorXi remap = Eigen::VectorXi::Constant(n, -1);
   std::vector<int> kept;
@@ -73,6 +115,10 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
   for (size_t i = 0; i < kept.size(); ++i) points.row(i) = scan.vertices.row(kept[i]);
   std::vector<Eigen::Vector3i> faces;
   faces.reserve(scan.faces.rows());
+  // A face repeated (in either winding) would make its edges look shared and hide the scan's
+  // boundary there, so later copies are dropped.
+  std::unordered_set<FaceKey, BytesHash> seen_faces;
+  seen_faces.reserve(scan.faces.rows());
   for (int f = 0; f < scan.faces.rows(); ++f) {
     const Eigen::Vector3i t(remap(scan.faces(f, 0)), remap(scan.faces(f, 1)),
                             remap(scan.faces(f, 2)));
@@ -80,16 +126,21 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
       ++out.dropped_faces;  // collapsed by welding or degenerate in the file
       continue;
     }
+    FaceKey sorted{t(0), t(1), t(2)};
+    std::sort(sorted.begin(), sorted.end());
+    if (!seen_faces.insert(sorted).second) {
+      ++out.dropped_faces;
+      continue;
+    }
     faces.push_back(t);
   }
 
   // Normalise: centre at the mean, scale to RMS radius 1 (relative precision is kept, so any
   // magnitude the file can hold works the same).
-  const Eigen::RowVector3d centre = points.colwise().mean();
-  points.rowwise() -= centre;
-  const double radius = std::sqrt(points.rowwise().squaredNorm().mean());
+  const auto [centre, radius] = robust_centre_and_radius(points);
   if (!(radius > 0) || !std::isfinite(radius))
     throw Error("the scan has no extent (all its points are at the same position)");
+  points.rowwise() -= centre;
   points /= radius;
   out.to_scan.scale = radius;
   out.to_scan.translation = centre.transpose();

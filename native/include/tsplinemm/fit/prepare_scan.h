@@ -22,7 +22,8 @@ struct PrepareScanOptions {
   Eigen::Vector3d forward{0, 0, 1};
 };
 
-/// The scan in a normalised frame (centred, RMS radius 1) with per-point normals and flags.
+/// The scan in a normalised frame (centred, RMS radius 1; both over the points within 10 median
+/// distances when a few stray far away) with per-point normals and flags.
 struct PreparedScan {
   Eigen::MatrixX3d points;   ///< normalised positions
   Eigen::MatrixX3d normals;  ///< unit normals (mesh: area-weighted; points: PCA, oriented)
@@ -30,7 +31,8 @@ struct PreparedScan {
   Eigen::MatrixXi faces;  ///< welded triangles over `points` (empty: point cloud or subsampled)
   Similarity to_scan;     ///< normalised frame -> the scan's frame
   std::unique_ptr<PointCloudIndex> index;  ///< KD-tree over `points`
-  int input_points = 0, welded_points = 0, dropped_faces = 0;
+  int input_points = 0, welded_points = 0;
+  int dropped_faces = 0;  ///< degenerate (also after welding) or repeats of an earlier face
   bool subsampled = false;
   double index_ms = 0;  ///< time to build the KD-tree
 };
