@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Landmark-free fits of expression scans generated from ICT-FaceKit: random identity (all 100
 modes) and expressions (the jaw open on half of them), re-triangulated, in mm and a random pose,
-fitted by `tsmm-ref` without landmarks, with and without the jaw-opening start (jaw_start.h).
+fitted by `tsmm-ref` without landmarks, with and without the jaw-opening and smile start
+(jaw_start.h).
 Errors in % of the outer-eye-corner distance over the narrow face area: surface (both ways),
 per-vertex correspondence, and correspondence around the mouth (within 30 % of the eye distance
 of a mouth landmark). With --lip-holes N, also N closed-mouth faces with a hole of 15, 25 and 35 %
@@ -69,6 +70,7 @@ def main():
             error = np.linalg.norm(r["fitted"][:syn.NARROW_VERTICES] - truth[:syn.NARROW_VERTICES], axis=1) / eye * 100
             s["mouth_correspondence_pct"] = float(error[mouth].mean())
             s["jaw_open"] = r["report"]["auto_alignment"].get("jaw_open")
+            s["smile"] = r["report"]["auto_alignment"].get("smile")
             rows[key].append(s)
             scan[key] = s
         scans.append(scan)
