@@ -19,6 +19,7 @@
 #include "tsplinemm/fit/fit_scan.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/io/text.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/timing.h"
 
@@ -137,7 +138,7 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
   std::map<std::string, int> outputs = {{kBatchSummary, 0}};  // file name -> line naming it
   std::string line;
   for (int number = 1; std::getline(in, line); ++number) {
-    if (number == 1 && line.rfind("\xEF\xBB\xBF", 0) == 0) line.erase(0, 3);  // UTF-8 BOM
+    if (number == 1) line = std::string(io::strip_utf8_bom(line));
     if (const size_t hash = line.find('#'); hash != std::string::npos) line.erase(hash);
     std::vector<std::string> fields;
     if (line.find('\t') != std::string::npos) {

@@ -5,14 +5,9 @@
 #include <string_view>
 #include <system_error>
 
-namespace tsplinemm::io {
+#include "tsplinemm/io/text.h"
 
-// Some Windows editors and exporters begin UTF-8 text with a byte order mark (EF BB BF); a
-// reader that does not drop it sees it as part of the first word.
-inline std::string_view strip_utf8_bom(std::string_view text) {
-  if (text.compare(0, 3, "\xEF\xBB\xBF") == 0) text.remove_prefix(3);
-  return text;
-}
+namespace tsplinemm::io {
 
 enum class FieldResult { kOk, kNotANumber, kOutOfRange };
 
