@@ -83,6 +83,7 @@ def main():
                "kinect": {m: [] for m in METHODS}, "seconds": {m: [] for m in METHODS},
                "neutral": {m: [] for m in METHODS}, "half": {m: [] for m in METHODS}}
     heat = {m: np.zeros(syn.FACE_VERTICES) for m in METHODS}
+    held_out_floor = []
     for sample in range(a.samples):
         # Table 2: neutral.
         posed, neutral = syn.draw_face(fk, rng)
@@ -105,6 +106,11 @@ def main():
         verts, faces = syn.subdivide(posed, tris, rng)
         idx, lm = syn.landmark_clicks(fk, posed, rng)
         eye = np.linalg.norm(posed[syn.EYE_CORNERS[0]] - posed[syn.EYE_CORNERS[1]])
+        # What the held-out expression alone costs the identity: the true neutral with only that
+        # expression on (every in-model expression taken away exactly), scored like the fits.
+        kept = neutral + sum(w * fk.expression_modes[fk.expression_names.index(n)][:syn.FACE_VERTICES]
+                             for n, w in expr.items() if n in held_out)
+        held_out_floor.append(syn.scores(tsm, kept, neutral, tris, tris, eye)["surface_pct"])
         for m in METHODS:
             r = fitter.fit(verts, faces, idx, lm, method=m)
             s = syn.scores(tsm, r["fitted"], posed, tris, tris, eye)
@@ -196,8 +202,16 @@ def main():
     # Per Table 3 scan: its expressions (the held-out one included) and each method's identity
     # error, to see how the error follows the expression the model does not have.
     per_scan = [{"expressions": results["table3"][METHODS[0]][i]["expressions"],
-                 "identity_pct": {m: results["table3"][m][i]["identity_pct"] for m in METHODS}}
+                 "identity_pct": {m: results["table3"][m][i]["identity_pct"] for m in METHODS},
+                 "held_out_expression_alone_pct": held_out_floor[i]}
                 for i in range(a.samples)]
+    glb_identity = summary["3dmm-global"]["table3_identity_pct"]
+    floor = float(np.mean(held_out_floor))
+    summary["table3_held_out_expression_alone_pct"] = floor
+    table += (f"\n\nTable 3 identity ÷ 3DMM_Glb's: T-splineMM_Ref "
+              f"{100 * summary['tsmm-ref']['table3_identity_pct'] / glb_identity:.0f} %; the held-out "
+              f"expression alone (the true neutral with only it on) {floor:.3f} % = "
+              f"{100 * floor / glb_identity:.0f} % of 3DMM_Glb's")
     (out / "evaluation.json").write_text(json.dumps({"samples": a.samples, "seed": a.seed, "summary": summary,
                                                      "ordering_paired": paired, "table3_scans": per_scan},
                                                     indent=2))

@@ -269,6 +269,30 @@ def test_expression_scan_separates_identity(tsm, fitter, facekit):
     assert errors["tsmm-ref"][2] < 0.6 * errors["3dmm-global"][2], errors
 
 
+def test_first_fit_of_a_model_separates_like_later_ones(tsm, model_path, facekit):
+    """A model's first fit factorises the identity separation on a thread of its own while it
+    fits (a one-shot command line call no longer pays it at the end): its neutral face is the
+    later fits': bit for bit when the same scan is fitted again, and a fresh model's first fit of
+    another scan is the fit of that scan after this one (up to rounding: the separation's cached
+    columns for the weights held at 0 are summed in the order earlier fits found them)."""
+    tris = syn.face_triangles(facekit)
+    scans = []
+    for seed in (5, 6):
+        rng = np.random.default_rng(seed)
+        posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.5, "mouthSmile_L": 0.6})
+        verts, faces = syn.subdivide(posed, tris, rng)
+        scans.append((verts, faces) + syn.landmark_clicks(facekit, posed, rng))
+    fresh = tsm.Fitter(tsm.load_model(str(model_path)))
+    first = fresh.fit(*scans[0], method="tsmm-ref")
+    assert np.abs(first["neutral"] - first["fitted"]).max() > 1.0  # the expression was taken away
+    other = fresh.fit(*scans[1], method="tsmm-ref")
+    again = fresh.fit(*scans[0], method="tsmm-ref")
+    for key in ("fitted", "neutral", "expression"):
+        np.testing.assert_array_equal(first[key], again[key])
+    second = tsm.Fitter(tsm.load_model(str(model_path))).fit(*scans[1], method="tsmm-ref")
+    assert np.abs(second["neutral"] - other["neutral"]).max() < 1e-9 * np.abs(other["neutral"]).max()
+
+
 def test_neutral_face_has_its_mouth_closed(tsm, fitter, facekit):
     """A neutral face has its mouth closed (paper Sec. 3.3.2): the identity separation holds the
     neutral's inner-lip and eyelid openings to its identity part's and the units to one weight

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <nlohmann/json.hpp>
+#include <future>
 #include <optional>
 
 #include "tsplinemm/error.h"
@@ -253,6 +254,14 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   if (scan_points.rows() < 100)
     throw Error("the scan has only " + std::to_string(scan_points.rows()) +
                 " distinct points: too few to fit a face");
+  const bool tspline =
+      options.method == FitMethod::tsmm_ref || options.method == FitMethod::tsmm_su;
+  const bool separate = tspline && options.expressions && options.separation.enabled &&
+                        model.expression_modes() > 0;
+  // (Its destructor waits for it, also when the fit throws or is cancelled.)
+  const std::future<void> separator_ready =
+      separate ? factorise_separator_in_background(problem, options.subspace, options.separation)
+               : std::future<void>();
 
   // π: landmarks (Umeyama) or the automatic initialisation, then robust ICP.
   report_progress(options, "aligning", 0.05);
@@ -522,8 +531,6 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   };
 
   // Algorithm 1 (or the baselines' equivalent loop): correspondences, solve, update S̄1 and π.
-  const bool tspline =
-      options.method == FitMethod::tsmm_ref || options.method == FitMethod::tsmm_su;
   std::unique_ptr<VertexBaseline> baseline;
   if (!tspline)
     baseline = std::make_unique<VertexBaseline>(
@@ -643,8 +650,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   // The expression to take away for the neutral face, from the finished fit (the fit itself
   // stays as it is): the neutral face is the fit minus Σ β P_ex and minus ξ_ex.
   t0 = Clock::now();
-  if (tspline && options.expressions && options.separation.enabled &&
-      model.expression_modes() > 0) {
+  if (separate) {
     const IdentitySeparation sep = identity_separator(problem, options.subspace, options.separation)
                                        ->separate(out.control_points, &xi_ex);
     out.identity = sep.identity;

@@ -1,5 +1,7 @@
 #include "tsplinemm/fit/separate_identity.h"
 
+#include <omp.h>
+
 namespace tsplinemm::fit {
 namespace {
 
@@ -34,6 +36,10 @@ bool IdentitySeparator::made_for(const FitProblem& problem, const SubspaceOption
          o.contour_gaps == subspace_.contour_gaps;
 }
 
+void IdentitySeparator::factorise() {
+  if (!factorised_) separate(problem_->model->mean);  // (the solution is not needed)
+}
+
 IdentitySeparation IdentitySeparator::separate(const Eigen::MatrixX3d& control_points,
                                                const Eigen::MatrixX3d* expression_detail) {
   const FitProblem& p = *problem_;
@@ -46,6 +52,7 @@ IdentitySeparation IdentitySeparator::separate(const Eigen::MatrixX3d& control_p
     // The fitter keeps its factor (all weights 1: every call reuses it) and its last solution.
     const std::lock_guard<std::mutex> lock(mutex_);
     sol = fitter_.solve(targets, weights, control_points, &gap_reference);
+    factorised_ = true;
   }
   IdentitySeparation out;
   out.identity = sol.identity;
@@ -65,6 +72,23 @@ std::shared_ptr<IdentitySeparator> identity_separator(const FitProblem& problem,
   if (!slot.separator || !slot.separator->made_for(problem, subspace, options))
     slot.separator = std::make_shared<IdentitySeparator>(problem, subspace, options);
   return slot.separator;
+}
+
+std::future<void> factorise_separator_in_background(const FitProblem& problem,
+                                                    const SubspaceOptions& subspace,
+                                                    const SeparationOptions& options) {
+  if (problem.separator_slot) {
+    SeparatorSlot& slot = *problem.separator_slot;
+    const std::lock_guard<std::mutex> lock(slot.mutex);
+    if (slot.separator && slot.separator->made_for(problem, subspace, options) &&
+        slot.separator->factorised())
+      return {};
+  }
+  return std::async(std::launch::async, [&problem, subspace, options] {
+    // One thread: the fit's own parallel regions have the cores.
+    omp_set_num_threads(1);
+    identity_separator(problem, subspace, options)->factorise();
+  });
 }
 
 }  // namespace tsplinemm::fit

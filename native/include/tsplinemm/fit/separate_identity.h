@@ -3,6 +3,8 @@
 // Table 3): which part of the fitted control points is the expression to take away for the
 // neutral face S(u; α, ξ_id).
 #include <Eigen/Core>
+#include <atomic>
+#include <future>
 #include <memory>
 #include <mutex>
 
@@ -68,11 +70,18 @@ class IdentitySeparator {
   bool made_for(const FitProblem& problem, const SubspaceOptions& subspace,
                 const SeparationOptions& options) const;
 
+  /// Factorises the separation's normal matrix now (the first separate() does it otherwise).
+  void factorise();
+
+  /// Whether the normal matrix is factorised (a separate() costs only solves).
+  bool factorised() const { return factorised_; }
+
  private:
   const FitProblem* problem_;
   SubspaceOptions subspace_;
   std::mutex mutex_;
   SubspaceFitter fitter_;
+  std::atomic<bool> factorised_{false};
 };
 
 /// Where a FitProblem keeps its separator (FitProblem::separator_slot).
@@ -86,5 +95,15 @@ struct SeparatorSlot {
 std::shared_ptr<IdentitySeparator> identity_separator(const FitProblem& problem,
                                                       const SubspaceOptions& subspace,
                                                       const SeparationOptions& options);
+
+/// Makes and factorises the problem's separator on a thread of its own while a fit runs, when
+/// it is not factorised yet: a model's first fit (a one-shot command line call) then finds it
+/// ready instead of paying ~0.3-0.6 s for it at the end. The fit keeps the cores busy only
+/// ~1.3 of 2 on average, so the extra thread mostly uses what the fit leaves.
+/// @returns the thread's future (wait on it before returning from the fit, also on errors);
+///          invalid when there is nothing to do
+std::future<void> factorise_separator_in_background(const FitProblem& problem,
+                                                    const SubspaceOptions& subspace,
+                                                    const SeparationOptions& options);
 
 }  // namespace tsplinemm::fit
