@@ -5,8 +5,8 @@
 #include <array>
 #include <chrono>
 #include <cmath>
-#include <nlohmann/json.hpp>
 #include <future>
+#include <nlohmann/json.hpp>
 #include <optional>
 
 #include "tsplinemm/error.h"
@@ -256,8 +256,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                 " distinct points: too few to fit a face");
   const bool tspline =
       options.method == FitMethod::tsmm_ref || options.method == FitMethod::tsmm_su;
-  const bool separate = tspline && options.expressions && options.separation.enabled &&
-                        model.expression_modes() > 0;
+  const bool separate =
+      tspline && options.expressions && options.separation.enabled && model.expression_modes() > 0;
   // (Its destructor waits for it, also when the fit throws or is cancelled.)
   const std::future<void> separator_ready =
       separate ? factorise_separator_in_background(problem, options.subspace, options.separation)
