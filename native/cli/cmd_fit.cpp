@@ -8,9 +8,11 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
 #include <thread>
 
@@ -63,18 +65,27 @@ fit::FitOptions fit_options(const FitArgs& a) {
   return options;
 }
 
+// A scan and its landmarks as read from their files.
+struct ScanInput {
+  io::Mesh scan;
+  std::optional<io::Landmarks> landmarks;  // none: no landmark file given
+};
+
+ScanInput read_scan_input(const std::string& scan_path, const std::string& landmarks_path) {
+  ScanInput input{io::read_mesh(scan_path), std::nullopt};
+  if (!landmarks_path.empty()) input.landmarks = io::read_landmarks(landmarks_path);
+  return input;
+}
+
 // Fits one scan and writes its files (out, and neutral_out / report when not empty). Everything
 // is computed before anything is written, and each file is written atomically. Returns the line
 // printed for it.
 nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& problem,
-                             const fit::FitOptions& options, const std::string& scan_path,
-                             const std::string& landmarks_path, const std::string& out,
-                             const std::string& neutral_out, const std::string& report_path) {
-  const io::Mesh scan = io::read_mesh(scan_path);
-  io::Landmarks landmarks;
-  if (!landmarks_path.empty()) landmarks = io::read_landmarks(landmarks_path);
+                             const fit::FitOptions& options, const ScanInput& input,
+                             const std::string& out, const std::string& neutral_out,
+                             const std::string& report_path) {
   const fit::FitResult result =
-      fit::fit_scan(problem, scan, landmarks_path.empty() ? nullptr : &landmarks, options);
+      fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
   nlohmann::json report = nlohmann::json::parse(result.report_json);
   report["output"] = out;
   report["huge_pages"] = on_huge_pages();  // the run's memory setting (main.cpp), with its times
@@ -106,9 +117,13 @@ int run_fit(const FitArgs& a) {
                 {{"--scan", a.scan}, {"--landmarks", a.landmarks}, {"--model", a.model}});
   const model::Model m = model::load_model(a.model);
   const fit::FitOptions options = fit_options(a);
+  // The scan is read while the model's operators are built (~1 s; reading a million-point OBJ
+  // takes seconds too). A reading error surfaces once they are built, as before.
+  std::future<ScanInput> reading =
+      std::async(std::launch::async, read_scan_input, a.scan, a.landmarks);
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const nlohmann::json line =
-      fit_and_write(m, problem, options, a.scan, a.landmarks, a.out, a.neutral_out, a.report);
+      fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report);
   std::printf("%s\n", line.dump().c_str());
   return 0;
 }
@@ -217,8 +232,9 @@ int run_fit_batch(const BatchArgs& a) {
       nlohmann::json line;
       try {
         const std::vector<std::string> files = batch_outputs(e.stem);
-        line = fit_and_write(m, problem, options, e.scan, e.landmarks, (dir / files[0]).string(),
-                             (dir / files[1]).string(), (dir / files[2]).string());
+        line = fit_and_write(m, problem, options, read_scan_input(e.scan, e.landmarks),
+                             (dir / files[0]).string(), (dir / files[1]).string(),
+                             (dir / files[2]).string());
         line["ok"] = true;
       } catch (const std::bad_alloc&) {
         line = {{"ok", false}, {"error", "out of memory"}};
