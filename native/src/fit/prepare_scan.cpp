@@ -135,8 +135,8 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
     faces.push_back(t);
   }
 
-  // Normalise: centre at the mean, scale to RMS radius 1 (relative precision is kept, so any
-  // magnitude the file can hold works the same).
+  // Normalise: centre at the mean, scale to RMS radius 1, both over the points near the scan
+  // (relative precision is kept, so any magnitude the file can hold works the same).
   const auto [centre, radius] = robust_centre_and_radius(points);
   if (!(radius > 0) || !std::isfinite(radius))
     throw Error("the scan has no extent (all its points are at the same position)");
