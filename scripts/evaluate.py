@@ -207,12 +207,12 @@ def main():
                 for i in range(a.samples)]
     glb_identity = summary["3dmm-global"]["table3_identity_pct"]
     floor = float(np.mean(held_out_floor))
-    summary["table3_held_out_expression_alone_pct"] = floor
     table += (f"\n\nTable 3 identity ÷ 3DMM_Glb's: T-splineMM_Ref "
               f"{100 * summary['tsmm-ref']['table3_identity_pct'] / glb_identity:.0f} %; the held-out "
               f"expression alone (the true neutral with only it on) {floor:.3f} % = "
               f"{100 * floor / glb_identity:.0f} % of 3DMM_Glb's")
     (out / "evaluation.json").write_text(json.dumps({"samples": a.samples, "seed": a.seed, "summary": summary,
+                                                     "table3_held_out_expression_alone_pct": floor,
                                                      "ordering_paired": paired, "table3_scans": per_scan},
                                                     indent=2))
     (out / "evaluation.md").write_text(table + "\n")
