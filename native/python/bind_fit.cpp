@@ -71,6 +71,8 @@ const std::map<std::string, TuningOption>& tuning_options() {
        {0, 1, [](fit::FitOptions& o, double v) { o.separation.nonnegative_expressions = v != 0; }}},
       {"separation_contour_gaps",
        {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.contour_gaps = v; }}},
+      {"contour_reference_mean",
+       {0, 1, [](fit::FitOptions& o, double v) { o.details.contour_reference_mean = v != 0; }}},
       {"separate_identity",
        {0, 1, [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }}},
       {"jaw_start", {0, 1, [](fit::FitOptions& o, double v) { o.jaw_start = v != 0; }}},
@@ -189,7 +191,9 @@ void bind_fit(py::module_& m) {
           "(template\n"
           "vertices in the scan frame), coefficients, control points, report. tuning: dict of\n"
           "subspace_smoothness, subspace_prior, expression_prior, detail_smoothness,\n"
-          "identity_smoothness, contour, subspace_rounds, detail_rounds, trim_factor,\n"
+          "identity_smoothness, contour, contour_reference_mean (0/1: E_c toward the mean face's\n"
+          "contours, or toward Algorithm 1's identity part), subspace_rounds, detail_rounds, "
+          "trim_factor,\n"
           "unobserved_ridge, ridge, expression_ridge, active_expression_ridge,\n"
           "separation_prior, separation_expression_prior, separation_expression_coupling,\n"
           "separation_nonnegative (0/1: blend-shape weights >= 0), separate_identity (0/1),\n"

@@ -299,6 +299,15 @@ fit::DetailSolution dense_details(const fit::FitProblem& p, const Data& d,
   const Dense x = k.llt().solve(rhs);
   out.identity_detail = x.topRows(n);
   out.expression_detail = x.bottomRows(n);
+  if (o.contour_reference_mean) {
+    // The same fitted detail, split by E_c toward the mean face's contours: ξ_ex minimises the
+    // identity part's terms and the ridges for the fixed sum ξ_id + ξ_ex.
+    const Dense c = mu3 * qs + mu4 * qc + Dense(ra.asDiagonal());
+    const Eigen::MatrixX3d sum = out.identity_detail + out.expression_detail;
+    const Eigen::MatrixX3d r_mean = r_id + mu4 * qc * (p.model->mean - identity);
+    out.expression_detail = (c + Dense(re.asDiagonal())).llt().solve(Dense(c * sum - r_mean));
+    out.identity_detail = sum - out.expression_detail;
+  }
   return out;
 }
 
@@ -311,8 +320,9 @@ TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
   const Eigen::MatrixX3d identity = m.mean + 0.01 * Eigen::MatrixX3d::Random(n, 3);
   const Eigen::MatrixX3d ref_full = full + 0.005 * Eigen::MatrixX3d::Random(n, 3);
   const Eigen::MatrixX3d ref_id = identity + 0.005 * Eigen::MatrixX3d::Random(n, 3);
-  for (bool expressions : {true, false}) {
+  for (auto [expressions, to_mean] : {std::pair{true, true}, {true, false}, {false, true}}) {
     fit::DetailOptions o;
+    o.contour_reference_mean = to_mean;
     o.unobserved_ridge = 0;
     o.ridge = 1e-4;
     o.active_expression_ridge = 0.05;
@@ -324,8 +334,10 @@ TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
     const fit::DetailSolution want = dense_details(p, d, full, identity, ref_full, ref_id, o);
     const double scale = want.identity_detail.norm() + want.expression_detail.norm();
     ASSERT_GT(scale, 1e-6);
-    EXPECT_LT((got.identity_detail - want.identity_detail).norm(), 1e-7 * scale) << expressions;
-    EXPECT_LT((got.expression_detail - want.expression_detail).norm(), 1e-7 * scale) << expressions;
+    EXPECT_LT((got.identity_detail - want.identity_detail).norm(), 1e-7 * scale)
+        << expressions << to_mean;
+    EXPECT_LT((got.expression_detail - want.expression_detail).norm(), 1e-7 * scale)
+        << expressions << to_mean;
     if (expressions) {
       EXPECT_GT(got.iterations, 0);
       EXPECT_LT(got.iterations, o.max_iterations);

@@ -18,7 +18,8 @@ MIRROR = list(range(16, -1, -1)) + list(range(26, 16, -1)) + [27, 28, 29, 30, 35
 
 @pytest.fixture(scope="module")
 def facekit(tsm, ict_dir):
-    return tsm.read_facekit(ict_dir, identity_modes=100, expressions=["jawOpen", "mouthSmile_L", "eyeBlink_L"])
+    return tsm.read_facekit(ict_dir, identity_modes=100,
+                            expressions=["jawOpen", "mouthSmile_L", "eyeBlink_L", "mouthFunnel"])
 
 
 @pytest.fixture(scope="module")
@@ -323,6 +324,29 @@ def test_neutral_face_has_its_mouth_closed(tsm, fitter, facekit):
         assert errors[0] < 0.85 * errors[1], (seed, errors)
     now, then = np.mean(gaps[0::2]), np.mean(gaps[1::2])
     assert now < 0.85 * then, gaps
+
+
+def test_contour_term_holds_the_identity_to_the_mean_faces_contours(tsm, fitter, facekit):
+    """E_c (Eq. 8) compares the identity part's eye and mouth contours with the mean face's, as
+    in the paper (neutral faces are alike there in second order), when it splits the fitted
+    detail into identity and expression, not with Algorithm 1's identity part, whose per-unit
+    identity coefficients already follow part of the expression: a funnelled mouth the model has
+    no blend shape for then leaves less of itself in the neutral face (measured: 0.967 / 0.881 /
+    1.124 % against 0.985 / 0.918 / 1.134 % of the eye distance)."""
+    tris = syn.face_triangles(facekit)
+    errors = []
+    for seed in (1, 2, 3):
+        rng = np.random.default_rng(seed)
+        posed, neutral = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.3, "mouthFunnel": 0.7})
+        verts, faces = syn.subdivide(posed, tris, rng)
+        idx, lm = syn.landmark_clicks(facekit, posed, rng)
+        eye = np.linalg.norm(posed[syn.EYE_CORNERS[0]] - posed[syn.EYE_CORNERS[1]])
+        errors.append([syn.scores(tsm, fitter.fit(verts, faces, idx, lm, method="tsmm-ref",
+                                                  tuning={"contour_reference_mean": t})["neutral"],
+                                  neutral, tris, tris, eye)["surface_pct"] for t in (1, 0)])
+    errors = np.array(errors)
+    assert (errors[:, 0] < errors[:, 1]).all(), errors
+    assert errors[:, 0].mean() < 0.99 * errors[:, 1].mean(), errors
 
 
 def test_vertex_distance_is_to_the_scan_surface_or_its_points(tsm, fitter, neutral_scan):

@@ -31,8 +31,8 @@ void factorize(Solver& solver, bool& analysed, const Sparse& m) {
 }  // namespace
 
 struct DetailSolvers {
-  Solver total, preconditioner;
-  bool total_analysed = false, preconditioner_analysed = false;
+  Solver total, preconditioner, split;
+  bool total_analysed = false, preconditioner_analysed = false, split_analysed = false;
 };
 
 struct DetailSolverPool {
@@ -237,7 +237,13 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
 #pragma omp section
     factorize_guarded(solvers_->total, solvers_->total_analysed, a1);
 #pragma omp section
-    factorize_guarded(solvers_->preconditioner, solvers_->preconditioner_analysed, preconditioner);
+    {
+      factorize_guarded(solvers_->preconditioner, solvers_->preconditioner_analysed,
+                        preconditioner);
+      if (o.contour_reference_mean)
+        factorize_guarded(solvers_->split, solvers_->split_analysed,
+                          on_pattern(c_values, ridge_a + ridge_e));
+    }
   }
   if (failure) std::rethrow_exception(failure);
   auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
@@ -248,7 +254,10 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   const Eigen::MatrixX3d rhs = -b2 + c * solve_three(s1, Eigen::MatrixX3d(b1 + b2));
 
   // Preconditioned conjugate gradients, one independent run per coordinate (column).
-  Eigen::MatrixX3d e = start ? start->expression_detail : Eigen::MatrixX3d::Zero(n, 3);
+  Eigen::MatrixX3d e = Eigen::MatrixX3d::Zero(n, 3);
+  if (start)
+    e = start->unsplit_expression_detail.rows() == n ? start->unsplit_expression_detail
+                                                     : start->expression_detail;
   Eigen::MatrixX3d r = rhs - schur(e);
   Eigen::MatrixX3d z = solve_three(s2, r);
   Eigen::MatrixX3d d = z;
@@ -269,6 +278,15 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     rz = rz_next;
   }
   const Eigen::MatrixX3d s = solve_three(s1, Eigen::MatrixX3d(b1 + b2 + c * e));
+  out.unsplit_expression_detail = e;
+  if (o.contour_reference_mean) {
+    // For the fitted detail s, the split minimising Eq. (8) solves (C + R_e) ξ_ex = C s - b2.
+    // With E_c's C̄ the mean face's contours instead of the identity part's own, b2 gains
+    // μ4 Q_c (P̄ - P_α): the fit stays the same (a real scan's contours are not pulled to the
+    // mean face's) and only which part of it is expression moves.
+    e -= solve_three(solvers_->split,
+                     Eigen::MatrixX3d(mu4 * (p.contour * (p.model->mean - identity_base))));
+  }
   out.identity_detail = s - e;
   out.expression_detail = e;
   out.iterations = it;

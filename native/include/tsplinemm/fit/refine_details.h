@@ -17,6 +17,12 @@ struct DetailOptions {
   double identity_smoothness = 2e-2;
   /// λ4/λ1: E_c, second-order shape of the eye and mouth contours of the identity part.
   double contour = 1.0;
+  /// E_c's reference C̄ (Eq. 8): the mean face's contours, as in the paper (neutral faces are
+  /// alike there in second order), so contour shape the expression gave Algorithm 1's per-unit α
+  /// moves to ξ_ex; false: the identity part S(u; α) itself (E_c then only keeps ξ_id from
+  /// bending the contours further). Expression fits only: a neutral scan's identity part is the
+  /// whole fit.
+  bool contour_reference_mean = true;
   /// Small ridge on ξ_id and ξ_ex (relative to the data term's mean diagonal): details stay
   /// zero where nothing constrains them.
   double ridge = 1e-6;
@@ -64,7 +70,10 @@ DetailOperators make_detail_operators(const FitProblem& problem);
 
 struct DetailSolution {
   Eigen::MatrixX3d identity_detail, expression_detail;  ///< ξ_id, ξ_ex (n x 3)
-  int iterations = 0;                                   ///< conjugate-gradient iterations
+  /// ξ_ex of the solve before the split toward the mean face's contours (the next round's
+  /// starting point: the conjugate gradients solve for it).
+  Eigen::MatrixX3d unsplit_expression_detail;
+  int iterations = 0;  ///< conjugate-gradient iterations
 };
 
 /// Eq. (8) for a sequence of correspondence sets: keeps the sparse factorisations' symbolic
