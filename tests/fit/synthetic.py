@@ -134,6 +134,18 @@ FACE_AREA_EXPRESSIONS = ["mouthSmile_L", "mouthSmile_R", "jawOpen", "eyeBlink_L"
                          "browInnerUp_L"]
 
 
+def expression_scan(facekit, seed, expressions):
+    """A random identity of all 100 modes with `expressions` on, re-triangulated, landmarks
+    clicked, in the model's frame and units. Returns (vertices, faces, landmark indices, landmark
+    positions, true posed face, true neutral face, eye distance)."""
+    rng = np.random.default_rng(seed)
+    posed, neutral = draw_face(facekit, rng, expressions=expressions)
+    verts, faces = subdivide(posed, face_triangles(facekit), rng)
+    idx, lm = landmark_clicks(facekit, posed, rng)
+    eye = np.linalg.norm(posed[EYE_CORNERS[0]] - posed[EYE_CORNERS[1]])
+    return verts, faces, idx, lm, posed, neutral, eye
+
+
 def face_area_scan(facekit, seed):
     """Another person's face area only (as face scanners crop it): a random identity of all 100
     modes with two random expressions of `facekit`'s, re-triangulated, in mm in a random pose.

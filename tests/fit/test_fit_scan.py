@@ -246,12 +246,9 @@ def test_landmark_free_fit_of_a_smiling_face_with_a_hole_between_the_lips(tsm, f
 
 
 def test_expression_scan_separates_identity(tsm, fitter, facekit):
-    rng = np.random.default_rng(5)
     tris = syn.face_triangles(facekit)
-    posed, neutral = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.6, "mouthSmile_L": 0.5})
-    verts, faces = syn.subdivide(posed, tris, rng)
-    idx, lm = syn.landmark_clicks(facekit, posed, rng)
-    eye = np.linalg.norm(posed[1507] - posed[3721])
+    verts, faces, idx, lm, posed, neutral, eye = syn.expression_scan(
+        facekit, 5, {"jawOpen": 0.6, "mouthSmile_L": 0.5})
     errors = {}
     for method in ["3dmm-global", "tsmm-ref"]:
         r = fitter.fit(verts, faces, idx, lm, method=method)
@@ -307,11 +304,8 @@ def test_neutral_face_has_its_mouth_closed(tsm, fitter, facekit):
     before = {"separation_contour_gaps": 0, "separation_expression_coupling": 10}
     gaps = []
     for seed in (1, 2, 3):
-        rng = np.random.default_rng(seed)
-        posed, neutral = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.7, "mouthSmile_L": 0.4})
-        verts, faces = syn.subdivide(posed, tris, rng)
-        idx, lm = syn.landmark_clicks(facekit, posed, rng)
-        eye = np.linalg.norm(posed[syn.EYE_CORNERS[0]] - posed[syn.EYE_CORNERS[1]])
+        verts, faces, idx, lm, posed, neutral, eye = syn.expression_scan(
+            facekit, seed, {"jawOpen": 0.7, "mouthSmile_L": 0.4})
 
         def opening(v):
             return np.linalg.norm(v[lips[0]] - v[lips[1]], axis=1).mean() / eye * 100
@@ -336,11 +330,8 @@ def test_contour_term_holds_the_identity_to_the_mean_faces_contours(tsm, fitter,
     tris = syn.face_triangles(facekit)
     errors = []
     for seed in (1, 2, 3):
-        rng = np.random.default_rng(seed)
-        posed, neutral = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.3, "mouthFunnel": 0.7})
-        verts, faces = syn.subdivide(posed, tris, rng)
-        idx, lm = syn.landmark_clicks(facekit, posed, rng)
-        eye = np.linalg.norm(posed[syn.EYE_CORNERS[0]] - posed[syn.EYE_CORNERS[1]])
+        verts, faces, idx, lm, posed, neutral, eye = syn.expression_scan(
+            facekit, seed, {"jawOpen": 0.3, "mouthFunnel": 0.7})
         errors.append([syn.scores(tsm, fitter.fit(verts, faces, idx, lm, method="tsmm-ref",
                                                   tuning={"contour_reference_mean": t})["neutral"],
                                   neutral, tris, tris, eye)["surface_pct"] for t in (1, 0)])
