@@ -69,6 +69,8 @@ const std::map<std::string, TuningOption>& tuning_options() {
        {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.expression_coupling = v; }}},
       {"separation_nonnegative",
        {0, 1, [](fit::FitOptions& o, double v) { o.separation.nonnegative_expressions = v != 0; }}},
+      {"separation_min_expression_weight",
+       {0, 1, [](fit::FitOptions& o, double v) { o.separation.min_expression_weight = v; }}},
       {"separation_contour_gaps",
        {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.contour_gaps = v; }}},
       {"contour_reference_mean",
@@ -196,7 +198,9 @@ void bind_fit(py::module_& m) {
           "trim_factor,\n"
           "unobserved_ridge, ridge, expression_ridge, active_expression_ridge,\n"
           "separation_prior, separation_expression_prior, separation_expression_coupling,\n"
-          "separation_nonnegative (0/1: blend-shape weights >= 0), separate_identity (0/1),\n"
+          "separation_nonnegative (0/1: blend-shape weights >= 0), "
+          "separation_min_expression_weight\n"
+          "(0..1: weaker expressions stay in the neutral face), separate_identity (0/1),\n"
           "try_common_axes (0/1: without landmarks, also try other axis conventions when\n"
           "up/forward find no face), jaw_start (0/1: without landmarks, start from the jaw\n"
           "opening that meets the scan best), smile_start (0/1: then also from a smile of the\n"

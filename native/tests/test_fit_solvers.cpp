@@ -471,6 +471,34 @@ TEST(SeparateIdentity, NonnegativeExpressionsEqualTheReducedDenseSolve) {
   }
 }
 
+// An expression the separation finds weaker than the smallest weight it takes for one stays in
+// the neutral face (held at 0 in every unit); a strong one is still taken away.
+TEST(SeparateIdentity, ExpressionsBelowTheSmallestWeightStayInTheNeutralFace) {
+  const model::Model m = small_model(4, 3, 23);
+  const fit::FitProblem p = fit::make_fit_problem(m);
+  const int n = m.control_points();
+  auto expression = [&](int e) {
+    Eigen::MatrixX3d x(n, 3);
+    for (int i = 0; i < n; ++i) x.row(i) = m.expression_basis.block<3, 1>(3 * i, e).transpose();
+    return x;
+  };
+  const Eigen::MatrixX3d fitted = m.mean + 0.1 * expression(0) + 0.8 * expression(2);
+  fit::SeparationOptions all;
+  all.min_expression_weight = 0;
+  const fit::IdentitySeparation kept = fit::identity_separator(p, {}, all)->separate(fitted);
+  const fit::SeparationOptions defaults;
+  ASSERT_GT(defaults.min_expression_weight, 0);
+  const fit::IdentitySeparation sep = fit::identity_separator(p, {}, defaults)->separate(fitted);
+  // Without the smallest weight the weak one is found (weaker than it is: the prior)...
+  EXPECT_GT(kept.expression.row(0).mean(), 0.01);
+  EXPECT_LT(kept.expression.row(0).mean(), defaults.min_expression_weight);
+  // ...with it, it is not, and the strong one still is.
+  EXPECT_EQ(sep.expression.row(0).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_GE(sep.expression.row(2).mean(), defaults.min_expression_weight);
+  EXPECT_LT((sep.identity_control_points - m.mean - 0.1 * expression(0)).norm(),
+            (kept.identity_control_points - m.mean - 0.1 * expression(0)).norm());
+}
+
 // A face that is the mean plus one expression at full weight: the separation takes most of it
 // away as expression and leaves the identity part near the mean.
 TEST(SeparateIdentity, ExpressionOfTheModelIsTakenAsExpression) {

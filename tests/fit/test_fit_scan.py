@@ -340,6 +340,24 @@ def test_contour_term_holds_the_identity_to_the_mean_faces_contours(tsm, fitter,
     assert errors[:, 0].mean() < 0.99 * errors[:, 1].mean(), errors
 
 
+def test_weak_expressions_stay_in_the_neutral_face(tsm, fitter, facekit):
+    """The identity separation takes an expression away only when it finds it at a weight of at
+    least 0.15: weaker ones are mostly identity detail read as a blend shape, so on faces
+    without an expression, fitted with the expressions on (the usual scan), the neutral face
+    stays closer to the true one (measured: 0.114 / 0.123 / 0.155 / 0.127 % of the eye distance,
+    against 0.114 / 0.123 / 0.155 / 0.299 % when every weight found is taken away)."""
+    tris = syn.face_triangles(facekit)
+    errors = []
+    for seed in (1, 2, 3, 4):
+        verts, faces, idx, lm, posed, neutral, eye = syn.expression_scan(facekit, seed, {})
+        errors.append([syn.scores(tsm, fitter.fit(verts, faces, idx, lm, method="tsmm-ref",
+                                                  tuning={"separation_min_expression_weight": t})[
+                                                      "neutral"],
+                                  neutral, tris, tris, eye)["surface_pct"] for t in (0.15, 0)])
+    errors = np.array(errors)
+    assert errors[:, 0].mean() < 0.9 * errors[:, 1].mean(), errors
+
+
 def test_vertex_distance_is_to_the_scan_surface_or_its_points(tsm, fitter, neutral_scan):
     """The per-vertex error (the add-on's heat map, the report's mean distance) is the distance to
     the scan's surface for a mesh (not to its nearest vertex, ~the vertex spacing even for a

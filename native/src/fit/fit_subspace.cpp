@@ -290,15 +290,24 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
   if (!x.allFinite()) throw Error("fit_subspace: the system could not be solved");
   if (options.nonnegative_expressions && n_ex > 0 && changed.empty()) {
     // Blend-shape weights are >= 0: the negative ones are held at 0 and the rest re-solved
-    // (x = x0 - A⁻¹E λ with Eᵀx = 0 for the held entries E), until none is negative.
+    // (x = x0 - A⁻¹E λ with Eᵀx = 0 for the held entries E), until none is negative; so are
+    // the expressions below the smallest weight taken for one, in every unit.
     const Eigen::VectorXd x0 = x;
     std::vector<int> held;
-    for (int round = 0; round < 8; ++round) {
+    auto hold = [&](int k) {
+      if (std::find(held.begin(), held.end(), k) == held.end()) held.push_back(k);
+    };
+    for (int round = 0; round < 16; ++round) {
       const size_t before = held.size();
       for (int g = 0; g < ng; ++g)
+        for (int e = 0; e < n_ex; ++e)
+          if (x(g * modes + n_id + e) < 0) hold(g * modes + n_id + e);
+      if (held.size() == before && options.min_expression_weight > 0)
         for (int e = 0; e < n_ex; ++e) {
-          const int k = g * modes + n_id + e;
-          if (x(k) < 0 && std::find(held.begin(), held.end(), k) == held.end()) held.push_back(k);
+          double mean = 0;
+          for (int g = 0; g < ng; ++g) mean += x(g * modes + n_id + e) / ng;
+          if (mean < options.min_expression_weight)
+            for (int g = 0; g < ng; ++g) hold(g * modes + n_id + e);
         }
       if (held.size() == before) break;
       const int h = static_cast<int>(held.size());

@@ -12,6 +12,7 @@ SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
   o.expression_prior = options.expression_prior;
   o.expression_coupling = options.expression_coupling;
   o.nonnegative_expressions = options.nonnegative_expressions;
+  o.min_expression_weight = options.min_expression_weight;
   o.contour_gaps = options.contour_gaps;
   o.per_unit = true;
   o.expressions = true;
@@ -33,6 +34,7 @@ bool IdentitySeparator::made_for(const FitProblem& problem, const SubspaceOption
          o.prior == subspace_.prior && o.expression_prior == subspace_.expression_prior &&
          o.expression_coupling == subspace_.expression_coupling &&
          o.nonnegative_expressions == subspace_.nonnegative_expressions &&
+         o.min_expression_weight == subspace_.min_expression_weight &&
          o.contour_gaps == subspace_.contour_gaps;
 }
 

@@ -30,6 +30,9 @@ struct SubspaceOptions {
   /// Hold the expression coefficients β >= 0 (blend-shape weights), for a factorised round's
   /// weights only (the identity separation); negative ones are set to 0 and the rest re-solved.
   bool nonnegative_expressions = false;
+  /// With nonnegative_expressions: an expression whose weight (mean over the units) comes out
+  /// below this is held at 0 in every unit too, and the rest re-solved (0: only negative ones).
+  double min_expression_weight = 0.0;
   /// Per shape unit (Eq. 3, T-splineMM_SUs) or one global set (Eq. 2, the 3DMM_Glb baseline).
   bool per_unit = true;
   /// Fit expression coefficients β too (false: identity only, for neutral scans).
