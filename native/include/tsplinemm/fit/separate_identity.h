@@ -34,10 +34,11 @@ struct SeparationOptions {
   bool nonnegative_expressions = true;  ///< β >= 0 (SubspaceOptions::nonnegative_expressions)
   /// The smallest weight taken for an expression (SubspaceOptions::min_expression_weight): one the
   /// separation finds weaker than this is identity detail or an expression the model lacks read
-  /// as one of its own far more often than a real expression (a 0.15 blend shape is hardly
-  /// visible), so it stays in the neutral face. On generated scans the neutral of expression-free
-  /// faces fitted with the expressions on came out 0.209 -> 0.136 % of the eye distance, and of
-  /// expression scans 0.655 -> 0.635 % (10 each), with 0.2 as the smallest weight.
+  /// as one of its own far more often than a real expression, so it stays in the neutral face.
+  /// On generated scans (evaluate.py, 10 of each) the neutral of expression-free faces fitted
+  /// with the expressions on came out 0.209 -> 0.136 % of the eye distance, and of expression
+  /// scans 0.655 -> 0.648 % (0.602 -> 0.566 % on 3 at another seed). The prior roughly halves the
+  /// weights found, so a true weight of ~0.25 is already left in the neutral face.
   double min_expression_weight = 0.15;
   /// A neutral face has its mouth closed and its eyes at rest (paper Sec. 3.3.2): the identity
   /// detail (fit - identity part - expression) must not open or close them, so the gaps between
