@@ -326,15 +326,18 @@ def test_contour_term_holds_the_identity_to_the_mean_faces_contours(tsm, fitter,
     detail into identity and expression, not with Algorithm 1's identity part, whose per-unit
     identity coefficients already follow part of the expression: a funnelled mouth the model has
     no blend shape for then leaves less of itself in the neutral face (measured: 0.967 / 0.881 /
-    1.124 % against 0.985 / 0.918 / 1.134 % of the eye distance)."""
+    1.124 % against 0.985 / 0.918 / 1.134 % of the eye distance). The reference decides only the
+    split: the fitted face is the same with either."""
     tris = syn.face_triangles(facekit)
     errors = []
     for seed in (1, 2, 3):
         verts, faces, idx, lm, posed, neutral, eye = syn.expression_scan(
             facekit, seed, {"jawOpen": 0.3, "mouthFunnel": 0.7})
-        errors.append([syn.scores(tsm, fitter.fit(verts, faces, idx, lm, method="tsmm-ref",
-                                                  tuning={"contour_reference_mean": t})["neutral"],
-                                  neutral, tris, tris, eye)["surface_pct"] for t in (1, 0)])
+        fits = [fitter.fit(verts, faces, idx, lm, method="tsmm-ref",
+                           tuning={"contour_reference_mean": t}) for t in (1, 0)]
+        assert np.abs(fits[0]["fitted"] - fits[1]["fitted"]).max() < 1e-9 * eye
+        errors.append([syn.scores(tsm, f["neutral"], neutral, tris, tris, eye)["surface_pct"]
+                       for f in fits])
     errors = np.array(errors)
     assert (errors[:, 0] < errors[:, 1]).all(), errors
     assert errors[:, 0].mean() < 0.99 * errors[:, 1].mean(), errors
