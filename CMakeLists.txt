@@ -46,17 +46,24 @@ find_package(PNG REQUIRED)
 find_library(OSD_CPU_LIBRARY osdCPU)
 find_path(OSD_INCLUDE_DIR opensubdiv/far/patchTableFactory.h)
 
-# One static library per layer (spline -> model -> fit; io beside them), as in the design: a
-# layer links only the layers above it. New .cpp files in a layer's folder are picked up by the glob.
+# One library per layer (docs/architecture.md): a layer links only the layers below it, and
+# scripts/check_layers.py (run by every build, target check_layers) fails the build when a file
+# includes a header of a layer it may not use. New .cpp files in a layer's folder are picked up.
 function(tsplinemm_layer name)
   file(GLOB_RECURSE sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/native/src/${name}/*.cpp)
   add_library(tsplinemm_${name} STATIC ${sources})
   target_include_directories(tsplinemm_${name} PUBLIC ${CMAKE_SOURCE_DIR}/native/include)
-  target_link_libraries(tsplinemm_${name} PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX ${ARGN})
+  target_link_libraries(tsplinemm_${name} PUBLIC tsplinemm_core ${ARGN})
   target_compile_options(tsplinemm_${name} PRIVATE -Wall -Wextra -Wno-unused-parameter)
-  target_compile_definitions(tsplinemm_${name} PUBLIC TSPLINEMM_VERSION="${PROJECT_VERSION}")
 endfunction()
+# core/: errors, timing, the iBUG landmark numbering, small statistics (headers only).
+add_library(tsplinemm_core INTERFACE)
+target_include_directories(tsplinemm_core INTERFACE ${CMAKE_SOURCE_DIR}/native/include)
+target_link_libraries(tsplinemm_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
+target_compile_definitions(tsplinemm_core INTERFACE TSPLINEMM_VERSION="${PROJECT_VERSION}")
 tsplinemm_layer(spline)
+tsplinemm_layer(param)
+tsplinemm_layer(geometry nanoflann::nanoflann)
 if(TSPLINEMM_FUZZ)
   # An instrumented tinyobjloader, so the OBJ fuzzer sees inside the parser.
   add_library(tsplinemm_tinyobjloader STATIC ${CMAKE_SOURCE_DIR}/native/fuzz/tinyobjloader_impl.cpp)
@@ -65,10 +72,16 @@ if(TSPLINEMM_FUZZ)
 else()
   tsplinemm_layer(io tinyobjloader::tinyobjloader_double PNG::PNG)
 endif()
-tsplinemm_layer(model tsplinemm_spline tsplinemm_io nlohmann_json::nlohmann_json)
-tsplinemm_layer(fit tsplinemm_model nanoflann::nanoflann)
-add_library(tsplinemm_core INTERFACE)
-target_link_libraries(tsplinemm_core INTERFACE tsplinemm_fit tsplinemm_model tsplinemm_io tsplinemm_spline)
+tsplinemm_layer(model tsplinemm_spline tsplinemm_param tsplinemm_io nlohmann_json::nlohmann_json)
+tsplinemm_layer(registration tsplinemm_geometry)
+tsplinemm_layer(fit tsplinemm_model tsplinemm_registration tsplinemm_geometry)
+add_library(tsplinemm_all INTERFACE)
+target_link_libraries(tsplinemm_all INTERFACE tsplinemm_fit tsplinemm_registration tsplinemm_geometry
+                                              tsplinemm_model tsplinemm_io tsplinemm_param
+                                              tsplinemm_spline)
+add_custom_target(check_layers ALL
+  COMMAND ${Python_EXECUTABLE} ${CMAKE_SOURCE_DIR}/scripts/check_layers.py ${CMAKE_SOURCE_DIR}/native
+  COMMENT "Checking that each layer includes only the layers below it")
 
 if(TSPLINEMM_FUZZ)
   add_subdirectory(native/fuzz)
@@ -77,7 +90,7 @@ endif()
 
 file(GLOB TSPLINEMM_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/native/cli/*.cpp)
 add_executable(tsplinemm ${TSPLINEMM_CLI_SOURCES})
-target_link_libraries(tsplinemm PRIVATE tsplinemm_core CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(tsplinemm PRIVATE tsplinemm_all CLI11::CLI11 nlohmann_json::nlohmann_json)
 # One translation unit for the subcommands: CLI11 2.1 is header-only and costs ~8 s of compiling
 # per file that includes it (a third of a clean build's CPU time went to the CLI's 7 files).
 set_target_properties(tsplinemm PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}
@@ -87,7 +100,7 @@ file(GLOB TSPLINEMM_PY_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/native/pyth
 # NO_EXTRAS: without pybind11's link-time optimisation, whose serial link step took ~35 s of a
 # clean build; the bindings are thin (the numerical code is in the layers, built without it).
 pybind11_add_module(_tsplinemm NO_EXTRAS ${TSPLINEMM_PY_SOURCES})
-target_link_libraries(_tsplinemm PRIVATE tsplinemm_core)
+target_link_libraries(_tsplinemm PRIVATE tsplinemm_all)
 set_target_properties(_tsplinemm PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 enable_testing()
@@ -95,7 +108,7 @@ find_package(GTest CONFIG QUIET)
 if(GTest_FOUND)
   file(GLOB TSPLINEMM_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/native/tests/*.cpp)
   add_executable(tsplinemm_tests ${TSPLINEMM_TEST_SOURCES})
-  target_link_libraries(tsplinemm_tests PRIVATE tsplinemm_core GTest::gtest_main)
+  target_link_libraries(tsplinemm_tests PRIVATE tsplinemm_all GTest::gtest_main)
   # test_fuzz_corpus.cpp replays tests/fuzz_corpus/ from the source tree.
   target_compile_definitions(tsplinemm_tests PRIVATE TSPLINEMM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   if(OSD_CPU_LIBRARY AND OSD_INCLUDE_DIR)

@@ -8,9 +8,9 @@
 #include <random>
 
 #include "commands.h"
+#include "tsplinemm/core/timing.h"
 #include "tsplinemm/spline/basis.h"
 #include "tsplinemm/spline/tmesh.h"
-#include "tsplinemm/timing.h"
 
 namespace tsplinemm::cli {
 namespace {

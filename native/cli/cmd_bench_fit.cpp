@@ -12,13 +12,13 @@
 #include <random>
 
 #include "commands.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/spline/basis.h"
-#include "tsplinemm/timing.h"
 
 namespace tsplinemm::cli {
 namespace {

@@ -8,7 +8,7 @@
 #include <sstream>
 
 #include "commands.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/spline/basis.h"
 #include "tsplinemm/spline/tmesh.h"

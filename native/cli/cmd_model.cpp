@@ -6,12 +6,12 @@
 #include <sstream>
 
 #include "commands.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/core/timing.h"
 #include "tsplinemm/model/build_model.h"
 #include "tsplinemm/model/facekit.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/model/model_pictures.h"
-#include "tsplinemm/timing.h"
 
 namespace tsplinemm::cli {
 namespace {

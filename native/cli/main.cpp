@@ -9,7 +9,7 @@
 #include <string>
 
 #include "commands.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace {
 

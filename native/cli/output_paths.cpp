@@ -5,7 +5,7 @@
 #include <map>
 
 #include "commands.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/mesh_io.h"
 
 namespace tsplinemm::cli {

@@ -4,7 +4,7 @@
 #include <cstdint>
 #include <string_view>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/landmarks.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

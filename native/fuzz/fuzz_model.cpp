@@ -7,7 +7,7 @@
 #include <string>
 
 #include "model_checksum.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/spline/basis.h"
 

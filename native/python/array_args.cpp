@@ -4,7 +4,7 @@
 #include <limits>
 #include <sstream>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace tsplinemm::python {
 namespace {

@@ -11,21 +11,20 @@
 
 #include "array_args.h"
 #include "bindings.h"
-#include "tsplinemm/error.h"
-#include "tsplinemm/spline/arap.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/param/arap.h"
 
 namespace tsplinemm::python {
 namespace {
 
-
-spline::ArapOptions arap_options(const std::string& caller, const std::string& energy,
-                                 int iterations, double tolerance, double cap_weight,
-                                 const py::object& uv_a, const py::object& uv_b) {
-  spline::ArapOptions options;
+param::ArapOptions arap_options(const std::string& caller, const std::string& energy,
+                                int iterations, double tolerance, double cap_weight,
+                                const py::object& uv_a, const py::object& uv_b) {
+  param::ArapOptions options;
   if (energy == "symmetric_dirichlet")
-    options.energy = spline::ArapEnergy::symmetric_dirichlet;
+    options.energy = param::ArapEnergy::symmetric_dirichlet;
   else if (energy == "arap")
-    options.energy = spline::ArapEnergy::arap;
+    options.energy = param::ArapEnergy::arap;
   else
     throw Error(caller + ": energy must be 'symmetric_dirichlet' or 'arap', got '" + energy + "'");
   options.iterations = iterations;
@@ -59,20 +58,21 @@ Args:
 }  // namespace
 
 void bind_arap(py::module_& m) {
-  using spline::ArapOptions;
-  using spline::ArapResult;
-  const ArapOptions defaults;
-  py::class_<ArapResult>(m, "ArapResult", "Result of arap(): the uv map and its convergence.")
-      .def_readonly("uv", &ArapResult::uv, "(V, 2) uv; the pins at uv_a and uv_b exactly")
-      .def_readonly("iterations", &ArapResult::iterations, "local/global iterations run")
-      .def_readonly("converged", &ArapResult::converged,
+  using param::ArapOptions;
+  using param::ArapResult;
+  const param::ArapOptions defaults;
+  py::class_<param::ArapResult>(m, "ArapResult",
+                                "Result of arap(): the uv map and its convergence.")
+      .def_readonly("uv", &param::ArapResult::uv, "(V, 2) uv; the pins at uv_a and uv_b exactly")
+      .def_readonly("iterations", &param::ArapResult::iterations, "local/global iterations run")
+      .def_readonly("converged", &param::ArapResult::converged,
                     "True when the tolerance stopped the iteration")
-      .def_readonly("energy", &ArapResult::energy,
+      .def_readonly("energy", &param::ArapResult::energy,
                     "energy after each iteration, entry 0 for the seed: mean symmetric "
                     "Dirichlet (4 = isometry) or ARAP sum A |J - R|^2 / (2 sum A) (0 = isometry)")
-      .def_readonly("holes_capped", &ArapResult::holes_capped,
+      .def_readonly("holes_capped", &param::ArapResult::holes_capped,
                     "boundary loops closed by caps (symmetric_dirichlet)")
-      .def("__repr__", [](const ArapResult& r) {
+      .def("__repr__", [](const param::ArapResult& r) {
         std::ostringstream out;
         out << "ArapResult(vertices=" << r.uv.rows() << ", iterations=" << r.iterations
             << ", converged=" << (r.converged ? "True" : "False")
@@ -87,10 +87,10 @@ void bind_arap(py::module_& m) {
          const py::object& uv_a, const py::object& uv_b) {
         const Eigen::MatrixX3d v = float_matrix(vertices, "arap: vertices", 3);
         const Eigen::MatrixXi f = face_matrix(faces, "arap");
-        const ArapOptions options =
+        const param::ArapOptions options =
             arap_options("arap", energy, iterations, tolerance, cap_weight, uv_a, uv_b);
         py::gil_scoped_release release;
-        return spline::arap(v, f, pin_a, pin_b, options);
+        return param::arap(v, f, pin_a, pin_b, options);
       },
       py::arg("vertices"), py::arg("faces"), py::arg("pin_a"), py::arg("pin_b"),
       py::arg("energy") = "symmetric_dirichlet", py::arg("iterations") = defaults.iterations,
@@ -112,10 +112,10 @@ void bind_arap(py::module_& m) {
         const std::string caller = "arap_parameterisation";
         const Eigen::MatrixX3d v = float_matrix(vertices, caller + ": vertices", 3);
         const Eigen::MatrixXi f = face_matrix(faces, caller);
-        const ArapOptions options =
+        const param::ArapOptions options =
             arap_options(caller, energy, iterations, tolerance, cap_weight, uv_a, uv_b);
         py::gil_scoped_release release;
-        return spline::arap_parameterisation(v, f, pin_a, pin_b, options);
+        return param::arap_parameterisation(v, f, pin_a, pin_b, options);
       },
       py::arg("vertices"), py::arg("faces"), py::arg("pin_a"), py::arg("pin_b"),
       py::arg("energy") = "symmetric_dirichlet", py::arg("iterations") = defaults.iterations,
@@ -138,7 +138,7 @@ void bind_arap(py::module_& m) {
         const Eigen::MatrixXi f = face_matrix(faces, "arap_residual");
         const Eigen::MatrixX2d u = float_matrix(uv, "arap_residual: uv", 2);
         py::gil_scoped_release release;
-        return spline::arap_residual(v, f, u);
+        return param::arap_residual(v, f, u);
       },
       py::arg("vertices"), py::arg("faces"), py::arg("uv"),
       "Scale-free ARAP residual of any uv map: min over s of sum A |s J - R|^2 / (2 sum A), in "

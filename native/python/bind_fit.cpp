@@ -10,7 +10,7 @@
 #include <string>
 
 #include "bindings.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/fit_scan.h"
 
 namespace tsplinemm::python {

@@ -14,22 +14,21 @@
 
 #include "array_args.h"
 #include "bindings.h"
-#include "tsplinemm/error.h"
-#include "tsplinemm/fit/align.h"
-#include "tsplinemm/fit/correspond.h"
-#include "tsplinemm/fit/kdtree.h"
-#include "tsplinemm/fit/landmark_align.h"
-#include "tsplinemm/fit/laplacian_edit.h"
-#include "tsplinemm/fit/mesh_distance.h"
-#include "tsplinemm/fit/mesh_edges.h"
-#include "tsplinemm/fit/nonrigid_icp.h"
-#include "tsplinemm/fit/normals.h"
-#include "tsplinemm/fit/similarity.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/geometry/kdtree.h"
+#include "tsplinemm/geometry/mesh_distance.h"
+#include "tsplinemm/geometry/mesh_edges.h"
+#include "tsplinemm/geometry/normals.h"
+#include "tsplinemm/registration/align.h"
+#include "tsplinemm/registration/correspond.h"
+#include "tsplinemm/registration/landmark_align.h"
+#include "tsplinemm/registration/laplacian_edit.h"
+#include "tsplinemm/registration/nonrigid_icp.h"
+#include "tsplinemm/registration/similarity.h"
 
 namespace tsplinemm::python {
 namespace {
 
-using namespace tsplinemm::fit;
 using BoolVector = Eigen::Matrix<bool, Eigen::Dynamic, 1>;
 
 py::array as_array(const py::handle& obj, const std::string& what) {
@@ -179,49 +178,52 @@ std::string fields_repr(const py::object& self, std::initializer_list<const char
   return out + ">";
 }
 
-Similarity make_similarity(double scale, const py::object& rotation,
-                           const py::object& translation) {
-  Similarity s;
+registration::Similarity make_similarity(double scale, const py::object& rotation,
+                                         const py::object& translation) {
+  registration::Similarity s;
   s.scale = scale;
   if (!rotation.is_none()) s.rotation = matrix3(rotation, "rotation");
   if (!translation.is_none()) s.translation = vector3(translation, "translation");
-  validate_similarity(s, "Similarity");
+  registration::validate_similarity(s, "Similarity");
   return s;
 }
 
 void bind_similarity(py::module_& m) {
-  py::class_<Similarity>(m, "Similarity",
-                         "Similarity transform x -> scale * rotation @ x + translation (scale > 0, "
-                         "rotation a proper rotation).")
+  py::class_<registration::Similarity>(
+      m, "Similarity",
+      "Similarity transform x -> scale * rotation @ x + translation (scale > 0, "
+      "rotation a proper rotation).")
       .def(py::init(&make_similarity), py::arg("scale") = 1.0, py::arg("rotation") = py::none(),
            py::arg("translation") = py::none(),
            "Similarity(scale=1, rotation=(3, 3) identity, translation=(3,) zero); raises "
            "ValueError for a non-positive scale or a non-rotation.")
       .def_property(
-          "scale", [](const Similarity& s) { return s.scale; },
-          [](Similarity& s, double v) {
-            Similarity c = s;
+          "scale", [](const registration::Similarity& s) { return s.scale; },
+          [](registration::Similarity& s, double v) {
+            registration::Similarity c = s;
             c.scale = v;
-            validate_similarity(c, "Similarity.scale");
+            registration::validate_similarity(c, "Similarity.scale");
             s = c;
           },
           "scale factor (> 0)")
       .def_property(
-          "rotation", [](const Similarity& s) { return s.rotation; },
-          [](Similarity& s, const py::object& v) {
-            Similarity c = s;
+          "rotation", [](const registration::Similarity& s) { return s.rotation; },
+          [](registration::Similarity& s, const py::object& v) {
+            registration::Similarity c = s;
             c.rotation = matrix3(v, "rotation");
-            validate_similarity(c, "Similarity.rotation");
+            registration::validate_similarity(c, "Similarity.rotation");
             s = c;
           },
           "(3, 3) rotation matrix")
       .def_property(
-          "translation", [](const Similarity& s) { return s.translation; },
-          [](Similarity& s, const py::object& v) { s.translation = vector3(v, "translation"); },
+          "translation", [](const registration::Similarity& s) { return s.translation; },
+          [](registration::Similarity& s, const py::object& v) {
+            s.translation = vector3(v, "translation");
+          },
           "(3,) translation")
       .def(
           "apply",
-          [](const Similarity& s, const py::object& points) -> py::object {
+          [](const registration::Similarity& s, const py::object& points) -> py::object {
             const py::array raw = as_array(points, "points");
             if (raw.ndim() == 1) return py::cast(Eigen::Vector3d(s.apply(vector3(raw, "points"))));
             return py::cast(s.apply(points3(raw, "points")));
@@ -229,28 +231,32 @@ void bind_similarity(py::module_& m) {
           py::arg("points"), "Transforms (n, 3) points (or one (3,) point).")
       .def(
           "apply_to_directions",
-          [](const Similarity& s, const py::object& d) {
+          [](const registration::Similarity& s, const py::object& d) {
             return s.apply_to_directions(points3(d, "directions"));
           },
           py::arg("directions"), "Rotates (n, 3) directions (normals); no scale or translation.")
-      .def("inverse", &Similarity::inverse, "The inverse transform.")
-      .def("compose", &Similarity::compose, py::arg("inner"), "self o inner: x -> self(inner(x)).")
-      .def("__matmul__", &Similarity::compose, py::arg("inner"),
+      .def("inverse", &registration::Similarity::inverse, "The inverse transform.")
+      .def("compose", &registration::Similarity::compose, py::arg("inner"),
+           "self o inner: x -> self(inner(x)).")
+      .def("__matmul__", &registration::Similarity::compose, py::arg("inner"),
            "self @ inner == self.compose(inner)")
-      .def("matrix", &Similarity::matrix, "(4, 4) homogeneous matrix [s R, t; 0 0 0 1].")
-      .def("__repr__", [](const Similarity& s) {
+      .def("matrix", &registration::Similarity::matrix,
+           "(4, 4) homogeneous matrix [s R, t; 0 0 0 1].")
+      .def("__repr__", [](const registration::Similarity& s) {
         std::ostringstream out;
         out << "<Similarity scale=" << s.scale << " translation=(" << s.translation.x() << ", "
             << s.translation.y() << ", " << s.translation.z() << ")>";
         return out.str();
       });
 
-  py::class_<UmeyamaReport>(m, "UmeyamaReport", "What umeyama found besides the transform.")
-      .def_readonly("rms", &UmeyamaReport::rms, "weighted RMS residual after the fit")
-      .def_readonly("reflection_corrected", &UmeyamaReport::reflection_corrected,
+  py::class_<registration::UmeyamaReport>(m, "UmeyamaReport",
+                                          "What umeyama found besides the transform.")
+      .def_readonly("rms", &registration::UmeyamaReport::rms, "weighted RMS residual after the fit")
+      .def_readonly("reflection_corrected", &registration::UmeyamaReport::reflection_corrected,
                     "the best orthogonal map was a reflection (non-coplanar points): likely "
                     "mirrored correspondences")
-      .def_readonly("used", &UmeyamaReport::used, "correspondences with positive weight");
+      .def_readonly("used", &registration::UmeyamaReport::used,
+                    "correspondences with positive weight");
 
   m.def(
       "umeyama",
@@ -261,9 +267,9 @@ void bind_similarity(py::module_& m) {
         if (!weights.is_none() && w.size() != s.rows())
           throw Error("weights has " + std::to_string(w.size()) + " entries for " +
                       std::to_string(s.rows()) + " points");
-        UmeyamaReport report;
-        const Similarity result =
-            umeyama(s, t, with_scale, weights.is_none() ? nullptr : &w, &report);
+        registration::UmeyamaReport report;
+        const registration::Similarity result =
+            registration::umeyama(s, t, with_scale, weights.is_none() ? nullptr : &w, &report);
         if (return_report) return py::make_tuple(result, report);
         return py::cast(result);
       },
@@ -276,19 +282,19 @@ void bind_similarity(py::module_& m) {
 }
 
 void bind_mesh_distance(py::module_& m) {
-  py::class_<MeshDistance>(m, "MeshDistance",
-                           "A triangle mesh prepared for exact point-to-surface distances.")
+  py::class_<geometry::MeshDistance>(
+      m, "MeshDistance", "A triangle mesh prepared for exact point-to-surface distances.")
       .def(py::init([](const py::object& vertices, const py::object& faces) {
              const Eigen::MatrixX3d v = points3(vertices, "vertices");
              const Eigen::MatrixXi f = int_matrix(faces, "faces", 3);
              py::gil_scoped_release release;
-             return std::make_unique<MeshDistance>(v, f);
+             return std::make_unique<geometry::MeshDistance>(v, f);
            }),
            py::arg("vertices"), py::arg("faces"),
            "MeshDistance(vertices (V, 3), faces (F, 3)); both are copied.")
       .def(
           "distances",
-          [](const MeshDistance& mesh, const py::object& queries) {
+          [](const geometry::MeshDistance& mesh, const py::object& queries) {
             const Eigen::MatrixX3d q = points3(queries, "queries");
             py::gil_scoped_release release;
             return mesh.distances(q);
@@ -297,25 +303,26 @@ void bind_mesh_distance(py::module_& m) {
 }
 
 void bind_index(py::module_& m) {
-  py::class_<PointCloudIndex>(m, "PointCloudIndex",
-                              "KD-tree (nanoflann) over (n, 3) points for closest-point queries; "
-                              "batch queries run in parallel.")
+  py::class_<geometry::PointCloudIndex>(
+      m, "PointCloudIndex",
+      "KD-tree (nanoflann) over (n, 3) points for closest-point queries; "
+      "batch queries run in parallel.")
       .def(py::init([](const py::object& points, int leaf_size) {
              const Eigen::MatrixX3d p = points3(points, "points");
              py::gil_scoped_release release;
-             return PointCloudIndex(p, leaf_size);
+             return geometry::PointCloudIndex(p, leaf_size);
            }),
            py::arg("points"), py::arg("leaf_size") = 10,
            "PointCloudIndex(points (n, 3), leaf_size=10); the points are copied.")
-      .def("__len__", &PointCloudIndex::size)
+      .def("__len__", &geometry::PointCloudIndex::size)
       .def_property_readonly(
-          "points", [](const PointCloudIndex& i) { return Eigen::MatrixX3d(i.points()); },
+          "points", [](const geometry::PointCloudIndex& i) { return Eigen::MatrixX3d(i.points()); },
           "(n, 3) copy of the indexed points")
       .def(
           "nearest",
-          [](const PointCloudIndex& index, const py::object& queries) {
+          [](const geometry::PointCloudIndex& index, const py::object& queries) {
             const Eigen::MatrixX3d q = points3(queries, "queries");
-            NearestNeighbors r;
+            geometry::NearestNeighbors r;
             {
               py::gil_scoped_release release;
               r = index.nearest(q);
@@ -326,9 +333,9 @@ void bind_index(py::module_& m) {
           "Nearest indexed point of each (m, 3) query: (indices (m,), squared_distances (m,)).")
       .def(
           "k_nearest",
-          [](const PointCloudIndex& index, const py::object& queries, int k) {
+          [](const geometry::PointCloudIndex& index, const py::object& queries, int k) {
             const Eigen::MatrixX3d q = points3(queries, "queries");
-            KNearestNeighbors r;
+            geometry::KNearestNeighbors r;
             {
               py::gil_scoped_release release;
               r = index.k_nearest(q, k);
@@ -340,7 +347,7 @@ void bind_index(py::module_& m) {
           "capped at the number of indexed points.")
       .def(
           "within_radius",
-          [](const PointCloudIndex& index, const py::object& center, double radius) {
+          [](const geometry::PointCloudIndex& index, const py::object& center, double radius) {
             const auto found = index.within_radius(vector3(center, "center"), radius);
             Eigen::VectorXi ids(found.size());
             Eigen::VectorXd d2(found.size());
@@ -352,86 +359,93 @@ void bind_index(py::module_& m) {
           },
           py::arg("center"), py::arg("radius"),
           "Points within radius of center, nearest first: (indices, squared_distances).")
-      .def("__repr__", [](const PointCloudIndex& i) {
+      .def("__repr__", [](const geometry::PointCloudIndex& i) {
         return "<PointCloudIndex " + std::to_string(i.size()) + " points>";
       });
 
   m.def(
       "vertex_normals",
       [](const py::object& vertices, const py::object& faces) {
-        return vertex_normals(points3(vertices, "vertices"), int_matrix(faces, "faces", 3));
+        return geometry::vertex_normals(points3(vertices, "vertices"),
+                                        int_matrix(faces, "faces", 3));
       },
       py::arg("vertices"), py::arg("faces"),
       "Area-weighted unit vertex normals (n, 3) of a triangle mesh; zero rows for unused "
       "vertices.");
   m.def(
       "point_cloud_normals",
-      [](const PointCloudIndex& index, int k, const py::object& orientation) {
+      [](const geometry::PointCloudIndex& index, int k, const py::object& orientation) {
         const Eigen::Vector3d o =
             orientation.is_none() ? Eigen::Vector3d::Zero() : vector3(orientation, "orientation");
         py::gil_scoped_release release;
-        return point_cloud_normals(index, k, o);
+        return geometry::point_cloud_normals(index, k, o);
       },
       py::arg("index"), py::arg("k") = 12, py::arg("orientation") = py::none(),
       "PCA normals from k nearest neighbours, turned toward `orientation` (3,) when given.");
   m.def(
       "mesh_edges",
       [](const py::object& faces, Eigen::Index vertex_count) {
-        return mesh_edges(int_matrix(faces, "faces", 3), vertex_count);
+        return geometry::mesh_edges(int_matrix(faces, "faces", 3), vertex_count);
       },
       py::arg("faces"), py::arg("vertex_count"), "Unique edges (e, 2), a < b, sorted.");
   m.def(
       "boundary_vertex_mask",
       [](const py::object& faces, Eigen::Index vertex_count) {
-        return boundary_vertex_mask(int_matrix(faces, "faces", 3), vertex_count);
+        return geometry::boundary_vertex_mask(int_matrix(faces, "faces", 3), vertex_count);
       },
       py::arg("faces"), py::arg("vertex_count"),
       "(n,) bool: vertices on an edge used by exactly one triangle.");
 }
 
 void bind_icp(py::module_& m) {
-  py::enum_<IcpMetric>(m, "IcpMetric", "Error minimised by an ICP step.")
-      .value("automatic", IcpMetric::automatic, "point_to_plane when normals are given")
-      .value("point_to_point", IcpMetric::point_to_point)
-      .value("point_to_plane", IcpMetric::point_to_plane);
+  py::enum_<registration::IcpMetric>(m, "IcpMetric", "Error minimised by an ICP step.")
+      .value("automatic", registration::IcpMetric::automatic,
+             "point_to_plane when normals are given")
+      .value("point_to_point", registration::IcpMetric::point_to_point)
+      .value("point_to_plane", registration::IcpMetric::point_to_plane);
 
-  py::class_<IcpOptions>(m, "IcpOptions", "Options of icp_similarity (keywords: field names).")
-      .def(py::init(&options_from_kwargs<IcpOptions>))
-      .def_readwrite("max_iterations", &IcpOptions::max_iterations, "most iterations (100)")
-      .def_readwrite("tolerance", &IcpOptions::tolerance,
+  py::class_<registration::IcpOptions>(m, "IcpOptions",
+                                       "Options of icp_similarity (keywords: field names).")
+      .def(py::init(&options_from_kwargs<registration::IcpOptions>))
+      .def_readwrite("max_iterations", &registration::IcpOptions::max_iterations,
+                     "most iterations (100)")
+      .def_readwrite("tolerance", &registration::IcpOptions::tolerance,
                      "stop when a step moves the points by less than this fraction of the "
                      "source radius (1e-5)")
-      .def_readwrite("with_scale", &IcpOptions::with_scale, "estimate the scale (True)")
-      .def_readwrite("metric", &IcpOptions::metric,
+      .def_readwrite("with_scale", &registration::IcpOptions::with_scale,
+                     "estimate the scale (True)")
+      .def_readwrite("metric", &registration::IcpOptions::metric,
                      "automatic (default: point_to_plane when normals are given), point_to_point, "
                      "point_to_plane")
-      .def_readwrite("trim_factor", &IcpOptions::trim_factor,
+      .def_readwrite("trim_factor", &registration::IcpOptions::trim_factor,
                      "reject pairs farther than this x the median distance (2.5)")
-      .def_readwrite("max_distance", &IcpOptions::max_distance,
+      .def_readwrite("max_distance", &registration::IcpOptions::max_distance,
                      "reject pairs farther than this, target units (0: no limit)")
-      .def_readwrite("max_normal_angle_degrees", &IcpOptions::max_normal_angle_degrees,
+      .def_readwrite("max_normal_angle_degrees",
+                     &registration::IcpOptions::max_normal_angle_degrees,
                      "reject pairs whose normals differ more (60)")
-      .def_readwrite("auto_flip_normals", &IcpOptions::auto_flip_normals,
+      .def_readwrite("auto_flip_normals", &registration::IcpOptions::auto_flip_normals,
                      "flip target normals when most close pairs disagree (True)")
-      .def_readwrite("max_source_points", &IcpOptions::max_source_points,
+      .def_readwrite("max_source_points", &registration::IcpOptions::max_source_points,
                      "source subset size (4000, 0: all)")
-      .def_readwrite("max_scale_change", &IcpOptions::max_scale_change,
+      .def_readwrite("max_scale_change", &registration::IcpOptions::max_scale_change,
                      "bound on the scale change factor (0: free)")
-      .def_readwrite("parallel", &IcpOptions::parallel, "parallel queries (True)")
+      .def_readwrite("parallel", &registration::IcpOptions::parallel, "parallel queries (True)")
       .def("__repr__", [](const py::object& self) {
         return fields_repr(self, {"max_iterations", "tolerance", "with_scale", "metric",
                                   "trim_factor", "max_distance", "max_source_points"});
       });
 
-  py::class_<IcpReport>(m, "IcpReport", "What icp_similarity did.")
-      .def_readonly("iterations", &IcpReport::iterations)
-      .def_readonly("converged", &IcpReport::converged)
-      .def_readonly("rms", &IcpReport::rms, "RMS inlier distance at the result, target units")
-      .def_readonly("median_distance", &IcpReport::median_distance)
-      .def_readonly("inlier_fraction", &IcpReport::inlier_fraction)
-      .def_readonly("source_points_used", &IcpReport::source_points_used)
-      .def_readonly("target_normals_flipped", &IcpReport::target_normals_flipped)
-      .def_readonly("elapsed_ms", &IcpReport::elapsed_ms)
+  py::class_<registration::IcpReport>(m, "IcpReport", "What icp_similarity did.")
+      .def_readonly("iterations", &registration::IcpReport::iterations)
+      .def_readonly("converged", &registration::IcpReport::converged)
+      .def_readonly("rms", &registration::IcpReport::rms,
+                    "RMS inlier distance at the result, target units")
+      .def_readonly("median_distance", &registration::IcpReport::median_distance)
+      .def_readonly("inlier_fraction", &registration::IcpReport::inlier_fraction)
+      .def_readonly("source_points_used", &registration::IcpReport::source_points_used)
+      .def_readonly("target_normals_flipped", &registration::IcpReport::target_normals_flipped)
+      .def_readonly("elapsed_ms", &registration::IcpReport::elapsed_ms)
       .def("__repr__", [](const py::object& self) {
         return fields_repr(self,
                            {"iterations", "converged", "rms", "inlier_fraction", "elapsed_ms"});
@@ -439,22 +453,25 @@ void bind_icp(py::module_& m) {
 
   m.def(
       "icp_similarity",
-      [](const py::object& source, const PointCloudIndex& target, const py::object& source_normals,
-         const py::object& target_normals, const py::object& initial, const py::object& options) {
+      [](const py::object& source, const geometry::PointCloudIndex& target,
+         const py::object& source_normals, const py::object& target_normals,
+         const py::object& initial, const py::object& options) {
         const Eigen::MatrixX3d s = points3(source, "source");
         const Eigen::MatrixX3d sn = points3(source_normals, "source_normals", true);
         const Eigen::MatrixX3d tn = points3(target_normals, "target_normals", true);
-        if (!initial.is_none() && !py::isinstance<Similarity>(initial))
+        if (!initial.is_none() && !py::isinstance<registration::Similarity>(initial))
           throw Error("initial must be a Similarity (or None for the identity)");
-        const Similarity init = initial.is_none() ? Similarity() : initial.cast<Similarity>();
-        const IcpOptions defaults;
-        const IcpOptions& o = options_or_default(options, defaults);
+        const registration::Similarity init = initial.is_none()
+                                                  ? registration::Similarity()
+                                                  : initial.cast<registration::Similarity>();
+        const registration::IcpOptions defaults;
+        const registration::IcpOptions& o = options_or_default(options, defaults);
         const Eigen::MatrixX3d tp = target.points();
-        IcpReport report;
-        Similarity result;
+        registration::IcpReport report;
+        registration::Similarity result;
         {
           py::gil_scoped_release release;
-          result = icp_similarity(s, sn, target, tp, tn, init, o, &report);
+          result = registration::icp_similarity(s, sn, target, tp, tn, init, o, &report);
         }
         return py::make_tuple(result, report);
       },
@@ -465,53 +482,59 @@ void bind_icp(py::module_& m) {
       "`initial` (identity by default). Normals (n, 3) / (m, 3) are optional (needed for "
       "point_to_plane). Returns (Similarity source->target, IcpReport).");
 
-  py::class_<AutoAlignOptions>(m, "AutoAlignOptions",
-                               "Options of auto_initial_alignment (keywords: field names).")
-      .def(py::init(&options_from_kwargs<AutoAlignOptions>))
-      .def_readwrite("model_units_per_meter", &AutoAlignOptions::model_units_per_meter,
+  py::class_<registration::AutoAlignOptions>(
+      m, "AutoAlignOptions", "Options of auto_initial_alignment (keywords: field names).")
+      .def(py::init(&options_from_kwargs<registration::AutoAlignOptions>))
+      .def_readwrite("model_units_per_meter",
+                     &registration::AutoAlignOptions::model_units_per_meter,
                      "100 for a model in cm (ICT)")
-      .def_readwrite("scan_units_per_meter", &AutoAlignOptions::scan_units_per_meter,
+      .def_readwrite("scan_units_per_meter", &registration::AutoAlignOptions::scan_units_per_meter,
                      "candidate scan units per metre ([1000, 100, 39.37, 1]: mm, cm, inches, m)")
-      .def_readwrite("min_extent_ratio", &AutoAlignOptions::min_extent_ratio)
-      .def_readwrite("max_extent_ratio", &AutoAlignOptions::max_extent_ratio)
-      .def_readwrite("scale_factors", &AutoAlignOptions::scale_factors)
-      .def_readwrite("yaw_degrees", &AutoAlignOptions::yaw_degrees)
-      .def_readwrite("pitch_degrees", &AutoAlignOptions::pitch_degrees)
-      .def_readwrite("search_yaw_degrees", &AutoAlignOptions::search_yaw_degrees,
+      .def_readwrite("min_extent_ratio", &registration::AutoAlignOptions::min_extent_ratio)
+      .def_readwrite("max_extent_ratio", &registration::AutoAlignOptions::max_extent_ratio)
+      .def_readwrite("scale_factors", &registration::AutoAlignOptions::scale_factors)
+      .def_readwrite("yaw_degrees", &registration::AutoAlignOptions::yaw_degrees)
+      .def_readwrite("pitch_degrees", &registration::AutoAlignOptions::pitch_degrees)
+      .def_readwrite("search_yaw_degrees", &registration::AutoAlignOptions::search_yaw_degrees,
                      "head turns of the depth-map face search (-50 ... 50)")
-      .def_readwrite("search_pitch_degrees", &AutoAlignOptions::search_pitch_degrees,
+      .def_readwrite("search_pitch_degrees", &registration::AutoAlignOptions::search_pitch_degrees,
                      "head tilts of the depth-map face search (-30 ... 30)")
-      .def_readwrite("max_anchors", &AutoAlignOptions::max_anchors)
-      .def_readwrite("face_crop_extent_ratio", &AutoAlignOptions::face_crop_extent_ratio,
+      .def_readwrite("max_anchors", &registration::AutoAlignOptions::max_anchors)
+      .def_readwrite("face_crop_extent_ratio",
+                     &registration::AutoAlignOptions::face_crop_extent_ratio,
                      "a scan at most this many model widths wide also gets a start with the "
                      "model centred on it (1.5; 0: never)")
-      .def_readwrite("anchor_support_radius", &AutoAlignOptions::anchor_support_radius)
-      .def_readwrite("anchor_support_points", &AutoAlignOptions::anchor_support_points)
-      .def_readwrite("coarse_points", &AutoAlignOptions::coarse_points)
-      .def_readwrite("coarse_iterations", &AutoAlignOptions::coarse_iterations)
-      .def_readwrite("refine_candidates", &AutoAlignOptions::refine_candidates)
-      .def_readwrite("refine_score_ratio", &AutoAlignOptions::refine_score_ratio)
-      .def_readwrite("refine_points", &AutoAlignOptions::refine_points)
-      .def_readwrite("icp", &AutoAlignOptions::icp)
-      .def_readwrite("refine_point_to_plane", &AutoAlignOptions::refine_point_to_plane,
+      .def_readwrite("anchor_support_radius",
+                     &registration::AutoAlignOptions::anchor_support_radius)
+      .def_readwrite("anchor_support_points",
+                     &registration::AutoAlignOptions::anchor_support_points)
+      .def_readwrite("coarse_points", &registration::AutoAlignOptions::coarse_points)
+      .def_readwrite("coarse_iterations", &registration::AutoAlignOptions::coarse_iterations)
+      .def_readwrite("refine_candidates", &registration::AutoAlignOptions::refine_candidates)
+      .def_readwrite("refine_score_ratio", &registration::AutoAlignOptions::refine_score_ratio)
+      .def_readwrite("refine_points", &registration::AutoAlignOptions::refine_points)
+      .def_readwrite("icp", &registration::AutoAlignOptions::icp)
+      .def_readwrite("refine_point_to_plane",
+                     &registration::AutoAlignOptions::refine_point_to_plane,
                      "refine with point-to-plane steps on PCA model normals (True)")
-      .def_readwrite("max_scan_points", &AutoAlignOptions::max_scan_points,
+      .def_readwrite("max_scan_points", &registration::AutoAlignOptions::max_scan_points,
                      "larger scans are aligned on a fixed subset of this size (60000)")
-      .def_readwrite("neighbourhood", &AutoAlignOptions::neighbourhood)
-      .def_readwrite("score_fraction", &AutoAlignOptions::score_fraction)
-      .def_readwrite("min_inlier_fraction", &AutoAlignOptions::min_inlier_fraction);
+      .def_readwrite("neighbourhood", &registration::AutoAlignOptions::neighbourhood)
+      .def_readwrite("score_fraction", &registration::AutoAlignOptions::score_fraction)
+      .def_readwrite("min_inlier_fraction", &registration::AutoAlignOptions::min_inlier_fraction);
 
-  py::class_<AutoAlignReport>(m, "AutoAlignReport", "What auto_initial_alignment did.")
-      .def_readonly("converged", &AutoAlignReport::converged)
-      .def_readonly("inlier_fraction", &AutoAlignReport::inlier_fraction)
-      .def_readonly("rms", &AutoAlignReport::rms, "scan units")
-      .def_readonly("score", &AutoAlignReport::score, "trimmed RMS, model units")
-      .def_readonly("scan_units_per_meter", &AutoAlignReport::scan_units_per_meter)
-      .def_readonly("starts", &AutoAlignReport::starts)
-      .def_readonly("refined", &AutoAlignReport::refined)
-      .def_readonly("units_tried", &AutoAlignReport::units_tried)
-      .def_readonly("icp", &AutoAlignReport::icp)
-      .def_readonly("elapsed_ms", &AutoAlignReport::elapsed_ms)
+  py::class_<registration::AutoAlignReport>(m, "AutoAlignReport",
+                                            "What auto_initial_alignment did.")
+      .def_readonly("converged", &registration::AutoAlignReport::converged)
+      .def_readonly("inlier_fraction", &registration::AutoAlignReport::inlier_fraction)
+      .def_readonly("rms", &registration::AutoAlignReport::rms, "scan units")
+      .def_readonly("score", &registration::AutoAlignReport::score, "trimmed RMS, model units")
+      .def_readonly("scan_units_per_meter", &registration::AutoAlignReport::scan_units_per_meter)
+      .def_readonly("starts", &registration::AutoAlignReport::starts)
+      .def_readonly("refined", &registration::AutoAlignReport::refined)
+      .def_readonly("units_tried", &registration::AutoAlignReport::units_tried)
+      .def_readonly("icp", &registration::AutoAlignReport::icp)
+      .def_readonly("elapsed_ms", &registration::AutoAlignReport::elapsed_ms)
       .def("__repr__", [](const py::object& self) {
         return fields_repr(self, {"converged", "inlier_fraction", "rms", "score",
                                   "scan_units_per_meter", "starts", "elapsed_ms"});
@@ -524,18 +547,18 @@ void bind_icp(py::module_& m) {
         const Eigen::MatrixX3d model = points3(model_points, "model_points");
         const Eigen::Vector3d up = vector3(scan_up, "scan_up");
         const Eigen::Vector3d forward = vector3(scan_forward, "scan_forward");
-        const AutoAlignOptions defaults;
-        const AutoAlignOptions& o = options_or_default(options, defaults);
-        AutoAlignReport report;
-        Similarity result;
-        if (py::isinstance<PointCloudIndex>(scan)) {
-          const PointCloudIndex& index = scan.cast<const PointCloudIndex&>();
+        const registration::AutoAlignOptions defaults;
+        const registration::AutoAlignOptions& o = options_or_default(options, defaults);
+        registration::AutoAlignReport report;
+        registration::Similarity result;
+        if (py::isinstance<geometry::PointCloudIndex>(scan)) {
+          const geometry::PointCloudIndex& index = scan.cast<const geometry::PointCloudIndex&>();
           py::gil_scoped_release release;
-          result = auto_initial_alignment(model, index, up, forward, o, &report);
+          result = registration::auto_initial_alignment(model, index, up, forward, o, &report);
         } else {
           const Eigen::MatrixX3d points = points3(scan, "scan");
           py::gil_scoped_release release;
-          result = auto_initial_alignment(model, points, up, forward, o, &report);
+          result = registration::auto_initial_alignment(model, points, up, forward, o, &report);
         }
         return py::make_tuple(result, report);
       },
@@ -547,33 +570,37 @@ void bind_icp(py::module_& m) {
 }
 
 void bind_landmarks(py::module_& m) {
-  py::enum_<MirrorPolicy>(m, "MirrorPolicy", "What landmark_similarity does with a mirrored set.")
-      .value("report", MirrorPolicy::report)
-      .value("fail", MirrorPolicy::fail)
-      .value("swap", MirrorPolicy::swap);
+  py::enum_<registration::MirrorPolicy>(m, "MirrorPolicy",
+                                        "What landmark_similarity does with a mirrored set.")
+      .value("report", registration::MirrorPolicy::report)
+      .value("fail", registration::MirrorPolicy::fail)
+      .value("swap", registration::MirrorPolicy::swap);
 
-  py::class_<LandmarkAlignOptions>(m, "LandmarkAlignOptions",
-                                   "Options of landmark_similarity (keywords: field names).")
-      .def(py::init(&options_from_kwargs<LandmarkAlignOptions>))
-      .def_readwrite("with_scale", &LandmarkAlignOptions::with_scale)
-      .def_readwrite("weights", &LandmarkAlignOptions::weights, "(l,) weights or empty")
-      .def_readwrite("mirror_rows", &LandmarkAlignOptions::mirror_rows,
+  py::class_<registration::LandmarkAlignOptions>(
+      m, "LandmarkAlignOptions", "Options of landmark_similarity (keywords: field names).")
+      .def(py::init(&options_from_kwargs<registration::LandmarkAlignOptions>))
+      .def_readwrite("with_scale", &registration::LandmarkAlignOptions::with_scale)
+      .def_readwrite("weights", &registration::LandmarkAlignOptions::weights,
+                     "(l,) weights or empty")
+      .def_readwrite("mirror_rows", &registration::LandmarkAlignOptions::mirror_rows,
                      "(l,) row of each landmark's left-right counterpart (-1: absent)")
-      .def_readwrite("mirror_ratio", &LandmarkAlignOptions::mirror_ratio)
-      .def_readwrite("planarity_tolerance", &LandmarkAlignOptions::planarity_tolerance)
-      .def_readwrite("on_mirrored", &LandmarkAlignOptions::on_mirrored);
+      .def_readwrite("mirror_ratio", &registration::LandmarkAlignOptions::mirror_ratio)
+      .def_readwrite("planarity_tolerance",
+                     &registration::LandmarkAlignOptions::planarity_tolerance)
+      .def_readwrite("on_mirrored", &registration::LandmarkAlignOptions::on_mirrored);
 
-  py::class_<LandmarkAlignReport>(m, "LandmarkAlignReport", "What landmark_similarity found.")
-      .def_readonly("count", &LandmarkAlignReport::count)
-      .def_readonly("rms", &LandmarkAlignReport::rms)
-      .def_readonly("residuals", &LandmarkAlignReport::residuals)
-      .def_readonly("direct_rms", &LandmarkAlignReport::direct_rms)
-      .def_readonly("reflected_rms", &LandmarkAlignReport::reflected_rms)
-      .def_readonly("swapped_rms", &LandmarkAlignReport::swapped_rms)
-      .def_readonly("reflection_test", &LandmarkAlignReport::reflection_test)
-      .def_readonly("swap_test", &LandmarkAlignReport::swap_test)
-      .def_readonly("mirrored", &LandmarkAlignReport::mirrored)
-      .def_readonly("swapped", &LandmarkAlignReport::swapped)
+  py::class_<registration::LandmarkAlignReport>(m, "LandmarkAlignReport",
+                                                "What landmark_similarity found.")
+      .def_readonly("count", &registration::LandmarkAlignReport::count)
+      .def_readonly("rms", &registration::LandmarkAlignReport::rms)
+      .def_readonly("residuals", &registration::LandmarkAlignReport::residuals)
+      .def_readonly("direct_rms", &registration::LandmarkAlignReport::direct_rms)
+      .def_readonly("reflected_rms", &registration::LandmarkAlignReport::reflected_rms)
+      .def_readonly("swapped_rms", &registration::LandmarkAlignReport::swapped_rms)
+      .def_readonly("reflection_test", &registration::LandmarkAlignReport::reflection_test)
+      .def_readonly("swap_test", &registration::LandmarkAlignReport::swap_test)
+      .def_readonly("mirrored", &registration::LandmarkAlignReport::mirrored)
+      .def_readonly("swapped", &registration::LandmarkAlignReport::swapped)
       .def("__repr__", [](const py::object& self) {
         return fields_repr(self, {"count", "rms", "direct_rms", "reflected_rms", "swapped_rms",
                                   "mirrored", "swapped"});
@@ -583,9 +610,9 @@ void bind_landmarks(py::module_& m) {
       "landmark_similarity",
       [](const py::object& model_landmarks, const py::object& scan_landmarks,
          const py::object& options) {
-        const LandmarkAlignOptions defaults;
-        LandmarkAlignReport report;
-        const Similarity result = landmark_similarity(
+        const registration::LandmarkAlignOptions defaults;
+        registration::LandmarkAlignReport report;
+        const registration::Similarity result = registration::landmark_similarity(
             points3(model_landmarks, "model_landmarks"), points3(scan_landmarks, "scan_landmarks"),
             options_or_default(options, defaults), &report);
         return py::make_tuple(result, report);
@@ -595,35 +622,39 @@ void bind_landmarks(py::module_& m) {
       "(Similarity, LandmarkAlignReport).");
   m.def(
       "ibug68_mirror_rows",
-      [](const py::object& indices) { return ibug68_mirror_rows(int_vector(indices, "indices")); },
+      [](const py::object& indices) {
+        return registration::ibug68_mirror_rows(int_vector(indices, "indices"));
+      },
       py::arg("indices"),
       "mirror_rows for a subset of iBUG-68 indices: row of each landmark's counterpart, -1 when "
       "absent.");
 }
 
 void bind_correspond(py::module_& m) {
-  py::enum_<LaplacianWeighting>(m, "LaplacianWeighting", "Laplacian edge weights.")
-      .value("uniform", LaplacianWeighting::uniform)
-      .value("cotangent", LaplacianWeighting::cotangent);
+  py::enum_<registration::LaplacianWeighting>(m, "LaplacianWeighting", "Laplacian edge weights.")
+      .value("uniform", registration::LaplacianWeighting::uniform)
+      .value("cotangent", registration::LaplacianWeighting::cotangent);
 
-  py::class_<LaplacianEditOptions>(m, "LaplacianEditOptions",
-                                   "Options of laplacian_edit (keywords: field names).")
-      .def(py::init(&options_from_kwargs<LaplacianEditOptions>))
-      .def_readwrite("weighting", &LaplacianEditOptions::weighting,
+  py::class_<registration::LaplacianEditOptions>(
+      m, "LaplacianEditOptions", "Options of laplacian_edit (keywords: field names).")
+      .def(py::init(&options_from_kwargs<registration::LaplacianEditOptions>))
+      .def_readwrite("weighting", &registration::LaplacianEditOptions::weighting,
                      "cotangent (default) or uniform")
-      .def_readwrite("handle_weight", &LaplacianEditOptions::handle_weight,
+      .def_readwrite("handle_weight", &registration::LaplacianEditOptions::handle_weight,
                      "soft handle weight relative to a Laplacian row (10)")
-      .def_readwrite("boundary_weight", &LaplacianEditOptions::boundary_weight,
+      .def_readwrite("boundary_weight", &registration::LaplacianEditOptions::boundary_weight,
                      "soft pull of the mesh boundary to rest (0: free)")
-      .def_readwrite("rotation_iterations", &LaplacianEditOptions::rotation_iterations,
+      .def_readwrite("rotation_iterations",
+                     &registration::LaplacianEditOptions::rotation_iterations,
                      "re-orientation solves of the differential coordinates (2)");
 
-  py::class_<LaplacianEditReport>(m, "LaplacianEditReport", "What laplacian_edit did.")
-      .def_readonly("handle_rms", &LaplacianEditReport::handle_rms)
-      .def_readonly("handle_max", &LaplacianEditReport::handle_max)
-      .def_readonly("factorize_ms", &LaplacianEditReport::factorize_ms)
-      .def_readonly("elapsed_ms", &LaplacianEditReport::elapsed_ms)
-      .def_readonly("solves", &LaplacianEditReport::solves)
+  py::class_<registration::LaplacianEditReport>(m, "LaplacianEditReport",
+                                                "What laplacian_edit did.")
+      .def_readonly("handle_rms", &registration::LaplacianEditReport::handle_rms)
+      .def_readonly("handle_max", &registration::LaplacianEditReport::handle_max)
+      .def_readonly("factorize_ms", &registration::LaplacianEditReport::factorize_ms)
+      .def_readonly("elapsed_ms", &registration::LaplacianEditReport::elapsed_ms)
+      .def_readonly("solves", &registration::LaplacianEditReport::solves)
       .def("__repr__", [](const py::object& self) {
         return fields_repr(self, {"handle_rms", "handle_max", "elapsed_ms", "solves"});
       });
@@ -636,13 +667,13 @@ void bind_correspond(py::module_& m) {
         const Eigen::MatrixXi f = int_matrix(faces, "faces", 3);
         const Eigen::VectorXi h = int_vector(handles, "handles");
         const Eigen::MatrixX3d t = points3(targets, "targets");
-        const LaplacianEditOptions defaults;
-        const LaplacianEditOptions& o = options_or_default(options, defaults);
-        LaplacianEditReport report;
+        const registration::LaplacianEditOptions defaults;
+        const registration::LaplacianEditOptions& o = options_or_default(options, defaults);
+        registration::LaplacianEditReport report;
         Eigen::MatrixX3d result;
         {
           py::gil_scoped_release release;
-          result = laplacian_edit(v, f, h, t, o, &report);
+          result = registration::laplacian_edit(v, f, h, t, o, &report);
         }
         return py::make_tuple(result, report);
       },
@@ -652,23 +683,24 @@ void bind_correspond(py::module_& m) {
       "constraints: handles (k,) vertex indices, targets (k, 3). Returns (vertices (n, 3), "
       "LaplacianEditReport).");
 
-  py::class_<LaplacianEditor>(m, "LaplacianEditor",
-                              "Laplacian editor for one triangulation: the sparsity pattern is "
-                              "analysed once, each edit refactorises numerically.")
+  py::class_<registration::LaplacianEditor>(
+      m, "LaplacianEditor",
+      "Laplacian editor for one triangulation: the sparsity pattern is "
+      "analysed once, each edit refactorises numerically.")
       .def(py::init([](const py::object& faces, int vertex_count, const py::object& options) {
-             const LaplacianEditOptions defaults;
-             return LaplacianEditor(int_matrix(faces, "faces", 3), vertex_count,
-                                    options_or_default(options, defaults));
+             const registration::LaplacianEditOptions defaults;
+             return registration::LaplacianEditor(int_matrix(faces, "faces", 3), vertex_count,
+                                                  options_or_default(options, defaults));
            }),
            py::arg("faces"), py::arg("vertex_count"), py::arg("options") = py::none())
       .def(
           "edit",
-          [](LaplacianEditor& editor, const py::object& vertices, const py::object& handles,
-             const py::object& targets) {
+          [](registration::LaplacianEditor& editor, const py::object& vertices,
+             const py::object& handles, const py::object& targets) {
             const Eigen::MatrixX3d v = points3(vertices, "vertices");
             const Eigen::VectorXi h = int_vector(handles, "handles");
             const Eigen::MatrixX3d t = points3(targets, "targets");
-            LaplacianEditReport report;
+            registration::LaplacianEditReport report;
             Eigen::MatrixX3d result;
             {
               py::gil_scoped_release release;
@@ -678,70 +710,82 @@ void bind_correspond(py::module_& m) {
           },
           py::arg("vertices"), py::arg("handles"), py::arg("targets"),
           "Returns (vertices (n, 3), LaplacianEditReport).")
-      .def_property_readonly("vertex_count", &LaplacianEditor::vertex_count);
+      .def_property_readonly("vertex_count", &registration::LaplacianEditor::vertex_count);
 
-  py::class_<NicpOptions>(m, "NicpOptions", "Options of nonrigid_icp (keywords: field names).")
-      .def(py::init(&options_from_kwargs<NicpOptions>))
-      .def_readwrite("stiffness", &NicpOptions::stiffness, "decreasing alpha schedule")
-      .def_readwrite("max_inner_iterations", &NicpOptions::max_inner_iterations)
-      .def_readwrite("inner_tolerance", &NicpOptions::inner_tolerance)
-      .def_readwrite("gamma", &NicpOptions::gamma)
-      .def_readwrite("landmark_weight", &NicpOptions::landmark_weight)
-      .def_readwrite("fade_landmarks", &NicpOptions::fade_landmarks)
-      .def_readwrite("max_distance", &NicpOptions::max_distance,
+  py::class_<registration::NicpOptions>(m, "NicpOptions",
+                                        "Options of nonrigid_icp (keywords: field names).")
+      .def(py::init(&options_from_kwargs<registration::NicpOptions>))
+      .def_readwrite("stiffness", &registration::NicpOptions::stiffness,
+                     "decreasing alpha schedule")
+      .def_readwrite("max_inner_iterations", &registration::NicpOptions::max_inner_iterations)
+      .def_readwrite("inner_tolerance", &registration::NicpOptions::inner_tolerance)
+      .def_readwrite("gamma", &registration::NicpOptions::gamma)
+      .def_readwrite("landmark_weight", &registration::NicpOptions::landmark_weight)
+      .def_readwrite("fade_landmarks", &registration::NicpOptions::fade_landmarks)
+      .def_readwrite("max_distance", &registration::NicpOptions::max_distance,
                      "epsilon in target units (0: max_distance_relative)")
-      .def_readwrite("max_distance_relative", &NicpOptions::max_distance_relative,
+      .def_readwrite("max_distance_relative", &registration::NicpOptions::max_distance_relative,
                      "epsilon as a fraction of the template bounding-box diagonal (0.05)")
-      .def_readwrite("max_normal_angle_degrees", &NicpOptions::max_normal_angle_degrees)
-      .def_readwrite("auto_flip_normals", &NicpOptions::auto_flip_normals)
-      .def_readwrite("project_to_tangent_plane", &NicpOptions::project_to_tangent_plane)
-      .def_readwrite("reweight_every_iteration", &NicpOptions::reweight_every_iteration,
+      .def_readwrite("max_normal_angle_degrees",
+                     &registration::NicpOptions::max_normal_angle_degrees)
+      .def_readwrite("auto_flip_normals", &registration::NicpOptions::auto_flip_normals)
+      .def_readwrite("project_to_tangent_plane",
+                     &registration::NicpOptions::project_to_tangent_plane)
+      .def_readwrite("reweight_every_iteration",
+                     &registration::NicpOptions::reweight_every_iteration,
                      "refactorise whenever w changes (False: once per stiffness step)")
-      .def_readwrite("max_nodes", &NicpOptions::max_nodes,
+      .def_readwrite("max_nodes", &registration::NicpOptions::max_nodes,
                      "deformation graph nodes (>= V: per-vertex transforms)")
-      .def_readwrite("node_neighbors", &NicpOptions::node_neighbors)
-      .def_readwrite("parallel", &NicpOptions::parallel);
+      .def_readwrite("node_neighbors", &registration::NicpOptions::node_neighbors)
+      .def_readwrite("parallel", &registration::NicpOptions::parallel);
 
-  py::class_<NicpReport>(m, "NicpReport", "What nonrigid_icp did.")
-      .def_readonly("iterations", &NicpReport::iterations, "inner iterations per stiffness step")
-      .def_readonly("nodes", &NicpReport::nodes)
-      .def_readonly("factorizations", &NicpReport::factorizations)
-      .def_readonly("max_distance", &NicpReport::max_distance)
-      .def_readonly("rms", &NicpReport::rms)
-      .def_readonly("inlier_fraction", &NicpReport::inlier_fraction)
-      .def_readonly("target_normals_flipped", &NicpReport::target_normals_flipped)
-      .def_readonly("graph_ms", &NicpReport::graph_ms)
-      .def_readonly("correspond_ms", &NicpReport::correspond_ms)
-      .def_readonly("assemble_ms", &NicpReport::assemble_ms)
-      .def_readonly("factorize_ms", &NicpReport::factorize_ms)
-      .def_readonly("solve_ms", &NicpReport::solve_ms)
-      .def_readonly("total_ms", &NicpReport::total_ms)
+  py::class_<registration::NicpReport>(m, "NicpReport", "What nonrigid_icp did.")
+      .def_readonly("iterations", &registration::NicpReport::iterations,
+                    "inner iterations per stiffness step")
+      .def_readonly("nodes", &registration::NicpReport::nodes)
+      .def_readonly("factorizations", &registration::NicpReport::factorizations)
+      .def_readonly("max_distance", &registration::NicpReport::max_distance)
+      .def_readonly("rms", &registration::NicpReport::rms)
+      .def_readonly("inlier_fraction", &registration::NicpReport::inlier_fraction)
+      .def_readonly("target_normals_flipped", &registration::NicpReport::target_normals_flipped)
+      .def_readonly("graph_ms", &registration::NicpReport::graph_ms)
+      .def_readonly("correspond_ms", &registration::NicpReport::correspond_ms)
+      .def_readonly("assemble_ms", &registration::NicpReport::assemble_ms)
+      .def_readonly("factorize_ms", &registration::NicpReport::factorize_ms)
+      .def_readonly("solve_ms", &registration::NicpReport::solve_ms)
+      .def_readonly("total_ms", &registration::NicpReport::total_ms)
       .def("__repr__", [](const py::object& self) {
         return fields_repr(
             self, {"iterations", "nodes", "factorizations", "rms", "inlier_fraction", "total_ms"});
       });
 
-  py::class_<Correspondences>(m, "Correspondences",
-                              "Per template vertex: deformed position, T(u_j), w(u_j).")
-      .def_readonly("deformed", &Correspondences::deformed, "(n, 3) deformed template")
-      .def_readonly("points", &Correspondences::points, "(n, 3) correspondences T(u_j)")
-      .def_readonly("weights", &Correspondences::weights, "(n,) w(u_j): 1 valid, 0 missing")
-      .def_readonly("target_indices", &Correspondences::target_indices, "(n,) closest target point")
-      .def_readonly("distances", &Correspondences::distances, "(n,) |deformed - points|");
+  py::class_<registration::Correspondences>(
+      m, "Correspondences", "Per template vertex: deformed position, T(u_j), w(u_j).")
+      .def_readonly("deformed", &registration::Correspondences::deformed,
+                    "(n, 3) deformed template")
+      .def_readonly("points", &registration::Correspondences::points,
+                    "(n, 3) correspondences T(u_j)")
+      .def_readonly("weights", &registration::Correspondences::weights,
+                    "(n,) w(u_j): 1 valid, 0 missing")
+      .def_readonly("target_indices", &registration::Correspondences::target_indices,
+                    "(n,) closest target point")
+      .def_readonly("distances", &registration::Correspondences::distances,
+                    "(n,) |deformed - points|");
 
-  py::class_<CorrespondOptions>(m, "CorrespondOptions",
-                                "Options of find_correspondences (keywords: field names).")
-      .def(py::init(&options_from_kwargs<CorrespondOptions>))
-      .def_readwrite("laplacian_edit", &CorrespondOptions::laplacian_edit)
-      .def_readwrite("laplacian", &CorrespondOptions::laplacian)
-      .def_readwrite("nonrigid", &CorrespondOptions::nonrigid)
-      .def_readwrite("nicp", &CorrespondOptions::nicp);
+  py::class_<registration::CorrespondOptions>(
+      m, "CorrespondOptions", "Options of find_correspondences (keywords: field names).")
+      .def(py::init(&options_from_kwargs<registration::CorrespondOptions>))
+      .def_readwrite("laplacian_edit", &registration::CorrespondOptions::laplacian_edit)
+      .def_readwrite("laplacian", &registration::CorrespondOptions::laplacian)
+      .def_readwrite("nonrigid", &registration::CorrespondOptions::nonrigid)
+      .def_readwrite("nicp", &registration::CorrespondOptions::nicp);
 
-  py::class_<CorrespondReport>(m, "CorrespondReport", "What find_correspondences did.")
-      .def_readonly("laplacian_used", &CorrespondReport::laplacian_used)
-      .def_readonly("laplacian", &CorrespondReport::laplacian)
-      .def_readonly("nicp", &CorrespondReport::nicp)
-      .def_readonly("total_ms", &CorrespondReport::total_ms);
+  py::class_<registration::CorrespondReport>(m, "CorrespondReport",
+                                             "What find_correspondences did.")
+      .def_readonly("laplacian_used", &registration::CorrespondReport::laplacian_used)
+      .def_readonly("laplacian", &registration::CorrespondReport::laplacian)
+      .def_readonly("nicp", &registration::CorrespondReport::nicp)
+      .def_readonly("total_ms", &registration::CorrespondReport::total_ms);
 
   // Shared argument handling of nonrigid_icp and find_correspondences.
   struct Inputs {
@@ -752,7 +796,7 @@ void bind_correspond(py::module_& m) {
     Eigen::VectorXd weights;
   };
   auto read_inputs = [](const py::object& vertices, const py::object& faces,
-                        const PointCloudIndex& target, const py::object& target_normals,
+                        const geometry::PointCloudIndex& target, const py::object& target_normals,
                         const py::object& target_boundary, const py::object& landmark_vertices,
                         const py::object& landmark_targets, const py::object& vertex_weights) {
     Inputs in;
@@ -770,21 +814,21 @@ void bind_correspond(py::module_& m) {
   m.def(
       "nonrigid_icp",
       [read_inputs](const py::object& vertices, const py::object& faces,
-                    const PointCloudIndex& target, const py::object& target_normals,
+                    const geometry::PointCloudIndex& target, const py::object& target_normals,
                     const py::object& target_boundary, const py::object& landmark_vertices,
                     const py::object& landmark_targets, const py::object& vertex_weights,
                     const py::object& options) {
         const Inputs in = read_inputs(vertices, faces, target, target_normals, target_boundary,
                                       landmark_vertices, landmark_targets, vertex_weights);
-        const NicpOptions defaults;
-        const NicpOptions& o = options_or_default(options, defaults);
-        NicpReport report;
-        Correspondences result;
+        const registration::NicpOptions defaults;
+        const registration::NicpOptions& o = options_or_default(options, defaults);
+        registration::NicpReport report;
+        registration::Correspondences result;
         {
           py::gil_scoped_release release;
-          result = nonrigid_icp(in.vertices, in.faces, target, in.target_points, in.target_normals,
-                                in.boundary, in.landmark_vertices, in.landmark_targets, in.weights,
-                                o, &report);
+          result = registration::nonrigid_icp(in.vertices, in.faces, target, in.target_points,
+                                              in.target_normals, in.boundary, in.landmark_vertices,
+                                              in.landmark_targets, in.weights, o, &report);
         }
         return py::make_tuple(result, report);
       },
@@ -799,16 +843,17 @@ void bind_correspond(py::module_& m) {
   m.def(
       "closest_correspondences",
       [read_inputs](const py::object& vertices, const py::object& faces,
-                    const PointCloudIndex& target, const py::object& target_normals,
+                    const geometry::PointCloudIndex& target, const py::object& target_normals,
                     const py::object& target_boundary, const py::object& vertex_weights,
                     const py::object& options) {
         const Inputs in = read_inputs(vertices, faces, target, target_normals, target_boundary,
                                       py::none(), py::none(), vertex_weights);
-        const NicpOptions defaults;
-        const NicpOptions& o = options_or_default(options, defaults);
+        const registration::NicpOptions defaults;
+        const registration::NicpOptions& o = options_or_default(options, defaults);
         py::gil_scoped_release release;
-        return closest_correspondences(in.vertices, in.faces, target, in.target_points,
-                                       in.target_normals, in.boundary, in.weights, o);
+        return registration::closest_correspondences(in.vertices, in.faces, target,
+                                                     in.target_points, in.target_normals,
+                                                     in.boundary, in.weights, o);
       },
       py::arg("vertices"), py::arg("faces"), py::arg("target"),
       py::arg("target_normals") = py::none(), py::arg("target_boundary") = py::none(),
@@ -819,21 +864,21 @@ void bind_correspond(py::module_& m) {
   m.def(
       "find_correspondences",
       [read_inputs](const py::object& vertices, const py::object& faces,
-                    const PointCloudIndex& target, const py::object& target_normals,
+                    const geometry::PointCloudIndex& target, const py::object& target_normals,
                     const py::object& target_boundary, const py::object& landmark_vertices,
                     const py::object& landmark_targets, const py::object& vertex_weights,
                     const py::object& options) {
         const Inputs in = read_inputs(vertices, faces, target, target_normals, target_boundary,
                                       landmark_vertices, landmark_targets, vertex_weights);
-        const CorrespondOptions defaults;
-        const CorrespondOptions& o = options_or_default(options, defaults);
-        CorrespondReport report;
-        Correspondences result;
+        const registration::CorrespondOptions defaults;
+        const registration::CorrespondOptions& o = options_or_default(options, defaults);
+        registration::CorrespondReport report;
+        registration::Correspondences result;
         {
           py::gil_scoped_release release;
-          result = find_correspondences(in.vertices, in.faces, target, in.target_points,
-                                        in.target_normals, in.boundary, in.landmark_vertices,
-                                        in.landmark_targets, in.weights, o, &report);
+          result = registration::find_correspondences(
+              in.vertices, in.faces, target, in.target_points, in.target_normals, in.boundary,
+              in.landmark_vertices, in.landmark_targets, in.weights, o, &report);
         }
         return py::make_tuple(result, report);
       },

@@ -10,7 +10,7 @@
 #include <limits>
 
 #include "bindings.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/facekit.h"

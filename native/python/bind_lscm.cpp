@@ -10,48 +10,45 @@
 
 #include "array_args.h"
 #include "bindings.h"
-#include "tsplinemm/error.h"
-#include "tsplinemm/spline/lscm.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/param/lscm.h"
 
 namespace tsplinemm::python {
-namespace {
-
-
-}  // namespace
+namespace {}  // namespace
 
 void bind_lscm(py::module_& m) {
-  using spline::LscmDistortion;
-  py::class_<LscmDistortion>(
+  using param::LscmDistortion;
+  py::class_<param::LscmDistortion>(
       m, "LscmDistortion",
       "Angle and area distortion of a uv map, per triangle (quads split as lscm splits them) and "
       "summarised. Means are weighted by 3D triangle area; triangles with zero 3D area are NaN "
       "per triangle and left out of the statistics.")
-      .def_readonly("triangles", &LscmDistortion::triangles, "(T, 3) triangles measured")
-      .def_readonly("angle_error", &LscmDistortion::angle_error,
+      .def_readonly("triangles", &param::LscmDistortion::triangles, "(T, 3) triangles measured")
+      .def_readonly("angle_error", &param::LscmDistortion::angle_error,
                     "(T,) mean |uv angle - 3D angle| over the corners, radians")
-      .def_readonly("conformal_error", &LscmDistortion::conformal_error,
+      .def_readonly("conformal_error", &param::LscmDistortion::conformal_error,
                     "(T,) sigma_max / sigma_min of the Jacobian; 1 = conformal")
-      .def_readonly("area_ratio", &LscmDistortion::area_ratio,
+      .def_readonly("area_ratio", &param::LscmDistortion::area_ratio,
                     "(T,) 3D area / signed uv area (negative when flipped)")
-      .def_readonly("flipped", &LscmDistortion::flipped,
+      .def_readonly("flipped", &param::LscmDistortion::flipped,
                     "(T,) True where the uv triangle is flipped")
-      .def_readonly("mean_angle_error", &LscmDistortion::mean_angle_error, "radians")
-      .def_readonly("max_angle_error", &LscmDistortion::max_angle_error, "radians")
-      .def_readonly("mean_conformal_error", &LscmDistortion::mean_conformal_error)
-      .def_readonly("max_conformal_error", &LscmDistortion::max_conformal_error)
-      .def_readonly("area_ratio_total", &LscmDistortion::area_ratio_total,
+      .def_readonly("mean_angle_error", &param::LscmDistortion::mean_angle_error, "radians")
+      .def_readonly("max_angle_error", &param::LscmDistortion::max_angle_error, "radians")
+      .def_readonly("mean_conformal_error", &param::LscmDistortion::mean_conformal_error)
+      .def_readonly("max_conformal_error", &param::LscmDistortion::max_conformal_error)
+      .def_readonly("area_ratio_total", &param::LscmDistortion::area_ratio_total,
                     "total 3D area / total uv area (the overall scale)")
-      .def_readonly("area_ratio_min", &LscmDistortion::area_ratio_min,
+      .def_readonly("area_ratio_min", &param::LscmDistortion::area_ratio_min,
                     "min of area_ratio / area_ratio_total")
-      .def_readonly("area_ratio_max", &LscmDistortion::area_ratio_max,
+      .def_readonly("area_ratio_max", &param::LscmDistortion::area_ratio_max,
                     "max of area_ratio / area_ratio_total")
-      .def_readonly("area_ratio_mean", &LscmDistortion::area_ratio_mean,
+      .def_readonly("area_ratio_mean", &param::LscmDistortion::area_ratio_mean,
                     "area-weighted mean of area_ratio / area_ratio_total")
-      .def_readonly("area_ratio_stddev", &LscmDistortion::area_ratio_stddev,
+      .def_readonly("area_ratio_stddev", &param::LscmDistortion::area_ratio_stddev,
                     "area-weighted standard deviation of area_ratio / area_ratio_total")
-      .def_readonly("flipped_count", &LscmDistortion::flipped_count)
-      .def_readonly("degenerate_count", &LscmDistortion::degenerate_count)
-      .def("__repr__", [](const LscmDistortion& d) {
+      .def_readonly("flipped_count", &param::LscmDistortion::flipped_count)
+      .def_readonly("degenerate_count", &param::LscmDistortion::degenerate_count)
+      .def("__repr__", [](const param::LscmDistortion& d) {
         std::ostringstream out;
         out << "LscmDistortion(triangles=" << d.triangles.rows()
             << ", mean_angle_error=" << d.mean_angle_error
@@ -69,7 +66,7 @@ void bind_lscm(py::module_& m) {
         const Eigen::MatrixXi f = face_matrix(faces, "lscm");
         const Eigen::Vector2d a = uv_point(uv_a, "lscm: uv_a"), b = uv_point(uv_b, "lscm: uv_b");
         py::gil_scoped_release release;
-        return spline::lscm(v, f, pin_a, pin_b, a, b);
+        return param::lscm(v, f, pin_a, pin_b, a, b);
       },
       py::arg("vertices"), py::arg("faces"), py::arg("pin_a"), py::arg("pin_b"),
       py::arg("uv_a") = py::make_tuple(0.0, 0.0), py::arg("uv_b") = py::make_tuple(1.0, 0.0),
@@ -97,7 +94,7 @@ Raises:
         const Eigen::MatrixXi f = face_matrix(faces, "lscm_distortion");
         const Eigen::MatrixX2d u = float_matrix(uv, "lscm_distortion: uv", 2);
         py::gil_scoped_release release;
-        return spline::lscm_distortion(v, f, u);
+        return param::lscm_distortion(v, f, u);
       },
       py::arg("vertices"), py::arg("faces"), py::arg("uv"),
       R"doc(Angle and area distortion of any uv map of a mesh, as an LscmDistortion.
@@ -110,8 +107,8 @@ Args:
   m.def(
       "lscm_triangles",
       [](const py::object& vertices, const py::object& faces) {
-        return spline::lscm_triangles(float_matrix(vertices, "lscm_triangles: vertices", 3),
-                                      face_matrix(faces, "lscm_triangles"));
+        return param::lscm_triangles(float_matrix(vertices, "lscm_triangles: vertices", 3),
+                                     face_matrix(faces, "lscm_triangles"));
       },
       py::arg("vertices"), py::arg("faces"),
       "(T, 3) triangles lscm works on: triangles as given, each quad split along its shorter "

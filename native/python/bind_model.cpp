@@ -4,7 +4,7 @@
 #include <pybind11/stl.h>
 
 #include "bindings.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/model/build_model.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/model/model_pictures.h"
@@ -36,14 +36,16 @@ void bind_model(py::module_& m) {
       .def_property_readonly("template_vertices", &Model::template_vertices)
       .def(
           "control_points_for",
-          [](const Model& self, const Eigen::VectorXd& identity, const Eigen::VectorXd& expression) {
+          [](const Model& self, const Eigen::VectorXd& identity,
+             const Eigen::VectorXd& expression) {
             return self.control_points_for(identity, expression);
           },
           py::arg("identity") = Eigen::VectorXd(), py::arg("expression") = Eigen::VectorXd(),
           "P = P̄ + Σ α_i P_id(i) + Σ β_i P_ex(i) (Eq. 2)")
       .def(
           "control_points_for_units",
-          [](const Model& self, const Eigen::MatrixXd& identity, const Eigen::MatrixXd& expression) {
+          [](const Model& self, const Eigen::MatrixXd& identity,
+             const Eigen::MatrixXd& expression) {
             return self.control_points_for_units(identity, expression);
           },
           py::arg("identity") = Eigen::MatrixXd(), py::arg("expression") = Eigen::MatrixXd(),
@@ -52,8 +54,8 @@ void bind_model(py::module_& m) {
           "evaluate",
           [](const Model& self, const Eigen::MatrixXd& control_points, py::object params) {
             if (control_points.rows() != self.control_points() || control_points.cols() != 3)
-              throw Error("control_points must have shape (" + std::to_string(self.control_points()) +
-                          ", 3)");
+              throw Error("control_points must have shape (" +
+                          std::to_string(self.control_points()) + ", 3)");
             const spline::Basis basis(self.tmesh);
             Eigen::MatrixXd uv = self.template_params;
             if (!params.is_none()) uv = params.cast<Eigen::MatrixXd>();
@@ -66,8 +68,7 @@ void bind_model(py::module_& m) {
           "save", [](const Model& self, const std::string& path) { model::save_model(self, path); },
           py::arg("path"), "Write the model file atomically.")
       .def(
-          "to_bytes",
-          [](const Model& self) { return py::bytes(model::serialise_model(self)); },
+          "to_bytes", [](const Model& self) { return py::bytes(model::serialise_model(self)); },
           "The model file's bytes.")
       .def(
           "write_shape_unit_map",
@@ -78,9 +79,8 @@ void bind_model(py::module_& m) {
       .def(
           "write_heat_map",
           [](const Model& self, const Eigen::VectorXd& values, double max_value,
-             const std::string& path, int size) {
-            model::write_template_heat_map(self, values, max_value, path, size);
-          },
+             const std::string& path,
+             int size) { model::write_template_heat_map(self, values, max_value, path, size); },
           py::arg("values"), py::arg("max_value"), py::arg("path"), py::arg("size") = 900,
           "PNG heat map of one value per template vertex at its parameter point.");
 

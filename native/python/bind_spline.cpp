@@ -6,7 +6,7 @@
 #include <map>
 
 #include "bindings.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/spline/basis.h"
 #include "tsplinemm/spline/tmesh.h"
 
@@ -16,11 +16,14 @@ namespace {
 using spline::BasisQuantity;
 
 BasisQuantity quantity_from_name(const std::string& name) {
-  static const std::map<std::string, BasisQuantity> names{
-      {"value", BasisQuantity::value},         {"d_s", BasisQuantity::d_s},
-      {"d_t", BasisQuantity::d_t},             {"d_ss", BasisQuantity::d_ss},
-      {"d_tt", BasisQuantity::d_tt},           {"d_st", BasisQuantity::d_st},
-      {"laplacian", BasisQuantity::laplacian}, {"raw_value", BasisQuantity::raw_value}};
+  static const std::map<std::string, BasisQuantity> names{{"value", BasisQuantity::value},
+                                                          {"d_s", BasisQuantity::d_s},
+                                                          {"d_t", BasisQuantity::d_t},
+                                                          {"d_ss", BasisQuantity::d_ss},
+                                                          {"d_tt", BasisQuantity::d_tt},
+                                                          {"d_st", BasisQuantity::d_st},
+                                                          {"laplacian", BasisQuantity::laplacian},
+                                                          {"raw_value", BasisQuantity::raw_value}};
   const auto it = names.find(name);
   if (it == names.end())
     throw Error("unknown basis quantity '" + name +
@@ -35,7 +38,9 @@ Eigen::MatrixX2d as_points(const Eigen::MatrixXd& a, const char* what) {
   return a;
 }
 
-spline::Rect as_rect(const std::array<double, 4>& r) { return {r[0], r[1], r[2], r[3]}; }
+spline::Rect as_rect(const std::array<double, 4>& r) {
+  return {r[0], r[1], r[2], r[3]};
+}
 
 py::dict sparse_to_dict(const spline::SparseMatrixR& m) {
   py::dict d;
@@ -127,7 +132,8 @@ void bind_spline(py::module_& m) {
       .def(
           "matrix",
           [](const spline::Basis& b, const Eigen::MatrixXd& params, const std::string& quantity) {
-            return sparse_to_dict(b.matrix(as_points(params, "params"), quantity_from_name(quantity)));
+            return sparse_to_dict(
+                b.matrix(as_points(params, "params"), quantity_from_name(quantity)));
           },
           py::arg("params"), py::arg("quantity") = "value",
           "Sparse basis matrix as a CSR dict {indptr, indices, data, shape}. quantity is one of\n"
@@ -135,7 +141,8 @@ void bind_spline(py::module_& m) {
       .def(
           "dense",
           [](const spline::Basis& b, const Eigen::MatrixXd& params, const std::string& quantity) {
-            return Eigen::MatrixXd(b.matrix(as_points(params, "params"), quantity_from_name(quantity)));
+            return Eigen::MatrixXd(
+                b.matrix(as_points(params, "params"), quantity_from_name(quantity)));
           },
           py::arg("params"), py::arg("quantity") = "value",
           "The same matrix as a dense (m, n) array (for small batches).")
@@ -149,7 +156,8 @@ void bind_spline(py::module_& m) {
                 control_points);
           },
           py::arg("params"), py::arg("control_points"), py::arg("quantity") = "value",
-          "S(u; P) = b(u)^T P (or the chosen derivative) at (m, 2) params for (n, 3) control points.")
+          "S(u; P) = b(u)^T P (or the chosen derivative) at (m, 2) params for (n, 3) control "
+          "points.")
       .def("locate", &spline::Basis::locate, py::arg("s"), py::arg("t"),
            "Index of the cell holding (s, t), -1 outside the domain.");
 }

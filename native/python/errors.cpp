@@ -1,5 +1,5 @@
 #include "bindings.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace tsplinemm::python {
 

@@ -8,21 +8,21 @@
 #include <cmath>
 #include <random>
 
-#include "tsplinemm/error.h"
-#include "tsplinemm/fit/align.h"
-#include "tsplinemm/fit/dense_cholesky.h"
-#include "tsplinemm/fit/kdtree.h"
-#include "tsplinemm/fit/landmark_align.h"
-#include "tsplinemm/fit/laplacian_edit.h"
-#include "tsplinemm/fit/mesh_edges.h"
-#include "tsplinemm/fit/mirror_targets.h"
-#include "tsplinemm/fit/nonrigid_icp.h"
-#include "tsplinemm/fit/normals.h"
-#include "tsplinemm/fit/similarity.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/geometry/dense_cholesky.h"
+#include "tsplinemm/geometry/kdtree.h"
+#include "tsplinemm/geometry/mesh_edges.h"
+#include "tsplinemm/geometry/normals.h"
+#include "tsplinemm/registration/align.h"
+#include "tsplinemm/registration/landmark_align.h"
+#include "tsplinemm/registration/laplacian_edit.h"
+#include "tsplinemm/registration/mirror_targets.h"
+#include "tsplinemm/registration/nonrigid_icp.h"
+#include "tsplinemm/registration/similarity.h"
 
 namespace {
 
-using namespace tsplinemm::fit;
+using namespace tsplinemm;
 
 // A bumpy height field z = f(x, y) over an nx x ny grid on [-1, 1]^2, triangulated.
 struct Grid {
@@ -64,9 +64,9 @@ TEST(FitKdTree, NearestMatchesBruteForce) {
   Eigen::MatrixX3d points(3000, 3), queries(500, 3);
   for (Eigen::Index i = 0; i < points.size(); ++i) points.data()[i] = uniform(random);
   for (Eigen::Index i = 0; i < queries.size(); ++i) queries.data()[i] = 1.5 * uniform(random);
-  const PointCloudIndex index(points);
-  const NearestNeighbors found = index.nearest(queries);
-  const KNearestNeighbors knn = index.k_nearest(queries, 4);
+  const geometry::PointCloudIndex index(points);
+  const geometry::NearestNeighbors found = index.nearest(queries);
+  const geometry::KNearestNeighbors knn = index.k_nearest(queries, 4);
   for (Eigen::Index q = 0; q < queries.rows(); ++q) {
     Eigen::Index best = 0;
     const double d2 = (points.rowwise() - queries.row(q)).rowwise().squaredNorm().minCoeff(&best);
@@ -75,7 +75,7 @@ TEST(FitKdTree, NearestMatchesBruteForce) {
     EXPECT_EQ(knn.indices(q, 0), best);
     EXPECT_LE(knn.squared_distances(q, 0), knn.squared_distances(q, 3));
   }
-  EXPECT_THROW(PointCloudIndex(Eigen::MatrixX3d(0, 3)), tsplinemm::Error);
+  EXPECT_THROW(geometry::PointCloudIndex(Eigen::MatrixX3d(0, 3)), tsplinemm::Error);
 }
 
 TEST(FitKdTree, HintedSearchFindsTheSameNearestPoints) {
@@ -84,7 +84,7 @@ TEST(FitKdTree, HintedSearchFindsTheSameNearestPoints) {
   Eigen::MatrixX3d points(2000, 3), queries(3000, 3);
   for (Eigen::Index i = 0; i < points.size(); ++i) points.data()[i] = uniform(random);
   for (Eigen::Index i = 0; i < queries.size(); ++i) queries.data()[i] = 1.2 * uniform(random);
-  const PointCloudIndex index(points);
+  const geometry::PointCloudIndex index(points);
   Eigen::VectorXi plain, hinted;
   Eigen::VectorXd plain_d2, hinted_d2;
   index.nearest_into(queries, plain, plain_d2);
@@ -113,7 +113,7 @@ TEST(FitDenseCholesky, EqualsEigensLltAndLeavesTheUpperTriangle) {
       const Eigen::MatrixXd spd = x * x.transpose() + 1e-3 * Eigen::MatrixXd::Identity(n, n);
       Eigen::MatrixXd a = spd;
       a.triangularView<Eigen::StrictlyUpper>().setConstant(7.0);  // must stay as it is
-      ASSERT_TRUE(tsplinemm::fit::llt_in_place(a, block));
+      ASSERT_TRUE(geometry::llt_in_place(a, block));
       const Eigen::MatrixXd l = spd.llt().matrixL();
       EXPECT_LT((Eigen::MatrixXd(a.triangularView<Eigen::Lower>()) - l).cwiseAbs().maxCoeff(),
                 1e-9 * l.cwiseAbs().maxCoeff())
@@ -125,7 +125,7 @@ TEST(FitDenseCholesky, EqualsEigensLltAndLeavesTheUpperTriangle) {
   // Indefinite (the last pivot is negative): reported, not a NaN factor.
   Eigen::MatrixXd indefinite = Eigen::MatrixXd::Identity(200, 200);
   indefinite(199, 199) = -1;
-  EXPECT_FALSE(tsplinemm::fit::llt_in_place(indefinite, 64));
+  EXPECT_FALSE(geometry::llt_in_place(indefinite, 64));
 }
 
 TEST(FitSimilarity, UmeyamaIsExact) {
@@ -133,12 +133,12 @@ TEST(FitSimilarity, UmeyamaIsExact) {
   std::normal_distribution<double> normal;
   Eigen::MatrixX3d source(40, 3);
   for (Eigen::Index i = 0; i < source.size(); ++i) source.data()[i] = normal(random);
-  Similarity truth;
+  registration::Similarity truth;
   truth.scale = 3.25;
   truth.rotation = random_rotation(random);
   truth.translation << 4, -5, 6;
   // Qualified: with Eigen arguments, unqualified calls could find Eigen::umeyama by ADL.
-  const Similarity found = tsplinemm::fit::umeyama(source, truth.apply(source));
+  const registration::Similarity found = registration::umeyama(source, truth.apply(source));
   EXPECT_NEAR(found.scale, truth.scale, 1e-12);
   EXPECT_LT((found.rotation - truth.rotation).cwiseAbs().maxCoeff(), 1e-12);
   EXPECT_LT((found.translation - truth.translation).cwiseAbs().maxCoeff(), 1e-12);
@@ -146,22 +146,22 @@ TEST(FitSimilarity, UmeyamaIsExact) {
       (found.compose(found.inverse()).matrix() - Eigen::Matrix4d::Identity()).cwiseAbs().maxCoeff(),
       1e-12);
   const Eigen::MatrixX3d two = source.topRows(2);
-  EXPECT_THROW(tsplinemm::fit::umeyama(two, two), tsplinemm::Error);
+  EXPECT_THROW(registration::umeyama(two, two), tsplinemm::Error);
 }
 
 TEST(FitLandmarks, MirroredSetIsDetected) {
   Eigen::MatrixX3d model(5, 3);  // eyes, nose tip (out of plane), mouth corners
   model << -3, 3, 9, 3, 3, 9, 0, 0, 13, -2.5, -3.5, 10, 2.5, -3.5, 10;
-  LandmarkAlignOptions options;
+  registration::LandmarkAlignOptions options;
   options.mirror_rows.resize(5);
   options.mirror_rows << 1, 0, 2, 4, 3;
-  LandmarkAlignReport report;
-  landmark_similarity(model, 10 * model, options, &report);
+  registration::LandmarkAlignReport report;
+  registration::landmark_similarity(model, 10 * model, options, &report);
   EXPECT_FALSE(report.mirrored);
   Eigen::MatrixX3d swapped = 10 * model;
   swapped.row(0).swap(swapped.row(1));
   swapped.row(3).swap(swapped.row(4));
-  landmark_similarity(model, swapped, options, &report);
+  registration::landmark_similarity(model, swapped, options, &report);
   EXPECT_TRUE(report.mirrored);
   EXPECT_TRUE(report.swap_test);
 }
@@ -169,22 +169,22 @@ TEST(FitLandmarks, MirroredSetIsDetected) {
 TEST(FitIcp, RecoversASimilarityOfABumpySurface) {
   const Grid grid = bumpy_grid(60, 60);
   std::mt19937 random(3);
-  Similarity truth;
+  registration::Similarity truth;
   truth.scale = 2.0;
   truth.rotation = random_rotation(random);
   truth.translation << 1, 2, 3;
   const Eigen::MatrixX3d target = truth.apply(grid.vertices);
-  const PointCloudIndex index(target);
-  Similarity perturbation;
+  const geometry::PointCloudIndex index(target);
+  registration::Similarity perturbation;
   perturbation.scale = 1.02;
   perturbation.rotation = Eigen::AngleAxisd(0.08, Eigen::Vector3d(1, 2, 3).normalized()).matrix();
   perturbation.translation << 0.05, -0.04, 0.03;
   // With normals the default metric is point-to-plane (here on the source normals): the exact
   // pose in a few steps, where point-to-point only creeps along this smooth surface.
-  IcpReport report;
-  const Similarity found =
-      icp_similarity(grid.vertices, vertex_normals(grid.vertices, grid.faces), index, target,
-                     Eigen::MatrixX3d(0, 3), truth.compose(perturbation), {}, &report);
+  registration::IcpReport report;
+  const registration::Similarity found = registration::icp_similarity(
+      grid.vertices, geometry::vertex_normals(grid.vertices, grid.faces), index, target,
+      Eigen::MatrixX3d(0, 3), truth.compose(perturbation), {}, &report);
   EXPECT_TRUE(report.converged);
   EXPECT_LT(report.iterations, 10);
   EXPECT_LT((found.apply(grid.vertices) - target).rowwise().norm().maxCoeff(), 1e-8);
@@ -197,7 +197,8 @@ TEST(FitLaplacianEdit, TranslatesExactlyAndMovesHandles) {
   Eigen::MatrixX3d targets(4, 3);
   for (int k = 0; k < 4; ++k) targets.row(k) = grid.vertices.row(handles[k]);
   targets.rowwise() += Eigen::RowVector3d(0.5, -0.25, 1.0);
-  const Eigen::MatrixX3d moved = laplacian_edit(grid.vertices, grid.faces, handles, targets);
+  const Eigen::MatrixX3d moved =
+      registration::laplacian_edit(grid.vertices, grid.faces, handles, targets);
   Eigen::MatrixX3d expected = grid.vertices;
   expected.rowwise() += Eigen::RowVector3d(0.5, -0.25, 1.0);
   EXPECT_LT((moved - expected).cwiseAbs().maxCoeff(), 1e-6);
@@ -208,14 +209,14 @@ TEST(FitLaplacianEdit, TranslatesExactlyAndMovesHandles) {
   Eigen::MatrixX3d lifted(5, 3);
   for (int k = 0; k < 5; ++k) lifted.row(k) = grid.vertices.row(lift[k]);
   lifted(4, 2) += 0.5;
-  LaplacianEditReport report;
+  registration::LaplacianEditReport report;
   const Eigen::MatrixX3d edited =
-      laplacian_edit(grid.vertices, grid.faces, lift, lifted, {}, &report);
+      registration::laplacian_edit(grid.vertices, grid.faces, lift, lifted, {}, &report);
   EXPECT_LT(report.handle_max, 0.01);
   EXPECT_NEAR(edited(435, 2) - grid.vertices(435, 2), 0.5, 0.01);
-  EXPECT_THROW(
-      laplacian_edit(grid.vertices, grid.faces, Eigen::VectorXi(0), Eigen::MatrixX3d(0, 3)),
-      tsplinemm::Error);
+  EXPECT_THROW(registration::laplacian_edit(grid.vertices, grid.faces, Eigen::VectorXi(0),
+                                            Eigen::MatrixX3d(0, 3)),
+               tsplinemm::Error);
 }
 
 // Smooth nonrigid deformation of the grid: a bend and a bump.
@@ -244,15 +245,15 @@ TEST(FitLaplacianEdit, EditorReusesItsFactorisationForTheSameHandlesAndShape) {
   auto move = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
     return Eigen::MatrixX3d((scale * v * r.transpose()).rowwise() + t);
   };
-  LaplacianEditor editor(grid.faces, static_cast<int>(grid.vertices.rows()));
-  LaplacianEditReport first, second, third;
+  registration::LaplacianEditor editor(grid.faces, static_cast<int>(grid.vertices.rows()));
+  registration::LaplacianEditReport first, second, third;
   editor.edit(grid.vertices, handles, targets, &first);
   EXPECT_FALSE(first.reused_factorisation);
   const Eigen::MatrixX3d moved = editor.edit(move(grid.vertices), handles, move(targets), &second);
   EXPECT_TRUE(second.reused_factorisation);
   EXPECT_EQ(second.factorize_ms, 0.0);
   const Eigen::MatrixX3d fresh =
-      laplacian_edit(move(grid.vertices), grid.faces, handles, move(targets));
+      registration::laplacian_edit(move(grid.vertices), grid.faces, handles, move(targets));
   EXPECT_LT((moved - fresh).cwiseAbs().maxCoeff(), 1e-9);
   const Eigen::VectorXi other = (Eigen::VectorXi(3) << 1, 300, 624).finished();
   editor.edit(grid.vertices, other, targets, &third);
@@ -262,18 +263,20 @@ TEST(FitLaplacianEdit, EditorReusesItsFactorisationForTheSameHandlesAndShape) {
 // The grid deformed (deform), with what nonrigid ICP needs of a target.
 struct Target {
   Eigen::MatrixX3d points, normals;
-  PointCloudIndex index;
+  geometry::PointCloudIndex index;
   Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary;
   explicit Target(const Grid& grid)
       : points(deform(grid.vertices)),
-        normals(vertex_normals(points, grid.faces)),
+        normals(geometry::vertex_normals(points, grid.faces)),
         index(points),
-        boundary(boundary_vertex_mask(grid.faces, points.rows())) {}
+        boundary(geometry::boundary_vertex_mask(grid.faces, points.rows())) {}
   // Nonrigid ICP of a template onto this target, without landmarks.
-  Correspondences nicp(const Eigen::MatrixX3d& start, const Eigen::MatrixXi& faces,
-                       const NicpOptions& options, NicpReport* report) const {
-    return nonrigid_icp(start, faces, index, points, normals, boundary, Eigen::VectorXi(0),
-                        Eigen::MatrixX3d(0, 3), Eigen::VectorXd(0), options, report);
+  registration::Correspondences nicp(const Eigen::MatrixX3d& start, const Eigen::MatrixXi& faces,
+                                     const registration::NicpOptions& options,
+                                     registration::NicpReport* report) const {
+    return registration::nonrigid_icp(start, faces, index, points, normals, boundary,
+                                      Eigen::VectorXi(0), Eigen::MatrixX3d(0, 3),
+                                      Eigen::VectorXd(0), options, report);
   }
 };
 
@@ -282,10 +285,10 @@ TEST(FitNonrigidIcp, PerVertexAndGraphModesFollowADeformation) {
   const Target t(grid);
   const auto& boundary = t.boundary;
   for (int nodes : {2000, 150}) {  // >= V: per-vertex transforms; else a deformation graph
-    NicpOptions options;
+    registration::NicpOptions options;
     options.max_nodes = nodes;
-    NicpReport report;
-    const Correspondences c = t.nicp(grid.vertices, grid.faces, options, &report);
+    registration::NicpReport report;
+    const registration::Correspondences c = t.nicp(grid.vertices, grid.faces, options, &report);
     EXPECT_EQ(report.nodes, std::min(nodes, 1600));
     EXPECT_GT(report.inlier_fraction, 0.85);
     EXPECT_LT(report.rms, 0.01);
@@ -300,32 +303,32 @@ TEST(FitNonrigidIcp, PerVertexAndGraphModesFollowADeformation) {
 TEST(FitNonrigidIcp, GraphOfAnEarlierCallIsReused) {
   const Grid grid = bumpy_grid(30, 30);
   const Target t(grid);
-  auto run = [&](const Eigen::MatrixX3d& start, const Eigen::MatrixXi& faces, NicpOptions options,
-                 NicpReport* report) {
+  auto run = [&](const Eigen::MatrixX3d& start, const Eigen::MatrixXi& faces,
+                 registration::NicpOptions options, registration::NicpReport* report) {
     options.max_nodes = 120;
     return t.nicp(start, faces, options, report);
   };
-  NicpReport first;
+  registration::NicpReport first;
   run(grid.vertices, grid.faces, {}, &first);
   ASSERT_TRUE(first.graph);
   // A second start, moved a little: with the first graph, and with its own.
   Eigen::MatrixX3d moved = grid.vertices;
   moved.col(2) += 0.02 * moved.col(0).array().square().matrix();
-  NicpOptions reuse;
+  registration::NicpOptions reuse;
   reuse.graph = first.graph;
-  NicpReport again;
-  const Correspondences a = run(moved, grid.faces, reuse, &again);
+  registration::NicpReport again;
+  const registration::Correspondences a = run(moved, grid.faces, reuse, &again);
   EXPECT_EQ(again.graph, first.graph);
   EXPECT_LT(again.graph_ms, first.graph_ms);
-  NicpReport own;
-  const Correspondences b = run(moved, grid.faces, {}, &own);
+  registration::NicpReport own;
+  const registration::Correspondences b = run(moved, grid.faces, {}, &own);
   EXPECT_NE(own.graph, first.graph);
   EXPECT_LT((a.deformed - b.deformed).rowwise().norm().mean(), 0.01);
   EXPECT_LT(own.rms, 0.01);
   EXPECT_LT(again.rms, 0.01);
   // Other triangles (one face dropped): the given graph does not fit and is not used.
   const Eigen::MatrixXi fewer = grid.faces.topRows(grid.faces.rows() - 1);
-  NicpReport other;
+  registration::NicpReport other;
   run(grid.vertices, fewer, reuse, &other);
   EXPECT_NE(other.graph, first.graph);
 }
@@ -334,15 +337,15 @@ TEST(FitNonrigidIcp, PairsBeyondEpsilonHaveZeroWeight) {
   const Grid grid = bumpy_grid(20, 20);
   Eigen::MatrixX3d target = grid.vertices;
   target.col(2).array() += 0.2;  // the whole target 0.2 away
-  const PointCloudIndex index(target);
-  NicpOptions options;
+  const geometry::PointCloudIndex index(target);
+  registration::NicpOptions options;
   options.max_distance = 0.1;
-  const Correspondences c = closest_correspondences(
+  const registration::Correspondences c = registration::closest_correspondences(
       grid.vertices, grid.faces, index, target, Eigen::MatrixX3d(0, 3),
       Eigen::Matrix<bool, Eigen::Dynamic, 1>(0), Eigen::VectorXd(0), options);
   EXPECT_EQ(c.weights.sum(), 0.0);
   options.max_distance = 0.3;
-  const Correspondences d = closest_correspondences(
+  const registration::Correspondences d = registration::closest_correspondences(
       grid.vertices, grid.faces, index, target, Eigen::MatrixX3d(0, 3),
       Eigen::Matrix<bool, Eigen::Dynamic, 1>(0), Eigen::VectorXd(0), options);
   EXPECT_EQ(d.weights.sum(), static_cast<double>(grid.vertices.rows()));
@@ -367,7 +370,7 @@ Eigen::MatrixX3d symmetric_samples() {
 }  // namespace
 
 TEST(FitMirrorTargets, FindsMirrorPairsAcrossTheGivenPlane) {
-  const Eigen::VectorXi m = sample_mirrors(symmetric_samples(), 0.3, 1e-9);
+  const Eigen::VectorXi m = registration::sample_mirrors(symmetric_samples(), 0.3, 1e-9);
   ASSERT_EQ(m.size(), 6);
   EXPECT_EQ(m(0), 0);
   EXPECT_EQ(m(1), 2);
@@ -376,18 +379,18 @@ TEST(FitMirrorTargets, FindsMirrorPairsAcrossTheGivenPlane) {
   EXPECT_EQ(m(4), 3);
   EXPECT_EQ(m(5), -1);
   // Across another plane nothing pairs up (an asymmetric model gets no mirrored targets).
-  const Eigen::VectorXi none = sample_mirrors(symmetric_samples(), 0.0, 1e-3);
+  const Eigen::VectorXi none = registration::sample_mirrors(symmetric_samples(), 0.0, 1e-3);
   EXPECT_EQ((none.array() >= 0).count(), 0);
 }
 
 TEST(FitMirrorTargets, OnlySamplesWithoutDataGetTheirMirrorsReflectedCorrection) {
-  const Eigen::VectorXi m = sample_mirrors(symmetric_samples(), 0.3, 1e-9);
+  const Eigen::VectorXi m = registration::sample_mirrors(symmetric_samples(), 0.3, 1e-9);
   const Eigen::MatrixX3d surface = Eigen::MatrixX3d::Random(6, 3);
   Eigen::MatrixX3d targets = Eigen::MatrixX3d::Random(6, 3);
   const Eigen::MatrixX3d before = targets;
   Eigen::VectorXd weights(6);
   weights << 0, 1, 0, 0, 0, 0;  // 2's mirror was seen; 3 and 4 both missing; 0 on the plane
-  EXPECT_EQ(add_mirrored_targets(m, 0.25, surface, targets, weights), 1);
+  EXPECT_EQ(registration::add_mirrored_targets(m, 0.25, surface, targets, weights), 1);
   EXPECT_DOUBLE_EQ(weights(2), 0.25);
   // Sample 2 moves as its mirror 1 is asked to, reflected in x.
   EXPECT_DOUBLE_EQ(targets(2, 0) - surface(2, 0), -(before(1, 0) - surface(1, 0)));
@@ -400,9 +403,9 @@ TEST(FitMirrorTargets, OnlySamplesWithoutDataGetTheirMirrorsReflectedCorrection)
   Eigen::VectorXd w2(6);
   w2 << 0, 1, 0, 0, 0, 0;
   Eigen::MatrixX3d t2 = before;
-  EXPECT_EQ(add_mirrored_targets(m, 0.0, surface, t2, w2), 0);
+  EXPECT_EQ(registration::add_mirrored_targets(m, 0.0, surface, t2, w2), 0);
   EXPECT_TRUE(t2 == before);
-  EXPECT_THROW(add_mirrored_targets(m, 1.5, surface, t2, w2), tsplinemm::Error);
+  EXPECT_THROW(registration::add_mirrored_targets(m, 1.5, surface, t2, w2), tsplinemm::Error);
 }
 
 TEST(FitMirrorTargets, MissingSideIsTheSeenSideReflectedInTheScansOwnPlane) {
@@ -416,9 +419,9 @@ TEST(FitMirrorTargets, MissingSideIsTheSeenSideReflectedInTheScansOwnPlane) {
     samples.row(k) << 0.1 + std::abs(u(rng)), u(rng), 0.3 * u(rng);
     samples.row(half + k) << -samples(k, 0), samples(k, 1), samples(k, 2);
   }
-  const Eigen::VectorXi mirror = sample_mirrors(samples, 0.0, 1e-12);
+  const Eigen::VectorXi mirror = registration::sample_mirrors(samples, 0.0, 1e-12);
   ASSERT_EQ((mirror.array() < 0).count(), 0);
-  Similarity pose;
+  registration::Similarity pose;
   pose.rotation =
       Eigen::AngleAxisd(0.4, Eigen::Vector3d(0.3, 1, 0.2).normalized()).toRotationMatrix();
   pose.translation = Eigen::Vector3d(2, -1, 0.5);
@@ -430,7 +433,7 @@ TEST(FitMirrorTargets, MissingSideIsTheSeenSideReflectedInTheScansOwnPlane) {
     targets.row(k).setZero();
   }
   const Eigen::MatrixX3d surface = Eigen::MatrixX3d::Zero(2 * half, 3);  // not used with a plane
-  EXPECT_EQ(add_mirrored_targets(mirror, 0.5, surface, targets, weights), half / 2);
+  EXPECT_EQ(registration::add_mirrored_targets(mirror, 0.5, surface, targets, weights), half / 2);
   EXPECT_LT((targets - truth).cwiseAbs().maxCoeff(), 1e-9);
   EXPECT_DOUBLE_EQ(weights.head(half / 2).maxCoeff(), 0.5);
   EXPECT_DOUBLE_EQ(weights.tail(2 * half - half / 2).minCoeff(), 1.0);

@@ -8,9 +8,9 @@
 
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
-#include "tsplinemm/fit/mesh_distance.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
+#include "tsplinemm/geometry/mesh_distance.h"
 
 namespace {
 
@@ -526,14 +526,14 @@ TEST(MeshDistance, EqualsBruteForceOverAllTriangles) {
   f.row(0) << 0, 0, 1;  // a degenerate one too
   Eigen::MatrixX3d q(200, 3);
   for (int i = 0; i < q.size(); ++i) q.data()[i] = 2 * u(rng);
-  const Eigen::VectorXd got = fit::MeshDistance(v, f).distances(q);
+  const Eigen::VectorXd got = geometry::MeshDistance(v, f).distances(q);
   for (int i = 0; i < q.rows(); ++i) {
     double best = 1e300;
     for (int k = 0; k < f.rows(); ++k) {
       // Brute force by dense sampling of the triangle plus its exact closest point.
       const Eigen::Vector3d p = q.row(i).transpose();
       const Eigen::Vector3d a = v.row(f(k, 0)), b = v.row(f(k, 1)), c = v.row(f(k, 2));
-      best = std::min(best, (fit::closest_point_on_triangle(p, a, b, c) - p).norm());
+      best = std::min(best, (geometry::closest_point_on_triangle(p, a, b, c) - p).norm());
       for (int s = 0; s <= 20; ++s)
         for (int t = 0; s + t <= 20; ++t)
           EXPECT_LE(got(i), (a + (b - a) * s / 20.0 + (c - a) * t / 20.0 - p).norm() + 1e-12);
@@ -544,10 +544,10 @@ TEST(MeshDistance, EqualsBruteForceOverAllTriangles) {
 
 TEST(MeshDistance, RejectsMeshesWithoutTrianglesOrWithBadIndices) {
   Eigen::MatrixX3d v = Eigen::MatrixX3d::Zero(3, 3);
-  EXPECT_THROW(fit::MeshDistance(v, Eigen::MatrixXi(0, 3)), std::exception);
+  EXPECT_THROW(geometry::MeshDistance(v, Eigen::MatrixXi(0, 3)), std::exception);
   Eigen::MatrixXi bad(1, 3);
   bad << 0, 1, 3;
-  EXPECT_THROW(fit::MeshDistance(v, bad), std::exception);
+  EXPECT_THROW(geometry::MeshDistance(v, bad), std::exception);
 }
 
 }  // namespace
@@ -577,7 +577,7 @@ TEST(MeshDistance, NearbyTrianglesGiveTheExactClosestPointOnAnEvenMesh) {
     q(i, 0) = u(rng), q(i, 1) = u(rng);
     q(i, 2) = 0.1 * std::sin(6 * q(i, 0)) * std::cos(5 * q(i, 1)) + h(rng);
   }
-  const fit::MeshDistance mesh(v, f);
+  const geometry::MeshDistance mesh(v, f);
   const Eigen::MatrixX3d exact = mesh.closest_points(q), near = mesh.closest_points_near(q);
   EXPECT_LT((exact - near).rowwise().norm().maxCoeff(), 1e-12);
   EXPECT_LT(((exact - q).rowwise().norm() - mesh.distances(q)).cwiseAbs().maxCoeff(), 1e-12);

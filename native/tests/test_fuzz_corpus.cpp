@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "../fuzz/model_checksum.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/model_file.h"

@@ -6,8 +6,8 @@
 #include <complex>
 #include <string>
 
-#include "tsplinemm/error.h"
-#include "tsplinemm/spline/lscm.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/param/lscm.h"
 
 namespace tsplinemm::spline {
 namespace {
@@ -55,12 +55,12 @@ TEST(Lscm, PlanarQuadGridIsASimilarityAndPinsAreExact) {
   const Eigen::MatrixX3d moved =
       (2.5 * grid.vertices * rotation.transpose()).rowwise() + Eigen::RowVector3d(4, -1, 7);
   const Eigen::Vector2d uv_a(-3.25, 1.5), uv_b(0.125, 9.0);
-  const Eigen::MatrixX2d uv = lscm(moved, grid.quads, 13, 130, uv_a, uv_b);
+  const Eigen::MatrixX2d uv = param::lscm(moved, grid.quads, 13, 130, uv_a, uv_b);
   EXPECT_EQ(uv.row(13), uv_a.transpose());
   EXPECT_EQ(uv.row(130), uv_b.transpose());
   EXPECT_LT(similarity_residual(grid.vertices.leftCols<2>(), uv), 1e-10);
 
-  const LscmDistortion distortion = lscm_distortion(moved, grid.quads, uv);
+  const param::LscmDistortion distortion = param::lscm_distortion(moved, grid.quads, uv);
   EXPECT_EQ(distortion.triangles.rows(), 2 * grid.quads.rows());
   EXPECT_EQ(distortion.flipped_count, 0);
   EXPECT_LT(distortion.max_angle_error, 1e-8);
@@ -75,13 +75,13 @@ TEST(Lscm, QuadsSplitAlongTheShorterDiagonal) {
   quad << 0, 1, 2, 3;
   Eigen::MatrixXi expected(2, 3);
   expected << 0, 1, 3, 1, 2, 3;
-  EXPECT_EQ(lscm_triangles(vertices, quad), expected);
+  EXPECT_EQ(param::lscm_triangles(vertices, quad), expected);
 }
 
 void expect_error(const Eigen::MatrixX3d& vertices, const Eigen::MatrixXi& faces, int pin_a,
                   int pin_b, const std::string& fragment) {
   try {
-    lscm(vertices, faces, pin_a, pin_b);
+    param::lscm(vertices, faces, pin_a, pin_b);
     ADD_FAILURE() << "no error, expected one mentioning '" << fragment << "'";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
@@ -115,7 +115,7 @@ TEST(Lscm, RejectsBadInput) {
   line_face << 0, 1, 2;
   expect_error(line, line_face, 0, 1, "zero area");
 
-  EXPECT_THROW(lscm(grid.vertices, grid.quads, 0, 1, {2, 2}, {2, 2}), Error);
+  EXPECT_THROW(param::lscm(grid.vertices, grid.quads, 0, 1, {2, 2}, {2, 2}), Error);
 }
 
 }  // namespace

@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "../fuzz/model_checksum.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/spline/tmesh.h"
 

@@ -4,11 +4,11 @@
 #include <cmath>
 #include <vector>
 
-#include "tsplinemm/error.h"
-#include "tsplinemm/fit/mirror_targets.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/registration/mirror_targets.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -70,10 +70,11 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
     const Eigen::MatrixX3d mean_surface = p.basis * model.mean;
     const double size =
         (mean_surface.colwise().maxCoeff() - mean_surface.colwise().minCoeff()).norm();
-    p.sample_mirror = sample_mirrors(mean_surface, mean_surface.col(0).mean(), 0.005 * size);
+    p.sample_mirror =
+        registration::sample_mirrors(mean_surface, mean_surface.col(0).mean(), 0.005 * size);
   }
-  p.laplacian_editor =
-      std::make_shared<LaplacianEditor>(p.sample_faces, static_cast<int>(p.basis.rows()));
+  p.laplacian_editor = std::make_shared<registration::LaplacianEditor>(
+      p.sample_faces, static_cast<int>(p.basis.rows()));
 
   // E_s (Eq. 5) on a uniform grid over the whole domain, so control points no sample reaches
   // (holes, the domain's corners) stay smooth too.

@@ -9,16 +9,16 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 
-#include "tsplinemm/error.h"
-#include "tsplinemm/fit/kdtree.h"
-#include "tsplinemm/fit/landmark_align.h"
-#include "tsplinemm/fit/mesh_distance.h"
-#include "tsplinemm/fit/mesh_edges.h"
-#include "tsplinemm/fit/mirror_targets.h"
-#include "tsplinemm/fit/normals.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/prepare_scan.h"
+#include "tsplinemm/geometry/kdtree.h"
+#include "tsplinemm/geometry/mesh_distance.h"
+#include "tsplinemm/geometry/mesh_edges.h"
+#include "tsplinemm/geometry/normals.h"
 #include "tsplinemm/model/shape_units.h"
-#include "tsplinemm/timing.h"
+#include "tsplinemm/registration/landmark_align.h"
+#include "tsplinemm/registration/mirror_targets.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -119,7 +119,7 @@ class VertexBaseline {
   // Diffuses the segment indicators over the sample mesh so neighbouring segments overlap and
   // blend at their borders (Blanz & Vetter 1999, Sec. 3 "segmented morphable model").
   void smooth_blend(int iterations) {
-    const Eigen::MatrixX2i edges = mesh_edges(problem_.sample_faces, blend_.rows());
+    const Eigen::MatrixX2i edges = geometry::mesh_edges(problem_.sample_faces, blend_.rows());
     for (int it = 0; it < iterations; ++it) {
       Eigen::MatrixXd sum = blend_;
       Eigen::VectorXd count = Eigen::VectorXd::Ones(blend_.rows());
@@ -141,15 +141,16 @@ class VertexBaseline {
 
 // The scan's typical point spacing where the posed samples meet it: the median distance from
 // the scan points nearest to (a subset of) the samples to their own nearest neighbours.
-double point_spacing(const Eigen::MatrixX3d& posed_samples, const PointCloudIndex& index) {
+double point_spacing(const Eigen::MatrixX3d& posed_samples,
+                     const geometry::PointCloudIndex& index) {
   const Eigen::Index step = std::max<Eigen::Index>(1, posed_samples.rows() / 1000);
   Eigen::MatrixX3d queries((posed_samples.rows() + step - 1) / step, 3);
   for (Eigen::Index i = 0; i < queries.rows(); ++i) queries.row(i) = posed_samples.row(i * step);
-  const NearestNeighbors near = index.nearest(queries);
+  const geometry::NearestNeighbors near = index.nearest(queries);
   Eigen::MatrixX3d scan_points(queries.rows(), 3);
   for (Eigen::Index i = 0; i < queries.rows(); ++i)
     scan_points.row(i) = index.point(near.indices(i)).transpose();
-  const KNearestNeighbors neighbours = index.k_nearest(scan_points, 2);
+  const geometry::KNearestNeighbors neighbours = index.k_nearest(scan_points, 2);
   if (neighbours.squared_distances.cols() < 2) return 0;
   std::vector<double> d(neighbours.squared_distances.rows());
   for (size_t i = 0; i < d.size(); ++i) d[i] = std::sqrt(neighbours.squared_distances(i, 1));
@@ -159,8 +160,9 @@ double point_spacing(const Eigen::MatrixX3d& posed_samples, const PointCloudInde
 
 // Landmarks must lie on (or near) the scan: a landmark far from every scan point is a wrong file,
 // wrong units or a typo, and would drag the alignment away.
-void check_landmarks_on_scan(const io::Landmarks& landmarks, const Similarity& from_scan,
-                             const PointCloudIndex& index) {
+void check_landmarks_on_scan(const io::Landmarks& landmarks,
+                             const registration::Similarity& from_scan,
+                             const geometry::PointCloudIndex& index) {
   auto position = [&](int ibug) -> std::optional<Eigen::Vector3d> {
     for (int k = 0; k < landmarks.indices.size(); ++k)
       if (landmarks.indices(k) == ibug)
@@ -186,7 +188,7 @@ double rms_change(const Eigen::MatrixX3d& a, const Eigen::MatrixX3d& b) {
   return std::sqrt((a - b).rowwise().squaredNorm().mean());
 }
 
-nlohmann::json similarity_json(const Similarity& s) {
+nlohmann::json similarity_json(const registration::Similarity& s) {
   nlohmann::json r = nlohmann::json::array();
   for (int i = 0; i < 3; ++i) r.push_back({s.rotation(i, 0), s.rotation(i, 1), s.rotation(i, 2)});
   return {{"scale", s.scale},
@@ -239,11 +241,11 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   PrepareScanOptions prepare = options.prepare;
   prepare.forward = options.forward;
   PreparedScan prepared = prepare_scan(scan, prepare);  // (a cloud's normals may turn below)
-  const PointCloudIndex& index = *prepared.index;
+  const geometry::PointCloudIndex& index = *prepared.index;
   const Eigen::MatrixX3d& scan_points = prepared.points;
   const Eigen::MatrixX3d& scan_normals = prepared.normals;
   const Eigen::Matrix<bool, Eigen::Dynamic, 1>& scan_boundary = prepared.boundary;
-  const Similarity from_scan = prepared.to_scan.inverse();
+  const registration::Similarity from_scan = prepared.to_scan.inverse();
   stages["prepare_ms"] = ms_since(t0);
   stages["kdtree_ms"] = prepared.index_ms;
   report["scan"] = {{"points", prepared.input_points},
@@ -267,8 +269,9 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   report_progress(options, "aligning", 0.05);
   t0 = Clock::now();
   const Eigen::MatrixX3d mean_surface = problem.basis * model.mean;
-  const Eigen::MatrixX3d mean_normals = vertex_normals(mean_surface, problem.sample_faces);
-  Similarity pose;
+  const Eigen::MatrixX3d mean_normals =
+      geometry::vertex_normals(mean_surface, problem.sample_faces);
+  registration::Similarity pose;
   Eigen::VectorXi landmark_samples;
   Eigen::MatrixX3d landmark_targets;
   if (landmarks && landmarks->indices.size() > 0) {
@@ -305,10 +308,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       model_landmarks.row(k) = mean_surface.row(landmark_samples(k));
     }
     check_landmarks_on_scan(*landmarks, from_scan, index);
-    LandmarkAlignOptions lo;
-    lo.mirror_rows = ibug68_mirror_rows(ibug);
-    LandmarkAlignReport lr;
-    pose = landmark_similarity(model_landmarks, landmark_targets, lo, &lr);
+    registration::LandmarkAlignOptions lo;
+    lo.mirror_rows = registration::ibug68_mirror_rows(ibug);
+    registration::LandmarkAlignReport lr;
+    pose = registration::landmark_similarity(model_landmarks, landmark_targets, lo, &lr);
     if (lr.mirrored)
       throw Error(
           "the landmarks look mirrored (left and right swapped?): iBUG 36 is the "
@@ -316,7 +319,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     report["landmark_rms"] = lr.rms;
   }
   // Robust ICP from the start, then the "is it a face" check.
-  IcpReport icp_report;
+  registration::IcpReport icp_report;
   const bool with_landmarks = landmarks && landmarks->indices.size() > 0;
   auto not_a_face_hint = [&] {
     return with_landmarks ? std::string("(check the landmarks)")
@@ -326,8 +329,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
                                 "0 -1)");
   };
   auto refine_and_check = [&] {
-    pose = icp_similarity(mean_surface, mean_normals, index, scan_points, scan_normals, pose,
-                          options.icp, &icp_report);
+    pose = registration::icp_similarity(mean_surface, mean_normals, index, scan_points,
+                                        scan_normals, pose, options.icp, &icp_report);
     stages["align_ms"] = ms_since(t0);
     report["icp"] = {{"iterations", icp_report.iterations},
                      {"converged", icp_report.converged},
@@ -363,11 +366,12 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     auto start_from = [&](const Eigen::Vector3d& up, const Eigen::Vector3d& forward) {
       // The unit candidates (mm, cm, inches, m) are about the scan's own units: restate them for
       // the normalised frame, where one unit is `to_scan.scale` scan units.
-      AutoAlignOptions auto_align = options.auto_align;
+      registration::AutoAlignOptions auto_align = options.auto_align;
       for (double& u : auto_align.scan_units_per_meter) u *= from_scan.scale;
-      AutoAlignReport ar;
+      registration::AutoAlignReport ar;
       try {
-        pose = auto_initial_alignment(mean_surface, index, up, forward, auto_align, &ar);
+        pose =
+            registration::auto_initial_alignment(mean_surface, index, up, forward, auto_align, &ar);
       } catch (const Cancelled&) {
         throw;
       } catch (const Error& e) {
@@ -406,8 +410,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     // finds one closest (lowest median distance after ICP: a wrong frame can pass the check).
     struct Found {
       size_t axes;
-      Similarity pose;
-      IcpReport icp;
+      registration::Similarity pose;
+      registration::IcpReport icp;
       nlohmann::json icp_json, auto_json;
       double median_pct;
     };
@@ -423,7 +427,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     };
     for (size_t k = 0; k < axes.size() && !settled(k); ++k) {
       try {
-        if (prepared.faces.rows() == 0) orient_normals(prepared.normals, axes[k].second);
+        if (prepared.faces.rows() == 0) geometry::orient_normals(prepared.normals, axes[k].second);
         start_from(axes[k].first, axes[k].second);
         refine_and_check();
         const double median_pct = report["icp"]["median_distance_pct_of_eye_distance"];
@@ -438,7 +442,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       }
     }
     if (!best) throw Error(first_error);
-    if (prepared.faces.rows() == 0) orient_normals(prepared.normals, axes[best->axes].second);
+    if (prepared.faces.rows() == 0)
+      geometry::orient_normals(prepared.normals, axes[best->axes].second);
     pose = best->pose;
     icp_report = best->icp;
     report["icp"] = best->icp_json;
@@ -471,20 +476,20 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     stages["jaw_start_ms"] = ms_since(tj);
   }
 
-  std::unique_ptr<MeshDistance> surface_projector;
+  std::unique_ptr<geometry::MeshDistance> surface_projector;
   if (options.project_to_scan_surface && prepared.faces.rows() > 0)
-    surface_projector = std::make_unique<MeshDistance>(scan_points, prepared.faces);
+    surface_projector = std::make_unique<geometry::MeshDistance>(scan_points, prepared.faces);
 
   // Correspondences T(u_j), w(u_j) for the current surface (Sec. 3.3.3), in the model frame.
   nlohmann::json rounds = nlohmann::json::array();
   double correspond_ms = 0, laplacian_ms = 0, nicp_ms = 0, projection_ms = 0;
   Eigen::VectorXd weights;
-  std::shared_ptr<const NicpGraph> nicp_graph;
+  std::shared_ptr<const registration::NicpGraph> nicp_graph;
   enum class Round { first, subspace, detail };
   auto correspond = [&](const Eigen::MatrixX3d& surface, Round round) {
     const bool first = round == Round::first;
     const auto tc = Clock::now();
-    CorrespondOptions co = options.correspond;
+    registration::CorrespondOptions co = options.correspond;
     if (!co.nicp.graph) co.nicp.graph = nicp_graph;  // the first round's, for the later ones
     if (!co.editor) co.editor = problem.laplacian_editor;
     if (!first) {
@@ -492,8 +497,8 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
       co.nicp.stiffness =
           round == Round::detail ? options.detail_stiffness : options.subspace_stiffness;
     }
-    CorrespondReport cr;
-    Correspondences c = find_correspondences(
+    registration::CorrespondReport cr;
+    registration::Correspondences c = registration::find_correspondences(
         pose.apply(surface), problem.sample_faces, index, scan_points, scan_normals, scan_boundary,
         landmark_samples, landmark_targets, Eigen::VectorXd(), co, &cr);
     weights = c.weights;
@@ -554,11 +559,12 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   int subspace_rounds = 0;
   for (int r = 0; r < options.subspace_rounds; ++r) {
     report_progress(options, "fitting the shape units", 0.1 + 0.5 * r / options.subspace_rounds);
-    const Correspondences c = correspond(state.full, r == 0 ? Round::first : Round::subspace);
+    const registration::Correspondences c =
+        correspond(state.full, r == 0 ? Round::first : Round::subspace);
     Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
     Eigen::VectorXd solve_weights = weights;
-    mirrored = add_mirrored_targets(problem.sample_mirror, options.mirror_weight, state.full,
-                                    targets, solve_weights);
+    mirrored = registration::add_mirrored_targets(problem.sample_mirror, options.mirror_weight,
+                                                  state.full, targets, solve_weights);
     // The alignment passed the check but the surface meets almost nothing it could match (the
     // back of a scan facing the other way, say).
     if (r == 0 && solve_weights.sum() < 0.05 * solve_weights.size())
@@ -590,7 +596,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     state = next;
     ++subspace_rounds;
     // π re-estimated from the new surface and its correspondences (Algorithm 1, step 2).
-    pose = umeyama(state.full, c.points, true, &weights);
+    pose = registration::umeyama(state.full, c.points, true, &weights);
     rounds.push_back({{"stage", "subspace"},
                       {"data_energy", data_energy},
                       {"inliers", weights.mean()},
@@ -615,11 +621,11 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     for (int r = 0; r < options.detail_rounds; ++r) {
       report_progress(options, "refining details", 0.6 + 0.35 * r / options.detail_rounds);
       const Eigen::MatrixX3d surface = problem.basis * (state.control_points + xi_id + xi_ex);
-      const Correspondences c = correspond(surface, Round::detail);
+      const registration::Correspondences c = correspond(surface, Round::detail);
       Eigen::MatrixX3d targets = pose.inverse().apply(c.points);
       Eigen::VectorXd solve_weights = weights;
-      mirrored = add_mirrored_targets(problem.sample_mirror, options.mirror_weight, surface,
-                                      targets, solve_weights);
+      mirrored = registration::add_mirrored_targets(problem.sample_mirror, options.mirror_weight,
+                                                    surface, targets, solve_weights);
       const auto ts = Clock::now();
       d = refiner.solve(targets, solve_weights, state.control_points, state.identity_control_points,
                         reference_full, reference_identity, r > 0 ? &d : nullptr);
@@ -662,7 +668,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   out.identity_detail = xi_id;
   out.expression_detail = xi_ex;
   // π in the normalised frame, then back to the scan's own frame and units.
-  const Similarity model_to_scan = prepared.to_scan.compose(pose);
+  const registration::Similarity model_to_scan = prepared.to_scan.compose(pose);
   if (tspline) {
     out.fitted = model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.control_points));
     out.neutral =

@@ -4,8 +4,8 @@
 #include <Eigen/SparseCore>
 #include <algorithm>
 
-#include "tsplinemm/error.h"
-#include "tsplinemm/fit/dense_cholesky.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/geometry/dense_cholesky.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -181,7 +181,8 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
             a(g * modes + n_id + e, k * modes + n_id + e) += c * ((g == k ? 1.0 : 0.0) - 1.0 / ng);
     }
     // SPD (data + smoothness + prior): blocked Cholesky on the lower triangle, in place.
-    if (!llt_in_place(a)) throw Error("fit_subspace: the system is not positive definite");
+    if (!geometry::llt_in_place(a))
+      throw Error("fit_subspace: the system is not positive definite");
     st.factored = true;
     st.factored_weights = weights;
     st.inverse_columns.resize(ng * modes, 0);

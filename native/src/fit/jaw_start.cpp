@@ -2,40 +2,43 @@
 
 #include <algorithm>
 
-#include "tsplinemm/fit/normals.h"
+#include "tsplinemm/geometry/normals.h"
 #include "tsplinemm/model/morphable_model.h"
 
 namespace tsplinemm::fit {
 
 JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode,
-                          const std::vector<int>& smile_modes, const PointCloudIndex& index,
+                          const std::vector<int>& smile_modes,
+                          const geometry::PointCloudIndex& index,
                           const Eigen::MatrixX3d& scan_points, const Eigen::MatrixX3d& scan_normals,
                           const Eigen::Matrix<bool, Eigen::Dynamic, 1>& scan_boundary,
-                          const Similarity& pose, const IcpOptions& icp, const NicpOptions& pairing,
+                          const registration::Similarity& pose, const registration::IcpOptions& icp,
+                          const registration::NicpOptions& pairing,
                           const JawStartOptions& options) {
   const model::Model& m = *problem.model;
   const Eigen::MatrixX3d mean = problem.basis * m.mean;
   const Eigen::MatrixX3d jaw = problem.basis * model::basis_mode(m.expression_basis, jaw_mode);
   Eigen::MatrixX3d smile = Eigen::MatrixX3d::Zero(mean.rows(), 3);
   for (int k : smile_modes) smile += problem.basis * model::basis_mode(m.expression_basis, k);
-  IcpOptions quick = icp;
+  registration::IcpOptions quick = icp;
   quick.max_iterations = options.icp_iterations;
   JawStart best;
   double best_score = 0, mean_face_score = 0;
-  Similarity mean_face_pose;
+  registration::Similarity mean_face_pose;
   // Scores the mean face with this jaw opening and smile; the best so far wins.
   auto try_start = [&](double jaw_weight, double smile_weight) {
     const bool mean_face = jaw_weight == 0 && smile_weight == 0;
     const Eigen::MatrixX3d surface = mean + jaw_weight * jaw + smile_weight * smile;
     // The mean face's pose is already converged; an opening moves the face a little (the chin
     // pulls it down), which a few ICP steps follow.
-    const Similarity p =
+    const registration::Similarity p =
         mean_face ? pose
-                  : icp_similarity(surface, vertex_normals(surface, problem.sample_faces), index,
-                                   scan_points, scan_normals, pose, quick);
-    const Correspondences c =
-        closest_correspondences(p.apply(surface), problem.sample_faces, index, scan_points,
-                                scan_normals, scan_boundary, Eigen::VectorXd(), pairing);
+                  : registration::icp_similarity(
+                        surface, geometry::vertex_normals(surface, problem.sample_faces), index,
+                        scan_points, scan_normals, pose, quick);
+    const registration::Correspondences c = registration::closest_correspondences(
+        p.apply(surface), problem.sample_faces, index, scan_points, scan_normals, scan_boundary,
+        Eigen::VectorXd(), pairing);
     // Mean distance with every sample clamped (unpaired ones count the clamp): an opening that
     // puts the lips into the mouth's gap, or the chin beyond the scan's, pays for it.
     const double eye = p.scale * (surface.row(problem.landmark_samples(36)) -

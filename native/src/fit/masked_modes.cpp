@@ -2,7 +2,7 @@
 
 #include <algorithm>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace tsplinemm::fit {
 

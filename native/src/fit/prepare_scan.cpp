@@ -10,11 +10,11 @@
 #include <utility>
 #include <vector>
 
-#include "tsplinemm/error.h"
-#include "tsplinemm/fit/kdtree.h"
-#include "tsplinemm/fit/mesh_edges.h"
-#include "tsplinemm/fit/normals.h"
-#include "tsplinemm/timing.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/core/timing.h"
+#include "tsplinemm/geometry/kdtree.h"
+#include "tsplinemm/geometry/mesh_edges.h"
+#include "tsplinemm/geometry/normals.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -148,8 +148,8 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
   if (!faces.empty()) {
     Eigen::MatrixXi f(faces.size(), 3);
     for (size_t k = 0; k < faces.size(); ++k) f.row(k) = faces[k].transpose();
-    out.normals = vertex_normals(points, f);
-    out.boundary = boundary_vertex_mask(f, points.rows());
+    out.normals = geometry::vertex_normals(points, f);
+    out.boundary = geometry::boundary_vertex_mask(f, points.rows());
     out.faces = std::move(f);
   }
 
@@ -171,10 +171,11 @@ PreparedScan prepare_scan(const io::Mesh& scan, const PrepareScanOptions& option
     out.faces.resize(0, 3);  // the faces referred to the full point set
   }
   const auto t0 = Clock::now();
-  out.index = std::make_unique<PointCloudIndex>(points);
+  out.index = std::make_unique<geometry::PointCloudIndex>(points);
   out.index_ms = ms_since(t0);
   if (out.normals.rows() == 0)
-    out.normals = point_cloud_normals(*out.index, options.normal_neighbors, options.forward);
+    out.normals =
+        geometry::point_cloud_normals(*out.index, options.normal_neighbors, options.forward);
   out.points = std::move(points);
   return out;
 }

@@ -7,8 +7,8 @@
 #include <map>
 #include <mutex>
 
-#include "cholesky_solve.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/geometry/cholesky_solve.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -207,7 +207,7 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   if (!o.expressions) {
     factorize(solvers_->total, solvers_->total_analysed, a1);
     // Neutral scan: ξ_ex = 0, so the system is A1 s = b1 + b2.
-    out.identity_detail = solve_three(s1, Eigen::MatrixX3d(b1 + b2));
+    out.identity_detail = geometry::solve_three(s1, Eigen::MatrixX3d(b1 + b2));
     out.expression_detail = Eigen::MatrixX3d::Zero(n, 3);
     if (!out.identity_detail.allFinite())
       throw Error("refine_details: the system could not be solved");
@@ -249,9 +249,9 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
     // (C + R_e) v - C A1⁻¹ C v, C v computed once.
     const Eigen::MatrixX3d cv = c * v;
-    return cv + ridge_e.asDiagonal() * v - c * solve_three(s1, cv);
+    return cv + ridge_e.asDiagonal() * v - c * geometry::solve_three(s1, cv);
   };
-  const Eigen::MatrixX3d rhs = -b2 + c * solve_three(s1, Eigen::MatrixX3d(b1 + b2));
+  const Eigen::MatrixX3d rhs = -b2 + c * geometry::solve_three(s1, Eigen::MatrixX3d(b1 + b2));
 
   // Preconditioned conjugate gradients, one independent run per coordinate (column).
   Eigen::MatrixX3d e = Eigen::MatrixX3d::Zero(n, 3);
@@ -259,7 +259,7 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     e = start->unsplit_expression_detail.rows() == n ? start->unsplit_expression_detail
                                                      : start->expression_detail;
   Eigen::MatrixX3d r = rhs - schur(e);
-  Eigen::MatrixX3d z = solve_three(s2, r);
+  Eigen::MatrixX3d z = geometry::solve_three(s2, r);
   Eigen::MatrixX3d d = z;
   Eigen::RowVector3d rz = dots(r, z);
   const Eigen::RowVector3d rhs_norm = rhs.colwise().norm().cwiseMax(1e-300);
@@ -271,21 +271,21 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     const Eigen::RowVector3d step = (dq.array() > 0).select(rz.array() / dq.array(), 0.0);
     e += d * step.asDiagonal();
     r -= q * step.asDiagonal();
-    z = solve_three(s2, r);
+    z = geometry::solve_three(s2, r);
     const Eigen::RowVector3d rz_next = dots(r, z);
     const Eigen::RowVector3d beta = (rz.array() > 0).select(rz_next.array() / rz.array(), 0.0);
     d = z + d * beta.asDiagonal();
     rz = rz_next;
   }
-  const Eigen::MatrixX3d s = solve_three(s1, Eigen::MatrixX3d(b1 + b2 + c * e));
+  const Eigen::MatrixX3d s = geometry::solve_three(s1, Eigen::MatrixX3d(b1 + b2 + c * e));
   out.unsplit_expression_detail = e;
   if (o.contour_reference_mean) {
     // For the fitted detail s, the split minimising Eq. (8) solves (C + R_e) ξ_ex = C s - b2.
     // With E_c's C̄ the mean face's contours instead of the identity part's own, b2 gains
     // μ4 Q_c (P̄ - P_α): the fit stays the same (a real scan's contours are not pulled to the
     // mean face's) and only which part of it is expression moves.
-    e -= solve_three(solvers_->split,
-                     Eigen::MatrixX3d(mu4 * (p.contour * (p.model->mean - identity_base))));
+    e -= geometry::solve_three(
+        solvers_->split, Eigen::MatrixX3d(mu4 * (p.contour * (p.model->mean - identity_base))));
   }
   out.identity_detail = s - e;
   out.expression_detail = e;

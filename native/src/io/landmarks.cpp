@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "text_fields.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/mesh_io.h"
 
 namespace tsplinemm::io {

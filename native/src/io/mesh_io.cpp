@@ -24,7 +24,7 @@
 #include <vector>
 
 #include "text_fields.h"
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace tsplinemm::io {
 namespace {

@@ -6,7 +6,7 @@
 #include <cmath>
 #include <cstdio>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace tsplinemm::io {
 
@@ -56,7 +56,8 @@ void write_png(const std::string& path, const RgbImage& image) {
 void heat_colour(double v, uint8_t rgb[3]) {
   v = std::clamp(std::isfinite(v) ? v : 1.0, 0.0, 1.0);
   // Piecewise-linear blue -> cyan -> green -> yellow -> red.
-  const double stops[5][3] = {{20, 30, 140}, {0, 170, 220}, {40, 190, 60}, {240, 220, 0}, {220, 30, 20}};
+  const double stops[5][3] = {
+      {20, 30, 140}, {0, 170, 220}, {40, 190, 60}, {240, 220, 0}, {220, 30, 20}};
   const double x = v * 4;
   const int i = std::min(3, static_cast<int>(x));
   const double a = x - i;

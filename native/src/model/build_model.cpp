@@ -6,13 +6,13 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/core/timing.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/shape_units.h"
-#include "tsplinemm/spline/arap.h"
+#include "tsplinemm/param/arap.h"
+#include "tsplinemm/param/lscm.h"
 #include "tsplinemm/spline/basis.h"
-#include "tsplinemm/spline/lscm.h"
-#include "tsplinemm/timing.h"
 
 namespace tsplinemm::model {
 namespace {
@@ -141,8 +141,8 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   const bool all_quads = (model.template_faces.col(3).array() >= 0).all();
   const Eigen::MatrixXi flat_faces = all_quads ? Eigen::MatrixXi(model.template_faces) : triangles;
   Eigen::MatrixX2d uv = options.parameterisation == Parameterisation::lscm
-                            ? spline::lscm(shape, flat_faces, pin_a, pin_b)
-                            : spline::arap_parameterisation(shape, flat_faces, pin_a, pin_b);
+                            ? param::lscm(shape, flat_faces, pin_a, pin_b)
+                            : param::arap_parameterisation(shape, flat_faces, pin_a, pin_b);
   // Forehead toward +t (the nose tip below the eye line), whatever LSCM's orientation.
   if (uv(facekit.landmarks68(kNoseTip), 1) > 0) uv.col(1) *= -1.0;
   model.template_params = uv;
@@ -281,7 +281,7 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   rep.seconds_parameterise = seconds_parameterise;
   rep.seconds_solve = seconds_solve;
 
-  const auto distortion = spline::lscm_distortion(shape, triangles, uv);
+  const auto distortion = param::lscm_distortion(shape, triangles, uv);
   nlohmann::json meta;
   meta["source"] = "ICT-FaceKit Face Model Light (github.com/ICT-VGL/ICT-FaceKit)";
   meta["source_folder"] = facekit.folder;

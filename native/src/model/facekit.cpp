@@ -11,7 +11,7 @@
 #include <set>
 #include <string_view>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/mesh_io.h"
 
 namespace tsplinemm::model {

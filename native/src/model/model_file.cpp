@@ -8,7 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <vector>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/mesh_io.h"
 
 namespace tsplinemm::model {
@@ -196,7 +196,8 @@ std::string serialise_model(const Model& m) {
   Eigen::MatrixXd cells(t.cells.size(), 4);
   for (size_t i = 0; i < t.cells.size(); ++i)
     cells.row(i) << t.cells[i].s0, t.cells[i].t0, t.cells[i].s1, t.cells[i].t1;
-  Eigen::VectorXi depth = Eigen::Map<const Eigen::VectorXi>(t.cell_depth.data(), t.cell_depth.size());
+  Eigen::VectorXi depth =
+      Eigen::Map<const Eigen::VectorXi>(t.cell_depth.data(), t.cell_depth.size());
   w.add("tmesh_domain", domain);
   w.add("tmesh_cells", cells);
   w.add("tmesh_cell_depth", depth);
@@ -220,8 +221,8 @@ std::string serialise_model(const Model& m) {
   header["identity_names"] = m.identity_names;
   header["expression_names"] = m.expression_names;
   header["shape_unit_names"] = shape_unit_names();
-  header["metadata"] = m.metadata_json.empty() ? nlohmann::json::object()
-                                               : nlohmann::json::parse(m.metadata_json);
+  header["metadata"] =
+      m.metadata_json.empty() ? nlohmann::json::object() : nlohmann::json::parse(m.metadata_json);
   const std::string text = header.dump();
   std::string out(kMagic, 8);
   put<uint32_t>(out, kModelFileVersion);

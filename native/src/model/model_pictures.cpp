@@ -2,7 +2,7 @@
 
 #include <algorithm>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/io/png_image.h"
 #include "tsplinemm/spline/basis.h"
 
@@ -11,7 +11,7 @@ namespace {
 
 // One distinct colour per shape unit A, B1, B2, C, D1, D2, E, F, G.
 constexpr uint8_t kUnitColours[kShapeUnitCount][3] = {
-    {240, 200, 90}, {120, 170, 240}, {80, 120, 220}, {240, 140, 60}, {150, 220, 140},
+    {240, 200, 90}, {120, 170, 240}, {80, 120, 220},  {240, 140, 60}, {150, 220, 140},
     {90, 180, 100}, {230, 80, 90},   {190, 120, 200}, {200, 200, 200}};
 
 // Maps parameter space onto the image (t up), keeping the aspect ratio.

@@ -1,6 +1,6 @@
 #include "tsplinemm/model/morphable_model.h"
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace tsplinemm::model {
 

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/model/morphable_model.h"
 
 namespace tsplinemm::model {
@@ -68,8 +68,8 @@ int shape_unit_at(const Eigen::Vector2d& u, const Eigen::MatrixX2d& l) {
 
   // Nose from below the nostrils to the inner brows.
   const double nose_half_width = 0.5 * std::abs(l(35, 0) - l(31, 0));
-  if (std::abs(x - centre_x) < 1.4 * nose_half_width &&
-      y > nose_bottom_y - 0.1 * eye_to_nose && y < inner_brow_y)
+  if (std::abs(x - centre_x) < 1.4 * nose_half_width && y > nose_bottom_y - 0.1 * eye_to_nose &&
+      y < inner_brow_y)
     return kC;
 
   // Eye and brow band.
@@ -80,7 +80,8 @@ int shape_unit_at(const Eigen::Vector2d& u, const Eigen::MatrixX2d& l) {
   return side == 0 ? kD1 : kD2;
 }
 
-Eigen::VectorXi assign_shape_units(const spline::TMesh& tmesh, const Eigen::MatrixX2d& landmarks68) {
+Eigen::VectorXi assign_shape_units(const spline::TMesh& tmesh,
+                                   const Eigen::MatrixX2d& landmarks68) {
   Eigen::VectorXi units(tmesh.control_points());
   for (int i = 0; i < tmesh.control_points(); ++i)
     units(i) = shape_unit_at(tmesh.knots.row(i).transpose(), landmarks68);

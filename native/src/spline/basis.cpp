@@ -6,7 +6,7 @@
 #include <cmath>
 #include <string>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace tsplinemm::spline {
 namespace {
@@ -291,7 +291,8 @@ SparseMatrixR Basis::matrix(const Eigen::MatrixX2d& params, BasisQuantity quanti
   return std::move(matrices(params, {quantity})[0]);
 }
 
-Eigen::MatrixX3d evaluate(const SparseMatrixR& basis_matrix, const Eigen::MatrixX3d& control_points) {
+Eigen::MatrixX3d evaluate(const SparseMatrixR& basis_matrix,
+                          const Eigen::MatrixX3d& control_points) {
   if (basis_matrix.cols() != control_points.rows())
     throw Error("basis matrix has " + std::to_string(basis_matrix.cols()) + " columns but " +
                 std::to_string(control_points.rows()) + " control points were given");

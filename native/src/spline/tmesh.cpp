@@ -7,7 +7,7 @@
 #include <string>
 #include <utility>
 
-#include "tsplinemm/error.h"
+#include "tsplinemm/core/error.h"
 
 namespace tsplinemm::spline {
 namespace {
@@ -19,7 +19,9 @@ struct QuadNode {
   std::vector<int> points;
 };
 
-bool is_leaf(const QuadNode& n) { return n.first_child < 0; }
+bool is_leaf(const QuadNode& n) {
+  return n.first_child < 0;
+}
 
 // Splits node `index` into four children, handing its points to the child that holds them
 // (half-open cells, so every point lands in exactly one child).
@@ -310,8 +312,8 @@ TMesh tmesh_from_cells(const Rect& domain, const std::vector<Rect>& cells) {
   }
   const double domain_area = domain.width() * domain.height();
   if (std::abs(area - domain_area) > 1e-9 * domain_area)
-    throw Error("the cells do not tile the domain (their areas add up to " +
-                std::to_string(area) + ", the domain's is " + std::to_string(domain_area) + ")");
+    throw Error("the cells do not tile the domain (their areas add up to " + std::to_string(area) +
+                ", the domain's is " + std::to_string(domain_area) + ")");
   for (size_t a = 0; a < cells.size(); ++a) {
     for (size_t b = a + 1; b < cells.size(); ++b) {
       const Rect &p = cells[a], &q = cells[b];

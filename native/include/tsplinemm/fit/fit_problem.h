@@ -6,9 +6,9 @@
 #include <Eigen/SparseCore>
 #include <memory>
 
-#include "tsplinemm/fit/laplacian_edit.h"
 #include "tsplinemm/fit/masked_modes.h"
 #include "tsplinemm/model/morphable_model.h"
+#include "tsplinemm/registration/laplacian_edit.h"
 #include "tsplinemm/spline/basis.h"
 
 namespace tsplinemm::fit {
@@ -65,7 +65,7 @@ struct FitProblem {
   Eigen::MatrixXd data_gram;
   /// Laplacian editor of the samples' triangulation (default options), shared by the fits of
   /// this model: fits with the same landmark set reuse its factorisation.
-  std::shared_ptr<LaplacianEditor> laplacian_editor;
+  std::shared_ptr<registration::LaplacianEditor> laplacian_editor;
   /// Algorithm 2's sparsity pattern and term positions (refine_details.h).
   std::shared_ptr<const DetailOperators> detail_operators;
   /// The identity separator of this model's fits (separate_identity.h), made at first use.

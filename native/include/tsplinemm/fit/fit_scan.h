@@ -6,19 +6,19 @@
 #include <functional>
 #include <string>
 
-#include "tsplinemm/error.h"
-#include "tsplinemm/fit/align.h"
-#include "tsplinemm/fit/correspond.h"
+#include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
 #include "tsplinemm/fit/jaw_start.h"
 #include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
-#include "tsplinemm/fit/similarity.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/morphable_model.h"
+#include "tsplinemm/registration/align.h"
+#include "tsplinemm/registration/correspond.h"
+#include "tsplinemm/registration/similarity.h"
 
 namespace tsplinemm::fit {
 
@@ -83,7 +83,7 @@ struct FitOptions {
   /// The first round's correspondences (Laplacian editing + nonrigid ICP with its full
   /// stiffness schedule). Later rounds start from a surface that already carries the scan's
   /// expression: no Laplacian editing, and the short schedules below.
-  CorrespondOptions correspond;
+  registration::CorrespondOptions correspond;
   /// Nonrigid ICP stiffness in Algorithm 1's later rounds and in Algorithm 2's rounds (measured
   /// on the evaluation and the MeshMonk scan: one loose step serves Algorithm 1 best, Algorithm 2's
   /// detail rounds are better with a stiffer step first).
@@ -91,12 +91,12 @@ struct FitOptions {
   /// The similarity ICP after the initial alignment. Its scale may change by at most 2x from
   /// the start (landmarks or the unit candidate): a model facing away from the scan otherwise
   /// shrinks toward a point, whose residual in scan units is small.
-  IcpOptions icp = [] {
-    IcpOptions o;
+  registration::IcpOptions icp = [] {
+    registration::IcpOptions o;
     o.max_scale_change = 2;
     return o;
   }();
-  AutoAlignOptions auto_align;
+  registration::AutoAlignOptions auto_align;
   /// Without landmarks, an expression fit starts from the jaw opening of the mean face that
   /// best meets the scan (jaw_start.h; models with a "jawOpen" expression). Off: the mean face.
   bool jaw_start = true;
@@ -117,7 +117,7 @@ struct FitResult {
   /// Control points of the fit, its identity part, and the detail terms (model frame).
   Eigen::MatrixX3d control_points, identity_control_points, identity_detail, expression_detail;
   /// π⁻¹: model frame -> scan frame.
-  Similarity model_to_scan;
+  registration::Similarity model_to_scan;
   bool converged = false;
   /// Timings per stage, iterations, energies, residuals, π (JSON object).
   std::string report_json;

@@ -11,10 +11,10 @@
 #include <Eigen/Core>
 #include <vector>
 
-#include "tsplinemm/fit/align.h"
 #include "tsplinemm/fit/fit_problem.h"
-#include "tsplinemm/fit/kdtree.h"
-#include "tsplinemm/fit/nonrigid_icp.h"
+#include "tsplinemm/geometry/kdtree.h"
+#include "tsplinemm/registration/align.h"
+#include "tsplinemm/registration/nonrigid_icp.h"
 
 namespace tsplinemm::fit {
 
@@ -38,9 +38,9 @@ struct JawStartOptions {
 };
 
 struct JawStart {
-  double weight = 0;  ///< the winning jaw-opening weight (0: the mean face)
-  double smile = 0;   ///< the winning smile weight (0: none)
-  Similarity pose;    ///< its pose, refined by robust ICP
+  double weight = 0;              ///< the winning jaw-opening weight (0: the mean face)
+  double smile = 0;               ///< the winning smile weight (0: none)
+  registration::Similarity pose;  ///< its pose, refined by robust ICP
   /// Per candidate (the mean face, options.weights, then options.smile_weights with the mouth
   /// closed and, if it is not 0, with the best opening): mean clamped distance in eye distances.
   std::vector<double> scores;
@@ -60,10 +60,12 @@ struct JawStart {
 /// @param pairing         closest-point pairing rules for the scores (distance, normals).
 /// @param options         see JawStartOptions.
 JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode,
-                          const std::vector<int>& smile_modes, const PointCloudIndex& index,
+                          const std::vector<int>& smile_modes,
+                          const geometry::PointCloudIndex& index,
                           const Eigen::MatrixX3d& scan_points, const Eigen::MatrixX3d& scan_normals,
                           const Eigen::Matrix<bool, Eigen::Dynamic, 1>& scan_boundary,
-                          const Similarity& pose, const IcpOptions& icp, const NicpOptions& pairing,
+                          const registration::Similarity& pose, const registration::IcpOptions& icp,
+                          const registration::NicpOptions& pairing,
                           const JawStartOptions& options = {});
 
 }  // namespace tsplinemm::fit

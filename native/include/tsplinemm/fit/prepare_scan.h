@@ -7,10 +7,10 @@
 #include <Eigen/Core>
 #include <memory>
 
-#include "tsplinemm/fit/kdtree.h"
-#include "tsplinemm/fit/similarity.h"
+#include "tsplinemm/geometry/kdtree.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/registration/similarity.h"
 
 namespace tsplinemm::fit {
 
@@ -29,8 +29,8 @@ struct PreparedScan {
   Eigen::MatrixX3d normals;  ///< unit normals (mesh: area-weighted; points: PCA, oriented)
   Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary;  ///< on a mesh boundary (empty: point cloud)
   Eigen::MatrixXi faces;  ///< welded triangles over `points` (empty: point cloud or subsampled)
-  Similarity to_scan;     ///< normalised frame -> the scan's frame
-  std::unique_ptr<PointCloudIndex> index;  ///< KD-tree over `points`
+  registration::Similarity to_scan;                  ///< normalised frame -> the scan's frame
+  std::unique_ptr<geometry::PointCloudIndex> index;  ///< KD-tree over `points`
   int input_points = 0, welded_points = 0;
   int dropped_faces = 0;  ///< degenerate (also after welding) or repeats of an earlier face
   bool subsampled = false;

@@ -1,0 +1,78 @@
+#include "tsplinemm/geometry/mesh_edges.h"
+
+#include <algorithm>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "tsplinemm/core/error.h"
+
+namespace tsplinemm::geometry {
+namespace {
+
+// Directed-edge keys (min << 32 | max), one per face side, sorted: equal keys are one edge.
+std::vector<uint64_t> sorted_edge_keys(const Eigen::MatrixXi& faces) {
+  std::vector<uint64_t> keys;
+  keys.reserve(static_cast<size_t>(faces.rows()) * 3);
+  for (Eigen::Index f = 0; f < faces.rows(); ++f) {
+    for (int c = 0; c < 3; ++c) {
+      const int a = faces(f, c), b = faces(f, (c + 1) % 3);
+      if (a == b) continue;
+      const uint64_t lo = static_cast<uint32_t>(std::min(a, b));
+      const uint64_t hi = static_cast<uint32_t>(std::max(a, b));
+      keys.push_back(lo << 32 | hi);
+    }
+  }
+  std::sort(keys.begin(), keys.end());
+  return keys;
+}
+
+}  // namespace
+
+void check_triangles(const Eigen::MatrixXi& faces, Eigen::Index vertex_count, const char* what) {
+  if (faces.rows() == 0) return;
+  if (faces.cols() != 3)
+    throw Error(std::string(what) + " must have 3 columns (triangles), got " +
+                std::to_string(faces.cols()));
+  if (faces.minCoeff() >= 0 && faces.maxCoeff() < vertex_count) return;
+  for (Eigen::Index f = 0; f < faces.rows(); ++f) {
+    for (int c = 0; c < 3; ++c) {
+      if (faces(f, c) < 0 || faces(f, c) >= vertex_count)
+        throw Error(std::string(what) + ": face " + std::to_string(f) + " refers to vertex " +
+                    std::to_string(faces(f, c)) + ", outside 0.." +
+                    std::to_string(vertex_count - 1));
+    }
+  }
+}
+
+Eigen::MatrixX2i mesh_edges(const Eigen::MatrixXi& faces, Eigen::Index vertex_count) {
+  check_triangles(faces, vertex_count, "mesh_edges: faces");
+  std::vector<uint64_t> keys = sorted_edge_keys(faces);
+  keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+  Eigen::MatrixX2i edges(static_cast<Eigen::Index>(keys.size()), 2);
+  for (size_t e = 0; e < keys.size(); ++e) {
+    edges(static_cast<Eigen::Index>(e), 0) = static_cast<int>(keys[e] >> 32);
+    edges(static_cast<Eigen::Index>(e), 1) = static_cast<int>(keys[e] & 0xffffffffu);
+  }
+  return edges;
+}
+
+Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary_vertex_mask(const Eigen::MatrixXi& faces,
+                                                            Eigen::Index vertex_count) {
+  check_triangles(faces, vertex_count, "boundary_vertex_mask: faces");
+  const std::vector<uint64_t> keys = sorted_edge_keys(faces);
+  Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary =
+      Eigen::Matrix<bool, Eigen::Dynamic, 1>::Constant(vertex_count, false);
+  for (size_t i = 0; i < keys.size();) {
+    size_t j = i + 1;
+    while (j < keys.size() && keys[j] == keys[i]) ++j;
+    if (j - i == 1) {
+      boundary[static_cast<Eigen::Index>(keys[i] >> 32)] = true;
+      boundary[static_cast<Eigen::Index>(keys[i] & 0xffffffffu)] = true;
+    }
+    i = j;
+  }
+  return boundary;
+}
+
+}  // namespace tsplinemm::geometry
