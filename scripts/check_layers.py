@@ -22,6 +22,7 @@ ALLOWED = {
     "model": {"core", "spline", "param", "io"},
     "registration": {"core", "geometry"},
     "fit": {"core", "geometry", "registration", "spline", "model", "io"},
+    "json": {"core", "geometry", "registration", "spline", "model", "io", "fit"},
 }
 INCLUDE = re.compile(r'^\s*#\s*include\s*"tsplinemm/([a-z_]+)/[^"]+"', re.M)
 

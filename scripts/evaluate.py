@@ -48,8 +48,9 @@ def main():
                                                     str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
     ap.add_argument("--out", default=str(REPO / "out" / "evaluation"))
     ap.add_argument("--seed", type=int, default=2017)
-    ap.add_argument("--tuning", default="{}",
-                    help='JSON tuning options for every fit (Fitter.fit), e.g. \'{"separation_nonnegative": 0}\'')
+    ap.add_argument("--options", default="{}",
+                    help='JSON fit options for every fit, by name (FitOptions; `tsplinemm fit-options` '
+                         'lists them), e.g. \'{"separation": {"nonnegative_expressions": false}}\'')
     a = ap.parse_args()
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
@@ -62,15 +63,15 @@ def main():
     held_out = ["mouthFunnel", "cheekPuff_L", "mouthPucker", "browDown_R"]
     fk = tsm.read_facekit(a.ict)
     tris = syn.face_triangles(fk)
-    tuning = json.loads(a.tuning)
+    options = tsm.FitOptions.from_dict(json.loads(a.options))
     model_fitter = tsm.Fitter(tsm.load_model(str(model_id)))
 
-    class TunedFitter:  # every fit with the given tuning
+    class TunedFitter:  # every fit with the given options
         model = model_fitter.model
 
         @staticmethod
         def fit(*args, **kwargs):
-            return model_fitter.fit(*args, tuning=tuning, **kwargs)
+            return model_fitter.fit(*args, options=options, **kwargs)
 
     fitter = TunedFitter()
     model = fitter.model

@@ -15,6 +15,7 @@
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
+#include "tsplinemm/json/fit_json.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/model_file.h"
@@ -162,7 +163,7 @@ int run_bench_fit(const BenchFitArgs& a) {
       const fit::FitResult result = fit::fit_scan(problem, scan, lm, options);
       const double wall = ms_since(tf);
       if (best.is_null() || wall < best["fit_ms"].get<double>()) {
-        const nlohmann::json report = nlohmann::json::parse(result.report_json);
+        const nlohmann::json report = json::to_json(result.report);
         best = {{"scan_points", scan.vertices.rows()},
                 {"scan_faces", scan.faces.rows()},
                 {"fit_ms", wall},

@@ -23,18 +23,22 @@
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/io/text.h"
+#include "tsplinemm/json/fit_json.h"
 #include "tsplinemm/model/model_file.h"
 
 namespace tsplinemm::cli {
 namespace {
 
 struct FitArgs {
-  std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report;
+  std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report, options;
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false;
   int detail_rounds = fit::FitOptions().detail_rounds;
-  double mirror_weight = fit::FitOptions().mirror_weight;
-  CLI::Option *up_option = nullptr, *forward_option = nullptr;  // given on the command line?
+  double mirror_weight = fit::FitOptions().targets.mirror_weight;
+  // Given on the command line? (A flag overrides the --options file only then.)
+  CLI::Option *method_option = nullptr, *up_option = nullptr, *forward_option = nullptr,
+              *identity_option = nullptr, *detail_rounds_option = nullptr,
+              *mirror_weight_option = nullptr;
 };
 
 struct BatchArgs {
@@ -51,17 +55,36 @@ io::Mesh face_mesh(const model::Model& m, const Eigen::MatrixX3d& vertices) {
   return mesh;
 }
 
+bool given(const CLI::Option* option) {
+  return option && option->count() > 0;
+}
+
+// The fit's options: the --options file's (FitOptions field names, json/fit_json.h), then the
+// flags given on the command line (the flags' defaults are FitOptions' own).
 fit::FitOptions fit_options(const FitArgs& a) {
   fit::FitOptions options;
-  options.method = fit::fit_method_from_name(a.method);
-  options.up = Eigen::Vector3d(a.up[0], a.up[1], a.up[2]);
-  options.forward = Eigen::Vector3d(a.forward[0], a.forward[1], a.forward[2]);
-  options.expressions = !a.identity_only;
-  options.detail_rounds = a.detail_rounds;
-  options.mirror_weight = a.mirror_weight;
+  nlohmann::json file = nlohmann::json::object();
+  if (!a.options.empty()) {
+    const std::string bytes = io::read_file_bytes(a.options);
+    file = nlohmann::json::parse(std::string(io::strip_utf8_bom(bytes)), nullptr, false);
+    if (file.is_discarded()) throw Error(a.options + ": not valid JSON");
+    json::read_options(file, options);
+  }
+  if (given(a.method_option) || !file.contains("method"))
+    options.method = fit::fit_method_from_name(a.method);
+  if (given(a.up_option)) options.alignment.up = Eigen::Vector3d(a.up[0], a.up[1], a.up[2]);
+  if (given(a.forward_option))
+    options.alignment.forward = Eigen::Vector3d(a.forward[0], a.forward[1], a.forward[2]);
+  if (given(a.identity_option)) options.expressions = false;
+  if (given(a.detail_rounds_option)) options.detail_rounds = a.detail_rounds;
+  if (given(a.mirror_weight_option)) options.targets.mirror_weight = a.mirror_weight;
   // Not told the axes: other common conventions are tried when the default finds no face.
-  options.try_common_axes =
-      !(a.up_option && a.up_option->count()) && !(a.forward_option && a.forward_option->count());
+  const nlohmann::json alignment = file.value("alignment", nlohmann::json::object());
+  if (!alignment.is_object() || !alignment.contains("try_common_axes"))
+    options.alignment.try_common_axes =
+        !given(a.up_option) && !given(a.forward_option) &&
+        !(alignment.is_object() && (alignment.contains("up") || alignment.contains("forward")));
+  fit::validate(options);
   return options;
 }
 
@@ -86,7 +109,7 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
                              const std::string& report_path) {
   const fit::FitResult result =
       fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
-  nlohmann::json report = nlohmann::json::parse(result.report_json);
+  nlohmann::json report = json::to_json(result.report);
   report["output"] = out;
   report["huge_pages"] = on_huge_pages();  // the run's memory setting (main.cpp), with its times
   // Each file is atomic; should a later one fail (disk full), the earlier ones of this scan go
@@ -268,25 +291,32 @@ int run_fit_batch(const BatchArgs& a) {
 // The options `fit` and `fit-batch` share.
 void add_fit_options(CLI::App* cmd, FitArgs& a) {
   cmd->add_option("--model", a.model, "Model file (.tsmm)")->required();
-  cmd->add_option("--method", a.method, "tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments")
-      ->capture_default_str();
+  a.method_option =
+      cmd->add_option("--method", a.method, "tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments")
+          ->capture_default_str();
   a.up_option = cmd->add_option("--up", a.up,
                                 "Scan up axis (x y z) for the landmark-free start (not given: "
                                 "+Y, then other common conventions if no face is found)")
                     ->expected(3);
   a.forward_option =
       cmd->add_option("--forward", a.forward, "Scan forward axis (x y z)")->expected(3);
-  cmd->add_flag("--identity-only", a.identity_only, "Fit identity only (neutral scans)");
-  cmd->add_option("--detail-rounds", a.detail_rounds,
-                  "Rounds of Algorithm 2 (correspondences + detail solve); 2 lowers the "
-                  "surface error by ~2-3 % and takes ~30 % longer")
-      ->capture_default_str()
-      ->check(CLI::Range(0, 10));
-  cmd->add_option("--mirror-weight", a.mirror_weight,
-                  "Weight of the targets mirrored from the other side where the scan misses "
-                  "part of the face (0: off, for strongly asymmetric faces)")
-      ->capture_default_str()
-      ->check(CLI::Range(0.0, 1.0));
+  a.identity_option =
+      cmd->add_flag("--identity-only", a.identity_only, "Fit identity only (neutral scans)");
+  a.detail_rounds_option =
+      cmd->add_option("--detail-rounds", a.detail_rounds,
+                      "Rounds of Algorithm 2 (correspondences + detail solve); 2 lowers the "
+                      "surface error by ~2-3 % and takes ~30 % longer")
+          ->capture_default_str()
+          ->check(CLI::Range(0, 10));
+  a.mirror_weight_option =
+      cmd->add_option("--mirror-weight", a.mirror_weight,
+                      "Weight of the targets mirrored from the other side where the scan misses "
+                      "part of the face (0: off, for strongly asymmetric faces)")
+          ->capture_default_str()
+          ->check(CLI::Range(0.0, 1.0));
+  cmd->add_option("--options", a.options,
+                  "JSON file of fit options by name (tsplinemm fit-options prints them all with "
+                  "their defaults); the flags above override it");
 }
 
 }  // namespace
@@ -323,6 +353,15 @@ void register_fit(CLI::App& app, Action& action) {
       ->capture_default_str()
       ->check(CLI::Range(1, 64));
   batch->callback([&action] { action = [] { return run_fit_batch(b); }; });
+
+  auto* options = app.add_subcommand(
+      "fit-options", "Print every fit option with its default, as the JSON --options reads");
+  options->callback([&action] {
+    action = [] {
+      std::printf("%s\n", json::to_json(fit::FitOptions()).dump(2).c_str());
+      return 0;
+    };
+  });
 }
 
 }  // namespace tsplinemm::cli

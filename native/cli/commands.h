@@ -21,7 +21,8 @@ void register_demo(CLI::App& app, Action& action);
 /// Adds `build-model` (ICT-FaceKit -> .tsmm) and `info` (a model's figures as JSON).
 void register_model_commands(CLI::App& app, Action& action);
 
-/// Adds `fit` (scan -> fitted face) and `fit-batch` (a list of scans, one model set-up).
+/// Adds `fit` (scan -> fitted face), `fit-batch` (a list of scans, one model set-up) and
+/// `fit-options` (every fit option and its default).
 void register_fit(CLI::App& app, Action& action);
 
 /// Whether this process asked glibc for transparent huge pages (main.cpp restarts the command

@@ -1,17 +1,18 @@
-// Bindings of the fitting pipeline: a Fitter per model, progress callback and cancellation.
+// Bindings of the fitting pipeline: the options tree as typed classes (from the core's
+// describe_options tables), a Fitter per model, progress callback and cancellation.
 #include <pybind11/eigen.h>
 #include <pybind11/functional.h>
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
-#include <cmath>
-#include <map>
-#include <sstream>
+#include <deque>
 #include <string>
 
 #include "bindings.h"
+#include "json_objects.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/fit_scan.h"
+#include "tsplinemm/json/fit_json.h"
 
 namespace tsplinemm::python {
 namespace {
@@ -24,73 +25,71 @@ struct Fitter {
   fit::FitProblem problem;
 };
 
-// Tuning options of Fitter.fit (experiments and the evaluation script): name -> the range a
-// value must lie in (outside it a fit would fail deep inside a solver, or never end) and its
-// setter. Weights and priors are >= 0; switches 0 or 1.
-struct TuningOption {
-  double min, max;
-  void (*set)(fit::FitOptions&, double);
-};
-constexpr double kHuge = 1e300;
+// Docstrings outlive the binding calls.
+const char* keep(std::string text) {
+  static std::deque<std::string> texts;
+  texts.push_back(std::move(text));
+  return texts.back().c_str();
+}
 
-const std::map<std::string, TuningOption>& tuning_options() {
-  static const std::map<std::string, TuningOption> options = {
-      {"subspace_smoothness",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.subspace.smoothness = v; }}},
-      {"subspace_prior", {0, kHuge, [](fit::FitOptions& o, double v) { o.subspace.prior = v; }}},
-      {"mirror_weight", {0, 1, [](fit::FitOptions& o, double v) { o.mirror_weight = v; }}},
-      {"expression_prior",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.subspace.expression_prior = v; }}},
-      {"detail_smoothness",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.smoothness = v; }}},
-      {"identity_smoothness",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.identity_smoothness = v; }}},
-      {"contour", {0, kHuge, [](fit::FitOptions& o, double v) { o.details.contour = v; }}},
-      {"subspace_rounds",
-       {1, 100, [](fit::FitOptions& o, double v) { o.subspace_rounds = static_cast<int>(v); }}},
-      {"detail_rounds",
-       {0, 10, [](fit::FitOptions& o, double v) { o.detail_rounds = static_cast<int>(v); }}},
-      {"trim_factor", {1, kHuge, [](fit::FitOptions& o, double v) { o.trim_factor = v; }}},
-      {"max_scan_points",
-       {1000, 1e9,
-        [](fit::FitOptions& o, double v) { o.prepare.max_points = static_cast<int>(v); }}},
-      {"unobserved_ridge",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.unobserved_ridge = v; }}},
-      {"ridge", {0, kHuge, [](fit::FitOptions& o, double v) { o.details.ridge = v; }}},
-      {"expression_ridge",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.expression_ridge = v; }}},
-      {"active_expression_ridge",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.details.active_expression_ridge = v; }}},
-      {"separation_prior",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.prior = v; }}},
-      {"separation_expression_prior",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.expression_prior = v; }}},
-      {"separation_expression_coupling",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.expression_coupling = v; }}},
-      {"separation_nonnegative",
-       {0, 1, [](fit::FitOptions& o, double v) { o.separation.nonnegative_expressions = v != 0; }}},
-      {"separation_min_expression_weight",
-       {0, 1, [](fit::FitOptions& o, double v) { o.separation.min_expression_weight = v; }}},
-      {"separation_contour_gaps",
-       {0, kHuge, [](fit::FitOptions& o, double v) { o.separation.contour_gaps = v; }}},
-      {"contour_reference_mean",
-       {0, 1, [](fit::FitOptions& o, double v) { o.details.contour_reference_mean = v != 0; }}},
-      {"separate_identity",
-       {0, 1, [](fit::FitOptions& o, double v) { o.separation.enabled = v != 0; }}},
-      {"jaw_start", {0, 1, [](fit::FitOptions& o, double v) { o.jaw_start = v != 0; }}},
-      {"smile_start",
-       {0, 1,
-        [](fit::FitOptions& o, double v) {
-          if (v == 0) o.jaw.smile_weights.clear();
-        }}},
-      {"segments_as_shape_units",
-       {0, 1, [](fit::FitOptions& o, double v) { o.segments_as_shape_units = v != 0; }}},
-      {"try_common_axes", {0, 1, [](fit::FitOptions& o, double v) { o.try_common_axes = v != 0; }}},
-      {"detail_tolerance", {0, 1, [](fit::FitOptions& o, double v) { o.details.tolerance = v; }}},
-      {"subspace_tolerance",
-       {0, 1, [](fit::FitOptions& o, double v) { o.subspace.tolerance = v; }}},
-  };
-  return options;
+template <class V>
+std::string default_text(const V& value) {
+  return py::repr(py::cast(value));
+}
+std::string default_text(fit::FitMethod m) {
+  return "'" + fit::fit_method_name(m) + "'";
+}
+
+// One Python class per options struct, a property per field of its describe_options table.
+template <class S>
+struct ClassBinder {
+  py::class_<S>& cls;
+  S defaults{};
+
+  static std::string doc(const char* text, const std::string& default_value,
+                         const fit::Range& range) {
+    std::string out = std::string(text) + " (default " + default_value;
+    if (!(std::isinf(range.min) && std::isinf(range.max)))
+      out += "; " + fit::range_description(range);
+    return out + ")";
+  }
+  template <class M>
+  void field(const char* name, M S::*member, const fit::Range& range, const char* text) {
+    cls.def_readwrite(name, member, keep(doc(text, default_text(defaults.*member), range)));
+  }
+  void field(const char* name, fit::FitMethod S::*member, const fit::Range& range,
+             const char* text) {
+    cls.def_property(
+        name, [member](const S& s) { return fit::fit_method_name(s.*member); },
+        [member](S& s, const std::string& v) { s.*member = fit::fit_method_from_name(v); },
+        keep(doc(text, default_text(defaults.*member), range)));
+  }
+  template <class G>
+  void group(const char* name, G S::*member, const char* text) {
+    cls.def_readwrite(name, member, text);
+  }
+};
+
+template <class S>
+py::class_<S> bind_options(py::module_& m, const char* name, const char* doc) {
+  py::class_<S> cls(m, name, doc);
+  cls.def(py::init<>());
+  ClassBinder<S> binder{cls};
+  fit::describe_options(binder, fit::Of<S>{});
+  return cls;
+}
+
+// A FitOptions from None (the defaults), a FitOptions, or a dict of options by name.
+fit::FitOptions options_from(const py::object& options) {
+  if (options.is_none()) return {};
+  if (py::isinstance<fit::FitOptions>(options)) return options.cast<fit::FitOptions>();
+  if (py::isinstance<py::dict>(options)) {
+    fit::FitOptions o;
+    json::read_options(from_python(options, "options"), o);
+    return o;
+  }
+  throw Error("options must be a FitOptions, a dict of options or None (got " +
+              std::string(py::str(options.get_type().attr("__name__"))) + ")");
 }
 
 }  // namespace
@@ -105,15 +104,48 @@ void bind_fit(py::module_& m) {
     }
   });
 
+  bind_options<fit::PrepareScanOptions>(m, "PrepareScanOptions",
+                                        "Welding, normalisation and the point budget of a scan.");
+  bind_options<fit::AlignmentOptions>(
+      m, "AlignmentOptions", "π: landmarks or the automatic start, then robust ICP (Sec. 3.3.1).");
+  bind_options<fit::JawStartOptions>(m, "JawStartOptions",
+                                     "The landmark-free jaw and smile start (jaw_start.h).");
+  bind_options<fit::TargetOptions>(
+      m, "TargetOptions", "Each round's correspondences and what the solves take (Sec. 3.3.3).");
+  bind_options<fit::SubspaceOptions>(m, "SubspaceOptions",
+                                     "Algorithm 1: per-shape-unit coefficients (Sec. 3.3.2).");
+  bind_options<fit::DetailOptions>(m, "DetailOptions",
+                                   "Algorithm 2: details ξ_id, ξ_ex and the contour term (Eq. 8).");
+  bind_options<fit::SeparationOptions>(m, "SeparationOptions",
+                                       "The neutral face's separation from the expression.");
+  bind_options<fit::FitOptions>(
+      m, "FitOptions",
+      "Every setting of a fit (FitOptions in fit_options.h), by the names the CLI's --options "
+      "file uses.\nFitOptions() holds the defaults; FitOptions.from_dict({...}) sets any subset "
+      "by name.")
+      .def_static(
+          "from_dict", [](const py::dict& d) { return options_from(d); }, py::arg("options"),
+          "Options from a nested dict of names (as to_dict() returns); unknown names and wrong "
+          "types raise ValueError.")
+      .def(
+          "to_dict", [](const fit::FitOptions& o) { return to_python(json::to_json(o)); },
+          "Every option by name, as a nested dict.")
+      .def(
+          "validate", [](const fit::FitOptions& o) { fit::validate(o); },
+          "Raise ValueError naming the first option outside its range.")
+      .def("__repr__", [](const fit::FitOptions& o) {
+        return "FitOptions.from_dict(" + json::to_json(o).dump() + ")";
+      });
+
   py::class_<Fitter>(m, "Fitter", "Fits one model to scans (operators computed once).")
       .def(py::init<const model::Model&>(), py::arg("model"))
       .def_property_readonly("model", [](const Fitter& f) { return f.model; })
       .def(
           "fit",
           [](Fitter& self, const Eigen::MatrixXd& vertices, py::object faces,
-             py::object landmark_indices, py::object landmark_positions, const std::string& method,
-             const Eigen::Vector3d& up, const Eigen::Vector3d& forward, bool identity_only,
-             py::object progress, const py::dict& tuning) {
+             py::object landmark_indices, py::object landmark_positions, py::object method,
+             py::object up, py::object forward, py::object identity_only, py::object progress,
+             py::object options) {
             if (vertices.cols() != 3) throw Error("vertices must have shape (n, 3)");
             io::Mesh scan;
             scan.vertices = vertices;
@@ -131,29 +163,11 @@ void bind_fit(py::module_& m) {
                 throw Error("landmark_positions must have shape (len(landmark_indices), 3)");
               lm.positions = pos;
             }
-            fit::FitOptions o;
-            o.method = fit::fit_method_from_name(method);
-            o.up = up;
-            o.forward = forward;
-            o.expressions = !identity_only;
-            for (const auto& [key, value] : tuning) {
-              const std::string k = py::str(key);
-              const auto option = tuning_options().find(k);
-              if (option == tuning_options().end())
-                throw Error("unknown tuning option '" + k + "'");
-              const double v = value.cast<double>();
-              if (!std::isfinite(v))
-                throw Error("tuning option '" + k + "' must be a finite number");
-              const TuningOption& t = option->second;
-              if (v < t.min || v > t.max) {
-                std::ostringstream range;
-                range << "tuning option '" << k << "' must be "
-                      << (t.max == kHuge ? "at least " : "in [") << t.min;
-                if (t.max != kHuge) range << ", " << t.max << "]";
-                throw Error(range.str() + " (got " + py::str(value).cast<std::string>() + ")");
-              }
-              t.set(o, v);
-            }
+            fit::FitOptions o = options_from(options);
+            if (!method.is_none()) o.method = fit::fit_method_from_name(method.cast<std::string>());
+            if (!up.is_none()) o.alignment.up = up.cast<Eigen::Vector3d>();
+            if (!forward.is_none()) o.alignment.forward = forward.cast<Eigen::Vector3d>();
+            if (!identity_only.is_none()) o.expressions = !identity_only.cast<bool>();
             if (!progress.is_none()) {
               o.progress = [progress](const std::string& stage, double fraction) {
                 py::gil_scoped_acquire gil;
@@ -179,37 +193,22 @@ void bind_fit(py::module_& m) {
             out["expression_detail"] = r.expression_detail;
             out["model_to_scan"] = r.model_to_scan.matrix();
             out["converged"] = r.converged;
-            out["report"] = py::module_::import("json").attr("loads")(r.report_json);
+            out["report"] = to_python(json::to_json(r.report));
             return out;
           },
           py::arg("vertices"), py::arg("faces") = py::none(),
           py::arg("landmark_indices") = py::none(), py::arg("landmark_positions") = py::none(),
-          py::arg("method") = "tsmm-ref", py::arg("up") = Eigen::Vector3d(0, 1, 0),
-          py::arg("forward") = Eigen::Vector3d(0, 0, 1), py::arg("identity_only") = false,
-          py::arg("progress") = py::none(), py::arg("tuning") = py::dict(),
+          py::arg("method") = py::none(), py::arg("up") = py::none(),
+          py::arg("forward") = py::none(), py::arg("identity_only") = py::none(),
+          py::arg("progress") = py::none(), py::arg("options") = py::none(),
           "Fit a scan (vertices (n, 3), optional triangles (f, 3), optional iBUG-68 landmarks).\n"
-          "method: tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments. progress(stage, fraction)\n"
-          "may return False to cancel (raises FitCancelled). Returns a dict: fitted, neutral "
-          "(template\n"
-          "vertices in the scan frame), coefficients, control points, report. tuning: dict of\n"
-          "subspace_smoothness, subspace_prior, expression_prior, detail_smoothness,\n"
-          "identity_smoothness, contour, contour_reference_mean (0/1: E_c toward the mean face's\n"
-          "contours, or toward Algorithm 1's identity part), subspace_rounds, detail_rounds, "
-          "trim_factor,\n"
-          "unobserved_ridge, ridge, expression_ridge, active_expression_ridge,\n"
-          "separation_prior, separation_expression_prior, separation_expression_coupling,\n"
-          "separation_nonnegative (0/1: blend-shape weights >= 0), "
-          "separation_min_expression_weight\n"
-          "(0..1: weaker expressions stay in the neutral face), separate_identity (0/1),\n"
-          "try_common_axes (0/1: without landmarks, also try other axis conventions when\n"
-          "up/forward find no face), jaw_start (0/1: without landmarks, start from the jaw\n"
-          "opening that meets the scan best), smile_start (0/1: then also from a smile of the\n"
-          "mean face), detail_tolerance, subspace_tolerance (0..1),\n"
-          "mirror_weight (0..1; 0: no mirrored targets for the side a scan misses),\n"
-          "segments_as_shape_units (0/1: 3dmm-segments on the nine shape units instead of\n"
-          "Blanz & Vetter's four segments),\n"
-          "max_scan_points; values must be finite numbers in the option's range (weights and\n"
-          "priors >= 0, subspace_rounds 1..100, detail_rounds 0..10, trim_factor >= 1).");
+          "options: a FitOptions, a dict of options by name (FitOptions.from_dict) or None (the\n"
+          "defaults); method (tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments), up, forward\n"
+          "(the scan's axes for the landmark-free start) and identity_only override it when\n"
+          "given. progress(stage, fraction) may return False to cancel (raises FitCancelled).\n"
+          "Returns a dict: fitted, neutral (template vertices in the scan frame), "
+          "vertex_distance,\n"
+          "vertex_weight, coefficients, control points, model_to_scan, converged, report.");
 }
 
 }  // namespace tsplinemm::python

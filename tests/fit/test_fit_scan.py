@@ -1,6 +1,8 @@
 """End-to-end fitting on scans generated from ICT-FaceKit (paper Sec. 3.3 and 4)."""
+import functools
 import json
 import os
+import re
 import subprocess
 import threading
 from pathlib import Path
@@ -62,7 +64,7 @@ def test_methods_rank_as_in_the_paper_on_a_neutral_scan(tsm, fitter, facekit, ne
         errors[method] = score(tsm, facekit, r, s)["surface_pct"]
     # The nine shape units as the 3DMM's segments instead of Blanz & Vetter's four.
     r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], method="3dmm-segments",
-                   identity_only=True, tuning={"segments_as_shape_units": 1})
+                   identity_only=True, options={"segments_as_shape_units": True})
     errors["3dmm-segments, nine units"] = score(tsm, facekit, r, s)["surface_pct"]
     # Paper Table 2: Glb > Segs > SUs > Ref, refinement ahead of everything by far (measured
     # here 0.81 / 0.59 / 0.50 / 0.11 %). The SUs' lead over the segments is their finer
@@ -94,7 +96,7 @@ def test_scans_in_other_axis_conventions(tsm, fitter, facekit, neutral_scan):
     for turn, up, forward in [(camera, [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]),
                               (z_up, [0.0, 0.0, 1.0], [0.0, -1.0, 0.0])]:
         for kwargs in [dict(up=np.array(up), forward=np.array(forward)),
-                       dict(tuning={"try_common_axes": 1})]:
+                       dict(options={"alignment": {"try_common_axes": True}})]:
             r = fitter.fit(s["vertices"] @ turn.T, s["faces"], method="tsmm-su", identity_only=True, **kwargs)
             r["fitted"] = r["fitted"] @ turn  # back in the scan's usual frame for the score
             assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
@@ -115,7 +117,7 @@ def test_a_scan_facing_the_other_way_is_found_from_its_front(tsm, fitter, faceki
         fitter.fit(s["vertices"] @ turn.T, s["faces"], method="tsmm-su", identity_only=True)
     for vertices, faces, forward in [(s["vertices"] @ turn.T, s["faces"], [0.0, 0.0, -1.0]),
                                      (s["vertices"], s["faces"][:, ::-1], [0.0, 0.0, 1.0])]:
-        r = fitter.fit(vertices, faces, method="tsmm-su", identity_only=True, tuning={"try_common_axes": 1})
+        r = fitter.fit(vertices, faces, method="tsmm-su", identity_only=True, options={"alignment": {"try_common_axes": True}})
         assert r["report"]["auto_alignment"]["forward"] == forward
         if forward[2] < 0:
             r["fitted"] = r["fitted"] @ turn
@@ -137,7 +139,7 @@ def test_point_clouds_in_other_axis_conventions(tsm, fitter, facekit, neutral_sc
     for turn, up, forward in [(camera, [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]),
                               (z_up, [0.0, 0.0, 1.0], [0.0, -1.0, 0.0])]:
         r = fitter.fit(s["vertices"] @ turn.T, None, method="tsmm-su", identity_only=True,
-                       tuning={"try_common_axes": 1})
+                       options={"alignment": {"try_common_axes": True}})
         r["fitted"] = r["fitted"] @ turn
         assert score(tsm, facekit, r, s)["surface_pct"] < 1.0
         assert r["report"]["auto_alignment"]["up"] == up
@@ -170,7 +172,7 @@ def test_a_scan_missing_one_side_gets_it_from_the_other(tsm, fitter, facekit):
         distance = syn.SurfaceDistance(tsm, scan["truth"], scan["truth_faces"])
         for weight in errors:
             r = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"],
-                           identity_only=True, tuning={"mirror_weight": weight})
+                           identity_only=True, options={"targets": {"mirror_weight": weight}})
             assert (r["report"]["mirrored_samples"] > 100) == (weight > 0)
             e = distance(r["fitted"][:syn.NARROW_VERTICES]) / scan["eye"] * 100
             errors[weight].append((e[~scan["hidden"]].mean(), e[scan["hidden"]].mean()))
@@ -179,9 +181,9 @@ def test_a_scan_missing_one_side_gets_it_from_the_other(tsm, fitter, facekit):
     assert seen_on < 1.1 * seen_off, errors
 
 
-def landmark_free_mouth_errors(fitter, facekit, seed, expressions, tuning_key):
+def landmark_free_mouth_errors(fitter, facekit, seed, expressions, start_off):
     """A generated expression scan (mm, random pose) fitted by tsmm-su without landmarks with the
-    tuning key 0 and 1: per setting the correspondence error around the mouth (within 30 % of
+    options `start_off` (0) and without (1): per setting the correspondence error around the mouth (within 30 % of
     the eye distance of a mouth landmark; % of the eye distance) and the automatic alignment's
     report."""
     rng = np.random.default_rng(seed)
@@ -194,7 +196,7 @@ def landmark_free_mouth_errors(fitter, facekit, seed, expressions, tuning_key):
     mouth = np.linalg.norm(truth[:6706, None] - truth[facekit.landmarks68[48:68]][None], axis=2).min(1) < 0.3 * eye
     errors, reports = {}, {}
     for on in (0, 1):
-        r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-su", tuning={tuning_key: on})
+        r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-su", options={} if on else start_off)
         errors[on] = np.linalg.norm(r["fitted"][:6706] - truth[:6706], axis=1)[mouth].mean() / eye * 100
         reports[on] = r["report"]["auto_alignment"]
     return errors, reports
@@ -205,7 +207,7 @@ def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, faceki
     mean face; the start now takes the jaw opening that meets the scan best (and a closed mouth
     stays closed, also with a hole between the lips: with a 3 % margin this scan started with
     its jaw 0.6 open)."""
-    errors, reports = landmark_free_mouth_errors(fitter, facekit, 23, {"jawOpen": 0.7}, "jaw_start")
+    errors, reports = landmark_free_mouth_errors(fitter, facekit, 23, {"jawOpen": 0.7}, {"jaw_start": False})
     assert "jaw_open" not in reports[0] and reports[1]["jaw_open"] >= 0.4
     # The mean face, five openings, two smiles with the mouth closed and two with the opening.
     assert len(reports[1]["jaw_scores"]) == 10
@@ -224,7 +226,7 @@ def test_landmark_free_fit_starts_with_the_scans_smile(tsm, fitter, facekit):
     not see: from the mean face they stayed where a neutral mouth has them. The start now tries
     a smile too (the test model has mouthSmile_L only; with its 10 identity modes the smile wins
     its margin on 1 of 8 such scans, seeds 0-7: this one)."""
-    errors, reports = landmark_free_mouth_errors(fitter, facekit, 4, {"mouthSmile_L": 0.9}, "smile_start")
+    errors, reports = landmark_free_mouth_errors(fitter, facekit, 4, {"mouthSmile_L": 0.9}, {"jaw": {"smile_weights": []}})
     assert reports[0]["smile"] == 0 and reports[1]["smile"] > 0
     assert errors[1] < 0.7 * errors[0], errors
 
@@ -301,7 +303,7 @@ def test_neutral_face_has_its_mouth_closed(tsm, fitter, facekit):
     before, 1.90 / 4.28 / 1.77 % now)."""
     tris = syn.face_triangles(facekit)
     lips = facekit.landmarks68[[61, 62, 63]], facekit.landmarks68[[67, 66, 65]]
-    before = {"separation_contour_gaps": 0, "separation_expression_coupling": 10}
+    before = {"separation": {"contour_gaps": 0, "expression_coupling": 10}}
     gaps = []
     for seed in (1, 2, 3):
         verts, faces, idx, lm, posed, neutral, eye = syn.expression_scan(
@@ -311,8 +313,8 @@ def test_neutral_face_has_its_mouth_closed(tsm, fitter, facekit):
             return np.linalg.norm(v[lips[0]] - v[lips[1]], axis=1).mean() / eye * 100
 
         errors = []
-        for tuning in ({}, before):
-            r = fitter.fit(verts, faces, idx, lm, method="tsmm-ref", tuning=tuning)
+        for options in ({}, before):
+            r = fitter.fit(verts, faces, idx, lm, method="tsmm-ref", options=options)
             errors.append(syn.scores(tsm, r["neutral"], neutral, tris, tris, eye)["surface_pct"])
             gaps.append(abs(opening(r["neutral"]) - opening(neutral)))
         assert errors[0] < 0.85 * errors[1], (seed, errors)
@@ -334,7 +336,7 @@ def test_contour_term_holds_the_identity_to_the_mean_faces_contours(tsm, fitter,
         verts, faces, idx, lm, posed, neutral, eye = syn.expression_scan(
             facekit, seed, {"jawOpen": 0.3, "mouthFunnel": 0.7})
         fits = [fitter.fit(verts, faces, idx, lm, method="tsmm-ref",
-                           tuning={"contour_reference_mean": t}) for t in (1, 0)]
+                           options={"details": {"contour_reference_mean": t}}) for t in (True, False)]
         assert np.abs(fits[0]["fitted"] - fits[1]["fitted"]).max() < 1e-9 * eye
         errors.append([syn.scores(tsm, f["neutral"], neutral, tris, tris, eye)["surface_pct"]
                        for f in fits])
@@ -354,7 +356,7 @@ def test_weak_expressions_stay_in_the_neutral_face(tsm, fitter, facekit):
     for seed in (1, 2, 3, 4):
         verts, faces, idx, lm, posed, neutral, eye = syn.expression_scan(facekit, seed, {})
         errors.append([syn.scores(tsm, fitter.fit(verts, faces, idx, lm, method="tsmm-ref",
-                                                  tuning={"separation_min_expression_weight": t})[
+                                                  options={"separation": {"min_expression_weight": t}})[
                                                       "neutral"],
                                   neutral, tris, tris, eye)["surface_pct"] for t in (0.15, 0)])
     errors = np.array(errors)
@@ -389,7 +391,7 @@ def test_separation_changes_only_the_split_and_stays_consistent(tsm, fitter, fac
     idx, lm = syn.landmark_clicks(facekit, posed, rng)
     model = fitter.model
     for method in ["tsmm-ref", "tsmm-su"]:
-        kept = fitter.fit(verts, faces, idx, lm, method=method, tuning={"separate_identity": 0})
+        kept = fitter.fit(verts, faces, idx, lm, method=method, options={"separation": {"enabled": False}})
         r = fitter.fit(verts, faces, idx, lm, method=method)
         np.testing.assert_allclose(r["fitted"], kept["fitted"], rtol=0, atol=1e-9 * np.abs(posed).max())
         moved = np.linalg.norm(r["neutral"] - kept["neutral"], axis=1).mean()
@@ -438,19 +440,26 @@ def test_bad_scans_raise_clear_errors(tsm, fitter, neutral_scan):
         fitter.fit(box)
     with pytest.raises(ValueError, match="unknown method"):
         fitter.fit(s["vertices"], method="magic")
-    with pytest.raises(ValueError, match="unknown tuning option 'smoothnes'"):
-        fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], tuning={"smoothnes": 1})
+    with pytest.raises(ValueError, match="unknown fit option 'subspace.smoothnes'"):
+        fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"],
+                   options={"subspace": {"smoothnes": 1}})
+    with pytest.raises(ValueError, match="fit option 'detail_rounds' must be a whole number"):
+        fitter.fit(s["vertices"], options={"detail_rounds": 1.5})
     for value in (float("nan"), float("inf")):
-        with pytest.raises(ValueError, match="tuning option 'subspace_tolerance' must be a finite number"):
-            fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], tuning={"subspace_tolerance": value})
+        with pytest.raises(ValueError, match="fit option 'subspace.tolerance' must be a finite number"):
+            fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"],
+                       options={"subspace": {"tolerance": value}})
     # Out of range: a negative prior failed inside a solver ("not positive definite"), a billion
-    # detail rounds never ended.
-    for key, value, message in [("subspace_prior", -1, r"at least 0 \(got -1\)"),
-                                ("detail_rounds", 1e9, r"in \[0, 10\]"),
-                                ("subspace_rounds", 0, r"in \[1, 100\]"),
-                                ("mirror_weight", 2, r"in \[0, 1\]")]:
-        with pytest.raises(ValueError, match=f"tuning option '{key}' must be {message}"):
-            fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], tuning={key: value})
+    # detail rounds never ended. Checked by the core, so a FitOptions object is refused alike.
+    for path, value, message in [("subspace.prior", -1, r"at least 0 \(got -1\)"),
+                                 ("detail_rounds", 10 ** 9, r"in \[0, 10\]"),
+                                 ("subspace_rounds", 0, r"in \[1, 100\]"),
+                                 ("targets.mirror_weight", 2, r"in \[0, 1\]")]:
+        options = tsm.FitOptions()
+        *groups, name = path.split(".")
+        setattr(functools.reduce(getattr, groups, options), name, value)
+        with pytest.raises(ValueError, match=f"fit option '{re.escape(path)}' must be {message}"):
+            fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], options=options)
 
 
 def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_scan, tmp_path):

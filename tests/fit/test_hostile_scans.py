@@ -80,7 +80,7 @@ def test_inside_out_and_non_manifold_meshes_fit(tsm, fitter, facekit, neutral_sc
 
 def test_large_point_clouds_are_subsampled_to_the_budget(tsm, fitter, facekit, neutral_scan, baseline):
     s = neutral_scan
-    r = fit(fitter, s, faces=np.zeros((0, 3), dtype=np.int64), tuning={"max_scan_points": 15000})
+    r = fit(fitter, s, faces=np.zeros((0, 3), dtype=np.int64), options={"prepare": {"max_points": 15000}})
     rep = r["report"]["scan"]
     assert rep["subsampled"] and 14000 <= rep["fitted_points"] <= 16000 and rep["points"] == len(s["vertices"])
     assert score(tsm, facekit, r, s)["surface_pct"] < 3 * baseline + 0.1

@@ -1,0 +1,328 @@
+#pragma once
+// Every setting of a fit in one tree of typed structs (FitOptions), each field with its default,
+// a one-line doc and the values it may take. The tree is described once, by the
+// describe_options() tables below: validate() checks a FitOptions against them, and the JSON
+// form (json/options_json.h), the Python classes and the CLI's --options walk the same tables,
+// so a field is named the same everywhere ("details.contour", o.details.contour).
+#include <Eigen/Core>
+#include <functional>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/fit/fit_subspace.h"
+#include "tsplinemm/fit/jaw_start.h"
+#include "tsplinemm/fit/prepare_scan.h"
+#include "tsplinemm/fit/refine_details.h"
+#include "tsplinemm/fit/separate_identity.h"
+#include "tsplinemm/registration/align.h"
+#include "tsplinemm/registration/correspond.h"
+
+namespace tsplinemm::fit {
+
+enum class FitMethod {
+  tsmm_ref,       ///< Algorithms 1 + 2 (T-splineMM_Ref)
+  tsmm_su,        ///< Algorithm 1 only (T-splineMM_SUs)
+  global_3dmm,    ///< global coefficients on the vertex surface (3DMM_Glb)
+  segments_3dmm,  ///< Blanz-Vetter segments on the surface, blended at the borders (3DMM_Segs)
+};
+
+/// Parses "tsmm-ref", "tsmm-su", "3dmm-global", "3dmm-segments".
+FitMethod fit_method_from_name(const std::string& name);
+std::string fit_method_name(FitMethod method);
+
+/// Thrown when the progress callback asks to stop; the caller's state is untouched.
+class Cancelled : public Error {
+ public:
+  Cancelled() : Error("fit cancelled") {}
+};
+
+struct FitOptions;
+/// Calls options.progress; throws Cancelled when it asks to stop.
+void report_progress(const FitOptions& options, const std::string& stage, double fraction);
+
+/// Placing the model on the scan: π from landmarks or the automatic start, then robust ICP.
+struct AlignmentOptions {
+  /// Scan axes for the landmark-free start (default +Y up, +Z forward).
+  Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};
+  /// Without landmarks, when `up` / `forward` find no face, also try a depth camera's own frame
+  /// (-Y up, -Z forward) and Z-up exports facing -Y or +Y.
+  bool try_common_axes = false;
+  /// "Not a face" when the aligned mean face's median distance to the scan exceeds this % of
+  /// the eye-corner distance.
+  double max_residual_pct = 6.0;
+  /// The similarity ICP after the initial alignment; its scale may change at most 2x from the
+  /// start (a model facing away from the scan otherwise shrinks toward a point).
+  registration::IcpOptions icp = [] {
+    registration::IcpOptions o;
+    o.max_scale_change = 2;
+    return o;
+  }();
+  /// The landmark-free initial alignment (unit candidates, orientation search).
+  registration::AutoAlignOptions automatic;
+};
+
+/// Correspondences T(u_j), w(u_j) of each round (Sec. 3.3.3) and what the solves take of them.
+struct TargetOptions {
+  /// The first round's correspondences (Laplacian editing + nonrigid ICP, full stiffness
+  /// schedule); later rounds start from a surface that already carries the scan's expression.
+  registration::CorrespondOptions first_round;
+  /// Nonrigid ICP stiffness schedule of Algorithm 1's later rounds and of Algorithm 2's rounds.
+  std::vector<double> subspace_stiffness = {0.02}, detail_stiffness = {0.05, 0.02};
+  /// After the first round, pairs farther than this many times the median pair distance get
+  /// w = 0.
+  double trim_factor = 12.0;
+  /// Weight of targets mirrored in the scan's symmetry plane for samples the scan misses but
+  /// whose mirror samples it reaches (mirror_targets.h), relative to real data (0: off).
+  double mirror_weight = 0.25;
+  /// On a mesh, targets on its triangles (exact closest points) rather than on tangent planes
+  /// at its vertices.
+  bool project_to_scan_surface = true;
+};
+
+struct FitOptions {
+  FitMethod method = FitMethod::tsmm_ref;
+  /// 3DMM_Segs on the nine shape units instead of Blanz & Vetter's four segments.
+  bool segments_as_shape_units = false;
+  /// Fit expression coefficients (false: identity only, for neutral scans).
+  bool expressions = true;
+  /// Rounds of Algorithm 1 and of Algorithm 2 (each re-estimates π and correspondences).
+  int subspace_rounds = 3, detail_rounds = 1;
+  /// Algorithm 1 stops early when the surface moves less than this (model units, RMS).
+  double tolerance = 1e-3;
+  PrepareScanOptions prepare;
+  AlignmentOptions alignment;
+  /// Without landmarks, start an expression fit from the jaw opening (and smile) of the mean
+  /// face that best meets the scan (models with a "jawOpen" expression).
+  bool jaw_start = true;
+  JawStartOptions jaw;
+  TargetOptions targets;
+  SubspaceOptions subspace;
+  DetailOptions details;
+  SeparationOptions separation;
+  /// Called between stages with (stage, fraction done); returning false cancels (Cancelled).
+  std::function<bool(const std::string&, double)> progress;
+};
+
+/// "at least 0", "in [0, 1]": how errors and docs state a range.
+struct Range;
+std::string range_description(const Range& range);
+
+/// Throws Error naming the first field outside its range ("fit option 'details.contour' must be
+/// at least 0 (got -1)").
+void validate(const FitOptions& options);
+
+/// Inclusive range of a number (each element of a list).
+struct Range {
+  double min = -std::numeric_limits<double>::infinity();
+  double max = std::numeric_limits<double>::infinity();
+};
+inline constexpr Range kAny{}, kNonNegative{0, std::numeric_limits<double>::infinity()},
+    kFraction{0, 1},
+    kPositive{std::numeric_limits<double>::min(), std::numeric_limits<double>::infinity()};
+inline constexpr Range at_least(double min) {
+  return {min, std::numeric_limits<double>::infinity()};
+}
+
+template <class T>
+struct Of {};  ///< selects a describe_options() table
+
+// The tables. For each user-settable field: v.field(name, &Struct::member, range, doc); for a
+// nested options struct: v.group(name, &Struct::member, doc). Fields a fit sets itself (the
+// KD-tree, the problem's editor, the progress callback) are not listed.
+template <class V>
+void describe_options(V& v, Of<PrepareScanOptions>) {
+  using T = PrepareScanOptions;
+  v.field("max_points", &T::max_points, at_least(1000),
+          "most points kept for fitting; larger scans are subsampled evenly");
+  v.field("normal_neighbors", &T::normal_neighbors, Range{3, 1000},
+          "neighbours for a point cloud's normals");
+}
+
+template <class V>
+void describe_options(V& v, Of<registration::IcpOptions>) {
+  using T = registration::IcpOptions;
+  v.field("max_iterations", &T::max_iterations, Range{1, 10000}, "ICP iterations at most");
+  v.field("tolerance", &T::tolerance, kFraction, "relative change of the RMS at which ICP stops");
+  v.field("with_scale", &T::with_scale, kAny, "estimate the scale too");
+  v.field("trim_factor", &T::trim_factor, at_least(1),
+          "pairs farther than this many times the median pair distance are dropped");
+  v.field("max_distance", &T::max_distance, kNonNegative,
+          "pairs farther than this are dropped (0: no limit)");
+  v.field("max_normal_angle_degrees", &T::max_normal_angle_degrees, Range{0, 180},
+          "pairs whose normals differ by more are dropped");
+  v.field("auto_flip_normals", &T::auto_flip_normals, kAny,
+          "turn the scan's normals over when most pairs face away");
+  v.field("max_source_points", &T::max_source_points, at_least(10),
+          "model samples used at most (evenly spread)");
+  v.field("max_scale_change", &T::max_scale_change, kNonNegative,
+          "the scale may change at most by this factor from the start (0: no limit)");
+}
+
+template <class V>
+void describe_options(V& v, Of<registration::AutoAlignOptions>) {
+  using T = registration::AutoAlignOptions;
+  v.field("model_units_per_meter", &T::model_units_per_meter, kPositive, "the model's units");
+  v.field("scan_units_per_meter", &T::scan_units_per_meter, kPositive,
+          "unit candidates of the scan (mm, cm, inches, m)");
+  v.field("min_extent_ratio", &T::min_extent_ratio, kPositive,
+          "a scan is at least this many face widths across");
+  v.field("max_extent_ratio", &T::max_extent_ratio, kPositive,
+          "a scan is at most this many face widths across");
+  v.field("search_yaw_degrees", &T::search_yaw_degrees, Range{-180, 180},
+          "yaw angles of the coarse orientation search");
+  v.field("search_pitch_degrees", &T::search_pitch_degrees, Range{-180, 180},
+          "pitch angles of the coarse orientation search");
+  v.field("yaw_degrees", &T::yaw_degrees, Range{-180, 180}, "yaw angles of the starts");
+  v.field("pitch_degrees", &T::pitch_degrees, Range{-180, 180}, "pitch angles of the starts");
+  v.field("max_anchors", &T::max_anchors, Range{1, 100}, "anchor points tried per start");
+  v.field("coarse_points", &T::coarse_points, at_least(10), "model points of the coarse search");
+  v.field("coarse_iterations", &T::coarse_iterations, Range{1, 1000}, "ICP steps per coarse start");
+  v.field("refine_candidates", &T::refine_candidates, Range{1, 100}, "best coarse starts refined");
+  v.field("refine_points", &T::refine_points, at_least(10), "model points of the refinement");
+  v.field("max_scan_points", &T::max_scan_points, at_least(100),
+          "scan points of the search at most");
+  v.field("min_inlier_fraction", &T::min_inlier_fraction, kFraction,
+          "a start needs at least this fraction of inliers");
+}
+
+template <class V>
+void describe_options(V& v, Of<registration::NicpOptions>) {
+  using T = registration::NicpOptions;
+  v.field("stiffness", &T::stiffness, kNonNegative, "stiffness schedule, one step per value");
+  v.field("max_inner_iterations", &T::max_inner_iterations, Range{1, 100},
+          "correspondence updates per stiffness step");
+  v.field("landmark_weight", &T::landmark_weight, kNonNegative, "weight of the landmark terms");
+  v.field("max_distance_relative", &T::max_distance_relative, kNonNegative,
+          "pairs farther than this fraction of the template's size are dropped");
+  v.field("max_normal_angle_degrees", &T::max_normal_angle_degrees, Range{0, 180},
+          "pairs whose normals differ by more are dropped");
+  v.field("max_nodes", &T::max_nodes, at_least(1), "deformation-graph nodes at most");
+}
+
+template <class V>
+void describe_options(V& v, Of<registration::CorrespondOptions>) {
+  using T = registration::CorrespondOptions;
+  v.field("laplacian_edit", &T::laplacian_edit, kAny,
+          "move the template onto the landmarks by Laplacian editing first");
+  v.field("nonrigid", &T::nonrigid, kAny, "nonrigid ICP (false: closest points only)");
+  v.group("nicp", &T::nicp, "the nonrigid ICP");
+}
+
+template <class V>
+void describe_options(V& v, Of<JawStartOptions>) {
+  using T = JawStartOptions;
+  v.field("weights", &T::weights, kFraction, "jaw-opening weights tried besides 0");
+  v.field("clamp", &T::clamp, kPositive,
+          "a sample's distance counts up to this fraction of the eye-corner distance");
+  v.field("margin", &T::margin, kFraction,
+          "a start wins over the mean face only if it meets the scan this much better");
+  v.field("icp_iterations", &T::icp_iterations, Range{0, 100}, "robust ICP steps per candidate");
+  v.field("smile_weights", &T::smile_weights, kFraction,
+          "smile weights tried (empty: no smile start)");
+}
+
+template <class V>
+void describe_options(V& v, Of<SubspaceOptions>) {
+  using T = SubspaceOptions;
+  v.field("smoothness", &T::smoothness, kNonNegative, "λ2/λ1: weight of E_s against E_f (Eq. 6)");
+  v.field("prior", &T::prior, kNonNegative, "Tikhonov prior on the coefficients");
+  v.field("expression_prior", &T::expression_prior, kNonNegative,
+          "Tikhonov prior on the expression coefficients β");
+  v.field("tolerance", &T::tolerance, kFraction,
+          "relative residual at which the conjugate gradients stop");
+  v.field("max_iterations", &T::max_iterations, Range{1, 10000}, "conjugate-gradient steps");
+}
+
+template <class V>
+void describe_options(V& v, Of<DetailOptions>) {
+  using T = DetailOptions;
+  v.field("smoothness", &T::smoothness, kNonNegative, "λ2/λ1: E_s of the full surface (Eq. 8)");
+  v.field("identity_smoothness", &T::identity_smoothness, kNonNegative,
+          "λ3/λ1: E_s of the identity part");
+  v.field("contour", &T::contour, kNonNegative, "λ4/λ1: E_c, the eye and mouth contours");
+  v.field("contour_reference_mean", &T::contour_reference_mean, kAny,
+          "E_c toward the mean face's contours (false: toward Algorithm 1's identity part)");
+  v.field("ridge", &T::ridge, kNonNegative, "small ridge on ξ_id and ξ_ex");
+  v.field("unobserved_ridge", &T::unobserved_ridge, kNonNegative,
+          "ridge where a control point meets no valid correspondence");
+  v.field("expression_ridge", &T::expression_ridge, kNonNegative,
+          "ridge on ξ_ex where the expressions do not move the face");
+  v.field("active_expression_ridge", &T::active_expression_ridge, kNonNegative,
+          "ridge on ξ_ex where the expressions move the face most");
+  v.field("tolerance", &T::tolerance, kFraction,
+          "relative residual at which the conjugate gradients stop");
+  v.field("max_iterations", &T::max_iterations, Range{1, 100000}, "conjugate-gradient steps");
+}
+
+template <class V>
+void describe_options(V& v, Of<SeparationOptions>) {
+  using T = SeparationOptions;
+  v.field("enabled", &T::enabled, kAny, "separate the neutral face from the expression");
+  v.field("prior", &T::prior, kNonNegative, "prior on the identity coefficients α");
+  v.field("expression_prior", &T::expression_prior, kNonNegative,
+          "prior on the expression coefficients β");
+  v.field("expression_coupling", &T::expression_coupling, kNonNegative,
+          "how strongly the shape units agree on each expression's weight");
+  v.field("nonnegative_expressions", &T::nonnegative_expressions, kAny,
+          "blend-shape weights β >= 0");
+  v.field("min_expression_weight", &T::min_expression_weight, kFraction,
+          "weaker expressions stay in the neutral face");
+  v.field("contour_gaps", &T::contour_gaps, kNonNegative,
+          "weight holding the neutral's mouth and eye openings to the fit's");
+}
+
+template <class V>
+void describe_options(V& v, Of<AlignmentOptions>) {
+  using T = AlignmentOptions;
+  v.field("up", &T::up, kAny, "scan up axis for the landmark-free start");
+  v.field("forward", &T::forward, kAny, "scan forward axis (toward the viewer)");
+  v.field("try_common_axes", &T::try_common_axes, kAny,
+          "without landmarks, also try other axis conventions when these find no face");
+  v.field("max_residual_pct", &T::max_residual_pct, kPositive,
+          "'not a face' beyond this median distance, % of the eye-corner distance");
+  v.group("icp", &T::icp, "the robust similarity ICP after the start");
+  v.group("automatic", &T::automatic, "the landmark-free initial alignment");
+}
+
+template <class V>
+void describe_options(V& v, Of<TargetOptions>) {
+  using T = TargetOptions;
+  v.group("first_round", &T::first_round, "the first round's correspondences");
+  v.field("subspace_stiffness", &T::subspace_stiffness, kNonNegative,
+          "nonrigid ICP stiffness of Algorithm 1's later rounds");
+  v.field("detail_stiffness", &T::detail_stiffness, kNonNegative,
+          "nonrigid ICP stiffness of Algorithm 2's rounds");
+  v.field("trim_factor", &T::trim_factor, at_least(1),
+          "after the first round, pairs beyond this many median distances get w = 0");
+  v.field("mirror_weight", &T::mirror_weight, kFraction,
+          "weight of mirrored targets where the scan misses one side (0: off)");
+  v.field("project_to_scan_surface", &T::project_to_scan_surface, kAny,
+          "targets on a mesh scan's triangles rather than tangent planes");
+}
+
+template <class V>
+void describe_options(V& v, Of<FitOptions>) {
+  using T = FitOptions;
+  v.field("method", &T::method, kAny, "tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments");
+  v.field("segments_as_shape_units", &T::segments_as_shape_units, kAny,
+          "3dmm-segments on the nine shape units instead of Blanz & Vetter's four");
+  v.field("expressions", &T::expressions, kAny,
+          "fit expressions (false: identity only, for neutral scans)");
+  v.field("subspace_rounds", &T::subspace_rounds, Range{1, 100}, "rounds of Algorithm 1");
+  v.field("detail_rounds", &T::detail_rounds, Range{0, 10}, "rounds of Algorithm 2");
+  v.field("tolerance", &T::tolerance, kFraction,
+          "Algorithm 1 stops when the surface moves less (model units, RMS)");
+  v.group("prepare", &T::prepare, "welding, normalisation and the point budget");
+  v.group("alignment", &T::alignment, "π: landmarks or the automatic start, then robust ICP");
+  v.field("jaw_start", &T::jaw_start, kAny,
+          "without landmarks, start from the jaw opening and smile that meet the scan best");
+  v.group("jaw", &T::jaw, "the jaw and smile start");
+  v.group("targets", &T::targets, "correspondences and what the solves take of them");
+  v.group("subspace", &T::subspace, "Algorithm 1 (per-shape-unit coefficients)");
+  v.group("details", &T::details, "Algorithm 2 (details ξ_id, ξ_ex, contour term)");
+  v.group("separation", &T::separation, "the neutral face's separation from the expression");
+}
+
+}  // namespace tsplinemm::fit

@@ -1,0 +1,79 @@
+#pragma once
+// What a fit reports besides its surfaces: the scan as prepared, the alignment, the rounds of
+// Algorithms 1 and 2 and their timings (typed; the CLI and the bindings serialise it).
+#include <Eigen/Core>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tsplinemm/registration/similarity.h"
+
+namespace tsplinemm::fit {
+
+/// The scan as the fit used it (prepare_scan).
+struct ScanSummary {
+  Eigen::Index points = 0;             ///< vertices read
+  Eigen::Index welded_duplicates = 0;  ///< vertices merged into another at the same position
+  Eigen::Index dropped_faces = 0;      ///< degenerate or repeated triangles dropped
+  Eigen::Index fitted_points = 0;      ///< points the fit matched against
+  bool subsampled = false;             ///< fitted_points < points after welding
+};
+
+/// The robust similarity ICP after the initial alignment, and the "is it a face" figures.
+struct IcpSummary {
+  int iterations = 0;
+  bool converged = false;
+  double rms = 0;              ///< RMS inlier pair distance (normalised scan frame)
+  double inlier_fraction = 0;  ///< inlier pairs / model samples used
+  double median_distance_pct_of_eye_distance = 0;
+  double scan_spacing_pct_of_eye_distance = 0;  ///< the scan's point spacing there
+};
+
+/// The landmark-free start: the automatic alignment and the jaw / smile start.
+struct AutoAlignmentSummary {
+  bool converged = false;
+  double inlier_fraction = 0;
+  int starts = 0;                   ///< coarse starts tried
+  double scan_units_per_meter = 0;  ///< the scan's units as the found scale implies them
+  Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};  ///< the scan axes that found the face
+  /// The jaw / smile start (jaw_start.h), when it ran.
+  std::optional<double> jaw_open, smile;
+  std::vector<double> jaw_scores;
+};
+
+/// One round of Algorithm 1 ("subspace") or Algorithm 2 ("details").
+struct RoundReport {
+  std::string stage;
+  double data_energy = 0;        ///< weighted squared distance of the solve's targets
+  double inliers = 0;            ///< mean correspondence weight
+  std::optional<double> change;  ///< RMS change of the surface (subspace rounds)
+  int iterations = 0;            ///< of the round's solver
+};
+
+/// Wall times of the stages in milliseconds (correspond_ms includes the three after it).
+struct StageTimes {
+  double prepare_ms = 0, kdtree_ms = 0, align_ms = 0;
+  std::optional<double> jaw_start_ms;
+  double subspace_ms = 0, details_ms = 0, separation_ms = 0;
+  double correspond_ms = 0, laplacian_edit_ms = 0, nicp_ms = 0, surface_projection_ms = 0;
+  double solve_ms = 0, total_ms = 0;
+};
+
+struct FitReport {
+  std::string method;  ///< fit_method_name
+  ScanSummary scan;
+  std::optional<double> landmark_rms;  ///< Umeyama residual of the landmarks (with landmarks)
+  IcpSummary icp;
+  std::optional<AutoAlignmentSummary> auto_alignment;  ///< without landmarks
+  StageTimes stages;
+  std::vector<RoundReport> rounds;
+  int subspace_rounds = 0;                 ///< rounds of Algorithm 1 run
+  registration::Similarity model_to_scan;  ///< π⁻¹: model frame -> scan frame
+  double mean_distance = 0;    ///< mean distance of the valid samples to the scan (scan units)
+  std::string distance_to;     ///< "surface" (a mesh) or "points" (a cloud)
+  double inlier_fraction = 0;  ///< mean correspondence weight of the last round
+  int mirrored_samples = 0;    ///< samples given a mirrored target in the last round
+  bool converged = false;
+};
+
+}  // namespace tsplinemm::fit

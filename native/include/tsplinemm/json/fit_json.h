@@ -1,0 +1,25 @@
+#pragma once
+// JSON forms of a fit's typed results and options, for the CLI's files and the bindings' dicts.
+#include <nlohmann/json.hpp>
+
+#include "tsplinemm/fit/fit_options.h"
+#include "tsplinemm/fit/fit_report.h"
+#include "tsplinemm/registration/similarity.h"
+
+namespace tsplinemm::json {
+
+/// {"scale", "rotation" (3 rows), "translation"}.
+nlohmann::json to_json(const registration::Similarity& similarity);
+
+/// The report as an object: {"method", "scan", "icp", "stages", "rounds", ...}; optional parts
+/// (landmark_rms, auto_alignment, jaw_start_ms) only when the fit has them.
+nlohmann::json to_json(const fit::FitReport& report);
+
+/// Every option of the tree by name ({"details": {"contour": 1.0, ...}, ...}).
+nlohmann::json to_json(const fit::FitOptions& options);
+
+/// Sets the options named in `object` (any subset of to_json's tree); throws Error naming the
+/// field for unknown names and values of the wrong type. Does not validate ranges (validate()).
+void read_options(const nlohmann::json& object, fit::FitOptions& options);
+
+}  // namespace tsplinemm::json

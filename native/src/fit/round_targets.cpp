@@ -1,0 +1,71 @@
+#include "tsplinemm/fit/round_targets.h"
+
+#include <algorithm>
+#include <vector>
+
+#include "tsplinemm/core/timing.h"
+
+namespace tsplinemm::fit {
+
+TargetFinder::TargetFinder(const FitProblem& problem, const PreparedScan& prepared,
+                           const ScanAlignment& alignment, const TargetOptions& options)
+    : problem_(problem), prepared_(prepared), alignment_(alignment), options_(options) {
+  if (options.project_to_scan_surface && prepared.faces.rows() > 0)
+    surface_ = std::make_unique<geometry::MeshDistance>(prepared.points, prepared.faces);
+}
+
+RoundTargets TargetFinder::find(const Eigen::MatrixX3d& surface,
+                                const registration::Similarity& pose, Round round) {
+  const bool first = round == Round::first;
+  const auto tc = Clock::now();
+  registration::CorrespondOptions co = options_.first_round;
+  if (!co.nicp.graph) co.nicp.graph = nicp_graph_;  // the first round's, for the later ones
+  if (!co.editor) co.editor = problem_.laplacian_editor;
+  if (!first) {
+    co.laplacian_edit = false;  // the surface already carries the scan's expression
+    co.nicp.stiffness =
+        round == Round::detail ? options_.detail_stiffness : options_.subspace_stiffness;
+  }
+  registration::CorrespondReport cr;
+  RoundTargets out;
+  registration::Correspondences& c = out.pairs;
+  c = registration::find_correspondences(pose.apply(surface), problem_.sample_faces,
+                                         *prepared_.index, prepared_.points, prepared_.normals,
+                                         prepared_.boundary, alignment_.landmark_samples,
+                                         alignment_.landmark_targets, Eigen::VectorXd(), co, &cr);
+  out.weights = c.weights;
+  Eigen::VectorXd& weights = out.weights;
+  nicp_graph_ = cr.nicp.graph;
+  if (cr.laplacian_used) times_.laplacian_edit_ms += cr.laplacian.elapsed_ms;
+  times_.nicp_ms += cr.nicp.total_ms;
+  const auto tp = Clock::now();
+  // On a triangle mesh the targets go onto the scan's surface itself (the correspondence
+  // search projects onto tangent planes at scan vertices, which a coarse scan's facets miss).
+  if (surface_) {
+    std::vector<int> valid;
+    for (int j = 0; j < weights.size(); ++j)
+      if (weights(j) > 0) valid.push_back(j);
+    Eigen::MatrixX3d queries(valid.size(), 3);
+    for (size_t k = 0; k < valid.size(); ++k) queries.row(k) = c.points.row(valid[k]);
+    const Eigen::MatrixX3d on_surface = surface_->closest_points_near(queries);
+    for (size_t k = 0; k < valid.size(); ++k) c.points.row(valid[k]) = on_surface.row(k);
+  }
+  times_.surface_projection_ms += ms_since(tp);
+  times_.correspond_ms += ms_since(tc);
+  if (!first) {
+    // Once the surface is close, pairs much farther than the typical one are wrong matches
+    // (unseen parts of the face meeting the scan's edge, hair, noise): w = 0 (Sec. 3.3.3).
+    std::vector<double> d;
+    for (int j = 0; j < weights.size(); ++j)
+      if (weights(j) > 0) d.push_back(c.distances(j));
+    if (!d.empty()) {
+      std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+      const double limit = options_.trim_factor * d[d.size() / 2];
+      for (int j = 0; j < weights.size(); ++j)
+        if (c.distances(j) > limit) weights(j) = 0;
+    }
+  }
+  return out;
+}
+
+}  // namespace tsplinemm::fit
