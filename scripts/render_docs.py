@@ -1,0 +1,329 @@
+"""Renders the README's pictures with the Blender add-on: the MeshMonk demo scan, the T-spline face
+fitted to it (with its control cage) and its error heat map (docs/images/fit.png), and a few of the
+fitted face's shape keys (docs/images/shape_keys.png).
+
+    blender -b --factory-startup --python scripts/render_docs.py -- \
+        [--model out/model.tsmm] [--out docs/images] [--tile 256] [--samples 32]
+
+It uses the add-on straight from addon/ with the native module of the build folder
+($TSPLINEMM_BUILD_DIR, default build/), as blend_samples/make_samples.py does, and drives it
+through its operators as a user would: Add T-spline Face, landmark empties on the scan, Fit Scan
+(Shape Units + Refinement), Export Shape Keys. The scan is $TSPLINEMM_SCAN_DIR/DemoFace_10K.obj
+(default ../shared/scans/meshmonk) with its five landmarks (DemoFaceLandmarks.csv: inner eye
+corners, nose tip, mouth corners). Each tile is rendered with Cycles on the CPU at twice the size
+and averaged down, which removes most of the noise without a denoiser.
+"""
+import argparse
+import math
+import os
+import subprocess
+import sys
+import tempfile
+
+import addon_utils
+import bpy
+import numpy as np
+from mathutils import Matrix, Vector
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+BUILD = os.path.abspath(os.environ.get("TSPLINEMM_BUILD_DIR", os.path.join(REPO, "build")))
+ICT = os.path.abspath(os.environ.get("TSPLINEMM_ICT_DIR", os.path.join(REPO, "..", "shared", "ict-facekit", "FaceXModel")))
+SCANS = os.path.abspath(os.environ.get("TSPLINEMM_SCAN_DIR", os.path.join(REPO, "..", "shared", "scans", "meshmonk")))
+SCAN_LANDMARKS = (39, 42, 30, 48, 54)  # the rows of DemoFaceLandmarks.csv, iBUG-68
+HEAT_RED_M = 0.0005  # the heat map's red: 0.5 mm from the scan (Blender units are metres here)
+TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])  # +Y up -> +Z up
+# (tile name, caption, shape-key values); every other key is 0, so Basis = the fitted neutral.
+KEY_TILES = [
+    ("neutral", "Basis (neutral)", {}),
+    ("jawOpen", "jawOpen", {"jawOpen": 1.0}),
+    ("smile", "mouthSmile_L + _R", {"mouthSmile_L": 1.0, "mouthSmile_R": 1.0}),
+    ("blink", "eyeBlink_L + _R", {"eyeBlink_L": 1.0, "eyeBlink_R": 1.0}),
+]
+
+
+def parse():
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    ap = argparse.ArgumentParser(prog="render_docs.py")
+    ap.add_argument("--model", help="model file (default: build one with `build-model` defaults)")
+    ap.add_argument("--scan", default=os.path.join(SCANS, "DemoFace_10K.obj"))
+    ap.add_argument("--landmarks", default=os.path.join(SCANS, "DemoFaceLandmarks.csv"),
+                    help="CSV of x,y,z rows for iBUG-68 points 39, 42, 30, 48, 54")
+    ap.add_argument("--out", default=os.path.join(REPO, "docs", "images"))
+    ap.add_argument("--tile", type=int, default=200, help="tile width in pixels (shape keys: 3/4 of it)")
+    ap.add_argument("--samples", type=int, default=32, help="Cycles samples per pixel")
+    return ap.parse_args(argv)
+
+
+def enable_addon():
+    sys.dont_write_bytecode = True  # nothing is written into the add-on sources
+    os.environ["TSPLINEMM_NATIVE_DIR"] = BUILD
+    sys.path.insert(0, os.path.join(REPO, "addon"))
+    if addon_utils.enable("tsplinemm_blender", default_set=True, handle_error=None) is None:
+        raise SystemExit("could not enable the add-on from addon/")
+    from tsplinemm_blender import native
+
+    if not native.available():
+        raise SystemExit(native.error())
+    return native.get()
+
+
+def material(name, color=None, attribute=None, roughness=0.55):
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    bsdf = mat.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Roughness"].default_value = roughness
+    if attribute:
+        node = mat.node_tree.nodes.new("ShaderNodeVertexColor")
+        node.layer_name = attribute
+        mat.node_tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
+    else:
+        bsdf.inputs["Base Color"].default_value = (*color, 1.0)
+    return mat
+
+
+def set_material(obj, mat):
+    obj.data.materials.clear()
+    obj.data.materials.append(mat)
+
+
+def cage_curve(cage, box, name="cage_lines", radius=0.00012):
+    """The control cage's edges as thin tubes (Cycles renders no bare edges), those with both ends
+    inside box = (low, high) corners: the control points far outside the face are left out."""
+    m = np.array(cage.matrix_world)
+    co = np.empty(len(cage.data.vertices) * 3)
+    cage.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+    edges = np.empty(len(cage.data.edges) * 2, np.int64)
+    cage.data.edges.foreach_get("vertices", edges)
+    curve = bpy.data.curves.new(name, "CURVE")
+    curve.dimensions = "3D"
+    curve.bevel_depth = radius
+    curve.bevel_resolution = 0
+    inside = np.all((co >= box[0]) & (co <= box[1]), axis=1)
+    for a, b in edges.reshape(-1, 2):
+        if not (inside[a] and inside[b]):
+            continue
+        spline = curve.splines.new("POLY")
+        spline.points.add(1)
+        spline.points[0].co = (*co[a], 1.0)
+        spline.points[1].co = (*co[b], 1.0)
+    obj = bpy.data.objects.new(name, curve)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def frame_camera(scene, points, aspect, turn_deg=18.0, margin=1.08):
+    """Orthographic camera looking at the face (which looks toward -Y) from the front, turned
+    about the up axis by turn_deg so its relief shows."""
+    center = (points.min(axis=0) + points.max(axis=0)) / 2
+    turn = math.radians(turn_deg)
+    direction = np.array([math.sin(turn), -math.cos(turn), 0.0])  # camera position from the centre
+    right = np.array([math.cos(turn), math.sin(turn), 0.0])
+    rel = points - center
+    width = np.ptp(rel @ right)
+    height = np.ptp(rel[:, 2])
+    cam = scene.camera
+    cam.data.type = "ORTHO"
+    # ortho_scale spans the wider side of the frame; aspect = width / height of the frame.
+    cam.data.ortho_scale = margin * (max(width, height * aspect) if aspect >= 1 else max(height, width / aspect))
+    cam.location = Vector(center + 1.0 * direction)
+    cam.rotation_euler = (math.radians(90), 0.0, turn)
+    cam.data.clip_start, cam.data.clip_end = 0.01, 5.0
+
+
+def evaluated_points(obj):
+    """World positions of obj's vertices with its shape keys and modifiers applied."""
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.to_mesh()
+    co = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    evaluated.to_mesh_clear()
+    m = np.array(obj.matrix_world)
+    return co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+
+
+def dark_ellipsoid(name, center, radii, mat):
+    """A dark ellipsoid inside the head, seen through the eye and mouth openings of the template
+    (which has no eyeballs or mouth cavity)."""
+    mesh = bpy.data.meshes.new(name)
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    import bmesh
+
+    bm = bmesh.new()
+    bmesh.ops.create_uvsphere(bm, u_segments=24, v_segments=12, radius=1.0)
+    bm.to_mesh(mesh)
+    bm.free()
+    obj.location = Vector(center)
+    obj.scale = Vector(radii)
+    set_material(obj, mat)
+    return obj
+
+
+def render_tile(scene, path_png, visible):
+    for obj in scene.objects:
+        if obj.type in {"MESH", "CURVE"} and not obj.name.startswith("inside_"):
+            obj.hide_render = obj not in visible
+    scene.render.filepath = path_png
+    bpy.ops.render.render(write_still=True)
+    img = bpy.data.images.load(path_png)
+    w, h = img.size
+    px = np.empty(w * h * 4, np.float32)
+    img.pixels.foreach_get(px)
+    bpy.data.images.remove(img)
+    px = px.reshape(h, w, 4)
+    return px.reshape(h // 2, 2, w // 2, 2, 4).mean(axis=(1, 3))  # 2x2 box filter
+
+
+def save_grid(tiles, columns, path):
+    rows = [np.concatenate(tiles[i:i + columns], axis=1) for i in range(0, len(tiles), columns)]
+    grid = np.concatenate(rows[::-1], axis=0)  # Blender's pixel rows go bottom-up
+    h, w = grid.shape[:2]
+    img = bpy.data.images.new(os.path.basename(path), w, h, alpha=False)
+    img.pixels.foreach_set(np.ascontiguousarray(grid, np.float32).reshape(-1))
+    scene = bpy.context.scene
+    settings = scene.render.image_settings
+    settings.file_format, settings.color_mode, settings.color_depth, settings.compression = "PNG", "RGB", "8", 100
+    img.save_render(path, scene=scene)
+    bpy.data.images.remove(img)
+    print(f"wrote {path} ({w} x {h}, {os.path.getsize(path) / 1024:.0f} KB)")
+
+
+def main():
+    args = parse()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    tsm = enable_addon()
+    from tsplinemm_blender import mesh_data
+
+    tmp = tempfile.mkdtemp(prefix="tsplinemm_render_")
+    model = args.model
+    if not model:
+        model = os.path.join(tmp, "default.tsmm")
+        subprocess.run([os.path.join(BUILD, "tsplinemm"), "build-model", "--ict", ICT, "--out", model],
+                       check=True, stdout=subprocess.DEVNULL)
+    os.environ["TSPLINEMM_MODEL"] = os.path.abspath(model)
+    scene = bpy.context.scene
+
+    # The scan, as an OBJ import would give it: millimetres to metres, +Y up to Blender's +Z up.
+    scan_file = tsm.read_mesh(args.scan)
+    verts = np.asarray(scan_file.vertices, np.float64)
+    tris = np.asarray(scan_file.faces, np.int64)[:, :3]
+    scan = bpy.data.objects.new("Scan", mesh_data.new_polygon_mesh(
+        "Scan", verts, np.column_stack([tris, -np.ones(len(tris), np.int64)])))
+    scene.collection.objects.link(scan)
+    to_world = TO_Z_UP @ np.diag([0.001, 0.001, 0.001, 1.0])
+    scan.matrix_world = Matrix(to_world.tolist())
+
+    bpy.ops.tsplinemm.add_face()
+    face = bpy.context.active_object
+    # The landmarks where a user would place them: the add-on's empties in the face's collection.
+    coll = bpy.data.collections.new(face.name + "_landmarks")
+    scene.collection.children.link(coll)
+    rows = np.loadtxt(args.landmarks, delimiter=",").reshape(-1, 3)
+    for i, p in zip(SCAN_LANDMARKS, mesh_data.transform(to_world, rows)):
+        e = bpy.data.objects.new(f"LM{i:02d}", None)
+        coll.objects.link(e)
+        e.location = p
+        e.tsplinemm.role, e.tsplinemm.landmark_index, e.tsplinemm.face = "LANDMARK", int(i), face
+    face.tsplinemm.landmarks = coll
+    bpy.context.view_layer.update()
+
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    scan.select_set(True)
+    face.select_set(True)
+    bpy.context.view_layer.objects.active = face
+    if bpy.ops.tsplinemm.fit_scan(method="tsmm-ref", heat_map=True, heat_max=HEAT_RED_M) != {"FINISHED"}:
+        raise SystemExit("fit failed")
+    print(face.tsplinemm.fit_summary)
+    if bpy.ops.tsplinemm.export_shape_keys() != {"FINISHED"}:
+        raise SystemExit("shape-key export failed")
+    keys = face.data.shape_keys.key_blocks
+
+    # Look: soft grey studio, a key light from the upper left.
+    world = bpy.data.worlds.new("World")
+    scene.world = world
+    world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.9, 0.9, 0.9, 1.0)
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.6
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 3.0
+    sun.data.angle = math.radians(20)
+    sun.rotation_euler = (math.radians(50), 0.0, math.radians(-35))
+    scene.collection.objects.link(sun)
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = args.samples
+    scene.cycles.use_denoising = False  # Debian builds Blender without OpenImageDenoise
+    scene.view_settings.view_transform = "Standard"
+    settings = scene.render.image_settings
+    settings.file_format, settings.color_mode, settings.color_depth = "PNG", "RGB", "16"
+    skin = material("skin", color=(0.72, 0.52, 0.42))
+    grey = material("scan", color=(0.6, 0.6, 0.62))
+    heat = material("heat", attribute="tsm_fit_error", roughness=0.8)
+    cage_mat = material("cage", color=(0.05, 0.2, 0.6), roughness=0.9)
+    set_material(scan, grey)
+    dark = material("inside", color=(0.03, 0.025, 0.025), roughness=1.0)
+
+    lm = np.array(tsm.load_model(model).landmark_vertices, np.int64)  # iBUG-68 -> template vertex
+    for k in keys:
+        k.value = 0.0
+    keys["jawOpen"].value = 1.0
+    open_mouth = evaluated_points(face)
+    keys["jawOpen"].value = 0.0
+    face_points = evaluated_points(face)  # the neutral
+    back = np.array([0.0, 1.0, 0.0])  # into the head: the fitted face looks toward -Y
+    for name, (a, b) in {"inside_eye_R": (36, 39), "inside_eye_L": (42, 45)}.items():
+        width = np.linalg.norm(face_points[lm[a]] - face_points[lm[b]])
+        center = (face_points[lm[a]] + face_points[lm[b]]) / 2 + back * 0.45 * width
+        dark_ellipsoid(name, center, (0.42 * width,) * 3, dark)
+    corners = open_mouth[lm[[48, 54]]]
+    width = np.linalg.norm(corners[0] - corners[1])
+    lips = open_mouth[lm[[62, 66]]]
+    center = lips.mean(axis=0) + back * 0.45 * width
+    dark_ellipsoid("inside_mouth", center, (0.3 * width, 0.3 * width, 0.6 * np.linalg.norm(lips[0] - lips[1]) + 0.1 * width), dark)
+    tile_w = args.tile
+    tile_h = int(round(tile_w * 1.2))
+    scene.render.resolution_x, scene.render.resolution_y = 2 * tile_w, 2 * tile_h
+    scene.render.resolution_percentage = 100
+    frame_camera(scene, face_points, tile_w / tile_h)
+    os.makedirs(args.out, exist_ok=True)
+
+    # 1. The fit: scan, fitted face with its control cage, error heat map.
+    for k in keys:
+        k.value = 0.0
+    keys["Scan"].value = 1.0
+    bpy.context.view_layer.update()
+    pad = 0.05 * np.ptp(face_points, axis=0)
+    cage = cage_curve(face.tsplinemm.cage, (face_points.min(axis=0) - pad, face_points.max(axis=0) + pad))
+    set_material(cage, cage_mat)
+    tiles = [render_tile(scene, os.path.join(tmp, "scan.png"), [scan])]
+    set_material(face, skin)
+    tiles.append(render_tile(scene, os.path.join(tmp, "fit.png"), [face, cage]))
+    set_material(face, heat)
+    tiles.append(render_tile(scene, os.path.join(tmp, "heat.png"), [face]))
+    save_grid(tiles, 3, os.path.join(args.out, "fit.png"))
+
+    # 2. Shape keys on the fitted identity, four smaller tiles in a row.
+    tile_w = args.tile * 3 // 4
+    tile_h = int(round(tile_w * 1.2))
+    scene.render.resolution_x, scene.render.resolution_y = 2 * tile_w, 2 * tile_h
+    frame_camera(scene, face_points, tile_w / tile_h)
+    set_material(face, skin)
+    tiles = []
+    for name, _caption, values in KEY_TILES:
+        for k in keys:
+            k.value = 0.0
+        for key, value in values.items():
+            keys[key].value = value
+        bpy.context.view_layer.update()
+        tiles.append(render_tile(scene, os.path.join(tmp, name + ".png"), [face]))
+    save_grid(tiles, 4, os.path.join(args.out, "shape_keys.png"))
+
+
+if __name__ == "__main__":
+    main()
