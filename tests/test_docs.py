@@ -44,7 +44,7 @@ HISTORY_PATTERNS = [
     (r"\b(?:was|were) tried\b", "'was tried'"),
     (r"\bpreviously\b", "'previously'"),
     (r"\bformerly\b", "'formerly'"),
-    (r"\b(?:it|this|that|they|we|which|who|the \w+) used to\b|\bused to be\b", "'used to'"),
+    (r"\b(?:it|this|they|we|he|she) used to\b|\bused to be\b", "'used to'"),
     (r"\bno longer\b(?! than)", "'no longer'"),
     (r"\b(?:than|as) before\b(?!\s+(?:the|a|an|each|every|it|its|any|being|they|you)\b)",
      "'than before' / 'as before'"),
@@ -55,7 +55,7 @@ HISTORY_PATTERNS = [
      "a number → number figure chain"),
     (r"\b(?:went|dropped|fell|rose|climbed|improved|worsened|grew|shrank|moved|came down|went up|went down)"
      r" from [-−]?\d", "'went from N to M'"),
-    (r"\b(?:an?|the) (?:earlier|previous|older|old) (?:run|build|binary|version|VM|machine|measurement|figure)s?\b",
+    (r"\b(?:an?|the) (?:earlier|previous|older|old) (?:run|binary|VM|machine|measurement|figure)s?\b",
      "an earlier run / machine"),
     (r"\bin (?:an? )?earlier runs?\b", "an earlier run"),
 ]
@@ -200,6 +200,8 @@ ORDINARY_SAMPLES = [
     "Weights run from 0 to 1.",
     "S(u) -> R^3 maps the domain to space.",
     "The scan is checked as before any other step.",
+    "The method used to fit the baselines is the same; the data used to build it is ICT-FaceKit.",
+    "A model file written by an older version of tsplinemm loads; a newer one says so.",
 ]
 
 
