@@ -56,8 +56,7 @@ def main():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     enable_addon()
     os.environ["TSPLINEMM_MODEL"] = os.path.abspath(args.model)
-    from tsplinemm_blender import face as face_mod
-    from tsplinemm_blender import mesh_data
+    from tsplinemm_blender import face_sync, live_edit, mesh_data, model_cache
 
     try:  # the operator reports a bad model file as a RuntimeError with the add-on's message
         added = bpy.ops.tsplinemm.add_face()
@@ -96,21 +95,21 @@ def main():
     keys = len(face.data.shape_keys.key_blocks)
 
     # With the keys: a drag rewrites Basis and Scan; the others catch up when it pauses.
-    live = median_seconds(args.repeats, edit(lambda: face_mod.sync(face, full_keys=False)))
-    if not face_mod.keys_pending(face):
+    live = median_seconds(args.repeats, edit(lambda: face_sync.sync(face, full_keys=False)))
+    if not face_sync.keys_pending(face):
         raise SystemExit("bench_addon.py: the live edits left no keys to catch up")
     catch_up = []
     for _ in range(args.repeats):
-        edit(lambda: face_mod.sync(face, full_keys=False))()
+        edit(lambda: face_sync.sync(face, full_keys=False))()
         start = time.perf_counter()
-        face_mod.flush_keys()
+        live_edit.flush_keys()
         catch_up.append(time.perf_counter() - start)
-        if face_mod.keys_pending(face):
+        if face_sync.keys_pending(face):
             raise SystemExit("bench_addon.py: keys still pending after the catch-up")
     full = median_seconds(args.repeats, edit(bpy.context.view_layer.update))
 
     # The benchmark checks that it measured what it says: the keys ended up derived from the cage.
-    surface = face_mod.get_model(face_mod.model_path_of(face)).evaluate(mesh_data.coords(cage.data))
+    surface = model_cache.get_model(model_cache.model_path_of(face)).evaluate(mesh_data.coords(cage.data))
     scan_key = face.data.shape_keys.key_blocks["Scan"]
     scan_coords = np.empty(len(scan_key.data) * 3, np.float32)
     scan_key.data.foreach_get("co", scan_coords)

@@ -2,6 +2,27 @@
 
 Registration never depends on the compiled core: when _tsplinemm cannot be loaded, the add-on
 still registers and its panel and preferences say exactly why.
+
+Modules import downward only: a module imports the modules of lower layers and those listed after
+it in its own layer (tests/blender/test_import_graph.py checks it).
+
+  register  __init__       register / unregister
+  UI        operators      the tsplinemm.* operators
+            panels         the sidebar tab
+            properties     the per-face data on objects; its update callbacks call the logic
+            preferences    the add-on preferences and the native-core status box
+  logic     live_edit      throttled syncs, deferred shape keys, the bpy.app handlers
+            face_actions   create a face, set coefficients, apply a fit, snapshots, key export
+            landmarks      iBUG-68 landmark empties, the scan's symmetry plane
+            fitting        scan arrays, the one call of the native fit, FitJob (worker thread)
+            face_sync      the surface (or its shape keys) from the cage and the coefficients
+            face_data      which face an object belongs to, coefficients, cage points
+            shape_keys     the derived shape keys on the surface
+            model_cache    loaded models (S = B·P, Eq. 3 in numpy), FaceError
+  base      mesh_data      bpy <-> numpy (foreach_get / foreach_set)
+            native         loads the compiled core _tsplinemm
+            settings       the values of the add-on preferences
+            constants      add-on id and folder, shape-unit names, attribute names
 """
 bl_info = {
     "name": "T-spline Face Morphable Model",
@@ -15,7 +36,7 @@ bl_info = {
 
 import bpy  # noqa: E402
 
-from . import face, landmarks, native, operators, panels, preferences, properties, shape_keys  # noqa: E402,F401
+from . import live_edit, native, operators, panels, preferences, properties  # noqa: E402
 
 _classes = preferences.classes + properties.classes + operators.classes + panels.classes
 
@@ -24,12 +45,12 @@ def register():
     for cls in _classes:
         bpy.utils.register_class(cls)
     properties.register()
-    face.register()
+    live_edit.register()
     native.load()  # after the preferences class, so a folder set there is honoured
 
 
 def unregister():
-    face.unregister()
+    live_edit.unregister()
     properties.unregister()
     for cls in reversed(_classes):
         bpy.utils.unregister_class(cls)

@@ -1,13 +1,13 @@
-"""Fitting glue: scan and landmark arrays from Blender objects (never modified), and FitJob,
-which runs Fitter.fit either synchronously (execute) or on a worker thread (the modal operator;
-the native fit releases the GIL, and the progress callback only stores numbers)."""
+"""Fitting: the scan's arrays from a Blender object (never modified), the fit's arguments and the
+add-on's one call of the native Fitter.fit (run_fit), and FitJob, which runs it either
+synchronously (execute) or on a worker thread (the modal operator; the native fit releases the
+GIL, and the progress callback only stores numbers)."""
 import threading
 
 import numpy as np
 
-from . import face as face_logic
 from . import mesh_data, native
-from .landmarks import landmark_objects
+from .model_cache import FaceError
 
 METHODS = [
     ("tsmm-ref", "Shape Units + Refinement", "Algorithm 1 (per-SU coefficients) then Algorithm 2 "
@@ -23,7 +23,7 @@ PROGRESS_HOOKS = []
 _fit_lock = threading.Lock()
 
 
-class ScanError(face_logic.FaceError):
+class ScanError(FaceError):
     pass
 
 
@@ -46,33 +46,31 @@ def scan_arrays(scan, depsgraph):
     return vertices, tris
 
 
-def _world_position(obj):
-    """World position of an empty; hidden objects are not evaluated, so their matrix_world may be
-    stale: rebuild it from the parent chain then (constraints are only seen on visible ones)."""
-    if obj.visible_get():
-        return tuple(obj.matrix_world.translation)
-    matrix = obj.matrix_basis.copy()
-    child = obj
-    while child.parent is not None:
-        matrix = child.parent.matrix_basis @ child.matrix_parent_inverse @ matrix
-        child = child.parent
-    return tuple(matrix.translation)
+def fit_arguments(vertices, faces, method, up, forward, identity_only=False, mirror_missing=True,
+                  landmark_indices=None, landmark_positions=None):
+    """The keyword arguments of one fit (run_fit): the scan's world-space vertices (n, 3) and
+    triangles (t, 3) (none for a point cloud), the method, the scan's up and forward directions,
+    and optionally the landmarks' iBUG-68 indices and world positions."""
+    kwargs = dict(vertices=vertices, faces=faces if len(faces) else None, method=method,
+                  up=np.asarray(up, np.float64), forward=np.asarray(forward, np.float64),
+                  identity_only=identity_only)
+    if not mirror_missing:
+        kwargs.update(tuning={"mirror_weight": 0.0})
+    if landmark_indices is not None:
+        kwargs.update(landmark_indices=landmark_indices, landmark_positions=landmark_positions)
+    return kwargs
 
 
-def landmark_arrays(face):
-    """(indices (l,), world positions (l, 3)) of the face's landmark empties, or (None, None)."""
-    objs = landmark_objects(face)
-    if not objs:
-        return None, None
-    indices = np.array([o.tsplinemm.landmark_index for o in objs], np.int32)
-    positions = np.array([_world_position(o) for o in objs], np.float64)
-    if len(np.unique(indices)) != len(indices):
-        raise ScanError("two landmark empties have the same iBUG-68 index")
-    return indices, positions
+def run_fit(fitter, arguments, progress=None):
+    """The add-on's one call of the native Fitter.fit (arguments: fit_arguments()); progress is
+    called as (stage, fraction) and returns False to cancel (raises FitCancelled then)."""
+    if progress is not None:
+        arguments = dict(arguments, progress=progress)
+    return fitter.fit(**arguments)
 
 
 class FitJob:
-    """One call of Fitter.fit with progress and cancellation."""
+    """One fit (run_fit with the kwargs of fit_arguments) with progress and cancellation."""
 
     def __init__(self, fitter, **kwargs):
         self.fitter = fitter
@@ -104,7 +102,7 @@ class FitJob:
             self.error = "another fit is running; wait for it or cancel it (Esc)"
             return
         try:
-            self.result = self.fitter.fit(progress=self._progress, **self.kwargs)
+            self.result = run_fit(self.fitter, self.kwargs, self._progress)
         except tsm.FitCancelled:
             self.cancelled = True
         except Exception as e:  # ValueError for bad scans/landmarks; anything else is reported too

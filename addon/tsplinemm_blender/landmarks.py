@@ -2,16 +2,18 @@
 points when it sits on the scan, else the model's mean face aligned to the scan by the native
 auto_initial_alignment), projection onto the scan along the face's forward direction (what a
 front view shows), the scan's symmetry plane (native icp_similarity of the mirrored scan) and the
-mirroring of left/right partners, once or live while an empty is moved.
+mirroring of left/right partners, once or live while an empty is moved; the empties' indices
+and world positions for the fit.
 
 Everything here works on the 68 landmarks (never per scan vertex in Python): the scan is read
 with foreach_get and queried with Blender's ray_cast / closest_point_on_mesh or the native
 PointCloudIndex.
 """
+import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from . import mesh_data, native
+from . import fitting, mesh_data, native
 
 # Subject's side (iBUG: 36 is the subject's right outer eye corner); R/L partners swap names.
 NAMES = (
@@ -227,11 +229,8 @@ def defaults(face, entry, surface, source, up, forward, depsgraph):
 
 def _from_quick_fit(face, entry, surface, up, forward, depsgraph):
     """A landmark-free fit (shape units only) of the face's model; the face itself is not changed."""
-    from . import fitting
-
     vertices, tris = fitting.scan_arrays(surface.scan, depsgraph)
-    result = entry.fitter.fit(vertices, tris if len(tris) else None, method="tsmm-su",
-                              up=np.asarray(up, np.float64), forward=np.asarray(forward, np.float64))
+    result = fitting.run_fit(entry.fitter, fitting.fit_arguments(vertices, tris, "tsmm-su", up, forward))
     positions = np.asarray(result["fitted"], np.float64)[entry.landmark_vertices]
     m = np.asarray(result["model_to_scan"], np.float64)[:3, :3]
     origin = np.asarray(result["model_to_scan"], np.float64)[:3, 3]
@@ -263,6 +262,31 @@ def landmark_objects(face):
         return []
     return sorted((o for o in coll.all_objects if o.tsplinemm.role == "LANDMARK" and o.tsplinemm.landmark_index >= 0),
                   key=lambda o: o.tsplinemm.landmark_index)
+
+
+def _world_position(obj):
+    """World position of an empty; hidden objects are not evaluated, so their matrix_world may be
+    stale: rebuild it from the parent chain then (constraints are only seen on visible ones)."""
+    if obj.visible_get():
+        return tuple(obj.matrix_world.translation)
+    matrix = obj.matrix_basis.copy()
+    child = obj
+    while child.parent is not None:
+        matrix = child.parent.matrix_basis @ child.matrix_parent_inverse @ matrix
+        child = child.parent
+    return tuple(matrix.translation)
+
+
+def landmark_arrays(face):
+    """(indices (l,), world positions (l, 3)) of the face's landmark empties, or (None, None)."""
+    objs = landmark_objects(face)
+    if not objs:
+        return None, None
+    indices = np.array([o.tsplinemm.landmark_index for o in objs], np.int32)
+    positions = np.array([_world_position(o) for o in objs], np.float64)
+    if len(np.unique(indices)) != len(indices):
+        raise fitting.ScanError("two landmark empties have the same iBUG-68 index")
+    return indices, positions
 
 
 def positions_of(objs):
@@ -327,8 +351,6 @@ def mirror_partner(face, obj, surface=None, plane=None):
 def landmarks_moved(objects):
     """Depsgraph handler part: with the face's Symmetric option on, a landmark the user moved
     drags its partner to the mirror position (both moved together: left alone)."""
-    import bpy
-
     moved = [o for o in objects if not _is_our_move(o)]
     names = {o.name for o in moved}
     surfaces = {}
@@ -353,8 +375,6 @@ def landmarks_moved(objects):
 
 def symmetry_setting_changed(face):
     """Symmetric switched on: estimate the plane from the placed pairs if there is none yet."""
-    import bpy
-
     pg = face.tsplinemm
     if not pg.landmarks_symmetric or Vector(pg.symmetry_normal).length > 0 or pg.landmark_scan is None:
         return
@@ -380,8 +400,6 @@ def _eye_of(positions):
 def place(context, face, entry, scan, indices, symmetric=False, source="AUTO", up=(0, 0, 1), forward=(0, -1, 0),
           only_missing=False):
     """Places (or moves) the empties of `indices` on the scan. Returns a summary dict."""
-    import bpy
-
     depsgraph = context.evaluated_depsgraph_get()
     surface = ScanSurface(scan, depsgraph)
     if len(surface.points) == 0:
@@ -431,8 +449,6 @@ def place(context, face, entry, scan, indices, symmetric=False, source="AUTO", u
 def mirror(face, mode="ACTIVE", selected=()):
     """Mirrors landmarks across the stored plane: ACTIVE (the selected ones onto their partners),
     RIGHT_TO_LEFT, LEFT_TO_RIGHT, or AVERAGE (both sides meet halfway). Returns the count moved."""
-    import bpy
-
     plane = world_plane(face)
     if plane is None:
         raise ValueError("no symmetry plane yet: place the landmarks with Place Landmarks first")

@@ -10,7 +10,9 @@ import importlib.util
 import os
 import sys
 
-ADDON_DIR = os.path.dirname(os.path.abspath(__file__))
+from . import settings
+from .constants import ADDON_DIR
+
 BUNDLED_DIR = os.path.join(ADDON_DIR, "native")
 MODULE_NAME = "_tsplinemm"
 
@@ -25,21 +27,9 @@ class NativeUnavailable(RuntimeError):
 
 def _preference_dir():
     try:
-        from . import preferences
-
-        prefs = preferences.get()
-        return bpy_abspath(prefs.native_dir) if prefs and prefs.native_dir else ""
-    except Exception:  # preferences not registered yet (or not inside Blender)
+        return settings.native_dir()
+    except Exception:  # preferences not registered yet (or bpy.context restricted at start-up)
         return ""
-
-
-def bpy_abspath(path):
-    try:
-        import bpy
-
-        return os.path.abspath(bpy.path.abspath(path))
-    except Exception:
-        return os.path.abspath(path)
 
 
 def candidate_dirs():

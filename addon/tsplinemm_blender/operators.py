@@ -8,10 +8,8 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
-from . import face as face_logic
-from . import fitting, landmarks, native
-from .face import FaceError
-
+from . import face_actions, face_data, face_sync, fitting, landmarks, native
+from .model_cache import FaceError
 
 
 def _object_mode(cls, context):
@@ -24,7 +22,7 @@ def _object_mode(cls, context):
 def _face_poll(cls, context):
     if not _object_mode(cls, context):
         return False
-    if face_logic.active_face(context) is None:
+    if face_data.active_face(context) is None:
         cls.poll_message_set("Make a T-spline face (its surface or cage) active or selected")
         return False
     return True
@@ -36,10 +34,10 @@ def _find_scan(context, face, name=""):
         scan = bpy.data.objects.get(name)
         if scan is None:
             raise FaceError(f"no object named '{name}'")
-        if face_logic.is_face_part(scan):
+        if face_data.is_face_part(scan):
             raise FaceError(f"'{name}' is part of a T-spline face, not a scan")
         return scan
-    selected = [o for o in (context.selected_objects or []) if not face_logic.is_face_part(o)]
+    selected = [o for o in (context.selected_objects or []) if not face_data.is_face_part(o)]
     meshes = [o for o in selected if o.type == "MESH"]
     if not meshes:
         if selected:
@@ -99,7 +97,7 @@ class TSPLINEMM_OT_add_face(bpy.types.Operator):
             matrix = matrix @ Matrix.Rotation(math.pi / 2, 4, "X")
         matrix = matrix @ Matrix.Scale(self.scale, 4)
         try:
-            face = face_logic.create_face(context, self.model_path, matrix)
+            face = face_actions.create_face(context, self.model_path, matrix)
         except FaceError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -122,9 +120,9 @@ class TSPLINEMM_OT_update_surface(bpy.types.Operator):
         return _face_poll(cls, context)
 
     def execute(self, context):
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         try:
-            face_logic.sync(face, force=True)
+            face_sync.sync(face, force=True)
         except (FaceError, native.NativeUnavailable) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -145,11 +143,11 @@ class TSPLINEMM_OT_reset_coefficients(bpy.types.Operator):
         return _face_poll(cls, context)
 
     def execute(self, context):
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         pg = face.tsplinemm
         try:
-            face_logic.check_face(face)
-            face_logic.set_coefficients(
+            face_data.check_face(face)
+            face_actions.set_coefficients(
                 face,
                 np.zeros((len(pg.identity), 9)) if self.which in {"ALL", "IDENTITY"} else None,
                 np.zeros((len(pg.expression), 9)) if self.which in {"ALL", "EXPRESSION"} else None)
@@ -191,19 +189,13 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
     # -- shared ---------------------------------------------------------------------------
 
     def _prepare(self, context):
-        face = face_logic.active_face(context)
-        entry, cage = face_logic.check_face(face)
+        face = face_data.active_face(context)
+        entry, cage = face_data.check_face(face)
         scan = _find_scan(context, face, self.scan)
         vertices, tris = fitting.scan_arrays(scan, context.evaluated_depsgraph_get())
-        kwargs = dict(vertices=vertices, faces=tris if len(tris) else None, method=self.method,
-                      up=np.array(self.up, np.float64), forward=np.array(self.forward, np.float64),
-                      identity_only=self.identity_only)
-        if not self.mirror_missing:
-            kwargs.update(tuning={"mirror_weight": 0.0})
-        if self.use_landmarks:
-            indices, positions = fitting.landmark_arrays(face)
-            if indices is not None:
-                kwargs.update(landmark_indices=indices, landmark_positions=positions)
+        indices, positions = landmarks.landmark_arrays(face) if self.use_landmarks else (None, None)
+        kwargs = fitting.fit_arguments(vertices, tris, self.method, self.up, self.forward, self.identity_only,
+                                       self.mirror_missing, indices, positions)
         self._face_name, self._scan_name = face.name, scan.name
         self._started = time.perf_counter()
         return fitting.FitJob(entry.fitter, **kwargs)
@@ -220,15 +212,15 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
             self.report({"ERROR"}, "the face was deleted during the fit")
             return {"CANCELLED"}
         try:
-            entry, cage = face_logic.check_face(face)
-            snap = face_logic.snapshot(face)
+            entry, cage = face_data.check_face(face)
+            snap = face_actions.snapshot(face)
         except FaceError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         try:
-            face_logic.apply_fit(face, entry, cage, job.result, self.heat_map, self.heat_max)
+            face_actions.apply_fit(face, entry, cage, job.result, self.heat_map, self.heat_max)
         except Exception as e:  # leave the face exactly as it was
-            face_logic.restore(face, snap)
+            face_actions.restore(face, snap)
             self.report({"ERROR"}, f"could not apply the fit: {e}")
             return {"CANCELLED"}
         report = job.result.get("report", {})
@@ -330,9 +322,9 @@ class TSPLINEMM_OT_export_shape_keys(bpy.types.Operator):
         return _face_poll(cls, context)
 
     def execute(self, context):
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         try:
-            count = face_logic.export_shape_keys(face, self.parts, self.overwrite_edited,
+            count = face_actions.export_shape_keys(face, self.parts, self.overwrite_edited,
                                                  1.0 if self.keep_scan_shape else 0.0)
         except (FaceError, native.NativeUnavailable) as e:
             self.report({"ERROR"}, str(e))
@@ -353,15 +345,15 @@ class TSPLINEMM_OT_remove_shape_keys(bpy.types.Operator):
     def poll(cls, context):
         if not _face_poll(cls, context):
             return False
-        if not len(face_logic.active_face(context).tsplinemm.managed_keys):
+        if not len(face_data.active_face(context).tsplinemm.managed_keys):
             cls.poll_message_set("The face has no derived shape keys")
             return False
         return True
 
     def execute(self, context):
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         try:
-            removed = face_logic.remove_shape_keys(face)
+            removed = face_actions.remove_shape_keys(face)
         except (FaceError, native.NativeUnavailable) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -404,9 +396,9 @@ class TSPLINEMM_OT_place_landmarks(bpy.types.Operator):
         return _face_poll(cls, context)
 
     def execute(self, context):
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         try:
-            entry, _cage = face_logic.check_face(face)
+            entry, _cage = face_data.check_face(face)
             scan = _find_scan(context, face, self.scan)
             if scan.type != "MESH" or len(scan.data.vertices) == 0:
                 raise FaceError(f"the scan '{scan.name}' is not a mesh with vertices")
@@ -429,7 +421,7 @@ class TSPLINEMM_OT_place_landmarks(bpy.types.Operator):
         result = self.execute(context)
         if "FINISHED" not in result or bpy.app.background:
             return result
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         objs = landmarks.landmark_objects(face)
         for obj in context.selected_objects:
             obj.select_set(False)
@@ -472,13 +464,13 @@ class TSPLINEMM_OT_select_landmark(bpy.types.Operator):
     def poll(cls, context):
         if not _face_poll(cls, context):
             return False
-        if not landmarks.landmark_objects(face_logic.active_face(context)):
+        if not landmarks.landmark_objects(face_data.active_face(context)):
             cls.poll_message_set("Place landmarks first")
             return False
         return True
 
     def execute(self, context):
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         objs = landmarks.landmark_objects(face)
         if self.index >= 0:
             target = next((o for o in objs if o.tsplinemm.landmark_index == self.index), None)
@@ -517,13 +509,13 @@ class TSPLINEMM_OT_mirror_landmarks(bpy.types.Operator):
     def poll(cls, context):
         if not _face_poll(cls, context):
             return False
-        if not landmarks.landmark_objects(face_logic.active_face(context)):
+        if not landmarks.landmark_objects(face_data.active_face(context)):
             cls.poll_message_set("Place landmarks first")
             return False
         return True
 
     def execute(self, context):
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         try:
             moved = landmarks.mirror(face, self.mode, list(context.selected_objects or []))
         except (ValueError, native.NativeUnavailable) as e:

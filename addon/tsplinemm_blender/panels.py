@@ -1,9 +1,8 @@
 """3D View sidebar tab "T-spline Face"."""
 import bpy
 
-from . import face as face_logic
-from . import fitting, landmarks, native, preferences
-from .properties import SHAPE_UNIT_LABELS, SHAPE_UNITS
+from . import face_data, face_sync, fitting, landmarks, model_cache, native, preferences
+from .constants import SHAPE_UNIT_LABELS, SHAPE_UNITS
 
 CATEGORY = "T-spline Face"
 
@@ -24,7 +23,7 @@ class _Panel:
 class _FacePanel(_Panel):
     @classmethod
     def poll(cls, context):
-        return native.available() and face_logic.active_face(context) is not None
+        return native.available() and face_data.active_face(context) is not None
 
 
 class TSPLINEMM_PT_main(_Panel, bpy.types.Panel):
@@ -40,7 +39,7 @@ class TSPLINEMM_PT_main(_Panel, bpy.types.Panel):
             preferences.draw_native_status(layout)
             return
         layout.operator("tsplinemm.add_face", icon="ADD")
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         layout.prop(context.scene.tsplinemm, "live_update")
         if face is None:
             layout.label(text="No face active", icon="INFO")
@@ -49,12 +48,12 @@ class TSPLINEMM_PT_main(_Panel, bpy.types.Panel):
         col = layout.column(align=True)
         col.label(text=f"Face: {face.name}", icon="MESH_MONKEY")
         col.prop(pg, "model_path")
-        summary = pg.model_summary or face_logic.model_path_of(face)
+        summary = pg.model_summary or model_cache.model_path_of(face)
         for line in summary.split(": ", 1):
             col.label(text=line)
         if pg.cage is not None:
             col.label(text=f"Cage: {pg.cage.name}" + (" (Edit Mode)" if pg.cage.mode == "EDIT" else ""))
-        problem = face_logic.live_error(face)
+        problem = face_sync.live_error(face)
         if problem:
             box = layout.box()
             box.alert = True
@@ -69,12 +68,12 @@ class TSPLINEMM_PT_fit(_FacePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         pg = face.tsplinemm
-        scans = [o for o in context.selected_objects if o.type == "MESH" and not face_logic.is_face_part(o)]
+        scans = [o for o in context.selected_objects if o.type == "MESH" and not face_data.is_face_part(o)]
         layout.label(text=f"Scan: {scans[0].name}" if len(scans) == 1 else "Select a scan mesh too",
                      icon="CHECKMARK" if len(scans) == 1 else "INFO")
-        n_landmarks = len(fitting.landmark_objects(face))
+        n_landmarks = len(landmarks.landmark_objects(face))
         row = layout.row()
         row.prop(pg, "use_landmarks", text=f"Use Landmarks ({n_landmarks})")
         layout.prop(pg, "mirror_missing")
@@ -94,7 +93,7 @@ class TSPLINEMM_PT_landmarks(_FacePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         pg = face.tsplinemm
         objs = landmarks.landmark_objects(face)
         col = layout.column(align=True)
@@ -134,7 +133,7 @@ def _draw_coefficients(layout, context, face, prop, index_prop):
     coll = getattr(pg, prop)
     if pg.cage is not None and pg.cage.mode == "EDIT":
         layout.label(text="Leave Edit Mode on the cage to use the sliders", icon="INFO")
-    problem = face_logic.live_error(face)
+    problem = face_sync.live_error(face)
     if problem:
         layout.label(text="The face cannot be edited now (see above)", icon="ERROR")
     col = layout.column()
@@ -160,7 +159,7 @@ class TSPLINEMM_PT_identity(_FacePanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        _draw_coefficients(self.layout, context, face_logic.active_face(context), "identity", "identity_index")
+        _draw_coefficients(self.layout, context, face_data.active_face(context), "identity", "identity_index")
 
 
 class TSPLINEMM_PT_expression(_FacePanel, bpy.types.Panel):
@@ -169,7 +168,7 @@ class TSPLINEMM_PT_expression(_FacePanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        _draw_coefficients(self.layout, context, face_logic.active_face(context), "expression", "expression_index")
+        _draw_coefficients(self.layout, context, face_data.active_face(context), "expression", "expression_index")
 
 
 class TSPLINEMM_PT_export(_FacePanel, bpy.types.Panel):
@@ -178,7 +177,7 @@ class TSPLINEMM_PT_export(_FacePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        face = face_logic.active_face(context)
+        face = face_data.active_face(context)
         pg = face.tsplinemm
         layout.operator("tsplinemm.export_shape_keys", icon="SHAPEKEY_DATA")
         derived = len(pg.managed_keys)
@@ -189,7 +188,7 @@ class TSPLINEMM_PT_export(_FacePanel, bpy.types.Panel):
         own = len(keys.key_blocks) - derived if keys is not None else 0
         layout.label(text=f"{derived} derived keys on '{face.name}'" + (f", {own} of your own" if own > 0 else ""))
         layout.prop(pg, "shape_keys_live")
-        if face_logic.keys_pending(face):
+        if face_sync.keys_pending(face):
             layout.label(text="Expression keys catch up when the edits pause", icon="TIME")
         edited = [item.name for item in pg.managed_keys if item.edited]
         if edited:

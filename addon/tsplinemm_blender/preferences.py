@@ -1,35 +1,13 @@
-"""Add-on preferences: where the native module and the default model are, live-edit rate."""
+"""Add-on preferences (UI): where the native module and the default model are, live-edit rate,
+and the native-core status box the panels share. The rest of the add-on reads the values through
+settings.py."""
 import os
 
 import bpy
 from bpy.props import FloatProperty, StringProperty
 
-from . import native
-
-ADDON_ID = __package__  # "tsplinemm_blender", or "bl_ext.<repo>.tsplinemm_blender" as an extension
-BUNDLED_MODEL = os.path.join(native.ADDON_DIR, "models", "default.tsmm")
-
-
-def get(context=None):
-    """The add-on preferences, or None when the add-on is not enabled through the preferences."""
-    context = context or bpy.context
-    entry = context.preferences.addons.get(ADDON_ID)
-    return entry.preferences if entry else None
-
-
-def default_model_path(context=None):
-    """Preferences path, else $TSPLINEMM_MODEL, else the model baked into the add-on ('' if none)."""
-    prefs = get(context)
-    if prefs and prefs.model_path:
-        return os.path.abspath(bpy.path.abspath(prefs.model_path))
-    if os.environ.get("TSPLINEMM_MODEL"):
-        return os.path.abspath(os.environ["TSPLINEMM_MODEL"])
-    return BUNDLED_MODEL if os.path.exists(BUNDLED_MODEL) else ""
-
-
-def max_update_rate(context=None):
-    prefs = get(context)
-    return prefs.live_update_rate if prefs else 60.0
+from . import native, settings
+from .constants import ADDON_ID
 
 
 def draw_native_status(layout):
@@ -77,7 +55,7 @@ class TSPLINEMM_AddonPreferences(bpy.types.AddonPreferences):
         draw_native_status(layout)
         layout.prop(self, "native_dir")
         layout.prop(self, "model_path")
-        path = default_model_path(context)
+        path = settings.default_model_path(context)
         layout.label(text=f"Model in use for new faces: {path or 'none found'}",
                      icon="CHECKMARK" if path and os.path.exists(path) else "ERROR")
         layout.prop(self, "live_update_rate")

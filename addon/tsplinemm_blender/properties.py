@@ -5,29 +5,20 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
-SHAPE_UNITS = ("A", "B1", "B2", "C", "D1", "D2", "E", "F", "G")  # == _tsplinemm.SHAPE_UNIT_NAMES
-SHAPE_UNIT_LABELS = {
-    "A": "forehead", "B1": "left eye", "B2": "right eye", "C": "nose", "D1": "left cheek",
-    "D2": "right cheek", "E": "mouth", "F": "chin", "G": "face contour",
-}
+from . import landmarks, live_edit
+from .constants import SHAPE_UNITS
 
 
 def _coefficient_changed(self, context):
-    from . import face
-
-    face.coefficients_changed(self.id_data)
+    live_edit.coefficients_changed(self.id_data)
 
 
 def _face_setting_changed(self, context):
     """Model path or 'keys follow the face' changed: bring the face up to date."""
-    from . import face
-
-    face.face_setting_changed(self.id_data)
+    live_edit.face_setting_changed(self.id_data)
 
 
 def _symmetry_changed(self, context):
-    from . import landmarks
-
     landmarks.symmetry_setting_changed(self.id_data)
 
 

@@ -187,7 +187,7 @@ def test_export_shape_keys_of_an_edited_face(model):
     rng = np.random.default_rng(1)
     n_id, n_ex = len(model.identity_names), len(model.expression_names)
     alpha, beta = rng.normal(size=(n_id, 9)) * 0.5, rng.uniform(0, 0.5, size=(n_ex, 9))
-    sub("face").set_coefficients(face, alpha, beta)
+    sub("face_actions").set_coefficients(face, alpha, beta)
     detail = rng.normal(size=(model.mean.shape[0], 3)) * 0.05  # as a fit's expression detail
     sub("mesh_data").set_point_attribute(cage.data, "tsm_expression_detail", detail)
     P = coords(cage) + detail
@@ -233,7 +233,7 @@ def test_fit_scan_matches_the_fitter_then_exports_and_undoes(tsm, model, facekit
     # The Python Fitter directly, on the same inputs the operator reads.
     vertices, tris = sub("fitting").scan_arrays(scan, bpy.context.evaluated_depsgraph_get())
     np.testing.assert_allclose(vertices, syn.apply(scan_data["matrix"], scan_data["local"]), atol=1e-3)
-    indices, positions = sub("fitting").landmark_arrays(face)
+    indices, positions = sub("landmarks").landmark_arrays(face)
     direct = tsm.Fitter(model).fit(vertices, tris, indices, positions, method="tsmm-ref")
     direct_score = score(tsm, facekit, direct["fitted"], scan_data)
 
@@ -354,7 +354,7 @@ def test_failed_apply_restores_the_face(model, scan_data, monkeypatch):
     scan = scan_object(scan_data)
     select_only(scan, face, active=face)
     before = face_state(face)
-    face_logic, fitting = sub("face"), sub("fitting")
+    face_actions, fitting = sub("face_actions"), sub("fitting")
     n_id, n_ex = len(model.identity_names), len(model.expression_names)
     fake = {"identity": np.ones((n_id, 9)), "expression": np.ones((n_ex, 9)),
             "control_points": np.asarray(model.mean) + 1.0, "expression_detail": np.zeros((model.mean.shape[0], 3)),
@@ -364,14 +364,14 @@ def test_failed_apply_restores_the_face(model, scan_data, monkeypatch):
     def fake_run(self):
         self.result = fake
 
-    real_apply = face_logic.apply_fit
+    real_apply = face_actions.apply_fit
 
     def broken_apply(*args, **kwargs):
         real_apply(*args, **kwargs)
         raise RuntimeError("simulated failure")
 
     monkeypatch.setattr(fitting.FitJob, "run", fake_run)
-    monkeypatch.setattr(face_logic, "apply_fit", broken_apply)
+    monkeypatch.setattr(face_actions, "apply_fit", broken_apply)
     with pytest.raises(RuntimeError, match="simulated failure") as info:
         bpy.ops.tsplinemm.fit_scan()
     assert "Traceback" not in str(info.value)
@@ -435,7 +435,7 @@ def test_a_face_whose_cage_lost_vertices_reports_it():
     bmesh.update_edit_mesh(cage.data)
     bpy.ops.object.mode_set(mode="OBJECT")
     bpy.context.view_layer.update()
-    assert "vertices were added or deleted" in sub("face").live_error(face)
+    assert "vertices were added or deleted" in sub("face_sync").live_error(face)
     select_only(face)
     with pytest.raises(RuntimeError, match="vertices were added or deleted"):
         bpy.ops.tsplinemm.export_shape_keys()
@@ -446,7 +446,7 @@ def test_place_landmarks_snaps_to_the_scan(model, scan_data):
     scan = scan_object(scan_data)
     select_only(scan, face, active=face)
     assert bpy.ops.tsplinemm.place_landmarks(landmark_set="ALL") == {"FINISHED"}
-    empties = sub("fitting").landmark_objects(face)
+    empties = sub("landmarks").landmark_objects(face)
     assert [e.tsplinemm.landmark_index for e in empties] == list(range(68))
     scan_eval = scan.evaluated_get(bpy.context.evaluated_depsgraph_get())
     inv = scan_eval.matrix_world.inverted()
@@ -455,7 +455,7 @@ def test_place_landmarks_snaps_to_the_scan(model, scan_data):
         assert ok and (scan_eval.matrix_world @ loc - e.matrix_world.translation).length < 1e-3
     # Placing again moves the same empties.
     assert bpy.ops.tsplinemm.place_landmarks(landmark_set="ALL") == {"FINISHED"}
-    assert len(sub("fitting").landmark_objects(face)) == 68
+    assert len(sub("landmarks").landmark_objects(face)) == 68
     assert len([o for o in bpy.data.objects if o.tsplinemm.role == "LANDMARK"]) == 68
 
 

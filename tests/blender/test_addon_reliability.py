@@ -117,8 +117,8 @@ def test_undo_redo_chain_add_place_fit_export(model, scan_data):
     face = bpy.data.objects["TSplineFace"]
     cage = face.tsplinemm.cage
     # A slider change right after the undo moves the cage by exactly the subspace change.
-    face_logic = sub("face")
-    alpha, beta = face_logic.coefficients(face)
+    face_data = sub("face_data")
+    alpha, beta = face_data.coefficients(face)
     before = coords(cage)
     face.tsplinemm.identity[2].value += 0.5
     alpha2 = alpha.copy()
@@ -154,7 +154,7 @@ def test_save_and_reopen_keeps_the_face(model, scan_data, tmp_path):
     for a, b in zip(sub("landmarks").world_plane(face), plane):
         np.testing.assert_allclose(a, b, atol=1e-6)
     assert scene_inventory() == inventory
-    assert sub("face").live_error(face) == ""
+    assert sub("face_sync").live_error(face) == ""
     # ... and it still works: live edits, keyframes, export, fit.
     P = coords(cage)
     P[123] += (0.0, 0.5, 0.0)
@@ -176,9 +176,9 @@ def test_disable_and_enable_with_faces_in_the_scene(model, scan_data):
     P = coords(cage)
     P[77] += (0.3, 0.0, 0.0)
     sub("mesh_data").set_coords(cage.data, P)
-    face_logic = sub("face")
-    face_logic.sync(face, full_keys=False)
-    assert face_logic.keys_pending(face)
+    face_sync = sub("face_sync")
+    face_sync.sync(face, full_keys=False)
+    assert face_sync.keys_pending(face)
     addon_utils.disable(ADDON, default_set=True, handle_error=None)
     try:
         assert not hasattr(bpy.types.Object, "tsplinemm")
@@ -234,7 +234,7 @@ def test_a_blend_whose_model_file_is_missing(model, model_path, tmp_path, capsys
     face = bpy.data.objects[name]
     cage = face.tsplinemm.cage
     # A clear message, in the panel and the console.
-    problem = sub("face").live_error(face)
+    problem = sub("face_sync").live_error(face)
     assert "model file not found" in problem and moved in problem and "usable" in problem, problem
     assert "model file not found" in capsys.readouterr().out
     log = draw(bpy.types.TSPLINEMM_PT_main)
@@ -270,7 +270,7 @@ def test_a_blend_whose_model_file_is_missing(model, model_path, tmp_path, capsys
     found = str(tmp_path / "elsewhere.tsmm")
     shutil.copyfile(model_path, found)
     face.tsplinemm.model_path = found
-    assert sub("face").live_error(face) == ""
+    assert sub("face_sync").live_error(face) == ""
     np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(coords(cage)), atol=2e-4)
 
 
@@ -326,7 +326,8 @@ def test_cancel_at_each_stage_restores_the_scene_exactly(scan_data, fit_stages, 
     P[42] += 0.2
     sub("mesh_data").set_coords(cage.data, P)
     bpy.context.view_layer.update()
-    np.testing.assert_allclose(key_coords(face, "Scan"), sub("face").get_model(sub("face").model_path_of(face))
+    model_cache = sub("model_cache")
+    np.testing.assert_allclose(key_coords(face, "Scan"), model_cache.get_model(model_cache.model_path_of(face))
                                .evaluate(P), atol=2e-4)
 
 

@@ -16,7 +16,7 @@ def exported_face(model, parts=False):
     rng = np.random.default_rng(3)
     n_id, n_ex = len(model.identity_names), len(model.expression_names)
     alpha, beta = rng.normal(size=(n_id, 9)) * 0.5, rng.uniform(0, 0.4, size=(n_ex, 9))
-    sub("face").set_coefficients(face, alpha, beta)
+    sub("face_actions").set_coefficients(face, alpha, beta)
     select_only(face)
     assert bpy.ops.tsplinemm.export_shape_keys(parts=parts) == {"FINISHED"}
     return face, cage, alpha, beta
@@ -47,7 +47,7 @@ def test_keys_follow_cage_edits_and_sliders(model):
     np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(P), atol=2e-4)
     for i, name in enumerate(model.expression_names):
         np.testing.assert_allclose(key_coords(face, name), model.evaluate(neutral + modes[i]), atol=2e-4)
-    assert not sub("face").keys_pending(face)
+    assert not sub("face_sync").keys_pending(face)
     # An expression slider moves Scan only; the Basis (identity) stays.
     basis_before = key_coords(face, "Basis")
     jaw = list(model.expression_names).index("jawOpen")
@@ -220,21 +220,21 @@ def test_remove_derived_keys(model):
 def test_deferred_keys_catch_up_and_are_flushed_before_saving(model, tmp_path):
     """The UI path: during live edits only Basis and Scan follow; the rest catches up when the
     edits pause, and always before the file is saved."""
-    face_logic = sub("face")
+    face_sync = sub("face_sync")
     face, cage, alpha, beta = exported_face(model)
     jaw_before = key_coords(face, "jawOpen")
     P = coords(cage)
     P[400] += (0.0, 0.0, 0.6)
     sub("mesh_data").set_coords(cage.data, P)
-    assert face_logic.sync(face, full_keys=False)
+    assert face_sync.sync(face, full_keys=False)
     neutral = neutral_of(model, P, alpha, beta)
     np.testing.assert_allclose(key_coords(face, "Basis"), model.evaluate(neutral), atol=2e-4)
     np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(P), atol=2e-4)
     np.testing.assert_array_equal(key_coords(face, "jawOpen"), jaw_before)  # not yet
-    assert face_logic.keys_pending(face)
+    assert face_sync.keys_pending(face)
     path = str(tmp_path / "pending.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)  # save_pre brings every key up to date
-    assert not face_logic.keys_pending(face)
+    assert not face_sync.keys_pending(face)
     j = list(model.expression_names).index("jawOpen")
     np.testing.assert_allclose(key_coords(face, "jawOpen"), model.evaluate(neutral + modes_of(model)[j]), atol=2e-4)
     assert not any(m.edited for m in face.tsplinemm.managed_keys)
@@ -251,7 +251,7 @@ def test_fit_re_derives_the_keys(tsm, model, scan_data):
     assert [k.name for k in face.data.shape_keys.key_blocks] == ["Basis", "Scan", *model.expression_names]
     assert not any(m.edited for m in face.tsplinemm.managed_keys) and face.tsplinemm.shape_keys_live
     np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(coords(cage)), atol=2e-4)
-    neutral = sub("face").neutral_control_points(face, *sub("face").check_face(face))
+    neutral = sub("face_data").neutral_control_points(face, *sub("face_data").check_face(face))
     np.testing.assert_allclose(key_coords(face, "Basis"), model.evaluate(neutral), atol=2e-4)
     # What is shown is the fitted face (Scan at 1), not the neutral Basis.
     np.testing.assert_allclose(evaluated_coords(face), model.evaluate(coords(cage)), atol=3e-4)

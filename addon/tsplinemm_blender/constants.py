@@ -1,0 +1,17 @@
+"""Names shared by every layer of the add-on: the add-on's id and folder, the shape units and the
+mesh attribute names the add-on stores (plain values, no bpy)."""
+import os
+
+ADDON_ID = __package__  # "tsplinemm_blender", or "bl_ext.<repo>.tsplinemm_blender" as an extension
+ADDON_DIR = os.path.dirname(os.path.abspath(__file__))
+
+SHAPE_UNITS = ("A", "B1", "B2", "C", "D1", "D2", "E", "F", "G")  # == _tsplinemm.SHAPE_UNIT_NAMES
+SHAPE_UNIT_LABELS = {
+    "A": "forehead", "B1": "left eye", "B2": "right eye", "C": "nose", "D1": "left cheek",
+    "D2": "right cheek", "E": "mouth", "F": "chin", "G": "face contour",
+}
+
+# Point attributes: the fit's expression detail on the cage, the fit's error on the surface.
+EXPRESSION_DETAIL = "tsm_expression_detail"
+HEAT_COLOR = "tsm_fit_error"
+HEAT_DISTANCE = "tsm_fit_distance"

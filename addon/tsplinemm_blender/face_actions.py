@@ -1,0 +1,211 @@
+"""Changes of a whole face, behind the operators: set its coefficients, create it (surface, cage
+and shape-unit vertex groups), snapshot and restore it around an operation that may fail, put a
+fit result on it (with the error heat map), export and remove its derived shape keys. Each ends
+with a sync (face_sync.py)."""
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from . import face_data, face_sync, mesh_data, model_cache, shape_keys
+from .constants import EXPRESSION_DETAIL, HEAT_COLOR, HEAT_DISTANCE, SHAPE_UNITS
+from .model_cache import FaceError
+from .shape_keys import ShapeKeyError
+
+
+# --------------------------------------------------------------------------------------------
+# Coefficients
+
+
+def set_coefficients(face, alpha=None, beta=None, sync_now=True, cage_follows=True):
+    """Writes α and/or β as per-unit values (global values 0) and re-syncs the face once.
+    cage_follows=False: the caller sets the cage to match them (a fit)."""
+    pg = face.tsplinemm
+    with face_data.suspended():
+        if alpha is not None:
+            face_data.write_collection(pg.identity, alpha)
+        if beta is not None:
+            face_data.write_collection(pg.expression, beta)
+        if not cage_follows:
+            face_data.write_synced(face, *face_data.coefficients(face))
+    if sync_now:
+        face_sync.sync(face)
+
+
+# --------------------------------------------------------------------------------------------
+# Creation
+
+
+def _link_like(obj, context, like=None):
+    collections = list(like.users_collection) if like is not None else []
+    if not collections:
+        collections = [context.collection or context.scene.collection]
+    for c in collections:
+        c.objects.link(obj)
+
+
+def create_face(context, model_path="", matrix=None, name="TSplineFace"):
+    """Adds the surface (T-spline at the template vertices, template faces, ICT vertex order) and
+    its parented control cage, with the 9 SU vertex groups on both. Returns the surface object."""
+    entry = model_cache.get_model(model_cache.resolve_model_path(model_path))
+    surface_points = entry.evaluate(entry.mean)
+    mesh = mesh_data.new_polygon_mesh(name, surface_points, entry.faces)
+    face = bpy.data.objects.new(name, mesh)
+    _link_like(face, context)
+    cage_mesh = mesh_data.new_edge_mesh(name + "_cage", entry.mean, entry.edges)
+    cage = bpy.data.objects.new(name + "_cage", cage_mesh)
+    _link_like(cage, context)
+    with face_data.suspended():
+        cage.parent = face
+        cage.display_type = "WIRE"
+        cage.show_in_front = True
+        cage.hide_render = True
+        pg = face.tsplinemm
+        pg.role = "FACE"
+        pg.model_path = model_path
+        pg.cage = cage
+        pg.model_summary = entry.summary()
+        for name_ in entry.identity_names:
+            pg.identity.add().name = name_
+        for name_ in entry.expression_names:
+            pg.expression.add().name = name_
+        pg.synced_valid = True  # all zero, as the cage (the mean)
+        cpg = cage.tsplinemm
+        cpg.role = "CAGE"
+        cpg.face = face
+        mesh_data.set_point_attribute(cage_mesh, EXPRESSION_DETAIL, np.zeros((entry.n, 3)))
+        for k, unit in enumerate(SHAPE_UNITS):
+            mesh_data.set_vertex_group_members(cage, "SU_" + unit, np.flatnonzero(entry.shape_unit == k))
+            mesh_data.set_vertex_group_weights(face, "SU_" + unit, entry.unit_weights[:, k])
+        if matrix is not None:
+            face.matrix_world = matrix
+    face_sync.reset_state(face)
+    face_sync.sync(face, force=True)
+    return face
+
+
+# --------------------------------------------------------------------------------------------
+# Snapshots (restore after a cancelled or failed operation)
+
+
+def snapshot(face):
+    entry, cage = face_data.check_face(face)
+    pg = face.tsplinemm
+    snap = {"matrix": face.matrix_world.copy(), "cage": mesh_data.coords(cage.data),
+            "surface": mesh_data.coords(face.data), "detail": face_data.expression_detail(cage, entry.n),
+            "fit_summary": pg.fit_summary, "attributes": {}, "keys": shape_keys.snapshot(face)}
+    for coll in ("identity", "expression"):
+        c = getattr(pg, coll)
+        value = np.empty(len(c), np.float32)
+        units = np.empty(len(c) * len(SHAPE_UNITS), np.float32)
+        synced = np.empty(len(c) * len(SHAPE_UNITS), np.float32)
+        if len(c):
+            c.foreach_get("value", value)
+            c.foreach_get("units", units)
+            c.foreach_get("synced", synced)
+        snap[coll] = (value, units, synced)
+    snap["synced_valid"] = pg.synced_valid
+    for name, width in ((HEAT_DISTANCE, 1), (HEAT_COLOR, 4)):
+        attr = face.data.attributes.get(name)
+        snap["attributes"][name] = None if attr is None else _attribute_values(attr, width)
+    return snap
+
+
+def _attribute_values(attr, width):
+    field = "color" if attr.data_type in {"FLOAT_COLOR", "BYTE_COLOR"} else "value"
+    out = np.empty(len(attr.data) * width, np.float32)
+    attr.data.foreach_get(field, out)
+    return out
+
+
+def restore(face, snap):
+    _, cage = face_data.check_face(face)
+    pg = face.tsplinemm
+    with face_data.suspended():
+        for coll in ("identity", "expression"):
+            c = getattr(pg, coll)
+            if len(c):
+                c.foreach_set("value", snap[coll][0])
+                c.foreach_set("units", snap[coll][1])
+                c.foreach_set("synced", snap[coll][2])
+        pg.synced_valid = snap["synced_valid"]
+        mesh_data.set_coords(cage.data, snap["cage"])
+        mesh_data.set_point_attribute(cage.data, EXPRESSION_DETAIL, snap["detail"])
+        mesh_data.set_coords(face.data, snap["surface"])
+        shape_keys.restore(face, snap["keys"])
+        face.matrix_world = snap["matrix"]
+        pg.fit_summary = snap["fit_summary"]
+        for name, values in snap["attributes"].items():
+            mesh_data.remove_attribute(face.data, name)
+            if values is not None and name == HEAT_DISTANCE:
+                mesh_data.set_point_attribute(face.data, name, values, kind="FLOAT")
+            elif values is not None:
+                mesh_data.set_point_colors(face.data, name, values.reshape(-1, 4))
+    face_sync.reset_state(face)
+    face_sync.sync(face, force=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Fit results and exports
+
+
+def heat_colors(distance, maximum):
+    """Blue (0) - cyan - green - yellow - red (>= maximum) as (n, 4) linear RGBA."""
+    t = np.clip(np.asarray(distance, np.float64) / max(maximum, 1e-30), 0.0, 1.0)
+    stops = np.linspace(0.0, 1.0, 5)
+    r = np.interp(t, stops, [0, 0, 0, 1, 1])
+    g = np.interp(t, stops, [0, 1, 1, 1, 0])
+    b = np.interp(t, stops, [1, 1, 0, 0, 0])
+    return np.column_stack([r, g, b, np.ones_like(t)])
+
+
+def apply_fit(face, entry, cage, result, heat_map=False, heat_max=0.0):
+    """Puts a Fitter result on the face: coefficients, cage = fitted control points (model frame),
+    expression detail, surface, and object matrix = model_to_scan (the scan's world frame)."""
+    control_points = np.asarray(result["control_points"], np.float64)
+    with face_data.suspended():
+        set_coefficients(face, result["identity"], result["expression"], sync_now=False, cage_follows=False)
+        mesh_data.set_coords(cage.data, control_points)
+        mesh_data.set_point_attribute(cage.data, EXPRESSION_DETAIL, result["expression_detail"])
+        face.matrix_world = Matrix(np.asarray(result["model_to_scan"], np.float64).tolist())
+        distance = np.asarray(result["vertex_distance"], np.float64)
+        if heat_map and len(distance) == entry.vertex_count:
+            finite = distance[np.isfinite(distance)]
+            top = heat_max if heat_max > 0 else (np.percentile(finite, 95) if len(finite) else 1.0)
+            mesh_data.set_point_attribute(face.data, HEAT_DISTANCE, np.nan_to_num(distance), kind="FLOAT")
+            mesh_data.set_point_colors(face.data, HEAT_COLOR, heat_colors(np.nan_to_num(distance), top))
+        else:
+            mesh_data.remove_attribute(face.data, HEAT_DISTANCE)
+            mesh_data.remove_attribute(face.data, HEAT_COLOR)
+    face_sync.reset_state(face)
+    face_sync.sync(face, force=True)
+
+
+def export_shape_keys(face, parts=False, overwrite_edited=False, scan_value=1.0):
+    """Derived shape keys on the surface (shape_keys.py): Basis = neutral identity, Scan = the face
+    as it is, one key per model expression (its ARKit name) = that mode on the neutral, and with
+    parts the Mean / Identity / Expression keys. Returns the number of derived keys."""
+    entry, cage = face_data.check_face(face)
+    if face.mode != "OBJECT":
+        raise FaceError(f"switch '{face.name}' to Object Mode first")
+    alpha, beta = face_data.coefficients(face)
+    cage_points = face_data.read_cage(cage)
+    neutral = entry.evaluate(face_data.neutral_points(entry, cage, cage_points, alpha, beta))
+    current = entry.evaluate(cage_points)
+    try:
+        with face_data.suspended():
+            count = shape_keys.export(face, entry, neutral, current, parts, overwrite_edited, scan_value)
+    except ShapeKeyError as e:
+        raise FaceError(str(e)) from None
+    face_sync.keys_done(face.name)
+    face_sync.reset_state(face)
+    return count
+
+
+def remove_shape_keys(face):
+    entry, cage = face_data.check_face(face)
+    with face_data.suspended():
+        removed = shape_keys.remove(face)
+    face_sync.keys_done(face.name)
+    face_sync.reset_state(face)
+    face_sync.sync(face, force=True)
+    return removed

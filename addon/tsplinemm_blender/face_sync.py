@@ -1,0 +1,139 @@
+"""Writing the surface from the cage and the coefficients: sync() moves the cage by the change of
+the subspace part when the coefficients changed (so fitted details and hand edits of the cage are
+kept), then evaluates S = B·P into the surface's vertices or its derived shape keys. Also the
+runtime state behind it: the cage each face was last evaluated from, the faces whose expression
+keys wait for a full update, and each face's last live-update problem (shown in the panel)."""
+import numpy as np
+
+from . import face_data, mesh_data, shape_keys
+
+
+class _State:
+    __slots__ = ("cage",)
+
+    def __init__(self, cage):
+        self.cage = cage  # the cage the surface was last evaluated from
+
+
+_states = {}  # _key(face) -> _State (runtime only; rebuilt after undo / file load)
+
+
+def _key(face):
+    return face.as_pointer(), face.name
+
+
+_errors = {}  # face name -> last live-update problem (shown in the panel)
+_keys_pending = set()  # faces whose expression keys wait for a full update
+
+
+def sync(face, force=False, full_keys=True):
+    """Brings cage and surface in line with the coefficients and the cage (see the module doc).
+    full_keys=False rewrites only the Basis and Scan shape keys (the rest follows later: the face
+    is then keys_pending). Returns True when the surface was rewritten."""
+    entry, cage = face_data.check_face(face)
+    pg = face.tsplinemm
+    alpha, beta = face_data.coefficients(face)
+    cage_points = face_data.read_cage(cage)
+    if not pg.synced_valid:  # a face saved before the cage's coefficients were recorded
+        with face_data.suspended():
+            face_data.write_synced(face, alpha, beta)
+    state = _states.get(_key(face))
+    if state is None or state.cage.shape != cage_points.shape:
+        # Fresh start (new session, undo, file load).
+        state = _State(cage_points)
+        _states[_key(face)] = state
+        force = True
+    changed = force
+    if cage.mode != "EDIT":
+        synced_alpha, synced_beta = face_data.synced_coefficients(face)
+        if not np.array_equal(alpha, synced_alpha) or not np.array_equal(beta, synced_beta):
+            # float32 storage of both sides: compare and move with what is stored.
+            difference = entry.subspace(alpha, beta) - entry.subspace(synced_alpha, synced_beta)
+            with face_data.suspended():
+                mesh_data.set_coords(cage.data, cage_points + difference)
+                face_data.write_synced(face, alpha, beta)
+            cage_points = mesh_data.coords(cage.data)
+            changed = True
+    if changed or not np.array_equal(cage_points, state.cage):
+        state.cage = cage_points
+        if face.mode != "EDIT":
+            with face_data.suspended():
+                write_surface(face, entry, cage, cage_points, alpha, beta, full_keys)
+        _errors.pop(face.name, None)
+        return True
+    return False
+
+
+def write_surface(face, entry, cage, cage_points, alpha, beta, full_keys=True):
+    """The surface from the cage: its vertices, or its derived shape keys when it has them."""
+    pg = face.tsplinemm
+    current = entry.evaluate(cage_points)
+    if not shape_keys.has_derived(face):
+        if len(pg.managed_keys):
+            pg.managed_keys.clear()  # the user removed every shape key
+        shape_keys.write_plain(face, current)
+        return
+    if not pg.shape_keys_live:
+        return  # keys switched off or frozen after a hand edit: the surface stays as it is
+    neutral = entry.evaluate(face_data.neutral_points(entry, cage, cage_points, alpha, beta))
+    notices = shape_keys.update(face, entry, neutral, current, full=full_keys)
+    if notices:
+        pg.shape_key_notice = "; ".join(notices)
+        print(f"T-spline Face '{face.name}': {pg.shape_key_notice}")
+    if full_keys:
+        _keys_pending.discard(face.name)
+    else:
+        _keys_pending.add(face.name)
+
+
+def reset_state(face=None):
+    if face is None:
+        _states.clear()
+    else:
+        _states.pop(_key(face), None)
+
+
+def reset_runtime():
+    """Forgets every runtime state (undo, redo, file loads and unregistering replace the data)."""
+    _states.clear()
+    _keys_pending.clear()
+    _errors.clear()
+
+
+# --------------------------------------------------------------------------------------------
+# Expression keys waiting for a full update
+
+
+def keys_pending(face):
+    return face.name in _keys_pending
+
+
+def any_keys_pending():
+    return bool(_keys_pending)
+
+
+def mark_keys_pending(name):
+    _keys_pending.add(name)
+
+
+def keys_done(name):
+    _keys_pending.discard(name)
+
+
+def take_keys_pending():
+    """The names of the faces whose keys wait, which are no longer listed as waiting."""
+    names = list(_keys_pending)
+    _keys_pending.clear()
+    return names
+
+
+# --------------------------------------------------------------------------------------------
+# Live-update problems
+
+
+def live_error(face):
+    return _errors.get(face.name, "")
+
+
+def set_live_error(name, text):
+    _errors[name] = text

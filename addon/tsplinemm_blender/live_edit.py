@@ -1,0 +1,256 @@
+"""Live editing: property changes and cage edits schedule syncs at the preferences' rate (timers),
+expression keys catch up when the edits pause (KEYS_IDLE), before a save or a render, and at once
+in background mode; the depsgraph, frame, undo/redo, load, save and render handlers.
+
+While the cage is dragged in the UI only Basis and Scan follow at the live rate; the other derived
+shape keys are re-derived when the edits pause.
+"""
+import time
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import face_data, face_sync, landmarks, native, settings, shape_keys
+from .model_cache import FaceError
+
+
+def coefficients_changed(face):
+    if face_data.is_suspended() or face is None or face.tsplinemm.role != "FACE":
+        return
+    request_sync(face)
+
+
+def face_setting_changed(face):
+    """The face's model file or 'Keys Follow the Face' changed: start afresh and sync (all keys)."""
+    if face_data.is_suspended() or face is None or face.tsplinemm.role != "FACE":
+        return
+    face_sync.reset_state(face)
+    request_sync(face, full=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Throttled syncs and deferred keys
+
+
+_pending = {}  # face name -> rewrite every shape key now (True) or only Basis and Scan (False)
+_last_flush = 0.0
+_timer_registered = False
+_keys_timer_registered = False
+KEYS_IDLE = 0.25  # seconds without edits before the expression keys are re-derived
+stats = {"updates": 0, "seconds": 0.0}
+
+
+def request_sync(face, full=None):
+    """Schedules a sync of the face at the preferences' rate. full: also rewrite every shape key
+    (default: in background mode; in the UI the expression keys follow when the edits pause)."""
+    global _timer_registered
+    full = bpy.app.background if full is None else full
+    _pending[face.name] = _pending.get(face.name, False) or full
+    if bpy.app.background:
+        flush()
+        return
+    interval = 1.0 / max(settings.max_update_rate(), 1e-3)
+    wait = interval - (time.perf_counter() - _last_flush)
+    if wait <= 0:
+        flush()
+    elif not _timer_registered:
+        _timer_registered = True
+        bpy.app.timers.register(_on_timer, first_interval=wait)
+
+
+def _on_timer():
+    global _timer_registered
+    _timer_registered = False
+    flush()
+    return None
+
+
+def flush():
+    """Syncs every face with a pending change now."""
+    global _last_flush
+    pending = dict(_pending)
+    _pending.clear()
+    _last_flush = time.perf_counter()
+    for name, full in pending.items():
+        face = bpy.data.objects.get(name)
+        if face is None or face.tsplinemm.role != "FACE":
+            continue
+        start = time.perf_counter()
+        try:
+            if face_sync.sync(face, force=full and face_sync.keys_pending(face), full_keys=full):
+                stats["updates"] += 1
+                stats["seconds"] += time.perf_counter() - start
+        except (FaceError, native.NativeUnavailable) as e:
+            face_sync.set_live_error(name, str(e))
+            continue
+        if not full and face_sync.keys_pending(face):
+            _schedule_keys()  # only Basis and Scan followed: the rest when the edits pause
+
+
+def _schedule_keys():
+    global _keys_timer_registered
+    if bpy.app.background:
+        return  # no event loop: request_sync asks for full updates there; saves flush the rest
+    if not _keys_timer_registered:
+        _keys_timer_registered = True
+        bpy.app.timers.register(_on_keys_timer, first_interval=KEYS_IDLE)
+
+
+def _on_keys_timer():
+    global _keys_timer_registered
+    idle = time.perf_counter() - _last_flush
+    if idle < KEYS_IDLE:
+        return KEYS_IDLE - idle  # still editing: look again later
+    _keys_timer_registered = False
+    flush_keys()
+    return None
+
+
+def flush_keys():
+    """Brings every face's shape keys fully up to date (after live edits, before saves/renders)."""
+    flush()
+    for name in face_sync.take_keys_pending():
+        face = bpy.data.objects.get(name)
+        if face is None or face.tsplinemm.role != "FACE" or face.mode == "EDIT":
+            continue
+        try:
+            face_sync.sync(face, force=True)
+        except (FaceError, native.NativeUnavailable) as e:
+            face_sync.set_live_error(name, str(e))
+
+
+def _animation_playing():
+    try:
+        return any(w.screen is not None and w.screen.is_animation_playing
+                   for w in bpy.context.window_manager.windows)
+    except Exception:
+        return False
+
+
+@persistent
+def on_depsgraph_update(scene, depsgraph):
+    if face_data.is_suspended():
+        return
+    faces, meshes, moved = set(), set(), []
+    for update in depsgraph.updates:
+        idb = update.id
+        if isinstance(idb, bpy.types.Object):
+            obj = idb.original
+            role = obj.tsplinemm.role
+            if role == "CAGE" and update.is_updated_geometry:
+                face = face_data.owner_face(obj)
+                if face is not None:
+                    faces.add(face)
+            elif role == "LANDMARK" and update.is_updated_transform:
+                moved.append(obj)
+        elif isinstance(idb, bpy.types.Mesh):
+            meshes.add(idb.original.name)
+    if moved:
+        landmarks.landmarks_moved(moved)
+    if not scene.tsplinemm.live_update:
+        return
+    if meshes:
+        for obj in scene.objects:
+            if obj.type == "MESH" and obj.tsplinemm.role == "CAGE" and obj.data.name in meshes:
+                face = face_data.owner_face(obj)
+                if face is not None:
+                    faces.add(face)
+    for face in faces:
+        request_sync(face)
+
+
+@persistent
+def on_frame_change(scene, depsgraph=None):
+    """Keyframed or driven coefficients: fcurves set values without update callbacks. Every shape
+    key follows at once, except during playback in the UI (they catch up when it stops)."""
+    if face_data.is_suspended():
+        return
+    full = bpy.app.background or not _animation_playing()
+    for obj in scene.objects:
+        if obj.tsplinemm.role == "FACE" and obj.animation_data is not None:
+            request_sync(obj, full=full)
+
+
+@persistent
+def on_save_or_render(*_args):
+    """Nothing half-updated is saved or rendered."""
+    if _pending or face_sync.any_keys_pending():
+        flush_keys()
+
+
+def check_faces_after_load():
+    """After a file load: a face whose model file is missing (or does not fit) keeps its mesh as
+    saved; say so once, in the console and in the panel."""
+    for obj in bpy.data.objects:
+        if obj.tsplinemm.role != "FACE":
+            continue
+        try:
+            face_data.check_face(obj)
+        except (FaceError, native.NativeUnavailable) as e:
+            face_sync.set_live_error(obj.name, f"{e}. The surface, its shape keys and groups stay as saved and "
+                                               "usable; set the face's Model to a valid .tsmm to edit it again")
+            print(f"T-spline Face '{obj.name}': {face_sync.live_error(obj)}")
+
+
+def _resync_derived_keys():
+    """After undo/redo/load in the UI: re-derive keys a snapshot may hold half-updated."""
+    for obj in bpy.data.objects:
+        if obj.tsplinemm.role == "FACE" and shape_keys.has_derived(obj) and obj.tsplinemm.shape_keys_live:
+            face_sync.mark_keys_pending(obj.name)
+    if face_sync.any_keys_pending():
+        _schedule_keys()
+
+
+@persistent
+def on_reload(*_args):
+    """Undo, redo and file loads replace the data: runtime states start afresh."""
+    face_sync.reset_runtime()
+    _pending.clear()
+    if not bpy.app.background:
+        _resync_derived_keys()
+
+
+@persistent
+def on_load(*_args):
+    on_reload()
+    check_faces_after_load()
+
+
+HANDLERS = (
+    (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
+    (bpy.app.handlers.frame_change_post, on_frame_change),
+    (bpy.app.handlers.undo_post, on_reload),
+    (bpy.app.handlers.redo_post, on_reload),
+    (bpy.app.handlers.load_post, on_load),
+    (bpy.app.handlers.save_pre, on_save_or_render),
+    (bpy.app.handlers.render_init, on_save_or_render),
+)
+
+
+def register():
+    for handlers, fn in HANDLERS:
+        if fn not in handlers:
+            handlers.append(fn)
+    try:
+        check_faces_after_load()  # enabled with faces in the scene
+    except AttributeError:  # bpy.data is restricted while Blender starts up (load_post follows)
+        pass
+
+
+def unregister():
+    global _timer_registered, _keys_timer_registered
+    try:
+        flush_keys()  # leave no face half-updated behind
+    except Exception as e:  # never block disabling the add-on
+        print(f"T-spline Face: {e}")
+    for handlers, fn in HANDLERS:
+        # Compare by name too: a reloaded module's function is a different object.
+        for h in list(handlers):
+            if h is fn or (getattr(h, "__module__", None) == fn.__module__ and h.__name__ == fn.__name__):
+                handlers.remove(h)
+    for timer in (_on_timer, _on_keys_timer):
+        if bpy.app.timers.is_registered(timer):
+            bpy.app.timers.unregister(timer)
+    _timer_registered = _keys_timer_registered = False
+    face_sync.reset_runtime()
+    _pending.clear()

@@ -1,0 +1,142 @@
+"""Model cache: each model file loaded once (reloaded when the file changes) with what live editing
+needs precomputed (the basis matrix at the template vertices, S = B·P and the subspace of Eq. 3 in
+numpy), and FaceError, the user-facing error of the face logic."""
+import os
+
+import bpy
+import numpy as np
+
+from . import native, settings
+from .constants import SHAPE_UNITS
+
+
+class FaceError(RuntimeError):
+    """A user-facing problem with a face (shown by operators with self.report)."""
+
+
+class ModelEntry:
+    """A loaded model with everything live editing needs precomputed."""
+
+    def __init__(self, path):
+        tsm = native.get()
+        self.path = path
+        try:
+            self.model = model = tsm.load_model(path)
+        except ValueError as e:
+            raise FaceError(str(e)) from None
+        self.n = int(model.mean.shape[0])
+        self.mean = np.array(model.mean, np.float64)
+        self.identity_names = list(model.identity_names)
+        self.expression_names = list(model.expression_names)
+        self.faces = np.array(model.template_faces, np.int64)
+        self.edges = np.array(model.tmesh.edges, np.int64)
+        self.landmark_vertices = np.array(model.landmark_vertices, np.int64)
+        self.shape_unit = np.array(model.shape_unit, np.int64)
+        csr = tsm.Basis(model.tmesh).matrix(model.template_params)
+        self.indptr = np.asarray(csr["indptr"], np.int64)
+        self.indices = np.asarray(csr["indices"], np.int64)
+        self.data = np.asarray(csr["data"], np.float64)
+        self.vertex_count = int(csr["shape"][0])
+        counts = np.diff(self.indptr)
+        self._rows = np.repeat(np.arange(self.vertex_count), counts)
+        # The same matrix padded to a fixed width per row (ELL layout): evaluation is then a
+        # gather and a row-wise dot product per coordinate, the fastest numpy form found.
+        width = int(counts.max()) if len(counts) else 0
+        slot = np.arange(len(self.indices)) - np.repeat(self.indptr[:-1], counts)
+        self._ell_index = np.zeros((self.vertex_count, width), np.int64)
+        self._ell_weight = np.zeros((self.vertex_count, width), np.float64)
+        self._ell_index[self._rows, slot] = self.indices
+        self._ell_weight[self._rows, slot] = self.data
+        # Smooth shape-unit weights of the template vertices: Σ b_i(u_v) over the unit's points.
+        unit_of_entry = self.shape_unit[self.indices]
+        self.unit_weights = np.bincount(self._rows * len(SHAPE_UNITS) + unit_of_entry, weights=self.data,
+                                        minlength=self.vertex_count * len(SHAPE_UNITS)
+                                        ).reshape(self.vertex_count, len(SHAPE_UNITS))
+        # Bases as (n, 3, N): control point j, coordinate c, mode i.
+        self._identity_basis = np.ascontiguousarray(
+            np.asarray(model.identity_basis, np.float64).reshape(self.n, 3, -1))
+        self._expression_basis = np.ascontiguousarray(
+            np.asarray(model.expression_basis, np.float64).reshape(self.n, 3, -1))
+        self.expression_modes = np.ascontiguousarray(self._expression_basis.transpose(2, 0, 1))  # (N_ex, n, 3)
+        self.mean_surface = self.evaluate(self.mean)
+        self.eye_distance = float(_eye_distance(self, self.mean_surface))
+        self._fitter = None
+        self._mode_surfaces = None
+        self._expression_index = {name: i for i, name in enumerate(self.expression_names)}
+
+    def mode_surface(self, name):
+        """(V, 3) surface offset of one expression mode (S is linear in P: evaluated once)."""
+        if self._mode_surfaces is None:
+            self._mode_surfaces = np.stack([self.evaluate(mode) for mode in self.expression_modes]) \
+                if len(self.expression_modes) else np.zeros((0, self.vertex_count, 3))
+        return self._mode_surfaces[self._expression_index[name]]
+
+    def evaluate(self, control_points):
+        """Surface at the template vertices, S = B·P, from the cached basis matrix (~1 ms)."""
+        p = np.asarray(control_points, np.float64)
+        if p.shape != (self.n, 3):
+            raise FaceError(f"{p.shape[0]} control points for a model with {self.n}")
+        pt = np.ascontiguousarray(p.T)
+        return np.stack([np.einsum("vk,vk->v", self._ell_weight, pt[c].take(self._ell_index)) for c in range(3)],
+                        axis=1)
+
+    def subspace(self, alpha, beta):
+        """Control points of the subspace part (Eq. 3) for (N_id, 9) α and (N_ex, 9) β: each control
+        point takes the coefficients of its own shape unit (as Model.control_points_for_units, in
+        numpy: ~1 ms instead of ~30 ms for the full model, which matters while dragging sliders)."""
+        p = self.mean.copy()
+        for coefficients, basis in ((alpha, self._identity_basis), (beta, self._expression_basis)):
+            c = np.asarray(coefficients, np.float64)
+            if c.size:
+                p += np.einsum("ni,nci->nc", c[:, self.shape_unit].T, basis, optimize=True)
+        return p
+
+    @property
+    def fitter(self):
+        if self._fitter is None:
+            self._fitter = native.get().Fitter(self.model)
+        return self._fitter
+
+    def summary(self):
+        return (f"{os.path.basename(self.path)}: {self.n} control points, {len(self.identity_names)} identity "
+                f"modes, {len(self.expression_names)} expressions")
+
+
+def _eye_distance(entry, surface):
+    lm = entry.landmark_vertices
+    if len(lm) >= 46:
+        return np.linalg.norm(surface[lm[36]] - surface[lm[45]])
+    return np.linalg.norm(np.ptp(surface, axis=0))
+
+
+_models = {}
+
+
+def get_model(path):
+    """The cached ModelEntry of a model file (reloaded when the file changes)."""
+    if not path:
+        raise FaceError("no model: set one in the add-on preferences or on the face (none is baked in)")
+    path = os.path.abspath(path)
+    try:
+        stat = os.stat(path)
+    except OSError:
+        raise FaceError(f"model file not found: {path}") from None
+    stamp = (stat.st_mtime_ns, stat.st_size)
+    cached = _models.get(path)
+    if cached is None or cached[0] != stamp:
+        try:
+            native.get()
+        except native.NativeUnavailable as e:
+            raise FaceError(str(e)) from None
+        _models[path] = (stamp, ModelEntry(path))
+    return _models[path][1]
+
+
+def resolve_model_path(path):
+    """A face's or an operator's model path (Blender-relative allowed) as an absolute path; empty:
+    the add-on's default model."""
+    return os.path.abspath(bpy.path.abspath(path)) if path else settings.default_model_path()
+
+
+def model_path_of(face):
+    return resolve_model_path(face.tsplinemm.model_path)
