@@ -1,7 +1,8 @@
 """Loads the compiled core `_tsplinemm` without ever failing the add-on's registration.
 
-Search order: the directory set in the add-on preferences, $TSPLINEMM_NATIVE_DIR, then the
-add-on's own ``native/`` folder. The first directory holding a module built for this Python
+Search order: the directory set in the add-on preferences (read through settings.py: the
+preferences module is UI and imports this one), $TSPLINEMM_NATIVE_DIR, then the add-on's own
+``native/`` folder. The first directory holding a module built for this Python
 (``_tsplinemm`` + one of importlib's extension suffixes) is loaded; every directory tried and why
 it failed is kept so the panels and preferences can show exactly what went wrong.
 """

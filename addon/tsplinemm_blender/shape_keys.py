@@ -1,5 +1,5 @@
 """Shape keys on the face's surface mesh, derived from the face (bpy <-> numpy only; the surfaces
-come from face.py's evaluation).
+come from face_sync.py's evaluation).
 
 Derived keys are listed in face.tsplinemm.managed_keys with the CRC-32 of the coordinates the
 add-on last wrote into them:
