@@ -194,8 +194,9 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
         scan = _find_scan(context, face, self.scan)
         vertices, tris = fitting.scan_arrays(scan, context.evaluated_depsgraph_get())
         indices, positions = landmarks.landmark_arrays(face) if self.use_landmarks else (None, None)
-        kwargs = fitting.fit_arguments(vertices, tris, self.method, self.up, self.forward, self.identity_only,
-                                       self.mirror_missing, indices, positions)
+        kwargs = fitting.fit_arguments(vertices, tris, self.method, self.up, self.forward,
+                                       identity_only=self.identity_only, mirror_missing=self.mirror_missing,
+                                       landmark_indices=indices, landmark_positions=positions)
         self._face_name, self._scan_name = face.name, scan.name
         self._started = time.perf_counter()
         return fitting.FitJob(entry.fitter, **kwargs)

@@ -196,3 +196,14 @@ def test_init_docstring_shows_the_layers_as_declared():
             words = words[1:]
         table.setdefault(layer, []).append(words[0])
     assert {name: tuple(modules) for name, modules in table.items()} == LAYERS
+
+
+def test_the_native_fit_is_called_in_one_function():
+    """fitting.run_fit is the add-on's only call of Fitter.fit (the fit's options change in one place)."""
+    calls = []
+    for name, source in addon_sources().items():
+        tree = ast.parse(source)
+        for function in [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]:
+            calls += [(name, function.name) for n in ast.walk(function)
+                      if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute) and n.func.attr == "fit"]
+    assert calls == [("fitting", "run_fit")]
