@@ -1,7 +1,8 @@
 """Loads the compiled core `_tsplinemm` without ever failing the add-on's registration.
 
-Search order: the directory set in the add-on preferences, $TSPLINEMM_NATIVE_DIR, then the
-add-on's own ``native/`` folder. The first directory holding a module built for this Python
+Search order: the directory set in the add-on preferences (read through settings.py: the
+preferences module is UI and imports this one), $TSPLINEMM_NATIVE_DIR, then the add-on's own
+``native/`` folder. The first directory holding a module built for this Python
 (``_tsplinemm`` + one of importlib's extension suffixes) is loaded; every directory tried and why
 it failed is kept so the panels and preferences can show exactly what went wrong.
 """
@@ -10,7 +11,9 @@ import importlib.util
 import os
 import sys
 
-ADDON_DIR = os.path.dirname(os.path.abspath(__file__))
+from . import settings
+from .constants import ADDON_DIR
+
 BUNDLED_DIR = os.path.join(ADDON_DIR, "native")
 MODULE_NAME = "_tsplinemm"
 
@@ -25,21 +28,9 @@ class NativeUnavailable(RuntimeError):
 
 def _preference_dir():
     try:
-        from . import preferences
-
-        prefs = preferences.get()
-        return bpy_abspath(prefs.native_dir) if prefs and prefs.native_dir else ""
-    except Exception:  # preferences not registered yet (or not inside Blender)
+        return settings.native_dir()
+    except Exception:  # preferences not registered yet (or bpy.context restricted at start-up)
         return ""
-
-
-def bpy_abspath(path):
-    try:
-        import bpy
-
-        return os.path.abspath(bpy.path.abspath(path))
-    except Exception:
-        return os.path.abspath(path)
 
 
 def candidate_dirs():
