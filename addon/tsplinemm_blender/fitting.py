@@ -54,8 +54,10 @@ def fit_arguments(vertices, faces, method, up, forward, identity_only=False, mir
     kwargs = dict(vertices=vertices, faces=faces if len(faces) else None, method=method,
                   up=np.asarray(up, np.float64), forward=np.asarray(forward, np.float64),
                   identity_only=identity_only)
+    options = native.get().FitOptions()  # the core's option tree (FitOptions in fit_options.h)
     if not mirror_missing:
-        kwargs.update(tuning={"mirror_weight": 0.0})
+        options.targets.mirror_weight = 0.0
+    kwargs.update(options=options)
     if landmark_indices is not None:
         kwargs.update(landmark_indices=landmark_indices, landmark_positions=landmark_positions)
     return kwargs

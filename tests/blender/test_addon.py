@@ -305,7 +305,7 @@ def test_cancelled_fit_leaves_everything_unchanged(scan_data):
     assert fingerprint(scan) == scan_before
 
 
-def test_complete_from_other_side_reaches_the_fitter(scan_data, monkeypatch):
+def test_complete_from_other_side_reaches_the_fitter(tsm, scan_data, monkeypatch):
     """The panel's "Complete From Other Side" switch turns the fit's mirrored targets off."""
     fitting = sub("fitting")
     calls = []
@@ -322,8 +322,10 @@ def test_complete_from_other_side_reaches_the_fitter(scan_data, monkeypatch):
     fitting.PROGRESS_HOOKS.append(lambda stage, fraction: False)  # stop at once
     for mirror in (True, False):
         assert bpy.ops.tsplinemm.fit_scan(method="tsmm-su", mirror_missing=mirror) == {"CANCELLED"}
-    assert "tuning" not in calls[0]
-    assert calls[1]["tuning"] == {"mirror_weight": 0.0}
+    defaults = tsm.FitOptions().to_dict()
+    assert calls[0]["options"].to_dict() == defaults
+    assert calls[1]["options"].targets.mirror_weight == 0.0
+    assert calls[1]["options"].to_dict() == {**defaults, "targets": {**defaults["targets"], "mirror_weight": 0.0}}
 
 
 def test_fit_job_on_a_worker_thread_cancels(tsm, model, scan_data):
