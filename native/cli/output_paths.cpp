@@ -6,6 +6,7 @@
 
 #include "commands.h"
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/io/files.h"
 #include "tsplinemm/io/mesh_io.h"
 
 namespace tsplinemm::cli {

@@ -8,7 +8,7 @@
 
 #include "text_fields.h"
 #include "tsplinemm/core/error.h"
-#include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/io/files.h"
 
 namespace tsplinemm::io {
 namespace {

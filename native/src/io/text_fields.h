@@ -1,6 +1,6 @@
 #pragma once
-// Field parsing shared by the text readers (OBJ, ascii PLY and STL in mesh_io.cpp; landmarks), so
-// every text format takes the same number forms and refuses the same malformed ones.
+// Field parsing shared by the text readers (obj.cpp, ascii PLY in ply.cpp, stl.cpp; landmarks.cpp),
+// so every text format takes the same number forms and refuses the same malformed ones.
 #include <charconv>
 #include <string_view>
 #include <system_error>

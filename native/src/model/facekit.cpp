@@ -12,7 +12,7 @@
 #include <string_view>
 
 #include "tsplinemm/core/error.h"
-#include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/io/files.h"
 
 namespace tsplinemm::model {
 

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
-#include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/io/files.h"
 
 namespace tsplinemm::model {
 namespace {

@@ -7,6 +7,8 @@
 #include <string>
 #include <string_view>
 
+#include "tsplinemm/io/files.h"  // the writers are atomic (write_file_atomically)
+
 namespace tsplinemm::io {
 
 /// An indexed triangle mesh or point cloud, as read from a scan file.
@@ -94,34 +96,5 @@ void validate_mesh(const Mesh& mesh, const std::string& what);
 /// @param polygons P x 4 0-based corner indices.
 /// @return T x 3 triangles in polygon order.
 Eigen::MatrixXi triangulate_polygons(const Eigen::MatrixX4i& polygons);
-
-/// Reads a whole file into memory.
-/// @param path the file to read.
-/// @throws tsplinemm::Error naming the file when it is missing, a folder, or unreadable.
-std::string read_file_bytes(const std::string& path);
-
-/// Reads a whole file into `bytes`, reusing its capacity (for loops over many files).
-/// @param path the file to read.
-/// @param bytes replaced by the file's contents.
-/// @throws tsplinemm::Error as read_file_bytes(path).
-void read_file_bytes(const std::string& path, std::string* bytes);
-
-/// The file a write to `path` changes: `path`, or where its symbolic links lead (also when that
-/// file does not exist yet).
-/// @param path a file path.
-std::string write_destination(const std::string& path);
-
-/// Removes what a write to `path` wrote (the file write_destination names) when it is a regular
-/// file; leaves links, terminals and pipes alone.
-/// @param path a path given to a writer.
-void remove_written(const std::string& path);
-
-/// Writes `bytes` to a temporary file beside `path` and renames it into place, so a failure never
-/// leaves a partial file at `path`. A symbolic link is written through (the file it points to is
-/// replaced, the link stays); a path that is not a regular file (a terminal, a pipe) is written
-/// in place.
-/// @param path the destination file.
-/// @param bytes the complete file contents.
-void write_file_atomically(const std::string& path, const std::string& bytes);
 
 }  // namespace tsplinemm::io
