@@ -2,7 +2,7 @@
 """Mean-face reconstruction error of LSCM vs the area-aware parameterisation at equal
 control-point budgets (README table). Errors: % of the eye-corner distance over vertices 0..6705.
 
-    /usr/bin/python3 scripts/compare_parameterisations.py [--budgets 1000 2000 3000]
+    /usr/bin/python3 experiments/compare_parameterisations.py [--budgets 1000 2000 3000]
 """
 import argparse
 import os

@@ -13,7 +13,7 @@ model) on N face-area-only scans of other people (seeds 0..N-1 of synthetic.face
 identity, two random expressions, mm, random pose), with and without the start centred on a scan
 about one face wide: how many started more than 10 mm (median over the face) off. Prints JSON.
 
-    /usr/bin/python3 scripts/landmark_free.py [--samples 8] [--lip-holes 6] [--crops 120] [--seed 0] [--model out/model.tsmm]
+    /usr/bin/python3 experiments/landmark_free.py [--samples 8] [--lip-holes 6] [--crops 120] [--seed 0] [--model out/model.tsmm]
 """
 import argparse
 import json

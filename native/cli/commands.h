@@ -15,8 +15,6 @@ using Action = std::function<int()>;
 void register_bench(CLI::App& app, Action& action);
 /// Adds `bench-fit` (fit timings per stage and peak memory over scan sizes, as JSON).
 void register_bench_fit(CLI::App& app, Action& action);
-/// Adds `demo` (builds a T-mesh and writes an evaluated surface).
-void register_demo(CLI::App& app, Action& action);
 
 /// Adds `build-model` (ICT-FaceKit -> .tsmm) and `info` (a model's figures as JSON).
 void register_model_commands(CLI::App& app, Action& action);

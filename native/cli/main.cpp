@@ -64,7 +64,6 @@ int main(int argc, char** argv) {
   tsplinemm::cli::Action action;
   tsplinemm::cli::register_bench(app, action);
   tsplinemm::cli::register_bench_fit(app, action);
-  tsplinemm::cli::register_demo(app, action);
   tsplinemm::cli::register_model_commands(app, action);
   tsplinemm::cli::register_fit(app, action);
   try {

@@ -1,13 +1,11 @@
 #pragma once
 // How far the jaw is open where a landmark-free fit starts. Nonrigid ICP (Sec. 3.3.3) needs a
 // start close to the scan; without landmarks nothing but the surface places the mouth, and
-// from the closed mean face an open jaw's lips and chin slide (generated scans, jawOpen 0.6:
-// the mouth's correspondence error 6 % of the eye distance, 1 % with landmarks). A few jaw
+// from the closed mean face an open jaw's lips and chin slide. A few jaw
 // openings of the mean face are aligned to the scan and the one that meets it best wins; then
 // a few smiles, with the mouth closed and with the best opening: a smile's mouth corners move up
 // and back along the surface, which closest points do not see, and from the mean face they stayed
-// where a neutral mouth has them (generated smiles 0.4-0.9: the mouth's correspondence error ~4 %
-// of the eye distance).
+// where a neutral mouth has them.
 #include <Eigen/Core>
 #include <vector>
 
@@ -24,10 +22,9 @@ struct JawStartOptions {
   /// Each sample's distance to the scan counts up to this fraction of the eye-corner distance
   /// (so what the scan lacks weighs as much for every candidate).
   double clamp = 0.1;
-  /// An opening wins over the mean face only if it meets the scan this much better (relative).
-  /// Generated scans: open jaws (0.3-0.8) score 12-34 % better; a closed mouth with a scanner's
-  /// hole between the lips up to 7 % (the open lips then pair with the hole's rim), and starting
-  /// that face with its jaw open more than doubles the correspondence error.
+  /// An opening wins over the mean face only if it meets the scan this much better (relative):
+  /// enough that a closed mouth with a scanner's hole between the lips (where open lips pair
+  /// with the hole's rim) keeps the closed start.
   double margin = 0.1;
   /// Robust ICP steps per opening, from the mean face's pose (more change the choice little).
   int icp_iterations = 3;

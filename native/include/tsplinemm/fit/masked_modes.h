@@ -50,7 +50,7 @@ void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights,
 
 /// Adds Σ_c (mask_g ⊙ Y_c)ᵀ Q (mask_h ⊙ Y_c) to the lower triangle of `gram` for every pair of
 /// groups: the Gram matrix of O (mask ⊙ Y) for Q = OᵀO, from the n x n form instead of the rows
-/// of O (for E_s's many rows, ~5x faster than masked_mode_rows + add_masked_gram).
+/// of O (for E_s's many rows: cheaper than masked_mode_rows + add_masked_gram).
 /// @param q       symmetric n x n sparse form (control points)
 /// @param modes   stacked_modes(model, ...)
 /// @param groups  control points of each group (disjoint)

@@ -38,8 +38,7 @@ struct DetailOptions {
   double active_expression_ridge = 0.1;
   /// Solve for ξ_ex too (false: neutral scan, ξ_ex = 0).
   bool expressions = true;
-  /// Relative residual at which the conjugate-gradient solve of the coupled system stops (1e-3:
-  /// on the MeshMonk scan 13 iterations instead of 1e-4's 18, the fit within 0.5 µm of it).
+  /// Relative residual at which the conjugate-gradient solve of the coupled system stops.
   double tolerance = 1e-3;
   int max_iterations = 200;
 };

@@ -19,26 +19,22 @@ namespace tsplinemm::fit {
 /// into β of the wrong expressions (with negative or > 1 weights) and partly into α. Fitting
 /// the finished surface once more with MAP-strength priors on both leaves the fit itself
 /// untouched and takes away only the expression the model's expressions explain at plausible
-/// weights, about alike in every unit (on the evaluation's expression scans the identity error
-/// drops by ~20 %), and never negative: the identity detail the identity modes lack otherwise
-/// leaks into negative weights of the expressions (on expression-free faces the neutral's error
-/// drops by ~30 % with β >= 0).
+/// weights, about alike in every unit, and never negative: the identity detail the identity
+/// modes lack otherwise leaks into negative weights of the expressions.
 struct SeparationOptions {
   bool enabled = true;
   double prior = 0.1;             ///< on the identity coefficients α
   double expression_prior = 0.1;  ///< on the expression coefficients β
   /// Of the units' β (SubspaceOptions::expression_coupling): strong enough that the units agree
-  /// on each whole-face blend shape's weight (10 let a unit's β of an open jaw fall to 0.5 of
-  /// the 0.7 the mouth showed, the rest of the opening left in the neutral face).
+  /// on each whole-face blend shape's weight (a weak coupling lets one unit's β of an open jaw
+  /// fall short of what the mouth shows, the rest of the opening left in the neutral face).
   double expression_coupling = 1000;
   bool nonnegative_expressions = true;  ///< β >= 0 (SubspaceOptions::nonnegative_expressions)
   /// The smallest weight taken for an expression (SubspaceOptions::min_expression_weight): one the
   /// separation finds weaker than this is identity detail or an expression the model lacks read
   /// as one of its own far more often than a real expression, so it stays in the neutral face.
-  /// On generated scans (evaluate.py, 10 of each) the neutral of expression-free faces fitted
-  /// with the expressions on came out 0.209 -> 0.136 % of the eye distance, and of expression
-  /// scans 0.655 -> 0.648 % (0.602 -> 0.566 % on 3 at another seed). The prior roughly halves the
-  /// weights found, so a true weight of ~0.25 is already left in the neutral face.
+  /// The prior shrinks the weights found, so a weak true expression is left in the neutral face
+  /// too.
   double min_expression_weight = 0.15;
   /// A neutral face has its mouth closed and its eyes at rest (paper Sec. 3.3.2): the identity
   /// detail (fit - identity part - expression) must not open or close them, so the gaps between
@@ -106,8 +102,8 @@ std::shared_ptr<IdentitySeparator> identity_separator(const FitProblem& problem,
 
 /// Makes and factorises the problem's separator on a thread of its own while a fit runs, when
 /// it is not factorised yet: a model's first fit (a one-shot command line call) then finds it
-/// ready instead of paying ~0.3-0.6 s for it at the end. The fit keeps the cores busy only
-/// ~1.3 of 2 on average, so the extra thread mostly uses what the fit leaves.
+/// ready instead of paying for it at the end. The fit does not keep every core busy, so the
+/// extra thread mostly uses what the fit leaves.
 /// @returns the thread's future (wait on it before returning from the fit, also on errors);
 ///          invalid when there is nothing to do
 std::future<void> factorise_separator_in_background(const FitProblem& problem,

@@ -28,7 +28,7 @@ struct KNearestNeighbors {
 /// KD-tree over a 3D point set (scan vertices, a point cloud, model samples).
 class PointCloudIndex {
  public:
-  /// Builds the tree (O(N log N), single-threaded; ~10 ms for 40k points).
+  /// Builds the tree (O(N log N), single-threaded).
   /// @param points    N x 3 finite positions, 1 <= N < 2^31; copied, so the caller's matrix may
   ///                  change or go away afterwards.
   /// @param leaf_size most points per tree leaf (nanoflann leaf_max_size), 1..1000; 10 by default

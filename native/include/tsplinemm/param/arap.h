@@ -3,8 +3,8 @@
 // Gortler, "A Local/Global Approach to Mesh Parameterization", SGP 2008) seeded with LSCM, and its
 // locally injective, reweighted form for the symmetric Dirichlet energy (SLIM; Rabinovich et al.
 // 2017). LSCM (lscm.h) is conformal, so it shrinks tube-like parts exponentially (the ICT-FaceKit
-// eyelid strips, ~4 cm deep into the eye sockets, end up with 3D/uv edge-length ratios 7.5 .. 444
-// apart); these maps keep lengths and areas as well as angles, which is what a quad-tree T-mesh
+// eyelid strips, deep into the eye sockets, end up far smaller in uv than the rest of the face);
+// these maps keep lengths and areas as well as angles, which is what a quad-tree T-mesh
 // over the uv (Peng et al. 2017, Sec. 3.1.1) needs to spend its control points evenly.
 #include <Eigen/Core>
 #include <vector>

@@ -14,7 +14,7 @@
 // by farthest-point sampling, each vertex blending its nearest nodes, nodes linked when their
 // geodesic regions touch. With max_nodes >= V every vertex is a node and this is exactly Amberg's
 // per-vertex formulation with the mesh edges as the stiffness graph; the graph keeps a 10k-vertex
-// template fast (the per-vertex 40k-unknown system costs ~0.5 s per factorisation). All
+// template fast (the per-vertex system, 4 V unknowns, is costly to factorise). All
 // coordinates are normalised by the template's centroid and RMS radius, so the options are unit
 // free. The sparsity pattern is fixed: it is analysed once, each stiffness step (or change of
 // weights) only refactorises numerically, and inner iterations with unchanged weights only
