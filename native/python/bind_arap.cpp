@@ -9,8 +9,8 @@
 #include <sstream>
 #include <string>
 
-#include "array_args.h"
 #include "bindings.h"
+#include "convert.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/param/arap.h"
 

@@ -12,8 +12,8 @@
 #include <string>
 #include <utility>
 
-#include "array_args.h"
 #include "bindings.h"
+#include "convert.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/geometry/kdtree.h"
 #include "tsplinemm/geometry/mesh_distance.h"
@@ -28,165 +28,6 @@
 
 namespace tsplinemm::python {
 namespace {
-
-using BoolVector = Eigen::Matrix<bool, Eigen::Dynamic, 1>;
-
-py::array as_array(const py::handle& obj, const std::string& what) {
-  try {
-    return py::module_::import("numpy").attr("asarray")(obj);
-  } catch (py::error_already_set& e) {
-    throw Error(what + " must be array-like: " + e.what());
-  }
-}
-
-void check_kind(const py::array& a, const std::string& what, bool integer, bool boolean = false) {
-  if (a.size() == 0) return;
-  const char kind = a.dtype().kind();
-  const bool ok = boolean   ? kind == 'b'
-                  : integer ? (kind == 'i' || kind == 'u')
-                            : (kind == 'f' || kind == 'i' || kind == 'u');
-  if (!ok)
-    throw Error(what + " must hold " +
-                (boolean   ? "booleans"
-                 : integer ? "integers"
-                           : "real numbers") +
-                ", got dtype " + std::string(py::str(a.dtype())));
-}
-
-// (n, cols) real array -> Eigen (copy). None -> (0, cols) when allowed.
-Eigen::MatrixXd real_matrix(const py::handle& obj, const std::string& what, py::ssize_t cols,
-                            bool allow_none = false) {
-  if (obj.is_none()) {
-    if (allow_none) return Eigen::MatrixXd(0, cols);
-    throw Error(what + " is required (an array of shape (n, " + std::to_string(cols) + "))");
-  }
-  const py::array raw = as_array(obj, what);
-  if (raw.size() == 0 && allow_none) return Eigen::MatrixXd(0, cols);
-  if (raw.ndim() != 2 || raw.shape(1) != cols)
-    throw Error(what + " must have shape (n, " + std::to_string(cols) + "), got " + shape_of(raw));
-  check_kind(raw, what, false);
-  using DoubleArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
-  const DoubleArray a = DoubleArray::ensure(raw);
-  if (!a) throw Error(what + " could not be converted to float64");
-  using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  return Eigen::Map<const RowMajor>(a.data(), a.shape(0), cols);
-}
-
-Eigen::MatrixX3d points3(const py::handle& obj, const std::string& what, bool allow_none = false) {
-  return real_matrix(obj, what, 3, allow_none);
-}
-
-Eigen::Vector3d vector3(const py::handle& obj, const std::string& what) {
-  const py::array raw = as_array(obj, what);
-  if (raw.ndim() != 1 || raw.shape(0) != 3)
-    throw Error(what + " must have shape (3,), got " + shape_of(raw));
-  check_kind(raw, what, false);
-  const auto a = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(raw);
-  return Eigen::Vector3d(a.at(0), a.at(1), a.at(2));
-}
-
-Eigen::Matrix3d matrix3(const py::handle& obj, const std::string& what) {
-  const py::array raw = as_array(obj, what);
-  if (raw.ndim() != 2 || raw.shape(0) != 3 || raw.shape(1) != 3)
-    throw Error(what + " must have shape (3, 3), got " + shape_of(raw));
-  return real_matrix(raw, what, 3);
-}
-
-Eigen::MatrixXi int_matrix(const py::handle& obj, const std::string& what, py::ssize_t cols,
-                           bool allow_none = false) {
-  if (obj.is_none()) {
-    if (allow_none) return Eigen::MatrixXi(0, cols);
-    throw Error(what + " is required (an integer array of shape (n, " + std::to_string(cols) +
-                "))");
-  }
-  const py::array raw = as_array(obj, what);
-  if (raw.size() == 0) return Eigen::MatrixXi(0, cols);
-  if (raw.ndim() != 2 || raw.shape(1) != cols)
-    throw Error(what + " must have shape (n, " + std::to_string(cols) + "), got " + shape_of(raw));
-  check_kind(raw, what, true);
-  const auto a = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>::ensure(raw);
-  if (!a) throw Error(what + " could not be converted to int64");
-  Eigen::MatrixXi out(a.shape(0), cols);
-  const std::int64_t* data = a.data();
-  for (py::ssize_t r = 0; r < a.shape(0); ++r) {
-    for (py::ssize_t c = 0; c < cols; ++c) {
-      const std::int64_t v = data[r * cols + c];
-      if (v < std::numeric_limits<int>::min() || v > std::numeric_limits<int>::max())
-        throw Error(what + " holds " + std::to_string(v) + ", outside the 32-bit index range");
-      out(r, c) = static_cast<int>(v);
-    }
-  }
-  return out;
-}
-
-Eigen::VectorXi int_vector(const py::handle& obj, const std::string& what) {
-  if (obj.is_none()) return Eigen::VectorXi(0);
-  const py::array raw = as_array(obj, what);
-  if (raw.size() == 0) return Eigen::VectorXi(0);
-  if (raw.ndim() != 1) throw Error(what + " must be 1-D, got shape " + shape_of(raw));
-  return int_matrix(raw.attr("reshape")(-1, 1), what, 1).col(0);
-}
-
-Eigen::VectorXd real_vector(const py::handle& obj, const std::string& what) {
-  if (obj.is_none()) return Eigen::VectorXd(0);
-  const py::array raw = as_array(obj, what);
-  if (raw.size() == 0) return Eigen::VectorXd(0);
-  if (raw.ndim() != 1) throw Error(what + " must be 1-D, got shape " + shape_of(raw));
-  return real_matrix(raw.attr("reshape")(-1, 1), what, 1).col(0);
-}
-
-BoolVector bool_vector(const py::handle& obj, const std::string& what) {
-  if (obj.is_none()) return BoolVector(0);
-  const py::array raw = as_array(obj, what);
-  if (raw.size() == 0) return BoolVector(0);
-  if (raw.ndim() != 1) throw Error(what + " must be 1-D, got shape " + shape_of(raw));
-  check_kind(raw, what, false, true);
-  const auto a = py::array_t<bool, py::array::c_style | py::array::forcecast>::ensure(raw);
-  BoolVector out(a.shape(0));
-  for (py::ssize_t i = 0; i < a.shape(0); ++i) out[i] = a.at(i);
-  return out;
-}
-
-// Options classes: keyword construction (unknown keywords are errors) and a readable repr.
-template <class T>
-T options_from_kwargs(const py::kwargs& kwargs) {
-  py::object instance = py::cast(T());
-  for (const auto& item : kwargs) {
-    const std::string key = py::str(item.first);
-    if (!py::hasattr(instance, key.c_str()) || key.rfind("_", 0) == 0)
-      throw Error("unknown option '" + key + "' for " +
-                  std::string(py::str(instance.get_type().attr("__name__"))));
-    instance.attr(key.c_str()) = item.second;
-  }
-  return instance.cast<T>();
-}
-
-template <class T>
-const T& options_or_default(const py::object& obj, const T& fallback) {
-  if (obj.is_none()) return fallback;
-  if (!py::isinstance<T>(obj))
-    throw Error("options must be a " + std::string(py::str(py::type::of<T>().attr("__name__"))) +
-                " (or None for the defaults), got " +
-                std::string(py::str(obj.get_type().attr("__name__"))));
-  return obj.cast<const T&>();
-}
-
-std::string fields_repr(const py::object& self, std::initializer_list<const char*> names) {
-  std::string out = "<" + std::string(py::str(self.get_type().attr("__name__")));
-  for (const char* name : names)
-    out += std::string(" ") + name + "=" + std::string(py::repr(self.attr(name)));
-  return out + ">";
-}
-
-registration::Similarity make_similarity(double scale, const py::object& rotation,
-                                         const py::object& translation) {
-  registration::Similarity s;
-  s.scale = scale;
-  if (!rotation.is_none()) s.rotation = matrix3(rotation, "rotation");
-  if (!translation.is_none()) s.translation = vector3(translation, "translation");
-  registration::validate_similarity(s, "Similarity");
-  return s;
-}
 
 void bind_similarity(py::module_& m) {
   py::class_<registration::Similarity>(
@@ -224,7 +65,7 @@ void bind_similarity(py::module_& m) {
       .def(
           "apply",
           [](const registration::Similarity& s, const py::object& points) -> py::object {
-            const py::array raw = as_array(points, "points");
+            const py::array raw = numpy_array(points, "points");
             if (raw.ndim() == 1) return py::cast(Eigen::Vector3d(s.apply(vector3(raw, "points"))));
             return py::cast(s.apply(points3(raw, "points")));
           },

@@ -10,6 +10,7 @@
 #include <limits>
 
 #include "bindings.h"
+#include "convert.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
@@ -19,81 +20,6 @@ namespace tsplinemm::python {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::string shape_text(const py::array& array) {
-  std::string text = "(";
-  for (py::ssize_t d = 0; d < array.ndim(); ++d) {
-    text += (d ? ", " : "") + std::to_string(array.shape(d));
-  }
-  return text + (array.ndim() == 1 ? ",)" : ")");
-}
-
-// np.asarray(value) with a ValueError naming the argument when it is not array-like, and a check
-// of shape (n, columns); None and empty arrays become an empty (0, columns) array.
-py::array as_checked_array(const py::handle& value, py::ssize_t columns, const char* what,
-                           bool integer) {
-  py::array array;
-  try {
-    array = py::module_::import("numpy").attr("asarray")(value);
-  } catch (py::error_already_set& e) {
-    throw py::value_error(std::string(what) + " must be an array-like of numbers: " + e.what());
-  }
-  if (array.size() == 0) return array;
-  if (array.ndim() != 2 || array.shape(1) != columns) {
-    throw py::value_error(std::string(what) + " must have shape (n, " + std::to_string(columns) +
-                          "), got " + shape_text(array));
-  }
-  const char kind = array.dtype().kind();
-  const bool ok =
-      integer ? (kind == 'i' || kind == 'u') : (kind == 'f' || kind == 'i' || kind == 'u');
-  if (!ok) {
-    throw py::value_error(std::string(what) + " must hold " +
-                          (integer ? "integers" : "real numbers") + ", got dtype " +
-                          std::string(py::str(array.dtype())));
-  }
-  return array;
-}
-
-template <int Columns>
-Eigen::Matrix<double, Eigen::Dynamic, Columns> to_double_matrix(const py::handle& value,
-                                                                const char* what) {
-  Eigen::Matrix<double, Eigen::Dynamic, Columns> out(0, Columns);
-  if (value.is_none()) return out;
-  const py::array array = as_checked_array(value, Columns, what, /*integer=*/false);
-  if (array.size() == 0) return out;
-  const auto values = py::array_t<double, py::array::forcecast>::ensure(array);
-  if (!values) throw py::value_error(std::string(what) + " cannot be read as float64");
-  const auto view = values.template unchecked<2>();
-  out.resize(view.shape(0), Columns);
-  for (py::ssize_t i = 0; i < view.shape(0); ++i) {
-    for (int k = 0; k < Columns; ++k) out(i, k) = view(i, k);
-  }
-  return out;
-}
-
-template <int Columns>
-Eigen::Matrix<int, Eigen::Dynamic, Columns> to_int_matrix(const py::handle& value,
-                                                          const char* what) {
-  Eigen::Matrix<int, Eigen::Dynamic, Columns> out(0, Columns);
-  if (value.is_none()) return out;
-  const py::array array = as_checked_array(value, Columns, what, /*integer=*/true);
-  if (array.size() == 0) return out;
-  const auto values = py::array_t<int64_t, py::array::forcecast>::ensure(array);
-  if (!values) throw py::value_error(std::string(what) + " cannot be read as integers");
-  const auto view = values.template unchecked<2>();
-  out.resize(view.shape(0), Columns);
-  for (py::ssize_t i = 0; i < view.shape(0); ++i) {
-    for (int k = 0; k < Columns; ++k) {
-      const int64_t v = view(i, k);
-      if (v < std::numeric_limits<int>::min() || v > std::numeric_limits<int>::max()) {
-        throw py::value_error(std::string(what) + " holds " + std::to_string(v) +
-                              ", outside the 32-bit index range");
-      }
-      out(i, k) = static_cast<int>(v);
-    }
-  }
-  return out;
-}
 
 io::Mesh make_mesh(const py::object& vertices, const py::object& faces, const py::object& normals,
                    const py::object& polygons) {
@@ -224,7 +150,7 @@ void bind_landmarks(py::module_& m) {
             (index_array.size() > 0 && index_array.dtype().kind() != 'i' &&
              index_array.dtype().kind() != 'u')) {
           throw py::value_error("indices must be a 1-D integer array, got shape " +
-                                shape_text(index_array));
+                                shape_of(index_array));
         }
         const Eigen::MatrixXi as_column =
             to_int_matrix<1>(index_array.attr("reshape")(-1, 1), "indices");

@@ -8,8 +8,8 @@
 #include <sstream>
 #include <string>
 
-#include "array_args.h"
 #include "bindings.h"
+#include "convert.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/param/lscm.h"
 

@@ -6,6 +6,7 @@
 #include <map>
 
 #include "bindings.h"
+#include "convert.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/spline/basis.h"
 #include "tsplinemm/spline/tmesh.h"
@@ -29,13 +30,6 @@ BasisQuantity quantity_from_name(const std::string& name) {
     throw Error("unknown basis quantity '" + name +
                 "' (use value, d_s, d_t, d_ss, d_tt, d_st, laplacian or raw_value)");
   return it->second;
-}
-
-Eigen::MatrixX2d as_points(const Eigen::MatrixXd& a, const char* what) {
-  if (a.cols() != 2)
-    throw Error(std::string(what) + " must be an array of shape (m, 2), got (" +
-                std::to_string(a.rows()) + ", " + std::to_string(a.cols()) + ")");
-  return a;
 }
 
 spline::Rect as_rect(const std::array<double, 4>& r) {
