@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/median.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/io/mesh_io.h"
@@ -48,8 +49,7 @@ Eigen::VectorXd expression_activity(const model::Model& model) {
     rms(i) = std::sqrt(model.expression_basis.middleRows<3>(3 * i).squaredNorm() /
                        model.expression_modes());
   std::vector<double> sorted(rms.data(), rms.data() + n);
-  std::nth_element(sorted.begin(), sorted.begin() + (9 * n) / 10, sorted.end());
-  const double high = sorted[(9 * n) / 10];
+  const double high = nth_value(sorted, (9 * n) / 10);
   return high > 0 ? Eigen::VectorXd((rms / high).cwiseMin(1.0)) : rms;
 }
 

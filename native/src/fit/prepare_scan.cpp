@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/median.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/geometry/kdtree.h"
 #include "tsplinemm/geometry/mesh_edges.h"
@@ -55,10 +56,6 @@ std::vector<int> even_selection(int count, int budget) {
 std::pair<Eigen::RowVector3d, double> robust_centre_and_radius(const Eigen::MatrixX3d& points) {
   const int n = static_cast<int>(points.rows());
   const std::vector<int> sample = even_selection(n, 20000);
-  auto median = [](std::vector<double>& v) {
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    return v[v.size() / 2];
-  };
   Eigen::RowVector3d mid;
   std::vector<double> values(sample.size());
   for (int c = 0; c < 3; ++c) {

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/median.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/shape_units.h"
@@ -87,13 +88,6 @@ Eigen::MatrixXd reverse_compute(const spline::Basis& basis, const spline::Sparse
   if (solver.info() != Eigen::Success)
     throw Error("reverse computation: the normal equations could not be factorised");
   return solver.solve(Eigen::MatrixXd(bt * targets));
-}
-
-double percentile(std::vector<double> v, double q) {
-  if (v.empty()) return 0;
-  const size_t k = std::min(v.size() - 1, static_cast<size_t>(q * (v.size() - 1) + 0.5));
-  std::nth_element(v.begin(), v.begin() + k, v.end());
-  return v[k];
 }
 
 // Landmark groups, to say where the largest reconstruction errors sit.
@@ -240,7 +234,7 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   double sum = 0;
   for (double e : errors) sum += e;
   rep.mean_error_pct = sum / narrow;
-  rep.p95_error_pct = percentile(errors, 0.95);
+  rep.p95_error_pct = quantile(errors, 0.95);
   rep.max_error_pct = *std::max_element(errors.begin(), errors.end());
   auto mode_error = [&](int first, int count) {
     if (count == 0) return 0.0;

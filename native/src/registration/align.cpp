@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/median.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/geometry/normals.h"
 
@@ -42,14 +43,6 @@ Eigen::MatrixX3d take_rows(const Eigen::MatrixX3d& m, const std::vector<int>& ro
   Eigen::MatrixX3d out(static_cast<Eigen::Index>(rows.size()), 3);
   for (size_t i = 0; i < rows.size(); ++i) out.row(static_cast<Eigen::Index>(i)) = m.row(rows[i]);
   return out;
-}
-
-// Value at fraction q (0..1) of the sorted values (nearest rank), on a copy.
-double quantile(std::vector<double> values, double q) {
-  if (values.empty()) return 0;
-  const size_t k = std::min(values.size() - 1, static_cast<size_t>(q * (values.size() - 1) + 0.5));
-  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(k), values.end());
-  return values[k];
 }
 
 void check_finite(const Eigen::MatrixX3d& m, const std::string& what) {
