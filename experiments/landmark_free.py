@@ -61,7 +61,7 @@ def main():
         pose = syn.random_pose(rng, units=10.0)
         truth = syn.apply(pose, posed)
         eye = np.linalg.norm(truth[syn.EYE_CORNERS[0]] - truth[syn.EYE_CORNERS[1]])
-        near = np.linalg.norm(truth[:syn.NARROW_VERTICES, None] - truth[fk.landmarks68[48:68]][None], axis=2)
+        near = np.linalg.norm(truth[:syn.NARROW_VERTICES, None] - truth[fk.landmarks68[tsm.ibug.OUTER_LIP_FIRST:]][None], axis=2)
         mouth = near.min(axis=1) < 0.3 * eye
         scan = {"expressions": expressions}
         for key, on in (("jaw_start", 1), ("mean_face_start", 0)):

@@ -77,7 +77,7 @@ def main():
         mm = out / "meshmonk"
         mm.mkdir(parents=True, exist_ok=True)
         rows = np.loadtxt(Path(a.scans) / "DemoFaceLandmarks.csv", delimiter=",")
-        tsm.write_landmarks(str(mm / "landmarks.txt"), np.array([39, 42, 30, 48, 54]), rows)
+        tsm.write_landmarks(str(mm / "landmarks.txt"), np.array(tsm.ibug.FIVE_POINTS), rows)
         report = fit(cli, a.model, scan, mm / "landmarks.txt", mm)
         # Exact distance of the fitted vertices to the scan's surface. "Skin" = the narrow face
         # area's vertices in ICT-FaceKit's own fitting set (idx_to_fitting_verts), i.e. without

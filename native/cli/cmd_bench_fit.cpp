@@ -13,6 +13,7 @@
 
 #include "commands.h"
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/ibug.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
 #include "tsplinemm/io/landmarks.h"
@@ -128,8 +129,9 @@ SyntheticScan synthesise(const model::Model& m, const spline::Basis& basis, int 
     s.landmarks.indices(j) = ids[j];
   }
   s.landmarks.positions = pose(basis.matrix(lp) * control);
-  s.eye_distance =
-      (s.truth.row(m.landmark_vertices(36)) - s.truth.row(m.landmark_vertices(45))).norm();
+  s.eye_distance = (s.truth.row(m.landmark_vertices(ibug::kRightEyeOuter)) -
+                    s.truth.row(m.landmark_vertices(ibug::kLeftEyeOuter)))
+                       .norm();
   return s;
 }
 

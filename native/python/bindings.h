@@ -12,4 +12,6 @@ void bind_io(py::module_& m);
 void bind_model(py::module_& m);
 void bind_fit(py::module_& m);
 void bind_fit_blocks(py::module_& m);
+/// Adds the submodule ibug (core/ibug.h).
+void bind_ibug(py::module_& m);
 }  // namespace tsplinemm::python

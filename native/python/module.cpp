@@ -15,4 +15,5 @@ PYBIND11_MODULE(_tsplinemm, m) {
   tsplinemm::python::bind_model(m);
   tsplinemm::python::bind_fit(m);
   tsplinemm::python::bind_fit_blocks(m);
+  tsplinemm::python::bind_ibug(m);
 }

@@ -11,6 +11,14 @@ NARROW_VERTICES = 6706
 EYE_CORNERS = (1507, 3721)  # iBUG 36 and 45 in ICT's topology
 
 
+def ibug():
+    """The native module's iBUG-68 numbering (_tsplinemm.ibug); imported when first needed, so
+    callers can put the build folder on sys.path after importing this module."""
+    import _tsplinemm
+
+    return _tsplinemm.ibug
+
+
 def face_triangles(facekit, count=FACE_VERTICES):
     f = facekit.faces
     keep = (f < count).all(axis=1) | ((f[:, :3] < count).all(axis=1) & (f[:, 3] == -1))
@@ -67,7 +75,7 @@ def apply(m, points):
 
 def landmark_clicks(facekit, posed_vertices, rng, noise_fraction=0.01, indices=None):
     """iBUG-68 landmark positions with click noise (fraction of the eye-corner distance)."""
-    indices = np.arange(68) if indices is None else np.asarray(indices)
+    indices = np.arange(ibug().COUNT) if indices is None else np.asarray(indices)
     eye = np.linalg.norm(posed_vertices[EYE_CORNERS[0]] - posed_vertices[EYE_CORNERS[1]])
     pos = posed_vertices[facekit.landmarks68[indices]]
     return indices, pos + rng.normal(scale=noise_fraction * eye / np.sqrt(3), size=pos.shape)
@@ -110,7 +118,7 @@ def cut_lip_hole(facekit, vertices, faces, truth, radius):
     """The scan (vertices, triangles) with a hole of `radius` x the eye-corner distance cut
     between the lips of the true surface (`truth`, template vertices), as scanners leave there."""
     eye = np.linalg.norm(truth[EYE_CORNERS[0]] - truth[EYE_CORNERS[1]])
-    lips = truth[facekit.landmarks68[[62, 66]]].mean(axis=0)
+    lips = truth[facekit.landmarks68[[ibug().INNER_UPPER_LIP, ibug().INNER_LOWER_LIP]]].mean(axis=0)
     kept = np.linalg.norm(vertices - lips, axis=1) > radius * eye
     remap = np.cumsum(kept) - 1
     return vertices[kept], remap[faces[kept[faces].all(axis=1)]]

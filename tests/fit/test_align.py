@@ -358,7 +358,9 @@ def test_icp_rejects_bad_input(tsm, ict_face):
 
 def test_landmark_similarity_exact_and_mirror_detection(tsm, ict_face):
     vertices, _ = ict_face
-    ibug = np.array([30, 36, 39, 42, 45, 48, 54, 8])
+    n = tsm.ibug
+    ibug = np.array([n.NOSE_TIP, n.RIGHT_EYE_OUTER, n.RIGHT_EYE_INNER, n.LEFT_EYE_INNER, n.LEFT_EYE_OUTER,
+                     n.MOUTH_RIGHT, n.MOUTH_LEFT, n.CHIN])
     ict = np.array([ICT_NOSE_TIP, 1507, 1528, 3742, 3721, 5708, 6213, 966])
     model = vertices[ict]
     rng = np.random.default_rng(12)
@@ -397,7 +399,7 @@ def test_landmark_similarity_meshmonk_scan(tsm, ict_face, scan_dir):
     scan = np.loadtxt(scan_dir / "DemoFaceLandmarks.csv", delimiter=",")
     model = vertices[[ICT_INNER_EYE_CORNERS[0], ICT_INNER_EYE_CORNERS[1], ICT_NOSE_TIP,
                       ICT_MOUTH_CORNERS[0], ICT_MOUTH_CORNERS[1]]]
-    ibug = np.array([39, 42, 30, 48, 54])
+    ibug = np.array(tsm.ibug.FIVE_POINTS)
     options = tsm.LandmarkAlignOptions(mirror_rows=tsm.ibug68_mirror_rows(ibug))
     found, report = tsm.landmark_similarity(model, scan, options)
     assert 8 < found.scale < 13  # cm -> mm for an adult face
@@ -424,7 +426,25 @@ def test_landmark_similarity_rejects_bad_sets(tsm):
 def test_ibug68_mirror_is_an_involution(tsm):
     rows = tsm.ibug68_mirror_rows(np.arange(68))
     np.testing.assert_array_equal(rows[rows], np.arange(68))
-    assert rows[36] == 45 and rows[48] == 54 and rows[30] == 30 and rows[0] == 16
+    n = tsm.ibug
+    assert rows[n.RIGHT_EYE_OUTER] == n.LEFT_EYE_OUTER and rows[n.MOUTH_RIGHT] == n.MOUTH_LEFT
+    assert rows[n.NOSE_TIP] == n.NOSE_TIP and rows[n.JAW_FIRST] == n.JAW_LAST
+
+
+def test_ibug_names_are_the_multipie_numbers(tsm):
+    """_tsplinemm.ibug (core/ibug.h) against the iBUG-68 / Multi-PIE markup, 0-based."""
+    n = tsm.ibug
+    assert n.COUNT == 68 and (n.JAW_FIRST, n.CHIN, n.JAW_LAST) == (0, 8, 16)
+    assert (n.RIGHT_BROW_FIRST, n.RIGHT_BROW_INNER, n.LEFT_BROW_INNER, n.LEFT_BROW_LAST) == (17, 21, 22, 26)
+    assert (n.NOSE_TIP, n.RIGHT_NOSTRIL, n.NOSE_BOTTOM, n.LEFT_NOSTRIL) == (30, 31, 33, 35)
+    assert (n.RIGHT_EYE_OUTER, n.RIGHT_EYE_INNER, n.LEFT_EYE_INNER, n.LEFT_EYE_OUTER) == (36, 39, 42, 45)
+    assert (n.RIGHT_EYE_FIRST, n.RIGHT_EYE_LAST, n.LEFT_EYE_FIRST, n.LEFT_EYE_LAST) == (36, 41, 42, 47)
+    assert (n.RIGHT_LOWER_LID_FIRST, n.RIGHT_LOWER_LID_LAST) == (40, 41)
+    assert (n.LEFT_LOWER_LID_FIRST, n.LEFT_LOWER_LID_LAST) == (46, 47)
+    assert (n.MOUTH_RIGHT, n.UPPER_LIP_TOP, n.MOUTH_LEFT, n.LOWER_LIP_BOTTOM) == (48, 51, 54, 57)
+    assert (n.OUTER_LIP_FIRST, n.OUTER_LIP_LAST, n.INNER_LIP_FIRST, n.INNER_LIP_LAST) == (48, 59, 60, 67)
+    assert (n.INNER_UPPER_LIP, n.INNER_LOWER_LIP) == (62, 66)
+    assert n.EYE_CORNERS == (36, 45) and n.FIVE_POINTS == (39, 42, 30, 48, 54)
 
 
 # ---------------------------------------------------------------------------------------------

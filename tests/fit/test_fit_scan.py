@@ -10,11 +10,6 @@ import pytest
 
 import synthetic as syn
 
-# Left-right counterpart of each iBUG-68 landmark.
-MIRROR = list(range(16, -1, -1)) + list(range(26, 16, -1)) + [27, 28, 29, 30, 35, 34, 33, 32, 31] + \
-    [45, 44, 43, 42, 47, 46, 39, 38, 37, 36, 41, 40] + [54, 53, 52, 51, 50, 49, 48, 59, 58, 57, 56, 55] + \
-    [64, 63, 62, 61, 60, 67, 66, 65]
-
 
 @pytest.fixture(scope="module")
 def facekit(tsm, ict_dir):
@@ -191,7 +186,7 @@ def landmark_free_mouth_errors(fitter, facekit, seed, expressions, tuning_key):
     pose = syn.random_pose(rng, units=10)
     truth = syn.apply(pose, posed)
     eye = np.linalg.norm(truth[1507] - truth[3721])
-    mouth = np.linalg.norm(truth[:6706, None] - truth[facekit.landmarks68[48:68]][None], axis=2).min(1) < 0.3 * eye
+    mouth = np.linalg.norm(truth[:6706, None] - truth[facekit.landmarks68[syn.ibug().OUTER_LIP_FIRST:]][None], axis=2).min(1) < 0.3 * eye
     errors, reports = {}, {}
     for on in (0, 1):
         r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-su", tuning={tuning_key: on})
@@ -427,7 +422,7 @@ def test_bad_scans_raise_clear_errors(tsm, fitter, neutral_scan):
     with pytest.raises(ValueError, match="must include"):
         fitter.fit(s["vertices"], s["faces"], s["indices"][:30], s["landmarks"][:30])
     # Left and right swapped.
-    swapped = s["landmarks"][[MIRROR[int(i)] for i in s["indices"]]]
+    swapped = s["landmarks"][tsm.ibug68_mirror_rows(s["indices"])]
     with pytest.raises(ValueError, match="mirrored"):
         fitter.fit(s["vertices"], s["faces"], s["indices"], swapped)
     # A box is not a face.

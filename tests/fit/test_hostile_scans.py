@@ -86,11 +86,11 @@ def test_large_point_clouds_are_subsampled_to_the_budget(tsm, fitter, facekit, n
     assert score(tsm, facekit, r, s)["surface_pct"] < 3 * baseline + 0.1
 
 
-def test_landmarks_outside_the_scan_are_refused(fitter, neutral_scan):
+def test_landmarks_outside_the_scan_are_refused(tsm, fitter, neutral_scan):
     s = neutral_scan
     moved = s["landmarks"].copy()
-    moved[list(s["indices"]).index(30)] += 3 * s["eye"]
-    with pytest.raises(ValueError, match="landmark 30 is .* away from the scan"):
+    moved[list(s["indices"]).index(tsm.ibug.NOSE_TIP)] += 3 * s["eye"]
+    with pytest.raises(ValueError, match=f"landmark {tsm.ibug.NOSE_TIP} is .* away from the scan"):
         fit(fitter, s, landmarks=moved)
 
 
@@ -147,7 +147,7 @@ def test_sparse_point_clouds_fit(tsm, fitter, scan_dir):
     rows = np.loadtxt(scan_dir / "DemoFaceLandmarks.csv", delimiter=",")
     surface = tsm.MeshDistance(mesh.vertices, mesh.faces)
     keep = np.random.default_rng(0).choice(len(mesh.vertices), 1500, replace=False)
-    r = fitter.fit(np.asarray(mesh.vertices)[keep], None, np.array([39, 42, 30, 48, 54]), rows,
+    r = fitter.fit(np.asarray(mesh.vertices)[keep], None, np.array(tsm.ibug.FIVE_POINTS), rows,
                    identity_only=True)
     icp = r["report"]["icp"]
     assert icp["median_distance_pct_of_eye_distance"] > 6 and icp["scan_spacing_pct_of_eye_distance"] > 5

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "tsplinemm/core/ibug.h"
 #include "tsplinemm/geometry/normals.h"
 #include "tsplinemm/model/morphable_model.h"
 
@@ -41,8 +42,8 @@ JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode,
         Eigen::VectorXd(), pairing);
     // Mean distance with every sample clamped (unpaired ones count the clamp): an opening that
     // puts the lips into the mouth's gap, or the chin beyond the scan's, pays for it.
-    const double eye = p.scale * (surface.row(problem.landmark_samples(36)) -
-                                  surface.row(problem.landmark_samples(45)))
+    const double eye = p.scale * (surface.row(problem.landmark_samples(ibug::kRightEyeOuter)) -
+                                  surface.row(problem.landmark_samples(ibug::kLeftEyeOuter)))
                                      .norm();
     const double clamp = options.clamp * eye;
     double sum = 0;

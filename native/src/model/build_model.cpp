@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/ibug.h"
 #include "tsplinemm/core/median.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/io/mesh_io.h"
@@ -20,7 +21,6 @@ namespace {
 
 constexpr int kFullFaceVertices = 9409;    // ICT face area: vertices 0..9408
 constexpr int kNarrowFaceVertices = 6706;  // ICT narrow face area: vertices 0..6705
-constexpr int kRightEyeOuter = 36, kLeftEyeOuter = 45, kNoseTip = 30;
 
 // The ICT notice that travels with everything derived from ICT-FaceKit (MIT).
 constexpr const char* kIctNotice =
@@ -92,10 +92,10 @@ Eigen::MatrixXd reverse_compute(const spline::Basis& basis, const spline::Sparse
 
 // Landmark groups, to say where the largest reconstruction errors sit.
 const char* landmark_group(int landmark) {
-  if (landmark <= 16) return "jaw line";
-  if (landmark <= 26) return "brows";
-  if (landmark <= 35) return "nose";
-  if (landmark <= 47) return "eyes";
+  if (landmark <= ibug::kJawLast) return "jaw line";
+  if (landmark <= ibug::kLeftBrowLast) return "brows";
+  if (landmark <= ibug::kLeftNostril) return "nose";
+  if (landmark <= ibug::kLeftEyeLast) return "eyes";
   return "mouth";
 }
 
@@ -110,7 +110,7 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
       std::min(total_vertices,
                options.region == FaceRegion::narrow ? kNarrowFaceVertices : kFullFaceVertices);
   if (facekit.landmarks68.size() != 68) throw Error("the source model has no 68 landmarks");
-  for (int k : {kRightEyeOuter, kLeftEyeOuter, kNoseTip})
+  for (int k : {ibug::kRightEyeOuter, ibug::kLeftEyeOuter, ibug::kNoseTip})
     if (facekit.landmarks68(k) >= region_vertices)
       throw Error("landmark " + std::to_string(k) + " lies outside the face region");
   if (options.target_control_points < 16 && options.max_points_per_cell <= 0)
@@ -129,7 +129,8 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   const auto open = std::find(names.begin(), names.end(), options.parameterisation_expression);
   if (!options.parameterisation_expression.empty() && open != names.end())
     shape += facekit.expression_modes[open - names.begin()].topRows(region_vertices);
-  const int pin_a = facekit.landmarks68(kRightEyeOuter), pin_b = facekit.landmarks68(kLeftEyeOuter);
+  const int pin_a = facekit.landmarks68(ibug::kRightEyeOuter),
+            pin_b = facekit.landmarks68(ibug::kLeftEyeOuter);
   const auto t_param = Clock::now();
   // All-quad regions go in as quads: the flatteners split each along its shorter diagonal.
   const bool all_quads = (model.template_faces.col(3).array() >= 0).all();
@@ -138,7 +139,7 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
                             ? param::lscm(shape, flat_faces, pin_a, pin_b)
                             : param::arap_parameterisation(shape, flat_faces, pin_a, pin_b);
   // Forehead toward +t (the nose tip below the eye line), whatever LSCM's orientation.
-  if (uv(facekit.landmarks68(kNoseTip), 1) > 0) uv.col(1) *= -1.0;
+  if (uv(facekit.landmarks68(ibug::kNoseTip), 1) > 0) uv.col(1) *= -1.0;
   model.template_params = uv;
   model.landmark_vertices = facekit.landmarks68;
   model.landmark_params.resize(68, 2);
