@@ -24,6 +24,7 @@ void bind_ibug(py::module_& m) {
       {"LEFT_BROW_LAST", ibug::kLeftBrowLast},
       {"RIGHT_BROW_INNER", ibug::kRightBrowInner},
       {"LEFT_BROW_INNER", ibug::kLeftBrowInner},
+      {"NOSE_BRIDGE_TOP", ibug::kNoseBridgeTop},
       {"NOSE_TIP", ibug::kNoseTip},
       {"NOSE_BOTTOM", ibug::kNoseBottom},
       {"RIGHT_NOSTRIL", ibug::kRightNostril},

@@ -436,7 +436,7 @@ def test_ibug_names_are_the_multipie_numbers(tsm):
     n = tsm.ibug
     assert n.COUNT == 68 and (n.JAW_FIRST, n.CHIN, n.JAW_LAST) == (0, 8, 16)
     assert (n.RIGHT_BROW_FIRST, n.RIGHT_BROW_INNER, n.LEFT_BROW_INNER, n.LEFT_BROW_LAST) == (17, 21, 22, 26)
-    assert (n.NOSE_TIP, n.RIGHT_NOSTRIL, n.NOSE_BOTTOM, n.LEFT_NOSTRIL) == (30, 31, 33, 35)
+    assert (n.NOSE_BRIDGE_TOP, n.NOSE_TIP, n.RIGHT_NOSTRIL, n.NOSE_BOTTOM, n.LEFT_NOSTRIL) == (27, 30, 31, 33, 35)
     assert (n.RIGHT_EYE_OUTER, n.RIGHT_EYE_INNER, n.LEFT_EYE_INNER, n.LEFT_EYE_OUTER) == (36, 39, 42, 45)
     assert (n.RIGHT_EYE_FIRST, n.RIGHT_EYE_LAST, n.LEFT_EYE_FIRST, n.LEFT_EYE_LAST) == (36, 41, 42, 47)
     assert (n.RIGHT_LOWER_LID_FIRST, n.RIGHT_LOWER_LID_LAST) == (40, 41)

@@ -11,6 +11,7 @@ constexpr int kJawFirst = 0, kJawLast = 16;  ///< the jaw line, from the right e
 constexpr int kChin = 8;                     ///< the jaw line's midpoint
 constexpr int kRightBrowFirst = 17, kLeftBrowLast = 26;  ///< the brows, 17..21 and 22..26
 constexpr int kRightBrowInner = 21, kLeftBrowInner = 22;
+constexpr int kNoseBridgeTop = 27;                    ///< the start of the nose bridge 27..30
 constexpr int kNoseTip = 30;                          ///< the end of the nose bridge 27..30
 constexpr int kNoseBottom = 33;                       ///< the midpoint of the nostrils' line 31..35
 constexpr int kRightNostril = 31, kLeftNostril = 35;  ///< the ends of the nostrils' line
