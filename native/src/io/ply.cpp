@@ -2,6 +2,7 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <type_traits>
 #include <vector>
 
 #include "mesh_formats.h"
@@ -59,7 +60,10 @@ bool is_integer_type(PlyType type) {
   return type != PlyType::kFloat32 && type != PlyType::kFloat64;
 }
 
-double load_ply_value(PlyType type, const char* p, bool swap) {
+// One value of a PLY type as R: any type as double; as int64_t the integer types only (list
+// counts and vertex indices are checked to be integer types), 0 for the floating-point ones.
+template <typename R>
+R load_ply(PlyType type, const char* p, bool swap) {
   switch (type) {
     case PlyType::kInt8:
       return load<int8_t>(p, swap);
@@ -74,31 +78,21 @@ double load_ply_value(PlyType type, const char* p, bool swap) {
     case PlyType::kUint32:
       return load<uint32_t>(p, swap);
     case PlyType::kFloat32:
-      return load<float>(p, swap);
+      if constexpr (std::is_floating_point_v<R>) return load<float>(p, swap);
+      return 0;
     case PlyType::kFloat64:
-      return load<double>(p, swap);
+      if constexpr (std::is_floating_point_v<R>) return load<double>(p, swap);
+      return 0;
   }
   return 0;
 }
 
-// Integer-typed values only (list counts and vertex indices are checked to be integer types).
+double load_ply_value(PlyType type, const char* p, bool swap) {
+  return load_ply<double>(type, p, swap);
+}
+
 int64_t load_ply_integer(PlyType type, const char* p, bool swap) {
-  switch (type) {
-    case PlyType::kInt8:
-      return load<int8_t>(p, swap);
-    case PlyType::kUint8:
-      return load<uint8_t>(p, swap);
-    case PlyType::kInt16:
-      return load<int16_t>(p, swap);
-    case PlyType::kUint16:
-      return load<uint16_t>(p, swap);
-    case PlyType::kInt32:
-      return load<int32_t>(p, swap);
-    case PlyType::kUint32:
-      return load<uint32_t>(p, swap);
-    default:
-      return 0;
-  }
+  return load_ply<int64_t>(type, p, swap);
 }
 
 struct PlyProperty {
