@@ -9,7 +9,7 @@
 #include <string>
 
 #include "bindings.h"
-#include "json_objects.h"
+#include "convert.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/fit_scan.h"
 #include "tsplinemm/json/fit_json.h"

@@ -6,6 +6,8 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/ibug.h"
+#include "tsplinemm/core/median.h"
 #include "tsplinemm/geometry/kdtree.h"
 #include "tsplinemm/geometry/normals.h"
 #include "tsplinemm/registration/landmark_align.h"
@@ -17,7 +19,7 @@ using registration::Similarity;
 
 // Landmarks every fit with landmarks needs: nose tip and mouth corners, plus the outer (36, 45)
 // or the inner (39, 42) eye corners.
-constexpr int kRequiredLandmarks[] = {30, 48, 54};
+constexpr int kRequiredLandmarks[] = {ibug::kNoseTip, ibug::kMouthRight, ibug::kMouthLeft};
 
 // The scan's typical point spacing where the posed samples meet it: the median distance from
 // the scan points nearest to (a subset of) the samples to their own nearest neighbours.
@@ -34,8 +36,7 @@ double point_spacing(const Eigen::MatrixX3d& posed_samples,
   if (neighbours.squared_distances.cols() < 2) return 0;
   std::vector<double> d(neighbours.squared_distances.rows());
   for (size_t i = 0; i < d.size(); ++i) d[i] = std::sqrt(neighbours.squared_distances(i, 1));
-  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-  return d[d.size() / 2];
+  return median(d);
 }
 
 // Landmarks must lie on (or near) the scan: a landmark far from every scan point is a wrong file,
@@ -48,8 +49,10 @@ void check_landmarks_on_scan(const io::Landmarks& landmarks, const Similarity& f
         return Eigen::Vector3d(landmarks.positions.row(k).transpose());
     return std::nullopt;
   };
-  const bool outer = position(36) && position(45);
-  const double eye = (*position(outer ? 36 : 39) - *position(outer ? 45 : 42)).norm();
+  const bool outer = position(ibug::kRightEyeOuter) && position(ibug::kLeftEyeOuter);
+  const double eye = (*position(outer ? ibug::kRightEyeOuter : ibug::kRightEyeInner) -
+                      *position(outer ? ibug::kLeftEyeOuter : ibug::kLeftEyeInner))
+                         .norm();
   if (!(eye > 0)) throw Error("the eye-corner landmarks are at the same position");
   for (int k = 0; k < landmarks.indices.size(); ++k) {
     double d2 = 0;
@@ -68,9 +71,10 @@ void check_required_landmarks(const io::Landmarks& landmarks) {
   auto has = [&](int i) { return (landmarks.indices.array() == i).any(); };
   for (int required : kRequiredLandmarks)
     if (!has(required)) missing.push_back(required);
-  if (!(has(36) && has(45)) && !(has(39) && has(42))) {
-    if (!has(36)) missing.push_back(36);
-    if (!has(45)) missing.push_back(45);
+  if (!(has(ibug::kRightEyeOuter) && has(ibug::kLeftEyeOuter)) &&
+      !(has(ibug::kRightEyeInner) && has(ibug::kLeftEyeInner))) {
+    if (!has(ibug::kRightEyeOuter)) missing.push_back(ibug::kRightEyeOuter);
+    if (!has(ibug::kLeftEyeOuter)) missing.push_back(ibug::kLeftEyeOuter);
   }
   if (missing.empty()) return;
   std::string list;
@@ -260,8 +264,8 @@ ScanAlignment align_scan(const FitProblem& problem, PreparedScan& prepared,
   MeanFace mean;
   mean.surface = problem.basis * model.mean;
   mean.normals = geometry::vertex_normals(mean.surface, problem.sample_faces);
-  mean.eye_distance = (mean.surface.row(problem.landmark_samples(36)) -
-                       mean.surface.row(problem.landmark_samples(45)))
+  mean.eye_distance = (mean.surface.row(problem.landmark_samples(ibug::kRightEyeOuter)) -
+                       mean.surface.row(problem.landmark_samples(ibug::kLeftEyeOuter)))
                           .norm();
   ScanAlignment out;
   out.with_landmarks = landmarks && landmarks->indices.size() > 0;

@@ -1,8 +1,8 @@
 #include "tsplinemm/fit/round_targets.h"
 
-#include <algorithm>
 #include <vector>
 
+#include "tsplinemm/core/median.h"
 #include "tsplinemm/core/timing.h"
 
 namespace tsplinemm::fit {
@@ -59,8 +59,7 @@ RoundTargets TargetFinder::find(const Eigen::MatrixX3d& surface,
     for (int j = 0; j < weights.size(); ++j)
       if (weights(j) > 0) d.push_back(c.distances(j));
     if (!d.empty()) {
-      std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-      const double limit = options_.trim_factor * d[d.size() / 2];
+      const double limit = options_.trim_factor * median(d);
       for (int j = 0; j < weights.size(); ++j)
         if (c.distances(j) > limit) weights(j) = 0;
     }

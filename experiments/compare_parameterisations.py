@@ -2,7 +2,7 @@
 """Mean-face reconstruction error of LSCM vs the area-aware parameterisation at equal
 control-point budgets (README table). Errors: % of the eye-corner distance over vertices 0..6705.
 
-    /usr/bin/python3 scripts/compare_parameterisations.py [--budgets 1000 2000 3000]
+    /usr/bin/python3 experiments/compare_parameterisations.py [--budgets 1000 2000 3000]
 """
 import argparse
 import os
@@ -22,7 +22,7 @@ def main():
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
 
-    fk = tsm.read_facekit(a.ict, identity_modes=0, expressions=["jawOpen"])
+    fk = tsm.read_facekit(a.ict, identity_modes=1, expressions=["jawOpen"])  # the mean is what is scored
     print("| budget | LSCM: control points, mean / p95 / max % | area-aware: control points, mean / p95 / max % |")
     print("|---|---|---|")
     for budget in a.budgets:

@@ -13,7 +13,7 @@ model) on N face-area-only scans of other people (seeds 0..N-1 of synthetic.face
 identity, two random expressions, mm, random pose), with and without the start centred on a scan
 about one face wide: how many started more than 10 mm (median over the face) off. Prints JSON.
 
-    /usr/bin/python3 scripts/landmark_free.py [--samples 8] [--lip-holes 6] [--crops 120] [--seed 0] [--model out/model.tsmm]
+    /usr/bin/python3 experiments/landmark_free.py [--samples 8] [--lip-holes 6] [--crops 120] [--seed 0] [--model out/model.tsmm]
 """
 import argparse
 import json
@@ -61,11 +61,11 @@ def main():
         pose = syn.random_pose(rng, units=10.0)
         truth = syn.apply(pose, posed)
         eye = np.linalg.norm(truth[syn.EYE_CORNERS[0]] - truth[syn.EYE_CORNERS[1]])
-        near = np.linalg.norm(truth[:syn.NARROW_VERTICES, None] - truth[fk.landmarks68[48:68]][None], axis=2)
+        near = np.linalg.norm(truth[:syn.NARROW_VERTICES, None] - truth[fk.landmarks68[tsm.ibug.OUTER_LIP_FIRST:]][None], axis=2)
         mouth = near.min(axis=1) < 0.3 * eye
         scan = {"expressions": expressions}
         for key, on in (("jaw_start", 1), ("mean_face_start", 0)):
-            r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-ref", tuning={"jaw_start": on})
+            r = fitter.fit(syn.apply(pose, verts), faces, method="tsmm-ref", options={"jaw_start": bool(on)})
             s = syn.scores(tsm, r["fitted"], truth, tris, tris, eye)
             error = np.linalg.norm(r["fitted"][:syn.NARROW_VERTICES] - truth[:syn.NARROW_VERTICES], axis=1) / eye * 100
             s["mouth_correspondence_pct"] = float(error[mouth].mean())
@@ -85,7 +85,7 @@ def main():
             hole = {"expressions": expressions, "radius": radius}
             try:
                 r = fitter.fit(*syn.cut_lip_hole(fk, scan, faces, truth, radius), method="tsmm-su",
-                               tuning={"subspace_rounds": 1})
+                               options={"subspace_rounds": 1})
             except ValueError as e:  # the landmark-free start can fail on a large hole
                 hole["error"] = str(e)
                 holes.append(hole)
