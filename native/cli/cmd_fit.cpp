@@ -30,7 +30,8 @@ namespace tsplinemm::cli {
 namespace {
 
 struct FitArgs {
-  std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report, options;
+  std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report, options,
+                                      landmarks_out;
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false;
   int detail_rounds = fit::FitOptions().detail_rounds;
@@ -45,6 +46,7 @@ struct BatchArgs {
   FitArgs fit;  // model, method, axes, identity_only, detail_rounds, mirror_weight
   std::string list, out_dir;
   int jobs = 1;
+  bool write_landmarks = false;  // <name>_landmarks.txt per scan
 };
 
 io::Mesh face_mesh(const model::Model& m, const Eigen::MatrixX3d& vertices) {
@@ -106,7 +108,7 @@ ScanInput read_scan_input(const std::string& scan_path, const std::string& landm
 nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& problem,
                              const fit::FitOptions& options, const ScanInput& input,
                              const std::string& out, const std::string& neutral_out,
-                             const std::string& report_path) {
+                             const std::string& report_path, const std::string& landmarks_out) {
   const fit::FitResult result =
       fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
   nlohmann::json report = json::to_json(result.report);
@@ -122,21 +124,41 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
       io::write_mesh(neutral_out, face_mesh(m, result.neutral));
       written.push_back(neutral_out);
     }
+    if (!landmarks_out.empty()) {
+      io::write_landmarks(landmarks_out, result.report.landmarks);
+      written.push_back(landmarks_out);
+    }
     if (!report_path.empty()) io::write_file_atomically(report_path, report.dump(2) + "\n");
   } catch (...) {
     for (const std::string& path : written) io::remove_written(path);
     throw;
   }
-  return {{"output", out},
-          {"mean_distance", report["mean_distance"]},
-          {"converged", report["converged"]},
-          {"total_ms", report["stages"]["total_ms"]}};
+  nlohmann::json line = {{"output", out},
+                         {"mean_distance", report["mean_distance"]},
+                         {"converged", report["converged"]},
+                         {"doubtful", result.report.reliability.doubtful},
+                         {"total_ms", report["stages"]["total_ms"]}};
+  if (result.report.reliability.doubtful) line["warnings"] = result.report.reliability.reasons;
+  return line;
+}
+
+// One line on stderr for a fit that may be wrong (its outputs are written all the same).
+void warn_if_doubtful(const nlohmann::json& line, const std::string& scan) {
+  if (!line.value("doubtful", false)) return;
+  std::string reasons;
+  for (const auto& reason : line["warnings"])
+    reasons += (reasons.empty() ? "" : "; ") + reason.get<std::string>();
+  std::fprintf(stderr,
+               "tsplinemm: warning: %s: the fit may be wrong (%s): give landmarks "
+               "(--landmarks), or check the scan\n",
+               scan.c_str(), reasons.c_str());
 }
 
 int run_fit(const FitArgs& a) {
   check_outputs({{"--out", a.out, true},
                  {"--neutral-out", a.neutral_out, true},
-                 {"--report", a.report, false}},
+                 {"--report", a.report, false},
+                 {"--landmarks-out", a.landmarks_out, false}},
                 {{"--scan", a.scan}, {"--landmarks", a.landmarks}, {"--model", a.model}});
   const model::Model m = model::load_model(a.model);
   const fit::FitOptions options = fit_options(a);
@@ -145,9 +167,10 @@ int run_fit(const FitArgs& a) {
   std::future<ScanInput> reading =
       std::async(std::launch::async, read_scan_input, a.scan, a.landmarks);
   const fit::FitProblem problem = fit::make_fit_problem(m);
-  const nlohmann::json line =
-      fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report);
+  const nlohmann::json line = fit_and_write(m, problem, options, reading.get(), a.out,
+                                            a.neutral_out, a.report, a.landmarks_out);
   std::printf("%s\n", line.dump().c_str());
+  warn_if_doubtful(line, a.scan);
   return 0;
 }
 
@@ -156,8 +179,10 @@ struct BatchEntry {
 };
 
 // The files fit-batch writes for a scan named `stem`, and the summary's name.
-std::vector<std::string> batch_outputs(const std::string& stem) {
-  return {stem + ".obj", stem + "_neutral.obj", stem + ".json"};
+std::vector<std::string> batch_outputs(const std::string& stem, bool landmarks) {
+  std::vector<std::string> files = {stem + ".obj", stem + "_neutral.obj", stem + ".json"};
+  if (landmarks) files.push_back(stem + "_landmarks.txt");
+  return files;
 }
 constexpr const char* kBatchSummary = "batch.json";
 
@@ -198,7 +223,7 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
                  std::filesystem::path(fields[0]).stem().string()};
     // Outputs are named after the scan: two scans of the same name (or one named like another's
     // neutral face, or like the summary) would overwrite each other.
-    for (const std::string& name : batch_outputs(e.stem)) {
+    for (const std::string& name : batch_outputs(e.stem, true)) {
       const auto [it, inserted] = outputs.emplace(name, number);
       if (!inserted)
         throw Error(path + ":" + std::to_string(number) + ": the output '" + name + "' of scan '" +
@@ -231,7 +256,7 @@ int run_fit_batch(const BatchArgs& a) {
   }
   std::vector<OutputFile> outputs = {{"the batch summary", (dir / kBatchSummary).string()}};
   for (const BatchEntry& e : entries)
-    for (const std::string& name : batch_outputs(e.stem))
+    for (const std::string& name : batch_outputs(e.stem, a.write_landmarks))
       outputs.push_back({"an output of scan '" + e.scan + "'", (dir / name).string()});
   std::error_code ec;
   if (std::filesystem::is_directory(dir, ec)) check_outputs(outputs, inputs);
@@ -254,10 +279,11 @@ int run_fit_batch(const BatchArgs& a) {
       const BatchEntry& e = entries[k];
       nlohmann::json line;
       try {
-        const std::vector<std::string> files = batch_outputs(e.stem);
+        const std::vector<std::string> files = batch_outputs(e.stem, a.write_landmarks);
         line = fit_and_write(m, problem, options, read_scan_input(e.scan, e.landmarks),
                              (dir / files[0]).string(), (dir / files[1]).string(),
-                             (dir / files[2]).string());
+                             (dir / files[2]).string(),
+                             a.write_landmarks ? (dir / files[3]).string() : std::string());
         line["ok"] = true;
       } catch (const std::bad_alloc&) {
         line = {{"ok", false}, {"error", "out of memory"}};
@@ -271,6 +297,7 @@ int run_fit_batch(const BatchArgs& a) {
       if (!line["ok"].get<bool>())
         std::fprintf(stderr, "tsplinemm: error: %s: %s\n", e.scan.c_str(),
                      line["error"].get<std::string>().c_str());
+      warn_if_doubtful(line, e.scan);
       results[k] = std::move(line);
     }
   };
@@ -280,10 +307,14 @@ int run_fit_batch(const BatchArgs& a) {
   for (std::thread& t : pool) t.join();
   const auto failed = std::count_if(results.begin(), results.end(),
                                     [](const nlohmann::json& r) { return !r["ok"].get<bool>(); });
+  const auto doubtful = std::count_if(results.begin(), results.end(), [](const nlohmann::json& r) {
+    return r.value("doubtful", false);
+  });
   const nlohmann::json summary = {
-      {"model", a.fit.model}, {"method", a.fit.method},
-      {"scans", results},     {"fitted", static_cast<long>(results.size()) - failed},
-      {"failed", failed},     {"wall_ms", ms_since(start)}};
+      {"model", a.fit.model},      {"method", a.fit.method},
+      {"scans", results},          {"fitted", static_cast<long>(results.size()) - failed},
+      {"failed", failed},          {"doubtful", doubtful},
+      {"wall_ms", ms_since(start)}};
   io::write_file_atomically((dir / kBatchSummary).string(), summary.dump(2) + "\n");
   return failed ? 2 : 0;
 }
@@ -333,7 +364,12 @@ void register_fit(CLI::App& app, Action& action) {
       ->required();
   cmd->add_option("--neutral-out", a.neutral_out,
                   "Identity part, expression removed (.obj, .ply or .stl)");
-  cmd->add_option("--report", a.report, "JSON report: timings, energies, pose, residuals");
+  cmd->add_option("--report", a.report,
+                  "JSON report: timings, energies, pose, residuals, the fitted landmarks, the "
+                  "reliability figures");
+  cmd->add_option("--landmarks-out", a.landmarks_out,
+                  "The fitted face's iBUG-68 landmarks as a landmark file (to check, correct and "
+                  "fit again with --landmarks)");
   cmd->callback([&action] { action = [] { return run_fit(a); }; });
 
   static BatchArgs b;
@@ -352,6 +388,8 @@ void register_fit(CLI::App& app, Action& action) {
   batch->add_option("--jobs", b.jobs, "Scans fitted at once (they share the cores)")
       ->capture_default_str()
       ->check(CLI::Range(1, 64));
+  batch->add_flag("--write-landmarks", b.write_landmarks,
+                  "Also write each scan's fitted landmarks, OUT_DIR/<name>_landmarks.txt");
   batch->callback([&action] { action = [] { return run_fit_batch(b); }; });
 
   auto* options = app.add_subcommand(

@@ -749,3 +749,87 @@ def test_cli_writes_the_format_the_extension_names_and_through_links(tsm, cli, m
     # triangles' corners in the order they come).
     _, squared = tsm.PointCloudIndex(fitted.vertices).nearest(neutral.vertices)
     assert np.sqrt(squared).max() < 1e-5 * np.abs(fitted.vertices).max()
+
+
+def test_report_carries_the_fitted_landmarks_and_a_confident_reliability(tsm, fitter, facekit, neutral_scan):
+    s = neutral_scan
+    r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True)
+    landmarks = r["report"]["landmarks"]
+    indices = [d["index"] for d in landmarks]
+    assert len(indices) >= 60 and len(set(indices)) == len(indices)
+    # Each is the fitted face's vertex at that landmark, and near the truth's.
+    for d in landmarks:
+        vertex = facekit.landmarks68[d["index"]]
+        np.testing.assert_allclose(d["position"], r["fitted"][vertex], rtol=0, atol=1e-9)
+    eye_corner = next(d for d in landmarks if d["index"] == tsm.ibug.RIGHT_EYE_OUTER)
+    assert np.linalg.norm(np.array(eye_corner["position"]) - s["truth"][1507]) < 0.03 * s["eye"]
+    rel = r["report"]["reliability"]
+    assert rel["doubtful"] is False and rel["reasons"] == []
+    assert rel["score"] > 0.9 and rel["face_matched_fraction"] > 0.9
+    assert rel["median_distance_pct"] < 0.5 and rel["landmark_error_pct"] < 3
+
+
+def test_a_fit_that_misses_the_mouth_is_called_doubtful(tsm, fitter, facekit):
+    """A scan cut off at the nose (the mouth and chin missing), fitted without landmarks: the
+    surface lies on what is there, but nothing placed the mouth (it comes out 8-18 % of the eye
+    distance off), and the report says so."""
+    for seed in (5, 6):
+        rng = np.random.default_rng(seed)
+        posed, _ = syn.draw_face(facekit, rng)
+        verts, faces = syn.subdivide(posed, syn.face_triangles(facekit), rng)
+        keep = verts[:, 1] > posed[facekit.landmarks68[tsm.ibug.NOSE_BOTTOM], 1]
+        remap = -np.ones(len(keep), int)
+        remap[keep] = np.arange(keep.sum())
+        r = fitter.fit(10 * verts[keep], remap[faces[keep[faces].all(axis=1)]])
+        rel = r["report"]["reliability"]
+        assert rel["doubtful"] is True, rel
+        assert rel["reasons"][0].endswith("% of the mouth met the scan"), rel["reasons"]
+        assert rel["score"] < 0.1
+
+
+def test_reliability_thresholds_are_options(tsm, fitter, neutral_scan):
+    s = neutral_scan
+    r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True,
+                   options={"reliability": {"max_landmark_error_pct": 0.001}})
+    rel = r["report"]["reliability"]
+    assert rel["doubtful"] is True
+    assert rel["reasons"] == [f"the fitted landmarks lie {rel['landmark_error_pct']:.1f} % of the eye "
+                              "distance from the given ones"]
+
+
+def test_cli_writes_the_fitted_landmarks_and_warns_on_a_doubtful_fit(tsm, cli, model_path, neutral_scan, tmp_path):
+    s = neutral_scan
+    scan = tmp_path / "scan.ply"
+    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    lm = tmp_path / "scan.lm"
+    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    base = [cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
+            "--identity-only"]
+    run = subprocess.run(base + ["--out", str(tmp_path / "a.obj"), "--landmarks-out", str(tmp_path / "a.lm"),
+                                 "--report", str(tmp_path / "a.json")], capture_output=True, text=True)
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    assert json.loads(run.stdout)["doubtful"] is False
+    written = tsm.read_landmarks(str(tmp_path / "a.lm"))
+    report = json.loads((tmp_path / "a.json").read_text())
+    assert list(written.indices) == [d["index"] for d in report["landmarks"]]
+    np.testing.assert_allclose(written.positions, [d["position"] for d in report["landmarks"]], rtol=1e-12)
+    # Thresholds no fit meets: the fit is written, and one warning line says why.
+    options = tmp_path / "strict.json"
+    options.write_text(json.dumps({"reliability": {"min_feature_matched": 1.0, "max_median_distance_pct": 1e-9}}))
+    run = subprocess.run(base + ["--out", str(tmp_path / "b.obj"), "--options", str(options)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0 and (tmp_path / "b.obj").exists()
+    line = json.loads(run.stdout)
+    assert line["doubtful"] is True and any("from the scan" in w for w in line["warnings"])
+    assert run.stderr.count("\n") == 1 and run.stderr.startswith(f"tsplinemm: warning: {scan}: the fit may be wrong (")
+    # fit-batch flags the scan in its summary and writes its landmarks on request.
+    listing = tmp_path / "list.txt"
+    listing.write_text(f"{scan}\t{lm}\n")
+    out_dir = tmp_path / "batch"
+    run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(listing), "--out-dir",
+                          str(out_dir), "--identity-only", "--write-landmarks", "--options", str(options)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((out_dir / "batch.json").read_text())
+    assert summary["doubtful"] == 1 and summary["scans"][0]["doubtful"] is True
+    assert (out_dir / "scan_landmarks.txt").exists() and "warning" in run.stderr

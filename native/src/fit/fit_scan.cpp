@@ -6,6 +6,7 @@
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/align_scan.h"
+#include "tsplinemm/fit/assess_fit.h"
 #include "tsplinemm/fit/detail_rounds.h"
 #include "tsplinemm/fit/measure_fit.h"
 #include "tsplinemm/fit/neutral_face.h"
@@ -126,6 +127,12 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   out.vertex_distance = measures.vertex_distance;
   out.vertex_weight = rounds.weights;
   out.converged = alignment.icp.inlier_fraction >= 0.5 && rounds.weights.mean() >= 0.3;
+  report.landmarks = fitted_landmarks(problem, out.fitted);
+
+  // 8. Whether the fit can be trusted.
+  report.reliability =
+      assess_fit(problem, out.fitted, measures.vertex_distance, rounds.weights,
+                 alignment.with_landmarks ? landmarks : nullptr, options.reliability);
 
   const TargetTimes& target_times = targets.times();
   times.correspond_ms = target_times.correspond_ms;

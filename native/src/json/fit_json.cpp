@@ -129,6 +129,14 @@ void read_group(const json& in, S& options, const std::string& prefix) {
 
 }  // namespace
 
+json to_json(const io::Landmarks& landmarks) {
+  json out = json::array();
+  for (Eigen::Index k = 0; k < landmarks.indices.size(); ++k)
+    out.push_back({{"index", landmarks.indices(k)},
+                   {"position", vector3(landmarks.positions.row(k).transpose())}});
+  return out;
+}
+
 json to_json(const registration::Similarity& s) {
   json r = json::array();
   for (int i = 0; i < 3; ++i) r.push_back({s.rotation(i, 0), s.rotation(i, 1), s.rotation(i, 2)});
@@ -194,6 +202,14 @@ json to_json(const fit::FitReport& r) {
   out["inlier_fraction"] = r.inlier_fraction;
   out["mirrored_samples"] = r.mirrored_samples;
   out["converged"] = r.converged;
+  out["landmarks"] = to_json(r.landmarks);
+  const fit::FitReliability& q = r.reliability;
+  out["reliability"] = {{"score", q.score},
+                        {"doubtful", q.doubtful},
+                        {"reasons", q.reasons},
+                        {"face_matched_fraction", q.face_matched_fraction},
+                        {"median_distance_pct", q.median_distance_pct}};
+  if (q.landmark_error_pct) out["reliability"]["landmark_error_pct"] = *q.landmark_error_pct;
   return out;
 }
 

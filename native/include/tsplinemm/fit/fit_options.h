@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/fit/assess_fit.h"
 #include "tsplinemm/fit/fit_subspace.h"
 #include "tsplinemm/fit/jaw_start.h"
 #include "tsplinemm/fit/prepare_scan.h"
@@ -101,6 +102,7 @@ struct FitOptions {
   SubspaceOptions subspace;
   DetailOptions details;
   SeparationOptions separation;
+  ReliabilityOptions reliability;
   /// Called between stages with (stage, fraction done); returning false cancels (Cancelled).
   std::function<bool(const std::string&, double)> progress;
 };
@@ -274,6 +276,19 @@ void describe_options(V& v, Of<SeparationOptions>) {
 }
 
 template <class V>
+void describe_options(V& v, Of<ReliabilityOptions>) {
+  using T = ReliabilityOptions;
+  v.field("min_feature_matched", &T::min_feature_matched, kFraction,
+          "doubtful when less of an eye, the nose or the mouth met the scan");
+  v.field("min_face_matched", &T::min_face_matched, kFraction,
+          "doubtful when less of the face inside its contour met the scan");
+  v.field("max_median_distance_pct", &T::max_median_distance_pct, kPositive,
+          "doubtful when the face lies farther from the scan (median, % of the eye distance)");
+  v.field("max_landmark_error_pct", &T::max_landmark_error_pct, kPositive,
+          "doubtful when the fitted landmarks lie farther from the given ones (mean, %)");
+}
+
+template <class V>
 void describe_options(V& v, Of<AlignmentOptions>) {
   using T = AlignmentOptions;
   v.field("up", &T::up, kAny, "scan up axis for the landmark-free start");
@@ -323,6 +338,7 @@ void describe_options(V& v, Of<FitOptions>) {
   v.group("subspace", &T::subspace, "Algorithm 1 (per-shape-unit coefficients)");
   v.group("details", &T::details, "Algorithm 2 (details ξ_id, ξ_ex, contour term)");
   v.group("separation", &T::separation, "the neutral face's separation from the expression");
+  v.group("reliability", &T::reliability, "when the report calls the fit doubtful");
 }
 
 }  // namespace tsplinemm::fit

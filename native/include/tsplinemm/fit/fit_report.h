@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/registration/similarity.h"
 
 namespace tsplinemm::fit {
@@ -59,6 +60,20 @@ struct StageTimes {
   double solve_ms = 0, total_ms = 0;
 };
 
+/// How far the fit can be trusted (assess_fit.h): the figures, and why it is doubtful if it is.
+struct FitReliability {
+  /// 0..1: the smallest fraction of an eye, the nose or the mouth region that met the scan.
+  double score = 0;
+  bool doubtful = false;
+  std::vector<std::string> reasons;  ///< one phrase each, for the user
+  double face_matched_fraction = 0;  ///< of the face inside its contour (not the rest)
+  /// Median distance of the face's matched samples to the scan, % of the eye-corner distance.
+  double median_distance_pct = 0;
+  /// With landmarks: mean distance of the fitted face's landmarks to the given ones, % of the
+  /// eye-corner distance.
+  std::optional<double> landmark_error_pct;
+};
+
 struct FitReport {
   std::string method;  ///< fit_method_name
   ScanSummary scan;
@@ -74,6 +89,9 @@ struct FitReport {
   double inlier_fraction = 0;  ///< mean correspondence weight of the last round
   int mirrored_samples = 0;    ///< samples given a mirrored target in the last round
   bool converged = false;
+  /// The fitted face's iBUG-68 landmarks (those the model has a sample for), scan frame.
+  io::Landmarks landmarks;
+  FitReliability reliability;
 };
 
 }  // namespace tsplinemm::fit

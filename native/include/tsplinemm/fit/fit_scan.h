@@ -1,7 +1,7 @@
 #pragma once
 // The whole fit of a scan (paper Sec. 3.3) as a sequence of named stages: prepare the scan →
 // align (π) → choose the start → rounds of Algorithm 1 → rounds of Algorithm 2 → separate the
-// neutral face → measure. The 3DMM baselines of Sec. 4 run through the same stages.
+// neutral face → measure → assess. The 3DMM baselines of Sec. 4 run through the same stages.
 #include <Eigen/Core>
 
 #include "tsplinemm/fit/fit_options.h"

@@ -4,9 +4,13 @@
 
 #include "tsplinemm/fit/fit_options.h"
 #include "tsplinemm/fit/fit_report.h"
+#include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/registration/similarity.h"
 
 namespace tsplinemm::json {
+
+/// [{"index": iBUG number, "position": [x, y, z]}, ...].
+nlohmann::json to_json(const io::Landmarks& landmarks);
 
 /// {"scale", "rotation" (3 rows), "translation"}.
 nlohmann::json to_json(const registration::Similarity& similarity);
