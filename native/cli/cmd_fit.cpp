@@ -24,6 +24,7 @@
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/io/text.h"
 #include "tsplinemm/json/fit_json.h"
+#include "tsplinemm/model/blendshape_names.h"
 #include "tsplinemm/model/model_file.h"
 
 namespace tsplinemm::cli {
@@ -31,6 +32,7 @@ namespace {
 
 struct FitArgs {
   std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report, options;
+  std::string names = "arkit";  // the report's expression names (model/blendshape_names.h)
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false;
   int detail_rounds = fit::FitOptions().detail_rounds;
@@ -106,10 +108,11 @@ ScanInput read_scan_input(const std::string& scan_path, const std::string& landm
 nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& problem,
                              const fit::FitOptions& options, const ScanInput& input,
                              const std::string& out, const std::string& neutral_out,
-                             const std::string& report_path) {
+                             const std::string& report_path, model::NameStyle names) {
   const fit::FitResult result =
       fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
   nlohmann::json report = json::to_json(result.report);
+  report["expressions"] = json::expression_weights_json(result.report, m.expression_names, names);
   report["output"] = out;
   report["huge_pages"] = on_huge_pages();  // the run's memory setting (main.cpp), with its times
   // Each file is atomic; should a later one fail (disk full), the earlier ones of this scan go
@@ -146,7 +149,8 @@ int run_fit(const FitArgs& a) {
       std::async(std::launch::async, read_scan_input, a.scan, a.landmarks);
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const nlohmann::json line =
-      fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report);
+      fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report,
+                    model::name_style_from_name(a.names));
   std::printf("%s\n", line.dump().c_str());
   return 0;
 }
@@ -257,7 +261,7 @@ int run_fit_batch(const BatchArgs& a) {
         const std::vector<std::string> files = batch_outputs(e.stem);
         line = fit_and_write(m, problem, options, read_scan_input(e.scan, e.landmarks),
                              (dir / files[0]).string(), (dir / files[1]).string(),
-                             (dir / files[2]).string());
+                             (dir / files[2]).string(), model::name_style_from_name(a.fit.names));
         line["ok"] = true;
       } catch (const std::bad_alloc&) {
         line = {{"ok", false}, {"error", "out of memory"}};
@@ -314,6 +318,11 @@ void add_fit_options(CLI::App* cmd, FitArgs& a) {
                       "part of the face (0: off, for strongly asymmetric faces)")
           ->capture_default_str()
           ->check(CLI::Range(0.0, 1.0));
+  cmd->add_option("--names", a.names,
+                  "Names of the report's expression weights: arkit (eyeBlinkLeft), ict "
+                  "(eyeBlink_L) or capitalised (EyeBlinkLeft)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"arkit", "ict", "capitalised"}));
   cmd->add_option("--options", a.options,
                   "JSON file of fit options by name (tsplinemm fit-options prints them all with "
                   "their defaults); the flags above override it");
@@ -333,7 +342,8 @@ void register_fit(CLI::App& app, Action& action) {
       ->required();
   cmd->add_option("--neutral-out", a.neutral_out,
                   "Identity part, expression removed (.obj, .ply or .stl)");
-  cmd->add_option("--report", a.report, "JSON report: timings, energies, pose, residuals");
+  cmd->add_option("--report", a.report,
+                  "JSON report: timings, energies, pose, residuals, expression weights by name");
   cmd->callback([&action] { action = [] { return run_fit(a); }; });
 
   static BatchArgs b;

@@ -11,6 +11,7 @@
 #include "bindings.h"
 #include "convert.h"
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/fit/expression_weights.h"
 #include "tsplinemm/fit/fit_scan.h"
 #include "tsplinemm/json/fit_json.h"
 
@@ -193,7 +194,11 @@ void bind_fit(py::module_& m) {
             out["expression_detail"] = r.expression_detail;
             out["model_to_scan"] = r.model_to_scan.matrix();
             out["converged"] = r.converged;
-            out["report"] = to_python(json::to_json(r.report));
+            nlohmann::json report = json::to_json(r.report);
+            report["expressions"] = json::expression_weights_json(
+                r.report, self.problem.model->expression_names, model::NameStyle::arkit);
+            out["report"] = to_python(report);
+            out["expression_weights"] = r.report.expression_weights;
             return out;
           },
           py::arg("vertices"), py::arg("faces") = py::none(),
@@ -208,7 +213,17 @@ void bind_fit(py::module_& m) {
           "given. progress(stage, fraction) may return False to cancel (raises FitCancelled).\n"
           "Returns a dict: fitted, neutral (template vertices in the scan frame), "
           "vertex_distance,\n"
-          "vertex_weight, coefficients, control points, model_to_scan, converged, report.");
+          "vertex_weight, coefficients, control points, model_to_scan, converged, report\n"
+          "(its 'expressions': the weights by ARKit name), expression_weights (model order).");
+
+  m.def(
+      "expression_weights",
+      [](const model::Model& model, const Eigen::MatrixXd& beta) {
+        return fit::expression_weights(model, beta);
+      },
+      py::arg("model"), py::arg("beta"),
+      "One weight per expression from per-shape-unit β (N_ex, 9) or (N_ex, 1): the least-squares "
+      "weight of the whole mode, the unit weights weighted by the mode's motion in each unit.");
 }
 
 }  // namespace tsplinemm::python

@@ -10,6 +10,8 @@ void bind_lscm(py::module_& m);
 void bind_arap(py::module_& m);
 void bind_io(py::module_& m);
 void bind_model(py::module_& m);
+/// ARKit's blend-shape names and the naming styles (model/blendshape_names.h).
+void bind_names(py::module_& m);
 void bind_fit(py::module_& m);
 void bind_fit_blocks(py::module_& m);
 /// Adds the submodule ibug (core/ibug.h).

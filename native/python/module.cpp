@@ -13,6 +13,7 @@ PYBIND11_MODULE(_tsplinemm, m) {
   tsplinemm::python::bind_arap(m);
   tsplinemm::python::bind_io(m);
   tsplinemm::python::bind_model(m);
+  tsplinemm::python::bind_names(m);
   tsplinemm::python::bind_fit_blocks(m);  // the registration options FitOptions nests
   tsplinemm::python::bind_fit(m);
   tsplinemm::python::bind_ibug(m);

@@ -7,6 +7,7 @@
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/align_scan.h"
 #include "tsplinemm/fit/detail_rounds.h"
+#include "tsplinemm/fit/expression_weights.h"
 #include "tsplinemm/fit/measure_fit.h"
 #include "tsplinemm/fit/neutral_face.h"
 #include "tsplinemm/fit/prepare_scan.h"
@@ -141,6 +142,10 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   report.inlier_fraction = rounds.weights.mean();
   report.mirrored_samples = rounds.mirrored_samples;
   report.converged = out.converged;
+  if (options.expressions && out.expression.size() > 0) {
+    const Eigen::VectorXd weights = expression_weights(model, out.expression);
+    report.expression_weights.assign(weights.data(), weights.data() + weights.size());
+  }
   report_progress(options, "done", 1.0);
   return out;
 }

@@ -197,6 +197,24 @@ json to_json(const fit::FitReport& r) {
   return out;
 }
 
+json expression_weights_json(const fit::FitReport& report,
+                             const std::vector<std::string>& expression_names,
+                             model::NameStyle style) {
+  json out = json::object();
+  if (report.expression_weights.empty()) return out;
+  if (report.expression_weights.size() != expression_names.size())
+    throw Error("the report has " + std::to_string(report.expression_weights.size()) +
+                " expression weights for " + std::to_string(expression_names.size()) +
+                " expressions");
+  for (const model::BlendShapeKey& key : model::blendshape_keys(expression_names, style)) {
+    if (key.expressions.empty()) continue;
+    double sum = 0;
+    for (const int e : key.expressions) sum += report.expression_weights[e];
+    out[key.name] = sum / static_cast<double>(key.expressions.size());
+  }
+  return out;
+}
+
 json to_json(const fit::FitOptions& options) {
   json out = json::object();
   Writer<fit::FitOptions> w{options, out};

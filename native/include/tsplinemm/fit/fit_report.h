@@ -74,6 +74,9 @@ struct FitReport {
   double inlier_fraction = 0;  ///< mean correspondence weight of the last round
   int mirrored_samples = 0;    ///< samples given a mirrored target in the last round
   bool converged = false;
+  /// One weight per model expression (model order): the identity-separated β's unit weights
+  /// combined by expression_weights.h; empty for an identity-only fit.
+  std::vector<double> expression_weights;
 };
 
 }  // namespace tsplinemm::fit

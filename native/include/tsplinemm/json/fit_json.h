@@ -4,6 +4,7 @@
 
 #include "tsplinemm/fit/fit_options.h"
 #include "tsplinemm/fit/fit_report.h"
+#include "tsplinemm/model/blendshape_names.h"
 #include "tsplinemm/registration/similarity.h"
 
 namespace tsplinemm::json {
@@ -14,6 +15,14 @@ nlohmann::json to_json(const registration::Similarity& similarity);
 /// The report as an object: {"method", "scan", "icp", "stages", "rounds", ...}; optional parts
 /// (landmark_rms, auto_alignment, jaw_start_ms) only when the fit has them.
 nlohmann::json to_json(const fit::FitReport& report);
+
+/// The report's expression weights by shape-key name in a naming style ({"jawOpen": 0.41,
+/// ...}; model/blendshape_names.h): a key of one expression takes its weight, browInnerUp and
+/// cheekPuff the mean of their halves; tongueOut, which no expression makes, is left out. An
+/// empty object for an identity-only fit.
+nlohmann::json expression_weights_json(const fit::FitReport& report,
+                                       const std::vector<std::string>& expression_names,
+                                       model::NameStyle style);
 
 /// Every option of the tree by name ({"details": {"contour": 1.0, ...}, ...}).
 nlohmann::json to_json(const fit::FitOptions& options);
