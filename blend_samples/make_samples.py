@@ -2,7 +2,7 @@
 T-spline face fitted to it (control cage, SU vertex groups, error heat map, landmarks) with its
 ARKit shape keys on the surface (Basis = fitted neutral, Scan = fitted expression, one key per
 expression), a keyframed jawOpen coefficient (frames 1-48) and a keyframed blink on the
-eyeBlink_L/R shape keys.
+eyeBlinkLeft/Right shape keys.
 
     blender -b --factory-startup --python blend_samples/make_samples.py [-- --out FILE --model FILE --ict DIR]
 
@@ -122,7 +122,7 @@ def main():
         item.value = value
         face.keyframe_insert(data_path=f"tsplinemm.expression[{jaw}].value", frame=frame)
     # ARKit-style shape-key animation on top: a blink (the keys follow the jawOpen coefficient).
-    for name in ("eyeBlink_L", "eyeBlink_R"):
+    for name in ("eyeBlinkLeft", "eyeBlinkRight"):
         if name in keys:
             for frame, value in ((10, 0.0), (13, 1.0), (16, 0.0)):
                 keys[name].value = value

@@ -37,8 +37,8 @@ TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]]) 
 KEY_TILES = [
     ("neutral", "Basis (neutral)", {}),
     ("jawOpen", "jawOpen", {"jawOpen": 1.0}),
-    ("smile", "mouthSmile_L + _R", {"mouthSmile_L": 1.0, "mouthSmile_R": 1.0}),
-    ("blink", "eyeBlink_L + _R", {"eyeBlink_L": 1.0, "eyeBlink_R": 1.0}),
+    ("smile", "mouthSmileLeft + Right", {"mouthSmileLeft": 1.0, "mouthSmileRight": 1.0}),
+    ("blink", "eyeBlinkLeft + Right", {"eyeBlinkLeft": 1.0, "eyeBlinkRight": 1.0}),
 ]
 
 

@@ -12,6 +12,7 @@ it in its own layer (tests/blender/test_import_graph.py checks it).
             properties     the per-face data on objects; its update callbacks call the logic
             preferences    the add-on preferences and the native-core status box
   logic     live_edit      throttled syncs, deferred shape keys, the bpy.app handlers
+            capture        ARKit capture playback: a Live Link Face CSV onto the keys as keyframes
             face_actions   create a face, set coefficients, apply a fit, snapshots, key export
             landmarks      iBUG-68 landmark empties, the scan's symmetry plane
             fitting        scan arrays, the one call of the native fit, FitJob (worker thread)
@@ -19,6 +20,7 @@ it in its own layer (tests/blender/test_import_graph.py checks it).
             face_data      which face an object belongs to, coefficients, cage points
             shape_keys     the derived shape keys on the surface
             model_cache    loaded models (S = B·P, Eq. 3 in numpy), FaceError
+            key_names      the keys' and sliders' names by naming style (ARKit, ICT, capitalised)
   base      mesh_data      bpy <-> numpy (foreach_get / foreach_set)
             native         loads the compiled core _tsplinemm
             settings       the values of the add-on preferences
@@ -45,12 +47,14 @@ def register():
     for cls in _classes:
         bpy.utils.register_class(cls)
     properties.register()
+    bpy.types.TOPBAR_MT_file_import.append(operators.draw_import_menu)
     live_edit.register()
     native.load()  # after the preferences class, so a folder set there is honoured
 
 
 def unregister():
     live_edit.unregister()
+    bpy.types.TOPBAR_MT_file_import.remove(operators.draw_import_menu)
     properties.unregister()
     for cls in reversed(_classes):
         bpy.utils.unregister_class(cls)

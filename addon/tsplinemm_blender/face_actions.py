@@ -64,6 +64,7 @@ def create_face(context, model_path="", matrix=None, name="TSplineFace"):
         pg.model_path = model_path
         pg.cage = cage
         pg.model_summary = entry.summary()
+        pg.key_names = "ARKIT"
         for name_ in entry.identity_names:
             pg.identity.add().name = name_
         for name_ in entry.expression_names:
@@ -182,7 +183,7 @@ def apply_fit(face, entry, cage, result, heat_map=False, heat_max=0.0):
 
 def export_shape_keys(face, parts=False, overwrite_edited=False, scan_value=1.0):
     """Derived shape keys on the surface (shape_keys.py): Basis = neutral identity, Scan = the face
-    as it is, one key per model expression (its ARKit name) = that mode on the neutral, and with
+    as it is, one key per expression key of the face's naming style = its modes on the neutral, and with
     parts the Mean / Identity / Expression keys. Returns the number of derived keys."""
     entry, cage = face_data.check_face(face)
     if face.mode != "OBJECT":
@@ -191,14 +192,35 @@ def export_shape_keys(face, parts=False, overwrite_edited=False, scan_value=1.0)
     cage_points = face_data.read_cage(cage)
     neutral = entry.evaluate(face_data.neutral_points(entry, cage, cage_points, alpha, beta))
     current = entry.evaluate(cage_points)
+    style = face.tsplinemm.key_names
     try:
         with face_data.suspended():
-            count = shape_keys.export(face, entry, neutral, current, parts, overwrite_edited, scan_value)
+            if shape_keys.has_derived(face) and shape_keys.keys_style(face, entry) not in (None, style):
+                shape_keys.rename(face, entry, style, neutral, current)
+            count = shape_keys.export(face, entry, neutral, current, parts, overwrite_edited, scan_value, style)
     except ShapeKeyError as e:
         raise FaceError(str(e)) from None
     face_sync.keys_done(face.name)
     face_sync.reset_state(face)
     return count
+
+
+def rename_shape_keys(face):
+    """Renames the face's derived expression keys to its naming style (key_names) in place,
+    keyframes kept (shape_keys.rename). Returns the number renamed; FaceError leaves them as they
+    were."""
+    entry, cage = face_data.check_face(face)
+    if not shape_keys.has_derived(face):
+        return 0
+    alpha, beta = face_data.coefficients(face)
+    cage_points = face_data.read_cage(cage)
+    neutral = entry.evaluate(face_data.neutral_points(entry, cage, cage_points, alpha, beta))
+    current = entry.evaluate(cage_points)
+    try:
+        with face_data.suspended():
+            return shape_keys.rename(face, entry, face.tsplinemm.key_names, neutral, current)
+    except ShapeKeyError as e:
+        raise FaceError(str(e)) from None
 
 
 def remove_shape_keys(face):

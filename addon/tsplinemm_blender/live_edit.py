@@ -10,7 +10,7 @@ import time
 import bpy
 from bpy.app.handlers import persistent
 
-from . import face_data, face_sync, landmarks, native, settings, shape_keys
+from . import face_actions, face_data, face_sync, key_names, landmarks, native, settings, shape_keys
 from .model_cache import FaceError
 
 
@@ -26,6 +26,38 @@ def face_setting_changed(face):
         return
     face_sync.reset_state(face)
     request_sync(face, full=True)
+
+
+def key_names_changed(face):
+    """The face's naming style changed: rename its derived keys in place; when that is refused
+    (halves animated differently, a name taken), the style goes back and the panel says why."""
+    if face_data.is_suspended() or face is None or face.tsplinemm.role != "FACE":
+        return
+    pg = face.tsplinemm
+    before = None
+    try:
+        entry, _ = face_data.check_face(face)
+        before = shape_keys.keys_style(face, entry)
+        face_actions.rename_shape_keys(face)
+        pg.shape_key_notice = ""
+    except (FaceError, native.NativeUnavailable) as e:
+        pg.shape_key_notice = f"the keys keep their names: {e}"
+        if before is not None:
+            with face_data.suspended():
+                pg.key_names = before
+
+
+def adopt_key_names(face):
+    """A face from a file whose naming style was never set (an older add-on: ICT names): the
+    style of its keys, so nothing is renamed behind the user's back."""
+    pg = face.tsplinemm
+    if pg.is_property_set("key_names") or not len(pg.managed_keys):
+        return
+    names = [item.name for item in pg.expression]
+    derived = [n for n in shape_keys.expression_key_names(face) if not pg.managed_keys[n].edited]
+    style = key_names.style_of_names(names, derived) if derived else None
+    with face_data.suspended():
+        pg.key_names = style or "ICT"
 
 
 # --------------------------------------------------------------------------------------------
@@ -184,6 +216,10 @@ def check_faces_after_load():
     for obj in bpy.data.objects:
         if obj.tsplinemm.role != "FACE":
             continue
+        try:
+            adopt_key_names(obj)
+        except native.NativeUnavailable:
+            pass
         try:
             face_data.check_face(obj)
         except (FaceError, native.NativeUnavailable) as e:

@@ -6,7 +6,7 @@ import os
 import bpy
 import numpy as np
 
-from . import native, settings
+from . import key_names, native, settings
 from .constants import SHAPE_UNITS
 
 
@@ -63,6 +63,7 @@ class ModelEntry:
         self._fitter = None
         self._mode_surfaces = None
         self._expression_index = {name: i for i, name in enumerate(self.expression_names)}
+        self._key_expressions = None
 
     def mode_surface(self, name):
         """(V, 3) surface offset of one expression mode (S is linear in P: evaluated once)."""
@@ -70,6 +71,22 @@ class ModelEntry:
             self._mode_surfaces = np.stack([self.evaluate(mode) for mode in self.expression_modes]) \
                 if len(self.expression_modes) else np.zeros((0, self.vertex_count, 3))
         return self._mode_surfaces[self._expression_index[name]]
+
+    def key_expressions(self, name):
+        """The model expressions (indices) of an expression key named in any style."""
+        if self._key_expressions is None:
+            names = tuple(self.expression_names)
+            self._key_expressions = {key: indices for style in key_names.STYLES
+                                     for key, indices in key_names.keys(names, style)}
+        return self._key_expressions[name]
+
+    def key_surface(self, name):
+        """(V, 3) surface offset of an expression key (any style): the sum of its modes' offsets,
+        zero for a key no expression makes (tongueOut)."""
+        out = np.zeros((self.vertex_count, 3))
+        for i in self.key_expressions(name):
+            out += self.mode_surface(self.expression_names[i])
+        return out
 
     def evaluate(self, control_points):
         """Surface at the template vertices, S = B·P, from the cached basis matrix (~1 ms)."""

@@ -6,9 +6,10 @@ import time
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
 from mathutils import Matrix, Vector
 
-from . import face_actions, face_data, face_sync, fitting, landmarks, native
+from . import capture, face_actions, face_data, face_sync, fitting, landmarks, native
 from .model_cache import FaceError
 
 
@@ -303,7 +304,8 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
 
 class TSPLINEMM_OT_export_shape_keys(bpy.types.Operator):
     """Shape keys on the face's surface: Basis = fitted neutral identity, Scan = the fitted face, one
-    key per model expression (ARKit names) applied to the identity; they follow later edits"""
+    key per expression (ARKit's names by default, the face's Key Names) applied to the identity; they
+    follow later edits"""
     bl_idname = "tsplinemm.export_shape_keys"
     bl_label = "Export Shape Keys"
     bl_options = {"REGISTER", "UNDO"}
@@ -360,6 +362,52 @@ class TSPLINEMM_OT_remove_shape_keys(bpy.types.Operator):
             return {"CANCELLED"}
         self.report({"INFO"}, f"'{face.name}': removed {removed} shape keys")
         return {"FINISHED"}
+
+
+class TSPLINEMM_OT_import_live_link(bpy.types.Operator, ImportHelper):
+    """Play an ARKit capture (a Live Link Face CSV) back on the face's shape keys as keyframes at the
+    scene's frame rate; columns the face has no key for are reported"""
+    bl_idname = "tsplinemm.import_live_link"
+    bl_label = "Import ARKit Capture (Live Link Face CSV)"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filename_ext = ".csv"
+    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"})
+    capture_fps: FloatProperty(name="Capture Frame Rate", default=60.0, min=1.0, max=1000.0,
+                               description="Frame rate of the capture's timecodes (the FF of HH:MM:SS:FF); "
+                                           "Live Link Face records at 60")
+    start_frame: IntProperty(name="Start Frame", default=-1, min=-1,
+                             description="Scene frame of the capture's first row (-1: the current frame)")
+    head_rotation: BoolProperty(name="Head Rotation", default=False,
+                                description="Key the face object's rotation from HeadYaw / HeadPitch / HeadRoll")
+    eye_rotation: BoolProperty(name="Eye Rotations", default=True,
+                               description="Keep the eye rotations as keyframed custom properties of the face "
+                                           "(LeftEyeYaw, ...); the eyeLook* keys carry the gaze on the surface")
+
+    @classmethod
+    def poll(cls, context):
+        return _face_poll(cls, context)
+
+    def execute(self, context):
+        face = face_data.active_face(context)
+        try:
+            result = capture.import_live_link_csv(
+                face, self.filepath, self.capture_fps, None if self.start_frame < 0 else self.start_frame,
+                self.head_rotation, self.eye_rotation, context.scene)
+        except capture.CaptureError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"'{face.name}': {result['frames']} frames onto {len(result['keys'])} shape keys, "
+                              f"frames {result['first_frame']:g}-{result['last_frame']:g}")
+        for what, names in (("no shape key on the face for", result["missing"]),
+                            ("columns of no known meaning, not used:", result["unknown"])):
+            if names:
+                self.report({"WARNING"}, f"{what} " + ", ".join(names[:8]) + (" ..." if len(names) > 8 else ""))
+        return {"FINISHED"}
+
+
+def draw_import_menu(self, context):
+    self.layout.operator(TSPLINEMM_OT_import_live_link.bl_idname, text="ARKit Capture (Live Link Face .csv)")
 
 
 class TSPLINEMM_OT_place_landmarks(bpy.types.Operator):
@@ -537,6 +585,7 @@ classes = (
     TSPLINEMM_OT_fit_scan,
     TSPLINEMM_OT_export_shape_keys,
     TSPLINEMM_OT_remove_shape_keys,
+    TSPLINEMM_OT_import_live_link,
     TSPLINEMM_OT_place_landmarks,
     TSPLINEMM_OT_select_landmark,
     TSPLINEMM_OT_mirror_landmarks,

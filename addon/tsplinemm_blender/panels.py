@@ -1,7 +1,7 @@
 """3D View sidebar tab "T-spline Face"."""
 import bpy
 
-from . import face_data, face_sync, fitting, landmarks, model_cache, native, preferences
+from . import face_data, face_sync, fitting, key_names, landmarks, model_cache, native, preferences
 from .constants import SHAPE_UNIT_LABELS, SHAPE_UNITS
 
 CATEGORY = "T-spline Face"
@@ -10,8 +10,16 @@ CATEGORY = "T-spline Face"
 class TSPLINEMM_UL_coefficients(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
         row = layout.row(align=True)
-        row.label(text=item.name)
+        row.label(text=_label(data, index) if active_propname == "expression_index" else item.name)
         row.prop(item, "value", text="")
+
+
+def _label(pg, index):
+    """An expression slider named in the face's naming style."""
+    try:
+        return key_names.labels(tuple(c.name for c in pg.expression), pg.key_names)[index]
+    except native.NativeUnavailable:
+        return pg.expression[index].name
 
 
 class _Panel:
@@ -179,7 +187,9 @@ class TSPLINEMM_PT_export(_FacePanel, bpy.types.Panel):
         layout = self.layout
         face = face_data.active_face(context)
         pg = face.tsplinemm
+        layout.prop(pg, "key_names")
         layout.operator("tsplinemm.export_shape_keys", icon="SHAPEKEY_DATA")
+        layout.operator("tsplinemm.import_live_link", text="Import ARKit Capture", icon="ANIM")
         derived = len(pg.managed_keys)
         keys = face.data.shape_keys
         if not derived:

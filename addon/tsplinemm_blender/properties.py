@@ -18,6 +18,10 @@ def _face_setting_changed(self, context):
     live_edit.face_setting_changed(self.id_data)
 
 
+def _key_names_changed(self, context):
+    live_edit.key_names_changed(self.id_data)
+
+
 def _symmetry_changed(self, context):
     landmarks.symmetry_setting_changed(self.id_data)
 
@@ -94,6 +98,17 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
         name="Keys Follow the Face", default=True, update=_face_setting_changed,
         description="Cage edits, sliders and fits re-derive the surface's shape keys (Basis, Scan, "
                     "expressions); off: the keys and the surface stay as they are")
+    key_names: EnumProperty(
+        name="Key Names", default="ARKIT", update=_key_names_changed,
+        items=[("ARKIT", "ARKit", "Apple ARKit's 52 blend shapes (eyeBlinkLeft, browInnerUp, cheekPuff, ...); "
+                                  "tongueOut is an empty key: ICT-FaceKit has no tongue-out shape and the face "
+                                  "has no tongue"),
+               ("ICT", "ICT-FaceKit", "ICT-FaceKit's expressions with _L / _R sides (eyeBlink_L, "
+                                      "browInnerUp_L + browInnerUp_R); no tongueOut"),
+               ("CAPITALISED", "Capitalised", "ARKit's names capitalised, as Live Link Face and some engines "
+                                              "name curves (EyeBlinkLeft); TongueOut empty")],
+        description="Names of the derived expression keys and the Expression (β) sliders; changing it renames "
+                    "the keys in place, keyframes kept")
     shape_key_notice: StringProperty(name="Shape-key Notice", default="")
     synced_valid: BoolProperty(name="Cage Coefficients Known", default=False, options={"HIDDEN"},
                                description="The coefficients' 'synced' values describe the cage")

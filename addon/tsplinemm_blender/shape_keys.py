@@ -6,7 +6,9 @@ add-on last wrote into them:
 
   Basis    the reference key: the neutral identity (cage - expression part - expression detail)
   Scan     the face as it is (the cage: the fitted expression)                  relative to Basis
-  <name>   one per model expression (ARKit names): that mode on the neutral     relative to Basis
+  <name>   one per expression key in the face's naming style (key_names.py; ARKit by default:
+           Apple's 52, browInnerUp / cheekPuff = both ICT halves at once, tongueOut empty):
+           its modes on the neutral                                            relative to Basis
   Mean, Identity, Expression   (optional "parts") the model's mean face (relative to Basis), the
            neutral identity and the mean face plus the face's expression, both relative to Mean:
            their offsets are exactly the identity-only and the expression-only part of the face.
@@ -21,6 +23,8 @@ again). Export Shape Keys refuses to overwrite edited keys unless asked to.
 import zlib
 
 import numpy as np
+
+from . import key_names
 
 BASIS, SCAN = "Basis", "Scan"
 MEAN, IDENTITY, EXPRESSION = "Mean", "Identity", "Expression"
@@ -49,8 +53,14 @@ def has_derived(face):
     return len(face.tsplinemm.managed_keys) > 0 and face.data.shape_keys is not None
 
 
-def derived_names(entry, parts):
-    return [BASIS, SCAN, *entry.expression_names, *(PARTS if parts else ())]
+def derived_names(entry, parts, style="ARKIT"):
+    expression_keys = [name for name, _ in key_names.keys(tuple(entry.expression_names), style)]
+    return [BASIS, SCAN, *expression_keys, *(PARTS if parts else ())]
+
+
+def expression_key_names(face):
+    """The derived keys that are expression keys (not Basis, Scan or the parts)."""
+    return [item.name for item in face.tsplinemm.managed_keys if item.name not in (BASIS, SCAN, *PARTS)]
 
 
 def has_parts(face):
@@ -71,7 +81,7 @@ def target(entry, name, neutral, current):
     elif name == EXPRESSION:
         values, relative = entry.mean_surface + (current - neutral), MEAN
     else:
-        values, relative = neutral + entry.mode_surface(name), BASIS
+        values, relative = neutral + entry.key_surface(name), BASIS
     return np.ascontiguousarray(values, np.float32).reshape(-1), relative
 
 
@@ -164,13 +174,14 @@ def edited_keys(face):
     return out
 
 
-def export(face, entry, neutral, current, parts=False, overwrite_edited=False, scan_value=1.0):
-    """Creates or re-derives the derived keys on the surface (see the module doc). Keys of your
-    own are kept with their offsets. Returns the number of derived keys."""
+def export(face, entry, neutral, current, parts=False, overwrite_edited=False, scan_value=1.0, style="ARKIT"):
+    """Creates or re-derives the derived keys on the surface (see the module doc), expression keys
+    named in `style`. Keys of your own are kept with their offsets. Returns the number of derived
+    keys."""
     pg = face.tsplinemm
     mesh = face.data
     n = len(mesh.vertices)
-    names = derived_names(entry, parts)
+    names = derived_names(entry, parts, style)
     if len(set(names)) != len(names):
         raise ShapeKeyError("the model has an expression named like one of the keys Basis, Scan, Mean, "
                             "Identity or Expression")
@@ -286,3 +297,132 @@ def restore(face, snap):
         item.name, item.crc, item.edited = name, value, edited
     pg.shape_keys_live = snap["live"]
     pg.shape_key_notice = snap["notice"]
+
+
+# --------------------------------------------------------------------------------------------
+# Naming styles
+
+
+def keys_style(face, entry):
+    """The naming style of the face's derived expression keys (None: no such keys, or a mix)."""
+    names = [n for n in expression_key_names(face) if not face.tsplinemm.managed_keys[n].edited]
+    return key_names.style_of_names(entry.expression_names, names) if names else None
+
+
+def _fcurve(keys, name):
+    action = keys.animation_data.action if keys.animation_data is not None else None
+    if action is None:
+        return None, None
+    return action, action.fcurves.find(f'key_blocks["{name}"].value')
+
+
+def _animation(keys, name):
+    """What drives a key's value: its keyframes (frame, value) or its plain value."""
+    _, curve = _fcurve(keys, name)
+    if curve is None:
+        return ("value", round(keys.key_blocks[name].value, 6))
+    co = np.empty(len(curve.keyframe_points) * 2, np.float32)
+    curve.keyframe_points.foreach_get("co", co)
+    return ("keys", tuple(np.round(co, 6)))
+
+
+def rename(face, entry, style, neutral, current):
+    """Renames the derived expression keys to `style` in place: keyframes follow the names (Blender
+    renames their fcurves). An ICT half pair becomes one ARKit key (refused when the halves are
+    animated differently, nothing changed); an ARKit key of both halves becomes the two halves,
+    both with its animation; an animated tongueOut has no ICT key and is refused. Keys edited by
+    hand are the user's and keep their names. Keys the style adds (tongueOut) are made, and the
+    keys whose shape changed are derived again from neutral / current (evaluated surfaces).
+    Returns the number renamed."""
+    pg = face.tsplinemm
+    keys = face.data.shape_keys
+    if keys is None or not len(pg.managed_keys):
+        return 0
+    blocks = keys.key_blocks
+    old = [n for n in expression_key_names(face) if not pg.managed_keys[n].edited and blocks.get(n) is not None]
+    new = key_names.keys(tuple(entry.expression_names), style)
+    by_indices = {}
+    for name in old:
+        by_indices.setdefault(frozenset(entry.key_expressions(name)), []).append(name)
+    plan, copies, drops = {}, [], []  # old -> new name; (source, new name); old names removed
+    for name, indices in new:
+        wanted = frozenset(indices)
+        if wanted in by_indices:
+            plan[by_indices[wanted][0]] = name
+            continue
+        parts = [by_indices[frozenset([i])][0] for i in indices if frozenset([i]) in by_indices]
+        if indices and len(parts) == len(indices):  # halves -> one key
+            if len({_animation(keys, p) for p in parts}) > 1:
+                raise ShapeKeyError(f"'{parts[0]}' and '{parts[1]}' are animated differently; ARKit's '{name}' "
+                                    "moves both halves at once: give them the same keyframes first")
+            plan[parts[0]] = name
+            drops.extend(parts[1:])
+            continue
+        whole = [n for n in old if len(entry.key_expressions(n)) > 1 and wanted <= frozenset(entry.key_expressions(n))]
+        if whole:  # one key -> halves
+            if whole[0] in plan:
+                copies.append((plan[whole[0]], name))
+            else:
+                plan[whole[0]] = name
+    for name in old:
+        if name not in plan and name not in drops:
+            if _animation(keys, name) != ("value", 0.0):
+                raise ShapeKeyError(f"'{name}' is animated or set but the {style.lower()} names have no key for it "
+                                    "(ICT-FaceKit has no tongue-out shape): remove its keyframes first")
+            drops.append(name)
+    managed = {item.name for item in pg.managed_keys}
+    clashes = [n for n, _ in new if blocks.get(n) is not None and n not in managed]
+    if clashes:
+        raise ShapeKeyError("the surface has shape keys the add-on did not make: " +
+                            ", ".join(f"'{c}'" for c in sorted(clashes)[:6]) + "; rename or remove them first")
+    # Two passes, so a name freed by one rename can be taken by another.
+    temporary = {}
+    for k, (src, dst) in enumerate(plan.items()):
+        if src != dst:
+            blocks[src].name = temporary[src] = f"__tsplinemm_rename_{k}"
+    for src, dst in plan.items():
+        if src in temporary:
+            blocks[temporary[src]].name = dst
+    for src, dst in copies:
+        block = blocks.get(dst) or face.shape_key_add(name=dst, from_mix=False)
+        block.value = blocks[src].value
+        action, curve = _fcurve(keys, src)
+        if curve is not None:
+            copy = action.fcurves.new(f'key_blocks["{dst}"].value')
+            copy.keyframe_points.add(len(curve.keyframe_points))
+            co = np.empty(len(curve.keyframe_points) * 2, np.float32)
+            curve.keyframe_points.foreach_get("co", co)
+            copy.keyframe_points.foreach_set("co", co)
+            copy.update()
+    for name in drops:
+        action, curve = _fcurve(keys, name)
+        if curve is not None:
+            action.fcurves.remove(curve)
+        face.shape_key_remove(blocks[name])
+    for item in list(pg.managed_keys):
+        if item.name in plan:
+            item.name = plan[item.name]
+        elif item.name in drops:
+            pg.managed_keys.remove(pg.managed_keys.find(item.name))
+    new_names = {name for name, _ in new}
+    for item in list(pg.managed_keys):  # edited keys no name of the style has: the user's now
+        if item.edited and item.name not in (BASIS, SCAN, *PARTS) and item.name not in new_names:
+            pg.managed_keys.remove(pg.managed_keys.find(item.name))
+    n = len(face.data.vertices)
+    for name, _ in new:
+        block = blocks.get(name)
+        if block is None:
+            block = face.shape_key_add(name=name, from_mix=False)
+            block.value = 0.0
+        item = pg.managed_keys.get(name)
+        if item is None:
+            item = pg.managed_keys.add()
+            item.name = name
+        elif item.edited:
+            continue
+        values, relative = target(entry, name, neutral, current)
+        block.relative_key = blocks[relative]
+        if item.crc != crc(values) or crc(read(block, n)) != item.crc:
+            _write(block, values)
+            item.crc = crc(values)
+    return sum(1 for src, dst in plan.items() if src != dst)

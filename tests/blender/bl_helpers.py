@@ -225,3 +225,14 @@ def draw(cls, context=None):
     self.layout = RecordingLayout(log)
     cls.draw(self, context or bpy.context)
     return log
+
+
+def expression_keys(model, style="arkit"):
+    """The names of a face's expression keys in a naming style (after Basis and Scan)."""
+    return [k.name for k in sub("native").get().blendshape_keys(list(model.expression_names), style)]
+
+
+def expression_key_modes(model, style="arkit"):
+    """(key name, the model expressions in it) of a face's expression keys in a naming style."""
+    return [(k.name, list(k.expressions))
+            for k in sub("native").get().blendshape_keys(list(model.expression_names), style)]

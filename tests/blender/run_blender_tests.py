@@ -20,8 +20,10 @@ REPO = os.path.dirname(os.path.dirname(HERE))
 BUILD_DIR = os.path.abspath(os.environ.get("TSPLINEMM_BUILD_DIR", os.path.join(REPO, "build")))
 ICT_DIR = os.path.abspath(os.environ.get("TSPLINEMM_ICT_DIR", os.path.join(REPO, "..", "shared", "ict-facekit",
                                                                              "FaceXModel")))
-# A model small enough to build in seconds: 10 identity modes, the expressions the tests use.
-TEST_MODEL_ARGS = ["--identity-modes", "10", "--expressions", "jawOpen,mouthSmile_L,mouthSmile_R,eyeBlink_L,eyeBlink_R"]
+# A model small enough to build in seconds: 10 identity modes, the expressions the tests use (the
+# browInnerUp halves make one ARKit key).
+TEST_MODEL_ARGS = ["--identity-modes", "10", "--expressions",
+                   "jawOpen,mouthSmile_L,mouthSmile_R,eyeBlink_L,eyeBlink_R,browInnerUp_L,browInnerUp_R"]
 
 
 def log(text):

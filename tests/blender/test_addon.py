@@ -198,7 +198,7 @@ def test_export_shape_keys_of_an_edited_face(model):
     assert bpy.ops.tsplinemm.export_shape_keys() == {"FINISHED"}
     assert set(bpy.data.objects.keys()) == objects_before  # on the surface itself, no new object
     keys = face.data.shape_keys.key_blocks
-    assert [k.name for k in keys] == ["Basis", "Scan", *model.expression_names]
+    assert [k.name for k in keys] == ["Basis", "Scan", *expression_keys(model)]
     assert face.data.shape_keys.reference_key.name == "Basis" and face.data.shape_keys.use_relative
     assert all(k.relative_key.name == "Basis" for k in keys)
     assert keys["Scan"].value == 1.0 and all(k.value == 0.0 for k in keys if k.name not in ("Basis", "Scan"))
@@ -208,8 +208,8 @@ def test_export_shape_keys_of_an_edited_face(model):
     np.testing.assert_allclose(coords(face), model.evaluate(neutral), atol=2e-4)  # vertices = Basis
     np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(P), atol=2e-4)
     modes = np.asarray(model.expression_basis).T.reshape(n_ex, -1, 3)
-    for i, name in enumerate(model.expression_names):
-        np.testing.assert_allclose(key_coords(face, name), model.evaluate(neutral + modes[i]), atol=2e-4)
+    for name, indices in expression_key_modes(model):
+        np.testing.assert_allclose(key_coords(face, name), model.evaluate(neutral + modes[indices].sum(0)), atol=2e-4)
     # With Scan at 1 the face still looks as before the export.
     np.testing.assert_allclose(evaluated_coords(face), model.evaluate(P), atol=2e-4)
     # Driving an ARKit key adds that expression to what is shown.
@@ -218,9 +218,9 @@ def test_export_shape_keys_of_an_edited_face(model):
     np.testing.assert_allclose(evaluated_coords(face), model.evaluate(P + modes[jaw]), atol=3e-4)
     # A second export reuses the keys.
     assert bpy.ops.tsplinemm.export_shape_keys() == {"FINISHED"}
-    assert [k.name for k in face.data.shape_keys.key_blocks] == ["Basis", "Scan", *model.expression_names]
+    assert [k.name for k in face.data.shape_keys.key_blocks] == ["Basis", "Scan", *expression_keys(model)]
     assert face.data.shape_keys.key_blocks["jawOpen"].value == 1.0  # weights the user set are kept
-    assert [m.name for m in pg.managed_keys] == ["Basis", "Scan", *model.expression_names]
+    assert [m.name for m in pg.managed_keys] == ["Basis", "Scan", *expression_keys(model)]
 
 
 def test_fit_scan_matches_the_fitter_then_exports_and_undoes(tsm, model, facekit, scan_data):
@@ -258,7 +258,7 @@ def test_fit_scan_matches_the_fitter_then_exports_and_undoes(tsm, model, facekit
     # Shape keys of the fit: Basis = fitted neutral, Scan = fitted, expressions on the identity.
     assert bpy.ops.tsplinemm.export_shape_keys("EXEC_DEFAULT", True) == {"FINISHED"}
     keys = face.data.shape_keys.key_blocks
-    assert [k.name for k in keys] == ["Basis", "Scan", *model.expression_names]
+    assert [k.name for k in keys] == ["Basis", "Scan", *expression_keys(model)]
     m = np.array(face.matrix_world)
 
     def key_world(name):

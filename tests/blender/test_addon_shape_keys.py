@@ -45,8 +45,8 @@ def test_keys_follow_cage_edits_and_sliders(model):
     neutral = neutral_of(model, P, alpha, beta)
     np.testing.assert_allclose(key_coords(face, "Basis"), model.evaluate(neutral), atol=2e-4)
     np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(P), atol=2e-4)
-    for i, name in enumerate(model.expression_names):
-        np.testing.assert_allclose(key_coords(face, name), model.evaluate(neutral + modes[i]), atol=2e-4)
+    for name, indices in expression_key_modes(model):
+        np.testing.assert_allclose(key_coords(face, name), model.evaluate(neutral + modes[indices].sum(0)), atol=2e-4)
     assert not sub("face_sync").keys_pending(face)
     # An expression slider moves Scan only; the Basis (identity) stays.
     basis_before = key_coords(face, "Basis")
@@ -65,7 +65,7 @@ def test_keys_follow_cage_edits_and_sliders(model):
     neutral2 = neutral_of(model, coords(cage), alpha2, beta2)
     assert np.abs(key_coords(face, "Basis") - basis_before).max() > 1e-3
     np.testing.assert_allclose(key_coords(face, "Basis"), model.evaluate(neutral2), atol=3e-4)
-    np.testing.assert_allclose(key_coords(face, "eyeBlink_L") - key_coords(face, "Basis"),
+    np.testing.assert_allclose(key_coords(face, "eyeBlinkLeft") - key_coords(face, "Basis"),
                                model.evaluate(modes[list(model.expression_names).index("eyeBlink_L")]), atol=2e-4)
     # What is shown (Scan at 1) is the face as the cage says.
     np.testing.assert_allclose(evaluated_coords(face), model.evaluate(coords(cage)), atol=3e-4)
@@ -112,7 +112,7 @@ def test_a_key_edited_by_hand_is_never_overwritten(model):
     # The other keys still follow.
     modes = modes_of(model)
     i = list(model.expression_names).index("mouthSmile_L")
-    np.testing.assert_allclose(key_coords(face, "mouthSmile_L") - key_coords(face, "Basis"),
+    np.testing.assert_allclose(key_coords(face, "mouthSmileLeft") - key_coords(face, "Basis"),
                                model.evaluate(modes[i]), atol=2e-4)
     # Export refuses to overwrite it unless asked.
     select_only(face)
@@ -248,7 +248,7 @@ def test_fit_re_derives_the_keys(tsm, model, scan_data):
     place_clicked_landmarks(face, scan_data)
     select_only(scan, face, active=face)
     assert bpy.ops.tsplinemm.fit_scan(method="tsmm-su") == {"FINISHED"}
-    assert [k.name for k in face.data.shape_keys.key_blocks] == ["Basis", "Scan", *model.expression_names]
+    assert [k.name for k in face.data.shape_keys.key_blocks] == ["Basis", "Scan", *expression_keys(model)]
     assert not any(m.edited for m in face.tsplinemm.managed_keys) and face.tsplinemm.shape_keys_live
     np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(coords(cage)), atol=2e-4)
     neutral = sub("face_data").neutral_control_points(face, *sub("face_data").check_face(face))
