@@ -8,7 +8,9 @@ Measured (each the median of --repeats runs of --rounds cage edits of one contro
 - export_s: Export Shape Keys (Basis, Scan and one key per expression) on a posed face;
 - live_keys_updates_per_s: with the keys, what a drag in the UI rewrites (Basis and Scan);
 - catch_up_ms: the re-derivation of the other keys when the edits pause;
-- full_updates_per_s: every key re-derived on each edit (background mode, scripts, renders).
+- full_updates_per_s: every key re-derived on each edit (background mode, scripts, renders);
+- capture_import_s: a generated 60 s, 60 fps Live Link Face CSV (3600 rows, 52 blend shapes,
+  head and eye rotations) played back onto the keys (capture.import_live_link_csv).
 The add-on is used from addon/ with build/'s native module, as in blend_samples/make_samples.py.
 """
 import argparse
@@ -16,6 +18,7 @@ import json
 import os
 import statistics
 import sys
+import tempfile
 import time
 
 import bpy
@@ -116,6 +119,8 @@ def main():
     if not np.allclose(scan_coords.reshape(-1, 3), surface, atol=1e-3 * np.ptp(surface)):
         raise SystemExit("bench_addon.py: the Scan key does not follow the cage")
 
+    capture_s = capture_import_seconds(face, args.repeats)
+
     print(json.dumps({
         "control_points": len(cage.data.vertices),
         "surface_vertices": len(face.data.vertices),
@@ -127,7 +132,33 @@ def main():
         "live_keys_updates_per_s": args.rounds / live,
         "catch_up_ms": 1000 * statistics.median(catch_up),
         "full_updates_per_s": args.rounds / full,
+        "capture_import_s": capture_s,
     }, indent=2))
+
+
+def capture_import_seconds(face, repeats, rows=3600):
+    """Median time of playing a generated 60 s take back onto the face's keys."""
+    from tsplinemm_blender import capture, native
+
+    tsm = native.get()
+    names = [n[0].upper() + n[1:] for n in tsm.ARKIT_NAMES] + list(capture.HEAD) + list(capture.EYES)
+    values = 0.5 + 0.4 * np.sin(0.05 * np.arange(rows)[:, None] + np.arange(len(names))[None, :])
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "take.csv")
+        with open(path, "w") as f:
+            f.write(",".join(["Timecode", "BlendShapeCount", *names]) + "\n")
+            for r in range(rows):
+                f.write(f"00:00:{r // 60:02d}:{r % 60:02d}.000,61," + ",".join(f"{v:.5f}" for v in values[r]) + "\n")
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            result = capture.import_live_link_csv(face, path, head_rotation=True)
+            times.append(time.perf_counter() - start)
+    # It measured what it says: every row keyed on a driven key.
+    curve = face.data.shape_keys.animation_data.action.fcurves.find('key_blocks["jawOpen"].value')
+    if result["frames"] != rows or curve is None or len(curve.keyframe_points) != rows:
+        raise SystemExit("bench_addon.py: the capture was not played back onto jawOpen")
+    return statistics.median(times)
 
 
 main()

@@ -48,7 +48,8 @@ def test_addon_benchmark_reports_the_face_of_the_model_it_is_given(small_model, 
     assert report["control_points"] == built["control_points"]
     assert report["surface_vertices"] == 9409
     assert report["shape_keys"] == 2 + 2  # Basis, Scan, jawOpen, mouthSmile_L
-    for key in ("plain_updates_per_s", "live_keys_updates_per_s", "full_updates_per_s", "catch_up_ms", "export_s"):
+    for key in ("plain_updates_per_s", "live_keys_updates_per_s", "full_updates_per_s", "catch_up_ms", "export_s",
+                "capture_import_s"):
         assert report[key] > 0
     missing = run_addon_bench("--model", str(tmp_path / "none.tsmm"))
     assert missing.returncode != 0 and "none.tsmm not found" in missing.stdout + missing.stderr

@@ -82,3 +82,14 @@ def test_weights_are_the_least_squares_weight_of_the_per_unit_beta(tsm, small_mo
     np.testing.assert_allclose(tsm.expression_weights(model, beta[:, :1]), beta[:, 0])
     with pytest.raises(ValueError, match="1 or 9 columns"):
         tsm.expression_weights(model, beta[:, :4])
+
+
+def test_fit_batch_names_each_scans_report(cli, small_model, smile_scan, tmp_path):
+    scan, marks = smile_scan
+    listing = tmp_path / "scans.txt"
+    listing.write_text(f"{scan}\t{marks}\n")
+    run = subprocess.run([cli, "fit-batch", "--model", str(small_model[0]), "--list", str(listing),
+                          "--out-dir", str(tmp_path / "out"), "--names", "capitalised"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    report = json.loads((tmp_path / "out" / "smile.json").read_text())
+    assert set(report["expressions"]) == {"JawOpen", "MouthSmileLeft"}
