@@ -27,7 +27,7 @@ from mathutils import Matrix
 
 from . import key_names
 
-TIMECODE, COUNT = "Timecode", "BlendShapeCount"
+TIMECODE, COUNTS = "Timecode", ("BlendShapeCount", "BlendshapeCount")
 HEAD = ("HeadYaw", "HeadPitch", "HeadRoll")
 EYES = ("LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll", "RightEyeYaw", "RightEyePitch", "RightEyeRoll")
 _TIMECODE = re.compile(r"^(\d+):(\d{1,2}):(\d{1,2})[:;](\d+(?:\.\d+)?)$")
@@ -105,7 +105,7 @@ def match_columns(capture, key_blocks):
     keys = [b.name for b in key_blocks]
     drives, missing, unknown = {}, [], []
     for column in capture.columns:
-        if column in (COUNT, *HEAD, *EYES):
+        if column in (*COUNTS, *HEAD, *EYES):
             continue
         if key_names.shape_of(column) == ("", frozenset()):
             unknown.append(column)

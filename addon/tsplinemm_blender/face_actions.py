@@ -195,7 +195,7 @@ def export_shape_keys(face, parts=False, overwrite_edited=False, scan_value=1.0)
     style = face.tsplinemm.key_names
     try:
         with face_data.suspended():
-            if shape_keys.has_derived(face) and shape_keys.keys_style(face, entry) not in (None, style):
+            if shape_keys.has_derived(face) and shape_keys.needs_rename(face, entry, style):
                 shape_keys.rename(face, entry, style, neutral, current)
             count = shape_keys.export(face, entry, neutral, current, parts, overwrite_edited, scan_value, style)
     except ShapeKeyError as e:

@@ -309,6 +309,13 @@ def keys_style(face, entry):
     return key_names.style_of_names(entry.expression_names, names) if names else None
 
 
+def needs_rename(face, entry, style):
+    """True when a derived expression key (not edited by hand) is not named in `style`."""
+    wanted = {name for name, _ in key_names.keys(tuple(entry.expression_names), style)}
+    pg = face.tsplinemm
+    return any(n not in wanted for n in expression_key_names(face) if not pg.managed_keys[n].edited)
+
+
 def _fcurve(keys, name):
     action = keys.animation_data.action if keys.animation_data is not None else None
     if action is None:
