@@ -153,7 +153,7 @@ def _draw_coefficients(layout, context, face, prop, index_prop):
     if show and 0 <= index < len(coll):
         item = coll[index]
         box = col.box()
-        box.label(text=f"{item.name} per shape unit")
+        box.label(text=f"{_label(pg, index) if prop == 'expression' else item.name} per shape unit")
         sliders = box.column(align=True)
         for k, unit in enumerate(SHAPE_UNITS):
             sliders.prop(item, "units", index=k, text=f"{unit} {SHAPE_UNIT_LABELS[unit]}")

@@ -163,3 +163,25 @@ def test_a_file_with_ict_named_keys_keeps_working(model, tmp_path):
     assert "eyeBlink_L" in names(face)
     face.tsplinemm.key_names = "ARKIT"
     assert "eyeBlinkLeft" in names(face) and "eyeBlink_L" not in names(face)
+
+
+def test_the_panel_offers_the_style_and_the_sliders_say_its_names(model):
+    face, cage = exported(model)
+    select_only(face)
+    log = draw(bpy.types.TSPLINEMM_PT_export)
+    assert ("prop", "key_names") in log and ("operator", "tsplinemm.import_live_link") in log
+    pg = face.tsplinemm
+    i = [c.name for c in pg.expression].index("eyeBlink_L")
+
+    def slider_label(style):
+        pg.key_names = style
+        rec = []
+        bpy.types.TSPLINEMM_UL_coefficients.draw_item(None, bpy.context, RecordingLayout(rec), pg, pg.expression[i],
+                                                      0, pg, "expression_index", i)
+        return [text for kind, text in rec if kind == "label"]
+
+    assert slider_label("ARKIT") == ["eyeBlinkLeft"]
+    assert slider_label("CAPITALISED") == ["EyeBlinkLeft"]
+    assert slider_label("ICT") == ["eyeBlink_L"]
+    # The import menu offers the capture.
+    assert sub("operators").draw_import_menu in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()
