@@ -174,6 +174,13 @@ def test_a_malformed_file_is_refused_with_one_line_and_nothing_changed(model, tm
         assert face.data.shape_keys.animation_data is None and face.animation_data is None, label
         assert keys_state(face) == before and set(bpy.data.actions.keys()) == actions, label
         assert "LeftEyeYaw" not in face.keys(), label
+    # Not text, not there, a folder.
+    binary = tmp_path / "take.bin"
+    binary.write_bytes(bytes(range(256)) * 4)
+    for path, message in ((binary, "cannot read"), (tmp_path / "none.csv", "cannot read"), (tmp_path, "cannot read")):
+        with pytest.raises(RuntimeError, match=message):
+            bpy.ops.tsplinemm.import_live_link(filepath=str(path))
+        assert face.data.shape_keys.animation_data is None and keys_state(face) == before
     # A face without keys: no key is made.
     bare, _ = add_face()
     good = tmp_path / "good.csv"
