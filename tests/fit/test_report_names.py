@@ -80,8 +80,9 @@ def test_weights_are_the_least_squares_weight_of_the_per_unit_beta(tsm, small_mo
     assert w[1] == pytest.approx(energy[6] / energy.sum())
     assert 0.0 < w[1] < 1.0
     np.testing.assert_allclose(tsm.expression_weights(model, beta[:, :1]), beta[:, 0])
-    with pytest.raises(ValueError, match="1 or 9 columns"):
-        tsm.expression_weights(model, beta[:, :4])
+    np.testing.assert_allclose(tsm.expression_weights(model, beta[:, :4]), beta[:, :4].mean(1))
+    with pytest.raises(ValueError, match="3 rows of β for 2 expressions"):
+        tsm.expression_weights(model, np.zeros((3, 9)))
 
 
 def test_fit_batch_names_each_scans_report(cli, small_model, smile_scan, tmp_path):

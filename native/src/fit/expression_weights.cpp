@@ -10,9 +10,7 @@ Eigen::VectorXd expression_weights(const model::Model& model, const Eigen::Matri
     throw Error("expression weights: " + std::to_string(beta.rows()) + " rows of β for " +
                 std::to_string(n_ex) + " expressions");
   if (beta.cols() == 1) return beta.col(0);
-  if (beta.cols() != model::kShapeUnitCount)
-    throw Error("expression weights: β needs 1 or 9 columns (got " + std::to_string(beta.cols()) +
-                ")");
+  if (beta.cols() != model::kShapeUnitCount) return beta.rowwise().mean();  // other segments
   Eigen::VectorXd weights(n_ex);
   for (int e = 0; e < n_ex; ++e) {
     Eigen::VectorXd energy = Eigen::VectorXd::Zero(model::kShapeUnitCount);

@@ -9,9 +9,9 @@ namespace tsplinemm::fit {
 
 /// w_i = Σ_k β_ik ‖P_ex(i)|_k‖² / Σ_k ‖P_ex(i)|_k‖² (least squares of w_i P_ex(i) against
 /// Σ_k β_ik P_ex(i)|_k, where |_k keeps the control points of shape unit k): the mean of the
-/// unit weights, each weighted by how much the mode moves that unit. beta is N_ex x 9, or
-/// N_ex x 1 (one weight for every unit: returned as it is). An expression that moves no control
-/// point gets the plain mean.
+/// unit weights, each weighted by how much the mode moves that unit. beta is N_ex x 9; N_ex x 1
+/// (one weight for every unit) is returned as it is, other segmentations (a baseline's) and an
+/// expression that moves no control point get the plain mean of their columns.
 Eigen::VectorXd expression_weights(const model::Model& model, const Eigen::MatrixXd& beta);
 
 }  // namespace tsplinemm::fit
