@@ -94,3 +94,16 @@ def test_fit_batch_names_each_scans_report(cli, small_model, smile_scan, tmp_pat
     assert run.returncode == 0, run.stderr
     report = json.loads((tmp_path / "out" / "smile.json").read_text())
     assert set(report["expressions"]) == {"JawOpen", "MouthSmileLeft"}
+
+
+def test_every_method_reports_its_weights(tsm, small_model, smile_scan):
+    # The baselines' β has 1 (global) or 4 (Blanz & Vetter's segments) columns, the T-spline fits 9.
+    model = tsm.load_model(str(small_model[0]))
+    mesh = tsm.read_mesh(str(smile_scan[0]))
+    marks = tsm.read_landmarks(str(smile_scan[1]))
+    fitter = tsm.Fitter(model)
+    for method in ("3dmm-global", "3dmm-segments", "tsmm-su", "tsmm-ref"):
+        r = fitter.fit(mesh.vertices, mesh.faces, marks.indices, marks.positions, method=method)
+        weights = r["report"]["expressions"]
+        assert set(weights) == {"jawOpen", "mouthSmileLeft"}, method
+        assert 0.2 < weights["jawOpen"] < 0.8, (method, weights)
