@@ -185,3 +185,20 @@ def test_the_panel_offers_the_style_and_the_sliders_say_its_names(model):
     assert slider_label("ICT") == ["eyeBlink_L"]
     # The import menu offers the capture.
     assert sub("operators").draw_import_menu in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()
+
+
+def test_one_undo_reverts_a_style_change(model):
+    face, cage = exported(model)
+    animate(face, "browInnerUp", [(1, 0.0), (3, 0.5)])
+    def shapes(obj):  # names, coordinates, relative keys (values come from the keyframes)
+        return [(n, co, rel) for n, co, _, rel, _ in keys_state(obj)]
+
+    name, before = face.name, shapes(face)
+    bpy.ops.ed.undo_push(message="ARKit names")
+    face.tsplinemm.key_names = "ICT"
+    bpy.ops.ed.undo_push(message="ICT names")  # what the UI pushes after a property change
+    assert "browInnerUp_R" in names(face)
+    bpy.ops.ed.undo()
+    face = bpy.data.objects[name]
+    assert face.tsplinemm.key_names == "ARKIT" and shapes(face) == before
+    assert keyframes(face, "browInnerUp") == [(1, 0.0), (3, 0.5)]
