@@ -29,6 +29,14 @@ def _face_poll(cls, context):
     return True
 
 
+class _OnFace:
+    """An operator on the active face (Object Mode)."""
+
+    @classmethod
+    def poll(cls, context):
+        return _face_poll(cls, context)
+
+
 def _find_scan(context, face, name=""):
     """The scan: the named object, else the active/selected mesh that is not part of a face."""
     if name:
@@ -110,15 +118,11 @@ class TSPLINEMM_OT_add_face(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class TSPLINEMM_OT_update_surface(bpy.types.Operator):
+class TSPLINEMM_OT_update_surface(_OnFace, bpy.types.Operator):
     """Re-evaluate the face's surface from its cage and coefficients"""
     bl_idname = "tsplinemm.update_surface"
     bl_label = "Update Surface"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return _face_poll(cls, context)
 
     def execute(self, context):
         face = face_data.active_face(context)
@@ -364,7 +368,7 @@ class TSPLINEMM_OT_remove_shape_keys(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class TSPLINEMM_OT_import_live_link(bpy.types.Operator, ImportHelper):
+class TSPLINEMM_OT_import_live_link(_OnFace, bpy.types.Operator, ImportHelper):
     """Play an ARKit capture (a Live Link Face CSV) back on the face's shape keys as keyframes at the
     scene's frame rate; columns the face has no key for are reported"""
     bl_idname = "tsplinemm.import_live_link"
@@ -383,10 +387,6 @@ class TSPLINEMM_OT_import_live_link(bpy.types.Operator, ImportHelper):
     eye_rotation: BoolProperty(name="Eye Rotations", default=True,
                                description="Keep the eye rotations as keyframed custom properties of the face "
                                            "(LeftEyeYaw, ...); the eyeLook* keys carry the gaze on the surface")
-
-    @classmethod
-    def poll(cls, context):
-        return _face_poll(cls, context)
 
     def execute(self, context):
         face = face_data.active_face(context)
