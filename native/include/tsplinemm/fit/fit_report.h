@@ -89,6 +89,9 @@ struct FitReport {
   double inlier_fraction = 0;  ///< mean correspondence weight of the last round
   int mirrored_samples = 0;    ///< samples given a mirrored target in the last round
   bool converged = false;
+  /// One weight per model expression (model order): the identity-separated β's unit weights
+  /// combined by expression_weights.h; empty for an identity-only fit.
+  std::vector<double> expression_weights;
   /// The fitted face's iBUG-68 landmarks (those the model has a sample for), scan frame.
   io::Landmarks landmarks;
   FitReliability reliability;
