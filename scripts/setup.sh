@@ -17,6 +17,7 @@ PACKAGES=(
   libpng-dev                               # PNG pictures (shape-unit map, heat maps)
   libosd-dev libgtest-dev                  # OpenSubdiv oracle + C++ tests
   python3-pytest                           # the test suite
+  python3-scipy                            # scipy.spatial.Delaunay: the scanner-like generated scans (tests/fit/scanner.py)
   blender                                  # the add-on and its background-mode tests
 )
 source scripts/ensure_packages.sh
