@@ -7,6 +7,11 @@ Kinect analog: front-view depth-camera-like point clouds (visible side, noise, h
 Expression-free: neutral faces fitted with the expressions on (the usual scan, the default
 fit): the neutral the fit returns against the true one (its own random stream, so the other
 tables do not move with it).
+Scanner-like: single-view scans made like a structured-light scanner's (tests/fit/scanner.py:
+2.5-D Delaunay meshes bridging the concavities, anisotropic and uneven sampling, noise, holes,
+neck, hair and shoulders or a face-only crop, head turns beyond 30°, eyes open and closed, mm /
+cm / m), fitted with the five landmarks the CLI needs (0.5 % click noise) and landmark-free (the
+head's axes given); scored on the surface, per vertex and per landmark (its own random stream).
 Errors are % of the outer-eye-corner distance over the narrow face area (vertices 0..6705).
 
     /usr/bin/python3 scripts/evaluate.py [--samples N] [--out out/evaluation]
@@ -23,6 +28,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import scanner  # noqa: E402
 import synthetic as syn  # noqa: E402
 
 METHODS = ["3dmm-global", "3dmm-segments", "tsmm-su", "tsmm-ref"]
@@ -38,6 +44,99 @@ def build(cli, ict, out, *args):
         subprocess.run([cli, "build-model", "--ict", str(ict), "--out", str(out), *args], check=True,
                        capture_output=True)
     return out
+
+
+def landmark_errors(fk, fitted, truth, eye):
+    """Distance of each scored fitted landmark (scanner.SCORED) to the true one, % of the eye distance."""
+    rows = fk.landmarks68[list(scanner.SCORED)]
+    return {int(k): float(e) for k, e in
+            zip(scanner.SCORED, np.linalg.norm(fitted[rows] - truth[rows], axis=1) / eye * 100)}
+
+
+def scanner_scans(tsm, fitter, fk, tris, samples, seed):
+    """Scanner-like scans, each case of scanner.CASES once per sample: every method with the five
+    landmarks, and T-splineMM_Ref landmark-free. Returns the tables (markdown) and the figures."""
+    rng = np.random.default_rng(seed)
+    runs = {m: [] for m in METHODS + ["tsmm-ref, landmark-free"]}
+    for _ in range(samples):
+        for case_name, case in scanner.CASES.items():
+            scan = scanner.scanner_scan(fk, rng, case)
+            for m in runs:
+                free = m.endswith("landmark-free")
+                row = {"case": case_name, "turn_deg": scan["turn"], "scan_vertices": len(scan["vertices"])}
+                try:
+                    if free:
+                        r = fitter.fit(scan["vertices"], scan["faces"], None, None, method="tsmm-ref",
+                                       up=scan["up"], forward=scan["forward"])
+                    else:
+                        r = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"],
+                                       method=m)
+                except ValueError as e:  # refused: counted, not scored
+                    row["refused"] = str(e)
+                    runs[m].append(row)
+                    continue
+                row.update(syn.scores(tsm, r["fitted"], scan["truth"], tris, tris, scan["eye"]))
+                row["landmarks_pct"] = landmark_errors(fk, r["fitted"], scan["truth"], scan["eye"])
+                runs[m].append(row)
+
+    def scored(rows):
+        return [r for r in rows if "refused" not in r]
+
+    def held_out(row):
+        return float(np.mean([row["landmarks_pct"][k] for k in scanner.HELD_OUT]))
+
+    lines = ["Scanner-like scans (tests/fit/scanner.py; % of the eye distance; held-out = mean of iBUG "
+             "39, 42, 51, 57; worst = the largest scored landmark error of any scan):", "",
+             "| method | surface % | per-vertex correspondence % | held-out landmarks % | worst landmark % | "
+             "refused |", "|---|---|---|---|---|---|"]
+    summary = {}
+    for m, rows in runs.items():
+        ok = scored(rows)
+        summary[m] = {"surface_pct": float(np.mean([r["surface_pct"] for r in ok])) if ok else None,
+                      "correspondence_pct": float(np.mean([r["correspondence_pct"] for r in ok])) if ok else None,
+                      "held_out_pct": float(np.mean([held_out(r) for r in ok])) if ok else None,
+                      "worst_landmark_pct": float(max(max(r["landmarks_pct"].values()) for r in ok)) if ok else None,
+                      "refused": len(rows) - len(ok), "scans": len(rows)}
+        s = summary[m]
+        if ok:
+            lines.append(f"| {m} | {s['surface_pct']:.3f} | {s['correspondence_pct']:.2f} | {s['held_out_pct']:.2f} | "
+                         f"{s['worst_landmark_pct']:.1f} | {s['refused']}/{s['scans']} |")
+        else:
+            lines.append(f"| {m} | | | | | {s['refused']}/{s['scans']} |")
+    # Per case, T-splineMM_Ref with five landmarks and landmark-free.
+    lines += ["", "| case (T-splineMM_Ref) | surface % | per vertex % | held-out % | worst % | landmark-free: "
+              "surface % | per vertex % | held-out % | worst % |", "|---|---|---|---|---|---|---|---|---|"]
+    per_case = {}
+    for case_name in scanner.CASES:
+        cells = []
+        for m in ("tsmm-ref", "tsmm-ref, landmark-free"):
+            ok = [r for r in scored(runs[m]) if r["case"] == case_name]
+            refused = sum(1 for r in runs[m] if r["case"] == case_name and "refused" in r)
+            figures = {"surface_pct": float(np.mean([r["surface_pct"] for r in ok])) if ok else None,
+                       "correspondence_pct": float(np.mean([r["correspondence_pct"] for r in ok])) if ok else None,
+                       "held_out_pct": float(np.mean([held_out(r) for r in ok])) if ok else None,
+                       "worst_landmark_pct": float(max(max(r["landmarks_pct"].values()) for r in ok)) if ok else None,
+                       "refused": refused}
+            per_case[f"{m}: {case_name}"] = figures
+            cells += ([f"{figures['surface_pct']:.3f}", f"{figures['correspondence_pct']:.2f}",
+                       f"{figures['held_out_pct']:.2f}", f"{figures['worst_landmark_pct']:.1f}"] if ok else ["", "", "", ""])
+            if refused:
+                cells[-1] += f" ({refused} refused)"
+        lines.append(f"| {case_name} | " + " | ".join(cells) + " |")
+    # Per landmark, T-splineMM_Ref, mean over the scans (given ones marked).
+    lines += ["", "| iBUG landmark (T-splineMM_Ref) | five given: mean % | max % | landmark-free: mean % | max % |",
+              "|---|---|---|---|---|"]
+    per_landmark = {}
+    for k in scanner.SCORED:
+        cells = []
+        for m in ("tsmm-ref", "tsmm-ref, landmark-free"):
+            e = [r["landmarks_pct"][k] for r in scored(runs[m])]
+            per_landmark.setdefault(m, {})[k] = {"mean_pct": float(np.mean(e)), "max_pct": float(np.max(e))}
+            cells += [f"{np.mean(e):.2f}", f"{np.max(e):.2f}"]
+        given = " (given)" if k in scanner.REQUIRED_FIVE else ""
+        lines.append(f"| {k}{given} | " + " | ".join(cells) + " |")
+    return "\n".join(lines), {"summary": summary, "per_case": per_case, "per_landmark": per_landmark,
+                              "scans": runs}
 
 
 def main():
@@ -212,9 +311,12 @@ def main():
               f"{100 * summary['tsmm-ref']['table3_identity_pct'] / glb_identity:.0f} %; the held-out "
               f"expression alone (the true neutral with only it on) {floor:.3f} % = "
               f"{100 * floor / glb_identity:.0f} % of 3DMM_Glb's")
+    scanner_table, scanner_results = scanner_scans(tsm, fitter, fk, tris, a.samples, a.seed + 3000)
+    table += "\n\n" + scanner_table
     (out / "evaluation.json").write_text(json.dumps({"samples": a.samples, "seed": a.seed, "summary": summary,
                                                      "table3_held_out_expression_alone_pct": floor,
-                                                     "ordering_paired": paired, "table3_scans": per_scan},
+                                                     "ordering_paired": paired, "table3_scans": per_scan,
+                                                     "scanner_like": scanner_results},
                                                     indent=2))
     (out / "evaluation.md").write_text(table + "\n")
     print(table)
