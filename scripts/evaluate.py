@@ -53,6 +53,15 @@ def landmark_errors(fk, fitted, truth, eye):
             zip(scanner.SCORED, np.linalg.norm(fitted[rows] - truth[rows], axis=1) / eye * 100)}
 
 
+def landmark_shifts(fk, fitted, truth, eye, head_frame):
+    """Each scored fitted landmark's offset from the true one in the head's frame (x toward the
+    subject's left, y up, z forward), % of the eye distance: where the landmarks slide."""
+    rows = fk.landmarks68[list(scanner.SCORED)]
+    rot = head_frame[:3, :3] / np.cbrt(np.linalg.det(head_frame[:3, :3]))
+    shift = (fitted[rows] - truth[rows]) @ rot.T / eye * 100
+    return {int(k): [float(c) for c in v] for k, v in zip(scanner.SCORED, shift)}
+
+
 def scanner_scans(tsm, fitter, fk, tris, samples, seed):
     """Scanner-like scans, each case of scanner.CASES once per sample: every method with the five
     landmarks, and T-splineMM_Ref landmark-free. Returns the tables (markdown) and the figures."""
@@ -77,6 +86,8 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
                     continue
                 row.update(syn.scores(tsm, r["fitted"], scan["truth"], tris, tris, scan["eye"]))
                 row["landmarks_pct"] = landmark_errors(fk, r["fitted"], scan["truth"], scan["eye"])
+                row["landmark_shifts_pct"] = landmark_shifts(fk, r["fitted"], scan["truth"], scan["eye"],
+                                                             scan["head_frame"])
                 runs[m].append(row)
 
     def scored(rows):
@@ -86,7 +97,8 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
         return float(np.mean([row["landmarks_pct"][k] for k in scanner.HELD_OUT]))
 
     lines = ["Scanner-like scans (tests/fit/scanner.py; % of the eye distance; held-out = mean of iBUG "
-             "39, 42, 51, 57; worst = the largest scored landmark error of any scan):", "",
+             "39, 42, 51, 57; worst = the largest scored landmark error of any scan; offsets in the head's "
+             "frame, x to the subject's left, y up, z forward):", "",
              "| method | surface % | per-vertex correspondence % | held-out landmarks % | worst landmark % | "
              "refused |", "|---|---|---|---|---|---|"]
     summary = {}
@@ -124,15 +136,17 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
                 cells[-1] += f" ({refused} refused)"
         lines.append(f"| {case_name} | " + " | ".join(cells) + " |")
     # Per landmark, T-splineMM_Ref, mean over the scans (given ones marked).
-    lines += ["", "| iBUG landmark (T-splineMM_Ref) | five given: mean % | max % | landmark-free: mean % | max % |",
-              "|---|---|---|---|---|"]
+    lines += ["", "| iBUG landmark (T-splineMM_Ref) | five given: mean % | max % | mean offset x, y, z % | "
+              "landmark-free: mean % | max % | mean offset x, y, z % |", "|---|---|---|---|---|---|---|"]
     per_landmark = {}
     for k in scanner.SCORED:
         cells = []
         for m in ("tsmm-ref", "tsmm-ref, landmark-free"):
             e = [r["landmarks_pct"][k] for r in scored(runs[m])]
-            per_landmark.setdefault(m, {})[k] = {"mean_pct": float(np.mean(e)), "max_pct": float(np.max(e))}
-            cells += [f"{np.mean(e):.2f}", f"{np.max(e):.2f}"]
+            shift = np.mean([r["landmark_shifts_pct"][k] for r in scored(runs[m])], axis=0)
+            per_landmark.setdefault(m, {})[k] = {"mean_pct": float(np.mean(e)), "max_pct": float(np.max(e)),
+                                                 "mean_offset_pct": [float(c) for c in shift]}
+            cells += [f"{np.mean(e):.2f}", f"{np.max(e):.2f}", ", ".join(f"{c:+.1f}" for c in shift)]
         given = " (given)" if k in scanner.REQUIRED_FIVE else ""
         lines.append(f"| {k}{given} | " + " | ".join(cells) + " |")
     return "\n".join(lines), {"summary": summary, "per_case": per_case, "per_landmark": per_landmark,
