@@ -101,14 +101,19 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
              "frame, x to the subject's left, y up, z forward):", "",
              "| method | surface % | per-vertex correspondence % | held-out landmarks % | worst landmark % | "
              "refused |", "|---|---|---|---|---|---|"]
+    def figures_of(rows):
+        ok = scored(rows)
+        mean = lambda values: float(np.mean(values)) if ok else None  # noqa: E731
+        return {"surface_pct": mean([r["surface_pct"] for r in ok]),
+                "correspondence_pct": mean([r["correspondence_pct"] for r in ok]),
+                "held_out_pct": mean([held_out(r) for r in ok]),
+                "worst_landmark_pct": float(max(max(r["landmarks_pct"].values()) for r in ok)) if ok else None,
+                "refused": len(rows) - len(ok), "scans": len(rows)}
+
     summary = {}
     for m, rows in runs.items():
         ok = scored(rows)
-        summary[m] = {"surface_pct": float(np.mean([r["surface_pct"] for r in ok])) if ok else None,
-                      "correspondence_pct": float(np.mean([r["correspondence_pct"] for r in ok])) if ok else None,
-                      "held_out_pct": float(np.mean([held_out(r) for r in ok])) if ok else None,
-                      "worst_landmark_pct": float(max(max(r["landmarks_pct"].values()) for r in ok)) if ok else None,
-                      "refused": len(rows) - len(ok), "scans": len(rows)}
+        summary[m] = figures_of(rows)
         s = summary[m]
         if ok:
             lines.append(f"| {m} | {s['surface_pct']:.3f} | {s['correspondence_pct']:.2f} | {s['held_out_pct']:.2f} | "
@@ -122,13 +127,8 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
     for case_name in scanner.CASES:
         cells = []
         for m in ("tsmm-ref", "tsmm-ref, landmark-free"):
-            ok = [r for r in scored(runs[m]) if r["case"] == case_name]
-            refused = sum(1 for r in runs[m] if r["case"] == case_name and "refused" in r)
-            figures = {"surface_pct": float(np.mean([r["surface_pct"] for r in ok])) if ok else None,
-                       "correspondence_pct": float(np.mean([r["correspondence_pct"] for r in ok])) if ok else None,
-                       "held_out_pct": float(np.mean([held_out(r) for r in ok])) if ok else None,
-                       "worst_landmark_pct": float(max(max(r["landmarks_pct"].values()) for r in ok)) if ok else None,
-                       "refused": refused}
+            figures = figures_of([r for r in runs[m] if r["case"] == case_name])
+            ok, refused = figures["refused"] < figures["scans"], figures["refused"]
             per_case[f"{m}: {case_name}"] = figures
             cells += ([f"{figures['surface_pct']:.3f}", f"{figures['correspondence_pct']:.2f}",
                        f"{figures['held_out_pct']:.2f}", f"{figures['worst_landmark_pct']:.1f}"] if ok else ["", "", "", ""])
@@ -143,6 +143,9 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
         cells = []
         for m in ("tsmm-ref", "tsmm-ref, landmark-free"):
             e = [r["landmarks_pct"][k] for r in scored(runs[m])]
+            if not e:  # every scan refused
+                cells += ["", "", ""]
+                continue
             shift = np.mean([r["landmark_shifts_pct"][k] for r in scored(runs[m])], axis=0)
             per_landmark.setdefault(m, {})[k] = {"mean_pct": float(np.mean(e)), "max_pct": float(np.max(e)),
                                                  "mean_offset_pct": [float(c) for c in shift]}

@@ -20,23 +20,14 @@ plane (the scan within 60 mm of the nose tip matched with its mirror image, from
         --out tests/data/meshmonk_profile_landmarks.txt
 """
 import argparse
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
+REPO = Path(__file__).resolve().parent.parent
 FIVE = (39, 42, 30, 48, 54)  # the MeshMonk landmark file's rows, in iBUG numbering
-
-
-def read_obj(path):
-    """Vertices and triangles of an OBJ file (v and f lines)."""
-    vertices, faces = [], []
-    with open(path) as f:
-        for line in f:
-            if line.startswith("v "):
-                vertices.append([float(x) for x in line.split()[1:4]])
-            elif line.startswith("f "):
-                faces.append([int(x.split("/")[0]) - 1 for x in line.split()[1:4]])
-    return np.array(vertices), np.array(faces)
 
 
 def profile(vertices, faces, origin, normal, step=0.25):
@@ -122,8 +113,13 @@ def main():
     ap.add_argument("--scan", required=True)
     ap.add_argument("--landmarks", required=True, help="the scan's five (rows 39, 42, 30, 48, 54), CSV")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
     a = ap.parse_args()
-    vertices, faces = read_obj(a.scan)
+    sys.path.insert(0, a.build)
+    import _tsplinemm
+
+    mesh = _tsplinemm.read_mesh(a.scan)
+    vertices, faces = mesh.vertices, mesh.faces
     five = dict(zip(FIVE, np.loadtxt(a.landmarks, delimiter=",")))
     eyes, mouth = (five[39] + five[42]) / 2, (five[48] + five[54]) / 2
     normal = np.cross(eyes - five[30], mouth - five[30])
