@@ -28,7 +28,8 @@ SCORED = (36, 39, 42, 45, 27, 30, 31, 35, 48, 51, 54, 57, 62, 66, 8)
 HELD_OUT = (39, 42, 51, 57)  # the held-out four (inner eye corners, lip midpoints)
 
 # Each case: surroundings, eyes, head turn about the up axis (degrees, either side), tip (degrees),
-# units (cm -> unit), pixel size (fraction of the eye distance) and aspect, crop.
+# units (cm -> unit), pixel size (fraction of the eye distance) and aspect, crop; optional
+# switches (experiments/scanner_effects.py): eyeballs, projector (its shadows), noise (scale).
 CASES = {
     "neck+hair, eyes open, turned 30-40°, mm": dict(
         hair=True, shoulders=False, blink=0.0, turn=(30, 40), tip=5, units=10.0, pixel=0.012, aspect=1.6,
@@ -180,7 +181,7 @@ def scanner_scan(facekit, rng, case):
     lit_view = points @ projector.T
     _, lit_depth = front_most(lit_view[:, :2], lit_view[:, 2], (pixel, pixel))
     lit = lit_view[:, 2] >= lit_depth - 1.5 * pixel
-    keep = winners[lit[winners]]
+    keep = winners[lit[winners]] if case.get("projector", True) else winners
     # Uneven sampling: points where the surface turns away are lost more often, and density
     # varies smoothly over the view plane.
     facing = normals[keep] @ view
@@ -213,8 +214,9 @@ def scanner_scan(facekit, rng, case):
     scan, tris = scan[used], remap[tris]
 
     # Depth noise (along the view) plus a little in-plane noise.
-    scan = scan + np.outer(rng.normal(scale=0.002 * eye, size=len(scan)), view)
-    scan = scan + rng.normal(scale=0.0005 * eye, size=scan.shape)
+    noise = case.get("noise", 1.0)
+    scan = scan + np.outer(rng.normal(scale=0.002 * noise * eye, size=len(scan)), view)
+    scan = scan + rng.normal(scale=0.0005 * noise * eye, size=scan.shape)
 
     # Into the file's frame: a random rotation of the scanner's frame, units, translation.
     world = syn.random_pose(rng, units=case["units"], max_angle_deg=180.0)
