@@ -8,7 +8,14 @@ Measured (each the median of --repeats runs of --rounds cage edits of one contro
 - export_s: Export Shape Keys (Basis, Scan and one key per expression) on a posed face;
 - live_keys_updates_per_s: with the keys, what a drag in the UI rewrites (Basis and Scan);
 - catch_up_ms: the re-derivation of the other keys when the edits pause;
-- full_updates_per_s: every key re-derived on each edit (background mode, scripts, renders).
+- full_updates_per_s: every key re-derived on each edit (background mode, scripts, renders);
+- edit_mode_drag_updates_per_s: the cage in Edit Mode, one selected control point moved by the
+  transform operator (what G runs on each mouse move), then the depsgraph evaluation a redraw
+  runs, whose handler writes the surface and the keys that show, as in the UI (the other keys
+  catch up when the drag pauses: edit_mode_catch_up_ms);
+- edit_mode_showing_keys_updates_per_s: the same drag with --showing-keys expression keys at a
+  weight (each key that shows is rewritten on every update);
+- edit_mode_full_updates_per_s: the same drag with every key rewritten on each update.
 The add-on is used from addon/ with build/'s native module, as in blend_samples/make_samples.py.
 """
 import argparse
@@ -18,8 +25,10 @@ import statistics
 import sys
 import time
 
+import bmesh
 import bpy
 import numpy as np
+from mathutils import Vector
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
@@ -35,6 +44,8 @@ def parse():
                     help="model file (default: out/model.tsmm from scripts/setup.sh)")
     ap.add_argument("--rounds", type=int, default=40, help="cage edits per run (default 40)")
     ap.add_argument("--repeats", type=int, default=5, help="runs per figure; the median is reported")
+    ap.add_argument("--showing-keys", type=int, default=10,
+                    help="expression keys given a weight for edit_mode_showing_keys_updates_per_s (default 10)")
     return ap.parse_args(argv)
 
 
@@ -107,14 +118,53 @@ def main():
         if face_sync.keys_pending(face):
             raise SystemExit("bench_addon.py: keys still pending after the catch-up")
     full = median_seconds(args.repeats, edit(bpy.context.view_layer.update))
+    check_scan_key(face, mesh_data.coords(cage.data), model_cache)
 
-    # The benchmark checks that it measured what it says: the keys ended up derived from the cage.
-    surface = model_cache.get_model(model_cache.model_path_of(face)).evaluate(mesh_data.coords(cage.data))
-    scan_key = face.data.shape_keys.key_blocks["Scan"]
-    scan_coords = np.empty(len(scan_key.data) * 3, np.float32)
-    scan_key.data.foreach_get("co", scan_coords)
-    if not np.allclose(scan_coords.reshape(-1, 3), surface, atol=1e-3 * np.ptp(surface)):
-        raise SystemExit("bench_addon.py: the Scan key does not follow the cage")
+    # Edit Mode drags through the transform operator and the depsgraph handler.
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o == cage)
+    bpy.context.view_layer.objects.active = cage
+    bpy.ops.object.mode_set(mode="EDIT")
+    bm = bmesh.from_edit_mesh(cage.data)
+    bm.verts.ensure_lookup_table()
+    for v in bm.verts:
+        v.select = False
+    bm.verts[100].select = True
+    bmesh.update_edit_mesh(cage.data)
+    world_step = tuple(cage.matrix_world.to_3x3() @ Vector((step, 0.0, 0.0)))
+
+    def drag():
+        for _ in range(args.rounds):
+            if bpy.ops.transform.translate(value=world_step) != {"FINISHED"}:
+                raise SystemExit("bench_addon.py: the transform operator did not run")
+            bpy.context.view_layer.update()
+
+    def timed_drag():
+        before = live_edit.stats["updates"]
+        seconds = median_seconds(args.repeats, drag)
+        if live_edit.stats["updates"] - before != args.rounds * args.repeats:
+            raise SystemExit("bench_addon.py: not every Edit Mode step updated the surface")
+        return seconds
+
+    live_edit.FULL_KEYS_IN_BACKGROUND = False  # what a drag in the UI writes
+    edit_live = timed_drag()
+    if not face_sync.keys_pending(face):
+        raise SystemExit("bench_addon.py: the Edit Mode drag left no keys to catch up")
+    start = time.perf_counter()
+    live_edit.flush_keys()
+    edit_catch_up = time.perf_counter() - start
+    blocks = face.data.shape_keys.key_blocks
+    shown = [b for b in blocks if b.name not in ("Basis", "Scan")][:args.showing_keys]
+    for b in shown:
+        b.value = 0.2
+    edit_showing = timed_drag()
+    for b in shown:
+        b.value = 0.0
+    live_edit.FULL_KEYS_IN_BACKGROUND = True
+    edit_full = timed_drag()
+    cage.update_from_editmode()
+    check_scan_key(face, mesh_data.coords(cage.data), model_cache)
+    bpy.ops.object.mode_set(mode="OBJECT")
 
     print(json.dumps({
         "control_points": len(cage.data.vertices),
@@ -127,7 +177,22 @@ def main():
         "live_keys_updates_per_s": args.rounds / live,
         "catch_up_ms": 1000 * statistics.median(catch_up),
         "full_updates_per_s": args.rounds / full,
+        "edit_mode_drag_updates_per_s": args.rounds / edit_live,
+        "edit_mode_catch_up_ms": 1000 * edit_catch_up,
+        "showing_keys": len(shown),
+        "edit_mode_showing_keys_updates_per_s": args.rounds / edit_showing,
+        "edit_mode_full_updates_per_s": args.rounds / edit_full,
     }, indent=2))
+
+
+def check_scan_key(face, cage_points, model_cache):
+    """The benchmark checks that it measured what it says: the keys are derived from the cage."""
+    surface = model_cache.get_model(model_cache.model_path_of(face)).evaluate(cage_points)
+    scan_key = face.data.shape_keys.key_blocks["Scan"]
+    scan_coords = np.empty(len(scan_key.data) * 3, np.float32)
+    scan_key.data.foreach_get("co", scan_coords)
+    if not np.allclose(scan_coords.reshape(-1, 3), surface, atol=1e-3 * np.ptp(surface)):
+        raise SystemExit("bench_addon.py: the Scan key does not follow the cage")
 
 
 main()

@@ -90,8 +90,9 @@ def create_face(context, model_path="", matrix=None, name="TSplineFace"):
 def snapshot(face):
     entry, cage = face_data.check_face(face)
     pg = face.tsplinemm
-    snap = {"matrix": face.matrix_world.copy(), "cage": mesh_data.coords(cage.data),
-            "surface": mesh_data.coords(face.data), "detail": face_data.expression_detail(cage, entry.n),
+    cage_points, detail = face_data.read_cage(cage, entry.n)
+    snap = {"matrix": face.matrix_world.copy(), "cage": cage_points,
+            "surface": mesh_data.coords(face.data), "detail": detail,
             "fit_summary": pg.fit_summary, "attributes": {}, "keys": shape_keys.snapshot(face)}
     for coll in ("identity", "expression"):
         c = getattr(pg, coll)
@@ -187,9 +188,8 @@ def export_shape_keys(face, parts=False, overwrite_edited=False, scan_value=1.0)
     entry, cage = face_data.check_face(face)
     if face.mode != "OBJECT":
         raise FaceError(f"switch '{face.name}' to Object Mode first")
-    alpha, beta = face_data.coefficients(face)
-    cage_points = face_data.read_cage(cage)
-    neutral = entry.evaluate(face_data.neutral_points(entry, cage, cage_points, alpha, beta))
+    cage_points, detail = face_data.read_cage(cage, entry.n)
+    neutral = entry.evaluate(face_data.neutral_points(entry, cage_points, detail, face_data.coefficients(face)[1]))
     current = entry.evaluate(cage_points)
     try:
         with face_data.suspended():

@@ -143,23 +143,24 @@ def write_synced(face, alpha, beta):
 # Cage
 
 
-def read_cage(cage):
+def read_cage(cage, n):
+    """(control points (n, 3), expression detail (n, 3)) as the cage holds them now, in Object or
+    Edit Mode (where they come from the edit mesh: mesh_data.edit_mode_arrays)."""
     if cage.mode == "EDIT":
-        cage.update_from_editmode()
-    return mesh_data.coords(cage.data)
+        points, attributes = mesh_data.edit_mode_arrays(cage, (EXPRESSION_DETAIL,))
+        detail = attributes[EXPRESSION_DETAIL]
+    else:
+        points, detail = mesh_data.coords(cage.data), mesh_data.point_attribute(cage.data, EXPRESSION_DETAIL)
+    if len(points) != n:
+        raise FaceError(f"cage '{cage.name}' has {len(points)} vertices but the model has {n} control points: "
+                        "undo (Ctrl Z) the vertices added or deleted")
+    return points, detail if detail is not None and len(detail) == n else np.zeros((n, 3))
 
 
-def expression_detail(cage, n):
-    d = mesh_data.point_attribute(cage.data, EXPRESSION_DETAIL)
-    return d if d is not None and len(d) == n else np.zeros((n, 3))
-
-
-def neutral_points(entry, cage, cage_points, alpha, beta):
-    expression_part = entry.subspace(alpha, beta) - entry.subspace(alpha, np.zeros_like(beta))
-    return cage_points - expression_part - expression_detail(cage, entry.n)
+def neutral_points(entry, cage_points, detail, beta):
+    """Identity-only control points: cage minus the expression part and the expression detail."""
+    return cage_points - entry.expression_part(beta) - detail
 
 
 def neutral_control_points(face, entry, cage):
-    """Identity-only control points: cage minus the expression part and the expression detail."""
-    alpha, beta = coefficients(face)
-    return neutral_points(entry, cage, read_cage(cage), alpha, beta)
+    return neutral_points(entry, *read_cage(cage, entry.n), coefficients(face)[1])

@@ -6,6 +6,7 @@ While the cage is dragged in the UI only Basis and Scan follow at the live rate;
 shape keys are re-derived when the edits pause.
 """
 import time
+import traceback
 
 import bpy
 from bpy.app.handlers import persistent
@@ -40,11 +41,18 @@ KEYS_IDLE = 0.25  # seconds without edits before the expression keys are re-deri
 stats = {"updates": 0, "seconds": 0.0}
 
 
+# In background mode every sync runs at once and rewrites every key (scripts see finished
+# results); False makes it write only the keys that show, as a drag in the UI does (the
+# benchmark, scripts/bench_addon.py, times that).
+FULL_KEYS_IN_BACKGROUND = True
+
+
 def request_sync(face, full=None):
     """Schedules a sync of the face at the preferences' rate. full: also rewrite every shape key
-    (default: in background mode; in the UI the expression keys follow when the edits pause)."""
+    (default: in background mode; in the UI the keys that show follow at once, the others when
+    the edits pause)."""
     global _timer_registered
-    full = bpy.app.background if full is None else full
+    full = (bpy.app.background and FULL_KEYS_IN_BACKGROUND) if full is None else full
     _pending[face.name] = _pending.get(face.name, False) or full
     if bpy.app.background:
         flush()
@@ -76,15 +84,31 @@ def flush():
         if face is None or face.tsplinemm.role != "FACE":
             continue
         start = time.perf_counter()
-        try:
-            if face_sync.sync(face, force=full and face_sync.keys_pending(face), full_keys=full):
-                stats["updates"] += 1
-                stats["seconds"] += time.perf_counter() - start
-        except (FaceError, native.NativeUnavailable) as e:
-            face_sync.set_live_error(name, str(e))
+        if not _sync_reporting(face, force=full and face_sync.keys_pending(face), full_keys=full):
             continue
+        stats["updates"] += 1
+        stats["seconds"] += time.perf_counter() - start
         if not full and face_sync.keys_pending(face):
-            _schedule_keys()  # only Basis and Scan followed: the rest when the edits pause
+            _schedule_keys()  # only the keys that show followed: the rest when the edits pause
+
+
+def _sync_reporting(face, **kwargs):
+    """face_sync.sync from a handler or timer: nothing may escape (Blender would print it and go
+    on with a stale surface). A failure is kept for the panel, which says what to do; the
+    sync state does not move on, so the next edit or Update Surface writes everything again.
+    Returns True when the surface was rewritten."""
+    try:
+        return face_sync.sync(face, **kwargs)
+    except (FaceError, native.NativeUnavailable) as e:
+        text = f"{face_sync.OUT_OF_STEP}: {e}"
+    except Exception as e:  # a bug: say so, with the traceback in the console
+        traceback.print_exc()
+        text = (f"{face_sync.OUT_OF_STEP}: its update failed ({type(e).__name__}: {e}). Press Update Surface; if that "
+                "fails too, save, restart Blender and report the console's traceback")
+    if text != face_sync.live_error(face):
+        print(f"T-spline Face '{face.name}': {text}")
+    face_sync.set_live_error(face.name, text)
+    return False
 
 
 def _schedule_keys():
@@ -113,10 +137,7 @@ def flush_keys():
         face = bpy.data.objects.get(name)
         if face is None or face.tsplinemm.role != "FACE" or face.mode == "EDIT":
             continue
-        try:
-            face_sync.sync(face, force=True)
-        except (FaceError, native.NativeUnavailable) as e:
-            face_sync.set_live_error(name, str(e))
+        _sync_reporting(face, force=True)
 
 
 def _animation_playing():
@@ -131,6 +152,15 @@ def _animation_playing():
 def on_depsgraph_update(scene, depsgraph):
     if face_data.is_suspended():
         return
+    try:
+        _depsgraph_updated(scene, depsgraph)
+    except Exception:  # never out of a handler; the syncs report their own failures
+        traceback.print_exc()
+
+
+def _depsgraph_updated(scene, depsgraph):
+    """Cage edits (Object or Edit Mode: transforms, bmesh, undo steps) schedule a sync of their
+    face; so does a surface leaving Edit Mode with a cage edit waiting; moved landmarks mirror."""
     faces, meshes, moved = set(), set(), []
     for update in depsgraph.updates:
         idb = update.id
@@ -141,6 +171,8 @@ def on_depsgraph_update(scene, depsgraph):
                 face = face_data.owner_face(obj)
                 if face is not None:
                     faces.add(face)
+            elif role == "FACE" and face_sync.deferred(obj) and obj.mode != "EDIT":
+                faces.add(obj)
             elif role == "LANDMARK" and update.is_updated_transform:
                 moved.append(obj)
         elif isinstance(idb, bpy.types.Mesh):
@@ -208,6 +240,10 @@ def on_reload(*_args):
     _pending.clear()
     if not bpy.app.background:
         _resync_derived_keys()
+    for obj in bpy.data.objects:  # an undo step in Edit Mode restores the cage, not the surface
+        cage = obj.tsplinemm.cage if obj.tsplinemm.role == "FACE" else None
+        if cage is not None and cage.mode == "EDIT":
+            request_sync(obj)
 
 
 @persistent

@@ -1,5 +1,6 @@
 """bpy <-> numpy transfers. Only foreach_get / foreach_set (and C-side operators); never a Python
 loop over vertices, edges or faces."""
+import bmesh
 import bpy
 import numpy as np
 
@@ -102,11 +103,34 @@ def set_point_attribute(mesh, name, values, kind="FLOAT_VECTOR"):
     return attr
 
 
+def edit_mode_arrays(obj, attribute_names=()):
+    """(positions (n, 3), {name: values or None}) of a mesh object in Edit Mode, as its edit mesh
+    holds them now. A Mesh's attribute arrays are empty in Edit Mode, and update_from_editmode()
+    fills only the positions: read the evaluated mesh (built from the edit mesh; ~0.6 ms for the
+    cage) when no modifier or shape key changes it, else a copy of the edit mesh (bmesh.to_mesh)."""
+    plain = obj.data.shape_keys is None and not any(m.show_viewport for m in obj.modifiers)
+    if plain:
+        evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        mesh = evaluated.to_mesh()
+        try:
+            return coords(mesh), {name: point_attribute(mesh, name) for name in attribute_names}
+        finally:
+            evaluated.to_mesh_clear()
+    copy = bpy.data.meshes.new(obj.data.name + "_edit_copy")
+    try:
+        bmesh.from_edit_mesh(obj.data).to_mesh(copy)
+        return coords(copy), {name: point_attribute(copy, name) for name in attribute_names}
+    finally:
+        bpy.data.meshes.remove(copy)
+
+
 def point_attribute(mesh, name, width=3):
     """Values of a point attribute as float64 ((n, 3) for vectors, (n,) for floats), or None."""
     attr = mesh.attributes.get(name)
     if attr is None or attr.domain != "POINT":
         return None
+    if len(attr.data) != len(mesh.vertices):
+        raise RuntimeError(f"the attribute {name} of {mesh.name} cannot be read (is the mesh in Edit Mode?)")
     field = "vector" if attr.data_type == "FLOAT_VECTOR" else "value"
     out = np.empty(len(mesh.vertices) * width, np.float32)
     attr.data.foreach_get(field, out)

@@ -84,12 +84,12 @@ class ModelEntry:
         """Control points of the subspace part (Eq. 3) for (N_id, 9) α and (N_ex, 9) β: each control
         point takes the coefficients of its own shape unit (as Model.control_points_for_units, in
         numpy: ~1 ms instead of ~30 ms for the full model, which matters while dragging sliders)."""
-        p = self.mean.copy()
-        for coefficients, basis in ((alpha, self._identity_basis), (beta, self._expression_basis)):
-            c = np.asarray(coefficients, np.float64)
-            if c.size:
-                p += np.einsum("ni,nci->nc", c[:, self.shape_unit].T, basis, optimize=True)
-        return p
+        return self.mean + _unit_combination(alpha, self._identity_basis, self.shape_unit) + \
+            self.expression_part(beta)
+
+    def expression_part(self, beta):
+        """The expression term of Eq. 3 alone, Σ_i β_i,k(j) P_ex,i (what the neutral face lacks)."""
+        return _unit_combination(beta, self._expression_basis, self.shape_unit)
 
     @property
     def fitter(self):
@@ -100,6 +100,14 @@ class ModelEntry:
     def summary(self):
         return (f"{os.path.basename(self.path)}: {self.n} control points, {len(self.identity_names)} identity "
                 f"modes, {len(self.expression_names)} expressions")
+
+
+def _unit_combination(coefficients, basis, shape_unit):
+    """(n, 3) Σ_i c_i,k(j) basis_i[j] for (N, 9) coefficients per shape unit and (n, 3, N) bases."""
+    c = np.asarray(coefficients, np.float64)
+    if not c.size:
+        return np.zeros(basis.shape[:2])
+    return np.einsum("ni,nci->nc", c[:, shape_unit].T, basis, optimize=True)
 
 
 def _eye_distance(entry, surface):

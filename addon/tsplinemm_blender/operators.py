@@ -110,22 +110,31 @@ class TSPLINEMM_OT_add_face(bpy.types.Operator):
 
 
 class TSPLINEMM_OT_update_surface(bpy.types.Operator):
-    """Re-evaluate the face's surface from its cage and coefficients"""
+    """Write the surface and its shape keys again from the cage and the sliders (in Object Mode or
+    while the cage is in Edit Mode): what to press when the panel says they are out of step"""
     bl_idname = "tsplinemm.update_surface"
     bl_label = "Update Surface"
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
-        return _face_poll(cls, context)
+        if context.mode not in {"OBJECT", "EDIT_MESH"}:
+            cls.poll_message_set("Switch to Object Mode or to Edit Mode on the cage")
+            return False
+        if face_data.active_face(context) is None:
+            cls.poll_message_set("Make a T-spline face (its surface or cage) active or selected")
+            return False
+        return True
 
     def execute(self, context):
         face = face_data.active_face(context)
         try:
             face_sync.sync(face, force=True)
         except (FaceError, native.NativeUnavailable) as e:
+            face_sync.set_live_error(face.name, f"{face_sync.OUT_OF_STEP}: {e}")
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
+        self.report({"INFO"}, f"'{face.name}' follows its cage")
         return {"FINISHED"}
 
 

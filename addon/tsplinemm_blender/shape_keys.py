@@ -104,9 +104,15 @@ def write_plain(face, surface):
     _set_vertices(mesh, values)
 
 
+def shows(block):
+    """A key that changes what the surface looks like now (weight not 0, not muted)."""
+    return block.value != 0.0 and not block.mute
+
+
 def update(face, entry, neutral, current, full=True):
-    """Rewrites the derived keys (full=False: only Basis and Scan, the rest is left for a later full
-    update) after checking that none was edited by hand. Returns notices (str) for the panel."""
+    """Rewrites the derived keys after checking that none was edited by hand; full=False: only
+    those that show (Basis, Scan and the keys with a weight; each costs ~1.6 ms to check and
+    write), the rest is left for a later full update. Returns notices (str) for the panel."""
     pg = face.tsplinemm
     mesh = face.data
     keys = mesh.shape_keys
@@ -124,7 +130,8 @@ def update(face, entry, neutral, current, full=True):
         pg.shape_keys_live = False
         return notices + ["the Basis shape key is no longer the add-on's: the keys are left as they are "
                           "(Export Shape Keys derives them again)"]
-    check = [name for name, item in items.items() if not item.edited and (full or name in (BASIS, SCAN))]
+    check = [name for name, item in items.items()
+             if not item.edited and (full or name in (BASIS, SCAN) or shows(blocks[name]))]
     data = {name: read(blocks[name], n) for name in check}
     edited = [name for name in check if crc(data[name]) != items[name].crc]
     if BASIS in edited:

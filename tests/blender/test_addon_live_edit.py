@@ -1,0 +1,209 @@
+"""Live editing of the control cage in Edit Mode, as an artist does it (run inside Blender): bmesh
+edits, the transform operators on single vertices and selections, proportional editing,
+snapping, undo and redo inside Edit Mode; after each the surface and its derived shape keys are
+compared with a fresh evaluation of the cage. A failing update is shown and repaired."""
+import bmesh
+import bpy
+import numpy as np
+import pytest
+from mathutils import Vector
+
+from bl_helpers import *  # noqa: F401,F403
+
+DETAIL = "tsm_expression_detail"
+
+
+def fitted_like_face(model):
+    """A face as a fit leaves it: coefficients, expression detail on the cage, derived keys."""
+    face, cage = add_face()
+    rng = np.random.default_rng(5)
+    n_id, n_ex = len(model.identity_names), len(model.expression_names)
+    alpha, beta = rng.normal(size=(n_id, 9)) * 0.5, rng.uniform(0, 0.4, size=(n_ex, 9))
+    sub("face_actions").set_coefficients(face, alpha, beta)
+    detail = rng.normal(size=(model.mean.shape[0], 3)) * 0.05
+    sub("mesh_data").set_point_attribute(cage.data, DETAIL, detail)
+    sub("mesh_data").set_coords(cage.data, coords(cage) + detail)
+    bpy.context.view_layer.update()
+    select_only(face)
+    assert bpy.ops.tsplinemm.export_shape_keys() == {"FINISHED"}
+    return face, cage, alpha, beta, detail
+
+
+def cage_now(cage):
+    """The cage's control points as the test reads them (not through the add-on)."""
+    if cage.mode == "EDIT":
+        cage.update_from_editmode()
+    return coords(cage)
+
+
+def assert_follows(model, face, cage, alpha, beta, detail):
+    """Surface, Basis, Scan and an expression key equal a fresh evaluation of the cage now."""
+    P = cage_now(cage)
+    zero = np.zeros_like(beta)
+    neutral = P - (np.asarray(model.control_points_for_units(alpha, beta)) -
+                   np.asarray(model.control_points_for_units(alpha, zero))) - detail
+    basis = model.evaluate(neutral)
+    assert sub("face_sync").live_error(face) == ""
+    np.testing.assert_allclose(key_coords(face, "Basis"), basis, atol=2e-4)
+    np.testing.assert_allclose(coords(face), basis, atol=2e-4)
+    np.testing.assert_allclose(key_coords(face, "Scan"), model.evaluate(P), atol=2e-4)
+    jaw = list(model.expression_names).index("jawOpen")
+    mode = np.asarray(model.expression_basis)[:, jaw].reshape(-1, 3)
+    np.testing.assert_allclose(key_coords(face, "jawOpen"), model.evaluate(neutral + mode), atol=2e-4)
+    return P
+
+
+def select_vertices(cage, indices):
+    bm = bmesh.from_edit_mesh(cage.data)
+    bm.verts.ensure_lookup_table()
+    for v in bm.verts:
+        v.select = False
+    for i in indices:
+        bm.verts[int(i)].select = True
+    bm.select_flush(True)
+    bmesh.update_edit_mesh(cage.data)
+
+
+def world_step(cage, local):
+    """A local (model-unit) offset of the cage as the world offset the transform operators take."""
+    return tuple(cage.matrix_world.to_3x3() @ Vector(local))
+
+
+def central_point(model, basis):
+    """A control point with a large influence on the surface (a point an artist would grab)."""
+    sums = np.bincount(basis["indices"], weights=basis["data"], minlength=model.mean.shape[0])
+    return int(np.argmax(sums))
+
+
+@pytest.fixture
+def cage_in_edit_mode(model):
+    face, cage, alpha, beta, detail = fitted_like_face(model)
+    select_only(cage)
+    bpy.ops.object.mode_set(mode="EDIT")
+    yield face, cage, alpha, beta, detail
+    if bpy.context.object is not None and bpy.context.object.mode == "EDIT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_edit_mode_edits_keep_surface_and_keys_in_step(model, basis, cage_in_edit_mode):
+    face, cage, alpha, beta, detail = cage_in_edit_mode
+    follows = lambda: assert_follows(model, face, cage, alpha, beta, detail)  # noqa: E731
+    P0 = follows()
+    surface0 = coords(face)
+    j = central_point(model, basis)
+
+    # One vertex through bmesh, as an add-on or script edits the edit mesh.
+    bm = bmesh.from_edit_mesh(cage.data)
+    bm.verts.ensure_lookup_table()
+    bm.verts[j].co += Vector((0.4, -0.2, 0.3))
+    bmesh.update_edit_mesh(cage.data)
+    bpy.context.view_layer.update()
+    P1 = follows()
+    assert np.flatnonzero(np.abs(P1 - P0).max(axis=1) > 0).tolist() == [j]
+    assert np.abs(coords(face) - surface0).max() > 1e-3  # the surface moved with it
+
+    # One selected vertex moved by the transform operator (G in the viewport).
+    select_vertices(cage, [j])
+    assert bpy.ops.transform.translate(value=world_step(cage, (0.0, 0.3, 0.0))) == {"FINISHED"}
+    bpy.context.view_layer.update()
+    P2 = follows()
+    np.testing.assert_allclose(P2[j] - P1[j], (0.0, 0.3, 0.0), atol=1e-4)
+
+    # A box of vertices (the nose region: every point within 1.5 cm of the grabbed one).
+    box = np.flatnonzero(np.abs(P2 - P2[j]).max(axis=1) < 1.5)
+    assert len(box) > 5
+    select_vertices(cage, box)
+    assert bpy.ops.transform.translate(value=world_step(cage, (0.0, 0.0, 0.5))) == {"FINISHED"}
+    bpy.context.view_layer.update()
+    P3 = follows()
+    assert set(np.flatnonzero(np.abs(P3 - P2).max(axis=1) > 1e-6)) == set(box.tolist())
+
+    # Proportional editing: one selected vertex drags its neighbourhood along.
+    select_vertices(cage, [j])
+    assert bpy.ops.transform.translate(value=world_step(cage, (0.5, 0.0, 0.0)), use_proportional_edit=True,
+                                       proportional_edit_falloff="SMOOTH",
+                                       proportional_size=0.03) == {"FINISHED"}
+    bpy.context.view_layer.update()
+    P4 = follows()
+    assert np.count_nonzero(np.abs(P4 - P3).max(axis=1) > 1e-6) > 3
+
+    # Snapping on (increments), as the tool settings may leave it.
+    assert bpy.ops.transform.translate(value=world_step(cage, (0.0, 0.37, 0.0)), snap=True,
+                                       snap_elements={"INCREMENT"}) == {"FINISHED"}
+    bpy.context.view_layer.update()
+    P5 = follows()
+    assert np.abs(P5[j] - P4[j]).max() > 1e-3
+
+    # Undo and redo inside Edit Mode restore the cage, not the surface: it must follow.
+    bpy.ops.ed.undo_push(message="snapped move")
+    assert bpy.ops.transform.translate(value=world_step(cage, (0.0, 0.0, -0.8))) == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="last move")
+    bpy.context.view_layer.update()
+    P6 = follows()
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    assert cage.mode == "EDIT"
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(follows(), P5, atol=1e-5)
+    assert bpy.ops.ed.redo() == {"FINISHED"}
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(follows(), P6, atol=1e-5)
+
+    # Back in Object Mode everything still matches, and the cage kept every edit.
+    bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(follows(), P6, atol=1e-5)
+
+
+def test_a_failed_update_is_shown_and_then_repaired(model, cage_in_edit_mode, monkeypatch):
+    face, cage, alpha, beta, detail = cage_in_edit_mode
+    face_sync = sub("face_sync")
+    stale_surface = coords(face)
+
+    def broken_update(*args, **kwargs):
+        raise RuntimeError("simulated failure")
+
+    monkeypatch.setattr(sub("shape_keys"), "update", broken_update)
+    bm = bmesh.from_edit_mesh(cage.data)
+    bm.verts.ensure_lookup_table()
+    bm.verts[100].co.z += 0.5
+    bmesh.update_edit_mesh(cage.data)
+    bpy.context.view_layer.update()  # the handler catches the failure
+    problem = face_sync.live_error(face)
+    assert "out of step" in problem and "Update Surface" in problem and "simulated failure" in problem
+    np.testing.assert_array_equal(coords(face), stale_surface)
+    shown = [text for kind, text in draw(bpy.types.TSPLINEMM_PT_main) if kind == "label"]
+    assert any("out of step" in line for line in shown)
+
+    # The next edit retries everything (the failed one included) once the cause is gone.
+    monkeypatch.undo()
+    bm = bmesh.from_edit_mesh(cage.data)
+    bm.verts.ensure_lookup_table()
+    bm.verts[200].co.x += 0.5
+    bmesh.update_edit_mesh(cage.data)
+    bpy.context.view_layer.update()
+    assert_follows(model, face, cage, alpha, beta, detail)
+
+    # Update Surface works from Edit Mode too and clears the message.
+    monkeypatch.setattr(sub("shape_keys"), "update", broken_update)
+    bm.verts[300].co.y += 0.5
+    bmesh.update_edit_mesh(cage.data)
+    bpy.context.view_layer.update()
+    assert face_sync.live_error(face)
+    monkeypatch.undo()
+    assert bpy.ops.tsplinemm.update_surface() == {"FINISHED"}
+    assert_follows(model, face, cage, alpha, beta, detail)
+
+
+def test_deleting_cage_vertices_is_reported_and_undo_repairs_it(model, cage_in_edit_mode):
+    face, cage, alpha, beta, detail = cage_in_edit_mode
+    bpy.ops.ed.undo_push(message="before delete")
+    select_vertices(cage, [10, 11])
+    assert bpy.ops.mesh.delete(type="VERT") == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="delete")
+    bpy.context.view_layer.update()
+    problem = sub("face_sync").live_error(face)
+    assert "out of step" in problem and "undo" in problem.lower()
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    bpy.context.view_layer.update()
+    assert len(cage_now(cage)) == model.mean.shape[0]
+    assert_follows(model, face, cage, alpha, beta, detail)
