@@ -48,8 +48,11 @@ def test_addon_benchmark_reports_the_face_of_the_model_it_is_given(small_model, 
     assert report["control_points"] == built["control_points"]
     assert report["surface_vertices"] == 9409
     assert report["shape_keys"] == 2 + 2  # Basis, Scan, jawOpen, mouthSmile_L
-    for key in ("plain_updates_per_s", "live_keys_updates_per_s", "full_updates_per_s", "catch_up_ms", "export_s"):
+    for key in ("plain_updates_per_s", "live_keys_updates_per_s", "full_updates_per_s", "catch_up_ms", "export_s",
+                "edit_mode_drag_updates_per_s", "edit_mode_catch_up_ms", "edit_mode_showing_keys_updates_per_s",
+                "edit_mode_full_updates_per_s"):
         assert report[key] > 0
+    assert report["showing_keys"] == 2  # both expression keys of that model
     missing = run_addon_bench("--model", str(tmp_path / "none.tsmm"))
     assert missing.returncode != 0 and "none.tsmm not found" in missing.stdout + missing.stderr
     (tmp_path / "junk.tsmm").write_text("not a model\n")
