@@ -3,6 +3,8 @@ without its derived ARKit shape keys, and how long a shape-key export takes. Pri
 
     blender -b --factory-startup --python scripts/bench_addon.py -- [--model out/model.tsmm] [--rounds 40]
 
+The cage: cage_handles, the control points it shows (those that move the surface), and
+cage_handle_extent, their bounding box over the surface's (the largest of the three axes).
 Measured (each the median of --repeats runs of --rounds cage edits of one control point):
 - plain_updates_per_s: cage edit -> depsgraph handler -> S = B·P -> surface written, no keys;
 - export_s: Export Shape Keys (Basis, Scan and one key per expression) on a posed face;
@@ -78,6 +80,8 @@ def main():
     face = bpy.context.active_object
     cage = face.tsplinemm.cage
     points = mesh_data.coords(cage.data)
+    handles = ~mesh_data.vertex_flags(cage.data, "hide")
+    handle_extent = float((np.ptp(points[handles], axis=0) / np.ptp(mesh_data.coords(face.data), axis=0)).max())
     step = 1e-4 * np.ptp(points, axis=0).max()  # a small drag of one control point
 
     def edit(then):
@@ -168,6 +172,8 @@ def main():
 
     print(json.dumps({
         "control_points": len(cage.data.vertices),
+        "cage_handles": int(handles.sum()),
+        "cage_handle_extent": handle_extent,
         "surface_vertices": len(face.data.vertices),
         "shape_keys": keys,
         "rounds": args.rounds,

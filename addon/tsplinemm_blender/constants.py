@@ -15,3 +15,9 @@ SHAPE_UNIT_LABELS = {
 EXPRESSION_DETAIL = "tsm_expression_detail"
 HEAT_COLOR = "tsm_fit_error"
 HEAT_DISTANCE = "tsm_fit_distance"
+INFLUENCE_COLOR = "tsm_influence"  # the surface weights of the selected control points
+
+# A control point is a handle of the cage (shown and selectable) when it moves some surface vertex by
+# at least this fraction of its own move; the others (boundary copies, points the smoothness prior
+# puts outside the face) are hidden and left out of the cage's edges.
+HANDLE_MIN_WEIGHT = 0.05

@@ -6,8 +6,8 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import face_data, face_sync, mesh_data, model_cache, shape_keys
-from .constants import EXPRESSION_DETAIL, HEAT_COLOR, HEAT_DISTANCE, SHAPE_UNITS
+from . import face_data, face_sync, fitting, mesh_data, model_cache, native, shape_keys
+from .constants import EXPRESSION_DETAIL, HEAT_COLOR, HEAT_DISTANCE, INFLUENCE_COLOR, SHAPE_UNITS
 from .model_cache import FaceError
 from .shape_keys import ShapeKeyError
 
@@ -17,7 +17,7 @@ from .shape_keys import ShapeKeyError
 
 
 def set_coefficients(face, alpha=None, beta=None, sync_now=True, cage_follows=True):
-    """Writes α and/or β as per-unit values (global values 0) and re-syncs the face once.
+    """Writes α and/or β (face_data.write_collection) and re-syncs the face once.
     cage_follows=False: the caller sets the cage to match them (a fit)."""
     pg = face.tsplinemm
     with face_data.suspended():
@@ -51,7 +51,10 @@ def create_face(context, model_path="", matrix=None, name="TSplineFace"):
     mesh = mesh_data.new_polygon_mesh(name, surface_points, entry.faces)
     face = bpy.data.objects.new(name, mesh)
     _link_like(face, context)
-    cage_mesh = mesh_data.new_edge_mesh(name + "_cage", entry.mean, entry.edges)
+    handles = entry.handles
+    cage_mesh = mesh_data.new_edge_mesh(name + "_cage", entry.mean,
+                                        entry.edges[handles[entry.edges[:, 0]] & handles[entry.edges[:, 1]]])
+    cage_mesh.vertices.foreach_set("hide", ~handles)  # hidden in Edit Mode: neither shown nor selectable
     cage = bpy.data.objects.new(name + "_cage", cage_mesh)
     _link_like(cage, context)
     with face_data.suspended():
@@ -81,6 +84,28 @@ def create_face(context, model_path="", matrix=None, name="TSplineFace"):
     face_sync.reset_state(face)
     face_sync.sync(face, force=True)
     return face
+
+
+def placement_on_scan(entry, scan, depsgraph, up=(0.0, 0.0, 1.0), forward=(0.0, -1.0, 0.0)):
+    """Matrix that puts the model's mean face over a scan at its size: the native landmark-free
+    alignment (auto_initial_alignment: scale, rotation, position), else the scan's bounding box
+    (centre, size, the face looking along `forward`). Returns (Matrix, 'aligned' | 'bounding box')."""
+    vertices, _tris = fitting.scan_arrays(scan, depsgraph)
+    try:
+        motion, _report = native.get().auto_initial_alignment(entry.mean_surface, vertices, np.asarray(up, float),
+                                                              np.asarray(forward, float))
+        return Matrix(np.asarray(motion.matrix(), np.float64).tolist()), "aligned"
+    except ValueError:
+        pass
+    up, forward = np.asarray(up, float), np.asarray(forward, float)
+    right = np.cross(up, forward)
+    rotation = np.column_stack([right, up, forward])  # the model looks along +z with +y up
+    size = np.ptp(vertices, axis=0).max() / max(np.ptp(entry.mean_surface, axis=0).max(), 1e-30)
+    matrix = np.eye(4)
+    matrix[:3, :3] = rotation * size
+    matrix[:3, 3] = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0)) - \
+        rotation @ (size * 0.5 * (entry.mean_surface.min(axis=0) + entry.mean_surface.max(axis=0)))
+    return Matrix(matrix.tolist()), "bounding box"
 
 
 # --------------------------------------------------------------------------------------------
@@ -147,6 +172,14 @@ def restore(face, snap):
 
 # --------------------------------------------------------------------------------------------
 # Fit results and exports
+
+
+def show_influence(face, entry, selected):
+    """The surface weights of the selected control points as the colour attribute INFLUENCE_COLOR
+    (blue 0 to red at the largest weight). Returns the number of surface vertices they move."""
+    weights = entry.influence(selected)
+    mesh_data.set_point_colors(face.data, INFLUENCE_COLOR, heat_colors(weights, max(weights.max(), 1e-6)))
+    return int(np.count_nonzero(weights > 1e-6))
 
 
 def heat_colors(distance, maximum):

@@ -107,15 +107,17 @@ def coefficients(face):
 
 
 def write_collection(coll, values):
-    """Coefficients (N, 9) per unit, or (N,) for every unit, as unit values (global values 0)."""
+    """Coefficients (N, 9) per unit, or (N,) for every unit: each mode's slider (its global value)
+    gets the mean over the units, so it shows what a fit found, and its unit values the rest."""
     values = np.asarray(values, np.float64)
     if values.ndim == 1:
         values = values[:, None]
     if values.shape[1] == 1:
         values = np.repeat(values, len(SHAPE_UNITS), axis=1)
     if len(coll):
-        coll.foreach_set("value", np.zeros(len(coll), np.float32))
-        coll.foreach_set("units", np.ascontiguousarray(values, np.float32).reshape(-1))
+        mean = values.mean(axis=1).astype(np.float32)
+        coll.foreach_set("value", mean)
+        coll.foreach_set("units", np.ascontiguousarray(values - mean[:, None], np.float32).reshape(-1))
 
 
 def _read_synced(coll):

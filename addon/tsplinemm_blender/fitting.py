@@ -4,6 +4,7 @@ synchronously (execute) or on a worker thread (the modal operator; the native fi
 GIL, and the progress callback only stores numbers)."""
 import threading
 
+import bpy
 import numpy as np
 
 from . import mesh_data, native
@@ -15,6 +16,19 @@ METHODS = [
     ("tsmm-su", "Shape Units", "Algorithm 1 only: per-shape-unit identity/expression coefficients "
      "(T-splineMM_SUs)"),
 ]
+
+# The fit buttons' tooltips (the operator's description for each method).
+METHOD_TOOLTIPS = {
+    "tsmm-ref": "Fit the face to the selected scan: the identity and expression of each shape unit, then "
+                "the detail of every control point (the paper's T-splineMM_Ref). The closest fit: pick it "
+                "for the face you keep (about a second on a 10k-vertex scan)",
+    "tsmm-su": "Fit only the identity and expression of each shape unit, no per-point detail (the paper's "
+               "T-splineMM_SUs). Smoother and closer to the model's faces: pick it for noisy or partial "
+               "scans, or to start from sliders you will edit",
+}
+BUTTON_LABELS = {"tsmm-ref": "Fit with Details", "tsmm-su": "Fit Shape Units Only"}
+DOUBTFUL_FIT = ("the fit did not converge: compare it with the scan (the heat map) before using it; "
+                "placing landmarks usually helps")
 
 # Callables (stage, fraction) -> bool|None called on every progress report; False cancels.
 # Scripts and tests use this to cancel a fit that runs synchronously.
@@ -123,3 +137,25 @@ class FitJob:
         if self.thread is not None:
             self.thread.join(timeout)
         return self.done()
+
+
+def length_text(value, unit_settings):
+    """A length in scene units as Blender shows lengths ('0.119 mm'), or plain with no unit system."""
+    if unit_settings.system == "NONE" or not np.isfinite(value):
+        return f"{value:.3g}"
+    return bpy.utils.units.to_string(unit_settings.system, "LENGTH", value * unit_settings.scale_length,
+                                     precision=3)
+
+
+def fit_summary(method, scan_name, result, entry, unit_settings, seconds):
+    """(one line for the panel, converged): the mean distance to the scan in the scene's units and
+    in % of the fitted face's outer-eye-corner distance."""
+    distance = float(result.get("report", {}).get("mean_distance", float("nan")))
+    fitted = np.asarray(result["fitted"], np.float64)
+    right, left = entry.landmark_vertices[list(native.get().ibug.EYE_CORNERS)]
+    eye = float(np.linalg.norm(fitted[right] - fitted[left]))
+    percent = f" = {100.0 * distance / eye:.2f} % of the eye distance" if eye > 0 else ""
+    converged = bool(result.get("converged", True))
+    text = (f"{method} on '{scan_name}': mean distance {length_text(distance, unit_settings)}{percent}, "
+            f"{seconds:.1f} s" + ("" if converged else " (not converged)"))
+    return text, converged

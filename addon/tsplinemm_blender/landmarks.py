@@ -29,20 +29,53 @@ NAMES = (
      "mouth_L_corner", "lip_lower_L_2", "lip_lower_L_1", "lip_lower_mid", "lip_lower_R_1", "lip_lower_R_2"] +
     ["inner_R_corner", "inner_upper_R", "inner_upper_mid", "inner_upper_L", "inner_L_corner", "inner_lower_L",
      "inner_lower_mid", "inner_lower_R"])
-# Row of each landmark's left/right counterpart (== _tsplinemm.ibug68_mirror_rows(range(68))).
-MIRROR = (16, 15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0, 26, 25, 24, 23, 22, 21, 20, 19, 18, 17,
-          27, 28, 29, 30, 35, 34, 33, 32, 31, 45, 44, 43, 42, 47, 46, 39, 38, 37, 36, 41, 40, 54, 53, 52, 51,
-          50, 49, 48, 59, 58, 57, 56, 55, 64, 63, 62, 61, 60, 67, 66, 65)
-REQUIRED = (30, 36, 45, 48, 54)  # nose tip, outer eye corners, mouth corners
-STANDARD = tuple(sorted(REQUIRED + (8, 27, 33, 39, 42, 51, 57)))
-SETS = {"REQUIRED": REQUIRED, "STANDARD": STANDARD, "ALL": tuple(range(68))}
 SET_ITEMS = [
-    ("REQUIRED", "Required (5)", "Nose tip (30), outer eye corners (36, 45), mouth corners (48, 54): what the "
-     "fitter needs"),
-    ("STANDARD", "Standard (12)", "The required ones plus chin (8), nose bridge (27), subnasale (33), inner eye "
-     "corners (39, 42) and lip middles (51, 57)"),
+    ("REQUIRED", "Required (5)", "Nose tip, outer eye corners and mouth corners: what the fitter needs"),
+    ("STANDARD", "Standard (12)", "The required ones plus chin, top of the nose bridge, subnasale, inner eye "
+     "corners and lip middles"),
     ("ALL", "All 68", "Every iBUG-68 landmark"),
 ]
+
+
+# The iBUG-68 numbers come from the native core (_tsplinemm.ibug, core/ibug.h), read when first
+# needed, so the add-on registers (and says why) without the module.
+
+def ibug():
+    return native.get().ibug
+
+
+_mirror = None
+
+
+def mirror_of(index):
+    """Row of a landmark's left/right counterpart (itself on the midline): ibug68_mirror_rows."""
+    global _mirror
+    if _mirror is None:
+        _mirror = tuple(int(j) for j in native.get().ibug68_mirror_rows(list(range(len(NAMES)))))
+    return _mirror[index]
+
+
+def required():
+    """Nose tip, outer eye corners, mouth corners."""
+    b = ibug()
+    return (b.NOSE_TIP, b.RIGHT_EYE_OUTER, b.LEFT_EYE_OUTER, b.MOUTH_RIGHT, b.MOUTH_LEFT)
+
+
+def landmark_set(key):
+    """The iBUG-68 indices of a SET_ITEMS key, sorted."""
+    b = ibug()
+    if key == "REQUIRED":
+        return tuple(sorted(required()))
+    if key == "STANDARD":
+        return tuple(sorted(required() + (b.CHIN, b.NOSE_BRIDGE_TOP, b.NOSE_BOTTOM, b.RIGHT_EYE_INNER,
+                                          b.LEFT_EYE_INNER, b.UPPER_LIP_TOP, b.LOWER_LIP_BOTTOM)))
+    return tuple(range(b.COUNT))
+
+
+def eye_distance(positions):
+    """Outer-eye-corner distance of landmark positions (an (68, 3) array or a dict by index)."""
+    right, left = ibug().EYE_CORNERS
+    return float(np.linalg.norm(np.asarray(positions[right]) - np.asarray(positions[left])))
 
 
 def side(index):
@@ -58,10 +91,12 @@ def empty_name(face, index):
 
 def fit_problem(indices):
     """What the fitter would refuse about this set of landmark indices ('' when fine)."""
+    b = ibug()
     have = set(int(i) for i in indices)
-    missing = [i for i in (30, 48, 54) if i not in have]
-    if not ({36, 45} <= have or {39, 42} <= have):
-        missing.append("36+45 or 39+42")
+    missing = [i for i in (b.NOSE_TIP, b.MOUTH_RIGHT, b.MOUTH_LEFT) if i not in have]
+    outer, inner = (b.RIGHT_EYE_OUTER, b.LEFT_EYE_OUTER), (b.RIGHT_EYE_INNER, b.LEFT_EYE_INNER)
+    if not (set(outer) <= have or set(inner) <= have):
+        missing.append(f"{outer[0]}+{outer[1]} or {inner[0]}+{inner[1]}")
     return "" if not missing else "missing " + ", ".join(f"{m} ({NAMES[m]})" if isinstance(m, int) else m
                                                          for m in missing)
 
@@ -79,7 +114,7 @@ def plane_from_pairs(positions):
     """(point, unit normal subject's right -> left) from left/right landmark pairs, or None."""
     diffs, mids = [], []
     for i, p in positions.items():
-        j = MIRROR[i]
+        j = mirror_of(i)
         if side(i) == "R" and j in positions:
             diffs.append(positions[j] - p)
             mids.append(0.5 * (positions[j] + p))
@@ -203,11 +238,11 @@ def defaults(face, entry, surface, source, up, forward, depsgraph):
     m3 = np.array(face.matrix_world.to_3x3(), np.float64)
     face_info = dict(positions=points, forward=_unit(m3 @ (0, 0, 1)), up=_unit(m3 @ (0, 1, 0)),
                      plane=(mesh_data.transform(face.matrix_world, np.zeros((1, 3)))[0], _unit(m3 @ (1, 0, 0))),
-                     eye=float(np.linalg.norm(points[36] - points[45])), source="face")
+                     eye=eye_distance(points), source="face")
     if source == "FACE":
         return face_info
     if source == "AUTO":
-        gaps = [np.linalg.norm(surface.snap(points[i]) - points[i]) for i in REQUIRED]
+        gaps = [np.linalg.norm(surface.snap(points[i]) - points[i]) for i in required()]
         if np.median(gaps) < 0.05 * max(face_info["eye"], 1e-30):
             return face_info  # the face already sits on the scan (fitted or placed there)
     if source == "FIT":
@@ -223,7 +258,7 @@ def defaults(face, entry, surface, source, up, forward, depsgraph):
     dirs = np.asarray(motion.apply_to_directions(np.eye(3)), np.float64)
     return dict(positions=positions, forward=_unit(dirs[2]), up=_unit(dirs[1]),
                 plane=(np.asarray(motion.apply(np.zeros((1, 3))), np.float64)[0], _unit(dirs[0])),
-                eye=float(np.linalg.norm(positions[36] - positions[45])),
+                eye=eye_distance(positions),
                 source="aligned model" + ("" if report.converged else " (alignment not converged)"))
 
 
@@ -235,7 +270,7 @@ def _from_quick_fit(face, entry, surface, up, forward, depsgraph):
     m = np.asarray(result["model_to_scan"], np.float64)[:3, :3]
     origin = np.asarray(result["model_to_scan"], np.float64)[:3, 3]
     return dict(positions=positions, forward=_unit(m[:, 2]), up=_unit(m[:, 1]), plane=(origin, _unit(m[:, 0])),
-                eye=float(np.linalg.norm(positions[36] - positions[45])), source="quick landmark-free fit")
+                eye=eye_distance(positions), source="quick landmark-free fit")
 
 
 def symmetrize(positions, point, normal):
@@ -243,7 +278,7 @@ def symmetrize(positions, point, normal):
     lie on it. positions: dict index -> (3,) world."""
     out = dict(positions)
     for i, p in positions.items():
-        j = MIRROR[i]
+        j = mirror_of(i)
         if j == i:
             out[i] = p - ((p - point) @ normal) * normal
         elif side(i) == "R" and j in positions:
@@ -335,7 +370,7 @@ def mirror_partner(face, obj, surface=None, plane=None):
     if plane is None:
         return None
     index = obj.tsplinemm.landmark_index
-    partner_index = MIRROR[index]
+    partner_index = mirror_of(index)
     if partner_index == index:
         return None
     partner = next((o for o in landmark_objects(face) if o.tsplinemm.landmark_index == partner_index), None)
@@ -359,9 +394,9 @@ def landmarks_moved(objects):
         if face is None or face.tsplinemm.role != "FACE" or not face.tsplinemm.landmarks_symmetric:
             continue
         index = obj.tsplinemm.landmark_index
-        if not 0 <= index < 68 or MIRROR[index] == index:
+        if not 0 <= index < len(NAMES) or mirror_of(index) == index:
             continue
-        partner = next((o for o in landmark_objects(face) if o.tsplinemm.landmark_index == MIRROR[index]), None)
+        partner = next((o for o in landmark_objects(face) if o.tsplinemm.landmark_index == mirror_of(index)), None)
         if partner is None or partner.name in names:
             continue
         scan = face.tsplinemm.landmark_scan
@@ -387,8 +422,8 @@ def symmetry_setting_changed(face):
 
 
 def _eye_of(positions):
-    if 36 in positions and 45 in positions:
-        return float(np.linalg.norm(positions[36] - positions[45]))
+    if all(i in positions for i in ibug().EYE_CORNERS):
+        return eye_distance(positions)
     pts = np.array(list(positions.values()))
     return float(np.linalg.norm(np.ptp(pts, axis=0))) if len(pts) > 1 else 1.0
 
@@ -471,13 +506,36 @@ def mirror(face, mode="ACTIVE", selected=()):
         sources = [o for o in objs if side(o.tsplinemm.landmark_index) == want]
     names = {o.name for o in sources}
     for obj in sources:
-        partner_index = MIRROR[obj.tsplinemm.landmark_index]
+        partner_index = mirror_of(obj.tsplinemm.landmark_index)
         partner = by_index.get(partner_index)
         if partner is None or partner.name in names and mode == "ACTIVE":
             continue
         if mirror_partner(face, obj, surface, plane) is not None:
             moved += 1
     return moved
+
+
+def snap_to_scan(scene):
+    """Snapping to faces while landmark empties are moved; the settings it replaces are kept on the
+    scene and come back with restore_snap (so cage edits later do not snap)."""
+    ts, pg = scene.tool_settings, scene.tsplinemm
+    if not pg.snap_saved:
+        pg.saved_use_snap = ts.use_snap
+        pg.saved_snap_elements = ",".join(sorted(ts.snap_elements))
+        pg.snap_saved = True
+    ts.use_snap = True
+    ts.snap_elements = {"FACE"}
+
+
+def restore_snap(scene):
+    """Puts back the snapping settings snap_to_scan replaced. Returns True when it did."""
+    ts, pg = scene.tool_settings, scene.tsplinemm
+    if not pg.snap_saved:
+        return False
+    ts.use_snap = pg.saved_use_snap
+    ts.snap_elements = set(e for e in pg.saved_snap_elements.split(",") if e) or {"INCREMENT"}
+    pg.snap_saved = False
+    return True
 
 
 def view_matrix(forward, up):

@@ -179,6 +179,10 @@ def _depsgraph_updated(scene, depsgraph):
             meshes.add(idb.original.name)
     if moved:
         landmarks.landmarks_moved(moved)
+    if scene.tsplinemm.snap_saved:  # landmark placing is over once something else is active
+        active = bpy.context.view_layer.objects.active
+        if active is None or active.tsplinemm.role != "LANDMARK":
+            landmarks.restore_snap(scene)
     if not scene.tsplinemm.live_update:
         return
     if meshes:

@@ -33,6 +33,13 @@ def world_coords(obj, mesh=None):
     return transform(obj.matrix_world, coords(mesh or obj.data))
 
 
+def vertex_flags(mesh, name):
+    """(n,) bool of a vertex flag ('select', 'hide') of object-mode data."""
+    out = np.zeros(len(mesh.vertices), bool)
+    mesh.vertices.foreach_get(name, out)
+    return out
+
+
 def triangles(mesh):
     """(t, 3) int32 triangulation (loop triangles; a runtime cache, the mesh data is unchanged)."""
     mesh.calc_loop_triangles()

@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 
 from . import native, settings
-from .constants import SHAPE_UNITS
+from .constants import HANDLE_MIN_WEIGHT, SHAPE_UNITS
 
 
 class FaceError(RuntimeError):
@@ -52,6 +52,9 @@ class ModelEntry:
         self.unit_weights = np.bincount(self._rows * len(SHAPE_UNITS) + unit_of_entry, weights=self.data,
                                         minlength=self.vertex_count * len(SHAPE_UNITS)
                                         ).reshape(self.vertex_count, len(SHAPE_UNITS))
+        peak = np.zeros(self.n)
+        np.maximum.at(peak, self.indices, self.data)
+        self.handles = peak >= HANDLE_MIN_WEIGHT  # the control points the cage shows (constants.py)
         # Bases as (n, 3, N): control point j, coordinate c, mode i.
         self._identity_basis = np.ascontiguousarray(
             np.asarray(model.identity_basis, np.float64).reshape(self.n, 3, -1))
@@ -70,6 +73,12 @@ class ModelEntry:
             self._mode_surfaces = np.stack([self.evaluate(mode) for mode in self.expression_modes]) \
                 if len(self.expression_modes) else np.zeros((0, self.vertex_count, 3))
         return self._mode_surfaces[self._expression_index[name]]
+
+    def influence(self, selected):
+        """(V,) Σ_j∈selected b_j(u_v): how much of a move of the selected control points each
+        template vertex follows (Eq. 1's weights; 1 = all of it)."""
+        weights = self.data * np.asarray(selected, bool)[self.indices]
+        return np.bincount(self._rows, weights=weights, minlength=self.vertex_count)
 
     def evaluate(self, control_points):
         """Surface at the template vertices, S = B·P, from the cached basis matrix (~1 ms)."""
@@ -112,8 +121,9 @@ def _unit_combination(coefficients, basis, shape_unit):
 
 def _eye_distance(entry, surface):
     lm = entry.landmark_vertices
-    if len(lm) >= 46:
-        return np.linalg.norm(surface[lm[36]] - surface[lm[45]])
+    right, left = native.get().ibug.EYE_CORNERS
+    if len(lm) > max(right, left):
+        return np.linalg.norm(surface[lm[right]] - surface[lm[left]])
     return np.linalg.norm(np.ptp(surface, axis=0))
 
 

@@ -8,7 +8,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
-from . import face_actions, face_data, face_sync, fitting, landmarks, native
+from . import face_actions, face_data, face_sync, fitting, landmarks, mesh_data, model_cache, native
 from .model_cache import FaceError
 
 
@@ -28,8 +28,30 @@ def _face_poll(cls, context):
     return True
 
 
+def _remembered_scan(context, face):
+    """The scan the face was last placed on, given landmarks on or fitted to, if still in the scene."""
+    pg = face.tsplinemm
+    for scan in (pg.scan, pg.landmark_scan):
+        if scan is not None and scan.type == "MESH" and context.scene.objects.get(scan.name) == scan:
+            return scan
+    return None
+
+
+def _scan_poll(cls, context):
+    """A face and a scan: a selected mesh that is not part of a face, or the face's remembered one."""
+    if not _face_poll(cls, context):
+        return False
+    try:
+        _find_scan(context, face_data.active_face(context))
+    except FaceError as e:
+        cls.poll_message_set(str(e)[0].upper() + str(e)[1:])
+        return False
+    return True
+
+
 def _find_scan(context, face, name=""):
-    """The scan: the named object, else the active/selected mesh that is not part of a face."""
+    """The scan: the named object, else the active/selected mesh that is not part of a face, else
+    the scan the face remembers (so the step after Place Landmarks needs no reselecting)."""
     if name:
         scan = bpy.data.objects.get(name)
         if scan is None:
@@ -39,11 +61,13 @@ def _find_scan(context, face, name=""):
         return scan
     selected = [o for o in (context.selected_objects or []) if not face_data.is_face_part(o)]
     meshes = [o for o in selected if o.type == "MESH"]
+    if not meshes and face is not None and _remembered_scan(context, face) is not None:
+        return _remembered_scan(context, face)
     if not meshes:
         if selected:
             raise FaceError(f"the selected object '{selected[0].name}' is a {selected[0].type.lower()}, "
                             "not a mesh: select the scan mesh together with the face")
-        raise FaceError("no scan selected: select the scan mesh object together with the face")
+        raise FaceError("no scan selected: select the scan mesh together with the face (Shift-click it)")
     active = context.active_object
     if active in meshes:
         return active
@@ -72,17 +96,23 @@ class TSPLINEMM_OT_load_native(bpy.types.Operator):
 
 
 class TSPLINEMM_OT_add_face(bpy.types.Operator):
-    """Add a T-spline face: the surface (template topology, ICT vertex order) and its control cage"""
+    """Add a T-spline face (surface and control cage). With a scan selected it is placed over the
+    scan at its size, so it is seen at once; else at the 3D cursor at real size"""
     bl_idname = "tsplinemm.add_face"
     bl_label = "Add T-spline Face"
     bl_options = {"REGISTER", "UNDO"}
 
     model_path: StringProperty(name="Model", subtype="FILE_PATH",
                                description="Model file (empty: the add-on's default model)")
+    on_scan: BoolProperty(name="Place on the Selected Scan", default=True,
+                          description="Put the face over the selected scan at its size (a quick landmark-free "
+                                      "alignment); off: at the 3D cursor with the scale below")
     scale: FloatProperty(name="Scale", default=0.01, min=1e-6, soft_max=10.0,
-                         description="Object scale (the model is in centimetres; 0.01 = real size in metres)")
+                         description="Object scale at the 3D cursor (the model is in centimetres; 0.01 = real "
+                                     "size in metres)")
     z_up: BoolProperty(name="Z Up", default=True,
-                       description="Rotate the model (Y up, looking +Z) to Blender's Z up, looking -Y")
+                       description="At the 3D cursor: rotate the model (Y up, looking +Z) to Blender's Z up, "
+                                   "looking -Y")
 
     @classmethod
     def poll(cls, context):
@@ -92,20 +122,31 @@ class TSPLINEMM_OT_add_face(bpy.types.Operator):
         if not native.available():
             self.report({"ERROR"}, native.error())
             return {"CANCELLED"}
-        matrix = Matrix.Translation(context.scene.cursor.location)
-        if self.z_up:
-            matrix = matrix @ Matrix.Rotation(math.pi / 2, 4, "X")
-        matrix = matrix @ Matrix.Scale(self.scale, 4)
+        scans = [o for o in context.selected_objects if o.type == "MESH" and not face_data.is_face_part(o)]
+        scan = (context.active_object if context.active_object in scans else scans[0]) \
+            if self.on_scan and scans else None
+        placed = ""
         try:
+            entry = model_cache.get_model(model_cache.resolve_model_path(self.model_path))
+            if scan is not None:
+                matrix, placed = face_actions.placement_on_scan(entry, scan, context.evaluated_depsgraph_get())
+            else:
+                matrix = Matrix.Translation(context.scene.cursor.location)
+                if self.z_up:
+                    matrix = matrix @ Matrix.Rotation(math.pi / 2, 4, "X")
+                matrix = matrix @ Matrix.Scale(self.scale, 4)
             face = face_actions.create_face(context, self.model_path, matrix)
-        except FaceError as e:
+        except (FaceError, native.NativeUnavailable) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         for obj in context.selected_objects:
-            obj.select_set(False)
+            obj.select_set(obj == scan)  # the scan stays selected for the next step
         face.select_set(True)
         context.view_layer.objects.active = face
-        self.report({"INFO"}, f"Added '{face.name}' ({face.tsplinemm.model_summary})")
+        if scan is not None:
+            face.tsplinemm.scan = scan
+        self.report({"INFO"}, f"Added '{face.name}'" + (f" on '{scan.name}' ({placed})" if scan else "") +
+                    f": {face.tsplinemm.model_summary}")
         return {"FINISHED"}
 
 
@@ -135,6 +176,41 @@ class TSPLINEMM_OT_update_surface(bpy.types.Operator):
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         self.report({"INFO"}, f"'{face.name}' follows its cage")
+        return {"FINISHED"}
+
+
+class TSPLINEMM_OT_show_influence(bpy.types.Operator):
+    """Colour the surface by how much it follows the selected cage points (blue: not at all, red: the
+    most), so you see what a point controls before you move it"""
+    bl_idname = "tsplinemm.show_influence"
+    bl_label = "Show Influence"
+    bl_options = {"REGISTER"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if context.mode != "EDIT_MESH" or obj is None or obj.tsplinemm.role != "CAGE":
+            cls.poll_message_set("Select control points of a cage in Edit Mode first")
+            return False
+        return True
+
+    def execute(self, context):
+        cage = context.active_object
+        face = face_data.owner_face(cage)
+        try:
+            entry, _ = face_data.check_face(face)
+            cage.update_from_editmode()
+            selected = mesh_data.vertex_flags(cage.data, "select")
+            if len(selected) != entry.n or not selected.any():
+                raise FaceError("select one or more control points of the cage first")
+            moved = face_actions.show_influence(face, entry, selected)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        space = context.space_data
+        if space is not None and space.type == "VIEW_3D" and space.shading.type == "SOLID":
+            space.shading.color_type = "VERTEX"  # Viewport Shading > Attribute
+        self.report({"INFO"}, f"{int(selected.sum())} control points move {moved} surface vertices")
         return {"FINISHED"}
 
 
@@ -193,7 +269,11 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _face_poll(cls, context)
+        return _scan_poll(cls, context)
+
+    @classmethod
+    def description(cls, context, properties):
+        return fitting.METHOD_TOOLTIPS.get(properties.method, cls.__doc__)
 
     # -- shared ---------------------------------------------------------------------------
 
@@ -233,12 +313,23 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
             face_actions.restore(face, snap)
             self.report({"ERROR"}, f"could not apply the fit: {e}")
             return {"CANCELLED"}
-        report = job.result.get("report", {})
-        seconds = time.perf_counter() - self._started
-        face.tsplinemm.fit_summary = (f"{self.method} on '{self._scan_name}': mean distance "
-                                      f"{report.get('mean_distance', float('nan')):.4g} (scan units), "
-                                      f"{seconds:.1f} s")
-        self.report({"INFO"}, "Fitted: " + face.tsplinemm.fit_summary)
+        pg = face.tsplinemm
+        scan = bpy.data.objects.get(self._scan_name)
+        pg.scan = scan
+        pg.fit_summary, pg.fit_converged = fitting.fit_summary(
+            self.method, self._scan_name, job.result, entry, context.scene.unit_settings,
+            time.perf_counter() - self._started)
+        landmarks.restore_snap(context.scene)
+        for obj in context.selected_objects:  # the scan and the face stay selected, the face active
+            obj.select_set(False)
+        for obj in (scan, face):
+            if obj is not None and obj.visible_get():
+                obj.select_set(True)
+        context.view_layer.objects.active = face
+        if not pg.fit_converged:
+            self.report({"WARNING"}, "Fitted, but " + fitting.DOUBTFUL_FIT + ": " + pg.fit_summary)
+        else:
+            self.report({"INFO"}, "Fitted: " + pg.fit_summary)
         return {"FINISHED"}
 
     # -- non-interactive ------------------------------------------------------------------
@@ -403,7 +494,7 @@ class TSPLINEMM_OT_place_landmarks(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _face_poll(cls, context)
+        return _scan_poll(cls, context)
 
     def execute(self, context):
         face = face_data.active_face(context)
@@ -412,7 +503,7 @@ class TSPLINEMM_OT_place_landmarks(bpy.types.Operator):
             scan = _find_scan(context, face, self.scan)
             if scan.type != "MESH" or len(scan.data.vertices) == 0:
                 raise FaceError(f"the scan '{scan.name}' is not a mesh with vertices")
-            self._info = landmarks.place(context, face, entry, scan, landmarks.SETS[self.landmark_set],
+            self._info = landmarks.place(context, face, entry, scan, landmarks.landmark_set(self.landmark_set),
                                          self.symmetric, self.source, tuple(self.up), tuple(self.forward),
                                          self.only_missing)
         except (FaceError, ValueError, native.NativeUnavailable) as e:
@@ -435,19 +526,17 @@ class TSPLINEMM_OT_place_landmarks(bpy.types.Operator):
         objs = landmarks.landmark_objects(face)
         for obj in context.selected_objects:
             obj.select_set(False)
-        first = next((o for o in objs if o.tsplinemm.landmark_index == landmarks.REQUIRED[0]), objs[0] if objs else None)
+        first = next((o for o in objs if o.tsplinemm.landmark_index == landmarks.required()[0]), objs[0] if objs else None)
         if first is not None and first.visible_get():
             first.select_set(True)
             context.view_layer.objects.active = first
         if self.front_view:
             _front_view(context, self._info)
         if self.snap_to_scan:
-            ts = context.scene.tool_settings
-            ts.use_snap = True
-            ts.snap_elements = {"FACE"}
+            landmarks.snap_to_scan(context.scene)
         self.report({"INFO"}, "Adjust the landmarks (G moves the selected one"
-                    + (", snapping to faces" if self.snap_to_scan else "")
-                    + "); Next Landmark selects the next")
+                    + (", snapping to the scan until you select something else" if self.snap_to_scan else "")
+                    + "); Next Landmark selects the next; then Fit (the scan is remembered)")
         return result
 
 
@@ -468,7 +557,7 @@ class TSPLINEMM_OT_select_landmark(bpy.types.Operator):
     bl_label = "Next Landmark"
     bl_options = {"REGISTER", "UNDO"}
 
-    index: IntProperty(name="iBUG-68 Index", default=-1, min=-1, max=67)
+    index: IntProperty(name="iBUG-68 Index", default=-1, min=-1, max=len(landmarks.NAMES) - 1)
 
     @classmethod
     def poll(cls, context):
@@ -542,6 +631,7 @@ classes = (
     TSPLINEMM_OT_load_native,
     TSPLINEMM_OT_add_face,
     TSPLINEMM_OT_update_surface,
+    TSPLINEMM_OT_show_influence,
     TSPLINEMM_OT_reset_coefficients,
     TSPLINEMM_OT_fit_scan,
     TSPLINEMM_OT_export_shape_keys,

@@ -5,6 +5,9 @@ from . import face_data, face_sync, fitting, landmarks, model_cache, native, pre
 from .constants import SHAPE_UNIT_LABELS, SHAPE_UNITS
 
 CATEGORY = "T-spline Face"
+WIDTH = 34  # characters of a label that fit the sidebar at its default width
+WORKFLOW = ("1 Import a scan and select it", "2 Add T-spline Face (on the scan)", "3 Landmarks: place, adjust",
+            "4 Fit, then edit cage or sliders", "5 Export Shape Keys")
 
 
 class TSPLINEMM_UL_coefficients(bpy.types.UIList):
@@ -38,28 +41,47 @@ class TSPLINEMM_PT_main(_Panel, bpy.types.Panel):
         if not native.available():
             preferences.draw_native_status(layout)
             return
-        layout.operator("tsplinemm.add_face", icon="ADD")
         face = face_data.active_face(context)
+        if face is None:
+            col = layout.column(align=True)
+            for line in WORKFLOW:
+                col.label(text=line)
+        layout.operator("tsplinemm.add_face", icon="ADD")
         layout.prop(context.scene.tsplinemm, "live_update")
         if face is None:
-            layout.label(text="No face active", icon="INFO")
             return
         pg = face.tsplinemm
         col = layout.column(align=True)
         col.label(text=f"Face: {face.name}", icon="MESH_MONKEY")
         col.prop(pg, "model_path")
         summary = pg.model_summary or model_cache.model_path_of(face)
-        for line in summary.split(": ", 1):
-            col.label(text=line)
+        for part in summary.split(": ", 1):
+            for line in preferences.wrap(part, WIDTH):
+                col.label(text=line)
         if pg.cage is not None:
             col.label(text=f"Cage: {pg.cage.name}" + (" (Edit Mode)" if pg.cage.mode == "EDIT" else ""))
+            if pg.cage.mode == "EDIT":
+                layout.operator("tsplinemm.show_influence", icon="MOD_VERTEX_WEIGHT")
         problem = face_sync.live_error(face)
         if problem:
             box = layout.box()
             box.alert = True
-            for line in preferences.wrap(problem, 60):
+            for line in preferences.wrap(problem, WIDTH):
                 box.label(text=line)
         layout.operator("tsplinemm.update_surface", icon="FILE_REFRESH")
+
+
+def _scan_shown(context, face):
+    """The scan the Fit and Landmarks steps would use (the operators' own rule)."""
+    scans = [o for o in context.selected_objects if o.type == "MESH" and not face_data.is_face_part(o)]
+    if len(scans) == 1:
+        return scans[0]
+    if scans:
+        return context.active_object if context.active_object in scans else None
+    for scan in (face.tsplinemm.scan, face.tsplinemm.landmark_scan):
+        if scan is not None and context.scene.objects.get(scan.name) == scan:
+            return scan
+    return None
 
 
 class TSPLINEMM_PT_fit(_FacePanel, bpy.types.Panel):
@@ -70,21 +92,25 @@ class TSPLINEMM_PT_fit(_FacePanel, bpy.types.Panel):
         layout = self.layout
         face = face_data.active_face(context)
         pg = face.tsplinemm
-        scans = [o for o in context.selected_objects if o.type == "MESH" and not face_data.is_face_part(o)]
-        layout.label(text=f"Scan: {scans[0].name}" if len(scans) == 1 else "Select a scan mesh too",
-                     icon="CHECKMARK" if len(scans) == 1 else "INFO")
+        scan = _scan_shown(context, face)
+        layout.label(text=f"Scan: {scan.name}" if scan else "Select the scan too", icon="CHECKMARK" if scan else "INFO")
         n_landmarks = len(landmarks.landmark_objects(face))
         row = layout.row()
         row.prop(pg, "use_landmarks", text=f"Use Landmarks ({n_landmarks})")
-        layout.prop(pg, "mirror_missing")
-        for method, label, _ in fitting.METHODS:
-            op = layout.operator("tsplinemm.fit_scan", text=f"Fit: {label}", icon="MOD_SHRINKWRAP")
+        layout.prop(pg, "mirror_missing", text="Complete Other Side")
+        for method, _label, _ in fitting.METHODS:
+            op = layout.operator("tsplinemm.fit_scan", text=fitting.BUTTON_LABELS[method], icon="MOD_SHRINKWRAP")
             op.method = method
             op.use_landmarks = pg.use_landmarks
             op.mirror_missing = pg.mirror_missing
         if pg.fit_summary:
-            for line in preferences.wrap(pg.fit_summary, 50):
-                layout.label(text=line)
+            col = layout.column(align=True)
+            if not pg.fit_converged:
+                col.alert = True
+                for line in preferences.wrap(fitting.DOUBTFUL_FIT[0].upper() + fitting.DOUBTFUL_FIT[1:], WIDTH):
+                    col.label(text=line, icon="ERROR" if line.startswith("The fit") else "NONE")
+            for line in preferences.wrap(pg.fit_summary, WIDTH):
+                col.label(text=line)
 
 
 class TSPLINEMM_PT_landmarks(_FacePanel, bpy.types.Panel):
@@ -105,13 +131,15 @@ class TSPLINEMM_PT_landmarks(_FacePanel, bpy.types.Panel):
         op.source = "FIT"
         op.symmetric = pg.landmarks_symmetric
         if not objs:
-            layout.label(text="Select the scan too, then place them", icon="INFO")
+            for line in preferences.wrap("With the scan selected (or the face on it), place them", WIDTH):
+                layout.label(text=line)
             return
         if pg.landmark_scan is not None:
             layout.label(text=f"On '{pg.landmark_scan.name}': {len(objs)} placed")
         problem = landmarks.fit_problem([o.tsplinemm.landmark_index for o in objs])
         if problem:
-            layout.label(text="Fit needs: " + problem, icon="ERROR")
+            for line in preferences.wrap("Fit needs: " + problem, WIDTH):
+                layout.label(text=line, icon="ERROR" if line.startswith("Fit needs") else "NONE")
         row = layout.row(align=True)
         row.prop(pg, "landmarks_symmetric")
         row.operator("tsplinemm.mirror_landmarks", text="Mirror", icon="MOD_MIRROR")
@@ -132,10 +160,10 @@ def _draw_coefficients(layout, context, face, prop, index_prop):
     pg = face.tsplinemm
     coll = getattr(pg, prop)
     if pg.cage is not None and pg.cage.mode == "EDIT":
-        layout.label(text="Leave Edit Mode on the cage to use the sliders", icon="INFO")
+        layout.label(text="Leave Edit Mode to use sliders", icon="INFO")
     problem = face_sync.live_error(face)
     if problem:
-        layout.label(text="The face cannot be edited now (see above)", icon="ERROR")
+        layout.label(text="Cannot edit now: see above", icon="ERROR")
     col = layout.column()
     col.enabled = (pg.cage is None or pg.cage.mode != "EDIT") and not problem
     col.template_list("TSPLINEMM_UL_coefficients", prop, pg, prop, pg, index_prop, rows=4)
@@ -183,29 +211,30 @@ class TSPLINEMM_PT_export(_FacePanel, bpy.types.Panel):
         derived = len(pg.managed_keys)
         keys = face.data.shape_keys
         if not derived:
-            layout.label(text="No shape keys yet (they go on the surface)", icon="INFO")
+            layout.label(text="No shape keys yet", icon="INFO")
             return
         own = len(keys.key_blocks) - derived if keys is not None else 0
-        layout.label(text=f"{derived} derived keys on '{face.name}'" + (f", {own} of your own" if own > 0 else ""))
+        layout.label(text=f"{derived} derived keys" + (f", {own} of your own" if own > 0 else ""))
         layout.prop(pg, "shape_keys_live")
         if face_sync.keys_pending(face):
-            layout.label(text="Expression keys catch up when the edits pause", icon="TIME")
+            layout.label(text="Other keys follow when you pause", icon="TIME")
         edited = [item.name for item in pg.managed_keys if item.edited]
         if edited:
-            layout.label(text="Edited by hand (kept): " + ", ".join(edited[:4]) + (" ..." if len(edited) > 4 else ""),
-                         icon="ERROR")
+            text = "Edited by hand (kept): " + ", ".join(edited[:4]) + (" ..." if len(edited) > 4 else "")
+            for line in preferences.wrap(text, WIDTH):
+                layout.label(text=line, icon="ERROR" if line.startswith("Edited") else "NONE")
         if pg.shape_key_notice:
             box = layout.box()
-            for line in preferences.wrap(pg.shape_key_notice, 60):
+            for line in preferences.wrap(pg.shape_key_notice, WIDTH):
                 box.label(text=line)
         layout.operator("tsplinemm.remove_shape_keys", icon="X")
 
 
-classes = (
+classes = (  # in the order of the workflow: the panels show in this order
     TSPLINEMM_UL_coefficients,
     TSPLINEMM_PT_main,
-    TSPLINEMM_PT_fit,
     TSPLINEMM_PT_landmarks,
+    TSPLINEMM_PT_fit,
     TSPLINEMM_PT_identity,
     TSPLINEMM_PT_expression,
     TSPLINEMM_PT_export,

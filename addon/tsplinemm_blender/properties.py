@@ -77,7 +77,7 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
         name="Complete From Other Side", default=True,
         description="Where the scan misses part of the face, the fit follows the other side mirrored "
                     "(off: strongly asymmetric faces)")
-    landmark_index: IntProperty(name="iBUG-68 Index", default=-1, min=-1, max=67)
+    landmark_index: IntProperty(name="iBUG-68 Index", default=-1, min=-1, max=len(landmarks.NAMES) - 1)
     landmark_scan: PointerProperty(name="Landmark Scan", type=bpy.types.Object,
                                    description="Scan the landmark empties sit on")
     landmarks_symmetric: BoolProperty(
@@ -98,6 +98,11 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
     synced_valid: BoolProperty(name="Cage Coefficients Known", default=False, options={"HIDDEN"},
                                description="The coefficients' 'synced' values describe the cage")
     fit_summary: StringProperty(name="Last Fit", default="")
+    fit_converged: BoolProperty(name="Last Fit Converged", default=True,
+                                description="False: the last fit did not converge (the panel warns)")
+    scan: PointerProperty(name="Scan", type=bpy.types.Object,
+                          description="The scan this face was placed on or fitted to (used when no scan is "
+                                      "selected)")
     model_summary: StringProperty(name="Model", default="")
 
 
@@ -106,6 +111,10 @@ class TSPLINEMM_PG_scene(bpy.types.PropertyGroup):
                               description="Re-evaluate the surface while the cage is edited")
     show_unit_sliders: BoolProperty(name="Per Shape Unit", default=False,
                                     description="Show the 9 shape-unit weights of the active mode")
+    # The snapping settings Place Landmarks replaced (landmarks.snap_to_scan / restore_snap).
+    snap_saved: BoolProperty(name="Snapping Saved", default=False, options={"HIDDEN"})
+    saved_use_snap: BoolProperty(name="Saved Snap", default=False, options={"HIDDEN"})
+    saved_snap_elements: StringProperty(name="Saved Snap Elements", default="", options={"HIDDEN"})
 
 
 classes = (TSPLINEMM_PG_coefficient, TSPLINEMM_PG_shape_key, TSPLINEMM_PG_object, TSPLINEMM_PG_scene)

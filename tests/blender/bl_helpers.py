@@ -205,12 +205,14 @@ class RecordingLayout:
         self._icon(icon)
         assert prop in data.bl_rna.properties, f"{data} has no property {prop}"
         self.log.append(("prop", prop))
+        self.log.append(("text", text if text is not None else data.bl_rna.properties[prop].name))
 
     def operator(self, idname, text=None, icon="NONE", **kwargs):
         self._icon(icon)
         module, name = idname.split(".")
         op = getattr(getattr(bpy.ops, module), name)
         self.log.append(("operator", idname))
+        self.log.append(("text", text if text is not None else op.get_rna_type().name))
         return _OperatorProps(op.get_rna_type())
 
     def template_list(self, listtype, list_id, dataptr, propname, active_dataptr, active_propname, **kwargs):

@@ -61,7 +61,10 @@ def test_add_face_creates_surface_cage_and_shape_unit_groups(tsm, model, basis):
     cage.data.edges.foreach_get("is_loose", loose)
     assert loose.all()  # face-less edges must be flagged loose to be drawn (Blender 3.4)
     edges = sub("mesh_data").edges(cage.data)
-    assert {tuple(sorted(e)) for e in edges.tolist()} == {tuple(sorted(e)) for e in np.asarray(model.tmesh.edges).tolist()}
+    shown = ~sub("mesh_data").vertex_flags(cage.data, "hide")  # the handles (test_addon_live_edit.py)
+    tmesh_edges = np.asarray(model.tmesh.edges)
+    tmesh_edges = tmesh_edges[shown[tmesh_edges].all(axis=1)]
+    assert {tuple(sorted(e)) for e in edges.tolist()} == {tuple(sorted(e)) for e in tmesh_edges.tolist()}
     # The 9 SU groups.
     assert [g.name for g in cage.vertex_groups] == [f"SU_{u}" for u in SU]
     assert [g.name for g in face.vertex_groups] == [f"SU_{u}" for u in SU]
@@ -416,7 +419,7 @@ def test_bad_inputs_report_clearly(case):
         assert_same_state(before, face_state(face))
     # The other operators report too instead of failing.
     if case == "no scan":
-        with pytest.raises(RuntimeError, match="no scan selected"):
+        with pytest.raises(RuntimeError, match="(?i)no scan selected"):
             bpy.ops.tsplinemm.place_landmarks()
 
 
@@ -517,7 +520,7 @@ def test_panels_and_preferences_draw_with_a_face(scan_data):
         log = draw(bpy.types.TSPLINEMM_PT_identity)
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
-    assert ("label", "Leave Edit Mode on the cage to use the sliders") in log
+    assert ("label", "Leave Edit Mode to use sliders") in log
 
 
 def test_native_loader_says_why_it_failed(tmp_path):

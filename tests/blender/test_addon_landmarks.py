@@ -45,7 +45,7 @@ def symmetric_scan(model, rotation_deg=(8.0, -12.0, 5.0), scale=10.0, offset=(30
 
 
 def test_names_sides_and_mirror_table(tsm):
-    names, mirror = lm().NAMES, lm().MIRROR
+    names, mirror = lm().NAMES, [lm().mirror_of(i) for i in range(68)]
     assert len(names) == 68 and len(set(names)) == 68
     np.testing.assert_array_equal(np.asarray(tsm.ibug68_mirror_rows(np.arange(68))).ravel(), mirror)
     swap = {"R": "L", "L": "R"}
@@ -57,7 +57,11 @@ def test_names_sides_and_mirror_table(tsm):
             assert names[j] == "_".join(swap.get(t[0], t[0]) + t[1:] if t[:1] in swap and (len(t) == 1 or t[1:].isdigit())
                                         else t for t in names[i].split("_"))
     assert names[30] == "nose_tip" and names[36] == "eye_R_outer" and names[54] == "mouth_L_corner"
-    assert lm().fit_problem(lm().REQUIRED) == "" and lm().fit_problem((30, 39, 42, 48, 54)) == ""
+    assert lm().required() == (30, 36, 45, 48, 54)
+    assert lm().landmark_set("STANDARD") == (8, 27, 30, 33, 36, 39, 42, 45, 48, 51, 54, 57)
+    assert lm().landmark_set("ALL") == tuple(range(68)) and lm().eye_distance(np.eye(68, 3) * 0 + np.arange(68)[:, None]) == \
+        pytest.approx(np.sqrt(3) * 9)
+    assert lm().fit_problem(lm().required()) == "" and lm().fit_problem((30, 39, 42, 48, 54)) == ""
     assert "54" in lm().fit_problem((30, 36, 45, 48)) and "36+45 or 39+42" in lm().fit_problem((30, 36, 48, 54))
     # The front view looks along -forward with up on screen.
     f, u = np.array([0.2, -0.9, 0.1]), np.array([0.0, 0.1, 1.0])
@@ -101,7 +105,7 @@ def test_required_landmarks_from_the_aligned_model_then_fit(tsm, model, facekit,
     assert bpy.ops.tsplinemm.fit_scan(method="tsmm-su") == {"FINISHED"}
     placed_score = score(tsm, facekit, world(face), scan_data)
     vertices, tris = sub("fitting").scan_arrays(scan, bpy.context.evaluated_depsgraph_get())
-    five = np.isin(scan_data["landmark_indices"], lm().REQUIRED)
+    five = np.isin(scan_data["landmark_indices"], lm().required())
     fitter = tsm.Fitter(model)
     clicked = fitter.fit(vertices, tris, scan_data["landmark_indices"][five], scan_data["landmarks"][five],
                          method="tsmm-su")
@@ -125,7 +129,7 @@ def test_landmarks_from_a_fitted_face_are_close_to_the_truth(tsm, model, facekit
     select_only(scan, face, active=face)
     assert bpy.ops.tsplinemm.place_landmarks(landmark_set="STANDARD") == {"FINISHED"}
     got = placed(face)
-    assert sorted(got) == list(lm().STANDARD)
+    assert sorted(got) == list(lm().landmark_set("STANDARD"))
     truth = truth_landmarks(facekit, scan_data)
     worst = max(np.linalg.norm(p - truth[i]) for i, p in got.items()) / scan_data["eye"]
     print(f"\nplaced from the fitted face: worst {100 * worst:.1f} % eye")
@@ -156,7 +160,7 @@ def test_symmetric_placement_finds_the_symmetry_plane(model):
     assert angle < 1.0 and abs((point - true_point) @ true_normal) < 0.005 * eye
     # Partners are mirror images (to within the snapping), midline landmarks on the plane.
     for i, p in got.items():
-        j = lm().MIRROR[i]
+        j = lm().mirror_of(i)
         mirrored = lm().reflect(got[j], point, normal)
         assert np.linalg.norm(mirrored - p) < 0.01 * eye, (i, lm().NAMES[i])
         if i == j:
@@ -248,6 +252,8 @@ def test_point_cloud_scan_and_bad_inputs(model, scan_data):
     select_only(empty, face, active=face)
     with pytest.raises(RuntimeError, match="not a mesh with vertices"):
         bpy.ops.tsplinemm.place_landmarks()
-    select_only(face)
-    with pytest.raises(RuntimeError, match="no scan selected"):
+    select_only(face)  # the face remembers the cloud its landmarks sit on
+    assert bpy.ops.tsplinemm.place_landmarks() == {"FINISHED"}
+    bpy.data.objects.remove(cloud)
+    with pytest.raises(RuntimeError, match="(?i)no scan selected"):
         bpy.ops.tsplinemm.place_landmarks()

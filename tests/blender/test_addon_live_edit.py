@@ -110,7 +110,8 @@ def test_edit_mode_edits_keep_surface_and_keys_in_step(model, basis, cage_in_edi
     np.testing.assert_allclose(P2[j] - P1[j], (0.0, 0.3, 0.0), atol=1e-4)
 
     # A box of vertices (the nose region: every point within 1.5 cm of the grabbed one).
-    box = np.flatnonzero(np.abs(P2 - P2[j]).max(axis=1) < 1.5)
+    shown = ~sub("mesh_data").vertex_flags(cage.data, "hide")  # hidden points are not selectable
+    box = np.flatnonzero((np.abs(P2 - P2[j]).max(axis=1) < 1.5) & shown)
     assert len(box) > 5
     select_vertices(cage, box)
     assert bpy.ops.transform.translate(value=world_step(cage, (0.0, 0.0, 0.5))) == {"FINISHED"}
@@ -197,7 +198,7 @@ def test_a_failed_update_is_shown_and_then_repaired(model, cage_in_edit_mode, mo
 def test_deleting_cage_vertices_is_reported_and_undo_repairs_it(model, cage_in_edit_mode):
     face, cage, alpha, beta, detail = cage_in_edit_mode
     bpy.ops.ed.undo_push(message="before delete")
-    select_vertices(cage, [10, 11])
+    select_vertices(cage, np.flatnonzero(~sub("mesh_data").vertex_flags(cage.data, "hide"))[:2])
     assert bpy.ops.mesh.delete(type="VERT") == {"FINISHED"}
     bpy.ops.ed.undo_push(message="delete")
     bpy.context.view_layer.update()
@@ -207,3 +208,39 @@ def test_deleting_cage_vertices_is_reported_and_undo_repairs_it(model, cage_in_e
     bpy.context.view_layer.update()
     assert len(cage_now(cage)) == model.mean.shape[0]
     assert_follows(model, face, cage, alpha, beta, detail)
+
+
+def test_the_cage_shows_only_points_that_move_the_surface(model, basis):
+    face, cage = add_face()
+    n = model.mean.shape[0]
+    peak = np.zeros(n)
+    np.maximum.at(peak, basis["indices"], basis["data"])
+    hidden = sub("mesh_data").vertex_flags(cage.data, "hide")
+    np.testing.assert_array_equal(hidden, peak < sub("constants").HANDLE_MIN_WEIGHT)
+    assert 0 < hidden.sum() < 0.1 * n
+    edges = sub("mesh_data").edges(cage.data)
+    assert len(edges) > 0 and not hidden[edges].any()  # no edge runs to a hidden point
+    shown, surface = coords(cage)[~hidden], coords(face)
+    assert (np.ptp(shown, axis=0) <= 1.5 * np.ptp(surface, axis=0)).all()  # none far off the face
+    # In Edit Mode the hidden points cannot be selected.
+    select_only(cage)
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        bpy.ops.mesh.select_all(action="SELECT")
+        cage.update_from_editmode()
+        selected = sub("mesh_data").vertex_flags(cage.data, "select")
+        np.testing.assert_array_equal(selected, ~hidden)
+        # Show Influence: the surface coloured by the selected point's weights.
+        j = central_point(model, basis)
+        select_vertices(cage, [j])
+        assert bpy.ops.tsplinemm.show_influence() == {"FINISHED"}
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    colors = np.empty(len(face.data.vertices) * 4, np.float32)
+    face.data.color_attributes["tsm_influence"].data.foreach_get("color", colors)
+    colors = colors.reshape(-1, 4)
+    column = basis["column"](j)
+    blue = (colors[:, 0] == 0) & (colors[:, 1] == 0) & (colors[:, 2] == 1)
+    np.testing.assert_array_equal(blue, column <= 0)  # coloured exactly where the point pulls
+    assert colors[np.argmax(column), 0] == 1.0  # red at its largest weight
+    assert face.data.color_attributes.active_color.name == "tsm_influence"

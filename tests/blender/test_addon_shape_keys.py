@@ -51,7 +51,7 @@ def test_keys_follow_cage_edits_and_sliders(model):
     # An expression slider moves Scan only; the Basis (identity) stays.
     basis_before = key_coords(face, "Basis")
     jaw = list(model.expression_names).index("jawOpen")
-    face.tsplinemm.expression[jaw].value = 0.7
+    face.tsplinemm.expression[jaw].value += 0.7  # the slider starts at the mode's mean over the units
     beta2 = beta.copy()
     beta2[jaw] += 0.7
     np.testing.assert_allclose(key_coords(face, "Basis"), basis_before, atol=1e-5)  # float32 cage round-off
@@ -59,7 +59,7 @@ def test_keys_follow_cage_edits_and_sliders(model):
     np.testing.assert_allclose(key_coords(face, "Scan") - key_coords(face, "Basis"),
                                model.evaluate(coords(cage)) - model.evaluate(neutral), atol=2e-4)
     # An identity slider moves the Basis and every key with it.
-    face.tsplinemm.identity[0].value = 1.0
+    face.tsplinemm.identity[0].value += 1.0
     alpha2 = alpha.copy()
     alpha2[0] += 1.0
     neutral2 = neutral_of(model, coords(cage), alpha2, beta2)

@@ -53,6 +53,7 @@ def test_addon_benchmark_reports_the_face_of_the_model_it_is_given(small_model, 
                 "edit_mode_full_updates_per_s"):
         assert report[key] > 0
     assert report["showing_keys"] == 2  # both expression keys of that model
+    assert 0 < report["cage_handles"] < report["control_points"] and 1.0 < report["cage_handle_extent"] < 1.5
     missing = run_addon_bench("--model", str(tmp_path / "none.tsmm"))
     assert missing.returncode != 0 and "none.tsmm not found" in missing.stdout + missing.stderr
     (tmp_path / "junk.tsmm").write_text("not a model\n")
