@@ -18,6 +18,7 @@ PACKAGES=(
   libosd-dev libgtest-dev                  # OpenSubdiv oracle + C++ tests
   python3-pytest                           # the test suite
   blender                                  # the add-on and its background-mode tests
+  xvfb xauth                               # a virtual X display (xvfb-run) for the add-on test in a real window
 )
 source scripts/ensure_packages.sh
 ensure_packages "${PACKAGES[@]}"

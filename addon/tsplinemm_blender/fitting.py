@@ -4,7 +4,6 @@ synchronously (execute) or on a worker thread (the modal operator; the native fi
 GIL, and the progress callback only stores numbers)."""
 import threading
 
-import bpy
 import numpy as np
 
 from . import mesh_data, native
@@ -139,23 +138,30 @@ class FitJob:
         return self.done()
 
 
-def length_text(value, unit_settings):
-    """A length in scene units as Blender shows lengths ('0.119 mm'), or plain with no unit system."""
-    if unit_settings.system == "NONE" or not np.isfinite(value):
+SCAN_UNITS = (("m", 1.0), ("cm", 0.01), ("mm", 0.001), ("in", 0.0254))
+EYE_DISTANCE_M = 0.095  # an adult's outer-eye-corner distance, about 9-10 cm
+
+
+def length_text(value, eye, scale_length=1.0):
+    """A length in the scan's units ('0.119 mm'): a scan file carries no unit, and Blender's
+    importers take its numbers as metres, so the unit is the one in which the fitted face's eye
+    distance `eye` is nearest to a real one (what the native fit assumes without landmarks)."""
+    if not (np.isfinite(value) and eye > 0):
         return f"{value:.3g}"
-    return bpy.utils.units.to_string(unit_settings.system, "LENGTH", value * unit_settings.scale_length,
-                                     precision=3)
+    unit, _ = min(SCAN_UNITS, key=lambda u: abs(np.log(eye * scale_length * u[1] / EYE_DISTANCE_M)))
+    return f"{value * scale_length:.3g} {unit}"
 
 
 def fit_summary(method, scan_name, result, entry, unit_settings, seconds):
-    """(one line for the panel, converged): the mean distance to the scan in the scene's units and
-    in % of the fitted face's outer-eye-corner distance."""
+    """(one line for the panel, converged): the mean distance to the scan in the scan's units
+    (length_text) and in % of the fitted face's outer-eye-corner distance."""
     distance = float(result.get("report", {}).get("mean_distance", float("nan")))
     fitted = np.asarray(result["fitted"], np.float64)
     right, left = entry.landmark_vertices[list(native.get().ibug.EYE_CORNERS)]
     eye = float(np.linalg.norm(fitted[right] - fitted[left]))
     percent = f" = {100.0 * distance / eye:.2f} % of the eye distance" if eye > 0 else ""
     converged = bool(result.get("converged", True))
-    text = (f"{method} on '{scan_name}': mean distance {length_text(distance, unit_settings)}{percent}, "
+    length = length_text(distance, eye, unit_settings.scale_length)
+    text = (f"{method} on '{scan_name}': mean distance {length}{percent}, "
             f"{seconds:.1f} s" + ("" if converged else " (not converged)"))
     return text, converged

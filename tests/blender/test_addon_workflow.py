@@ -73,6 +73,14 @@ def test_landmarks_then_fit_without_reselecting(model, scan_data):
     np.testing.assert_allclose(units.mean(axis=1), 0.0, atol=1e-5)
 
 
+def test_distances_are_shown_in_the_scans_units():
+    length_text = sub("fitting").length_text
+    assert length_text(0.119, 95.0) == "0.119 mm"  # a scan in millimetres (the eye distance in them)
+    assert length_text(0.0119, 9.2) == "0.0119 cm"
+    assert length_text(1.2e-4, 0.1) == "0.00012 m"
+    assert length_text(0.005, 3.7) == "0.005 in"
+
+
 def test_a_fit_that_did_not_converge_is_flagged(scan_data, monkeypatch):
     fitting = sub("fitting")
     real = fitting.run_fit

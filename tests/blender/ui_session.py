@@ -1,0 +1,209 @@
+"""An artist's session in a real Blender window (run under Xvfb by test_ui_xvfb.py):
+
+    blender --factory-startup --python tests/blender/ui_session.py -- --out DIR --model M --scan S
+
+With the event loop running (each step is a timer, so Blender redraws and runs its handlers
+between steps, as it does between an artist's clicks): import the MeshMonk scan with Blender's
+OBJ importer, Add T-spline Face on it, Place Landmarks (the UI path: front view, snapping), Fit
+(the modal operator on its worker thread), move a cage vertex in Edit Mode with the transform
+operator and check the surface against a fresh evaluation, Show Influence, Export Shape Keys.
+A screenshot of the window after each step goes to DIR; DIR/ui_session.json says how it went.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+import traceback
+
+import bpy
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, os.path.join(REPO, "blend_samples"))
+
+from make_samples import enable_addon  # noqa: E402
+
+argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+ap = argparse.ArgumentParser(prog="ui_session.py")
+ap.add_argument("--out", required=True)
+ap.add_argument("--model", required=True)
+ap.add_argument("--scan", required=True)
+args = ap.parse_args(argv)
+os.makedirs(args.out, exist_ok=True)
+result = {"steps": [], "ok": False}
+
+
+def view3d():
+    window = bpy.context.window_manager.windows[0]
+    area = max((a for a in window.screen.areas if a.type == "VIEW_3D"), key=lambda a: a.width * a.height)
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    return dict(window=window, screen=window.screen, area=area, region=region)
+
+
+def shot(name):
+    with bpy.context.temp_override(**view3d()):
+        bpy.ops.screen.screenshot(filepath=os.path.join(args.out, name + ".png"), check_existing=False)
+    result["steps"].append(name)
+
+
+def finish(ok, error=""):
+    result["ok"], result["error"] = ok, error
+    with open(os.path.join(args.out, "ui_session.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    print("UI-SESSION " + ("OK" if ok else "FAILED: " + error), flush=True)
+    bpy.ops.wm.quit_blender()
+
+
+def face_and_cage():
+    face = next(o for o in bpy.data.objects if o.tsplinemm.role == "FACE")
+    return face, face.tsplinemm.cage
+
+
+def select_only(*objs):
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o in objs)
+    bpy.context.view_layer.objects.active = objs[-1]
+
+
+# Each step returns True when it is done (else it is called again on the next tick).
+
+def start():
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    os.environ["TSPLINEMM_MODEL"] = os.path.abspath(args.model)
+    enable_addon()
+    ctx = view3d()
+    ctx["area"].spaces.active.show_region_ui = True
+    return True
+
+
+def import_scan():
+    with bpy.context.temp_override(**view3d()):
+        assert bpy.ops.wm.obj_import(filepath=args.scan) == {"FINISHED"}
+        bpy.ops.view3d.view_selected()
+    shot("1_scan")
+    return True
+
+
+def add_face():
+    scan = bpy.context.active_object
+    result["scan"] = scan.name
+    with bpy.context.temp_override(**view3d()):
+        assert bpy.ops.tsplinemm.add_face() == {"FINISHED"}
+    face, _cage = face_and_cage()
+    assert face.tsplinemm.scan == scan and scan.select_get()
+    shot("2_face_on_scan")
+    return True
+
+
+def place_landmarks():
+    ts = bpy.context.scene.tool_settings
+    result["snap_before"] = [ts.use_snap, sorted(ts.snap_elements)]
+    with bpy.context.temp_override(**view3d()):
+        assert bpy.ops.tsplinemm.place_landmarks("INVOKE_DEFAULT", landmark_set="REQUIRED") == {"FINISHED"}
+    assert ts.use_snap and ts.snap_elements == {"FACE"}
+    shot("3_landmarks")
+    return True
+
+
+_fit = {}
+
+
+def fit():
+    face, _cage = face_and_cage()
+    if not _fit:
+        select_only(bpy.data.objects[result["scan"]], face)
+        with bpy.context.temp_override(**view3d()):
+            assert bpy.ops.tsplinemm.fit_scan("INVOKE_DEFAULT", method="tsmm-ref") == {"RUNNING_MODAL"}
+        _fit["start"] = time.time()
+        return False
+    if not face.tsplinemm.fit_summary:
+        assert time.time() - _fit["start"] < 300, "the fit did not finish in 300 s"
+        return False
+    result["fit_summary"] = face.tsplinemm.fit_summary
+    ts = bpy.context.scene.tool_settings
+    assert [ts.use_snap, sorted(ts.snap_elements)] == result["snap_before"], "snapping not restored"
+    shot("4_fit")
+    return True
+
+
+_edit = {}
+
+
+def edit_cage():
+    face, cage = face_and_cage()
+    tsm = sys.modules["_tsplinemm"]
+    if not _edit:
+        select_only(cage)
+        with bpy.context.temp_override(**view3d()):
+            bpy.ops.object.mode_set(mode="EDIT")
+            bpy.ops.mesh.select_all(action="DESELECT")
+        import bmesh
+        bm = bmesh.from_edit_mesh(cage.data)
+        bm.verts.ensure_lookup_table()
+        hidden = np.zeros(len(cage.data.vertices), bool)
+        cage.data.vertices.foreach_get("hide", hidden)
+        model = tsm.load_model(os.path.abspath(args.model))
+        peak = np.zeros(len(hidden))
+        csr = tsm.Basis(model.tmesh).matrix(model.template_params)
+        np.maximum.at(peak, csr["indices"], csr["data"])
+        j = int(np.argmax(np.where(hidden, -1.0, peak)))
+        bm.verts[j].select = True
+        bmesh.update_edit_mesh(cage.data)
+        size = max(face.dimensions) * 0.03
+        with bpy.context.temp_override(**view3d()):
+            assert bpy.ops.transform.translate(value=(0.0, -size, 0.0)) == {"FINISHED"}
+        _edit.update(model=model, ticks=0)
+        return False
+    _edit["ticks"] += 1
+    if _edit["ticks"] < 3:
+        return False  # let Blender redraw and run its handlers
+    cage.update_from_editmode()
+    points = np.empty(len(cage.data.vertices) * 3, np.float32)
+    cage.data.vertices.foreach_get("co", points)
+    expected = np.asarray(_edit["model"].evaluate(points.reshape(-1, 3).astype(np.float64)))
+    scan_key = face.data.shape_keys.key_blocks["Scan"] if face.data.shape_keys else None
+    shown = np.empty(len(face.data.vertices) * 3, np.float32)
+    (scan_key.data if scan_key else face.data.vertices).foreach_get("co", shown)
+    error = float(np.abs(shown.reshape(-1, 3) - expected).max())
+    result["edit_mode_max_error"] = error
+    assert error < 1e-3, f"the surface does not follow the Edit Mode move ({error})"
+    with bpy.context.temp_override(**view3d()):
+        assert bpy.ops.tsplinemm.show_influence() == {"FINISHED"}
+    shot("5_edit_mode_influence")
+    with bpy.context.temp_override(**view3d()):
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view3d()["area"].spaces.active.shading.color_type = "MATERIAL"
+    return True
+
+
+def export():
+    face, _cage = face_and_cage()
+    select_only(face)
+    with bpy.context.temp_override(**view3d()):
+        assert bpy.ops.tsplinemm.export_shape_keys() == {"FINISHED"}
+    result["shape_keys"] = len(face.data.shape_keys.key_blocks)
+    shot("6_export")
+    return True
+
+
+STEPS = [start, import_scan, add_face, place_landmarks, fit, edit_cage, export]
+
+
+def tick():
+    try:
+        if STEPS[0]():
+            STEPS.pop(0)
+        if not STEPS:
+            finish(True)
+            return None
+    except Exception as e:
+        traceback.print_exc()
+        finish(False, f"{STEPS[0].__name__}: {type(e).__name__}: {e}")
+        return None
+    return 0.2
+
+
+bpy.app.timers.register(tick, first_interval=1.0)
