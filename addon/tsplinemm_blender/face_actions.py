@@ -174,6 +174,13 @@ def restore(face, snap):
 # Fit results and exports
 
 
+def selected_control_points(cage):
+    """(n,) bool: the cage's selected vertices (Object or Edit Mode)."""
+    if cage.mode == "EDIT":
+        return mesh_data.edit_mode_arrays(cage, flag_names=("select",))[1]["select"]
+    return mesh_data.vertex_flags(cage.data, "select")
+
+
 def show_influence(face, entry, selected):
     """The surface weights of the selected control points as the colour attribute INFLUENCE_COLOR
     (blue 0 to red at the largest weight). Returns the number of surface vertices they move."""

@@ -11,7 +11,7 @@ import traceback
 import bpy
 from bpy.app.handlers import persistent
 
-from . import face_data, face_sync, landmarks, native, settings, shape_keys
+from . import face_actions, face_data, face_sync, landmarks, native, settings, shape_keys
 from .model_cache import FaceError
 
 
@@ -193,6 +193,25 @@ def _depsgraph_updated(scene, depsgraph):
                     faces.add(face)
     for face in faces:
         request_sync(face)
+        if scene.tsplinemm.show_influence and face.tsplinemm.cage.mode == "EDIT":
+            _influence_follows_selection(face)
+
+
+_influence_shown = {}  # face name -> the selection its influence colours show
+
+
+def _influence_follows_selection(face):
+    """Recolours the surface by the selected control points' weights when the selection changed."""
+    try:
+        entry, cage = face_data.check_face(face)
+        selected = face_actions.selected_control_points(cage)
+    except (FaceError, native.NativeUnavailable):
+        return  # the sync reports what is wrong with the face
+    key = selected.tobytes()
+    if _influence_shown.get(face.name) != key and len(selected) == entry.n:
+        _influence_shown[face.name] = key
+        with face_data.suspended():
+            face_actions.show_influence(face, entry, selected)
 
 
 @persistent
@@ -242,6 +261,7 @@ def on_reload(*_args):
     """Undo, redo and file loads replace the data: runtime states start afresh."""
     face_sync.reset_runtime()
     _pending.clear()
+    _influence_shown.clear()
     if not bpy.app.background:
         _resync_derived_keys()
     for obj in bpy.data.objects:  # an undo step in Edit Mode restores the cage, not the surface

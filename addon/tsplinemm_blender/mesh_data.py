@@ -110,23 +110,29 @@ def set_point_attribute(mesh, name, values, kind="FLOAT_VECTOR"):
     return attr
 
 
-def edit_mode_arrays(obj, attribute_names=()):
+def edit_mode_arrays(obj, attribute_names=(), flag_names=()):
     """(positions (n, 3), {name: values or None}) of a mesh object in Edit Mode, as its edit mesh
-    holds them now. A Mesh's attribute arrays are empty in Edit Mode, and update_from_editmode()
-    fills only the positions: read the evaluated mesh (built from the edit mesh; ~0.6 ms for the
-    cage) when no modifier or shape key changes it, else a copy of the edit mesh (bmesh.to_mesh)."""
+    holds them now, with its point attributes and vertex flags ('select', 'hide') by name. A Mesh's
+    attribute arrays are empty in Edit Mode, and update_from_editmode() fills only the positions:
+    read the evaluated mesh (built from the edit mesh; ~0.6 ms for the cage) when no modifier or
+    shape key changes it, else a copy of the edit mesh (bmesh.to_mesh)."""
+    def read(mesh):
+        values = {name: point_attribute(mesh, name) for name in attribute_names}
+        values.update({name: vertex_flags(mesh, name) for name in flag_names})
+        return coords(mesh), values
+
     plain = obj.data.shape_keys is None and not any(m.show_viewport for m in obj.modifiers)
     if plain:
         evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
         mesh = evaluated.to_mesh()
         try:
-            return coords(mesh), {name: point_attribute(mesh, name) for name in attribute_names}
+            return read(mesh)
         finally:
             evaluated.to_mesh_clear()
     copy = bpy.data.meshes.new(obj.data.name + "_edit_copy")
     try:
         bmesh.from_edit_mesh(obj.data).to_mesh(copy)
-        return coords(copy), {name: point_attribute(copy, name) for name in attribute_names}
+        return read(copy)
     finally:
         bpy.data.meshes.remove(copy)
 

@@ -8,7 +8,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
-from . import face_actions, face_data, face_sync, fitting, landmarks, mesh_data, model_cache, native
+from . import face_actions, face_data, face_sync, fitting, landmarks, model_cache, native
 from .model_cache import FaceError
 
 
@@ -199,8 +199,7 @@ class TSPLINEMM_OT_show_influence(bpy.types.Operator):
         face = face_data.owner_face(cage)
         try:
             entry, _ = face_data.check_face(face)
-            cage.update_from_editmode()
-            selected = mesh_data.vertex_flags(cage.data, "select")
+            selected = face_actions.selected_control_points(cage)
             if len(selected) != entry.n or not selected.any():
                 raise FaceError("select one or more control points of the cage first")
             moved = face_actions.show_influence(face, entry, selected)

@@ -61,7 +61,9 @@ class TSPLINEMM_PT_main(_Panel, bpy.types.Panel):
         if pg.cage is not None:
             col.label(text=f"Cage: {pg.cage.name}" + (" (Edit Mode)" if pg.cage.mode == "EDIT" else ""))
             if pg.cage.mode == "EDIT":
-                layout.operator("tsplinemm.show_influence", icon="MOD_VERTEX_WEIGHT")
+                row = layout.row(align=True)
+                row.operator("tsplinemm.show_influence", icon="MOD_VERTEX_WEIGHT")
+                row.prop(context.scene.tsplinemm, "show_influence", text="Follow")
         problem = face_sync.live_error(face)
         if problem:
             box = layout.box()

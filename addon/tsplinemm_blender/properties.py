@@ -111,6 +111,9 @@ class TSPLINEMM_PG_scene(bpy.types.PropertyGroup):
                               description="Re-evaluate the surface while the cage is edited")
     show_unit_sliders: BoolProperty(name="Per Shape Unit", default=False,
                                     description="Show the 9 shape-unit weights of the active mode")
+    show_influence: BoolProperty(name="Influence Follows Selection", default=False,
+                                 description="While the cage is in Edit Mode, colour the surface by what the "
+                                             "selected control points move, each time the selection changes")
     # The snapping settings Place Landmarks replaced (landmarks.snap_to_scan / restore_snap).
     snap_saved: BoolProperty(name="Snapping Saved", default=False, options={"HIDDEN"})
     saved_use_snap: BoolProperty(name="Saved Snap", default=False, options={"HIDDEN"})

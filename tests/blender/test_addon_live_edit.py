@@ -244,3 +244,23 @@ def test_the_cage_shows_only_points_that_move_the_surface(model, basis):
     np.testing.assert_array_equal(blue, column <= 0)  # coloured exactly where the point pulls
     assert colors[np.argmax(column), 0] == 1.0  # red at its largest weight
     assert face.data.color_attributes.active_color.name == "tsm_influence"
+
+
+def test_influence_follows_the_selection_when_asked(model, basis):
+    face, cage = add_face()
+    bpy.context.scene.tsplinemm.show_influence = True
+    select_only(cage)
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        shown = np.flatnonzero(~sub("mesh_data").vertex_flags(cage.data, "hide"))
+        for j in (central_point(model, basis), int(shown[len(shown) // 3])):
+            select_vertices(cage, [j])
+            bpy.context.view_layer.update()  # the depsgraph handler sees the selection change
+            colors = np.empty(len(face.data.vertices) * 4, np.float32)
+            face.data.color_attributes["tsm_influence"].data.foreach_get("color", colors)
+            colors = colors.reshape(-1, 4)
+            blue = (colors[:, 0] == 0) & (colors[:, 1] == 0) & (colors[:, 2] == 1)
+            np.testing.assert_array_equal(blue, basis["column"](j) <= 0)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        bpy.context.scene.tsplinemm.show_influence = False
