@@ -118,7 +118,8 @@ def main():
     # Keyframed coefficient: the mouth opens and closes on the fitted face (frames 1-48).
     jaw = [c.name for c in face.tsplinemm.expression].index("jawOpen")
     item = face.tsplinemm.expression[jaw]
-    for frame, value in ((1, 0.0), (24, 0.6), (48, 0.0)):
+    fitted = item.value  # the slider starts at what the fit found
+    for frame, value in ((1, fitted), (24, fitted + 0.6), (48, fitted)):
         item.value = value
         face.keyframe_insert(data_path=f"tsplinemm.expression[{jaw}].value", frame=frame)
     # ARKit-style shape-key animation on top: a blink (the keys follow the jawOpen coefficient).
