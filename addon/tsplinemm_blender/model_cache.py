@@ -80,6 +80,14 @@ class ModelEntry:
         weights = self.data * np.asarray(selected, bool)[self.indices]
         return np.bincount(self._rows, weights=weights, minlength=self.vertex_count)
 
+    def pull(self, vertex, offset):
+        """(control point indices, (k, 3) moves): the least change of the control points, Σ|ΔP_j|²,
+        that moves template vertex `vertex` by `offset`: ΔP_j = b_j(u_v) offset / Σ_k b_k(u_v)²
+        (the minimum-norm solution of Eq. 1's row b(u_v)·ΔP = offset; only its local support moves)."""
+        row = slice(self.indptr[vertex], self.indptr[vertex + 1])
+        weights = self.data[row]
+        return self.indices[row], np.outer(weights / max(weights @ weights, 1e-30), offset)
+
     def evaluate(self, control_points):
         """Surface at the template vertices, S = B·P, from the cached basis matrix (~1 ms)."""
         p = np.asarray(control_points, np.float64)

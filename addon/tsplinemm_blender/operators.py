@@ -6,9 +6,10 @@ import time
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
+from bpy_extras import view3d_utils
 from mathutils import Matrix, Vector
 
-from . import face_actions, face_data, face_sync, fitting, landmarks, model_cache, native
+from . import face_actions, face_data, face_sync, fitting, landmarks, mesh_data, model_cache, native
 from .model_cache import FaceError
 
 
@@ -211,6 +212,119 @@ class TSPLINEMM_OT_show_influence(bpy.types.Operator):
             space.shading.color_type = "VERTEX"  # Viewport Shading > Attribute
         self.report({"INFO"}, f"{int(selected.sum())} control points move {moved} surface vertices")
         return {"FINISHED"}
+
+
+class TSPLINEMM_OT_pull_surface(bpy.types.Operator):
+    """Grab a point on the face's surface and move it: the control points move by the least change
+    that takes it there (only those that shape it), and the cage follows. Click to confirm, Esc or
+    right-click to cancel"""
+    bl_idname = "tsplinemm.pull_surface"
+    bl_label = "Pull Surface Point"
+    bl_options = {"REGISTER", "UNDO"}
+
+    vertex: IntProperty(name="Surface Vertex", default=-1, min=-1,
+                        description="Template vertex to move (-1: the one under the mouse)")
+    offset: FloatVectorProperty(name="Offset", size=3, subtype="TRANSLATION",
+                                description="Move of the vertex in the face's own frame (model units)")
+
+    @classmethod
+    def poll(cls, context):
+        return _face_poll(cls, context)
+
+    def _pull(self, face, entry, cage, start):
+        if not 0 <= self.vertex < entry.vertex_count:
+            raise FaceError(f"surface vertex {self.vertex} is not one of the face's {entry.vertex_count}")
+        indices, moves = entry.pull(self.vertex, np.asarray(self.offset, np.float64))
+        points = start.copy()
+        points[indices] += moves
+        mesh_data.set_coords(cage.data, points)
+        face_sync.sync(face, full_keys=bpy.app.background)
+        return len(indices)
+
+    def execute(self, context):
+        face = face_data.active_face(context)
+        try:
+            entry, cage = face_data.check_face(face)
+            moved = self._pull(face, entry, cage, mesh_data.coords(cage.data))
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"surface vertex {self.vertex} moved by {moved} control points")
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        area = context.area
+        if bpy.app.background or area is None or area.type != "VIEW_3D":
+            return self.execute(context)
+        face = face_data.active_face(context)
+        try:
+            self._entry, self._cage = face_data.check_face(face)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        # The 3D View's main region (the button may sit in its sidebar): events come in window
+        # coordinates and are taken into that region.
+        self._region = next(r for r in area.regions if r.type == "WINDOW")
+        self._view = area.spaces.active.region_3d
+        self._face_name = face.name
+        self._start = mesh_data.coords(self._cage.data)
+        self._anchor = None
+        self.vertex = -1
+        context.window_manager.modal_handler_add(self)
+        area.header_text_set("Pull Surface Point: click a point of the face, move the mouse, click to confirm; "
+                             "Esc cancels")
+        if context.region is not None and context.region.type == "WINDOW":
+            self._grab(face, event)
+        return {"RUNNING_MODAL"}
+
+    def _mouse(self, event):
+        return (event.mouse_x - self._region.x, event.mouse_y - self._region.y)
+
+    def _grab(self, face, event):
+        """The surface vertex under the mouse (the nearest corner of the polygon hit), or None."""
+        origin = view3d_utils.region_2d_to_origin_3d(self._region, self._view, self._mouse(event))
+        direction = view3d_utils.region_2d_to_vector_3d(self._region, self._view, self._mouse(event))
+        shown = face.evaluated_get(bpy.context.evaluated_depsgraph_get())  # with its shape keys mixed
+        inverse = shown.matrix_world.inverted()
+        hit, location, _normal, polygon = shown.ray_cast(inverse @ origin, inverse.to_3x3() @ direction)
+        if hit:
+            vertices = shown.data.vertices
+            corners = list(shown.data.polygons[polygon].vertices)  # one polygon's 3-4 corners
+            self.vertex = min(corners, key=lambda i: (vertices[i].co - location).length)
+            self._anchor = shown.matrix_world @ vertices[self.vertex].co
+        return hit
+
+    def _end(self, context, face, cancel):
+        if cancel:
+            mesh_data.set_coords(self._cage.data, self._start)
+        face_sync.sync(face)
+        context.area.header_text_set(None)
+        return {"CANCELLED"} if cancel else {"FINISHED"}
+
+    def modal(self, context, event):
+        face = bpy.data.objects.get(self._face_name)
+        if face is None:
+            return {"CANCELLED"}
+        if event.type in {"ESC", "RIGHTMOUSE"} and event.value == "PRESS":
+            return self._end(context, face, cancel=True)
+        if event.type == "LEFTMOUSE" and event.value == "PRESS":
+            if self._anchor is None:
+                self._grab(face, event)
+                return {"RUNNING_MODAL"}
+            return self._end(context, face, cancel=False)
+        if event.type == "RET" and event.value == "PRESS":
+            return self._end(context, face, cancel=self._anchor is None)
+        if event.type == "MOUSEMOVE" and self._anchor is not None:
+            target = view3d_utils.region_2d_to_location_3d(self._region, self._view, self._mouse(event), self._anchor)
+            self.offset = face.matrix_world.inverted().to_3x3() @ (target - self._anchor)
+            try:
+                self._pull(face, self._entry, self._cage, self._start)
+            except FaceError as e:
+                self.report({"ERROR"}, str(e))
+                return self._end(context, face, cancel=True)
+            return {"RUNNING_MODAL"}
+        return {"PASS_THROUGH"} if event.type in {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE"} \
+            else {"RUNNING_MODAL"}
 
 
 class TSPLINEMM_OT_reset_coefficients(bpy.types.Operator):
@@ -631,6 +745,7 @@ classes = (
     TSPLINEMM_OT_add_face,
     TSPLINEMM_OT_update_surface,
     TSPLINEMM_OT_show_influence,
+    TSPLINEMM_OT_pull_surface,
     TSPLINEMM_OT_reset_coefficients,
     TSPLINEMM_OT_fit_scan,
     TSPLINEMM_OT_export_shape_keys,

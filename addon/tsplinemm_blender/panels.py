@@ -70,6 +70,7 @@ class TSPLINEMM_PT_main(_Panel, bpy.types.Panel):
             box.alert = True
             for line in preferences.wrap(problem, WIDTH):
                 box.label(text=line)
+        layout.operator("tsplinemm.pull_surface", icon="VIEW_PAN")
         layout.operator("tsplinemm.update_surface", icon="FILE_REFRESH")
 
 

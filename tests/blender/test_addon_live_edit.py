@@ -264,3 +264,23 @@ def test_influence_follows_the_selection_when_asked(model, basis):
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
         bpy.context.scene.tsplinemm.show_influence = False
+
+
+def test_pulling_a_surface_point_moves_it_by_the_least_cage_change(model, basis):
+    face, cage = add_face()
+    P0, S0 = coords(cage), coords(face)
+    v = int(np.argmax(S0[:, 2]))  # the nose tip region: the most forward vertex
+    offset = np.array([0.2, -0.1, 0.3])
+    select_only(face)
+    assert bpy.ops.tsplinemm.pull_surface(vertex=v, offset=offset) == {"FINISHED"}
+    P1, S1 = coords(cage), coords(face)
+    np.testing.assert_allclose(S1[v] - S0[v], offset, atol=1e-4)  # the point went where it was pulled
+    np.testing.assert_allclose(S1, model.evaluate(P1), atol=1e-4)  # and the surface is the cage's
+    row = slice(basis["indptr"][v], basis["indptr"][v + 1])
+    support, weights = basis["indices"][row], basis["data"][row]
+    moved = np.flatnonzero(np.abs(P1 - P0).max(axis=1) > 0)
+    assert set(moved) <= set(support.tolist())  # local: only the points that shape it
+    # The least change: the minimum-norm solution of b(u_v)·ΔP = offset.
+    np.testing.assert_allclose((P1 - P0)[support], np.outer(weights, offset) / (weights @ weights), atol=1e-5)
+    with pytest.raises(RuntimeError, match="not one of the face's"):
+        bpy.ops.tsplinemm.pull_surface(vertex=10 ** 6, offset=offset)
