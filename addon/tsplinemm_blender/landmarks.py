@@ -30,10 +30,12 @@ NAMES = (
     ["inner_R_corner", "inner_upper_R", "inner_upper_mid", "inner_upper_L", "inner_L_corner", "inner_lower_L",
      "inner_lower_mid", "inner_lower_R"])
 SET_ITEMS = [
-    ("REQUIRED", "Required (5)", "Nose tip, outer eye corners and mouth corners: what the fitter needs"),
+    ("REQUIRED", "Required (5)", "Nose tip, outer eye corners and mouth corners: what the fitter needs. "
+     "Enough for a roughly frontal scan with a calm face"),
     ("STANDARD", "Standard (12)", "The required ones plus chin, top of the nose bridge, subnasale, inner eye "
-     "corners and lip middles"),
-    ("ALL", "All 68", "Every iBUG-68 landmark"),
+     "corners and lip middles: for posed or expressive scans (an open mouth, a smile)"),
+    ("ALL", "All 68", "Every iBUG-68 landmark: when the jaw line, brows or lips must be pinned where you put "
+     "them"),
 ]
 
 

@@ -42,10 +42,20 @@ def view3d():
     return dict(window=window, screen=window.screen, area=area, region=region)
 
 
+_shots = []
+
+
 def shot(name):
-    with bpy.context.temp_override(**view3d()):
-        bpy.ops.screen.screenshot(filepath=os.path.join(args.out, name + ".png"), check_existing=False)
-    result["steps"].append(name)
+    """A screenshot of the window once Blender has redrawn it (at the next tick)."""
+    _shots.append(name)
+
+
+def take_shots():
+    while _shots:
+        name = _shots.pop(0)
+        with bpy.context.temp_override(**view3d()):
+            bpy.ops.screen.screenshot(filepath=os.path.join(args.out, name + ".png"), check_existing=False)
+        result["steps"].append(name)
 
 
 def finish(ok, error=""):
@@ -146,10 +156,14 @@ def edit_cage():
         hidden = np.zeros(len(cage.data.vertices), bool)
         cage.data.vertices.foreach_get("hide", hidden)
         model = tsm.load_model(os.path.abspath(args.model))
-        peak = np.zeros(len(hidden))
-        csr = tsm.Basis(model.tmesh).matrix(model.template_params)
-        np.maximum.at(peak, csr["indices"], csr["data"])
-        j = int(np.argmax(np.where(hidden, -1.0, peak)))
+        cage.update_from_editmode()
+        points = np.empty(len(hidden) * 3, np.float32)
+        cage.data.vertices.foreach_get("co", points)
+        nose = np.asarray(model.evaluate(points.reshape(-1, 3).astype(np.float64)))[
+            model.landmark_vertices[tsm.ibug.NOSE_TIP]]
+        distance = np.linalg.norm(points.reshape(-1, 3) - nose, axis=1)
+        j = int(np.argmin(np.where(hidden, np.inf, distance)))  # the handle nearest the nose tip
+        bpy.data.objects[result["scan"]].hide_set(True)  # the surface's colours seen, not the scan
         bm.verts[j].select = True
         bmesh.update_edit_mesh(cage.data)
         size = max(face.dimensions) * 0.03
@@ -173,9 +187,13 @@ def edit_cage():
     with bpy.context.temp_override(**view3d()):
         assert bpy.ops.tsplinemm.show_influence() == {"FINISHED"}
     shot("5_edit_mode_influence")
+    return True
+
+
+def leave_edit_mode():
     with bpy.context.temp_override(**view3d()):
         bpy.ops.object.mode_set(mode="OBJECT")
-        view3d()["area"].spaces.active.shading.color_type = "MATERIAL"
+    view3d()["area"].spaces.active.shading.color_type = "MATERIAL"
     return True
 
 
@@ -189,19 +207,22 @@ def export():
     return True
 
 
-STEPS = [start, import_scan, add_face, place_landmarks, fit, edit_cage, export]
+STEPS = [start, import_scan, add_face, place_landmarks, fit, edit_cage, leave_edit_mode, export]
 
 
 def tick():
     try:
-        if STEPS[0]():
-            STEPS.pop(0)
+        if _shots:
+            take_shots()
+            return 0.2
         if not STEPS:
             finish(True)
             return None
+        if STEPS[0]():
+            STEPS.pop(0)
     except Exception as e:
         traceback.print_exc()
-        finish(False, f"{STEPS[0].__name__}: {type(e).__name__}: {e}")
+        finish(False, f"{STEPS[0].__name__ if STEPS else 'screenshots'}: {type(e).__name__}: {e}")
         return None
     return 0.2
 
