@@ -1,6 +1,6 @@
 """The add-on through a real Blender window (Xvfb, software OpenGL): ui_session.py imports the
-MeshMonk scan, adds a face on it, places landmarks, fits, moves a cage vertex in Edit Mode and
-exports the keys, with Blender's event loop running between the steps. Any Python error in the
+MeshMonk scan, adds a face on it, places landmarks, fits, moves a cage vertex in Edit Mode, pulls
+the surface by simulated mouse events and exports the keys, with Blender's event loop running between the steps. Any Python error in the
 console fails the test; the screenshots of each step go to out/ui/."""
 import json
 import os
@@ -30,7 +30,7 @@ def test_a_session_in_a_real_window_has_no_errors(small_model, scan_dir):
                     f"import bpy; bpy.ops.wm.save_as_mainfile(filepath={str(start)!r})"],
                    env=env, capture_output=True, check=True, timeout=120)
     proc = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24", "blender", "--factory-startup",
-                           str(start), "--python", str(HERE / "ui_session.py"), "--", "--out", str(OUT), "--model", str(model),
+                           "--enable-event-simulate", str(start), "--python", str(HERE / "ui_session.py"), "--", "--out", str(OUT), "--model", str(model),
                            "--scan", str(scan_dir / "DemoFace_10K.obj")],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     console = proc.stdout + proc.stderr
@@ -43,4 +43,5 @@ def test_a_session_in_a_real_window_has_no_errors(small_model, scan_dir):
     assert "% of the eye distance" in report["fit_summary"] and " mm " in report["fit_summary"]
     for step in report["steps"]:
         assert (OUT / f"{step}.png").stat().st_size > 10000, step  # a real picture of the window
-    assert len(report["steps"]) == 6
+    assert len(report["steps"]) == 7
+    assert report["pull_moved"] > 0 and report["pull_max_error"] < 1e-3  # the modal pull, by mouse events

@@ -1,12 +1,14 @@
 """An artist's session in a real Blender window (run under Xvfb by test_ui_xvfb.py):
 
-    blender --factory-startup --python tests/blender/ui_session.py -- --out DIR --model M --scan S
+    blender --factory-startup --enable-event-simulate FILE.blend --python tests/blender/ui_session.py \
+        -- --out DIR --model M --scan S
 
 With the event loop running (each step is a timer, so Blender redraws and runs its handlers
 between steps, as it does between an artist's clicks): import the MeshMonk scan with Blender's
 OBJ importer, Add T-spline Face on it, Place Landmarks (the UI path: front view, snapping), Fit
 (the modal operator on its worker thread), move a cage vertex in Edit Mode with the transform
-operator and check the surface against a fresh evaluation, Show Influence, Export Shape Keys.
+operator and check the surface against a fresh evaluation, Show Influence, Pull Surface Point
+by simulated mouse events (Blender runs with --enable-event-simulate), Export Shape Keys.
 A screenshot of the window after each step goes to DIR; DIR/ui_session.json says how it went.
 """
 import argparse
@@ -197,17 +199,76 @@ def leave_edit_mode():
     return True
 
 
+_pull = {"tick": 0}
+
+
+def pull_surface():
+    """Pull Surface Point driven by simulated mouse events (--enable-event-simulate): the mouse
+    goes to the nose tip, the operator grabs the surface there, the mouse moves, a click confirms;
+    the nose tip must have followed and the surface must be its cage's."""
+    from bpy_extras import view3d_utils
+
+    face, cage = face_and_cage()
+    ctx = view3d()
+    region, window = ctx["region"], ctx["window"]
+    view = ctx["area"].spaces.active.region_3d
+    tsm = sys.modules["_tsplinemm"]
+    step = _pull["tick"]
+    _pull["tick"] += 1
+    if step == 0:
+        select_only(face)
+        model = tsm.load_model(os.path.abspath(args.model))
+        nose = int(model.landmark_vertices[tsm.ibug.NOSE_TIP])
+        shown = face.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        world = shown.matrix_world @ shown.data.vertices[nose].co
+        x, y = view3d_utils.location_3d_to_region_2d(region, view, world)
+        _pull.update(model=model, nose=nose, world=world, x=int(region.x + x), y=int(region.y + y))
+        window.event_simulate(type="MOUSEMOVE", value="NOTHING", x=_pull["x"], y=_pull["y"])
+    elif step == 1:
+        _pull["before"] = evaluated(face)[_pull["nose"]]
+        with bpy.context.temp_override(**ctx):
+            assert bpy.ops.tsplinemm.pull_surface("INVOKE_DEFAULT") == {"RUNNING_MODAL"}
+    elif step == 2:
+        window.event_simulate(type="MOUSEMOVE", value="NOTHING", x=_pull["x"] + 40, y=_pull["y"] + 20)
+    elif step == 3:
+        window.event_simulate(type="LEFTMOUSE", value="PRESS", x=_pull["x"] + 40, y=_pull["y"] + 20)
+        window.event_simulate(type="LEFTMOUSE", value="RELEASE", x=_pull["x"] + 40, y=_pull["y"] + 20)
+    elif step == 5:
+        after = evaluated(face)
+        moved = float(np.linalg.norm(after[_pull["nose"]] - _pull["before"]))
+        points = np.empty(len(cage.data.vertices) * 3, np.float32)
+        cage.data.vertices.foreach_get("co", points)
+        expected = np.asarray(_pull["model"].evaluate(points.reshape(-1, 3).astype(np.float64)))
+        scan_key = face.data.shape_keys.key_blocks["Scan"] if face.data.shape_keys else None
+        key = np.empty(len(face.data.vertices) * 3, np.float32)
+        (scan_key.data if scan_key else face.data.vertices).foreach_get("co", key)
+        result["pull_moved"] = moved
+        result["pull_max_error"] = float(np.abs(key.reshape(-1, 3) - expected).max())
+        assert moved > 0, "Pull Surface Point did not move the nose tip"
+        assert result["pull_max_error"] < 1e-3
+        shot("6_pull_surface")
+        return True
+    return False
+
+
+def evaluated(face):
+    shown = face.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    out = np.empty(len(shown.data.vertices) * 3, np.float32)
+    shown.data.vertices.foreach_get("co", out)
+    return out.reshape(-1, 3)
+
+
 def export():
     face, _cage = face_and_cage()
     select_only(face)
     with bpy.context.temp_override(**view3d()):
         assert bpy.ops.tsplinemm.export_shape_keys() == {"FINISHED"}
     result["shape_keys"] = len(face.data.shape_keys.key_blocks)
-    shot("6_export")
+    shot("7_export")
     return True
 
 
-STEPS = [start, import_scan, add_face, place_landmarks, fit, edit_cage, leave_edit_mode, export]
+STEPS = [start, import_scan, add_face, place_landmarks, fit, edit_cage, leave_edit_mode, pull_surface, export]
 
 
 def tick():
