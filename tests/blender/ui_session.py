@@ -79,6 +79,18 @@ def select_only(*objs):
     bpy.context.view_layer.objects.active = objs[-1]
 
 
+def distance_from_cage(face, cage, model):
+    """Largest distance of the face as it is (its Scan key, else its vertices) from a fresh
+    evaluation of its cage's control points (object-mode data)."""
+    points = np.empty(len(cage.data.vertices) * 3, np.float32)
+    cage.data.vertices.foreach_get("co", points)
+    expected = np.asarray(model.evaluate(points.reshape(-1, 3).astype(np.float64)))
+    scan_key = face.data.shape_keys.key_blocks["Scan"] if face.data.shape_keys else None
+    shown = np.empty(len(face.data.vertices) * 3, np.float32)
+    (scan_key.data if scan_key else face.data.vertices).foreach_get("co", shown)
+    return float(np.abs(shown.reshape(-1, 3) - expected).max())
+
+
 # Each step returns True when it is done (else it is called again on the next tick).
 
 def start():
@@ -177,14 +189,7 @@ def edit_cage():
     if _edit["ticks"] < 3:
         return False  # let Blender redraw and run its handlers
     cage.update_from_editmode()
-    points = np.empty(len(cage.data.vertices) * 3, np.float32)
-    cage.data.vertices.foreach_get("co", points)
-    expected = np.asarray(_edit["model"].evaluate(points.reshape(-1, 3).astype(np.float64)))
-    scan_key = face.data.shape_keys.key_blocks["Scan"] if face.data.shape_keys else None
-    shown = np.empty(len(face.data.vertices) * 3, np.float32)
-    (scan_key.data if scan_key else face.data.vertices).foreach_get("co", shown)
-    error = float(np.abs(shown.reshape(-1, 3) - expected).max())
-    result["edit_mode_max_error"] = error
+    error = result["edit_mode_max_error"] = distance_from_cage(face, cage, _edit["model"])
     assert error < 1e-3, f"the surface does not follow the Edit Mode move ({error})"
     with bpy.context.temp_override(**view3d()):
         assert bpy.ops.tsplinemm.show_influence() == {"FINISHED"}
@@ -236,14 +241,8 @@ def pull_surface():
     elif step == 5:
         after = evaluated(face)
         moved = float(np.linalg.norm(after[_pull["nose"]] - _pull["before"]))
-        points = np.empty(len(cage.data.vertices) * 3, np.float32)
-        cage.data.vertices.foreach_get("co", points)
-        expected = np.asarray(_pull["model"].evaluate(points.reshape(-1, 3).astype(np.float64)))
-        scan_key = face.data.shape_keys.key_blocks["Scan"] if face.data.shape_keys else None
-        key = np.empty(len(face.data.vertices) * 3, np.float32)
-        (scan_key.data if scan_key else face.data.vertices).foreach_get("co", key)
         result["pull_moved"] = moved
-        result["pull_max_error"] = float(np.abs(key.reshape(-1, 3) - expected).max())
+        result["pull_max_error"] = distance_from_cage(face, cage, _pull["model"])
         assert moved > 0, "Pull Surface Point did not move the nose tip"
         assert result["pull_max_error"] < 1e-3
         shot("6_pull_surface")
