@@ -19,6 +19,7 @@ PACKAGES=(
   python3-pytest                           # the test suite
   python3-scipy                            # scipy.spatial.Delaunay: the scanner-like generated scans (tests/fit/scanner.py)
   blender                                  # the add-on and its background-mode tests
+  xvfb xauth                               # a virtual X display (xvfb-run) for the add-on test in a real window
 )
 source scripts/ensure_packages.sh
 ensure_packages "${PACKAGES[@]}"

@@ -16,6 +16,19 @@ METHODS = [
      "(T-splineMM_SUs)"),
 ]
 
+# The fit buttons' tooltips (the operator's description for each method).
+METHOD_TOOLTIPS = {
+    "tsmm-ref": "Fit the face to the selected scan: the identity and expression of each shape unit, then "
+                "the detail of every control point (the paper's T-splineMM_Ref). The closest fit: pick it "
+                "for the face you keep (about a second on a 10k-vertex scan)",
+    "tsmm-su": "Fit only the identity and expression of each shape unit, no per-point detail (the paper's "
+               "T-splineMM_SUs). Smoother and closer to the model's faces: pick it for noisy or partial "
+               "scans, or to start from sliders you will edit",
+}
+BUTTON_LABELS = {"tsmm-ref": "Fit with Details", "tsmm-su": "Fit Shape Units Only"}
+DOUBTFUL_FIT = ("the fit did not converge: compare it with the scan (the heat map) before using it; "
+                "placing landmarks usually helps")
+
 # Callables (stage, fraction) -> bool|None called on every progress report; False cancels.
 # Scripts and tests use this to cancel a fit that runs synchronously.
 PROGRESS_HOOKS = []
@@ -123,3 +136,32 @@ class FitJob:
         if self.thread is not None:
             self.thread.join(timeout)
         return self.done()
+
+
+SCAN_UNITS = (("m", 1.0), ("cm", 0.01), ("mm", 0.001), ("in", 0.0254))
+EYE_DISTANCE_M = 0.095  # an adult's outer-eye-corner distance, about 9-10 cm
+
+
+def length_text(value, eye, scale_length=1.0):
+    """A length in the scan's units ('0.119 mm'): a scan file carries no unit, and Blender's
+    importers take its numbers as metres, so the unit is the one in which the fitted face's eye
+    distance `eye` is nearest to a real one (what the native fit assumes without landmarks)."""
+    if not (np.isfinite(value) and eye > 0):
+        return f"{value:.3g}"
+    unit, _ = min(SCAN_UNITS, key=lambda u: abs(np.log(eye * scale_length * u[1] / EYE_DISTANCE_M)))
+    return f"{value * scale_length:.3g} {unit}"
+
+
+def fit_summary(method, scan_name, result, entry, unit_settings, seconds):
+    """(one line for the panel, converged): the mean distance to the scan in the scan's units
+    (length_text) and in % of the fitted face's outer-eye-corner distance."""
+    distance = float(result.get("report", {}).get("mean_distance", float("nan")))
+    fitted = np.asarray(result["fitted"], np.float64)
+    right, left = entry.landmark_vertices[list(native.get().ibug.EYE_CORNERS)]
+    eye = float(np.linalg.norm(fitted[right] - fitted[left]))
+    percent = f" = {100.0 * distance / eye:.2f} % of the eye distance" if eye > 0 else ""
+    converged = bool(result.get("converged", True))
+    length = length_text(distance, eye, unit_settings.scale_length)
+    text = (f"{method} on '{scan_name}': mean distance {length}{percent}, "
+            f"{seconds:.1f} s" + ("" if converged else " (not converged)"))
+    return text, converged

@@ -1,5 +1,6 @@
 """bpy <-> numpy transfers. Only foreach_get / foreach_set (and C-side operators); never a Python
 loop over vertices, edges or faces."""
+import bmesh
 import bpy
 import numpy as np
 
@@ -30,6 +31,13 @@ def transform(matrix, points):
 
 def world_coords(obj, mesh=None):
     return transform(obj.matrix_world, coords(mesh or obj.data))
+
+
+def vertex_flags(mesh, name):
+    """(n,) bool of a vertex flag ('select', 'hide') of object-mode data."""
+    out = np.zeros(len(mesh.vertices), bool)
+    mesh.vertices.foreach_get(name, out)
+    return out
 
 
 def triangles(mesh):
@@ -102,11 +110,40 @@ def set_point_attribute(mesh, name, values, kind="FLOAT_VECTOR"):
     return attr
 
 
+def edit_mode_arrays(obj, attribute_names=(), flag_names=()):
+    """(positions (n, 3), {name: values or None}) of a mesh object in Edit Mode, as its edit mesh
+    holds them now, with its point attributes and vertex flags ('select', 'hide') by name. A Mesh's
+    attribute arrays are empty in Edit Mode, and update_from_editmode() fills only the positions:
+    read the evaluated mesh (built from the edit mesh; ~0.6 ms for the cage) when no modifier or
+    shape key changes it, else a copy of the edit mesh (bmesh.to_mesh)."""
+    def read(mesh):
+        values = {name: point_attribute(mesh, name) for name in attribute_names}
+        values.update({name: vertex_flags(mesh, name) for name in flag_names})
+        return coords(mesh), values
+
+    plain = obj.data.shape_keys is None and not any(m.show_viewport for m in obj.modifiers)
+    if plain:
+        evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        mesh = evaluated.to_mesh()
+        try:
+            return read(mesh)
+        finally:
+            evaluated.to_mesh_clear()
+    copy = bpy.data.meshes.new(obj.data.name + "_edit_copy")
+    try:
+        bmesh.from_edit_mesh(obj.data).to_mesh(copy)
+        return read(copy)
+    finally:
+        bpy.data.meshes.remove(copy)
+
+
 def point_attribute(mesh, name, width=3):
     """Values of a point attribute as float64 ((n, 3) for vectors, (n,) for floats), or None."""
     attr = mesh.attributes.get(name)
     if attr is None or attr.domain != "POINT":
         return None
+    if len(attr.data) != len(mesh.vertices):
+        raise RuntimeError(f"the attribute {name} of {mesh.name} cannot be read (is the mesh in Edit Mode?)")
     field = "vector" if attr.data_type == "FLOAT_VECTOR" else "value"
     out = np.empty(len(mesh.vertices) * width, np.float32)
     attr.data.foreach_get(field, out)

@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 
 from . import key_names, native, settings
-from .constants import SHAPE_UNITS
+from .constants import HANDLE_MIN_WEIGHT, SHAPE_UNITS
 
 
 class FaceError(RuntimeError):
@@ -52,6 +52,9 @@ class ModelEntry:
         self.unit_weights = np.bincount(self._rows * len(SHAPE_UNITS) + unit_of_entry, weights=self.data,
                                         minlength=self.vertex_count * len(SHAPE_UNITS)
                                         ).reshape(self.vertex_count, len(SHAPE_UNITS))
+        peak = np.zeros(self.n)
+        np.maximum.at(peak, self.indices, self.data)
+        self.handles = peak >= HANDLE_MIN_WEIGHT  # the control points the cage shows (constants.py)
         # Bases as (n, 3, N): control point j, coordinate c, mode i.
         self._identity_basis = np.ascontiguousarray(
             np.asarray(model.identity_basis, np.float64).reshape(self.n, 3, -1))
@@ -88,6 +91,20 @@ class ModelEntry:
             out += self.mode_surface(self.expression_names[i])
         return out
 
+    def influence(self, selected):
+        """(V,) Σ_j∈selected b_j(u_v): how much of a move of the selected control points each
+        template vertex follows (Eq. 1's weights; 1 = all of it)."""
+        weights = self.data * np.asarray(selected, bool)[self.indices]
+        return np.bincount(self._rows, weights=weights, minlength=self.vertex_count)
+
+    def pull(self, vertex, offset):
+        """(control point indices, (k, 3) moves): the least change of the control points, Σ|ΔP_j|²,
+        that moves template vertex `vertex` by `offset`: ΔP_j = b_j(u_v) offset / Σ_k b_k(u_v)²
+        (the minimum-norm solution of Eq. 1's row b(u_v)·ΔP = offset; only its local support moves)."""
+        row = slice(self.indptr[vertex], self.indptr[vertex + 1])
+        weights = self.data[row]
+        return self.indices[row], np.outer(weights / max(weights @ weights, 1e-30), offset)
+
     def evaluate(self, control_points):
         """Surface at the template vertices, S = B·P, from the cached basis matrix (~1 ms)."""
         p = np.asarray(control_points, np.float64)
@@ -101,12 +118,12 @@ class ModelEntry:
         """Control points of the subspace part (Eq. 3) for (N_id, 9) α and (N_ex, 9) β: each control
         point takes the coefficients of its own shape unit (as Model.control_points_for_units, in
         numpy: ~1 ms instead of ~30 ms for the full model, which matters while dragging sliders)."""
-        p = self.mean.copy()
-        for coefficients, basis in ((alpha, self._identity_basis), (beta, self._expression_basis)):
-            c = np.asarray(coefficients, np.float64)
-            if c.size:
-                p += np.einsum("ni,nci->nc", c[:, self.shape_unit].T, basis, optimize=True)
-        return p
+        return self.mean + _unit_combination(alpha, self._identity_basis, self.shape_unit) + \
+            self.expression_part(beta)
+
+    def expression_part(self, beta):
+        """The expression term of Eq. 3 alone, Σ_i β_i,k(j) P_ex,i (what the neutral face lacks)."""
+        return _unit_combination(beta, self._expression_basis, self.shape_unit)
 
     @property
     def fitter(self):
@@ -119,10 +136,19 @@ class ModelEntry:
                 f"modes, {len(self.expression_names)} expressions")
 
 
+def _unit_combination(coefficients, basis, shape_unit):
+    """(n, 3) Σ_i c_i,k(j) basis_i[j] for (N, 9) coefficients per shape unit and (n, 3, N) bases."""
+    c = np.asarray(coefficients, np.float64)
+    if not c.size:
+        return np.zeros(basis.shape[:2])
+    return np.einsum("ni,nci->nc", c[:, shape_unit].T, basis, optimize=True)
+
+
 def _eye_distance(entry, surface):
     lm = entry.landmark_vertices
-    if len(lm) >= 46:
-        return np.linalg.norm(surface[lm[36]] - surface[lm[45]])
+    right, left = native.get().ibug.EYE_CORNERS
+    if len(lm) > max(right, left):
+        return np.linalg.norm(surface[lm[right]] - surface[lm[left]])
     return np.linalg.norm(np.ptp(surface, axis=0))
 
 
