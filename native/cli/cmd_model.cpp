@@ -8,6 +8,7 @@
 #include "commands.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
+#include "tsplinemm/fit/make_head_parts.h"
 #include "tsplinemm/model/build_model.h"
 #include "tsplinemm/model/facekit.h"
 #include "tsplinemm/model/model_file.h"
@@ -44,6 +45,7 @@ nlohmann::json model_info(const model::Model& m) {
                       {"expressions", m.expression_names},
                       {"template_vertices", m.template_vertices()},
                       {"template_faces", m.template_faces.rows()},
+                      {"head_parts", m.head ? nlohmann::json(m.head->names) : nlohmann::json()},
                       {"mean_reconstruction_error_pct",
                        meta.value("mean_reconstruction_error_pct", nlohmann::json())},
                       {"metadata", meta}};
@@ -79,7 +81,9 @@ int run_build(const BuildArgs& a) {
   const model::FaceKit facekit = model::read_facekit(ict, read);
   const double read_s = seconds_since(t0);
   model::BuildReport report;
-  const model::Model m = model::build_model(facekit, build, &report);
+  model::Model m = model::build_model(facekit, build, &report);
+  // The whole head's other parts ride along with models of the full face region.
+  if (build.region == model::FaceRegion::full) m.head = fit::make_head_parts(facekit, m);
   model::save_model(m, a.out);
   const std::string su_map =
       a.su_map.empty()

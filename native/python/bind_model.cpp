@@ -32,6 +32,7 @@ void bind_model(py::module_& m) {
       .def_readonly("landmark_vertices", &Model::landmark_vertices)
       .def_readonly("landmark_params", &Model::landmark_params)
       .def_readonly("metadata_json", &Model::metadata_json)
+      .def_readonly("head", &Model::head, "HeadParts of the whole head, or None")
       .def_property_readonly("control_points", &Model::control_points)
       .def_property_readonly("template_vertices", &Model::template_vertices)
       .def(

@@ -41,6 +41,11 @@ T get(const std::string& in, size_t at) {
   return value;
 }
 
+template <class Scalar>
+const char* dtype_name() {
+  return std::is_same_v<Scalar, double> ? "f8" : std::is_same_v<Scalar, float> ? "f4" : "i4";
+}
+
 // Collects arrays as (name, dtype, shape, row-major bytes).
 struct Writer {
   nlohmann::json table = nlohmann::json::array();
@@ -49,12 +54,13 @@ struct Writer {
   template <class Derived>
   void add(const std::string& name, const Eigen::DenseBase<Derived>& a) {
     using Scalar = typename Derived::Scalar;
-    static_assert(std::is_same_v<Scalar, double> || std::is_same_v<Scalar, int>);
+    static_assert(std::is_same_v<Scalar, double> || std::is_same_v<Scalar, float> ||
+                  std::is_same_v<Scalar, int>);
     const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rm = a;
     while (data.size() % 8) data.push_back('\0');
     const size_t nbytes = sizeof(Scalar) * rm.size();
     table.push_back({{"name", name},
-                     {"dtype", std::is_same_v<Scalar, double> ? "f8" : "i4"},
+                     {"dtype", dtype_name<Scalar>()},
                      {"shape", {rm.rows(), rm.cols()}},
                      {"offset", data.size()},
                      {"nbytes", nbytes}});
@@ -66,26 +72,27 @@ struct Writer {
 // against the file before the first array is allocated, so a lying header costs nothing.
 struct ArraySpec {
   const char* name;
-  bool is_double;
+  const char* dtype;  // "f8", "f4" or "i4"
   int64_t cols;
 };
-constexpr ArraySpec kArrays[] = {{"tmesh_domain", true, 4},
-                                 {"tmesh_cells", true, 4},
-                                 {"tmesh_cell_depth", false, 1},
-                                 {"tmesh_knots", true, 2},
-                                 {"tmesh_knot_s", true, 5},
-                                 {"tmesh_knot_t", true, 5},
-                                 {"tmesh_copy_of", false, 1},
-                                 {"tmesh_edges", false, 2},
-                                 {"mean", true, 3},
-                                 {"identity_basis", true, 0},
-                                 {"expression_basis", true, 0},
-                                 {"shape_unit", false, 1},
-                                 {"template_faces", false, 4},
-                                 {"template_params", true, 2},
-                                 {"template_vertex_ids", false, 1},
-                                 {"landmark_vertices", false, 1},
-                                 {"landmark_params", true, 2}};
+constexpr ArraySpec kArrays[] = {
+    {"tmesh_domain", "f8", 4},      {"tmesh_cells", "f8", 4},      {"tmesh_cell_depth", "i4", 1},
+    {"tmesh_knots", "f8", 2},       {"tmesh_knot_s", "f8", 5},     {"tmesh_knot_t", "f8", 5},
+    {"tmesh_copy_of", "i4", 1},     {"tmesh_edges", "i4", 2},      {"mean", "f8", 3},
+    {"identity_basis", "f8", 0},    {"expression_basis", "f8", 0}, {"shape_unit", "i4", 1},
+    {"template_faces", "i4", 4},    {"template_params", "f8", 2},  {"template_vertex_ids", "i4", 1},
+    {"landmark_vertices", "i4", 1}, {"landmark_params", "f8", 2}};
+// The optional "head" block (head_parts.h), read when the header has "head": float32 positions
+// and modes keep it to a few MB.
+constexpr ArraySpec kHeadArrays[] = {{"head_vertex_begin", "i4", 1},
+                                     {"head_face_begin", "i4", 1},
+                                     {"head_neutral", "f4", 3},
+                                     {"head_faces", "i4", 4},
+                                     {"head_uvs", "f4", 2},
+                                     {"head_face_uvs", "i4", 4},
+                                     {"head_rigid_ranges", "i4", 2},
+                                     {"head_identity_modes", "f4", 0},
+                                     {"head_expression_deltas", "f4", 0}};
 // Eigen sizes become int counts in the model's accessors.
 constexpr int64_t kMaxDimension = std::numeric_limits<int>::max();
 // Nesting beyond this is no model header; the limit keeps dump() and friends off deep recursion.
@@ -110,7 +117,7 @@ ArrayEntry check_entry(const nlohmann::json& entry, const ArraySpec& spec, uint6
   const std::string where = what + ": array '" + spec.name + "'";
   if (!entry.is_object()) throw Error(where + " has a malformed table entry");
   const auto dtype = entry.find("dtype");
-  const char* wanted = spec.is_double ? "f8" : "i4";
+  const std::string wanted = spec.dtype;
   if (dtype == entry.end() || !dtype->is_string() || dtype->get<std::string>() != wanted)
     throw Error(where + " does not have type " + wanted);
   const auto shape = entry.find("shape");
@@ -131,7 +138,7 @@ ArrayEntry check_entry(const nlohmann::json& entry, const ArraySpec& spec, uint6
   e.nbytes = header_count(entry, "nbytes", where);
   uint64_t expected = 0;
   if (__builtin_mul_overflow(rows, cols, &expected) ||
-      __builtin_mul_overflow(expected, spec.is_double ? 8u : 4u, &expected) || expected != e.nbytes)
+      __builtin_mul_overflow(expected, wanted == "f8" ? 8u : 4u, &expected) || expected != e.nbytes)
     throw Error(where + ": its shape and byte count disagree (corrupt file)");
   if (e.offset > span || e.nbytes > span - e.offset)
     throw Error(where + " does not fit in the file (truncated or corrupt)");
@@ -152,9 +159,10 @@ struct Reader {
   }
 };
 
-// The array table: every array the loader needs, each checked to fit, before any is read.
+// The array table: every array the loader needs (and the head block's when `with_head`), each
+// checked to fit, before any is read.
 std::map<std::string, ArrayEntry> check_table(const nlohmann::json& header, uint64_t span,
-                                              const std::string& what) {
+                                              const std::string& what, bool with_head) {
   const auto arrays = header.find("arrays");
   if (arrays == header.end() || !arrays->is_array())
     throw Error(what + " has no array table: is it a tsplinemm model?");
@@ -165,12 +173,15 @@ std::map<std::string, ArrayEntry> check_table(const nlohmann::json& header, uint
     by_name[entry["name"].get<std::string>()] = &entry;
   }
   std::map<std::string, ArrayEntry> checked;
-  for (const ArraySpec& spec : kArrays) {
+  const auto check = [&](const ArraySpec& spec) {
     const auto it = by_name.find(spec.name);
     if (it == by_name.end())
       throw Error(what + " has no array '" + spec.name + "': is it a tsplinemm model?");
     checked[spec.name] = check_entry(*it->second, spec, span, what);
-  }
+  };
+  for (const ArraySpec& spec : kArrays) check(spec);
+  if (with_head)
+    for (const ArraySpec& spec : kHeadArrays) check(spec);
   return checked;
 }
 
@@ -187,6 +198,41 @@ std::vector<std::string> header_names(const nlohmann::json& header, const char* 
 }
 
 }  // namespace
+
+void add_head(Writer& w, const HeadParts& h) {
+  w.add("head_vertex_begin", h.vertex_begin);
+  w.add("head_face_begin", h.face_begin);
+  w.add("head_neutral", h.neutral.cast<float>());
+  w.add("head_faces", h.faces);
+  w.add("head_uvs", h.uvs.cast<float>());
+  w.add("head_face_uvs", h.face_uvs);
+  w.add("head_rigid_ranges", h.rigid_ranges);
+  w.add("head_identity_modes", h.identity_modes.cast<float>());
+  w.add("head_expression_deltas", h.expression_deltas.cast<float>());
+}
+
+// The head block (its arrays checked to fit by check_table); a newer block version is refused.
+HeadParts read_head(const Reader& r, const nlohmann::json& block, const std::string& what) {
+  if (!block.is_object() || !block.contains("version") || !block["version"].is_number_unsigned())
+    throw Error(what + " has a malformed head block");
+  const uint64_t version = block["version"].get<uint64_t>();
+  if (version > static_cast<uint64_t>(kHeadPartsVersion))
+    throw Error(what + " has a head block of version " + std::to_string(version) +
+                "; this build reads version " + std::to_string(kHeadPartsVersion) +
+                ": upgrade tsplinemm");
+  HeadParts h;
+  h.names = header_names(block, "names", what + "'s head block");
+  h.vertex_begin = r.get_array<int>("head_vertex_begin");
+  h.face_begin = r.get_array<int>("head_face_begin");
+  h.neutral = r.get_array<float>("head_neutral").cast<double>();
+  h.faces = r.get_array<int>("head_faces");
+  h.uvs = r.get_array<float>("head_uvs").cast<double>();
+  h.face_uvs = r.get_array<int>("head_face_uvs");
+  h.rigid_ranges = r.get_array<int>("head_rigid_ranges");
+  h.identity_modes = r.get_array<float>("head_identity_modes").cast<double>();
+  h.expression_deltas = r.get_array<float>("head_expression_deltas").cast<double>();
+  return h;
+}
 
 std::string serialise_model(const Model& m) {
   const auto& t = m.tmesh;
@@ -215,12 +261,14 @@ std::string serialise_model(const Model& m) {
   w.add("template_vertex_ids", m.template_vertex_ids);
   w.add("landmark_vertices", m.landmark_vertices);
   w.add("landmark_params", m.landmark_params);
+  if (m.head) add_head(w, *m.head);
 
   nlohmann::json header;
   header["arrays"] = w.table;
   header["identity_names"] = m.identity_names;
   header["expression_names"] = m.expression_names;
   header["shape_unit_names"] = shape_unit_names();
+  if (m.head) header["head"] = {{"version", kHeadPartsVersion}, {"names", m.head->names}};
   header["metadata"] =
       m.metadata_json.empty() ? nlohmann::json::object() : nlohmann::json::parse(m.metadata_json);
   const std::string text = header.dump();
@@ -270,7 +318,9 @@ Model parse_model(const std::string& bytes, const std::string& what) {
   }
   if (!header.is_object()) throw Error(what + " has a header that is not a JSON object");
   const size_t data_begin = kPrefix + header_size, data_end = bytes.size() - 8;
-  const Reader r{bytes, data_begin, check_table(header, data_end - data_begin, what)};
+  const auto head_block = header.find("head");
+  const bool with_head = head_block != header.end();
+  const Reader r{bytes, data_begin, check_table(header, data_end - data_begin, what, with_head)};
 
   Model m;
   const Eigen::MatrixXd domain = r.get_array<double>("tmesh_domain");
@@ -346,6 +396,11 @@ Model parse_model(const std::string& bytes, const std::string& what) {
               m.expression_basis.allFinite() && m.template_params.allFinite() &&
               m.landmark_params.allFinite(),
           "non-finite values");
+  if (with_head) {
+    m.head = read_head(r, *head_block, what);
+    validate_head_parts(*m.head, static_cast<int>(v), m.identity_modes(), m.expression_modes(),
+                        what);
+  }
   return m;
 }
 

@@ -3,9 +3,11 @@
 // P̄, identity and expression control-point bases P_id(i), P_ex(i), and the shape unit of every
 // control point (Sec. 3.1.2). Built by reverse computation from a vertex 3DMM (ICT-FaceKit).
 #include <Eigen/Core>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "tsplinemm/model/head_parts.h"
 #include "tsplinemm/spline/tmesh.h"
 
 namespace tsplinemm::model {
@@ -41,6 +43,9 @@ struct Model {
   Eigen::MatrixX2d landmark_params;
   /// Free-form metadata: source attribution and licence, build options, build statistics.
   std::string metadata_json;
+  /// The other ICT-FaceKit parts of the whole head (none in models built without them, e.g.
+  /// narrow-region models and files written before the block existed).
+  std::optional<HeadParts> head;
 
   int control_points() const { return tmesh.control_points(); }
   int template_vertices() const { return static_cast<int>(template_params.rows()); }

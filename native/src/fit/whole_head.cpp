@@ -1,0 +1,293 @@
+#include "tsplinemm/fit/whole_head.h"
+
+#include <Eigen/LU>
+#include <algorithm>
+#include <numeric>
+#include <utility>
+
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/geometry/cholesky_solve.h"
+#include "tsplinemm/geometry/kdtree.h"
+#include "tsplinemm/spline/basis.h"
+
+namespace tsplinemm::fit {
+namespace {
+
+using Triplets = std::vector<Eigen::Triplet<double>>;
+
+// Part vertices closer than this to a face vertex in ICT's neutral (cm) are that vertex.
+constexpr double kCoincident = 1e-4;
+// Vertices of a part not joined to the face by mesh edges link to this many nearest joined ones.
+constexpr int kLinks = 4;
+// Alternations of frame and identity when the face's frame is not given.
+constexpr int kFrameRounds = 4;
+
+int find_root(std::vector<int>& parent, int v) {
+  while (parent[v] != v) v = parent[v] = parent[parent[v]];
+  return v;
+}
+
+// The head's edges: ICT's polygon sides, plus links from the vertices of every mesh component
+// without a known vertex (teeth, gums, eyeballs, eye blend) to their nearest vertices of the
+// components with one, so the seam's correction reaches them too.
+std::vector<std::pair<int, int>> head_edges(const model::HeadParts& parts,
+                                            const std::vector<bool>& known) {
+  std::vector<std::pair<int, int>> edges;
+  const int v = parts.vertices();
+  for (Eigen::Index f = 0; f < parts.faces.rows(); ++f) {
+    const int corners = parts.faces(f, 3) < 0 ? 3 : 4;
+    for (int c = 0; c < corners; ++c) {
+      const int a = parts.faces(f, c), b = parts.faces(f, (c + 1) % corners);
+      edges.emplace_back(std::min(a, b), std::max(a, b));
+    }
+  }
+  std::sort(edges.begin(), edges.end());
+  edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
+  std::vector<int> parent(v);
+  std::iota(parent.begin(), parent.end(), 0);
+  for (const auto& [a, b] : edges) parent[find_root(parent, a)] = find_root(parent, b);
+  std::vector<bool> anchored(v, false);
+  for (int i = 0; i < v; ++i)
+    if (known[i]) anchored[find_root(parent, i)] = true;
+  std::vector<int> joined, loose;
+  for (int i = 0; i < v; ++i) (anchored[find_root(parent, i)] ? joined : loose).push_back(i);
+  if (loose.empty() || joined.empty()) return edges;
+  Eigen::MatrixX3d joined_points(joined.size(), 3), loose_points(loose.size(), 3);
+  for (size_t i = 0; i < joined.size(); ++i) joined_points.row(i) = parts.neutral.row(joined[i]);
+  for (size_t i = 0; i < loose.size(); ++i) loose_points.row(i) = parts.neutral.row(loose[i]);
+  const geometry::KNearestNeighbors near =
+      geometry::PointCloudIndex(joined_points).k_nearest(loose_points, kLinks);
+  for (size_t i = 0; i < loose.size(); ++i)
+    for (Eigen::Index k = 0; k < near.indices.cols(); ++k)
+      edges.emplace_back(loose[i], joined[near.indices(i, k)]);
+  return edges;
+}
+
+void check_points(const Eigen::MatrixX3d& points, Eigen::Index rows, const char* what) {
+  if (points.rows() != rows)
+    throw Error(std::string(what) + " has " + std::to_string(points.rows()) + " rows, expected " +
+                std::to_string(rows) + " (the model's template vertices)");
+  if (!points.allFinite()) throw Error(std::string(what) + " has non-finite values");
+}
+
+Eigen::MatrixX3d as_points(const Eigen::VectorXd& flat) {
+  return Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>(
+      flat.data(), flat.size() / 3, 3);
+}
+
+// Rows of the part vertices (ICT neutral), P x 3.
+Eigen::MatrixX3d part_rows(const model::HeadParts& parts, const Eigen::MatrixX3d& all) {
+  return all.bottomRows(parts.part_vertices());
+}
+
+}  // namespace
+
+HeadRig make_head_rig(const model::Model& model, const HeadOptions& options) {
+  if (!model.head)
+    throw Error(
+        "the model has no head parts (built before they existed, or over the narrow face "
+        "region): rebuild it with `tsplinemm build-model`");
+  return make_head_rig(model, *model.head, options);
+}
+
+HeadRig make_head_rig(const model::Model& model, model::HeadParts parts,
+                      const HeadOptions& options) {
+  if (options.identity_prior <= 0 || options.screening <= 0)
+    throw Error("head options: identity_prior and screening must be positive");
+  HeadRig rig;
+  rig.options = options;
+  rig.parts = std::move(parts);
+  const model::HeadParts& p = rig.parts;
+  const int vf = p.face_vertices(), np = p.part_vertices();
+  if (vf != model.template_vertices())
+    throw Error("the head's face has " + std::to_string(vf) + " vertices, the model's template " +
+                std::to_string(model.template_vertices()));
+  const spline::SparseMatrixR basis = spline::Basis(model.tmesh).matrix(model.template_params);
+  rig.face_mean = spline::evaluate(basis, model.mean);
+  const int k = static_cast<int>(p.identity_modes.cols());
+  Eigen::MatrixXd a(3 * vf, k);
+  for (int i = 0; i < k; ++i) {
+    rig.face_identity.push_back(
+        spline::evaluate(basis, model::basis_mode(model.identity_basis, i)));
+    a.col(i) = Eigen::Map<const Eigen::VectorXd>(rig.face_identity.back().data(), 3 * vf);
+  }
+  for (int e = 0; e < model.expression_modes(); ++e)
+    rig.face_expression.push_back(
+        spline::evaluate(basis, model::basis_mode(model.expression_basis, e)));
+  const Eigen::MatrixXd gram =
+      a.transpose() * a / vf + options.identity_prior * Eigen::MatrixXd::Identity(k, k);
+  rig.ridge.compute(gram);
+
+  // Part vertices that are a face vertex (lids' lacrimal fluid, occlusion and lash roots).
+  const geometry::PointCloudIndex face_index(Eigen::MatrixX3d(p.neutral.topRows(vf)));
+  const geometry::NearestNeighbors nearest = face_index.nearest(part_rows(p, p.neutral));
+  rig.attached = Eigen::VectorXi::Constant(np, -1);
+  std::vector<bool> known(p.vertices(), false);
+  std::fill(known.begin(), known.begin() + vf, true);
+  for (int i = 0; i < np; ++i)
+    if (nearest.squared_distances[i] < kCoincident * kCoincident) {
+      rig.attached[i] = nearest.indices[i];
+      known[vf + i] = true;
+    }
+
+  // Screened harmonic extension: (L_ff + μ I) x_f = -L_fk x_k over the head's edges.
+  rig.free_index = Eigen::VectorXi::Constant(np, -1);
+  int free_count = 0;
+  for (int i = 0; i < np; ++i)
+    if (!known[vf + i]) rig.free_index[i] = free_count++;
+  Triplets system, coupling;
+  for (int i = 0; i < free_count; ++i) system.emplace_back(i, i, options.screening);
+  for (const auto& [a_vertex, b_vertex] : head_edges(p, known)) {
+    const int ends[2] = {a_vertex, b_vertex};
+    for (int side = 0; side < 2; ++side) {
+      const int here = ends[side], there = ends[1 - side];
+      if (known[here]) continue;
+      const int row = rig.free_index[here - vf];
+      system.emplace_back(row, row, 1.0);
+      if (known[there])
+        coupling.emplace_back(row, there, -1.0);
+      else
+        system.emplace_back(row, rig.free_index[there - vf], -1.0);
+    }
+  }
+  Eigen::SparseMatrix<double> matrix(free_count, free_count);
+  matrix.setFromTriplets(system.begin(), system.end());
+  rig.coupling.resize(free_count, p.vertices());
+  rig.coupling.setFromTriplets(coupling.begin(), coupling.end());
+  auto diffusion = std::make_shared<Eigen::SimplicialLLT<Eigen::SparseMatrix<double>>>(matrix);
+  rig.diffusion = diffusion;
+  if (diffusion->info() != Eigen::Success)
+    throw Error("the head's seam diffusion could not be factorised");
+  return rig;
+}
+
+Eigen::MatrixX3d follow_face(const HeadRig& rig, const Eigen::MatrixX3d& part_delta,
+                             const Eigen::MatrixX3d& face_reference,
+                             const Eigen::MatrixX3d& face_delta, const Eigen::MatrixX3d& rigid_rest,
+                             bool rigid_scale) {
+  const model::HeadParts& p = rig.parts;
+  const int vf = p.face_vertices(), np = p.part_vertices();
+  // The seam residual, known at the face and at the attached part vertices.
+  Eigen::MatrixX3d known = Eigen::MatrixX3d::Zero(p.vertices(), 3);
+  known.topRows(vf) = face_delta - face_reference;
+  for (int i = 0; i < np; ++i)
+    if (rig.attached[i] >= 0)
+      known.row(vf + i) = face_delta.row(rig.attached[i]) - part_delta.row(i);
+  const Eigen::MatrixX3d correction =
+      geometry::solve_three(*rig.diffusion, Eigen::MatrixX3d(-(rig.coupling * known)));
+  Eigen::MatrixX3d out = part_delta;
+  for (int i = 0; i < np; ++i) {
+    if (rig.attached[i] >= 0)
+      out.row(i) = face_delta.row(rig.attached[i]);
+    else
+      out.row(i) += correction.row(rig.free_index[i]);
+  }
+  for (Eigen::Index r = 0; r < p.rigid_ranges.rows(); ++r) {
+    const int begin = p.rigid_ranges(r, 0) - vf,
+              count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);
+    const Eigen::MatrixX3d rest = rigid_rest.middleRows(begin, count);
+    const registration::Similarity motion = registration::umeyama(
+        rest, Eigen::MatrixX3d(rest + out.middleRows(begin, count)), rigid_scale);
+    out.middleRows(begin, count) = motion.apply(rest) - rest;
+  }
+  return out;
+}
+
+HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
+                    const std::optional<registration::Similarity>& model_to_face,
+                    const std::vector<Eigen::MatrixX3d>& expression_deltas) {
+  const model::HeadParts& p = rig.parts;
+  const int vf = p.face_vertices(), np = p.part_vertices();
+  const int expressions = static_cast<int>(rig.face_expression.size());
+  check_points(neutral_face, vf, "the neutral face");
+  if (!expression_deltas.empty() && static_cast<int>(expression_deltas.size()) != expressions)
+    throw Error("got " + std::to_string(expression_deltas.size()) +
+                " expression deltas for a model with " + std::to_string(expressions));
+  for (const Eigen::MatrixX3d& d : expression_deltas) check_points(d, vf, "an expression delta");
+
+  // γ: ridge least squares of the face's offset from the mean over the identity modes; without
+  // a given frame, the frame and γ are found in turns (a similarity of the mean alone would
+  // take part of the identity, e.g. a larger head, for scale).
+  HeadMesh out;
+  const int k = static_cast<int>(rig.face_identity.size());
+  const auto fit_identity = [&](const Eigen::MatrixX3d& offset) {
+    Eigen::VectorXd rhs(k);
+    for (int i = 0; i < k; ++i) rhs[i] = rig.face_identity[i].cwiseProduct(offset).sum() / vf;
+    return Eigen::VectorXd(rig.ridge.solve(rhs));
+  };
+  Eigen::MatrixX3d face_prediction = Eigen::MatrixX3d::Zero(vf, 3);
+  const auto predict = [&] {
+    face_prediction.setZero();
+    for (int i = 0; i < k; ++i) face_prediction += out.identity[i] * rig.face_identity[i];
+  };
+  if (model_to_face) {
+    registration::validate_similarity(*model_to_face, "model_to_face");
+    out.model_to_face = *model_to_face;
+    out.identity = fit_identity(out.model_to_face.inverse().apply(neutral_face) - rig.face_mean);
+    predict();
+  } else {
+    out.identity = Eigen::VectorXd::Zero(k);
+    for (int round = 0; round < kFrameRounds; ++round) {
+      out.model_to_face = registration::umeyama(Eigen::MatrixX3d(rig.face_mean + face_prediction),
+                                                neutral_face, /*with_scale=*/true);
+      out.identity = fit_identity(out.model_to_face.inverse().apply(neutral_face) - rig.face_mean);
+      predict();
+    }
+  }
+  const registration::Similarity to_model = out.model_to_face.inverse();
+  const Eigen::Matrix3d linear = out.model_to_face.scale * out.model_to_face.rotation;
+  const Eigen::MatrixX3d offset = to_model.apply(neutral_face) - rig.face_mean;
+
+  // The parts' prediction from γ, made to meet the face (deltas from ICT's neutral).
+  const Eigen::MatrixX3d neutral_parts = part_rows(p, p.neutral);
+  const Eigen::MatrixX3d face_ict = p.neutral.topRows(vf);
+  const Eigen::MatrixX3d part_prediction = as_points(p.identity_modes * out.identity);
+  const Eigen::MatrixX3d face_target = offset + rig.face_mean - face_ict;
+  const Eigen::MatrixX3d parts_model =
+      neutral_parts + follow_face(rig, part_prediction, face_prediction, face_target, neutral_parts,
+                                  /*rigid_scale=*/true);
+
+  out.vertices.resize(p.vertices(), 3);
+  out.vertices.topRows(vf) = neutral_face;
+  out.vertices.bottomRows(np) = out.model_to_face.apply(parts_model);
+  for (int i = 0; i < np; ++i)
+    if (rig.attached[i] >= 0) out.vertices.row(vf + i) = neutral_face.row(rig.attached[i]);
+
+  // Expressions: the stored part deltas (rigid ranges carried by their identity similarity),
+  // corrected where the given face deltas differ from the model's keys.
+  std::vector<Eigen::Matrix3d> range_linear;
+  for (Eigen::Index r = 0; r < p.rigid_ranges.rows(); ++r) {
+    const int begin = p.rigid_ranges(r, 0) - vf,
+              count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);
+    range_linear.push_back(registration::umeyama(neutral_parts.middleRows(begin, count),
+                                                 parts_model.middleRows(begin, count), true)
+                               .matrix()
+                               .topLeftCorner<3, 3>());
+  }
+  const double tolerance =
+      1e-9 * (rig.face_mean.colwise().maxCoeff() - rig.face_mean.colwise().minCoeff()).norm();
+  for (int e = 0; e < expressions; ++e) {
+    Eigen::MatrixX3d delta = as_points(p.expression_deltas.col(e));
+    for (Eigen::Index r = 0; r < p.rigid_ranges.rows(); ++r) {
+      const int begin = p.rigid_ranges(r, 0) - vf,
+                count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);
+      delta.middleRows(begin, count) = delta.middleRows(begin, count) * range_linear[r].transpose();
+    }
+    Eigen::MatrixX3d face_delta = rig.face_expression[e] * linear.transpose();
+    if (!expression_deltas.empty()) {
+      face_delta = expression_deltas[e];
+      const Eigen::MatrixX3d face_model = face_delta * linear.inverse().transpose();
+      if ((face_model - rig.face_expression[e]).cwiseAbs().maxCoeff() > tolerance)
+        delta = follow_face(rig, delta, rig.face_expression[e], face_model, parts_model);
+    }
+    Eigen::MatrixX3d full(p.vertices(), 3);
+    full.topRows(vf) = face_delta;
+    full.bottomRows(np) = delta * linear.transpose();
+    for (int i = 0; i < np; ++i)
+      if (rig.attached[i] >= 0) full.row(vf + i) = face_delta.row(rig.attached[i]);
+    out.expression_deltas.push_back(std::move(full));
+  }
+  return out;
+}
+
+}  // namespace tsplinemm::fit
