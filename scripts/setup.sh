@@ -15,6 +15,8 @@ PACKAGES=(
   libtinyobjloader-dev                     # OBJ reading
   libnanoflann-dev                         # KD-tree closest points
   libpng-dev                               # PNG pictures (shape-unit map, heat maps)
+  libtinygltf-dev                          # glTF 2.0 output (fit --out head.glb)
+  nodejs npm                               # the Khronos glTF Validator in the tests
   libosd-dev libgtest-dev                  # OpenSubdiv oracle + C++ tests
   python3-pytest                           # the test suite
   blender                                  # the add-on and its background-mode tests

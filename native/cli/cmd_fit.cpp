@@ -20,10 +20,13 @@
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
+#include "tsplinemm/fit/whole_head.h"
+#include "tsplinemm/io/gltf.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/io/text.h"
 #include "tsplinemm/json/fit_json.h"
+#include "tsplinemm/model/key_names.h"
 #include "tsplinemm/model/model_file.h"
 
 namespace tsplinemm::cli {
@@ -32,7 +35,7 @@ namespace {
 struct FitArgs {
   std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report, options;
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
-  bool identity_only = false;
+  bool identity_only = false, whole_head = false;
   int detail_rounds = fit::FitOptions().detail_rounds;
   double mirror_weight = fit::FitOptions().targets.mirror_weight;
   // Given on the command line? (A flag overrides the --options file only then.)
@@ -53,6 +56,47 @@ io::Mesh face_mesh(const model::Model& m, const Eigen::MatrixX3d& vertices) {
   mesh.polygons = m.template_faces;
   mesh.faces = io::triangulate_polygons(m.template_faces);
   return mesh;
+}
+
+// The whole head as OBJ/PLY/STL: the face as face_mesh writes it, the other parts after it.
+io::Mesh head_mesh(const model::Model& m, const model::HeadParts& parts,
+                   const Eigen::MatrixX3d& vertices) {
+  io::Mesh mesh;
+  mesh.vertices = vertices;
+  const Eigen::Index face_faces = m.template_faces.rows(),
+                     part_faces = parts.faces.rows() - parts.face_begin[1];
+  mesh.polygons.resize(face_faces + part_faces, 4);
+  mesh.polygons << m.template_faces, parts.faces.bottomRows(part_faces);
+  mesh.faces = io::triangulate_polygons(mesh.polygons);
+  return mesh;
+}
+
+// The whole head as glTF: ICT's parts and UVs, the keys as morph targets.
+io::PartMesh head_part_mesh(const model::Model& m, const model::HeadParts& parts,
+                            const fit::HeadMesh& head) {
+  io::PartMesh mesh;
+  mesh.vertices = head.vertices;
+  mesh.faces = parts.faces;
+  mesh.face_uvs = parts.face_uvs;
+  mesh.uvs = parts.uvs;
+  mesh.part_names = parts.names;
+  mesh.part_face_begin = parts.face_begin;
+  mesh.target_names = model::key_names(m);
+  mesh.target_deltas = head.expression_deltas;
+  return mesh;
+}
+
+// Writes one fit output: a .glb holds the neutral whole head with its keys; OBJ/PLY/STL the face
+// (and, with --whole-head, the other parts after it) of `face`'s pose.
+void write_fit_mesh(const std::string& path, const model::Model& m, const fit::HeadRig* rig,
+                    const fit::HeadMesh* head, const Eigen::MatrixX3d& face,
+                    const Eigen::MatrixX3d* head_vertices) {
+  if (io::is_glb_path(path))
+    io::write_glb(path, head_part_mesh(m, rig->parts, *head));
+  else if (head_vertices)
+    io::write_mesh(path, head_mesh(m, rig->parts, *head_vertices));
+  else
+    io::write_mesh(path, face_mesh(m, face));
 }
 
 bool given(const CLI::Option* option) {
@@ -106,9 +150,23 @@ ScanInput read_scan_input(const std::string& scan_path, const std::string& landm
 nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& problem,
                              const fit::FitOptions& options, const ScanInput& input,
                              const std::string& out, const std::string& neutral_out,
-                             const std::string& report_path) {
+                             const std::string& report_path, const fit::HeadRig* rig = nullptr,
+                             bool whole_head = false) {
   const fit::FitResult result =
       fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
+  // The whole head (rig given): the neutral head with its keys, and the fitted pose's head.
+  std::optional<fit::HeadMesh> head;
+  std::optional<Eigen::MatrixX3d> fitted_head;
+  if (rig) {
+    head = fit::whole_head(*rig, result.neutral, result.model_to_scan);
+    if (whole_head) {
+      // The fitted expression's weights per key: β averaged over the shape units.
+      const Eigen::VectorXd weights = result.expression.rows() == m.expression_modes()
+                                          ? Eigen::VectorXd(result.expression.rowwise().mean())
+                                          : Eigen::VectorXd::Zero(m.expression_modes());
+      fitted_head = fit::pose_head(*rig, *head, result.fitted, weights);
+    }
+  }
   nlohmann::json report = json::to_json(result.report);
   report["output"] = out;
   report["huge_pages"] = on_huge_pages();  // the run's memory setting (main.cpp), with its times
@@ -116,10 +174,12 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
   // too, so a scan leaves all of its files or none.
   std::vector<std::string> written;
   try {
-    io::write_mesh(out, face_mesh(m, result.fitted));
+    write_fit_mesh(out, m, rig, head ? &*head : nullptr, result.fitted,
+                   fitted_head ? &*fitted_head : nullptr);
     written.push_back(out);
     if (!neutral_out.empty()) {
-      io::write_mesh(neutral_out, face_mesh(m, result.neutral));
+      write_fit_mesh(neutral_out, m, rig, head ? &*head : nullptr, result.neutral,
+                     whole_head ? &head->vertices : nullptr);
       written.push_back(neutral_out);
     }
     if (!report_path.empty()) io::write_file_atomically(report_path, report.dump(2) + "\n");
@@ -134,11 +194,15 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
 }
 
 int run_fit(const FitArgs& a) {
-  check_outputs({{"--out", a.out, true},
-                 {"--neutral-out", a.neutral_out, true},
+  check_outputs({{"--out", a.out, true, true},
+                 {"--neutral-out", a.neutral_out, true, true},
                  {"--report", a.report, false}},
                 {{"--scan", a.scan}, {"--landmarks", a.landmarks}, {"--model", a.model}});
   const model::Model m = model::load_model(a.model);
+  const bool needs_head = a.whole_head || io::is_glb_path(a.out) || io::is_glb_path(a.neutral_out);
+  // A model without head parts is refused before the fit.
+  std::optional<fit::HeadRig> rig;
+  if (needs_head) rig = fit::make_head_rig(m);
   const fit::FitOptions options = fit_options(a);
   // The scan is read while the model's operators are built (~1 s; reading a million-point OBJ
   // takes seconds too). A reading error surfaces once they are built, as before.
@@ -146,7 +210,8 @@ int run_fit(const FitArgs& a) {
       std::async(std::launch::async, read_scan_input, a.scan, a.landmarks);
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const nlohmann::json line =
-      fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report);
+      fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report,
+                    rig ? &*rig : nullptr, a.whole_head);
   std::printf("%s\n", line.dump().c_str());
   return 0;
 }
@@ -329,10 +394,13 @@ void register_fit(CLI::App& app, Action& action) {
   cmd->add_option("--landmarks", a.landmarks, "Landmark file: lines 'INDEX X Y Z' (iBUG-68)");
   cmd->add_option("--out", a.out,
                   "Fitted face (.obj, .ply or .stl by extension; template vertex order, scan "
-                  "frame)")
+                  "frame), or .glb: the whole head (neutral) with UVs and the keys as morph "
+                  "targets")
       ->required();
   cmd->add_option("--neutral-out", a.neutral_out,
-                  "Identity part, expression removed (.obj, .ply or .stl)");
+                  "Identity part, expression removed (.obj, .ply, .stl or .glb)");
+  cmd->add_flag("--whole-head", a.whole_head,
+                "OBJ/PLY/STL outputs: ICT-FaceKit's other parts after the face");
   cmd->add_option("--report", a.report, "JSON report: timings, energies, pose, residuals");
   cmd->callback([&action] { action = [] { return run_fit(a); }; });
 

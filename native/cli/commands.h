@@ -31,6 +31,7 @@ bool on_huge_pages();
 struct OutputFile {
   std::string flag, path;
   bool mesh = false;  ///< written by io::write_mesh: its extension must name a mesh format
+  bool glb = false;   ///< a mesh output that may also be a .glb (the whole head)
 };
 
 /// Checks a command's output files before it does any work, so a mistake costs no fit and no

@@ -7,6 +7,7 @@
 #include "commands.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/io/files.h"
+#include "tsplinemm/io/gltf.h"
 #include "tsplinemm/io/mesh_io.h"
 
 namespace tsplinemm::cli {
@@ -41,9 +42,9 @@ void check_outputs(const std::vector<OutputFile>& outputs,
     std::error_code ec;
     const fs::file_status status = fs::status(o.path, ec);
     if (fs::is_directory(status)) throw Error(named + " is a folder, not a file");
-    if (o.mesh && !io::mesh_format_of(o.path))
+    if (o.mesh && !io::mesh_format_of(o.path) && !(o.glb && io::is_glb_path(o.path)))
       throw Error(named + ": unknown mesh extension '" + fs::path(o.path).extension().string() +
-                  "' (use .obj, .ply or .stl)");
+                  (o.glb ? "' (use .obj, .ply, .stl or .glb)" : "' (use .obj, .ply or .stl)"));
     if (fs::exists(status) && !fs::is_regular_file(status)) {
       // A terminal or pipe (/dev/stdout) is written in place.
       if (::access(o.path.c_str(), W_OK) != 0) throw Error(named + " is not writable");

@@ -290,4 +290,24 @@ HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
   return out;
 }
 
+Eigen::MatrixX3d pose_head(const HeadRig& rig, const HeadMesh& head,
+                           const Eigen::MatrixX3d& posed_face, const Eigen::VectorXd& weights) {
+  const model::HeadParts& p = rig.parts;
+  const int vf = p.face_vertices(), np = p.part_vertices();
+  check_points(posed_face, vf, "the posed face");
+  if (weights.size() != static_cast<Eigen::Index>(head.expression_deltas.size()))
+    throw Error("pose_head: one weight per expression");
+  // The seam diffusion and the rigid fits commute with the frame's similarity: solved in it.
+  Eigen::MatrixX3d mixed = Eigen::MatrixX3d::Zero(p.vertices(), 3);
+  for (Eigen::Index e = 0; e < weights.size(); ++e) mixed += weights[e] * head.expression_deltas[e];
+  const Eigen::MatrixX3d neutral_face = head.vertices.topRows(vf);
+  Eigen::MatrixX3d out = head.vertices;
+  out.bottomRows(np) += follow_face(rig, mixed.bottomRows(np), mixed.topRows(vf),
+                                    posed_face - neutral_face, head.vertices.bottomRows(np));
+  out.topRows(vf) = posed_face;
+  for (int i = 0; i < np; ++i)
+    if (rig.attached[i] >= 0) out.row(vf + i) = posed_face.row(rig.attached[i]);
+  return out;
+}
+
 }  // namespace tsplinemm::fit

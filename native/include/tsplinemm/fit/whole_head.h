@@ -83,6 +83,12 @@ HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
                     const std::optional<registration::Similarity>& model_to_face = std::nullopt,
                     const std::vector<Eigen::MatrixX3d>& expression_deltas = {});
 
+/// The head of a posed face (the fitted expression): `head`'s parts moved by the expression
+/// deltas weighted by `weights` (one per expression), then made to meet `posed_face` (V_face x 3,
+/// the face's frame) exactly at the seam; V x 3 vertices, rows [0, V_face) the posed face.
+Eigen::MatrixX3d pose_head(const HeadRig& rig, const HeadMesh& head,
+                           const Eigen::MatrixX3d& posed_face, const Eigen::VectorXd& weights);
+
 /// Part deltas (P x 3, model frame) that follow `face_delta` (V_face x 3) where `part_delta`
 /// followed `face_reference`: attached vertices copy the face, the difference is diffused into
 /// the free ones, and each rigid range takes the rigid motion (about `rigid_rest`, P x 3 part

@@ -1,0 +1,40 @@
+#pragma once
+// glTF 2.0 binary (.glb) output of a mesh made of named parts, with texture coordinates and
+// named morph targets (tinygltf, Debian's libtinygltf-dev). Each part is one mesh and node;
+// vertices are split where a vertex has several texture coordinates, so every glTF vertex has
+// one; the morph targets' names go in each mesh's extras.targetNames (the convention Blender's
+// and three.js' importers read).
+#include <Eigen/Core>
+#include <string>
+#include <vector>
+
+namespace tsplinemm::io {
+
+/// A mesh of parts with UVs and morph targets, as gltf_binary writes it.
+struct PartMesh {
+  /// V x 3 positions.
+  Eigen::MatrixX3d vertices;
+  /// F x 4 faces (-1 in column 3 for a triangle), F x 4 indices into `uvs` per corner (-1:
+  /// none, (0, 0) is written), T x 2 texture coordinates.
+  Eigen::MatrixX4i faces, face_uvs;
+  Eigen::MatrixX2d uvs;
+  /// Part k owns faces [part_face_begin[k], part_face_begin[k+1]).
+  std::vector<std::string> part_names;
+  Eigen::VectorXi part_face_begin;
+  /// Morph targets: names and V x 3 position deltas.
+  std::vector<std::string> target_names;
+  std::vector<Eigen::MatrixX3d> target_deltas;
+};
+
+/// The .glb file's bytes (one scene, a root node "head" with one child node and mesh per part,
+/// a material per part).
+/// @throws tsplinemm::Error for inconsistent sizes or non-finite values.
+std::string gltf_binary(const PartMesh& mesh);
+
+/// True for a path ending in .glb (any case).
+bool is_glb_path(const std::string& path);
+
+/// Writes gltf_binary(mesh) atomically (io/files.h).
+void write_glb(const std::string& path, const PartMesh& mesh);
+
+}  // namespace tsplinemm::io

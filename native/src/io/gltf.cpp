@@ -1,0 +1,212 @@
+#include "tsplinemm/io/gltf.h"
+
+#include <tiny_gltf.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cstring>
+#include <map>
+#include <sstream>
+#include <utility>
+
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/io/files.h"
+
+namespace tsplinemm::io {
+namespace {
+
+// Appends raw values to the one buffer, 4-byte aligned, and returns the buffer view.
+int add_view(tinygltf::Model& model, const void* data, size_t bytes, int target) {
+  std::vector<unsigned char>& buffer = model.buffers[0].data;
+  while (buffer.size() % 4) buffer.push_back(0);
+  tinygltf::BufferView view;
+  view.buffer = 0;
+  view.byteOffset = buffer.size();
+  view.byteLength = bytes;
+  if (target) view.target = target;
+  const auto* first = static_cast<const unsigned char*>(data);
+  buffer.insert(buffer.end(), first, first + bytes);
+  model.bufferViews.push_back(view);
+  return static_cast<int>(model.bufferViews.size() - 1);
+}
+
+// A float VEC2/VEC3 accessor over rows of `values` (with min and max, which glTF asks of
+// positions and morph targets).
+int add_floats(tinygltf::Model& model, const std::vector<float>& values, int columns) {
+  const int view =
+      add_view(model, values.data(), values.size() * sizeof(float), TINYGLTF_TARGET_ARRAY_BUFFER);
+  tinygltf::Accessor a;
+  a.bufferView = view;
+  a.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
+  a.count = values.size() / columns;
+  a.type = columns == 2 ? TINYGLTF_TYPE_VEC2 : TINYGLTF_TYPE_VEC3;
+  a.minValues.assign(columns, 0.0);
+  a.maxValues.assign(columns, 0.0);
+  for (int c = 0; c < columns; ++c) {
+    float lo = values.empty() ? 0.f : values[c], hi = lo;
+    for (size_t i = c; i < values.size(); i += columns) {
+      lo = std::min(lo, values[i]);
+      hi = std::max(hi, values[i]);
+    }
+    a.minValues[c] = lo;
+    a.maxValues[c] = hi;
+  }
+  model.accessors.push_back(a);
+  return static_cast<int>(model.accessors.size() - 1);
+}
+
+// Base colour and alpha of a part's default material, by the part's name.
+struct Look {
+  const char* key;
+  float rgba[4];
+};
+constexpr Look kLooks[] = {
+    {"teeth", {0.92f, 0.9f, 0.82f, 1.f}},      {"gums", {0.7f, 0.3f, 0.3f, 1.f}},
+    {"eyeball", {0.9f, 0.9f, 0.88f, 1.f}},     {"lacrimal", {0.8f, 0.8f, 0.85f, 0.15f}},
+    {"eye_blend", {0.6f, 0.45f, 0.4f, 0.3f}},  {"occlusion", {0.1f, 0.08f, 0.08f, 0.35f}},
+    {"eyelashes", {0.05f, 0.04f, 0.03f, 1.f}}, {"socket", {0.45f, 0.2f, 0.2f, 1.f}},
+};
+
+tinygltf::Material material_for(const std::string& part) {
+  tinygltf::Material m;
+  m.name = part;
+  std::vector<double> rgba = {0.8, 0.6, 0.5, 1.0};  // skin
+  for (const Look& look : kLooks)
+    if (part.find(look.key) != std::string::npos) rgba.assign(look.rgba, look.rgba + 4);
+  m.pbrMetallicRoughness.baseColorFactor = rgba;
+  m.pbrMetallicRoughness.metallicFactor = 0.0;
+  m.pbrMetallicRoughness.roughnessFactor = 0.6;
+  if (rgba[3] < 1.0) m.alphaMode = "BLEND";
+  m.doubleSided = rgba[3] < 1.0 || part.find("eyelashes") != std::string::npos;
+  return m;
+}
+
+void check(const PartMesh& mesh) {
+  const auto v = mesh.vertices.rows();
+  auto require = [](bool ok, const std::string& what) {
+    if (!ok) throw Error("cannot write glTF: " + what);
+  };
+  require(v > 0 && mesh.vertices.allFinite(), "the mesh needs finite vertices");
+  require(mesh.faces.rows() == mesh.face_uvs.rows(), "one UV index row per face");
+  require(mesh.faces.rows() == 0 ||
+              ((mesh.faces.leftCols<3>().array() >= 0).all() && mesh.faces.maxCoeff() < v),
+          "face indices out of range");
+  require(mesh.face_uvs.rows() == 0 || mesh.face_uvs.maxCoeff() < mesh.uvs.rows(),
+          "UV indices out of range");
+  require(mesh.part_face_begin.size() == static_cast<Eigen::Index>(mesh.part_names.size()) + 1 &&
+              mesh.part_face_begin[0] == 0 &&
+              mesh.part_face_begin[mesh.part_names.size()] == mesh.faces.rows(),
+          "part ranges must cover the faces");
+  require(mesh.target_names.size() == mesh.target_deltas.size(), "one name per morph target");
+  for (const Eigen::MatrixX3d& d : mesh.target_deltas)
+    require(d.rows() == v && d.allFinite(), "morph targets need finite deltas per vertex");
+}
+
+}  // namespace
+
+std::string gltf_binary(const PartMesh& mesh) {
+  check(mesh);
+  tinygltf::Model model;
+  model.asset.version = "2.0";
+  model.asset.generator = "tsplinemm";
+  model.buffers.emplace_back();
+  tinygltf::Node root;
+  root.name = "head";
+  std::vector<tinygltf::Value> names;
+  for (const std::string& name : mesh.target_names) names.emplace_back(name);
+
+  for (size_t part = 0; part < mesh.part_names.size(); ++part) {
+    const int f0 = mesh.part_face_begin[part], f1 = mesh.part_face_begin[part + 1];
+    // The part's glTF vertices: one per (vertex, texture coordinate) its faces use.
+    std::map<std::pair<int, int>, uint32_t> wedge;
+    std::vector<int> source, uv_of;
+    std::vector<uint32_t> indices;
+    for (int f = f0; f < f1; ++f) {
+      const int corners = mesh.faces(f, 3) < 0 ? 3 : 4;
+      uint32_t ids[4];
+      for (int c = 0; c < corners; ++c) {
+        const std::pair<int, int> key(mesh.faces(f, c), mesh.face_uvs(f, c));
+        const auto [it, added] = wedge.emplace(key, static_cast<uint32_t>(source.size()));
+        if (added) {
+          source.push_back(key.first);
+          uv_of.push_back(key.second);
+        }
+        ids[c] = it->second;
+      }
+      indices.insert(indices.end(), {ids[0], ids[1], ids[2]});
+      if (corners == 4) indices.insert(indices.end(), {ids[0], ids[2], ids[3]});
+    }
+    if (indices.empty()) continue;
+    std::vector<float> positions, uvs;
+    for (size_t i = 0; i < source.size(); ++i) {
+      for (int c = 0; c < 3; ++c)
+        positions.push_back(static_cast<float>(mesh.vertices(source[i], c)));
+      const bool has_uv = uv_of[i] >= 0;
+      uvs.push_back(has_uv ? static_cast<float>(mesh.uvs(uv_of[i], 0)) : 0.f);
+      // glTF's v runs down the texture, OBJ's up.
+      uvs.push_back(has_uv ? 1.f - static_cast<float>(mesh.uvs(uv_of[i], 1)) : 0.f);
+    }
+    tinygltf::Primitive primitive;
+    primitive.mode = TINYGLTF_MODE_TRIANGLES;
+    primitive.attributes["POSITION"] = add_floats(model, positions, 3);
+    primitive.attributes["TEXCOORD_0"] = add_floats(model, uvs, 2);
+    {
+      const int view = add_view(model, indices.data(), indices.size() * sizeof(uint32_t),
+                                TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER);
+      tinygltf::Accessor a;
+      a.bufferView = view;
+      a.componentType = TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT;
+      a.count = indices.size();
+      a.type = TINYGLTF_TYPE_SCALAR;
+      model.accessors.push_back(a);
+      primitive.indices = static_cast<int>(model.accessors.size() - 1);
+    }
+    for (const Eigen::MatrixX3d& delta : mesh.target_deltas) {
+      std::vector<float> values;
+      values.reserve(source.size() * 3);
+      for (const int s : source)
+        for (int c = 0; c < 3; ++c) values.push_back(static_cast<float>(delta(s, c)));
+      primitive.targets.push_back({{"POSITION", add_floats(model, values, 3)}});
+    }
+    model.materials.push_back(material_for(mesh.part_names[part]));
+    primitive.material = static_cast<int>(model.materials.size() - 1);
+    tinygltf::Mesh gltf_mesh;
+    gltf_mesh.name = mesh.part_names[part];
+    gltf_mesh.primitives.push_back(std::move(primitive));
+    if (!names.empty()) {
+      gltf_mesh.weights.assign(names.size(), 0.0);
+      gltf_mesh.extras =
+          tinygltf::Value(tinygltf::Value::Object{{"targetNames", tinygltf::Value(names)}});
+    }
+    model.meshes.push_back(std::move(gltf_mesh));
+    tinygltf::Node node;
+    node.name = mesh.part_names[part];
+    node.mesh = static_cast<int>(model.meshes.size() - 1);
+    model.nodes.push_back(node);
+    root.children.push_back(static_cast<int>(model.nodes.size() - 1));
+  }
+  model.nodes.push_back(root);
+  tinygltf::Scene scene;
+  scene.name = "head";
+  scene.nodes.push_back(static_cast<int>(model.nodes.size() - 1));
+  model.scenes.push_back(scene);
+  model.defaultScene = 0;
+  std::ostringstream out;
+  tinygltf::TinyGLTF writer;
+  if (!writer.WriteGltfSceneToStream(&model, out, /*prettyPrint=*/false, /*writeBinary=*/true))
+    throw Error("cannot write glTF: the writer failed");
+  return out.str();
+}
+
+bool is_glb_path(const std::string& path) {
+  if (path.size() < 4) return false;
+  std::string extension = path.substr(path.size() - 4);
+  for (char& c : extension) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return extension == ".glb";
+}
+
+void write_glb(const std::string& path, const PartMesh& mesh) {
+  write_file_atomically(path, gltf_binary(mesh));
+}
+
+}  // namespace tsplinemm::io
