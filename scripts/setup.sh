@@ -24,6 +24,13 @@ PACKAGES=(
 source scripts/ensure_packages.sh
 ensure_packages "${PACKAGES[@]}"
 
+# The Khronos glTF Validator (npm), in a project-local folder, for the tests' .glb checks; kept
+# when already there (offline machines), and the tests skip it when it could not be installed.
+if [ ! -f tools/node/node_modules/gltf-validator/package.json ]; then
+  npm install --prefix tools/node --no-audit --no-fund gltf-validator ||
+    echo "setup.sh: gltf-validator not installed (no npm registry?): the .glb checks will skip"
+fi
+
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DPython_EXECUTABLE=/usr/bin/python3
 cmake --build build -j"$(nproc)"
 

@@ -1,0 +1,155 @@
+"""The CLI's whole-head outputs: `fit --out head.glb` (glTF 2.0, checked by the Khronos glTF
+Validator) and `--whole-head` for OBJ/PLY/STL."""
+import json
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import synthetic as syn
+
+REPO = Path(__file__).resolve().parents[2]
+VALIDATOR = REPO / "tools" / "node" / "node_modules" / "gltf-validator"
+VALIDATE_JS = """
+const validator = require(process.argv[1]);
+const bytes = new Uint8Array(require('fs').readFileSync(process.argv[2]));
+validator.validateBytes(bytes).then(r => console.log(JSON.stringify(r.issues)),
+                                    e => { console.error(String(e)); process.exit(1); });
+"""
+
+
+def validate_glb(path):
+    """The Khronos glTF Validator's issues of a .glb (scripts/setup.sh installs it)."""
+    if shutil.which("node") is None or not VALIDATOR.exists():
+        pytest.skip("the glTF Validator is not installed (bash scripts/setup.sh installs it)")
+    run = subprocess.run(["node", "-e", VALIDATE_JS, str(VALIDATOR), str(path)], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    return json.loads(run.stdout)
+
+
+def read_glb(path):
+    """(JSON, binary chunk) of a .glb, and a reader of accessor arrays."""
+    data = Path(path).read_bytes()
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    assert magic == b"glTF" and version == 2 and length == len(data)
+    size, kind = struct.unpack_from("<I4s", data, 12)
+    assert kind == b"JSON"
+    doc = json.loads(data[20:20 + size])
+    bin_size, bin_kind = struct.unpack_from("<I4s", data, 20 + size)
+    assert bin_kind == b"BIN\0"
+    blob = data[28 + size:28 + size + bin_size]
+
+    def array(index):
+        a = doc["accessors"][index]
+        view = doc["bufferViews"][a["bufferView"]]
+        width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3}[a["type"]]
+        dtype = {5126: np.float32, 5125: np.uint32}[a["componentType"]]
+        start = view.get("byteOffset", 0) + a.get("byteOffset", 0)
+        return np.frombuffer(blob, dtype, a["count"] * width, start).reshape(a["count"], width)
+
+    return doc, array
+
+
+@pytest.fixture(scope="module")
+def facekit(tsm, ict_dir):
+    return tsm.read_facekit(ict_dir, identity_modes=10, expressions=["jawOpen", "mouthSmile_L"])
+
+
+@pytest.fixture(scope="module")
+def scan_files(tsm, facekit, tmp_path_factory):
+    rng = np.random.default_rng(5)
+    posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.3})
+    verts, faces = syn.subdivide(posed, syn.face_triangles(facekit), rng)
+    pose = syn.random_pose(rng, units=10)
+    idx, lm = syn.landmark_clicks(facekit, syn.apply(pose, posed), rng)
+    folder = tmp_path_factory.mktemp("head_scan")
+    tsm.write_ply(str(folder / "scan.ply"), tsm.Mesh(syn.apply(pose, verts), faces))
+    tsm.write_landmarks(str(folder / "scan.lm"), idx, lm)
+    return folder / "scan.ply", folder / "scan.lm"
+
+
+def fit(cli, model, scan_files, *outputs):
+    scan, lm = scan_files
+    return subprocess.run([cli, "fit", "--model", str(model), "--scan", str(scan), "--landmarks", str(lm),
+                           *map(str, outputs)], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def fitted(cli, small_model, scan_files, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("head_out")
+    face, head, whole = folder / "fit.obj", folder / "head.glb", folder / "fit_head.obj"
+    run = fit(cli, small_model[0], scan_files, "--out", face, "--neutral-out", head)
+    assert run.returncode == 0, run.stderr
+    run = fit(cli, small_model[0], scan_files, "--out", whole, "--whole-head")
+    assert run.returncode == 0, run.stderr
+    return dict(face=face, head=head, whole=whole)
+
+
+def test_glb_passes_the_khronos_validator(fitted):
+    issues = validate_glb(fitted["head"])
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:5]
+
+
+def test_glb_holds_every_part_with_uvs_and_named_targets(tsm, small_model, fitted):
+    model = tsm.load_model(str(small_model[0]))
+    doc, array = read_glb(fitted["head"])
+    names = [m["name"] for m in doc["meshes"]]
+    assert names == list(model.head.names)
+    total = 0
+    for mesh in doc["meshes"]:
+        assert mesh["extras"]["targetNames"] == list(model.expression_names)
+        (primitive,) = mesh["primitives"]
+        count = doc["accessors"][primitive["attributes"]["POSITION"]]["count"]
+        assert doc["accessors"][primitive["attributes"]["TEXCOORD_0"]]["count"] == count
+        assert len(primitive["targets"]) == len(model.expression_names)
+        total += count
+    assert total >= len(model.head.neutral)  # every vertex, split where its UVs are
+
+
+def test_glb_parts_meet_the_face_and_jaw_moves_teeth(tsm, small_model, fitted):
+    doc, array = read_glb(fitted["head"])
+    meshes = {m["name"]: m["primitives"][0] for m in doc["meshes"]}
+    face = array(meshes["face"]["attributes"]["POSITION"])
+    face_set = {tuple(v) for v in face}
+    neck = array(meshes["head_and_neck"]["attributes"]["POSITION"])
+    shared = sum(tuple(v) in face_set for v in neck)
+    assert shared >= 200  # the seam's face vertices, bit for bit the face's
+    # The face here is the neutral of the CLI's face output (same vertices, float32).
+    jaw = list(tsm.load_model(str(small_model[0])).expression_names).index("jawOpen")
+    teeth = meshes["teeth"]
+    moved = np.linalg.norm(array(teeth["targets"][jaw]["POSITION"]), axis=1)
+    assert moved.max() > 5.0  # mm: the scan is in mm; the lower teeth drop
+    assert (moved < 0.05 * moved.max()).sum() > 1000  # the upper teeth stay
+
+
+def test_whole_head_appends_the_parts_after_the_face(tsm, fitted):
+    face = tsm.read_mesh(str(fitted["face"]))
+    whole = tsm.read_mesh(str(fitted["whole"]))
+    assert face.vertices.shape == (9409, 3) and whole.vertices.shape == (26719, 3)
+    np.testing.assert_allclose(whole.vertices[:9409], face.vertices, atol=1e-6)
+
+
+def test_glb_for_a_model_without_head_parts_fails_cleanly(tsm, cli, small_model, scan_files, tmp_path):
+    model = tsm.load_model(str(small_model[0]))
+    data = Path(small_model[0]).read_bytes()
+    size = struct.unpack_from("<Q", data, 12)[0]
+    header = json.loads(data[20:20 + size])
+    del header["head"]
+    header["arrays"] = [a for a in header["arrays"] if not a["name"].startswith("head_")]
+    text = json.dumps(header).encode()
+    body = data[:12] + struct.pack("<Q", len(text)) + text + data[20 + size:-8]
+    h = 1469598103934665603
+    for b in body:
+        h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    old = tmp_path / "old.tsmm"
+    old.write_bytes(body + struct.pack("<Q", h))
+    assert tsm.load_model(str(old)).head is None and model.head is not None
+    out = tmp_path / "head.glb"
+    run = fit(cli, old, scan_files, "--out", out)
+    assert run.returncode == 2 and "no head parts" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == [old]
+    run = fit(cli, small_model[0], scan_files, "--out", tmp_path / "head.gltf")
+    assert run.returncode == 2 and ".glb" in run.stderr
