@@ -150,10 +150,12 @@ ScanInput read_scan_input(const std::string& scan_path, const std::string& landm
 nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& problem,
                              const fit::FitOptions& options, const ScanInput& input,
                              const std::string& out, const std::string& neutral_out,
-                             const std::string& report_path, const fit::HeadRig* rig = nullptr,
+                             const std::string& report_path,
+                             const std::shared_future<fit::HeadRig>* head_rig = nullptr,
                              bool whole_head = false) {
   const fit::FitResult result =
       fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
+  const fit::HeadRig* rig = head_rig ? &head_rig->get() : nullptr;
   // The whole head (rig given): the neutral head with its keys, and the fitted pose's head.
   std::optional<fit::HeadMesh> head;
   std::optional<Eigen::MatrixX3d> fitted_head;
@@ -200,9 +202,11 @@ int run_fit(const FitArgs& a) {
                 {{"--scan", a.scan}, {"--landmarks", a.landmarks}, {"--model", a.model}});
   const model::Model m = model::load_model(a.model);
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) || io::is_glb_path(a.neutral_out);
-  // A model without head parts is refused before the fit.
-  std::optional<fit::HeadRig> rig;
-  if (needs_head) rig = fit::make_head_rig(m);
+  // A model without head parts is refused before the fit; the head's rig is prepared while the
+  // scan is fitted.
+  if (needs_head && !m.head) fit::make_head_rig(m);
+  std::shared_future<fit::HeadRig> rig;
+  if (needs_head) rig = std::async(std::launch::async, [&m] { return fit::make_head_rig(m); });
   const fit::FitOptions options = fit_options(a);
   // The scan is read while the model's operators are built (~1 s; reading a million-point OBJ
   // takes seconds too). A reading error surfaces once they are built, as before.
@@ -211,7 +215,7 @@ int run_fit(const FitArgs& a) {
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const nlohmann::json line =
       fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report,
-                    rig ? &*rig : nullptr, a.whole_head);
+                    needs_head ? &rig : nullptr, a.whole_head);
   std::printf("%s\n", line.dump().c_str());
   return 0;
 }

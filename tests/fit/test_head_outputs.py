@@ -99,26 +99,31 @@ def test_glb_holds_every_part_with_uvs_and_named_targets(tsm, small_model, fitte
     names = [m["name"] for m in doc["meshes"]]
     assert names == list(model.head.names)
     total = 0
+    keys = list(model.expression_names)
     for mesh in doc["meshes"]:
-        assert mesh["extras"]["targetNames"] == list(model.expression_names)
+        # Each part keeps the keys that move it, in the model's order; the face has them all.
+        names = mesh.get("extras", {}).get("targetNames", [])
+        assert names == [k for k in keys if k in names]
         (primitive,) = mesh["primitives"]
         count = doc["accessors"][primitive["attributes"]["POSITION"]]["count"]
         assert doc["accessors"][primitive["attributes"]["TEXCOORD_0"]]["count"] == count
-        assert len(primitive["targets"]) == len(model.expression_names)
+        assert len(primitive.get("targets", [])) == len(names)
         total += count
+    assert doc["meshes"][0]["extras"]["targetNames"] == keys
     assert total >= len(model.head.neutral)  # every vertex, split where its UVs are
 
 
 def test_glb_parts_meet_the_face_and_jaw_moves_teeth(tsm, small_model, fitted):
     doc, array = read_glb(fitted["head"])
     meshes = {m["name"]: m["primitives"][0] for m in doc["meshes"]}
+    names = {m["name"]: m.get("extras", {}).get("targetNames", []) for m in doc["meshes"]}
     face = array(meshes["face"]["attributes"]["POSITION"])
     face_set = {tuple(v) for v in face}
     neck = array(meshes["head_and_neck"]["attributes"]["POSITION"])
     shared = sum(tuple(v) in face_set for v in neck)
     assert shared >= 200  # the seam's face vertices, bit for bit the face's
     # The face here is the neutral of the CLI's face output (same vertices, float32).
-    jaw = list(tsm.load_model(str(small_model[0])).expression_names).index("jawOpen")
+    jaw = names["teeth"].index("jawOpen")
     teeth = meshes["teeth"]
     moved = np.linalg.norm(array(teeth["targets"][jaw]["POSITION"]), axis=1)
     assert moved.max() > 5.0  # mm: the scan is in mm; the lower teeth drop

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <cstring>
 #include <map>
 #include <sstream>
@@ -14,6 +15,8 @@
 
 namespace tsplinemm::io {
 namespace {
+
+constexpr double kStill = 1e-6;
 
 // Appends raw values to the one buffer, 4-byte aligned, and returns the buffer view.
 int add_view(tinygltf::Model& model, const void* data, size_t bytes, int target) {
@@ -112,8 +115,9 @@ std::string gltf_binary(const PartMesh& mesh) {
   model.buffers.emplace_back();
   tinygltf::Node root;
   root.name = "head";
-  std::vector<tinygltf::Value> names;
-  for (const std::string& name : mesh.target_names) names.emplace_back(name);
+  // Deltas below this (1e-6 of the mesh's size) leave a part still.
+  const double still =
+      kStill * (mesh.vertices.colwise().maxCoeff() - mesh.vertices.colwise().minCoeff()).norm();
 
   for (size_t part = 0; part < mesh.part_names.size(); ++part) {
     const int f0 = mesh.part_face_begin[part], f1 = mesh.part_face_begin[part + 1];
@@ -161,12 +165,21 @@ std::string gltf_binary(const PartMesh& mesh) {
       model.accessors.push_back(a);
       primitive.indices = static_cast<int>(model.accessors.size() - 1);
     }
-    for (const Eigen::MatrixX3d& delta : mesh.target_deltas) {
+    // A part keeps the targets that move it (the eyeballs the eyeLook keys, the teeth the jaw's).
+    std::vector<tinygltf::Value> names;
+    for (size_t t = 0; t < mesh.target_deltas.size(); ++t) {
+      const Eigen::MatrixX3d& delta = mesh.target_deltas[t];
       std::vector<float> values;
       values.reserve(source.size() * 3);
+      double largest = 0;
       for (const int s : source)
-        for (int c = 0; c < 3; ++c) values.push_back(static_cast<float>(delta(s, c)));
+        for (int c = 0; c < 3; ++c) {
+          values.push_back(static_cast<float>(delta(s, c)));
+          largest = std::max(largest, std::abs(delta(s, c)));
+        }
+      if (largest <= still) continue;
       primitive.targets.push_back({{"POSITION", add_floats(model, values, 3)}});
+      names.emplace_back(mesh.target_names[t]);
     }
     model.materials.push_back(material_for(mesh.part_names[part]));
     primitive.material = static_cast<int>(model.materials.size() - 1);

@@ -2,8 +2,9 @@
 // glTF 2.0 binary (.glb) output of a mesh made of named parts, with texture coordinates and
 // named morph targets (tinygltf, Debian's libtinygltf-dev). Each part is one mesh and node;
 // vertices are split where a vertex has several texture coordinates, so every glTF vertex has
-// one; the morph targets' names go in each mesh's extras.targetNames (the convention Blender's
-// and three.js' importers read).
+// one; each part keeps the morph targets that move it (by more than 1e-6 of the mesh's size),
+// their names in the mesh's extras.targetNames (the convention Blender's and three.js'
+// importers read).
 #include <Eigen/Core>
 #include <string>
 #include <vector>
