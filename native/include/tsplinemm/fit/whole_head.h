@@ -28,7 +28,7 @@ struct HeadOptions {
   /// away from the seam, and parts not joined to the face still get a defined one.
   double screening = 1e-3;
   /// Identity modes of the parts make_head_parts stores (at most the model's).
-  int identity_modes = 30;
+  int identity_modes = 20;
 };
 
 /// What the parts need per model, prepared once (like FitProblem): the face's modes at the
