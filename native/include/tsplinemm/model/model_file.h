@@ -3,8 +3,10 @@
 //   bytes 0..7   magic "TSMMODEL"
 //   bytes 8..11  uint32 format version (kModelFileVersion)
 //   bytes 12..19 uint64 length H of the JSON header
-//   H bytes      JSON header: {"arrays": [{"name", "dtype" ("f8" | "i4"), "shape", "offset",
-//                "nbytes"}], "identity_names", "expression_names", "metadata"}
+//   H bytes      JSON header: {"arrays": [{"name", "dtype" ("f8" | "f4" | "i4"), "shape",
+//                "offset", "nbytes"}], "identity_names", "expression_names", "metadata", and
+//                optionally "head": {"version", "names"} with the head_* arrays (head_parts.h;
+//                readers without it ignore the block, files without it load with no head)}
 //   ...          raw array data; offsets are relative to the first byte after the header
 //   last 8 bytes uint64 FNV-1a hash of every byte before it
 // A model file is data, never code: every size is checked against the file length before any
