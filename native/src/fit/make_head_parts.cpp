@@ -84,9 +84,9 @@ model::HeadParts make_head_parts(const model::FaceKit& facekit, const model::Mod
     if (facekit.identity_names[i] != model.identity_names[i])
       throw Error("the FaceKit's identity mode " + std::to_string(i) + " is '" +
                   facekit.identity_names[i] + "', the model's '" + model.identity_names[i] + "'");
-    p.identity_modes.col(i) = flat(facekit.identity_modes[i].bottomRows(np));
+    p.identity_modes.col(i) = flat(facekit.identity_modes[i].bottomRows(np)).cast<float>();
   }
-  p.expression_deltas.resize(3 * np, model.expression_modes());
+  p.expression_deltas.setZero(3 * np, model.expression_modes());
   const HeadRig rig = make_head_rig(model, p, options);
   const Eigen::MatrixX3d rest = facekit.neutral.bottomRows(np);
   for (int e = 0; e < model.expression_modes(); ++e) {
@@ -95,7 +95,8 @@ model::HeadParts make_head_parts(const model::FaceKit& facekit, const model::Mod
       throw Error("the FaceKit has no expression '" + model.expression_names[e] + "' of the model");
     const Eigen::MatrixX3d& ict = facekit.expression_modes[source];
     p.expression_deltas.col(e) =
-        flat(follow_face(rig, ict.bottomRows(np), ict.topRows(vf), rig.face_expression[e], rest));
+        flat(follow_face(rig, ict.bottomRows(np), ict.topRows(vf), rig.face_expression[e], rest))
+            .cast<float>();
   }
   return p;
 }

@@ -241,7 +241,8 @@ HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
   // The parts' prediction from γ, made to meet the face (deltas from ICT's neutral).
   const Eigen::MatrixX3d neutral_parts = part_rows(p, p.neutral);
   const Eigen::MatrixX3d face_ict = p.neutral.topRows(vf);
-  const Eigen::MatrixX3d part_prediction = as_points(p.identity_modes * out.identity);
+  const Eigen::MatrixX3d part_prediction =
+      as_points((p.identity_modes * out.identity.cast<float>()).cast<double>());
   const Eigen::MatrixX3d face_target = offset + rig.face_mean - face_ict;
   const Eigen::MatrixX3d parts_model =
       neutral_parts + follow_face(rig, part_prediction, face_prediction, face_target, neutral_parts,
@@ -267,7 +268,7 @@ HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
   const double tolerance =
       1e-9 * (rig.face_mean.colwise().maxCoeff() - rig.face_mean.colwise().minCoeff()).norm();
   for (int e = 0; e < expressions; ++e) {
-    Eigen::MatrixX3d delta = as_points(p.expression_deltas.col(e));
+    Eigen::MatrixX3d delta = as_points(p.expression_deltas.col(e).cast<double>());
     for (Eigen::Index r = 0; r < p.rigid_ranges.rows(); ++r) {
       const int begin = p.rigid_ranges(r, 0) - vf,
                 count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);

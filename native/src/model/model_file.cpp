@@ -207,8 +207,8 @@ void add_head(Writer& w, const HeadParts& h) {
   w.add("head_uvs", h.uvs.cast<float>());
   w.add("head_face_uvs", h.face_uvs);
   w.add("head_rigid_ranges", h.rigid_ranges);
-  w.add("head_identity_modes", h.identity_modes.cast<float>());
-  w.add("head_expression_deltas", h.expression_deltas.cast<float>());
+  w.add("head_identity_modes", h.identity_modes);
+  w.add("head_expression_deltas", h.expression_deltas);
 }
 
 // The head block (its arrays checked to fit by check_table); a newer block version is refused.
@@ -229,8 +229,8 @@ HeadParts read_head(const Reader& r, const nlohmann::json& block, const std::str
   h.uvs = r.get_array<float>("head_uvs").cast<double>();
   h.face_uvs = r.get_array<int>("head_face_uvs");
   h.rigid_ranges = r.get_array<int>("head_rigid_ranges");
-  h.identity_modes = r.get_array<float>("head_identity_modes").cast<double>();
-  h.expression_deltas = r.get_array<float>("head_expression_deltas").cast<double>();
+  h.identity_modes = r.get_array<float>("head_identity_modes");
+  h.expression_deltas = r.get_array<float>("head_expression_deltas");
   return h;
 }
 

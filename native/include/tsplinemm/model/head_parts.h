@@ -32,11 +32,12 @@ struct HeadParts {
   /// R x 2 vertex ranges [begin, end) moved rigidly (eyeballs, upper teeth, lower teeth).
   Eigen::MatrixX2i rigid_ranges;
   /// 3P x K identity modes on the part vertices (P = V - face_vertices()), flattened
-  /// [x0, y0, z0, x1, ...]: the model's first K identity modes (ICT's PCA modes).
-  Eigen::MatrixXd identity_modes;
+  /// [x0, y0, z0, x1, ...]: the model's first K identity modes (ICT's PCA modes); float32, as
+  /// stored.
+  Eigen::MatrixXf identity_modes;
   /// 3P x E the model's expressions on the part vertices, corrected so that parts meet the
   /// face's own key (the T-spline expression mode) exactly at the seam; rigid ranges rigid.
-  Eigen::MatrixXd expression_deltas;
+  Eigen::MatrixXf expression_deltas;
 
   int parts() const { return static_cast<int>(names.size()); }
   int vertices() const { return static_cast<int>(neutral.rows()); }
