@@ -16,7 +16,6 @@ PACKAGES=(
   libnanoflann-dev                         # KD-tree closest points
   libpng-dev                               # PNG pictures (shape-unit map, heat maps)
   libtinygltf-dev                          # glTF 2.0 output (fit --out head.glb)
-  nodejs npm                               # the Khronos glTF Validator in the tests
   libosd-dev libgtest-dev                  # OpenSubdiv oracle + C++ tests
   python3-pytest                           # the test suite
   python3-scipy                            # scipy.spatial.Delaunay: the scanner-like generated scans (tests/fit/scanner.py)
@@ -25,6 +24,10 @@ PACKAGES=(
 )
 source scripts/ensure_packages.sh
 ensure_packages "${PACKAGES[@]}"
+# Node.js and npm run the Khronos glTF Validator in the tests: the machine's own when it has them
+# (a Node.js that bundles npm conflicts with Debian's npm package), else Debian's.
+command -v node > /dev/null || ensure_packages nodejs
+command -v npm > /dev/null || ensure_packages npm
 
 # The Khronos glTF Validator (npm), in a project-local folder, for the tests' .glb checks; kept
 # when already there (offline machines), and the tests skip it when it could not be installed.

@@ -26,7 +26,7 @@ METHOD_TOOLTIPS = {
                "scans, or to start from sliders you will edit",
 }
 BUTTON_LABELS = {"tsmm-ref": "Fit with Details", "tsmm-su": "Fit Shape Units Only"}
-DOUBTFUL_FIT = ("the fit did not converge: compare it with the scan (the heat map) before using it; "
+DOUBTFUL_FIT = ("the fit may be wrong: compare it with the scan (the heat map) before using it; "
                 "placing landmarks usually helps")
 
 # Callables (stage, fraction) -> bool|None called on every progress report; False cancels.
@@ -153,15 +153,19 @@ def length_text(value, eye, scale_length=1.0):
 
 
 def fit_summary(method, scan_name, result, entry, unit_settings, seconds):
-    """(one line for the panel, converged): the mean distance to the scan in the scan's units
-    (length_text) and in % of the fitted face's outer-eye-corner distance."""
+    """(one line for the panel, trusted): the mean distance to the scan in the scan's units
+    (length_text) and in % of the fitted face's outer-eye-corner distance; not trusted when the fit
+    did not converge or its report calls it doubtful (the reasons then end the line)."""
     distance = float(result.get("report", {}).get("mean_distance", float("nan")))
     fitted = np.asarray(result["fitted"], np.float64)
     right, left = entry.landmark_vertices[list(native.get().ibug.EYE_CORNERS)]
     eye = float(np.linalg.norm(fitted[right] - fitted[left]))
     percent = f" = {100.0 * distance / eye:.2f} % of the eye distance" if eye > 0 else ""
     converged = bool(result.get("converged", True))
+    reliability = result.get("report", {}).get("reliability", {})
+    doubtful = bool(reliability.get("doubtful", False))
     length = length_text(distance, eye, unit_settings.scale_length)
     text = (f"{method} on '{scan_name}': mean distance {length}{percent}, "
-            f"{seconds:.1f} s" + ("" if converged else " (not converged)"))
-    return text, converged
+            f"{seconds:.1f} s" + ("" if converged else " (not converged)")
+            + (f" ({'; '.join(reliability.get('reasons', []))})" if doubtful else ""))
+    return text, converged and not doubtful

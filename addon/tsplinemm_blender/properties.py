@@ -114,7 +114,7 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
                                description="The coefficients' 'synced' values describe the cage")
     fit_summary: StringProperty(name="Last Fit", default="")
     fit_converged: BoolProperty(name="Last Fit Converged", default=True,
-                                description="False: the last fit did not converge (the panel warns)")
+                                description="False: the last fit did not converge or its report calls it doubtful (the panel warns)")
     scan: PointerProperty(name="Scan", type=bpy.types.Object,
                           description="The scan this face was placed on or fitted to (used when no scan is "
                                       "selected)")

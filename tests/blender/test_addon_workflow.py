@@ -95,7 +95,27 @@ def test_a_fit_that_did_not_converge_is_flagged(scan_data, monkeypatch):
     assert bpy.ops.tsplinemm.fit_scan(method="tsmm-su") == {"FINISHED"}
     assert not face.tsplinemm.fit_converged and "not converged" in face.tsplinemm.fit_summary
     text = " ".join(t for kind, t in draw(bpy.types.TSPLINEMM_PT_fit) if kind == "label")
-    assert "did not converge" in text
+    assert "may be wrong" in text and "placing landmarks" in text
+
+
+def test_a_fit_the_report_calls_doubtful_is_flagged_with_its_reasons(scan_data, monkeypatch):
+    fitting = sub("fitting")
+    real = fitting.run_fit
+
+    def doubtful(*args, **kwargs):
+        result = real(*args, **kwargs)
+        result["report"]["reliability"].update(doubtful=True, reasons=["only 3 % of the mouth met the scan"])
+        return result
+
+    monkeypatch.setattr(fitting, "run_fit", doubtful)
+    face, cage = add_face()
+    scan = scan_object(scan_data)
+    select_only(scan, face, active=face)
+    assert bpy.ops.tsplinemm.fit_scan(method="tsmm-su") == {"FINISHED"}
+    pg = face.tsplinemm
+    assert not pg.fit_converged and pg.fit_summary.endswith("(only 3 % of the mouth met the scan)")
+    text = " ".join(t for kind, t in draw(bpy.types.TSPLINEMM_PT_fit) if kind == "label")
+    assert "may be wrong" in text and "placing landmarks" in text
 
 
 def test_fit_buttons_say_what_each_method_does():
