@@ -252,9 +252,9 @@ def rename_shape_keys(face):
     entry, cage = face_data.check_face(face)
     if not shape_keys.has_derived(face):
         return 0
-    alpha, beta = face_data.coefficients(face)
-    cage_points = face_data.read_cage(cage)
-    neutral = entry.evaluate(face_data.neutral_points(entry, cage, cage_points, alpha, beta))
+    _, beta = face_data.coefficients(face)
+    cage_points, detail = face_data.read_cage(cage, entry.n)
+    neutral = entry.evaluate(face_data.neutral_points(entry, cage_points, detail, beta))
     current = entry.evaluate(cage_points)
     try:
         with face_data.suspended():

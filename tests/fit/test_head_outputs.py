@@ -99,9 +99,11 @@ def test_glb_holds_every_part_with_uvs_and_named_targets(tsm, small_model, fitte
     names = [m["name"] for m in doc["meshes"]]
     assert names == list(model.head.names)
     total = 0
-    keys = list(model.expression_names)
+    # The keys as the add-on names them (ARKit by default), in that order.
+    keys = [k.name for k in tsm.blendshape_keys(list(model.expression_names), "arkit")]
+    assert "mouthSmileLeft" in keys and "mouthSmile_L" not in keys
     for mesh in doc["meshes"]:
-        # Each part keeps the keys that move it, in the model's order; the face has them all.
+        # Each part keeps the keys that move it, in the keys' order; the face has them all.
         names = mesh.get("extras", {}).get("targetNames", [])
         assert names == [k for k in keys if k in names]
         (primitive,) = mesh["primitives"]
