@@ -457,12 +457,17 @@ def test_bad_scans_raise_clear_errors(tsm, fitter, neutral_scan):
             fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], options=options)
 
 
+def scan_files(tsm, s, folder):
+    """The scan `s` as folder/scan.ply and its landmarks as folder/scan.lm, for the CLI."""
+    scan, lm = folder / "scan.ply", folder / "scan.lm"
+    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
+    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    return scan, lm
+
+
 def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_scan, tmp_path):
     s = neutral_scan
-    scan = tmp_path / "scan.ply"
-    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
-    lm = tmp_path / "scan.lm"
-    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    scan, lm = scan_files(tsm, s, tmp_path)
     out, neutral, report = tmp_path / "fit.obj", tmp_path / "neutral.obj", tmp_path / "report.json"
     run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
                           "--out", str(out), "--neutral-out", str(neutral), "--report", str(report),
@@ -509,9 +514,7 @@ def test_cli_restarts_on_huge_pages_with_the_same_fit(tsm, cli, model_path, neut
     """The command line asks glibc for transparent huge pages (a restart with GLIBC_TUNABLES) unless
     TSPLINEMM_HUGEPAGES=0 or the caller set the tunable: the fit is the same byte for byte."""
     s = neutral_scan
-    scan, lm = tmp_path / "scan.ply", tmp_path / "scan.lm"
-    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
-    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    scan, lm = scan_files(tsm, s, tmp_path)
     base = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "TSPLINEMM_HUGEPAGES")}
     outputs, flags = [], []
     for extra in ({}, {"TSPLINEMM_HUGEPAGES": "0"}, {"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"}):
@@ -548,9 +551,7 @@ def cli_identity_fit(tsm, cli, model_path, scan, landmarks, stem, *args):
 
 def test_cli_detail_rounds_sets_algorithm_2s_rounds(tsm, cli, model_path, neutral_scan, tmp_path):
     s = neutral_scan
-    scan, lm = tmp_path / "scan.ply", tmp_path / "scan.lm"
-    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
-    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    scan, lm = scan_files(tsm, s, tmp_path)
 
     def fit(name, *args):
         vertices, rep = cli_identity_fit(tsm, cli, model_path, scan, lm, tmp_path / name, *args)
@@ -799,10 +800,7 @@ def test_reliability_thresholds_are_options(tsm, fitter, neutral_scan):
 
 def test_cli_writes_the_fitted_landmarks_and_warns_on_a_doubtful_fit(tsm, cli, model_path, neutral_scan, tmp_path):
     s = neutral_scan
-    scan = tmp_path / "scan.ply"
-    tsm.write_ply(str(scan), tsm.Mesh(s["vertices"], s["faces"]))
-    lm = tmp_path / "scan.lm"
-    tsm.write_landmarks(str(lm), s["indices"], s["landmarks"])
+    scan, lm = scan_files(tsm, s, tmp_path)
     base = [cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
             "--identity-only"]
     run = subprocess.run(base + ["--out", str(tmp_path / "a.obj"), "--landmarks-out", str(tmp_path / "a.lm"),
