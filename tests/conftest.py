@@ -18,6 +18,7 @@ ICT_DIR = Path(os.environ.get("TSPLINEMM_ICT_DIR", REPO.parent / "shared" / "ict
 SCAN_DIR = Path(os.environ.get("TSPLINEMM_SCAN_DIR", REPO.parent / "shared" / "scans" / "meshmonk"))
 
 sys.path.insert(0, str(BUILD_DIR))
+sys.path.insert(0, str(REPO / "tests"))  # gltf_check.py
 
 
 @pytest.fixture(scope="session")

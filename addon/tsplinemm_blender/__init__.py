@@ -13,11 +13,13 @@ it in its own layer (tests/blender/test_import_graph.py checks it).
             preferences    the add-on preferences and the native-core status box
   logic     live_edit      throttled syncs, deferred shape keys, the bpy.app handlers
             capture        ARKit capture playback: a Live Link Face CSV onto the keys as keyframes
+            engine_export  Export for Engines: the face and its head as .glb / .fbx (Blender's exporters)
             face_actions   create a face, set coefficients, apply a fit, snapshots, key export
             landmarks      iBUG-68 landmark empties, the scan's symmetry plane
             fitting        scan arrays, the one call of the native fit, FitJob (worker thread)
             face_sync      the surface (or its shape keys) from the cage and the coefficients
             face_data      which face an object belongs to, coefficients, cage points
+            head           the whole head around a face (ICT's other parts), its keys and materials
             shape_keys     the derived shape keys on the surface
             model_cache    loaded models (S = B·P, Eq. 3 in numpy), FaceError
             key_names      the keys' and sliders' names by naming style (ARKit, ICT, capitalised)

@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import face_data, face_sync, fitting, mesh_data, model_cache, native, shape_keys
+from . import face_data, face_sync, fitting, head, mesh_data, model_cache, native, shape_keys
 from .constants import EXPRESSION_DETAIL, HEAT_COLOR, HEAT_DISTANCE, INFLUENCE_COLOR, SHAPE_UNITS
 from .model_cache import FaceError
 from .shape_keys import ShapeKeyError
@@ -43,9 +43,10 @@ def _link_like(obj, context, like=None):
         c.objects.link(obj)
 
 
-def create_face(context, model_path="", matrix=None, name="TSplineFace"):
+def create_face(context, model_path="", matrix=None, name="TSplineFace", whole_head=True):
     """Adds the surface (T-spline at the template vertices, template faces, ICT vertex order) and
-    its parented control cage, with the 9 SU vertex groups on both. Returns the surface object."""
+    its parented control cage, with the 9 SU vertex groups on both, and (whole_head, when the
+    model has head parts) the head around it (head.py). Returns the surface object."""
     entry = model_cache.get_model(model_cache.resolve_model_path(model_path))
     surface_points = entry.evaluate(entry.mean)
     mesh = mesh_data.new_polygon_mesh(name, surface_points, entry.faces)
@@ -82,9 +83,29 @@ def create_face(context, model_path="", matrix=None, name="TSplineFace"):
             mesh_data.set_vertex_group_weights(face, "SU_" + unit, entry.unit_weights[:, k])
         if matrix is not None:
             face.matrix_world = matrix
+        if whole_head and entry.head is not None:
+            head.create(face, entry)
     face_sync.reset_state(face)
     face_sync.sync(face, force=True)
     return face
+
+
+def add_head(face):
+    """Adds the whole head around an existing face (FaceError for a model without head parts)."""
+    entry, _ = face_data.check_face(face)
+    if entry.head is None:
+        raise FaceError(f"the model of '{face.name}' has no head parts: rebuild it with build-model")
+    if head.head_object(face) is None:
+        with face_data.suspended():
+            head.create(face, entry)
+    face_sync.reset_state(face)
+    face_sync.sync(face, force=True)
+    return head.head_object(face)
+
+
+def remove_head(face):
+    with face_data.suspended():
+        head.remove(face)
 
 
 def placement_on_scan(entry, scan, depsgraph, up=(0.0, 0.0, 1.0), forward=(0.0, -1.0, 0.0)):
@@ -238,6 +259,7 @@ def export_shape_keys(face, parts=False, overwrite_edited=False, scan_value=1.0)
             if shape_keys.has_derived(face) and shape_keys.needs_rename(face, entry, style):
                 shape_keys.rename(face, entry, style, neutral, current)
             count = shape_keys.export(face, entry, neutral, current, parts, overwrite_edited, scan_value, style)
+            head.follow(face, entry, neutral, current, face_data.coefficients(face)[1])
     except ShapeKeyError as e:
         raise FaceError(str(e)) from None
     face_sync.keys_done(face.name)
@@ -258,7 +280,9 @@ def rename_shape_keys(face):
     current = entry.evaluate(cage_points)
     try:
         with face_data.suspended():
-            return shape_keys.rename(face, entry, face.tsplinemm.key_names, neutral, current)
+            renamed = shape_keys.rename(face, entry, face.tsplinemm.key_names, neutral, current)
+            head.follow(face, entry, neutral, current, beta)
+            return renamed
     except ShapeKeyError as e:
         raise FaceError(str(e)) from None
 

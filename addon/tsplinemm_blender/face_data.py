@@ -25,8 +25,8 @@ def owner_face(obj):
     pg = obj.tsplinemm
     if pg.role == "FACE":
         return obj
-    if pg.role in {"CAGE", "LANDMARK", "SHAPE_KEYS"}:
-        face = pg.face or (obj.parent if pg.role == "CAGE" else None)
+    if pg.role in {"CAGE", "HEAD", "LANDMARK", "SHAPE_KEYS"}:
+        face = pg.face or (obj.parent if pg.role in {"CAGE", "HEAD"} else None)
         return face if face is not None and face.tsplinemm.role == "FACE" else None
     return None
 

@@ -5,7 +5,7 @@ runtime state behind it: the cage each face was last evaluated from, the faces w
 keys wait for a full update, and each face's last live-update problem (shown in the panel)."""
 import numpy as np
 
-from . import face_data, mesh_data, shape_keys
+from . import face_data, head, mesh_data, shape_keys
 
 
 class _State:
@@ -71,15 +71,21 @@ def write_surface(face, entry, cage_points, detail, alpha, beta, full_keys=True)
     """The surface from the cage: its vertices, or its derived shape keys when it has them."""
     pg = face.tsplinemm
     current = entry.evaluate(cage_points)
+    has_head = head.head_object(face) is not None
+    neutral = current - _expression_surface(face, entry, beta, detail) \
+        if has_head or shape_keys.has_derived(face) else None
     if not shape_keys.has_derived(face):
         if len(pg.managed_keys):
             pg.managed_keys.clear()  # the user removed every shape key
         shape_keys.write_plain(face, current)
+        if has_head:
+            head.follow(face, entry, neutral, current, beta)
         return
     if not pg.shape_keys_live:
         return  # keys switched off or frozen after a hand edit: the surface stays as it is
-    neutral = current - _expression_surface(face, entry, beta, detail)
     notices = shape_keys.update(face, entry, neutral, current, full=full_keys)
+    if has_head:
+        head.follow(face, entry, neutral, current, beta, full_keys)
     if notices:
         pg.shape_key_notice = "; ".join(notices)
         print(f"T-spline Face '{face.name}': {pg.shape_key_notice}")

@@ -203,3 +203,15 @@ def set_vertex_group_weights(obj, name, weights):
         raise RuntimeError(f"could not convert the weights of {name} into a vertex group")
     remove_attribute(mesh, name)
     return obj.vertex_groups[name]
+
+
+def set_loop_uvs(mesh, name, uvs):
+    """(L, 2) texture coordinates per face corner (loop order) as the UV map `name`, made active."""
+    layer = mesh.uv_layers.get(name) or mesh.uv_layers.new(name=name)
+    layer.data.foreach_set("uv", np.ascontiguousarray(uvs, np.float32).reshape(-1))
+    mesh.uv_layers.active = layer
+    return layer
+
+
+def set_polygon_materials(mesh, material_index):
+    mesh.polygons.foreach_set("material_index", np.ascontiguousarray(material_index, np.int32))

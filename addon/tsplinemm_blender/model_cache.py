@@ -67,6 +67,17 @@ class ModelEntry:
         self._mode_surfaces = None
         self._expression_index = {name: i for i, name in enumerate(self.expression_names)}
         self._key_expressions = None
+        self._head = None  # HeadTopology, made on first use; False: the model has no head parts
+
+    @property
+    def head(self):
+        """The whole head's topology (HeadTopology), or None for a model without head parts."""
+        if self._head is None:
+            try:
+                self._head = HeadTopology(native.get().HeadRig(self.model))
+            except ValueError:
+                self._head = False
+        return self._head or None
 
     def mode_surface(self, name):
         """(V, 3) surface offset of one expression mode (S is linear in P: evaluated once)."""
@@ -134,6 +145,50 @@ class ModelEntry:
     def summary(self):
         return (f"{os.path.basename(self.path)}: {self.n} control points, {len(self.identity_names)} identity "
                 f"modes, {len(self.expression_names)} expressions")
+
+
+class HeadTopology:
+    """ICT-FaceKit's parts around the face as one mesh: the part vertices (ICT's order), then a copy
+    of each face vertex a part's faces use (the seam: always equal to the face's vertex), faces,
+    per-corner UVs and one material slot per part."""
+
+    def __init__(self, rig):
+        parts = rig.parts
+        self.rig = rig
+        self.part_names = list(parts.names[1:])  # part 0 is the face
+        face_vertices = int(parts.face_vertices)
+        vertex_count = int(parts.vertex_begin[-1])
+        faces = np.asarray(parts.faces, np.int64)[parts.face_begin[1]:]
+        corners = faces >= 0
+        seam = np.unique(faces[corners & (faces < face_vertices)])
+        # rows: the whole-head row (HeadMesh.vertices) each head-mesh vertex copies.
+        self.rows = np.concatenate([np.arange(face_vertices, vertex_count), seam])
+        local = np.full(vertex_count, -1, np.int64)
+        local[self.rows] = np.arange(len(self.rows))
+        self.faces = np.where(corners, local[np.where(corners, faces, 0)], -1)
+        face_uvs = np.asarray(parts.face_uvs, np.int64)[parts.face_begin[1]:]
+        self.loop_uvs = np.asarray(parts.uvs, np.float64)[face_uvs[corners]]  # row-major corners
+        self.material_index = np.repeat(np.arange(len(self.part_names)), np.diff(parts.face_begin[1:]))
+        self.seam = seam  # face vertices the seam copies
+        self.part_of_vertex = np.searchsorted(np.asarray(parts.vertex_begin), self.rows, side="right") - 1
+        self.iris = _iris_factor(np.asarray(parts.neutral, np.float64), parts, self.rows)
+
+
+def _iris_factor(neutral, parts, rows):
+    """Per head-mesh vertex: for the eyeballs, the cosine of its angle from the eyeball's front
+    (+z, where ICT's eyes look) about the eyeball's centre, else 0: a material draws the iris and
+    the pupil from it (it moves with the vertices, so the iris turns with the eyeball)."""
+    out = np.zeros(len(rows))
+    begin = np.asarray(parts.vertex_begin)
+    for k, name in enumerate(parts.names):
+        if not name.startswith("eyeball"):
+            continue
+        in_part = (rows >= begin[k]) & (rows < begin[k + 1])
+        ball = neutral[begin[k]:begin[k + 1]]
+        centre = 0.5 * (ball.min(axis=0) + ball.max(axis=0))
+        d = neutral[rows[in_part]] - centre
+        out[in_part] = d[:, 2] / np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+    return out
 
 
 def _unit_combination(coefficients, basis, shape_unit):

@@ -7,10 +7,11 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 from bpy_extras import view3d_utils
-from bpy_extras.io_utils import ImportHelper
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Matrix, Vector
 
-from . import capture, face_actions, face_data, face_sync, fitting, landmarks, mesh_data, model_cache, native
+from . import (capture, engine_export, face_actions, face_data, face_sync, fitting, head, landmarks, mesh_data,
+               model_cache, native)
 from .model_cache import FaceError
 
 
@@ -123,6 +124,10 @@ class TSPLINEMM_OT_add_face(bpy.types.Operator):
     z_up: BoolProperty(name="Z Up", default=True,
                        description="At the 3D cursor: rotate the model (Y up, looking +Z) to Blender's Z up, "
                                    "looking -Y")
+    whole_head: BoolProperty(name="Whole Head", default=True,
+                             description="Add the rest of the head around the face (eyes, teeth, gums and tongue, "
+                                         "mouth, lashes, head and neck) with UVs and materials, following the face "
+                                         "and its keys; off: the face mask alone")
 
     @classmethod
     def poll(cls, context):
@@ -145,7 +150,7 @@ class TSPLINEMM_OT_add_face(bpy.types.Operator):
                 if self.z_up:
                     matrix = matrix @ Matrix.Rotation(math.pi / 2, 4, "X")
                 matrix = matrix @ Matrix.Scale(self.scale, 4)
-            face = face_actions.create_face(context, self.model_path, matrix)
+            face = face_actions.create_face(context, self.model_path, matrix, whole_head=self.whole_head)
         except (FaceError, native.NativeUnavailable) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -585,6 +590,82 @@ class TSPLINEMM_OT_remove_shape_keys(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class TSPLINEMM_OT_export_for_engines(_OnFace, bpy.types.Operator, ExportHelper):
+    """Write the face and its whole head for a game engine or another tool: glTF 2.0 binary (.glb)
+    or FBX, with UVs, the parts' materials and exactly the expression keys (ARKit's 52 by default) as
+    morph targets on the neutral identity. The scene is not changed"""
+    bl_idname = "tsplinemm.export_for_engines"
+    bl_label = "Export for Engines"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filename_ext = ".glb"
+    filter_glob: StringProperty(default="*.glb;*.fbx", options={"HIDDEN"})
+    file_format: EnumProperty(
+        name="Format", default="GLB",
+        items=[("GLB", "glTF Binary (.glb)", "glTF 2.0 in one file: Unity, Unreal, Godot, three.js, "
+                                             "Babylon; key names in the mesh's extras.targetNames"),
+               ("FBX", "FBX (.fbx)", "Autodesk FBX: Unreal, Unity, Maya, MotionBuilder; modifiers not applied")])
+    animation: BoolProperty(name="Keyframes", default=False,
+                            description="Also write the face's key animation (e.g. an imported capture); off: "
+                                        "the keys at 0, the neutral identity")
+
+    def check(self, context):
+        wanted = engine_export.FORMATS[self.file_format]
+        self.filename_ext = wanted
+        return ExportHelper.check(self, context)
+
+    def execute(self, context):
+        face = face_data.active_face(context)
+        start = time.perf_counter()
+        try:
+            objects, counts = engine_export.export_for_engines(face, self.filepath, self.file_format, self.animation)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"'{face.name}': {objects} object(s), {max(counts, default=0)} keys, written to "
+                              f"{bpy.path.basename(self.filepath)} in {time.perf_counter() - start:.1f} s")
+        return {"FINISHED"}
+
+
+class TSPLINEMM_OT_add_head(_OnFace, bpy.types.Operator):
+    """Add the rest of the head around the face: eyes, teeth, gums and tongue, mouth, lashes, head and
+    neck, in ICT-FaceKit's topology with its UVs and a material per part; it follows the face and its
+    keys"""
+    bl_idname = "tsplinemm.add_head"
+    bl_label = "Add Whole Head"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        face = face_data.active_face(context)
+        try:
+            obj = face_actions.add_head(face)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"'{face.name}': head '{obj.name}' ({len(obj.data.vertices)} vertices)")
+        return {"FINISHED"}
+
+
+class TSPLINEMM_OT_remove_head(_OnFace, bpy.types.Operator):
+    """Remove the head around the face (the face mask stays)"""
+    bl_idname = "tsplinemm.remove_head"
+    bl_label = "Remove Whole Head"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if not _face_poll(cls, context):
+            return False
+        if head.head_object(face_data.active_face(context)) is None:
+            cls.poll_message_set("The face has no head")
+            return False
+        return True
+
+    def execute(self, context):
+        face_actions.remove_head(face_data.active_face(context))
+        return {"FINISHED"}
+
+
 class TSPLINEMM_OT_import_live_link(_OnFace, bpy.types.Operator, ImportHelper):
     """Play an ARKit capture (a Live Link Face CSV) back on the face's shape keys as keyframes at the
     scene's frame rate; columns the face has no key for are reported"""
@@ -802,6 +883,9 @@ classes = (
     TSPLINEMM_OT_fit_scan,
     TSPLINEMM_OT_export_shape_keys,
     TSPLINEMM_OT_remove_shape_keys,
+    TSPLINEMM_OT_export_for_engines,
+    TSPLINEMM_OT_add_head,
+    TSPLINEMM_OT_remove_head,
     TSPLINEMM_OT_import_live_link,
     TSPLINEMM_OT_place_landmarks,
     TSPLINEMM_OT_select_landmark,

@@ -1,7 +1,7 @@
 """3D View sidebar tab "T-spline Face"."""
 import bpy
 
-from . import face_data, face_sync, fitting, key_names, landmarks, model_cache, native, preferences
+from . import face_data, face_sync, fitting, head, key_names, landmarks, model_cache, native, preferences
 from .constants import SHAPE_UNIT_LABELS, SHAPE_UNITS
 
 CATEGORY = "T-spline Face"
@@ -220,7 +220,12 @@ class TSPLINEMM_PT_export(_FacePanel, bpy.types.Panel):
         pg = face.tsplinemm
         layout.prop(pg, "key_names")
         layout.operator("tsplinemm.export_shape_keys", icon="SHAPEKEY_DATA")
+        layout.operator("tsplinemm.export_for_engines", icon="EXPORT")
         layout.operator("tsplinemm.import_live_link", text="Import ARKit Capture", icon="ANIM")
+        if head.head_object(face) is None:
+            layout.operator("tsplinemm.add_head", icon="USER")
+        else:
+            layout.operator("tsplinemm.remove_head", icon="X")
         derived = len(pg.managed_keys)
         keys = face.data.shape_keys
         if not derived:

@@ -61,6 +61,7 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
                ("FACE", "Face", "T-spline face surface (holds the coefficients)"),
                ("CAGE", "Control Cage", "Control points of a face"),
                ("LANDMARK", "Landmark", "iBUG-68 landmark on a scan"),
+               ("HEAD", "Head", "The whole head around a face (ICT-FaceKit's other parts), following it"),
                # Files made by 0.1.0 before the keys moved onto the surface.
                ("SHAPE_KEYS", "Shape-key Export (old)", "Mesh with shape keys exported by an older version")])
     model_path: StringProperty(
@@ -68,6 +69,8 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
         description="T-spline model (.tsmm) of this face (empty: the add-on's default model)",
         update=_face_setting_changed)
     cage: PointerProperty(name="Cage", type=bpy.types.Object, description="Control cage of this face")
+    head: PointerProperty(name="Head", type=bpy.types.Object,
+                          description="The whole head around this face (eyes, teeth, mouth, lashes, head and neck)")
     face: PointerProperty(name="Face", type=bpy.types.Object, description="Face this object belongs to")
     identity: CollectionProperty(type=TSPLINEMM_PG_coefficient, name="Identity (α)")
     expression: CollectionProperty(type=TSPLINEMM_PG_coefficient, name="Expression (β)")

@@ -6,6 +6,7 @@
 #include "convert.h"
 #include "tsplinemm/fit/make_head_parts.h"
 #include "tsplinemm/fit/whole_head.h"
+#include "tsplinemm/io/gltf.h"
 
 namespace tsplinemm::python {
 
@@ -76,7 +77,23 @@ void bind_head(py::module_& m) {
           py::arg("expression_deltas") = py::none(),
           "The whole head (HeadMesh) for a (V_face, 3) neutral face. model_to_face: the face's "
           "frame (a Similarity; None: estimated from the face); expression_deltas: per model "
-          "expression a (V_face, 3) face delta in that frame (None: the model's own keys).");
+          "expression a (V_face, 3) face delta in that frame (None: the model's own keys).")
+      .def(
+          "pose_head",
+          [](const fit::HeadRig& rig, const fit::HeadMesh& head, const py::handle& posed_face,
+             const Eigen::VectorXd& weights) {
+            const Eigen::MatrixX3d posed = points3(posed_face, "pose_head: posed_face");
+            py::gil_scoped_release release;
+            return fit::pose_head(rig, head, posed, weights);
+          },
+          py::arg("head"), py::arg("posed_face"), py::arg("weights"),
+          "(V, 3) vertices of the head posed like `posed_face` ((V_face, 3), the head's frame): "
+          "the parts moved by head.expression_deltas weighted by `weights` (one per model "
+          "expression), then made to meet the posed face exactly at the seam.");
+
+  m.def("part_base_color", &io::part_base_color, py::arg("part"),
+        "(r, g, b, a) linear base colour of a head part's default material, by its name (the "
+        ".glb's and the add-on's); alpha < 1 for the see-through parts.");
 
   m.def(
       "add_head_parts",

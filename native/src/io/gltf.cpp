@@ -70,12 +70,22 @@ constexpr Look kLooks[] = {
     {"eyelashes", {0.05f, 0.04f, 0.03f, 1.f}}, {"socket", {0.45f, 0.2f, 0.2f, 1.f}},
 };
 
+}  // namespace
+
+std::array<float, 4> part_base_color(const std::string& part) {
+  std::array<float, 4> rgba = {0.8f, 0.6f, 0.5f, 1.f};  // skin
+  for (const Look& look : kLooks)
+    if (part.find(look.key) != std::string::npos) std::copy(look.rgba, look.rgba + 4, rgba.begin());
+  return rgba;
+}
+
+namespace {
+
 tinygltf::Material material_for(const std::string& part) {
   tinygltf::Material m;
   m.name = part;
-  std::vector<double> rgba = {0.8, 0.6, 0.5, 1.0};  // skin
-  for (const Look& look : kLooks)
-    if (part.find(look.key) != std::string::npos) rgba.assign(look.rgba, look.rgba + 4);
+  const std::array<float, 4> color = part_base_color(part);
+  const std::vector<double> rgba(color.begin(), color.end());
   m.pbrMetallicRoughness.baseColorFactor = rgba;
   m.pbrMetallicRoughness.metallicFactor = 0.0;
   m.pbrMetallicRoughness.roughnessFactor = 0.6;

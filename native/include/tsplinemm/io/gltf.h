@@ -6,6 +6,7 @@
 // their names in the mesh's extras.targetNames (the convention Blender's and three.js'
 // importers read).
 #include <Eigen/Core>
+#include <array>
 #include <string>
 #include <vector>
 
@@ -37,5 +38,10 @@ bool is_glb_path(const std::string& path);
 
 /// Writes gltf_binary(mesh) atomically (io/files.h).
 void write_glb(const std::string& path, const PartMesh& mesh);
+
+/// Linear RGBA base colour of a head part's default material, by the part's name (ICT's part
+/// names: skin unless it names teeth, gums, eyeball, lacrimal, eye_blend, occlusion, eyelashes
+/// or socket); alpha < 1 for the see-through parts. The add-on's materials use the same.
+std::array<float, 4> part_base_color(const std::string& part);
 
 }  // namespace tsplinemm::io
