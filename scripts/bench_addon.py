@@ -11,6 +11,8 @@ Measured (each the median of --repeats runs of --rounds cage edits of one contro
 - live_keys_updates_per_s: with the keys, what a drag in the UI rewrites (Basis and Scan);
 - catch_up_ms: the re-derivation of the other keys when the edits pause;
 - full_updates_per_s: every key re-derived on each edit (background mode, scripts, renders);
+- engine_export_s: Export for Engines of the face and its whole head with the keys, as .glb
+  (engine_export_bytes its size) and as .fbx (engine_export_fbx_s);
 - capture_import_s: a generated 60 s, 60 fps Live Link Face CSV (3600 rows, 52 blend shapes,
   head and eye rotations) played back onto the keys (capture.import_live_link_csv).
 - edit_mode_drag_updates_per_s: the cage in Edit Mode, one selected control point moved by the
@@ -20,7 +22,8 @@ Measured (each the median of --repeats runs of --rounds cage edits of one contro
 - edit_mode_showing_keys_updates_per_s: the same drag with --showing-keys expression keys at a
   weight (each key that shows is rewritten on every update);
 - edit_mode_full_updates_per_s: the same drag with every key rewritten on each update.
-The add-on is used from addon/ with build/'s native module, as in blend_samples/make_samples.py.
+The face is added with its whole head (head_vertices; --no-head: the face alone), which follows
+every update. The add-on is used from addon/ with build/'s native module, as in blend_samples/make_samples.py.
 """
 import argparse
 import json
@@ -51,6 +54,7 @@ def parse():
     ap.add_argument("--repeats", type=int, default=5, help="runs per figure; the median is reported")
     ap.add_argument("--showing-keys", type=int, default=10,
                     help="expression keys given a weight for edit_mode_showing_keys_updates_per_s (default 10)")
+    ap.add_argument("--no-head", action="store_true", help="the face alone, without its whole head")
     return ap.parse_args(argv)
 
 
@@ -75,7 +79,7 @@ def main():
     from tsplinemm_blender import face_sync, live_edit, mesh_data, model_cache
 
     try:  # the operator reports a bad model file as a RuntimeError with the add-on's message
-        added = bpy.ops.tsplinemm.add_face()
+        added = bpy.ops.tsplinemm.add_face(whole_head=not args.no_head)
     except RuntimeError as e:
         raise SystemExit(f"bench_addon.py: {str(e).strip().removeprefix('Error: ')}")
     if added != {"FINISHED"}:
@@ -174,12 +178,23 @@ def main():
     bpy.ops.object.mode_set(mode="OBJECT")
 
     capture_s = capture_import_seconds(face, args.repeats)
+    engine = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for file_format in ("GLB", "FBX"):
+            path = os.path.join(folder, "head." + file_format.lower())
+            for o in bpy.context.view_layer.objects:
+                o.select_set(o == face)
+            engine[file_format] = median_seconds(args.repeats, lambda: bpy.ops.tsplinemm.export_for_engines(
+                filepath=path, file_format=file_format))
+            engine[file_format + "_bytes"] = os.path.getsize(path)
+    head = face.tsplinemm.head
 
     print(json.dumps({
         "control_points": len(cage.data.vertices),
         "cage_handles": int(handles.sum()),
         "cage_handle_extent": handle_extent,
         "surface_vertices": len(face.data.vertices),
+        "head_vertices": len(head.data.vertices) if head is not None else 0,
         "shape_keys": keys,
         "rounds": args.rounds,
         "repeats": args.repeats,
@@ -194,6 +209,9 @@ def main():
         "edit_mode_showing_keys_updates_per_s": args.rounds / edit_showing,
         "edit_mode_full_updates_per_s": args.rounds / edit_full,
         "capture_import_s": capture_s,
+        "engine_export_s": engine["GLB"],
+        "engine_export_bytes": engine["GLB_bytes"],
+        "engine_export_fbx_s": engine["FBX"],
     }, indent=2))
 
 

@@ -20,9 +20,10 @@ FORMATS = {"GLB": ".glb", "FBX": ".fbx"}
 _NOT_FOR_ENGINES = (shape_keys.SCAN, *shape_keys.PARTS)
 
 
-def export_for_engines(face, path, file_format="GLB", animation=False):
+def export_for_engines(face, path, file_format="GLB", animation=False, key_normals=False):
     """Writes the face and its head to `path` (FaceError for bad input, nothing written). The face
-    gets its derived keys first when it has none. Returns (objects written, keys per object)."""
+    gets its derived keys first when it has none. key_normals: also each key's normals (glTF morph
+    normals). Returns (objects written, keys per object)."""
     if face.mode != "OBJECT":
         raise FaceError(f"switch '{face.name}' to Object Mode first")
     extension = FORMATS.get(file_format)
@@ -47,7 +48,7 @@ def export_for_engines(face, path, file_format="GLB", animation=False):
     try:
         with face_data.suspended():
             copies = _engine_copies(originals, renamed, animation)
-            _write(copies, temporary, file_format, animation)
+            _write(copies, temporary, file_format, animation, key_normals)
         os.replace(temporary, path)
     except (RuntimeError, OSError) as e:
         raise FaceError(f"could not export {os.path.basename(path)}: {str(e).strip().splitlines()[-1]}") from None
@@ -101,7 +102,7 @@ def _engine_copies(originals, renamed, animation):
     return copies
 
 
-def _write(copies, path, file_format, animation):
+def _write(copies, path, file_format, animation, key_normals):
     for obj in bpy.context.view_layer.objects:
         obj.select_set(False)
     for copy in copies:
@@ -111,7 +112,7 @@ def _write(copies, path, file_format, animation):
         result = bpy.ops.export_scene.gltf(
             filepath=path, check_existing=False, export_format="GLB", use_selection=True, export_apply=False,
             export_texcoords=True, export_normals=True, export_colors=False, export_materials="EXPORT",
-            export_morph=True, export_morph_normal=True, export_animations=animation, export_yup=True)
+            export_morph=True, export_morph_normal=key_normals, export_animations=animation, export_yup=True)
     else:
         result = bpy.ops.export_scene.fbx(
             filepath=path, check_existing=False, use_selection=True, object_types={"MESH"},

@@ -72,11 +72,14 @@ def follow(face, entry, neutral, current, beta, full_keys=True):
     if head is None or topology is None:
         return
     rig, rows = topology.rig, topology.rows
-    whole = rig.whole_head(neutral, model_to_face=native.get().Similarity())
+    keyed = shape_keys.has_derived(face) and face.tsplinemm.shape_keys_live
+    # Every expression's delta only when every key is written; else those that are used.
+    write_all = keyed and full_keys
+    whole = rig.whole_head(neutral, model_to_face=native.get().Similarity(), with_expressions=write_all)
     weights = np.asarray(beta, np.float64).mean(axis=1) if len(beta) else np.zeros(0)
     posed = rig.pose_head(whole, current, weights)[rows]
     mesh = head.data
-    if not (shape_keys.has_derived(face) and face.tsplinemm.shape_keys_live):
+    if not keyed:
         if mesh.shape_keys is not None:
             head.shape_key_clear()
         mesh_data.set_coords(mesh, posed)
@@ -87,8 +90,10 @@ def follow(face, entry, neutral, current, beta, full_keys=True):
     _ensure_keys(head, face, names)
     blocks = mesh.shape_keys.key_blocks
     basis = whole.vertices[rows]
-    deltas = whole.expression_deltas
-    index = {name: i for i, name in enumerate(entry.expression_names)}
+
+    def delta(i):
+        return whole.expression_deltas[i] if write_all else rig.expression_delta(whole, i)
+
     for name in names:
         if name == BASIS:
             values = basis
@@ -97,7 +102,7 @@ def follow(face, entry, neutral, current, beta, full_keys=True):
         elif full_keys or shape_keys.shows(face_blocks[name]):
             values = basis.copy()
             for i in entry.key_expressions(name):
-                values += deltas[index[entry.expression_names[i]]][rows]
+                values += delta(i)[rows]
         else:
             continue
         blocks[name].data.foreach_set("co", np.ascontiguousarray(values, np.float32).reshape(-1))

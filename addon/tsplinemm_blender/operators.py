@@ -608,6 +608,10 @@ class TSPLINEMM_OT_export_for_engines(_OnFace, bpy.types.Operator, ExportHelper)
     animation: BoolProperty(name="Keyframes", default=False,
                             description="Also write the face's key animation (e.g. an imported capture); off: "
                                         "the keys at 0, the neutral identity")
+    key_normals: BoolProperty(name="Key Normals", default=False,
+                              description="glTF: also write each key's normals (morph normals), for engines that "
+                                          "shade keys with them instead of recomputing normals; about 4x the export "
+                                          "time and 2x the file")
 
     def check(self, context):
         wanted = engine_export.FORMATS[self.file_format]
@@ -618,7 +622,8 @@ class TSPLINEMM_OT_export_for_engines(_OnFace, bpy.types.Operator, ExportHelper)
         face = face_data.active_face(context)
         start = time.perf_counter()
         try:
-            objects, counts = engine_export.export_for_engines(face, self.filepath, self.file_format, self.animation)
+            objects, counts = engine_export.export_for_engines(face, self.filepath, self.file_format, self.animation,
+                                                               self.key_normals)
         except (FaceError, native.NativeUnavailable) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -62,7 +62,8 @@ void bind_head(py::module_& m) {
       .def(
           "whole_head",
           [](const fit::HeadRig& rig, const py::handle& neutral_face,
-             const py::object& model_to_face, const py::object& expression_deltas) {
+             const py::object& model_to_face, const py::object& expression_deltas,
+             bool with_expressions) {
             const Eigen::MatrixX3d neutral = points3(neutral_face, "whole_head: neutral_face");
             std::optional<registration::Similarity> frame;
             if (!model_to_face.is_none()) frame = model_to_face.cast<registration::Similarity>();
@@ -71,13 +72,14 @@ void bind_head(py::module_& m) {
               for (const py::handle& d : expression_deltas)
                 deltas.push_back(points3(d, "whole_head: expression_deltas"));
             py::gil_scoped_release release;
-            return fit::whole_head(rig, neutral, frame, deltas);
+            return fit::whole_head(rig, neutral, frame, deltas, with_expressions);
           },
           py::arg("neutral_face"), py::arg("model_to_face") = py::none(),
-          py::arg("expression_deltas") = py::none(),
+          py::arg("expression_deltas") = py::none(), py::arg("with_expressions") = true,
           "The whole head (HeadMesh) for a (V_face, 3) neutral face. model_to_face: the face's "
           "frame (a Similarity; None: estimated from the face); expression_deltas: per model "
-          "expression a (V_face, 3) face delta in that frame (None: the model's own keys).")
+          "expression a (V_face, 3) face delta in that frame (None: the model's own keys); "
+          "with_expressions=False: the neutral head alone (expression_deltas left empty).")
       .def(
           "pose_head",
           [](const fit::HeadRig& rig, const fit::HeadMesh& head, const py::handle& posed_face,
@@ -89,7 +91,17 @@ void bind_head(py::module_& m) {
           py::arg("head"), py::arg("posed_face"), py::arg("weights"),
           "(V, 3) vertices of the head posed like `posed_face` ((V_face, 3), the head's frame): "
           "the parts moved by head.expression_deltas weighted by `weights` (one per model "
-          "expression), then made to meet the posed face exactly at the seam.");
+          "expression), then made to meet the posed face exactly at the seam (a head made "
+          "with_expressions=False: the deltas of the weighted expressions are made for it).")
+      .def(
+          "expression_delta",
+          [](const fit::HeadRig& rig, const fit::HeadMesh& head, int expression) {
+            py::gil_scoped_release release;
+            return fit::expression_delta(rig, head, expression);
+          },
+          py::arg("head"), py::arg("expression"),
+          "(V, 3) one model expression's delta of the whole head (what whole_head stores in "
+          "expression_deltas[expression] when given no face deltas).");
 
   m.def("part_base_color", &io::part_base_color, py::arg("part"),
         "(r, g, b, a) linear base colour of a head part's default material, by its name (the "

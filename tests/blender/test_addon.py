@@ -257,6 +257,8 @@ def test_fit_scan_matches_the_fitter_then_exports_and_undoes(tsm, model, facekit
     assert "tsm_fit_error" in face.data.color_attributes and "tsm_fit_distance" in face.data.attributes
     assert face.tsplinemm.fit_summary.startswith("tsmm-ref")
     assert fingerprint(scan) == scan_before  # the scan is never modified
+    entry = sub("model_cache").get_model(sub("model_cache").model_path_of(face))
+    assert sub("head").evaluated_seam_gap(face, entry, bpy.context.evaluated_depsgraph_get()) < 1e-5  # the head too
 
     # Shape keys of the fit: Basis = fitted neutral, Scan = fitted, expressions on the identity.
     assert bpy.ops.tsplinemm.export_shape_keys("EXEC_DEFAULT", True) == {"FINISHED"}

@@ -246,3 +246,29 @@ def test_export_for_engines_bad_path_is_one_line_and_writes_nothing(model, tmp_p
         with pytest.raises(RuntimeError, match=message):
             bpy.ops.tsplinemm.export_for_engines(filepath=str(bad), file_format="GLB")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_one_undo_brings_a_removed_head_back_and_it_still_follows(model):
+    face, cage = add_face()
+    name = face.name
+    select_only(face)
+    bpy.ops.ed.undo_push(message="with head")
+    assert bpy.ops.tsplinemm.remove_head("EXEC_DEFAULT", True) == {"FINISHED"}
+    assert face.tsplinemm.head is None and not [o for o in bpy.data.objects if o.tsplinemm.role == "HEAD"]
+    assert bpy.ops.tsplinemm.add_head.poll() and not bpy.ops.tsplinemm.remove_head.poll()
+    bpy.ops.ed.undo()
+    face = bpy.data.objects[name]
+    head_of(face)
+    P = coords(face.tsplinemm.cage)
+    P[300] += (0.4, -0.3, 0.5)
+    sub("mesh_data").set_coords(face.tsplinemm.cage.data, P)
+    bpy.context.view_layer.update()
+    assert seam_gap(face) < 1e-5
+
+
+def test_add_head_to_a_face_without_one(model):
+    assert bpy.ops.tsplinemm.add_face(whole_head=False) == {"FINISHED"}
+    face = bpy.context.active_object
+    assert bpy.ops.tsplinemm.add_head() == {"FINISHED"}
+    head_of(face)
+    assert seam_gap(face) < 1e-5

@@ -158,6 +158,23 @@ def test_given_face_keys_are_followed_at_the_seam(tsm, rig, head, identity_face)
     assert shift[:, 1].max() > 0.1  # the neck near the seam follows the face's extra lift
 
 
+def test_neutral_head_alone_gives_the_same_deltas_on_demand(tsm, model, rig, head, identity_face):
+    """A head made without its expression deltas (what a live edit asks for) is the same head, and
+    expression_delta / pose_head give exactly what the full head holds."""
+    alone = rig.whole_head(identity_face, model_to_face=tsm.Similarity(), with_expressions=False)
+    assert len(alone.expression_deltas) == 0 and len(head.expression_deltas) == len(model.expression_names)
+    np.testing.assert_array_equal(alone.vertices, head.vertices)
+    for e in range(len(model.expression_names)):
+        np.testing.assert_array_equal(rig.expression_delta(alone, e), head.expression_deltas[e])
+    weights = np.zeros(len(model.expression_names))
+    weights[0], weights[-1] = 0.6, 0.3
+    posed_face = np.asarray(head.vertices)[:9409] + 0.6 * np.asarray(head.expression_deltas[0])[:9409]
+    np.testing.assert_array_equal(rig.pose_head(alone, posed_face, weights),
+                                  rig.pose_head(head, posed_face, weights))
+    with pytest.raises(ValueError, match="no expression"):
+        rig.expression_delta(alone, len(model.expression_names))
+
+
 def fnv1a(data):
     h = 1469598103934665603
     for b in data:

@@ -80,6 +80,34 @@ Eigen::MatrixX3d part_rows(const model::HeadParts& parts, const Eigen::MatrixX3d
   return all.bottomRows(parts.part_vertices());
 }
 
+// The parts' stored delta of an expression (model frame, P x 3), each rigid range turned and
+// scaled like the range itself (rigid_linear).
+Eigen::MatrixX3d stored_part_delta(const HeadRig& rig, const std::vector<Eigen::Matrix3d>& rigid_linear,
+                                   int e) {
+  const model::HeadParts& p = rig.parts;
+  const int vf = p.face_vertices();
+  Eigen::MatrixX3d delta = as_points(p.expression_deltas.col(e).cast<double>());
+  for (Eigen::Index r = 0; r < p.rigid_ranges.rows(); ++r) {
+    const int begin = p.rigid_ranges(r, 0) - vf, count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);
+    delta.middleRows(begin, count) = delta.middleRows(begin, count) * rigid_linear[r].transpose();
+  }
+  return delta;
+}
+
+// The whole head's delta (V x 3, the face's frame): the face's, then the parts' (model frame,
+// turned by `linear`), the attached part vertices copying the face.
+Eigen::MatrixX3d head_delta(const HeadRig& rig, const Eigen::MatrixX3d& face_delta,
+                            const Eigen::MatrixX3d& part_delta, const Eigen::Matrix3d& linear) {
+  const model::HeadParts& p = rig.parts;
+  const int vf = p.face_vertices(), np = p.part_vertices();
+  Eigen::MatrixX3d full(p.vertices(), 3);
+  full.topRows(vf) = face_delta;
+  full.bottomRows(np) = part_delta * linear.transpose();
+  for (int i = 0; i < np; ++i)
+    if (rig.attached[i] >= 0) full.row(vf + i) = face_delta.row(rig.attached[i]);
+  return full;
+}
+
 }  // namespace
 
 HeadRig make_head_rig(const model::Model& model, const HeadOptions& options) {
@@ -195,7 +223,8 @@ Eigen::MatrixX3d follow_face(const HeadRig& rig, const Eigen::MatrixX3d& part_de
 
 HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
                     const std::optional<registration::Similarity>& model_to_face,
-                    const std::vector<Eigen::MatrixX3d>& expression_deltas) {
+                    const std::vector<Eigen::MatrixX3d>& expression_deltas,
+                    bool with_expressions) {
   const model::HeadParts& p = rig.parts;
   const int vf = p.face_vertices(), np = p.part_vertices();
   const int expressions = static_cast<int>(rig.face_expression.size());
@@ -254,57 +283,74 @@ HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
   for (int i = 0; i < np; ++i)
     if (rig.attached[i] >= 0) out.vertices.row(vf + i) = neutral_face.row(rig.attached[i]);
 
-  // Expressions: the stored part deltas (rigid ranges carried by their identity similarity),
-  // corrected where the given face deltas differ from the model's keys.
-  std::vector<Eigen::Matrix3d> range_linear;
+  // The rigid ranges' identity similarity: their expression deltas are turned and scaled by it.
   for (Eigen::Index r = 0; r < p.rigid_ranges.rows(); ++r) {
     const int begin = p.rigid_ranges(r, 0) - vf,
               count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);
-    range_linear.push_back(registration::umeyama(neutral_parts.middleRows(begin, count),
-                                                 parts_model.middleRows(begin, count), true)
-                               .matrix()
-                               .topLeftCorner<3, 3>());
+    out.rigid_linear.push_back(registration::umeyama(neutral_parts.middleRows(begin, count),
+                                                     parts_model.middleRows(begin, count), true)
+                                   .matrix()
+                                   .topLeftCorner<3, 3>());
   }
+  if (!with_expressions) return out;
+  // Expressions: the stored part deltas, corrected where the given face deltas differ from the
+  // model's keys.
   const double tolerance =
       1e-9 * (rig.face_mean.colwise().maxCoeff() - rig.face_mean.colwise().minCoeff()).norm();
   for (int e = 0; e < expressions; ++e) {
-    Eigen::MatrixX3d delta = as_points(p.expression_deltas.col(e).cast<double>());
-    for (Eigen::Index r = 0; r < p.rigid_ranges.rows(); ++r) {
-      const int begin = p.rigid_ranges(r, 0) - vf,
-                count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);
-      delta.middleRows(begin, count) = delta.middleRows(begin, count) * range_linear[r].transpose();
+    if (expression_deltas.empty()) {
+      out.expression_deltas.push_back(expression_delta(rig, out, e));
+      continue;
     }
-    Eigen::MatrixX3d face_delta = rig.face_expression[e] * linear.transpose();
-    if (!expression_deltas.empty()) {
-      face_delta = expression_deltas[e];
-      const Eigen::MatrixX3d face_model = face_delta * linear.inverse().transpose();
-      if ((face_model - rig.face_expression[e]).cwiseAbs().maxCoeff() > tolerance)
-        delta = follow_face(rig, delta, rig.face_expression[e], face_model, parts_model);
-    }
-    Eigen::MatrixX3d full(p.vertices(), 3);
-    full.topRows(vf) = face_delta;
-    full.bottomRows(np) = delta * linear.transpose();
-    for (int i = 0; i < np; ++i)
-      if (rig.attached[i] >= 0) full.row(vf + i) = face_delta.row(rig.attached[i]);
-    out.expression_deltas.push_back(std::move(full));
+    const Eigen::MatrixX3d& face_delta = expression_deltas[e];
+    Eigen::MatrixX3d delta = stored_part_delta(rig, out.rigid_linear, e);
+    const Eigen::MatrixX3d face_model = face_delta * linear.inverse().transpose();
+    if ((face_model - rig.face_expression[e]).cwiseAbs().maxCoeff() > tolerance)
+      delta = follow_face(rig, delta, rig.face_expression[e], face_model, parts_model);
+    out.expression_deltas.push_back(head_delta(rig, face_delta, delta, linear));
   }
   return out;
 }
 
+Eigen::MatrixX3d expression_delta(const HeadRig& rig, const HeadMesh& head, int expression) {
+  if (expression < 0 || expression >= static_cast<int>(rig.face_expression.size()))
+    throw Error("expression_delta: no expression " + std::to_string(expression));
+  const Eigen::Matrix3d linear = head.model_to_face.scale * head.model_to_face.rotation;
+  return head_delta(rig, rig.face_expression[expression] * linear.transpose(),
+                    stored_part_delta(rig, head.rigid_linear, expression), linear);
+}
+
 Eigen::MatrixX3d pose_head(const HeadRig& rig, const HeadMesh& head,
+                           const Eigen::MatrixX3d& posed_face, const Eigen::VectorXd& weights) {
+  if (!head.expression_deltas.empty())
+    return pose_head(rig, head.vertices, head.expression_deltas, posed_face, weights);
+  // A head made without its deltas: only those of the expressions that are used.
+  if (weights.size() != static_cast<Eigen::Index>(rig.face_expression.size()))
+    throw Error("pose_head: one weight per expression");
+  std::vector<Eigen::MatrixX3d> deltas(weights.size());
+  for (Eigen::Index e = 0; e < weights.size(); ++e)
+    deltas[e] = weights[e] != 0.0 ? expression_delta(rig, head, static_cast<int>(e))
+                                  : Eigen::MatrixX3d();
+  return pose_head(rig, head.vertices, deltas, posed_face, weights);
+}
+
+Eigen::MatrixX3d pose_head(const HeadRig& rig, const Eigen::MatrixX3d& head_vertices,
+                           const std::vector<Eigen::MatrixX3d>& expression_deltas,
                            const Eigen::MatrixX3d& posed_face, const Eigen::VectorXd& weights) {
   const model::HeadParts& p = rig.parts;
   const int vf = p.face_vertices(), np = p.part_vertices();
   check_points(posed_face, vf, "the posed face");
-  if (weights.size() != static_cast<Eigen::Index>(head.expression_deltas.size()))
+  if (head_vertices.rows() != p.vertices()) throw Error("pose_head: not a head of this rig");
+  if (weights.size() != static_cast<Eigen::Index>(expression_deltas.size()))
     throw Error("pose_head: one weight per expression");
   // The seam diffusion and the rigid fits commute with the frame's similarity: solved in it.
   Eigen::MatrixX3d mixed = Eigen::MatrixX3d::Zero(p.vertices(), 3);
-  for (Eigen::Index e = 0; e < weights.size(); ++e) mixed += weights[e] * head.expression_deltas[e];
-  const Eigen::MatrixX3d neutral_face = head.vertices.topRows(vf);
-  Eigen::MatrixX3d out = head.vertices;
+  for (Eigen::Index e = 0; e < weights.size(); ++e)
+    if (weights[e] != 0.0) mixed += weights[e] * expression_deltas[e];
+  const Eigen::MatrixX3d neutral_face = head_vertices.topRows(vf);
+  Eigen::MatrixX3d out = head_vertices;
   out.bottomRows(np) += follow_face(rig, mixed.bottomRows(np), mixed.topRows(vf),
-                                    posed_face - neutral_face, head.vertices.bottomRows(np));
+                                    posed_face - neutral_face, head_vertices.bottomRows(np));
   out.topRows(vf) = posed_face;
   for (int i = 0; i < np; ++i)
     if (rig.attached[i] >= 0) out.row(vf + i) = posed_face.row(rig.attached[i]);

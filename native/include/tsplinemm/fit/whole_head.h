@@ -69,6 +69,9 @@ struct HeadMesh {
   Eigen::VectorXd identity;
   /// Model frame -> the face's frame (given, or estimated from the face).
   registration::Similarity model_to_face;
+  /// Per rigid range (HeadParts::rigid_ranges): the linear part of its identity similarity,
+  /// which turns and scales the range's expression deltas.
+  std::vector<Eigen::Matrix3d> rigid_linear;
 };
 
 /// The whole head for a neutral face.
@@ -78,15 +81,28 @@ struct HeadMesh {
 ///                          from the face by a similarity fit of the mean face
 /// @param expression_deltas per model expression, V_face x 3 face deltas in the face's frame;
 ///                          empty: the model's own keys (the expression modes in that frame)
+/// @param with_expressions  false: leave HeadMesh::expression_deltas empty (the neutral head
+///                          alone, e.g. while a live edit changes only the identity)
 /// @throws tsplinemm::Error for wrong shapes or non-finite values.
 HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
                     const std::optional<registration::Similarity>& model_to_face = std::nullopt,
-                    const std::vector<Eigen::MatrixX3d>& expression_deltas = {});
+                    const std::vector<Eigen::MatrixX3d>& expression_deltas = {},
+                    bool with_expressions = true);
+
+/// One expression's delta of the whole head (V x 3, the face's frame), the model's own key on
+/// the face: what whole_head stores in expression_deltas[expression] when given no face deltas.
+Eigen::MatrixX3d expression_delta(const HeadRig& rig, const HeadMesh& head, int expression);
 
 /// The head of a posed face (the fitted expression): `head`'s parts moved by the expression
 /// deltas weighted by `weights` (one per expression), then made to meet `posed_face` (V_face x 3,
-/// the face's frame) exactly at the seam; V x 3 vertices, rows [0, V_face) the posed face.
+/// the face's frame) exactly at the seam; V x 3 vertices, rows [0, V_face) the posed face. A head
+/// made without its deltas gets those of the weighted expressions from expression_delta.
 Eigen::MatrixX3d pose_head(const HeadRig& rig, const HeadMesh& head,
+                           const Eigen::MatrixX3d& posed_face, const Eigen::VectorXd& weights);
+/// The same for a neutral head's vertices (V x 3) and per-expression deltas given apart (e.g.
+/// those of an earlier HeadMesh of nearly the same identity).
+Eigen::MatrixX3d pose_head(const HeadRig& rig, const Eigen::MatrixX3d& head_vertices,
+                           const std::vector<Eigen::MatrixX3d>& expression_deltas,
                            const Eigen::MatrixX3d& posed_face, const Eigen::VectorXd& weights);
 
 /// Part deltas (P x 3, model frame) that follow `face_delta` (V_face x 3) where `part_delta`
