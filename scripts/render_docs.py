@@ -1,6 +1,8 @@
 """Renders the README's pictures with the Blender add-on: the MeshMonk demo scan, the T-spline face
-fitted to it (with its control cage) and its error heat map (docs/images/fit.png), and a few of the
-fitted face's shape keys (docs/images/shape_keys.png).
+fitted to it (with its control cage) and its error heat map (docs/images/fit.png), a few of the
+fitted face's shape keys (docs/images/shape_keys.png), and the whole head around it with its
+default materials: neutral, jawOpen with a smile, a half blink looking left, and a frame of a
+played-back ARKit capture (docs/images/whole_head.png).
 
     blender -b --factory-startup --python scripts/render_docs.py -- \
         [--model out/model.tsmm] [--out docs/images] [--tile 256] [--samples 32]
@@ -34,6 +36,13 @@ SCAN_LANDMARKS = (39, 42, 30, 48, 54)  # the rows of DemoFaceLandmarks.csv, iBUG
 HEAT_RED_M = 0.0005  # the heat map's red: 0.5 mm from the scan (Blender units are metres here)
 TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])  # +Y up -> +Z up
 # (tile name, caption, shape-key values); every other key is 0, so Basis = the fitted neutral.
+HEAD_TILES = [
+    ("head_neutral", "neutral", {}),
+    ("head_jaw_smile", "jawOpen + smile", {"jawOpen": 0.55, "mouthSmileLeft": 0.8, "mouthSmileRight": 0.8}),
+    ("head_blink_look", "half blink, looking left", {"eyeBlinkLeft": 0.45, "eyeBlinkRight": 0.45,
+                                                     "eyeLookOutLeft": 0.9, "eyeLookInRight": 0.9}),
+]
+CAPTURE_FRAME = 40  # the frame of the generated capture shown in the last whole-head tile
 KEY_TILES = [
     ("neutral", "Basis (neutral)", {}),
     ("jawOpen", "jawOpen", {"jawOpen": 1.0}),
@@ -143,24 +152,6 @@ def evaluated_points(obj):
     return co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
 
 
-def dark_ellipsoid(name, center, radii, mat):
-    """A dark ellipsoid inside the head, seen through the eye and mouth openings of the template
-    (which has no eyeballs or mouth cavity)."""
-    mesh = bpy.data.meshes.new(name)
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    import bmesh
-
-    bm = bmesh.new()
-    bmesh.ops.create_uvsphere(bm, u_segments=24, v_segments=12, radius=1.0)
-    bm.to_mesh(mesh)
-    bm.free()
-    obj.location = Vector(center)
-    obj.scale = Vector(radii)
-    set_material(obj, mat)
-    return obj
-
-
 def render_tile(scene, path_png, visible):
     for obj in scene.objects:
         if obj.type in {"MESH", "CURVE"} and not obj.name.startswith("inside_"):
@@ -240,6 +231,7 @@ def main():
     if bpy.ops.tsplinemm.export_shape_keys() != {"FINISHED"}:
         raise SystemExit("shape-key export failed")
     keys = face.data.shape_keys.key_blocks
+    face_skin = face.data.materials[0] if face.data.materials else None  # the head's skin (head.py)
 
     # Look: soft grey studio, a key light from the upper left.
     world = bpy.data.worlds.new("World")
@@ -267,25 +259,12 @@ def main():
     heat = material("heat", attribute="tsm_fit_error", roughness=0.8)
     cage_mat = material("cage", color=(0.05, 0.2, 0.6), roughness=0.9)
     set_material(scan, grey)
-    dark = material("inside", color=(0.03, 0.025, 0.025), roughness=1.0)
 
-    lm = np.array(tsm.load_model(model).landmark_vertices, np.int64)  # iBUG-68 -> template vertex
     for k in keys:
         k.value = 0.0
-    keys["jawOpen"].value = 1.0
-    open_mouth = evaluated_points(face)
-    keys["jawOpen"].value = 0.0
+    bpy.context.view_layer.update()
     face_points = evaluated_points(face)  # the neutral
-    back = np.array([0.0, 1.0, 0.0])  # into the head: the fitted face looks toward -Y
-    for name, (a, b) in {"inside_eye_R": (36, 39), "inside_eye_L": (42, 45)}.items():
-        width = np.linalg.norm(face_points[lm[a]] - face_points[lm[b]])
-        center = (face_points[lm[a]] + face_points[lm[b]]) / 2 + back * 0.45 * width
-        dark_ellipsoid(name, center, (0.42 * width,) * 3, dark)
-    corners = open_mouth[lm[[48, 54]]]
-    width = np.linalg.norm(corners[0] - corners[1])
-    lips = open_mouth[lm[[62, 66]]]
-    center = lips.mean(axis=0) + back * 0.45 * width
-    dark_ellipsoid("inside_mouth", center, (0.3 * width, 0.3 * width, 0.6 * np.linalg.norm(lips[0] - lips[1]) + 0.1 * width), dark)
+    head = face.tsplinemm.head
     tile_w = args.tile
     tile_h = int(round(tile_w * 1.2))
     scene.render.resolution_x, scene.render.resolution_y = 2 * tile_w, 2 * tile_h
@@ -313,16 +292,51 @@ def main():
     tile_h = int(round(tile_w * 1.2))
     scene.render.resolution_x, scene.render.resolution_y = 2 * tile_w, 2 * tile_h
     frame_camera(scene, face_points, tile_w / tile_h)
-    set_material(face, skin)
-    tiles = []
-    for name, _caption, values in KEY_TILES:
-        for k in keys:
-            k.value = 0.0
-        for key, value in values.items():
-            keys[key].value = value
-        bpy.context.view_layer.update()
-        tiles.append(render_tile(scene, os.path.join(tmp, name + ".png"), [face]))
+    set_material(face, face_skin)
+    tiles = [render_keys(scene, tmp, name, keys, values, [face, head]) for name, _caption, values in KEY_TILES]
     save_grid(tiles, 4, os.path.join(args.out, "shape_keys.png"))
+
+    # 3. The whole head: three key tiles and a frame of a played-back capture, turned further.
+    head_points = np.concatenate([face_points, evaluated_points(head)])
+    frame_camera(scene, head_points, tile_w / tile_h, turn_deg=32.0, margin=1.02)
+    tiles = [render_keys(scene, tmp, name, keys, values, [face, head]) for name, _caption, values in HEAD_TILES]
+    for k in keys:
+        k.value = 0.0
+    from tsplinemm_blender import capture
+
+    take = os.path.join(tmp, "take.csv")
+    write_capture(take, tsm.ARKIT_NAMES, list(capture.HEAD) + list(capture.EYES))
+    capture.import_live_link_csv(face, take, start_frame=1)
+    scene.frame_set(CAPTURE_FRAME)
+    tiles.append(render_tile(scene, os.path.join(tmp, "head_capture.png"), [face, head]))
+    save_grid(tiles, 4, os.path.join(args.out, "whole_head.png"))
+
+
+def render_keys(scene, tmp, name, keys, values, visible):
+    """A tile with the given key values (every other key at 0)."""
+    for k in keys:
+        k.value = 0.0
+    for key, value in values.items():
+        keys[key].value = value
+    bpy.context.view_layer.update()
+    return render_tile(scene, os.path.join(tmp, name + ".png"), visible)
+
+
+def write_capture(path, arkit_names, extra_columns, rows=120):
+    """A Live Link Face CSV of a short generated performance (2 s at 60 fps): a smile that opens
+    into speech-like jaw motion, brows up, a glance to the right."""
+    t = np.arange(rows) / 60.0
+    curves = {"jawOpen": 0.25 + 0.2 * np.sin(9.0 * t) ** 2, "mouthSmileLeft": np.minimum(1.0, t),
+              "mouthSmileRight": np.minimum(1.0, t), "browInnerUp": 0.6 * np.minimum(1.0, 2 * t),
+              "eyeLookOutRight": 0.7 * np.minimum(1.0, t), "eyeLookInLeft": 0.7 * np.minimum(1.0, t),
+              "eyeSquintLeft": 0.3 + 0 * t, "eyeSquintRight": 0.3 + 0 * t}
+    names = [n[0].upper() + n[1:] for n in arkit_names]  # Live Link Face's spelling
+    columns = [curves.get(n, 0 * t) for n in arkit_names] + [0 * t for _ in extra_columns]
+    with open(path, "w") as f:
+        f.write(",".join(["Timecode", "BlendShapeCount", *names, *extra_columns]) + "\n")
+        for r in range(rows):
+            f.write(f"00:00:{r // 60:02d}:{r % 60:02d}.000,{len(names)}," +
+                    ",".join(f"{c[r]:.5f}" for c in columns) + "\n")
 
 
 if __name__ == "__main__":

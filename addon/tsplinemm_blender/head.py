@@ -42,6 +42,8 @@ def create(face, entry):
     for part in topology.part_names:
         mesh.materials.append(_material(part))
     mesh_data.set_polygon_materials(mesh, topology.material_index)
+    if not face.data.materials:
+        face.data.materials.append(_material("face"))  # the same skin as the head's, seamless
     head = bpy.data.objects.new(name, mesh)
     for collection in face.users_collection or [bpy.context.scene.collection]:
         collection.objects.link(head)

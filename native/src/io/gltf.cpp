@@ -73,7 +73,7 @@ constexpr Look kLooks[] = {
 }  // namespace
 
 std::array<float, 4> part_base_color(const std::string& part) {
-  std::array<float, 4> rgba = {0.8f, 0.6f, 0.5f, 1.f};  // skin
+  std::array<float, 4> rgba = {0.62f, 0.4f, 0.31f, 1.f};  // skin (linear)
   for (const Look& look : kLooks)
     if (part.find(look.key) != std::string::npos) std::copy(look.rgba, look.rgba + 4, rgba.begin());
   return rgba;
