@@ -75,11 +75,13 @@ else()
 endif()
 tsplinemm_layer(model tsplinemm_spline tsplinemm_param tsplinemm_io nlohmann_json::nlohmann_json)
 tsplinemm_layer(registration tsplinemm_geometry)
+# texture/: the scan's colour baked onto a mesh's UV layout (texture/bake_texture.h).
+tsplinemm_layer(texture tsplinemm_geometry tsplinemm_io)
 tsplinemm_layer(fit tsplinemm_model tsplinemm_registration tsplinemm_geometry)
 # JSON forms of the fit's typed options and report (the CLI's files, the bindings' dicts).
 tsplinemm_layer(json tsplinemm_fit nlohmann_json::nlohmann_json)
 add_library(tsplinemm_all INTERFACE)
-target_link_libraries(tsplinemm_all INTERFACE tsplinemm_json tsplinemm_fit tsplinemm_registration tsplinemm_geometry
+target_link_libraries(tsplinemm_all INTERFACE tsplinemm_texture tsplinemm_json tsplinemm_fit tsplinemm_registration tsplinemm_geometry
                                               tsplinemm_model tsplinemm_io tsplinemm_param
                                               tsplinemm_spline)
 add_custom_target(check_layers ALL

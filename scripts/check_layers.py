@@ -21,6 +21,7 @@ ALLOWED = {
     "io": {"core"},
     "model": {"core", "spline", "param", "io"},
     "registration": {"core", "geometry"},
+    "texture": {"core", "geometry", "io"},
     "fit": {"core", "geometry", "registration", "spline", "model", "io"},
     "json": {"core", "geometry", "registration", "spline", "model", "io", "fit"},
 }

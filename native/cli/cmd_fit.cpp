@@ -24,10 +24,13 @@
 #include "tsplinemm/io/gltf.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/io/png_image.h"
 #include "tsplinemm/io/text.h"
+#include "tsplinemm/io/texture_files.h"
 #include "tsplinemm/json/fit_json.h"
 #include "tsplinemm/model/blendshape_names.h"
 #include "tsplinemm/model/model_file.h"
+#include "tsplinemm/texture/bake_texture.h"
 
 namespace tsplinemm::cli {
 namespace {
@@ -38,9 +41,14 @@ struct FitArgs {
   std::string names = "arkit";  // the report's expression names (model/blendshape_names.h)
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false, whole_head = false;
+  // The scan's colour baked onto the head's UV layout (--texture-out; bake-texture's --out).
+  std::string texture_out;
+  texture::BakeOptions bake;
   int detail_rounds = fit::FitOptions().detail_rounds;
   double mirror_weight = fit::FitOptions().targets.mirror_weight;
   // Given on the command line? (A flag overrides the --options file only then.)
+  // How the outputs' flags are named in messages (bake-texture calls them differently).
+  std::string out_flag = "--out", texture_flag = "--texture-out";
   CLI::Option *method_option = nullptr, *up_option = nullptr, *forward_option = nullptr,
               *identity_option = nullptr, *detail_rounds_option = nullptr,
               *mirror_weight_option = nullptr;
@@ -75,9 +83,18 @@ io::Mesh head_mesh(const model::Model& m, const model::HeadParts& parts,
 }
 
 // The whole head as glTF: ICT's parts and UVs, the keys as morph targets.
+// The parts the texture is baked for and worn by: ICT's face, UV tile 1001 (u in 0-1; the head
+// and neck has its own tile, 1002, and keeps its default material).
+const std::vector<std::string> kSkinParts = {"face"};
+
 io::PartMesh head_part_mesh(const model::Model& m, const model::HeadParts& parts,
-                            const fit::HeadMesh& head, model::NameStyle names) {
+                            const fit::HeadMesh& head, model::NameStyle names,
+                            const std::string& texture_png) {
   io::PartMesh mesh;
+  if (!texture_png.empty()) {
+    mesh.base_colour_png = texture_png;
+    mesh.textured_parts = kSkinParts;
+  }
   mesh.vertices = head.vertices;
   mesh.faces = parts.faces;
   mesh.face_uvs = parts.face_uvs;
@@ -99,13 +116,20 @@ io::PartMesh head_part_mesh(const model::Model& m, const model::HeadParts& parts
 // (and, with --whole-head, the other parts after it) of `face`'s pose.
 void write_fit_mesh(const std::string& path, const model::Model& m, const fit::HeadRig* rig,
                     const fit::HeadMesh* head, const Eigen::MatrixX3d& face,
-                    const Eigen::MatrixX3d* head_vertices, model::NameStyle names) {
+                    const Eigen::MatrixX3d* head_vertices, model::NameStyle names,
+                    const std::string& texture_png) {
   if (io::is_glb_path(path))
-    io::write_glb(path, head_part_mesh(m, rig->parts, *head, names));
+    io::write_glb(path, head_part_mesh(m, rig->parts, *head, names, texture_png));
   else if (head_vertices)
     io::write_mesh(path, head_mesh(m, rig->parts, *head_vertices));
   else
     io::write_mesh(path, face_mesh(m, face));
+}
+
+bool is_png_path(const std::string& path) {
+  std::string extension = std::filesystem::path(path).extension().string();
+  for (char& c : extension) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return extension == ".png";
 }
 
 bool given(const CLI::Option* option) {
@@ -141,16 +165,37 @@ fit::FitOptions fit_options(const FitArgs& a) {
   return options;
 }
 
-// A scan and its landmarks as read from their files.
+// A scan and its landmarks as read from their files, and the scan's texture images when a
+// texture is to be baked (checked before the fit: a scan without colour costs no fit).
 struct ScanInput {
   io::Mesh scan;
   std::optional<io::Landmarks> landmarks;  // none: no landmark file given
+  std::vector<io::RgbImage> textures;      // per scan material (io/texture_files.h)
 };
 
-ScanInput read_scan_input(const std::string& scan_path, const std::string& landmarks_path) {
-  ScanInput input{io::read_mesh(scan_path), std::nullopt};
+ScanInput read_scan_input(const std::string& scan_path, const std::string& landmarks_path,
+                          bool bake = false) {
+  ScanInput input{io::read_mesh(scan_path), std::nullopt, {}};
   if (!landmarks_path.empty()) input.landmarks = io::read_landmarks(landmarks_path);
+  if (bake) {
+    input.textures = io::read_textures(input.scan, scan_path);
+    texture::check_scan_colours(input.scan, input.textures);
+  }
   return input;
+}
+
+// The skin's faces of the head (kSkinParts) and their UV corners.
+std::pair<Eigen::MatrixX4i, Eigen::MatrixX4i> skin_faces(const model::HeadParts& parts) {
+  std::vector<Eigen::Index> rows;
+  for (int k = 0; k < parts.parts(); ++k)
+    if (std::find(kSkinParts.begin(), kSkinParts.end(), parts.names[k]) != kSkinParts.end())
+      for (int f = parts.face_begin[k]; f < parts.face_begin[k + 1]; ++f) rows.push_back(f);
+  Eigen::MatrixX4i faces(rows.size(), 4), uvs(rows.size(), 4);
+  for (size_t r = 0; r < rows.size(); ++r) {
+    faces.row(r) = parts.faces.row(rows[r]);
+    uvs.row(r) = parts.face_uvs.row(rows[r]);
+  }
+  return {faces, uvs};
 }
 
 // Fits one scan and writes its files (out, and neutral_out / report when not empty). Everything
@@ -162,7 +207,8 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
                              const std::string& report_path, const std::string& landmarks_out,
                              model::NameStyle names,
                              const std::shared_future<fit::HeadRig>* head_rig = nullptr,
-                             bool whole_head = false) {
+                             bool whole_head = false, const std::string& texture_out = "",
+                             const texture::BakeOptions& bake = {}) {
   const fit::FitResult result =
       fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
   const fit::HeadRig* rig = head_rig ? &head_rig->get() : nullptr;
@@ -171,7 +217,7 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
   std::optional<Eigen::MatrixX3d> fitted_head;
   if (rig) {
     head = fit::whole_head(*rig, result.neutral, result.model_to_scan);
-    if (whole_head) {
+    if (whole_head || !texture_out.empty()) {
       // The fitted expression's weights per key: β averaged over the shape units.
       const Eigen::VectorXd weights = result.expression.rows() == m.expression_modes()
                                           ? Eigen::VectorXd(result.expression.rowwise().mean())
@@ -183,16 +229,48 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
   report["expressions"] = json::expression_weights_json(result.report, m.expression_names, names);
   report["output"] = out;
   report["huge_pages"] = on_huge_pages();  // the run's memory setting (main.cpp), with its times
+  // The texture, baked on the fitted pose's head (it lies on the scan), worn by the neutral's.
+  std::string texture_png;
+  nlohmann::json texture_line;
+  if (!texture_out.empty()) {
+    const auto [faces, face_uvs] = skin_faces(rig->parts);
+    const texture::BakeResult baked = texture::bake_texture(
+        *fitted_head, faces, face_uvs, rig->parts.uvs, input.scan, input.textures, bake);
+    texture_png = io::png_bytes(texture::to_rgb8(baked.image));
+    const texture::BakeReport& r = baked.report;
+    texture_line = {{"output", texture_out},
+                    {"size", bake.size},
+                    {"sampled", double(r.sampled_texels) / std::max<int64_t>(r.region_texels, 1)},
+                    {"seam_max", r.seam_max},
+                    {"seam_max_sampled", r.seam_max_sampled},
+                    {"max_distance", r.max_distance},
+                    {"bake_ms", r.ms}};
+    report["texture"] = texture_line;
+    report["texture"]["region_texels"] = r.region_texels;
+    report["texture"]["sampled_texels"] = r.sampled_texels;
+    report["texture"]["filled_texels"] = r.filled_texels;
+    report["texture"]["padded_texels"] = r.padded_texels;
+    report["texture"]["seam_mean"] = r.seam_mean;
+    report["texture"]["seam_edges"] = r.seam_edges;
+    report["texture"]["stages_ms"] = {
+        {"raster", r.raster_ms}, {"sample", r.sample_ms}, {"fill", r.fill_ms}};
+  }
   // Each file is atomic; should a later one fail (disk full), the earlier ones of this scan go
   // too, so a scan leaves all of its files or none.
   std::vector<std::string> written;
   try {
-    write_fit_mesh(out, m, rig, head ? &*head : nullptr, result.fitted,
-                   fitted_head ? &*fitted_head : nullptr, names);
-    written.push_back(out);
+    if (!texture_out.empty()) {
+      io::write_file_atomically(texture_out, texture_png);
+      written.push_back(texture_out);
+    }
+    if (!out.empty()) {
+      write_fit_mesh(out, m, rig, head ? &*head : nullptr, result.fitted,
+                     whole_head ? &*fitted_head : nullptr, names, texture_png);
+      written.push_back(out);
+    }
     if (!neutral_out.empty()) {
       write_fit_mesh(neutral_out, m, rig, head ? &*head : nullptr, result.neutral,
-                     whole_head ? &head->vertices : nullptr, names);
+                     whole_head ? &head->vertices : nullptr, names, texture_png);
       written.push_back(neutral_out);
     }
     if (!landmarks_out.empty()) {
@@ -209,6 +287,7 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
                          {"converged", report["converged"]},
                          {"doubtful", result.report.reliability.doubtful},
                          {"total_ms", report["stages"]["total_ms"]}};
+  if (!texture_line.is_null()) line["texture"] = texture_line;
   if (result.report.reliability.doubtful) line["warnings"] = result.report.reliability.reasons;
   return line;
 }
@@ -226,13 +305,17 @@ void warn_if_doubtful(const nlohmann::json& line, const std::string& scan) {
 }
 
 int run_fit(const FitArgs& a) {
-  check_outputs({{"--out", a.out, true, true},
+  check_outputs({{a.out_flag, a.out, true, true},
                  {"--neutral-out", a.neutral_out, true, true},
                  {"--report", a.report, false},
-                 {"--landmarks-out", a.landmarks_out, false}},
+                 {"--landmarks-out", a.landmarks_out, false},
+                 {a.texture_flag, a.texture_out, false}},
                 {{"--scan", a.scan}, {"--landmarks", a.landmarks}, {"--model", a.model}});
+  if (!a.texture_out.empty() && !is_png_path(a.texture_out))
+    throw Error(a.texture_flag + " '" + a.texture_out + "': the texture is written as PNG (use .png)");
   const model::Model m = model::load_model(a.model);
-  const bool needs_head = a.whole_head || io::is_glb_path(a.out) || io::is_glb_path(a.neutral_out);
+  const bool needs_head = a.whole_head || io::is_glb_path(a.out) ||
+                          io::is_glb_path(a.neutral_out) || !a.texture_out.empty();
   // A model without head parts is refused before the fit; the head's rig is prepared while the
   // scan is fitted.
   if (needs_head && !m.head) fit::make_head_rig(m);
@@ -241,13 +324,13 @@ int run_fit(const FitArgs& a) {
   const fit::FitOptions options = fit_options(a);
   // The scan is read while the model's operators are built (~1 s; reading a million-point OBJ
   // takes seconds too). A reading error surfaces once they are built, as before.
-  std::future<ScanInput> reading =
-      std::async(std::launch::async, read_scan_input, a.scan, a.landmarks);
+  std::future<ScanInput> reading = std::async(std::launch::async, read_scan_input, a.scan,
+                                              a.landmarks, !a.texture_out.empty());
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const nlohmann::json line =
       fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report,
                     a.landmarks_out, model::name_style_from_name(a.names), needs_head ? &rig : nullptr,
-                    a.whole_head);
+                    a.whole_head, a.texture_out, a.bake);
   std::printf("%s\n", line.dump().c_str());
   warn_if_doubtful(line, a.scan);
   return 0;
@@ -435,6 +518,22 @@ void add_fit_options(CLI::App* cmd, FitArgs& a) {
                   "their defaults); the flags above override it");
 }
 
+// The bake's settings (texture/bake_texture.h), on `fit` and `bake-texture`.
+void add_bake_options(CLI::App* cmd, texture::BakeOptions& bake, const std::string& size_flag) {
+  cmd->add_option(size_flag, bake.size, "Texture width and height in texels (16-16384)")
+      ->capture_default_str()
+      ->check(CLI::Range(16, 16384));
+  cmd->add_option("--texture-distance", bake.max_distance,
+                  "Farthest scan hit along the surface normal, in scan units (0: 1 % of the "
+                  "head's size)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  cmd->add_option("--texture-padding", bake.padding,
+                  "Texels of padding around each UV island (for mip-maps)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 256));
+}
+
 }  // namespace
 
 void register_fit(CLI::App& app, Action& action) {
@@ -458,7 +557,31 @@ void register_fit(CLI::App& app, Action& action) {
   cmd->add_option("--landmarks-out", a.landmarks_out,
                   "The fitted face's iBUG-68 landmarks as a landmark file (to check, correct and "
                   "fit again with --landmarks)");
+  cmd->add_option("--texture-out", a.texture_out,
+                  "The scan's colour (OBJ MTL texture or PLY vertex colours) baked onto the "
+                  "head's skin UV layout, as PNG; a .glb output then wears it");
+  add_bake_options(cmd, a.bake, "--texture-size");
   cmd->callback([&action] { action = [] { return run_fit(a); }; });
+
+  static FitArgs t;
+  t.out_flag = "--head-out";
+  t.texture_flag = "--out";
+  auto* bake = app.add_subcommand(
+      "bake-texture",
+      "Fit a scan and bake its colour (OBJ MTL texture, PNG or JPEG; PLY vertex colours) onto "
+      "the head's ICT skin UV layout, as PNG");
+  add_fit_options(bake, t);
+  bake->add_option("--scan", t.scan, "Scan with colour: an OBJ with an MTL map_Kd image, or a "
+                                     "PLY with vertex colours")
+      ->required();
+  bake->add_option("--landmarks", t.landmarks, "Landmark file: lines 'INDEX X Y Z' (iBUG-68)");
+  bake->add_option("--out", t.texture_out, "The texture (.png)")->required();
+  add_bake_options(bake, t.bake, "--size");
+  bake->add_option("--head-out", t.out,
+                   "Also the fitted head: .glb (the neutral whole head wearing the texture, with "
+                   "the keys as morph targets), or .obj, .ply, .stl");
+  bake->add_option("--report", t.report, "JSON report of the fit, with the bake's figures");
+  bake->callback([&action] { action = [] { return run_fit(t); }; });
 
   static BatchArgs b;
   auto* batch = app.add_subcommand(

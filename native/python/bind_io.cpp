@@ -93,6 +93,22 @@ void bind_mesh(py::module_& m) {
             mesh = std::move(changed);
           },
           "(n, 3) float64 per-vertex normals, or (0, 3) when the file had none")
+      .def_property(
+          "colours", [](const io::Mesh& mesh) -> const Eigen::MatrixX3d& { return mesh.colours; },
+          [](io::Mesh& mesh, const py::object& value) {
+            io::Mesh changed = mesh;
+            changed.colours = to_double_matrix<3>(value, "colours");
+            io::validate_mesh(changed, "Mesh");
+            mesh = std::move(changed);
+          },
+          "(n, 3) float64 per-vertex colours in 0-1 (PLY red/green/blue, OBJ v x y z r g b), or "
+          "(0, 3) when the file had none")
+      .def_readonly("texcoords", &io::Mesh::texcoords, "(t, 2) OBJ texture coordinates (vt)")
+      .def_readonly("face_texcoords", &io::Mesh::face_texcoords,
+                    "(f, 3) per triangle the corners' indices into texcoords (-1: none)")
+      .def_readonly("material_names", &io::Mesh::material_names, "OBJ usemtl names")
+      .def_readonly("face_materials", &io::Mesh::face_materials,
+                    "(f,) per triangle an index into material_names (-1: none)")
       .def("__repr__", [](const io::Mesh& mesh) {
         return "<Mesh " + std::to_string(mesh.vertices.rows()) + " vertices, " +
                std::to_string(mesh.faces.rows()) + " triangles, " +

@@ -309,4 +309,27 @@ nlohmann::json from_python(const py::handle& v, const std::string& what) {
               " is not an option value");
 }
 
+py::array_t<float> texel_image_array(const texture::TexelImage& image) {
+  py::array_t<float> out({py::ssize_t(image.height), py::ssize_t(image.width), py::ssize_t(3)});
+  std::copy(image.rgb.begin(), image.rgb.end(), out.mutable_data());
+  return out;
+}
+
+io::RgbImage rgb_image(const py::handle& obj, const std::string& what) {
+  const py::array a = numpy_array(obj, what);
+  if (a.ndim() != 3 || a.shape(2) != 3 || a.shape(0) < 1 || a.shape(1) < 1)
+    throw Error(what + " must be an (H, W, 3) image, got " + shape_of(a));
+  io::RgbImage image(static_cast<int>(a.shape(1)), static_cast<int>(a.shape(0)));
+  if (py::isinstance<py::array_t<uint8_t>>(a)) {
+    const auto pixels = py::array_t<uint8_t, py::array::c_style | py::array::forcecast>::ensure(a);
+    std::copy(pixels.data(), pixels.data() + pixels.size(), image.pixels.begin());
+  } else {
+    const auto pixels = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(a);
+    if (!pixels) throw Error(what + " must hold numbers");
+    for (py::ssize_t i = 0; i < pixels.size(); ++i)
+      image.pixels[i] = static_cast<uint8_t>(std::lround(std::clamp(pixels.data()[i], 0.0, 1.0) * 255));
+  }
+  return image;
+}
+
 }  // namespace tsplinemm::python

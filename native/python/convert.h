@@ -14,7 +14,9 @@
 #include <string>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/io/png_image.h"
 #include "tsplinemm/registration/similarity.h"
+#include "tsplinemm/texture/fill_texels.h"
 
 namespace tsplinemm::python {
 namespace py = pybind11;
@@ -146,6 +148,12 @@ Eigen::Matrix<int, Eigen::Dynamic, Columns> to_int_matrix(const py::handle& valu
 
 /// A JSON value as dict / list / str / bool / int / float / None.
 py::object to_python(const nlohmann::json& value);
+
+/// A baked texture as a (H, W, 3) float32 array (row 0 at the top, colours 0-1).
+py::array_t<float> texel_image_array(const texture::TexelImage& image);
+
+/// An (H, W, 3) uint8 array (or float 0-1) as an 8-bit RGB image.
+io::RgbImage rgb_image(const py::handle& obj, const std::string& what);
 /// Dicts, lists, tuples, numpy arrays and scalars as JSON; Error naming `what` for anything
 /// else.
 nlohmann::json from_python(const py::handle& value, const std::string& what);

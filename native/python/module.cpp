@@ -17,5 +17,6 @@ PYBIND11_MODULE(_tsplinemm, m) {
   tsplinemm::python::bind_fit_blocks(m);  // the registration options FitOptions nests
   tsplinemm::python::bind_fit(m);
   tsplinemm::python::bind_head(m);
+  tsplinemm::python::bind_texture(m);
   tsplinemm::python::bind_ibug(m);
 }

@@ -115,6 +115,25 @@ std::string gltf_binary(const PartMesh& mesh) {
   model.buffers.emplace_back();
   tinygltf::Node root;
   root.name = "head";
+  // The baked texture: the PNG's bytes in the buffer, one image, sampler and texture.
+  if (!mesh.base_colour_png.empty()) {
+    tinygltf::Image image;
+    image.name = "base_colour";
+    image.mimeType = "image/png";
+    image.bufferView =
+        add_view(model, mesh.base_colour_png.data(), mesh.base_colour_png.size(), 0);
+    model.images.push_back(image);
+    tinygltf::Sampler sampler;
+    sampler.magFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;
+    sampler.minFilter = TINYGLTF_TEXTURE_FILTER_LINEAR_MIPMAP_LINEAR;
+    // The bake pads its islands, not across the image's edges.
+    sampler.wrapS = sampler.wrapT = TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE;
+    model.samplers.push_back(sampler);
+    tinygltf::Texture texture;
+    texture.source = 0;
+    texture.sampler = 0;
+    model.textures.push_back(texture);
+  }
   // Deltas below this (1e-6 of the mesh's size) leave a part still.
   const double still =
       kStill * (mesh.vertices.colwise().maxCoeff() - mesh.vertices.colwise().minCoeff()).norm();
@@ -182,6 +201,12 @@ std::string gltf_binary(const PartMesh& mesh) {
       names.emplace_back(mesh.target_names[t]);
     }
     model.materials.push_back(material_for(mesh.part_names[part]));
+    const auto& textured = mesh.textured_parts;
+    if (!mesh.base_colour_png.empty() &&
+        std::find(textured.begin(), textured.end(), mesh.part_names[part]) != textured.end()) {
+      model.materials.back().pbrMetallicRoughness.baseColorTexture.index = 0;
+      model.materials.back().pbrMetallicRoughness.baseColorFactor = {1.0, 1.0, 1.0, 1.0};
+    }
     primitive.material = static_cast<int>(model.materials.size() - 1);
     tinygltf::Mesh gltf_mesh;
     gltf_mesh.name = mesh.part_names[part];

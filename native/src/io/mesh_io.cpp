@@ -103,6 +103,21 @@ void validate_mesh(const Mesh& mesh, const std::string& what) {
                 std::to_string(n) + " vertices");
   }
   if (!mesh.normals.allFinite()) throw Error(what + ": normals contain non-finite values");
+  if (mesh.colours.rows() != 0 && (mesh.colours.rows() != n || !mesh.colours.allFinite())) {
+    throw Error(what + ": needs one finite colour per vertex (" +
+                std::to_string(mesh.colours.rows()) + " for " + std::to_string(n) + " vertices)");
+  }
+  if (mesh.face_texcoords.size() > 0 &&
+      (mesh.face_texcoords.rows() != mesh.faces.rows() || mesh.face_texcoords.cols() != 3 ||
+       mesh.face_texcoords.minCoeff() < -1 ||
+       mesh.face_texcoords.maxCoeff() >= mesh.texcoords.rows() || !mesh.texcoords.allFinite())) {
+    throw Error(what + ": texture coordinate indices must be F x 3, -1 or in range");
+  }
+  if (mesh.face_materials.size() > 0 &&
+      (mesh.face_materials.size() != mesh.faces.rows() || mesh.face_materials.minCoeff() < -1 ||
+       mesh.face_materials.maxCoeff() >= static_cast<int>(mesh.material_names.size()))) {
+    throw Error(what + ": material indices must be one per triangle, -1 or in range");
+  }
   if (mesh.faces.rows() > 0 && mesh.faces.cols() != 3) {
     throw Error(what + ": faces must be F x 3 triangles, got " + std::to_string(mesh.faces.cols()) +
                 " columns");

@@ -93,8 +93,16 @@ constexpr std::array<ObjChar, 256> kObjChars = [] {
   return classes;
 }();
 
+// What the pass keeps of the lines it turns into comments: the mtllib files, the usemtl names
+// and the material of each f line (an index into names, -1 before any usemtl).
+struct ObjMaterials {
+  std::vector<std::string> libraries, names;
+  std::vector<int> face_material;
+};
+
 // The pass described above, in place. `path` only names the source in messages.
-void prepare_obj_text(std::string* text_in, const std::string& path) {
+void prepare_obj_text(std::string* text_in, const std::string& path, ObjMaterials* materials) {
+  int current_material = -1;
   std::string& text = *text_in;
   int64_t vertex_count = 0, normal_count = 0, texcoord_count = 0;
   // Faces that refer to a vertex not read yet (allowed: it may come later), as line and greatest
@@ -170,6 +178,18 @@ void prepare_obj_text(std::string* text_in, const std::string& path) {
     const std::string_view keyword = fields[0];
     const bool has_numbers = keyword == "v" || keyword == "vn" || keyword == "vt";
     if (!has_numbers && keyword != "f") {
+      if ((keyword == "mtllib" || keyword == "usemtl") && fields.size() > 1) {
+        // The rest of the line: a file or material name may hold spaces.
+        const std::string rest(fields[1].data(),
+                               fields.back().data() + fields.back().size() - fields[1].data());
+        if (keyword == "mtllib") {
+          materials->libraries.push_back(rest);
+        } else {
+          const auto known = std::find(materials->names.begin(), materials->names.end(), rest);
+          current_material = static_cast<int>(known - materials->names.begin());
+          if (known == materials->names.end()) materials->names.push_back(rest);
+        }
+      }
       text[keyword.data() - text.data()] = '#';
       continue;
     }
@@ -216,6 +236,7 @@ void prepare_obj_text(std::string* text_in, const std::string& path) {
     }
 
     if (count < 3) throw fail("OBJ face with fewer than 3 corners (a face needs at least 3)");
+    materials->face_material.push_back(current_material);
     int64_t greatest = 0;
     for (size_t k = 1; k < fields.size(); ++k) {
       const std::string_view corner = fields[k];
@@ -248,7 +269,8 @@ void prepare_obj_text(std::string* text_in, const std::string& path) {
 // `path` only names the source in messages.
 Mesh parse_obj(std::string_view bytes, const std::string& path) {
   std::string text(strip_utf8_bom(bytes));
-  prepare_obj_text(&text, path);
+  ObjMaterials obj_materials;
+  prepare_obj_text(&text, path, &obj_materials);
   // tinyobjloader reads a stream: one over `text` itself, where ObjReader::ParseFromString would
   // copy the text into a std::stringbuf first.
   struct TextBuffer : std::streambuf {
@@ -295,6 +317,10 @@ Mesh parse_obj(std::string_view bytes, const std::string& path) {
 
   FaceCollector faces(&mesh);
   std::vector<int64_t> corners;
+  // Per triangle (fan order, as FaceCollector splits faces): corner texcoords and material.
+  const int texcoord_count = static_cast<int>(attrib.texcoords.size() / 2);
+  std::vector<int> triangle_texcoords, triangle_materials;
+  std::vector<int> corner_texcoords;
   uint64_t face = 0;
   for (const tinyobj::shape_t& shape : shapes) {
     size_t offset = 0;
@@ -304,9 +330,14 @@ Mesh parse_obj(std::string_view bytes, const std::string& path) {
         throw Error("'" + path + "': OBJ face " + std::to_string(face) + " is incomplete");
       }
       corners.resize(corner_count);
+      corner_texcoords.resize(corner_count);
       for (size_t k = 0; k < corner_count; ++k) {
         const tinyobj::index_t& index = shape.mesh.indices[offset + k];
         corners[k] = index.vertex_index;
+        corner_texcoords[k] =
+            index.texcoord_index >= 0 && index.texcoord_index < texcoord_count
+                ? index.texcoord_index
+                : -1;
         if (index.normal_index < 0 || index.normal_index >= normal_count) {
           every_corner_has_normal = false;
         } else if (index.vertex_index >= 0 && index.vertex_index < vertex_count) {
@@ -316,11 +347,41 @@ Mesh parse_obj(std::string_view bytes, const std::string& path) {
         }
       }
       faces.add(corners.data(), static_cast<int64_t>(corner_count), vertex_count, face, path);
+      const int material =
+          face < obj_materials.face_material.size() ? obj_materials.face_material[face] : -1;
+      for (size_t k = 1; k + 1 < corner_count; ++k) {
+        triangle_texcoords.insert(triangle_texcoords.end(),
+                                  {corner_texcoords[0], corner_texcoords[k], corner_texcoords[k + 1]});
+        triangle_materials.push_back(material);
+      }
       offset += corner_count;
       ++face;
     }
   }
   faces.finish();
+  if (texcoord_count > 0) {
+    mesh.texcoords = Eigen::Map<const Eigen::Matrix<tinyobj::real_t, Eigen::Dynamic, 2,
+                                                    Eigen::RowMajor>>(attrib.texcoords.data(),
+                                                                      texcoord_count, 2)
+                         .cast<double>();
+    mesh.face_texcoords = Eigen::Map<const Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>>(
+        triangle_texcoords.data(), static_cast<Eigen::Index>(triangle_materials.size()), 3);
+  }
+  if (!obj_materials.names.empty()) {
+    mesh.material_names = obj_materials.names;
+    mesh.face_materials = Eigen::Map<const Eigen::VectorXi>(
+        triangle_materials.data(), static_cast<Eigen::Index>(triangle_materials.size()));
+  }
+  mesh.material_libraries = obj_materials.libraries;
+  // `v x y z r g b` on every line (0-1; files written with 0-255 are scaled).
+  if (vertex_count > 0 && attrib.colors.size() == attrib.vertices.size()) {
+    mesh.colours =
+        Eigen::Map<const Eigen::Matrix<tinyobj::real_t, Eigen::Dynamic, 3, Eigen::RowMajor>>(
+            attrib.colors.data(), vertex_count, 3)
+            .cast<double>();
+    if (mesh.colours.maxCoeff() > 1.0) mesh.colours /= 255.0;
+    mesh.colours = mesh.colours.cwiseMax(0.0).cwiseMin(1.0);
+  }
   if (every_corner_has_normal && face > 0) {
     mesh.normals = std::move(normals);
   } else if (face == 0 && normal_count == vertex_count && vertex_count > 0) {

@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -219,8 +220,20 @@ struct PlyLayout {
   const PlyElement* vertex = nullptr;
   const PlyElement* face = nullptr;
   int x = -1, y = -1, z = -1, nx = -1, ny = -1, nz = -1;  // vertex property indices
-  int face_indices = -1;                                  // face list property index
+  int red = -1, green = -1, blue = -1;                    // vertex colour property indices
+  double colour_scale = 1;  // 1/255 for uchar colours, 1/65535 for ushort, 1 for float
+  int face_indices = -1;    // face list property index
 };
+
+// Reads the vertex colour of `row` from its three values (scaled to 0-1, clamped).
+void set_colour(Mesh* mesh, const PlyLayout& layout, Eigen::Index row, double r, double g,
+                double b) {
+  const auto unit = [&](double v) {
+    v *= layout.colour_scale;
+    return std::isfinite(v) ? std::clamp(v, 0.0, 1.0) : 0.0;
+  };
+  mesh->colours.row(row) << unit(r), unit(g), unit(b);
+}
 
 // The fewest bytes one element item can take, counting 3 corners for the face index list (every
 // face needs them) and 0 items for other lists. Guards allocations against lying headers.
@@ -310,6 +323,7 @@ void read_ply_binary(std::string_view bytes, const PlyHeader& header, const PlyL
     if (is_vertex) {
       mesh->vertices.resize(static_cast<Eigen::Index>(element.count), 3);
       if (layout.nx >= 0) mesh->normals.resize(static_cast<Eigen::Index>(element.count), 3);
+      if (layout.red >= 0) mesh->colours.resize(static_cast<Eigen::Index>(element.count), 3);
     }
     if (is_face) {
       // A counting pass sizes the face matrices exactly (it reads only the list counts).
@@ -337,6 +351,9 @@ void read_ply_binary(std::string_view bytes, const PlyHeader& header, const PlyL
         mesh->vertices.row(row) << value(layout.x), value(layout.y), value(layout.z);
         if (layout.nx >= 0) {
           mesh->normals.row(row) << value(layout.nx), value(layout.ny), value(layout.nz);
+        }
+        if (layout.red >= 0) {
+          set_colour(mesh, layout, row, value(layout.red), value(layout.green), value(layout.blue));
         }
       } else if (is_face) {
         const auto [items, count] = list_at[face_list];
@@ -423,6 +440,7 @@ void read_ply_ascii(std::string_view bytes, const PlyHeader& header, const PlyLa
     if (is_vertex) {
       mesh->vertices.resize(static_cast<Eigen::Index>(element.count), 3);
       if (layout.nx >= 0) mesh->normals.resize(static_cast<Eigen::Index>(element.count), 3);
+      if (layout.red >= 0) mesh->colours.resize(static_cast<Eigen::Index>(element.count), 3);
     }
     scalars.assign(element.properties.size(), 0.0);
 
@@ -455,6 +473,10 @@ void read_ply_ascii(std::string_view bytes, const PlyHeader& header, const PlyLa
         mesh->vertices.row(row) << scalars[layout.x], scalars[layout.y], scalars[layout.z];
         if (layout.nx >= 0) {
           mesh->normals.row(row) << scalars[layout.nx], scalars[layout.ny], scalars[layout.nz];
+        }
+        if (layout.red >= 0) {
+          set_colour(mesh, layout, row, scalars[layout.red], scalars[layout.green],
+                     scalars[layout.blue]);
         }
       } else if (is_face) {
         faces.add(corners.data(), static_cast<int64_t>(corners.size()),
@@ -498,6 +520,25 @@ Mesh parse_ply(std::string_view bytes, const std::string& path) {
   layout.ny = scalar("ny");
   layout.nz = scalar("nz");
   if (layout.nx < 0 || layout.ny < 0 || layout.nz < 0) layout.nx = layout.ny = layout.nz = -1;
+  // Vertex colours: red green blue (or diffuse_red ...; r g b), integers scaled by their range.
+  for (const char* prefix : {"", "diffuse_"}) {
+    if (layout.red >= 0) break;
+    layout.red = scalar((std::string(prefix) + "red").c_str());
+    layout.green = scalar((std::string(prefix) + "green").c_str());
+    layout.blue = scalar((std::string(prefix) + "blue").c_str());
+    if (layout.red < 0 || layout.green < 0 || layout.blue < 0) layout.red = -1;
+  }
+  if (layout.red < 0) {
+    layout.red = scalar("r"), layout.green = scalar("g"), layout.blue = scalar("b");
+    if (layout.red < 0 || layout.green < 0 || layout.blue < 0) layout.red = -1;
+  }
+  if (layout.red >= 0) {
+    const PlyType type = vertex_element->properties[layout.red].type;
+    layout.colour_scale = type == PlyType::kUint8 || type == PlyType::kInt8     ? 1.0 / 255
+                          : type == PlyType::kUint16 || type == PlyType::kInt16 ? 1.0 / 65535
+                          : is_integer_type(type)                              ? 1.0 / 255
+                                                                               : 1.0;
+  }
   if (face_element && face_element->count > 0) {
     int k = face_element->find("vertex_indices");
     if (k < 0) k = face_element->find("vertex_index");

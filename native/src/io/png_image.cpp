@@ -7,6 +7,7 @@
 #include <cstdio>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/io/files.h"
 
 namespace tsplinemm::io {
 
@@ -26,31 +27,32 @@ void RgbImage::disc(double x, double y, double radius, const uint8_t rgb[3]) {
         set(static_cast<int>(std::lround(x)) + dx, static_cast<int>(std::lround(y)) + dy, rgb);
 }
 
-void write_png(const std::string& path, const RgbImage& image) {
-  const std::string tmp = path + ".tmp-tsplinemm";
-  FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) throw Error("cannot write '" + path + "': is the folder there and writable?");
+std::string png_bytes(const RgbImage& image) {
+  std::string out;
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
   png_infop info = png ? png_create_info_struct(png) : nullptr;
   if (!png || !info || setjmp(png_jmpbuf(png))) {
     png_destroy_write_struct(&png, &info);
-    std::fclose(f);
-    std::remove(tmp.c_str());
-    throw Error("writing the PNG '" + path + "' failed");
+    throw Error("encoding a PNG image failed");
   }
-  png_init_io(png, f);
+  png_set_write_fn(
+      png, &out,
+      [](png_structp p, png_bytep data, png_size_t length) {
+        static_cast<std::string*>(png_get_io_ptr(p))->append(reinterpret_cast<char*>(data), length);
+      },
+      nullptr);
   png_set_IHDR(png, info, image.width, image.height, 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_write_info(png, info);
   for (int y = 0; y < image.height; ++y)
-    png_write_row(png, const_cast<png_bytep>(image.pixels.data() + 3 * y * image.width));
+    png_write_row(png, const_cast<png_bytep>(image.pixels.data() + 3 * size_t(y) * image.width));
   png_write_end(png, nullptr);
   png_destroy_write_struct(&png, &info);
-  const bool ok = std::fclose(f) == 0;
-  if (!ok || std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw Error("cannot move the PNG into place at '" + path + "'");
-  }
+  return out;
+}
+
+void write_png(const std::string& path, const RgbImage& image) {
+  write_file_atomically(path, png_bytes(image));
 }
 
 void heat_colour(double v, uint8_t rgb[3]) {

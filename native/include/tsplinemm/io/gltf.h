@@ -25,6 +25,10 @@ struct PartMesh {
   /// Morph targets: names and V x 3 position deltas.
   std::vector<std::string> target_names;
   std::vector<Eigen::MatrixX3d> target_deltas;
+  /// A PNG file's bytes, embedded as the base-colour texture (TEXCOORD_0) of the materials of
+  /// the parts named in `textured_parts`; empty: no texture.
+  std::string base_colour_png;
+  std::vector<std::string> textured_parts;
 };
 
 /// The .glb file's bytes (one scene, a root node "head" with one child node and mesh per part,

@@ -6,6 +6,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "tsplinemm/io/files.h"  // the writers are atomic (write_file_atomically)
 
@@ -24,6 +25,18 @@ struct Mesh {
   Eigen::MatrixX4i polygons;
   /// N x 3 per-vertex normals when the file has them; otherwise empty.
   Eigen::MatrixX3d normals;
+  /// N x 3 per-vertex colours in 0-1 when the file has them (PLY red/green/blue, scaled by the
+  /// integer type's range; OBJ `v x y z r g b`); otherwise empty.
+  Eigen::MatrixX3d colours;
+  /// T x 2 texture coordinates (OBJ `vt` u v, v up) and, per triangle of `faces`, the indices
+  /// of its corners' coordinates (F x 3, -1 where a corner has none). Both empty without `vt`.
+  Eigen::MatrixX2d texcoords;
+  Eigen::MatrixXi face_texcoords;
+  /// OBJ materials: the `mtllib` files as written (relative to the OBJ's folder; texture_files
+  /// in io/texture_files.h reads them), the `usemtl` names, and per triangle of `faces` an index
+  /// into `material_names` (-1: none). Empty for other formats.
+  std::vector<std::string> material_libraries, material_names;
+  Eigen::VectorXi face_materials;
 };
 
 /// Byte layout for write_ply.
@@ -85,7 +98,8 @@ std::optional<MeshFormat> mesh_format_of(const std::string& path);
 void write_mesh(const std::string& path, const Mesh& mesh);
 
 /// Checks a mesh's invariants: at least one vertex, finite coordinates, faces F x 3 with indices in
-/// range, polygons with 3 or 4 valid corners, normals empty or N x 3.
+/// range, polygons with 3 or 4 valid corners, normals and colours empty or N x 3, texture
+/// coordinate and material indices in range.
 /// @param mesh the mesh to check.
 /// @param what how to name the mesh in the error message, e.g. the file path.
 /// @throws tsplinemm::Error naming the first violation.

@@ -20,7 +20,10 @@ struct RgbImage {
   void disc(double x, double y, double radius, const uint8_t rgb[3]);
 };
 
-/// Writes the image as an 8-bit RGB PNG (libpng), atomically.
+/// The image as the bytes of an 8-bit RGB PNG (libpng).
+std::string png_bytes(const RgbImage& image);
+
+/// Writes png_bytes(image) atomically (io/files.h).
 void write_png(const std::string& path, const RgbImage& image);
 
 /// Colour map for heat maps: 0 -> dark blue, 0.5 -> green/yellow, 1 -> red (clamped).
