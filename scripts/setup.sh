@@ -16,6 +16,7 @@ PACKAGES=(
   libnanoflann-dev                         # KD-tree closest points
   libpng-dev                               # PNG pictures (shape-unit map, heat maps)
   libtinygltf-dev                          # glTF 2.0 output (fit --out head.glb)
+  libstb-dev                               # stb_image: a scan's texture (PNG, JPEG) for bake-texture
   libosd-dev libgtest-dev                  # OpenSubdiv oracle + C++ tests
   python3-pytest                           # the test suite
   python3-scipy                            # scipy.spatial.Delaunay: the scanner-like generated scans (tests/fit/scanner.py)

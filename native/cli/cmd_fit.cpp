@@ -37,7 +37,7 @@ namespace {
 
 struct FitArgs {
   std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report, options,
-      landmarks_out;
+                                      landmarks_out;
   std::string names = "arkit";  // the report's expression names (model/blendshape_names.h)
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false, whole_head = false;
@@ -312,7 +312,8 @@ int run_fit(const FitArgs& a) {
                  {a.texture_flag, a.texture_out, false}},
                 {{"--scan", a.scan}, {"--landmarks", a.landmarks}, {"--model", a.model}});
   if (!a.texture_out.empty() && !is_png_path(a.texture_out))
-    throw Error(a.texture_flag + " '" + a.texture_out + "': the texture is written as PNG (use .png)");
+    throw Error(a.texture_flag + " '" + a.texture_out +
+                "': the texture is written as PNG (use .png)");
   const model::Model m = model::load_model(a.model);
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) ||
                           io::is_glb_path(a.neutral_out) || !a.texture_out.empty();
@@ -324,13 +325,13 @@ int run_fit(const FitArgs& a) {
   const fit::FitOptions options = fit_options(a);
   // The scan is read while the model's operators are built (~1 s; reading a million-point OBJ
   // takes seconds too). A reading error surfaces once they are built, as before.
-  std::future<ScanInput> reading = std::async(std::launch::async, read_scan_input, a.scan,
-                                              a.landmarks, !a.texture_out.empty());
+  std::future<ScanInput> reading =
+      std::async(std::launch::async, read_scan_input, a.scan, a.landmarks, !a.texture_out.empty());
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const nlohmann::json line =
       fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report,
-                    a.landmarks_out, model::name_style_from_name(a.names), needs_head ? &rig : nullptr,
-                    a.whole_head, a.texture_out, a.bake);
+                    a.landmarks_out, model::name_style_from_name(a.names),
+                    needs_head ? &rig : nullptr, a.whole_head, a.texture_out, a.bake);
   std::printf("%s\n", line.dump().c_str());
   warn_if_doubtful(line, a.scan);
   return 0;
@@ -524,7 +525,7 @@ void add_bake_options(CLI::App* cmd, texture::BakeOptions& bake, const std::stri
       ->capture_default_str()
       ->check(CLI::Range(16, 16384));
   cmd->add_option("--texture-distance", bake.max_distance,
-                  "Farthest scan hit along the surface normal, in scan units (0: 1 % of the "
+                  "Farthest scan hit along the surface normal, in scan units (0: 0.5 % of the "
                   "head's size)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
@@ -571,8 +572,9 @@ void register_fit(CLI::App& app, Action& action) {
       "Fit a scan and bake its colour (OBJ MTL texture, PNG or JPEG; PLY vertex colours) onto "
       "the head's ICT skin UV layout, as PNG");
   add_fit_options(bake, t);
-  bake->add_option("--scan", t.scan, "Scan with colour: an OBJ with an MTL map_Kd image, or a "
-                                     "PLY with vertex colours")
+  bake->add_option("--scan", t.scan,
+                   "Scan with colour: an OBJ with an MTL map_Kd image, or a "
+                   "PLY with vertex colours")
       ->required();
   bake->add_option("--landmarks", t.landmarks, "Landmark file: lines 'INDEX X Y Z' (iBUG-68)");
   bake->add_option("--out", t.texture_out, "The texture (.png)")->required();

@@ -21,7 +21,8 @@ void bind_texture(py::module_& m) {
             out.push_back(py::none());
             continue;
           }
-          py::array_t<uint8_t> a({py::ssize_t(image.height), py::ssize_t(image.width), py::ssize_t(3)});
+          py::array_t<uint8_t> a(
+              {py::ssize_t(image.height), py::ssize_t(image.width), py::ssize_t(3)});
           std::copy(image.pixels.begin(), image.pixels.end(), a.mutable_data());
           out.push_back(std::move(a));
         }
@@ -93,7 +94,7 @@ void bind_texture(py::module_& m) {
       "(T, 2), OBJ convention (v up). scan: a Mesh with triangles and colours (vertex colours), "
       "or with texcoords and, in `textures`, one (H, W, 3) image per material "
       "(read_textures(path, scan); None for a material without). size: texels per side "
-      "(16-16384); max_distance: farthest hit along the normal in scan units (0: 1 % of the "
+      "(16-16384); max_distance: farthest hit along the normal in scan units (0: 0.5 % of the "
       "mesh's size); max_normal_angle: degrees; fill: push-pull fill of what the scan misses; "
       "padding: texels of dilation around the islands. Returns (image (size, size, 3) float32 "
       "0-1, row 0 at the top, report dict: texel counts, seam figures, ms, and state "

@@ -327,7 +327,8 @@ io::RgbImage rgb_image(const py::handle& obj, const std::string& what) {
     const auto pixels = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(a);
     if (!pixels) throw Error(what + " must hold numbers");
     for (py::ssize_t i = 0; i < pixels.size(); ++i)
-      image.pixels[i] = static_cast<uint8_t>(std::lround(std::clamp(pixels.data()[i], 0.0, 1.0) * 255));
+      image.pixels[i] =
+          static_cast<uint8_t>(std::lround(std::clamp(pixels.data()[i], 0.0, 1.0) * 255));
   }
   return image;
 }

@@ -120,8 +120,7 @@ std::string gltf_binary(const PartMesh& mesh) {
     tinygltf::Image image;
     image.name = "base_colour";
     image.mimeType = "image/png";
-    image.bufferView =
-        add_view(model, mesh.base_colour_png.data(), mesh.base_colour_png.size(), 0);
+    image.bufferView = add_view(model, mesh.base_colour_png.data(), mesh.base_colour_png.size(), 0);
     model.images.push_back(image);
     tinygltf::Sampler sampler;
     sampler.magFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;

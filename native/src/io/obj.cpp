@@ -334,10 +334,9 @@ Mesh parse_obj(std::string_view bytes, const std::string& path) {
       for (size_t k = 0; k < corner_count; ++k) {
         const tinyobj::index_t& index = shape.mesh.indices[offset + k];
         corners[k] = index.vertex_index;
-        corner_texcoords[k] =
-            index.texcoord_index >= 0 && index.texcoord_index < texcoord_count
-                ? index.texcoord_index
-                : -1;
+        corner_texcoords[k] = index.texcoord_index >= 0 && index.texcoord_index < texcoord_count
+                                  ? index.texcoord_index
+                                  : -1;
         if (index.normal_index < 0 || index.normal_index >= normal_count) {
           every_corner_has_normal = false;
         } else if (index.vertex_index >= 0 && index.vertex_index < vertex_count) {
@@ -350,8 +349,9 @@ Mesh parse_obj(std::string_view bytes, const std::string& path) {
       const int material =
           face < obj_materials.face_material.size() ? obj_materials.face_material[face] : -1;
       for (size_t k = 1; k + 1 < corner_count; ++k) {
-        triangle_texcoords.insert(triangle_texcoords.end(),
-                                  {corner_texcoords[0], corner_texcoords[k], corner_texcoords[k + 1]});
+        triangle_texcoords.insert(
+            triangle_texcoords.end(),
+            {corner_texcoords[0], corner_texcoords[k], corner_texcoords[k + 1]});
         triangle_materials.push_back(material);
       }
       offset += corner_count;
@@ -360,10 +360,10 @@ Mesh parse_obj(std::string_view bytes, const std::string& path) {
   }
   faces.finish();
   if (texcoord_count > 0) {
-    mesh.texcoords = Eigen::Map<const Eigen::Matrix<tinyobj::real_t, Eigen::Dynamic, 2,
-                                                    Eigen::RowMajor>>(attrib.texcoords.data(),
-                                                                      texcoord_count, 2)
-                         .cast<double>();
+    mesh.texcoords =
+        Eigen::Map<const Eigen::Matrix<tinyobj::real_t, Eigen::Dynamic, 2, Eigen::RowMajor>>(
+            attrib.texcoords.data(), texcoord_count, 2)
+            .cast<double>();
     mesh.face_texcoords = Eigen::Map<const Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>>(
         triangle_texcoords.data(), static_cast<Eigen::Index>(triangle_materials.size()), 3);
   }

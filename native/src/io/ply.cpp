@@ -536,8 +536,8 @@ Mesh parse_ply(std::string_view bytes, const std::string& path) {
     const PlyType type = vertex_element->properties[layout.red].type;
     layout.colour_scale = type == PlyType::kUint8 || type == PlyType::kInt8     ? 1.0 / 255
                           : type == PlyType::kUint16 || type == PlyType::kInt16 ? 1.0 / 65535
-                          : is_integer_type(type)                              ? 1.0 / 255
-                                                                               : 1.0;
+                          : is_integer_type(type)                               ? 1.0 / 255
+                                                                                : 1.0;
   }
   if (face_element && face_element->count > 0) {
     int k = face_element->find("vertex_indices");

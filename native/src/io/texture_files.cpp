@@ -34,8 +34,8 @@ namespace fs = std::filesystem;
 // The file name of a map_Kd line after its options (each with its number of arguments).
 std::string map_file(std::istringstream& line) {
   static const std::pair<const char*, int> kOptions[] = {
-      {"-blendu", 1}, {"-blendv", 1}, {"-bm", 1},   {"-boost", 1},   {"-cc", 1},
-      {"-clamp", 1},  {"-imfchan", 1}, {"-mm", 2},  {"-o", 3},       {"-s", 3},
+      {"-blendu", 1}, {"-blendv", 1},  {"-bm", 1},  {"-boost", 1}, {"-cc", 1},
+      {"-clamp", 1},  {"-imfchan", 1}, {"-mm", 2},  {"-o", 3},     {"-s", 3},
       {"-t", 3},      {"-texres", 1},  {"-type", 1}};
   std::string token;
   while (line >> token) {
@@ -75,8 +75,7 @@ std::vector<std::string> texture_files(const Mesh& mesh, const std::string& obj_
     try {
       bytes = read_file_bytes(mtl.string());
     } catch (const Error&) {
-      throw Error("cannot read '" + mtl.string() + "', the material library of '" + obj_path +
-                  "'");
+      throw Error("cannot read '" + mtl.string() + "', the material library of '" + obj_path + "'");
     }
     std::istringstream text{std::string(strip_utf8_bom(bytes))};
     int material = -1;
@@ -124,9 +123,9 @@ std::vector<RgbImage> read_textures(const Mesh& mesh, const std::string& obj_pat
 RgbImage read_image(const std::string& path) {
   const std::string bytes = read_file_bytes(path);
   int width = 0, height = 0, channels = 0;
-  stbi_uc* pixels = stbi_load_from_memory(reinterpret_cast<const stbi_uc*>(bytes.data()),
-                                          static_cast<int>(bytes.size()), &width, &height,
-                                          &channels, 3);
+  stbi_uc* pixels =
+      stbi_load_from_memory(reinterpret_cast<const stbi_uc*>(bytes.data()),
+                            static_cast<int>(bytes.size()), &width, &height, &channels, 3);
   if (!pixels) {
     throw Error("cannot read the image '" + path + "': " + stbi_failure_reason() +
                 " (PNG or JPEG expected)");

@@ -56,14 +56,18 @@ struct ScanSampler {
       for (Eigen::Index t = 0; t < f; ++t) {
         const Eigen::Vector3d a = corner(t, 0), b = corner(t, 1), c = corner(t, 2);
         for_cells(a.cwiseMin(b).cwiseMin(c), a.cwiseMax(b).cwiseMax(c), [&](int k) {
-          if (pass == 0) ++first[k + 1];
-          else listed[fill[k]++] = static_cast<int>(t);
+          if (pass == 0)
+            ++first[k + 1];
+          else
+            listed[fill[k]++] = static_cast<int>(t);
         });
       }
     }
   }
 
-  Eigen::Vector3d corner(Eigen::Index t, int k) const { return scan.vertices.row(scan.faces(t, k)); }
+  Eigen::Vector3d corner(Eigen::Index t, int k) const {
+    return scan.vertices.row(scan.faces(t, k));
+  }
 
   // Calls visit(cell index) for every cell the box [lo, hi] meets.
   template <typename Visit>
@@ -123,8 +127,8 @@ void check_inputs(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX4i& face
                   const io::Mesh& scan, const std::vector<io::RgbImage>& images,
                   const BakeOptions& options) {
   if (options.size < 16 || options.size > 16384)
-    throw Error("the texture size must be 16 to 16384 texels (got " +
-                std::to_string(options.size) + ")");
+    throw Error("the texture size must be 16 to 16384 texels (got " + std::to_string(options.size) +
+                ")");
   if (!(options.max_distance >= 0) || !std::isfinite(options.max_distance))
     throw Error("the bake's max_distance must be 0 (automatic) or positive");
   if (!(options.max_normal_angle >= 0 && options.max_normal_angle <= 180))
@@ -132,12 +136,14 @@ void check_inputs(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX4i& face
   if (options.padding < 0) throw Error("the bake's padding must be at least 0 texels");
   if (faces.rows() != face_uvs.rows() || vertices.rows() == 0 || !vertices.allFinite())
     throw Error("bake_texture: needs finite vertices and one UV row per face");
-  if (faces.rows() > 0 && (faces.leftCols<3>().minCoeff() < 0 || faces.maxCoeff() >= vertices.rows() ||
-                           face_uvs.maxCoeff() >= uvs.rows() || face_uvs.leftCols<3>().minCoeff() < 0))
+  if (faces.rows() > 0 &&
+      (faces.leftCols<3>().minCoeff() < 0 || faces.maxCoeff() >= vertices.rows() ||
+       face_uvs.maxCoeff() >= uvs.rows() || face_uvs.leftCols<3>().minCoeff() < 0))
     throw Error("bake_texture: face or UV indices out of range");
   if (scan.faces.rows() == 0)
-    throw Error("the scan has no triangles: a texture is baked from a mesh (a point cloud has no "
-                "surface to hit)");
+    throw Error(
+        "the scan has no triangles: a texture is baked from a mesh (a point cloud has no "
+        "surface to hit)");
   check_scan_colours(scan, images);
 }
 
@@ -145,8 +151,9 @@ void check_inputs(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX4i& face
 
 void check_scan_colours(const io::Mesh& scan, const std::vector<io::RgbImage>& images) {
   if (scan.colours.rows() != scan.vertices.rows() && !has_texture(scan, images))
-    throw Error("the scan has no colours: bake from a PLY with vertex colours or an OBJ whose "
-                "MTL names a map_Kd image");
+    throw Error(
+        "the scan has no colours: bake from a PLY with vertex colours or an OBJ whose "
+        "MTL names a map_Kd image");
 }
 
 namespace {
@@ -189,7 +196,8 @@ void measure_seams(const TexelImage& image, const Eigen::MatrixXi& triangles,
       double d = 0;
       for (int k = 0; k < 3; ++k) d = std::max(d, double(std::abs(c0[k] - c1[k])));
       report.seam_max = std::max(report.seam_max, d);
-      if (sampled(p0) && sampled(p1)) report.seam_max_sampled = std::max(report.seam_max_sampled, d);
+      if (sampled(p0) && sampled(p1))
+        report.seam_max_sampled = std::max(report.seam_max_sampled, d);
       total += d;
       ++points;
     }
@@ -227,7 +235,7 @@ BakeResult bake_texture(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX4i
       hi = hi.cwiseMax(vertices.row(triangles(t, k)).transpose());
     }
   const double distance =
-      options.max_distance > 0 ? options.max_distance : 0.01 * (hi - lo).norm();
+      options.max_distance > 0 ? options.max_distance : 0.005 * (hi - lo).norm();
   report.max_distance = distance;
   const double min_cos = std::cos(options.max_normal_angle * M_PI / 180);
 

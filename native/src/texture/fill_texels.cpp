@@ -11,7 +11,8 @@ struct Level {
   int width = 0, height = 0;
   std::vector<std::array<float, 3>> colour;
   std::vector<float> weight;
-  Level(int w, int h) : width(w), height(h), colour(size_t(w) * h, {0.f, 0.f, 0.f}), weight(size_t(w) * h, 0.f) {}
+  Level(int w, int h)
+      : width(w), height(h), colour(size_t(w) * h, {0.f, 0.f, 0.f}), weight(size_t(w) * h, 0.f) {}
 };
 
 // The 2 x 2 sum of the level below, weights capped at 1 (the colour scaled with them).

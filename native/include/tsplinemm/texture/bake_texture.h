@@ -18,7 +18,7 @@ namespace tsplinemm::texture {
 struct BakeOptions {
   /// Width and height of the texture in texels, 16..16384.
   int size = 2048;
-  /// Farthest scan hit along the normal, either side, in scan units; 0: 1 % of the baked
+  /// Farthest scan hit along the normal, either side, in scan units; 0: 0.5 % of the baked
   /// surface's bounding-box diagonal.
   double max_distance = 0;
   /// Scan triangles whose normal differs from the mesh's by more (degrees; either orientation,

@@ -17,7 +17,8 @@ struct TexelImage {
   std::vector<float> rgb;      ///< 3 per texel, 0-1
   std::vector<uint8_t> state;  ///< one State per texel
 
-  TexelImage(int w, int h) : width(w), height(h), rgb(3 * std::size_t(w) * h, 0.f), state(std::size_t(w) * h, kEmpty) {}
+  TexelImage(int w, int h)
+      : width(w), height(h), rgb(3 * std::size_t(w) * h, 0.f), state(std::size_t(w) * h, kEmpty) {}
 };
 
 /// Push-pull fill: each texel of `region` (one flag per texel) that is not kSampled takes a
