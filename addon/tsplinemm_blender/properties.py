@@ -104,8 +104,8 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
     key_names: EnumProperty(
         name="Key Names", default="ARKIT", update=_key_names_changed,
         items=[("ARKIT", "ARKit", "Apple ARKit's 52 blend shapes (eyeBlinkLeft, browInnerUp, cheekPuff, ...); "
-                                  "tongueOut is an empty key: ICT-FaceKit has no tongue-out shape and the face "
-                                  "has no tongue"),
+                                  "tongueOut is an empty key (face and head): ICT-FaceKit has no tongue-out "
+                                  "shape"),
                ("ICT", "ICT-FaceKit", "ICT-FaceKit's expressions with _L / _R sides (eyeBlink_L, "
                                       "browInnerUp_L + browInnerUp_R); no tongueOut"),
                ("CAPITALISED", "Capitalised", "ARKit's names capitalised, as Live Link Face and some engines "
