@@ -78,8 +78,10 @@ tsplinemm_layer(registration tsplinemm_geometry)
 tsplinemm_layer(fit tsplinemm_model tsplinemm_registration tsplinemm_geometry)
 # JSON forms of the fit's typed options and report (the CLI's files, the bindings' dicts).
 tsplinemm_layer(json tsplinemm_fit nlohmann_json::nlohmann_json)
+# One fit's files and the batch's scan list (what fit, fit-batch and the Dask entry write).
+tsplinemm_layer(batch tsplinemm_json)
 add_library(tsplinemm_all INTERFACE)
-target_link_libraries(tsplinemm_all INTERFACE tsplinemm_json tsplinemm_fit tsplinemm_registration tsplinemm_geometry
+target_link_libraries(tsplinemm_all INTERFACE tsplinemm_batch tsplinemm_json tsplinemm_fit tsplinemm_registration tsplinemm_geometry
                                               tsplinemm_model tsplinemm_io tsplinemm_param
                                               tsplinemm_spline)
 add_custom_target(check_layers ALL

@@ -23,6 +23,7 @@ ALLOWED = {
     "registration": {"core", "geometry"},
     "fit": {"core", "geometry", "registration", "spline", "model", "io"},
     "json": {"core", "geometry", "registration", "spline", "model", "io", "fit"},
+    "batch": {"core", "geometry", "registration", "spline", "model", "io", "fit", "json"},
 }
 INCLUDE = re.compile(r'^\s*#\s*include\s*"tsplinemm/([a-z_]+)/[^"]+"', re.M)
 

@@ -19,6 +19,7 @@ PACKAGES=(
   libosd-dev libgtest-dev                  # OpenSubdiv oracle + C++ tests
   python3-pytest                           # the test suite
   python3-scipy                            # scipy.spatial.Delaunay: the scanner-like generated scans (tests/fit/scanner.py)
+  python3-distributed                      # Dask: fit-batch lists on a cluster (python/tsplinemm_dask, docs/batches.md)
   blender                                  # the add-on and its background-mode tests
   xvfb xauth                               # a virtual X display (xvfb-run) for the add-on test in a real window
 )

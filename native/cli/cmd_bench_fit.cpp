@@ -12,13 +12,14 @@
 #include <random>
 
 #include "commands.h"
+#include "tsplinemm/batch/fit_files.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/ibug.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
-#include "tsplinemm/json/fit_json.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/json/fit_json.h"
 #include "tsplinemm/model/model_file.h"
 #include "tsplinemm/spline/basis.h"
 
@@ -205,7 +206,7 @@ int run_bench_fit(const BenchFitArgs& a) {
   }
   out["runs"] = runs;
   out["peak_rss_mb"] = peak_rss_mb();
-  out["huge_pages"] = on_huge_pages();
+  out["huge_pages"] = batch::on_huge_pages();
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
 }

@@ -7,24 +7,23 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <future>
-#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
-#include <sstream>
 #include <thread>
 
 #include "commands.h"
+#include "tsplinemm/batch/batch_list.h"
+#include "tsplinemm/batch/fit_files.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
 #include "tsplinemm/fit/whole_head.h"
+#include "tsplinemm/io/files.h"
 #include "tsplinemm/io/gltf.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
-#include "tsplinemm/io/text.h"
 #include "tsplinemm/json/fit_json.h"
 #include "tsplinemm/model/blendshape_names.h"
 #include "tsplinemm/model/model_file.h"
@@ -34,7 +33,7 @@ namespace {
 
 struct FitArgs {
   std::string model, scan, landmarks, method = "tsmm-ref", out, neutral_out, report, options,
-      landmarks_out;
+                                      landmarks_out;
   std::string names = "arkit";  // the report's expression names (model/blendshape_names.h)
   std::vector<double> up{0, 1, 0}, forward{0, 0, 1};
   bool identity_only = false, whole_head = false;
@@ -53,61 +52,6 @@ struct BatchArgs {
   bool write_landmarks = false;  // <name>_landmarks.txt per scan
 };
 
-io::Mesh face_mesh(const model::Model& m, const Eigen::MatrixX3d& vertices) {
-  io::Mesh mesh;
-  mesh.vertices = vertices;
-  mesh.polygons = m.template_faces;
-  mesh.faces = io::triangulate_polygons(m.template_faces);
-  return mesh;
-}
-
-// The whole head as OBJ/PLY/STL: the face as face_mesh writes it, the other parts after it.
-io::Mesh head_mesh(const model::Model& m, const model::HeadParts& parts,
-                   const Eigen::MatrixX3d& vertices) {
-  io::Mesh mesh;
-  mesh.vertices = vertices;
-  const Eigen::Index face_faces = m.template_faces.rows(),
-                     part_faces = parts.faces.rows() - parts.face_begin[1];
-  mesh.polygons.resize(face_faces + part_faces, 4);
-  mesh.polygons << m.template_faces, parts.faces.bottomRows(part_faces);
-  mesh.faces = io::triangulate_polygons(mesh.polygons);
-  return mesh;
-}
-
-// The whole head as glTF: ICT's parts and UVs, the keys as morph targets.
-io::PartMesh head_part_mesh(const model::Model& m, const model::HeadParts& parts,
-                            const fit::HeadMesh& head, model::NameStyle names) {
-  io::PartMesh mesh;
-  mesh.vertices = head.vertices;
-  mesh.faces = parts.faces;
-  mesh.face_uvs = parts.face_uvs;
-  mesh.uvs = parts.uvs;
-  mesh.part_names = parts.names;
-  mesh.part_face_begin = parts.face_begin;
-  // The keys as the add-on names them (model/blendshape_names.h): an ARKit key of two ICT
-  // halves moves both, tongueOut (no expression) is an empty target.
-  for (const model::BlendShapeKey& key : model::blendshape_keys(m.expression_names, names)) {
-    Eigen::MatrixX3d delta = Eigen::MatrixX3d::Zero(head.vertices.rows(), 3);
-    for (int e : key.expressions) delta += head.expression_deltas[e];
-    mesh.target_names.push_back(key.name);
-    mesh.target_deltas.push_back(std::move(delta));
-  }
-  return mesh;
-}
-
-// Writes one fit output: a .glb holds the neutral whole head with its keys; OBJ/PLY/STL the face
-// (and, with --whole-head, the other parts after it) of `face`'s pose.
-void write_fit_mesh(const std::string& path, const model::Model& m, const fit::HeadRig* rig,
-                    const fit::HeadMesh* head, const Eigen::MatrixX3d& face,
-                    const Eigen::MatrixX3d* head_vertices, model::NameStyle names) {
-  if (io::is_glb_path(path))
-    io::write_glb(path, head_part_mesh(m, rig->parts, *head, names));
-  else if (head_vertices)
-    io::write_mesh(path, head_mesh(m, rig->parts, *head_vertices));
-  else
-    io::write_mesh(path, face_mesh(m, face));
-}
-
 bool given(const CLI::Option* option) {
   return option && option->count() > 0;
 }
@@ -115,30 +59,15 @@ bool given(const CLI::Option* option) {
 // The fit's options: the --options file's (FitOptions field names, json/fit_json.h), then the
 // flags given on the command line (the flags' defaults are FitOptions' own).
 fit::FitOptions fit_options(const FitArgs& a) {
-  fit::FitOptions options;
-  nlohmann::json file = nlohmann::json::object();
-  if (!a.options.empty()) {
-    const std::string bytes = io::read_file_bytes(a.options);
-    file = nlohmann::json::parse(std::string(io::strip_utf8_bom(bytes)), nullptr, false);
-    if (file.is_discarded()) throw Error(a.options + ": not valid JSON");
-    json::read_options(file, options);
-  }
-  if (given(a.method_option) || !file.contains("method"))
-    options.method = fit::fit_method_from_name(a.method);
-  if (given(a.up_option)) options.alignment.up = Eigen::Vector3d(a.up[0], a.up[1], a.up[2]);
-  if (given(a.forward_option))
-    options.alignment.forward = Eigen::Vector3d(a.forward[0], a.forward[1], a.forward[2]);
-  if (given(a.identity_option)) options.expressions = false;
-  if (given(a.detail_rounds_option)) options.detail_rounds = a.detail_rounds;
-  if (given(a.mirror_weight_option)) options.targets.mirror_weight = a.mirror_weight;
-  // Not told the axes: other common conventions are tried when the default finds no face.
-  const nlohmann::json alignment = file.value("alignment", nlohmann::json::object());
-  if (!alignment.is_object() || !alignment.contains("try_common_axes"))
-    options.alignment.try_common_axes =
-        !given(a.up_option) && !given(a.forward_option) &&
-        !(alignment.is_object() && (alignment.contains("up") || alignment.contains("forward")));
-  fit::validate(options);
-  return options;
+  nlohmann::json flags = nlohmann::json::object();
+  if (given(a.method_option)) flags["method"] = a.method;
+  if (given(a.up_option)) flags["alignment"]["up"] = a.up;
+  if (given(a.forward_option)) flags["alignment"]["forward"] = a.forward;
+  if (given(a.identity_option)) flags["expressions"] = false;
+  if (given(a.detail_rounds_option)) flags["detail_rounds"] = a.detail_rounds;
+  if (given(a.mirror_weight_option)) flags["targets"]["mirror_weight"] = a.mirror_weight;
+  return json::command_line_options(
+      a.options.empty() ? nlohmann::json::object() : json::read_options_file(a.options), flags);
 }
 
 // A scan and its landmarks as read from their files.
@@ -165,52 +94,9 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
                              bool whole_head = false) {
   const fit::FitResult result =
       fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
-  const fit::HeadRig* rig = head_rig ? &head_rig->get() : nullptr;
-  // The whole head (rig given): the neutral head with its keys, and the fitted pose's head.
-  std::optional<fit::HeadMesh> head;
-  std::optional<Eigen::MatrixX3d> fitted_head;
-  if (rig) {
-    head = fit::whole_head(*rig, result.neutral, result.model_to_scan);
-    if (whole_head) {
-      // The fitted expression's weights per key: β averaged over the shape units.
-      const Eigen::VectorXd weights = result.expression.rows() == m.expression_modes()
-                                          ? Eigen::VectorXd(result.expression.rowwise().mean())
-                                          : Eigen::VectorXd::Zero(m.expression_modes());
-      fitted_head = fit::pose_head(*rig, *head, result.fitted, weights);
-    }
-  }
-  nlohmann::json report = json::to_json(result.report);
-  report["expressions"] = json::expression_weights_json(result.report, m.expression_names, names);
-  report["output"] = out;
-  report["huge_pages"] = on_huge_pages();  // the run's memory setting (main.cpp), with its times
-  // Each file is atomic; should a later one fail (disk full), the earlier ones of this scan go
-  // too, so a scan leaves all of its files or none.
-  std::vector<std::string> written;
-  try {
-    write_fit_mesh(out, m, rig, head ? &*head : nullptr, result.fitted,
-                   fitted_head ? &*fitted_head : nullptr, names);
-    written.push_back(out);
-    if (!neutral_out.empty()) {
-      write_fit_mesh(neutral_out, m, rig, head ? &*head : nullptr, result.neutral,
-                     whole_head ? &head->vertices : nullptr, names);
-      written.push_back(neutral_out);
-    }
-    if (!landmarks_out.empty()) {
-      io::write_landmarks(landmarks_out, result.report.landmarks);
-      written.push_back(landmarks_out);
-    }
-    if (!report_path.empty()) io::write_file_atomically(report_path, report.dump(2) + "\n");
-  } catch (...) {
-    for (const std::string& path : written) io::remove_written(path);
-    throw;
-  }
-  nlohmann::json line = {{"output", out},
-                         {"mean_distance", report["mean_distance"]},
-                         {"converged", report["converged"]},
-                         {"doubtful", result.report.reliability.doubtful},
-                         {"total_ms", report["stages"]["total_ms"]}};
-  if (result.report.reliability.doubtful) line["warnings"] = result.report.reliability.reasons;
-  return line;
+  batch::HeadOutputs head{head_rig ? &head_rig->get() : nullptr, whole_head};
+  return batch::write_fit_files(m, result, {out, neutral_out, report_path, landmarks_out}, names,
+                                head);
 }
 
 // One line on stderr for a fit that may be wrong (its outputs are written all the same).
@@ -244,77 +130,12 @@ int run_fit(const FitArgs& a) {
   std::future<ScanInput> reading =
       std::async(std::launch::async, read_scan_input, a.scan, a.landmarks);
   const fit::FitProblem problem = fit::make_fit_problem(m);
-  const nlohmann::json line =
-      fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report,
-                    a.landmarks_out, model::name_style_from_name(a.names), needs_head ? &rig : nullptr,
-                    a.whole_head);
+  const nlohmann::json line = fit_and_write(
+      m, problem, options, reading.get(), a.out, a.neutral_out, a.report, a.landmarks_out,
+      model::name_style_from_name(a.names), needs_head ? &rig : nullptr, a.whole_head);
   std::printf("%s\n", line.dump().c_str());
   warn_if_doubtful(line, a.scan);
   return 0;
-}
-
-struct BatchEntry {
-  std::string scan, landmarks, stem;
-};
-
-// The files fit-batch writes for a scan named `stem`, and the summary's name.
-std::vector<std::string> batch_outputs(const std::string& stem, bool landmarks) {
-  std::vector<std::string> files = {stem + ".obj", stem + "_neutral.obj", stem + ".json"};
-  if (landmarks) files.push_back(stem + "_landmarks.txt");
-  return files;
-}
-constexpr const char* kBatchSummary = "batch.json";
-
-// The list file: one scan per line, optionally followed by its landmark file (separated by a tab,
-// or by spaces when the paths have none); blank lines and '#' comments are skipped; relative
-// paths are relative to the list file's folder.
-std::vector<BatchEntry> read_batch_list(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw Error("cannot read the scan list '" + path + "'");
-  const std::filesystem::path base = std::filesystem::path(path).parent_path();
-  auto resolve = [&](const std::string& p) {
-    const std::filesystem::path q(p);
-    return (q.is_absolute() || base.empty() ? q : base / q).string();
-  };
-  std::vector<BatchEntry> entries;
-  std::map<std::string, int> outputs = {{kBatchSummary, 0}};  // file name -> line naming it
-  std::string line;
-  for (int number = 1; std::getline(in, line); ++number) {
-    if (number == 1) line = std::string(io::strip_utf8_bom(line));
-    if (const size_t hash = line.find('#'); hash != std::string::npos) line.erase(hash);
-    std::vector<std::string> fields;
-    if (line.find('\t') != std::string::npos) {
-      std::stringstream ss(line);
-      for (std::string f; std::getline(ss, f, '\t');) {
-        f.erase(0, f.find_first_not_of(" \r"));
-        f.erase(f.find_last_not_of(" \r") + 1);
-        if (!f.empty()) fields.push_back(f);
-      }
-    } else {
-      std::stringstream ss(line);
-      for (std::string f; ss >> f;) fields.push_back(f);
-    }
-    if (fields.empty()) continue;
-    if (fields.size() > 2)
-      throw Error(path + ":" + std::to_string(number) +
-                  ": expected 'SCAN [LANDMARKS]' (separate paths with spaces by a tab)");
-    BatchEntry e{resolve(fields[0]), fields.size() > 1 ? resolve(fields[1]) : "",
-                 std::filesystem::path(fields[0]).stem().string()};
-    // Outputs are named after the scan: two scans of the same name (or one named like another's
-    // neutral face, or like the summary) would overwrite each other.
-    for (const std::string& name : batch_outputs(e.stem, true)) {
-      const auto [it, inserted] = outputs.emplace(name, number);
-      if (!inserted)
-        throw Error(path + ":" + std::to_string(number) + ": the output '" + name + "' of scan '" +
-                    fields[0] + "' is also " +
-                    (it->second ? "an output of line " + std::to_string(it->second)
-                                : std::string("the batch summary")) +
-                    " (outputs are named after the scan)");
-    }
-    entries.push_back(std::move(e));
-  }
-  if (entries.empty()) throw Error("the scan list '" + path + "' names no scan");
-  return entries;
 }
 
 // Fits every scan of the list with one model set-up, `jobs` scans at a time (each fit uses its
@@ -322,20 +143,20 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
 // written); the exit code is 2 when any failed.
 int run_fit_batch(const BatchArgs& a) {
   const auto start = Clock::now();
-  const std::vector<BatchEntry> entries = read_batch_list(a.list);
+  const std::vector<batch::BatchEntry> entries = batch::read_batch_list(a.list);
   const std::filesystem::path dir(a.out_dir);
   // No output may be a scan or landmark file of the list (a list in the output folder naming
   // scans there), the list or the model. Checked before the folder is made, so a refusal leaves
   // nothing; a folder that is not there yet holds no input to overwrite.
   std::vector<std::pair<std::string, std::string>> inputs = {{"--list", a.list},
                                                              {"--model", a.fit.model}};
-  for (const BatchEntry& e : entries) {
+  for (const batch::BatchEntry& e : entries) {
     inputs.emplace_back("scan", e.scan);
     inputs.emplace_back("landmark", e.landmarks);
   }
-  std::vector<OutputFile> outputs = {{"the batch summary", (dir / kBatchSummary).string()}};
-  for (const BatchEntry& e : entries)
-    for (const std::string& name : batch_outputs(e.stem, a.write_landmarks))
+  std::vector<OutputFile> outputs = {{"the batch summary", (dir / batch::kBatchSummary).string()}};
+  for (const batch::BatchEntry& e : entries)
+    for (const std::string& name : batch::batch_outputs(e.stem, a.write_landmarks))
       outputs.push_back({"an output of scan '" + e.scan + "'", (dir / name).string()});
   std::error_code ec;
   if (std::filesystem::is_directory(dir, ec)) check_outputs(outputs, inputs);
@@ -355,15 +176,15 @@ int run_fit_batch(const BatchArgs& a) {
   auto worker = [&] {
     omp_set_num_threads(threads_per_fit);
     for (size_t k; (k = next++) < entries.size();) {
-      const BatchEntry& e = entries[k];
+      const batch::BatchEntry& e = entries[k];
       nlohmann::json line;
       try {
-        const std::vector<std::string> files = batch_outputs(e.stem, a.write_landmarks);
-        line = fit_and_write(m, problem, options, read_scan_input(e.scan, e.landmarks),
-                             (dir / files[0]).string(), (dir / files[1]).string(),
-                             (dir / files[2]).string(),
-                             a.write_landmarks ? (dir / files[3]).string() : std::string(),
-                             model::name_style_from_name(a.fit.names));
+        const std::vector<std::string> files = batch::batch_outputs(e.stem, a.write_landmarks);
+        line = batch::fit_scan_files(
+            problem, e.scan, e.landmarks, options,
+            {(dir / files[0]).string(), (dir / files[1]).string(), (dir / files[2]).string(),
+             a.write_landmarks ? (dir / files[3]).string() : std::string()},
+            model::name_style_from_name(a.fit.names));
         line["ok"] = true;
       } catch (const std::bad_alloc&) {
         line = {{"ok", false}, {"error", "out of memory"}};
@@ -395,7 +216,7 @@ int run_fit_batch(const BatchArgs& a) {
       {"scans", results},          {"fitted", static_cast<long>(results.size()) - failed},
       {"failed", failed},          {"doubtful", doubtful},
       {"wall_ms", ms_since(start)}};
-  io::write_file_atomically((dir / kBatchSummary).string(), summary.dump(2) + "\n");
+  io::write_file_atomically((dir / batch::kBatchSummary).string(), summary.dump(2) + "\n");
   return failed ? 2 : 0;
 }
 

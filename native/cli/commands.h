@@ -23,10 +23,6 @@ void register_model_commands(CLI::App& app, Action& action);
 /// `fit-options` (every fit option and its default).
 void register_fit(CLI::App& app, Action& action);
 
-/// Whether this process asked glibc for transparent huge pages (main.cpp restarts the command
-/// with GLIBC_TUNABLES=glibc.malloc.hugetlb=1 unless TSPLINEMM_HUGEPAGES=0).
-bool on_huge_pages();
-
 /// A file a command will write: the flag that names it and its path.
 struct OutputFile {
   std::string flag, path;

@@ -45,13 +45,6 @@ void restart_on_huge_pages(char** argv) {
 
 }  // namespace
 
-namespace tsplinemm::cli {
-bool on_huge_pages() {
-  const char* tunables = std::getenv("GLIBC_TUNABLES");
-  return tunables && std::string(tunables).find("glibc.malloc.hugetlb=1") != std::string::npos;
-}
-}  // namespace tsplinemm::cli
-
 int main(int argc, char** argv) {
   restart_on_huge_pages(argv);
   // Keep freed blocks up to 32 MB in the heap instead of returning them to the kernel, so the

@@ -10,6 +10,7 @@
 
 #include "bindings.h"
 #include "convert.h"
+#include "tsplinemm/batch/fit_files.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/expression_weights.h"
 #include "tsplinemm/fit/fit_scan.h"
@@ -214,7 +215,31 @@ void bind_fit(py::module_& m) {
           "Returns a dict: fitted, neutral (template vertices in the scan frame), "
           "vertex_distance,\n"
           "vertex_weight, coefficients, control points, model_to_scan, converged, report\n"
-          "(its 'expressions': the weights by ARKit name), expression_weights (model order).");
+          "(its 'expressions': the weights by ARKit name), expression_weights (model order).")
+      .def(
+          "fit_files",
+          [](Fitter& self, const std::string& scan, const std::string& out,
+             const std::string& landmarks, const std::string& neutral_out,
+             const std::string& report, const std::string& landmarks_out, py::object options,
+             const std::string& names, const std::string& report_output) {
+            const fit::FitOptions o = options_from(options);
+            const model::NameStyle style = model::name_style_from_name(names);
+            nlohmann::json line;
+            {
+              py::gil_scoped_release release;
+              line = batch::fit_scan_files(self.problem, scan, landmarks, o,
+                                           {out, neutral_out, report, landmarks_out, report_output},
+                                           style);
+            }
+            return to_python(line);
+          },
+          py::arg("scan"), py::arg("out"), py::arg("landmarks") = "", py::arg("neutral_out") = "",
+          py::arg("report") = "", py::arg("landmarks_out") = "", py::arg("options") = py::none(),
+          py::arg("names") = "arkit", py::arg("report_output") = "",
+          "Fit a scan file (and its landmark file) and write its files as `tsplinemm fit-batch`\n"
+          "does (out: .obj, .ply or .stl; an empty path is not written; each file atomic, all or\n"
+          "none). report_output: the report's 'output' when the files are written under temporary\n"
+          "names (default out). Returns fit-batch's line for the scan as a dict.");
 
   m.def(
       "expression_weights",

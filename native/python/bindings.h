@@ -14,6 +14,8 @@ void bind_model(py::module_& m);
 void bind_names(py::module_& m);
 void bind_fit(py::module_& m);
 void bind_fit_blocks(py::module_& m);
+/// The scan list of fit-batch, its output names, the options of a command line.
+void bind_batch(py::module_& m);
 /// The whole head: HeadParts, HeadRig, HeadMesh, add_head_parts.
 void bind_head(py::module_& m);
 /// Adds the submodule ibug (core/ibug.h).

@@ -16,6 +16,7 @@ PYBIND11_MODULE(_tsplinemm, m) {
   tsplinemm::python::bind_names(m);
   tsplinemm::python::bind_fit_blocks(m);  // the registration options FitOptions nests
   tsplinemm::python::bind_fit(m);
+  tsplinemm::python::bind_batch(m);
   tsplinemm::python::bind_head(m);
   tsplinemm::python::bind_ibug(m);
 }

@@ -5,6 +5,8 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/io/files.h"
+#include "tsplinemm/io/text.h"
 
 namespace tsplinemm::json {
 namespace {
@@ -240,6 +242,27 @@ json to_json(const fit::FitOptions& options) {
 
 void read_options(const json& object, fit::FitOptions& options) {
   read_group(object, options, "");
+}
+
+json read_options_file(const std::string& path) {
+  const std::string bytes = io::read_file_bytes(path);
+  json file = json::parse(std::string(io::strip_utf8_bom(bytes)), nullptr, false);
+  if (file.is_discarded()) throw Error(path + ": not valid JSON");
+  return file;
+}
+
+fit::FitOptions command_line_options(const json& file, const json& flags) {
+  json merged = file;
+  merged.merge_patch(flags);
+  // Not told the axes: other common conventions are tried when the default finds no face.
+  const json& alignment = merged.contains("alignment") ? merged["alignment"] : json::object();
+  if (alignment.is_object() && !alignment.contains("try_common_axes"))
+    merged["alignment"]["try_common_axes"] =
+        !alignment.contains("up") && !alignment.contains("forward");
+  fit::FitOptions options;
+  read_options(merged, options);
+  fit::validate(options);
+  return options;
 }
 
 }  // namespace tsplinemm::json

@@ -35,4 +35,15 @@ nlohmann::json to_json(const fit::FitOptions& options);
 /// field for unknown names and values of the wrong type. Does not validate ranges (validate()).
 void read_options(const nlohmann::json& object, fit::FitOptions& options);
 
+/// Reads an options file: JSON (a UTF-8 BOM allowed) of options by name.
+/// @throws tsplinemm::Error naming the file when it cannot be read or is not JSON.
+nlohmann::json read_options_file(const std::string& path);
+
+/// The options of a command line: the options file's (`file`, as read_options_file gives it, or
+/// an empty object), then `flags` (the options the command line names, by the same names) over
+/// them. When neither names alignment.up, alignment.forward or alignment.try_common_axes, other
+/// common axis conventions are tried when the default finds no face. Validated.
+/// @throws tsplinemm::Error for unknown names, wrong types and values out of range.
+fit::FitOptions command_line_options(const nlohmann::json& file, const nlohmann::json& flags);
+
 }  // namespace tsplinemm::json

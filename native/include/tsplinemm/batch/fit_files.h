@@ -1,0 +1,55 @@
+#pragma once
+// One fit's files as `tsplinemm fit`, `fit-batch` and the Dask entry (python/tsplinemm_dask)
+// write them: the fitted face, its neutral part, the fitted landmarks and the JSON report, each
+// written atomically, all or none.
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "tsplinemm/fit/fit_scan.h"
+#include "tsplinemm/fit/whole_head.h"
+#include "tsplinemm/model/blendshape_names.h"
+#include "tsplinemm/model/morphable_model.h"
+
+namespace tsplinemm::batch {
+
+/// Where a fit's files go; an empty path is not written.
+struct FitFiles {
+  std::string out;            ///< the fitted face (.obj, .ply, .stl; .glb: the whole head)
+  std::string neutral_out;    ///< the identity part, expression removed
+  std::string report;         ///< the JSON report
+  std::string landmarks_out;  ///< the fitted face's iBUG-68 landmarks
+  std::string report_output;  ///< the report's "output" (empty: `out`), for files written under
+                              ///< a temporary name and renamed later
+};
+
+/// What the whole-head outputs need (none: the face only; a .glb output then is refused).
+struct HeadOutputs {
+  const fit::HeadRig* rig = nullptr;  ///< the head's rig (fit::make_head_rig)
+  bool whole_head = false;            ///< OBJ/PLY/STL outputs: the other parts after the face
+};
+
+/// Whether this process asked glibc for transparent huge pages (GLIBC_TUNABLES holds
+/// glibc.malloc.hugetlb=1): the report states the run's memory setting beside its times.
+bool on_huge_pages();
+
+/// The report of a fit as the CLI writes it: json::to_json(report), the expression weights by
+/// name in `names`' style, "output" and "huge_pages".
+nlohmann::json fit_report_json(const model::Model& model, const fit::FitResult& result,
+                               const std::string& output, model::NameStyle names);
+
+/// Writes a fit's files (everything is computed first; each file is atomic, and should a later
+/// one fail the earlier ones go too) and returns the line the CLI prints for it: {"output",
+/// "mean_distance", "converged", "doubtful", "total_ms"} and "warnings" when doubtful.
+/// @throws tsplinemm::Error when a file cannot be written (no file of the fit is left).
+nlohmann::json write_fit_files(const model::Model& model, const fit::FitResult& result,
+                               const FitFiles& files, model::NameStyle names,
+                               const HeadOutputs& head = {});
+
+/// One scan of a batch: reads the scan (and its landmark file, when not empty), fits it with
+/// `problem` (its model) and writes its files as write_fit_files does.
+/// @throws tsplinemm::Error when the scan cannot be read or fitted, or a file written.
+nlohmann::json fit_scan_files(const fit::FitProblem& problem, const std::string& scan,
+                              const std::string& landmarks, const fit::FitOptions& options,
+                              const FitFiles& files, model::NameStyle names);
+
+}  // namespace tsplinemm::batch

@@ -1,0 +1,150 @@
+#include "tsplinemm/batch/fit_files.h"
+
+#include <cstdlib>
+#include <optional>
+#include <vector>
+
+#include "tsplinemm/core/error.h"
+#include "tsplinemm/io/files.h"
+#include "tsplinemm/io/gltf.h"
+#include "tsplinemm/io/landmarks.h"
+#include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/json/fit_json.h"
+
+namespace tsplinemm::batch {
+namespace {
+
+io::Mesh face_mesh(const model::Model& m, const Eigen::MatrixX3d& vertices) {
+  io::Mesh mesh;
+  mesh.vertices = vertices;
+  mesh.polygons = m.template_faces;
+  mesh.faces = io::triangulate_polygons(m.template_faces);
+  return mesh;
+}
+
+// The whole head as OBJ/PLY/STL: the face as face_mesh writes it, the other parts after it.
+io::Mesh head_mesh(const model::Model& m, const model::HeadParts& parts,
+                   const Eigen::MatrixX3d& vertices) {
+  io::Mesh mesh;
+  mesh.vertices = vertices;
+  const Eigen::Index face_faces = m.template_faces.rows(),
+                     part_faces = parts.faces.rows() - parts.face_begin[1];
+  mesh.polygons.resize(face_faces + part_faces, 4);
+  mesh.polygons << m.template_faces, parts.faces.bottomRows(part_faces);
+  mesh.faces = io::triangulate_polygons(mesh.polygons);
+  return mesh;
+}
+
+// The whole head as glTF: ICT's parts and UVs, the keys as morph targets.
+io::PartMesh head_part_mesh(const model::Model& m, const model::HeadParts& parts,
+                            const fit::HeadMesh& head, model::NameStyle names) {
+  io::PartMesh mesh;
+  mesh.vertices = head.vertices;
+  mesh.faces = parts.faces;
+  mesh.face_uvs = parts.face_uvs;
+  mesh.uvs = parts.uvs;
+  mesh.part_names = parts.names;
+  mesh.part_face_begin = parts.face_begin;
+  // The keys as the add-on names them (model/blendshape_names.h): an ARKit key of two ICT
+  // halves moves both, tongueOut (no expression) is an empty target.
+  for (const model::BlendShapeKey& key : model::blendshape_keys(m.expression_names, names)) {
+    Eigen::MatrixX3d delta = Eigen::MatrixX3d::Zero(head.vertices.rows(), 3);
+    for (int e : key.expressions) delta += head.expression_deltas[e];
+    mesh.target_names.push_back(key.name);
+    mesh.target_deltas.push_back(std::move(delta));
+  }
+  return mesh;
+}
+
+// Writes one fit output: a .glb holds the neutral whole head with its keys; OBJ/PLY/STL the face
+// (and, with the whole head, the other parts after it) of `face`'s pose.
+void write_fit_mesh(const std::string& path, const model::Model& m, const fit::HeadRig* rig,
+                    const fit::HeadMesh* head, const Eigen::MatrixX3d& face,
+                    const Eigen::MatrixX3d* head_vertices, model::NameStyle names) {
+  if (io::is_glb_path(path)) {
+    if (!head) throw Error("'" + path + "': a .glb output needs the whole head's rig");
+    io::write_glb(path, head_part_mesh(m, rig->parts, *head, names));
+  } else if (head_vertices) {
+    io::write_mesh(path, head_mesh(m, rig->parts, *head_vertices));
+  } else {
+    io::write_mesh(path, face_mesh(m, face));
+  }
+}
+
+}  // namespace
+
+bool on_huge_pages() {
+  const char* tunables = std::getenv("GLIBC_TUNABLES");
+  return tunables && std::string(tunables).find("glibc.malloc.hugetlb=1") != std::string::npos;
+}
+
+nlohmann::json fit_report_json(const model::Model& m, const fit::FitResult& result,
+                               const std::string& output, model::NameStyle names) {
+  nlohmann::json report = json::to_json(result.report);
+  report["expressions"] = json::expression_weights_json(result.report, m.expression_names, names);
+  report["output"] = output;
+  report["huge_pages"] = on_huge_pages();  // the run's memory setting, with its times
+  return report;
+}
+
+nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& result,
+                               const FitFiles& files, model::NameStyle names,
+                               const HeadOutputs& head_outputs) {
+  const fit::HeadRig* rig = head_outputs.rig;
+  const bool whole_head = rig && head_outputs.whole_head;
+  // The whole head (rig given): the neutral head with its keys, and the fitted pose's head.
+  std::optional<fit::HeadMesh> head;
+  std::optional<Eigen::MatrixX3d> fitted_head;
+  if (rig) {
+    head = fit::whole_head(*rig, result.neutral, result.model_to_scan);
+    if (whole_head) {
+      // The fitted expression's weights per key: β averaged over the shape units.
+      const Eigen::VectorXd weights = result.expression.rows() == m.expression_modes()
+                                          ? Eigen::VectorXd(result.expression.rowwise().mean())
+                                          : Eigen::VectorXd::Zero(m.expression_modes());
+      fitted_head = fit::pose_head(*rig, *head, result.fitted, weights);
+    }
+  }
+  const nlohmann::json report = fit_report_json(
+      m, result, files.report_output.empty() ? files.out : files.report_output, names);
+  // Each file is atomic; should a later one fail (disk full), the earlier ones of this scan go
+  // too, so a scan leaves all of its files or none.
+  std::vector<std::string> written;
+  try {
+    write_fit_mesh(files.out, m, rig, head ? &*head : nullptr, result.fitted,
+                   fitted_head ? &*fitted_head : nullptr, names);
+    written.push_back(files.out);
+    if (!files.neutral_out.empty()) {
+      write_fit_mesh(files.neutral_out, m, rig, head ? &*head : nullptr, result.neutral,
+                     whole_head ? &head->vertices : nullptr, names);
+      written.push_back(files.neutral_out);
+    }
+    if (!files.landmarks_out.empty()) {
+      io::write_landmarks(files.landmarks_out, result.report.landmarks);
+      written.push_back(files.landmarks_out);
+    }
+    if (!files.report.empty()) io::write_file_atomically(files.report, report.dump(2) + "\n");
+  } catch (...) {
+    for (const std::string& path : written) io::remove_written(path);
+    throw;
+  }
+  nlohmann::json line = {{"output", report["output"]},
+                         {"mean_distance", report["mean_distance"]},
+                         {"converged", report["converged"]},
+                         {"doubtful", result.report.reliability.doubtful},
+                         {"total_ms", report["stages"]["total_ms"]}};
+  if (result.report.reliability.doubtful) line["warnings"] = result.report.reliability.reasons;
+  return line;
+}
+
+nlohmann::json fit_scan_files(const fit::FitProblem& problem, const std::string& scan,
+                              const std::string& landmarks, const fit::FitOptions& options,
+                              const FitFiles& files, model::NameStyle names) {
+  const io::Mesh mesh = io::read_mesh(scan);
+  std::optional<io::Landmarks> marks;
+  if (!landmarks.empty()) marks = io::read_landmarks(landmarks);
+  const fit::FitResult result = fit::fit_scan(problem, mesh, marks ? &*marks : nullptr, options);
+  return write_fit_files(*problem.model, result, files, names);
+}
+
+}  // namespace tsplinemm::batch

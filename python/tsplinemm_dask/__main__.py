@@ -1,0 +1,70 @@
+"""python3 -m tsplinemm_dask: `tsplinemm fit-batch` on a Dask cluster (docs/batches.md)."""
+import argparse
+import sys
+
+
+def parse(argv):
+    p = argparse.ArgumentParser(
+        prog="python3 -m tsplinemm_dask",
+        description="Fit many scans on a Dask cluster: per scan OUT_DIR/<name>.obj, <name>_neutral.obj, "
+                    "<name>.json, and OUT_DIR/batch.json, as tsplinemm fit-batch writes them; a scan that "
+                    "fails is reported and skipped. Paths must be the same on every worker.")
+    p.add_argument("--scheduler", required=True, help="The Dask scheduler's address (tcp://HOST:8786)")
+    p.add_argument("--model", required=True, help="Model file (.tsmm)")
+    p.add_argument("--list", required=True, help="Text file, one scan per line: 'SCAN [LANDMARKS]' (as fit-batch)")
+    p.add_argument("--out-dir", required=True, help="Folder for the outputs (created if missing)")
+    p.add_argument("--method", help="tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments (default tsmm-ref)")
+    p.add_argument("--up", type=float, nargs=3, help="Scan up axis (x y z) for the landmark-free start")
+    p.add_argument("--forward", type=float, nargs=3, help="Scan forward axis (x y z)")
+    p.add_argument("--identity-only", action="store_true", help="Fit identity only (neutral scans)")
+    p.add_argument("--detail-rounds", type=int, help="Rounds of Algorithm 2")
+    p.add_argument("--mirror-weight", type=float, help="Weight of the mirrored targets (0: off)")
+    p.add_argument("--names", default="arkit", choices=["arkit", "ict", "capitalised"],
+                   help="Names of the reports' expression weights")
+    p.add_argument("--options", default="", help="JSON file of fit options by name; the flags above override it")
+    p.add_argument("--write-landmarks", action="store_true", help="Also write OUT_DIR/<name>_landmarks.txt")
+    p.add_argument("--timeout", type=float, default=30, help="Seconds to wait for the scheduler")
+    return p.parse_args(argv)
+
+
+def flags(a):
+    """The options the command line names, by FitOptions name (as fit-batch reads its flags)."""
+    out = {}
+    if a.method is not None:
+        out["method"] = a.method
+    for name in ("up", "forward"):
+        if getattr(a, name) is not None:
+            out.setdefault("alignment", {})[name] = getattr(a, name)
+    if a.identity_only:
+        out["expressions"] = False
+    if a.detail_rounds is not None:
+        out["detail_rounds"] = a.detail_rounds
+    if a.mirror_weight is not None:
+        out.setdefault("targets", {})["mirror_weight"] = a.mirror_weight
+    return out
+
+
+def main(argv=None):
+    a = parse(sys.argv[1:] if argv is None else argv)
+    try:
+        import _tsplinemm
+    except ImportError as error:
+        sys.exit(f"tsplinemm_dask: error: cannot import the native module _tsplinemm ({error}): "
+                 "put the build folder on PYTHONPATH")
+    from distributed import Client
+
+    from .batch import run_batch
+
+    try:
+        options = _tsplinemm.command_line_options(a.options, flags(a)).to_dict()
+        with Client(a.scheduler, timeout=a.timeout) as client:
+            summary = run_batch(client, a.model, a.list, a.out_dir, options, method=a.method or "tsmm-ref",
+                                names=a.names, write_landmarks=a.write_landmarks)
+    except (ValueError, OSError) as error:
+        print(f"tsplinemm_dask: error: {error}", file=sys.stderr)
+        return 2
+    return 2 if summary["failed"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

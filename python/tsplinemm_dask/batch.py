@@ -1,0 +1,84 @@
+"""The client side: a fit-batch list mapped over a Dask cluster, one task per scan, the lines
+printed as the scans finish and OUT_DIR/batch.json written as fit-batch writes it."""
+import json
+import os
+import shutil
+import sys
+import time
+import uuid
+
+from .task import fit_scan, write_atomically
+
+
+def check_outputs(entries, out_dir, inputs, write_landmarks):
+    """Refuses, before anything is fitted, an output that is one of the inputs (a list in the
+    output folder naming the scans there) or a folder."""
+    import _tsplinemm
+
+    taken = {os.path.realpath(p): what for what, p in inputs if p}
+    outputs = [_tsplinemm.BATCH_SUMMARY]
+    for _, _, stem in entries:
+        outputs += _tsplinemm.batch_outputs(stem, write_landmarks)
+    for name in outputs:
+        path = os.path.join(out_dir, name)
+        if os.path.isdir(path):
+            raise ValueError(f"'{path}' is a folder, not a file")
+        if os.path.realpath(path) in taken:
+            raise ValueError(f"'{path}' is {taken[os.path.realpath(path)]}: it would be overwritten")
+
+
+def run_batch(client, model, listing, out_dir, options, method="tsmm-ref", names="arkit",
+              write_landmarks=False, out=sys.stdout, err=sys.stderr):
+    """Fits every scan of `listing` on the cluster of `client` (a distributed.Client) and writes
+    fit-batch's files into `out_dir`; `options` is a dict of FitOptions by name (as
+    _tsplinemm.command_line_options(...).to_dict() gives it), `method` the summary's method.
+    Returns the summary (a dict); its 'failed' counts the scans that could not be fitted."""
+    import _tsplinemm
+    from distributed import as_completed
+
+    start = time.perf_counter()
+    entries = _tsplinemm.read_batch_list(listing)
+    inputs = [("the --list file", listing), ("the --model file", model)]
+    inputs += [("the scan file", s) for s, _, _ in entries] + [("the landmark file", m) for _, m, _ in entries]
+    if os.path.isdir(out_dir):
+        check_outputs(entries, out_dir, inputs, write_landmarks)
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"cannot create the output folder '{out_dir}': {error.strerror}") from None
+    # The workers' working folders are their own: they are given absolute paths.
+    staging = os.path.join(os.path.abspath(out_dir), f".tsplinemm-dask-{uuid.uuid4().hex}")
+    os.mkdir(staging)
+    jobs = [dict(model=os.path.abspath(model), scan=os.path.abspath(scan),
+                 landmarks=os.path.abspath(marks) if marks else "", stem=stem,
+                 out_dir=os.path.abspath(out_dir), shown_dir=out_dir, staging=staging,
+                 options=options, names=names, write_landmarks=write_landmarks)
+            for scan, marks, stem in entries]
+    try:
+        # pure=False: every task its own key (two runs of one list are two runs).
+        futures = client.map(fit_scan, jobs, pure=False)
+        index = {f.key: k for k, f in enumerate(futures)}
+        results = [None] * len(entries)
+        for future in as_completed(futures):
+            k = index[future.key]
+            try:
+                line = future.result()
+            except Exception as error:  # the task itself was lost too often (KilledWorker), ...
+                line = {"ok": False, "error": f"the task failed on the cluster: {error!r}"}
+            line["scan"] = entries[k][0]
+            results[k] = line
+            print(json.dumps(line, sort_keys=True), file=out, flush=True)
+            if not line["ok"]:
+                print(f"tsplinemm: error: {line['scan']}: {line['error']}", file=err)
+            elif line.get("doubtful"):
+                print(f"tsplinemm: warning: {line['scan']}: the fit may be wrong "
+                      f"({'; '.join(line['warnings'])}): give landmarks (--landmarks), or check the scan",
+                      file=err)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    failed = sum(not r["ok"] for r in results)
+    summary = dict(model=model, method=method, scans=results, fitted=len(results) - failed, failed=failed,
+                   doubtful=sum(bool(r.get("doubtful")) for r in results),
+                   wall_ms=(time.perf_counter() - start) * 1e3)
+    write_atomically(os.path.join(out_dir, _tsplinemm.BATCH_SUMMARY), json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return summary

@@ -1,0 +1,134 @@
+"""The Dask entry (python/tsplinemm_dask): a fit-batch list on a real scheduler and two real
+workers on localhost, one of them killed part-way."""
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import synthetic as syn
+
+pytest.importorskip("distributed")
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "python"))
+from tsplinemm_dask.local import LocalCluster, stop  # noqa: E402
+
+SCANS = 6  # fitted ones; the list has one broken scan besides
+
+
+@pytest.fixture(scope="module")
+def scans(tsm, ict_dir, tmp_path_factory):
+    """SCANS faces of random people and expressions (the small model's), each with its
+    landmarks, and a broken scan; the list names them all."""
+    facekit = tsm.read_facekit(ict_dir, identity_modes=10, expressions=["jawOpen", "mouthSmile_L"])
+    folder = tmp_path_factory.mktemp("dask_scans")
+    lines = []
+    for k in range(SCANS):
+        rng = np.random.default_rng(100 + k)
+        posed, _ = syn.draw_face(facekit, rng, expressions={"jawOpen": 0.4 * rng.random()})
+        pose = syn.random_pose(rng, units=10)
+        idx, lm = syn.landmark_clicks(facekit, syn.apply(pose, posed), rng)
+        tsm.write_ply(str(folder / f"face{k}.ply"), tsm.Mesh(syn.apply(pose, posed), syn.face_triangles(facekit)))
+        tsm.write_landmarks(str(folder / f"face{k}.lm"), idx, lm)
+        lines.append(f"face{k}.ply face{k}.lm")
+    (folder / "broken.ply").write_text("ply\nformat ascii 1.0\nelement vertex 0\nend_header\n")
+    lines.insert(2, "broken.ply")
+    (folder / "list.txt").write_text("\n".join(lines) + "\n")
+    return folder / "list.txt"
+
+
+@pytest.fixture(scope="module")
+def cluster(tsm, tmp_path_factory):
+    """A dask-scheduler and two dask-workers (one thread each, no dashboard, random ports)."""
+    env = dict(os.environ, PYTHONPATH=f"{REPO / 'python'}:{Path(tsm.__file__).parent}", OMP_NUM_THREADS="1",
+               GLIBC_TUNABLES="glibc.malloc.hugetlb=1", OMP_WAIT_POLICY="PASSIVE")
+    with open(tmp_path_factory.mktemp("dask") / "dask.log", "w") as log, LocalCluster(2, env, log) as cluster:
+        yield cluster
+
+
+def test_a_batch_on_dask_survives_a_lost_worker_and_writes_what_fit_batch_writes(tsm, cli, small_model, scans, cluster,
+                                                                                  tmp_path):
+    model = small_model[0]
+    common = ["--model", str(model), "--list", str(scans), "--identity-only", "--write-landmarks"]
+    run = subprocess.Popen([sys.executable, "-m", "tsplinemm_dask", "--scheduler", cluster.address, "--out-dir", "dask",
+                            *common], cwd=tmp_path, env=cluster.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    # Part-way (a scan's report is there, most scans are not): one worker is lost.
+    reports = lambda: [p for p in (tmp_path / "dask").glob("face*.json")]
+    while not reports() and run.poll() is None:
+        time.sleep(0.05)
+    done_at_kill = len(reports())
+    stop(cluster.workers[1])
+    stdout, stderr = run.communicate(timeout=300)
+    assert done_at_kill < SCANS
+    # The broken scan is reported (one line) and the run exits 2; every other scan is fitted once.
+    assert run.returncode == 2, stderr
+    errors = [line for line in stderr.splitlines() if line.startswith("tsplinemm")]
+    assert len(errors) == 1 and "broken.ply" in errors[0] and "error" in errors[0], stderr
+    lines = [json.loads(line) for line in stdout.splitlines()]
+    assert sorted(Path(r["scan"]).name for r in lines) == sorted(["broken.ply"] + [f"face{k}.ply" for k in range(SCANS)])
+    # The same run by fit-batch (one thread per fit, as each worker has).
+    subprocess.run([cli, "fit-batch", "--out-dir", "batch", "--jobs", "2", *common], cwd=tmp_path,
+                   capture_output=True, check=False)
+    dask_files = sorted(p.name for p in (tmp_path / "dask").iterdir())
+    assert dask_files == sorted(p.name for p in (tmp_path / "batch").iterdir())  # no staging folder left
+    assert len(dask_files) == 1 + 4 * SCANS
+    # Equal but for float noise (~1e-15 relative: the fits run in other processes).
+    for name in dask_files:
+        a, b = (tmp_path / d / name for d in ("dask", "batch"))
+        if name.endswith(".json"):
+            assert same_report(json.loads(a.read_text()), json.loads(b.read_text())), name
+        elif name.endswith(".obj"):
+            ma, mb = tsm.read_mesh(str(a)), tsm.read_mesh(str(b))
+            assert np.array_equal(ma.faces, mb.faces) and np.allclose(ma.vertices, mb.vertices, rtol=0, atol=1e-9)
+        else:
+            assert np.allclose(np.loadtxt(a), np.loadtxt(b), rtol=0, atol=1e-9), name
+
+
+def same_report(a, b, key=""):
+    """The reports (or summaries) agree but for times and the output folder's name."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same_report(a[k], b[k], k) for k in a)
+    if isinstance(a, list):
+        return len(a) == len(b) and all(same_report(x, y, key) for x, y in zip(a, b))
+    if key.endswith("_ms") or key in ("ms", "seconds"):
+        return True
+    if key == "output":
+        return a.replace("dask/", "batch/") == b
+    if isinstance(a, float):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    return a == b
+
+
+def test_a_task_run_again_for_a_finished_scan_neither_fits_nor_writes(tmp_path):
+    from tsplinemm_dask.task import fit_scan
+
+    staging, out = tmp_path / "staging", tmp_path / "out"
+    staging.mkdir(), out.mkdir()
+    line = {"ok": True, "output": "out/face.obj", "mean_distance": 0.25}
+    (staging / "face.done").write_text(json.dumps(line))
+    # The model is missing: a fit would fail.
+    job = dict(model=str(tmp_path / "missing.tsmm"), scan=str(tmp_path / "face.ply"), landmarks="", stem="face",
+               out_dir=str(out), shown_dir="out", staging=str(staging), options={}, names="arkit",
+               write_landmarks=False)
+    assert fit_scan(job) == line
+    assert not list(out.iterdir()) and [p.name for p in staging.iterdir()] == ["face.done"]
+    (staging / "face.done").unlink()
+    failed = fit_scan(job)
+    assert failed["ok"] is False and "missing.tsmm" in failed["error"]
+    assert not list(out.iterdir()) and not list(staging.iterdir())
+
+
+def test_a_bad_list_is_one_line_and_writes_nothing(small_model, cluster, tmp_path):
+    (tmp_path / "list.txt").write_text("a.ply\n../b/a.ply\n")
+    run = subprocess.run([sys.executable, "-m", "tsplinemm_dask", "--scheduler", cluster.address, "--model",
+                          str(small_model[0]), "--list", str(tmp_path / "list.txt"), "--out-dir", str(tmp_path / "out")],
+                         env=cluster.env, capture_output=True, text=True)
+    assert run.returncode == 2 and run.stderr.startswith("tsplinemm_dask: error:"), run.stderr
+    assert "'a.obj' of scan '../b/a.ply' is also an output of line 1" in run.stderr.splitlines()[-1]
+    assert not (tmp_path / "out").exists()
