@@ -158,14 +158,18 @@ int run_bench_fit(const BenchFitArgs& a) {
   options.method = fit::fit_method_from_name(a.method);
   options.detail_rounds = a.detail_rounds;
 
-  // The fastest of the repeats: its report, and the fitted face for scoring.
+  // The fastest of the repeats after the first (warm: the first fit of a process also pays the
+  // symbolic analyses and first touches of its memory; with one repeat, the first): its report,
+  // and the fitted face for scoring. first_fit_ms is the first repeat's time.
   auto one_fit = [&](const io::Mesh& scan, const io::Landmarks* lm, Eigen::MatrixX3d* fitted) {
     nlohmann::json best;
+    double first_ms = 0;
     for (int r = 0; r < std::max(1, a.repeats); ++r) {
       const auto tf = Clock::now();
       const fit::FitResult result = fit::fit_scan(problem, scan, lm, options);
       const double wall = ms_since(tf);
-      if (best.is_null() || wall < best["fit_ms"].get<double>()) {
+      if (r == 0) first_ms = wall;
+      if (best.is_null() || r == 1 || wall < best["fit_ms"].get<double>()) {
         const nlohmann::json report = json::to_json(result.report);
         best = {{"scan_points", scan.vertices.rows()},
                 {"scan_faces", scan.faces.rows()},
@@ -175,6 +179,7 @@ int run_bench_fit(const BenchFitArgs& a) {
         if (fitted) *fitted = result.fitted;
       }
     }
+    best["first_fit_ms"] = first_ms;
     // Sizes run in ascending order, so the process's peak so far is this size's peak.
     best["peak_rss_mb"] = peak_rss_mb();
     return best;
@@ -205,6 +210,13 @@ int run_bench_fit(const BenchFitArgs& a) {
     }
   }
   out["runs"] = runs;
+  // A one-shot `fit` of the first scan (model load, set-up, its first fit) beside a warm fit
+  // (a Fitter's, fit-batch's: the fit alone).
+  const double one_shot = out["model_load_ms"].get<double>() + out["fit_problem_ms"].get<double>() +
+                          runs[0]["first_fit_ms"].get<double>();
+  out["one_shot_ms"] = one_shot;
+  out["warm_fit_ms"] = runs[0]["fit_ms"];
+  out["one_shot_over_warm"] = one_shot / runs[0]["fit_ms"].get<double>();
   out["peak_rss_mb"] = peak_rss_mb();
   out["huge_pages"] = batch::on_huge_pages();
   std::printf("%s\n", out.dump(2).c_str());
@@ -229,7 +241,9 @@ void register_bench_fit(CLI::App& app, Action& action) {
                   "points, 2: ~37k, 4: ~150k, 7: ~460k, 10: ~940k)")
       ->delimiter(',')
       ->check(CLI::Range(1, 20));
-  cmd->add_option("--repeats", a.repeats, "Fits per scan (the fastest is reported)")
+  cmd->add_option("--repeats", a.repeats,
+                  "Fits per scan (the fastest after the first is reported as warm; one_shot_ms: "
+                  "model load + set-up + the first fit)")
       ->check(CLI::Range(1, 20));
   cmd->add_option("--detail-rounds", a.detail_rounds, "Rounds of Algorithm 2")
       ->capture_default_str()

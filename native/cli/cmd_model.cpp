@@ -8,6 +8,7 @@
 #include "commands.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
+#include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/make_head_parts.h"
 #include "tsplinemm/model/build_model.h"
 #include "tsplinemm/model/facekit.h"
@@ -38,17 +39,23 @@ nlohmann::json model_info(const model::Model& m) {
     units[model::shape_unit_names()[j]] = (m.shape_unit.array() == j).count();
   const nlohmann::json meta =
       nlohmann::json::parse(m.metadata_json.empty() ? "{}" : m.metadata_json);
-  nlohmann::json info{{"control_points", m.control_points()},
-                      {"cells", m.tmesh.cells.size()},
-                      {"shape_units", units},
-                      {"identity_modes", m.identity_modes()},
-                      {"expressions", m.expression_names},
-                      {"template_vertices", m.template_vertices()},
-                      {"template_faces", m.template_faces.rows()},
-                      {"head_parts", m.head ? nlohmann::json(m.head->names) : nlohmann::json()},
-                      {"mean_reconstruction_error_pct",
-                       meta.value("mean_reconstruction_error_pct", nlohmann::json())},
-                      {"metadata", meta}};
+  nlohmann::json info{
+      {"control_points", m.control_points()},
+      {"cells", m.tmesh.cells.size()},
+      {"shape_units", units},
+      {"identity_modes", m.identity_modes()},
+      {"expressions", m.expression_names},
+      {"template_vertices", m.template_vertices()},
+      {"template_faces", m.template_faces.rows()},
+      {"head_parts", m.head ? nlohmann::json(m.head->names) : nlohmann::json()},
+      // The key of the stored fit operators, and whether this build reads them.
+      {"fit_operators", m.operators
+                            ? nlohmann::json{{"key", m.operators->key},
+                                             {"read", m.operators->key == fit::operators_key(m)}}
+                            : nlohmann::json()},
+      {"mean_reconstruction_error_pct",
+       meta.value("mean_reconstruction_error_pct", nlohmann::json())},
+      {"metadata", meta}};
   return info;
 }
 
@@ -84,6 +91,8 @@ int run_build(const BuildArgs& a) {
   model::Model m = model::build_model(facekit, build, &report);
   // The whole head's other parts ride along with models of the full face region.
   if (build.region == model::FaceRegion::full) m.head = fit::make_head_parts(facekit, m);
+  // The fit's costliest per-model operators ride along, so a one-shot fit skips computing them.
+  fit::store_operators(m, fit::make_fit_problem(m));
   model::save_model(m, a.out);
   const std::string su_map =
       a.su_map.empty()

@@ -33,6 +33,20 @@ void bind_model(py::module_& m) {
       .def_readonly("landmark_params", &Model::landmark_params)
       .def_readonly("metadata_json", &Model::metadata_json)
       .def_readonly("head", &Model::head, "HeadParts of the whole head, or None")
+      .def_property_readonly(
+          "stored_operators_key",
+          [](const Model& self) -> py::object {
+            return self.operators ? py::cast(self.operators->key) : py::none();
+          },
+          "The key of the fit operators stored with the model (build-model stores them), or None")
+      .def(
+          "without_stored_operators",
+          [](const Model& self) {
+            Model copy = self;
+            copy.operators.reset();
+            return copy;
+          },
+          "A copy without the stored fit operators (a Fitter of it computes them).")
       .def_property_readonly("control_points", &Model::control_points)
       .def_property_readonly("template_vertices", &Model::template_vertices)
       .def(

@@ -11,6 +11,7 @@
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/geometry/mesh_distance.h"
+#include "tsplinemm/model/model_file.h"
 
 namespace {
 
@@ -157,6 +158,41 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
   Eigen::VectorXd x_id = x;
   for (int g = 0; g < ng; ++g) x_id.segment(g * modes + n_id, modes - n_id).setZero();
   return {flat(m.mean) + masked * x, flat(m.mean) + masked * x_id};
+}
+
+TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndOptions) {
+  model::Model m = small_model(4, 3, 1);
+  m.identity_names = {"i0", "i1", "i2", "i3"};
+  m.expression_names = {"e0", "e1", "e2"};
+  m.template_vertex_ids =
+      Eigen::VectorXi::LinSpaced(m.template_vertices(), 0, m.template_vertices() - 1);
+  const fit::FitProblem computed = fit::make_fit_problem(m);
+  fit::store_operators(m, computed);
+  // Through the file, bit for bit; a set-up reads them (marked here: a read value comes out).
+  model::Model back = model::parse_model(model::serialise_model(m));
+  ASSERT_TRUE(back.operators.has_value());
+  EXPECT_EQ(back.operators->key, fit::operators_key(m));
+  const fit::FitProblem read = fit::make_fit_problem(back);
+  EXPECT_EQ(read.smoothness_gram, computed.smoothness_gram);
+  EXPECT_EQ(read.data_gram, computed.data_gram);
+  auto& packed = back.operators->arrays.at("data_gram");
+  packed(0, 0) += 1.0;
+  EXPECT_EQ(fit::make_fit_problem(back).data_gram(0, 0), computed.data_gram(0, 0) + 1.0);
+  // Another model's arrays, or other options, miss the key: the operators are computed.
+  back.identity_basis(0, 0) += 1e-3;
+  const fit::FitProblem changed = fit::make_fit_problem(back);
+  back.operators.reset();
+  EXPECT_EQ(changed.data_gram, fit::make_fit_problem(back).data_gram);
+  EXPECT_NE(changed.data_gram, computed.data_gram);
+  fit::FitProblemOptions other;
+  other.zeta = 0.1;
+  EXPECT_NE(fit::operators_key(m, other), fit::operators_key(m));
+  model::Model stored = m;
+  stored.operators->arrays.at("smoothness_gram")(0, 0) += 1.0;
+  model::Model plain = m;
+  plain.operators.reset();
+  EXPECT_EQ(fit::make_fit_problem(stored, other).smoothness_gram,
+            fit::make_fit_problem(plain, other).smoothness_gram);
 }
 
 TEST(FitSubspace, PerUnitSolutionEqualsDenseSolveOfEquation7) {

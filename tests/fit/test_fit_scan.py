@@ -457,6 +457,20 @@ def test_bad_scans_raise_clear_errors(tsm, fitter, neutral_scan):
             fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], options=options)
 
 
+def test_the_operators_stored_with_the_model_give_the_fit_they_would_compute(tsm, model_path, neutral_scan):
+    # build-model stores Algorithm 1's Gram matrices; a Fitter of the model without them computes
+    # them: the same fit, bit for bit (same process, same threads).
+    stored = tsm.load_model(str(model_path))
+    assert stored.stored_operators_key.startswith("fit operators ")
+    plain = stored.without_stored_operators()
+    assert plain.stored_operators_key is None
+    s = neutral_scan
+    a, b = (tsm.Fitter(m).fit(s["vertices"], s["faces"], s["indices"], s["landmarks"]) for m in (stored, plain))
+    for key in ("fitted", "neutral", "identity", "expression", "identity_detail", "expression_detail"):
+        assert np.array_equal(a[key], b[key]), key
+    assert a["report"]["mean_distance"] == b["report"]["mean_distance"]
+
+
 def scan_files(tsm, s, folder):
     """The scan `s` as folder/scan.ply and its landmarks as folder/scan.lm, for the CLI."""
     scan, lm = folder / "scan.ply", folder / "scan.lm"

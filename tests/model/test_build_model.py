@@ -23,6 +23,8 @@ def test_build_reports_the_requested_subspace(small_model, cli):
     assert info["control_points"] == built["control_points"]
     assert "ICT" in info["metadata"]["licence"] and "MIT" in info["metadata"]["licence"]
     assert info["mean_reconstruction_error_pct"] == pytest.approx(built["mean_reconstruction_error_pct"])
+    # The fit operators stored with it, under the key this build reads.
+    assert info["fit_operators"]["read"] is True and info["fit_operators"]["key"].startswith("fit operators ")
 
 
 def test_shape_units_are_nonempty_and_partition_the_control_points(small_model, tsm):

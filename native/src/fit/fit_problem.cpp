@@ -2,6 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
 #include <vector>
 
 #include "tsplinemm/core/error.h"
@@ -53,7 +56,87 @@ Eigen::VectorXd expression_activity(const model::Model& model) {
   return high > 0 ? Eigen::VectorXd((rms / high).cwiseMin(1.0)) : rms;
 }
 
+// The lower triangle of a square matrix, column by column, as one column; and back.
+Eigen::MatrixXd packed_lower(const Eigen::MatrixXd& a) {
+  const Eigen::Index n = a.rows();
+  Eigen::MatrixXd out(n * (n + 1) / 2, 1);
+  for (Eigen::Index j = 0, at = 0; j < n; at += n - j, ++j)
+    out.col(0).segment(at, n - j) = a.col(j).tail(n - j);
+  return out;
+}
+
+// The matrix of packed_lower's column (zero above the diagonal); empty when `packed` does not
+// fit an n x n matrix.
+Eigen::MatrixXd unpacked_lower(const Eigen::MatrixXd& packed, Eigen::Index n) {
+  if (packed.cols() != 1 || packed.rows() != n * (n + 1) / 2) return {};
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(n, n);
+  for (Eigen::Index j = 0, at = 0; j < n; at += n - j, ++j)
+    a.col(j).tail(n - j) = packed.col(0).segment(at, n - j);
+  return a;
+}
+
+// A 64-bit fingerprint of arrays' bytes (FNV-1a over 8-byte words, with a final mix).
+struct Fingerprint {
+  uint64_t h = 1469598103934665603ull;
+  template <class Derived>
+  void add(const Eigen::DenseBase<Derived>& a) {
+    const auto& m = a.derived().eval();
+    add_bytes(reinterpret_cast<const char*>(m.data()),
+              sizeof(typename Derived::Scalar) * static_cast<size_t>(m.size()));
+    add_word(static_cast<uint64_t>(m.rows()) * 1000003u + static_cast<uint64_t>(m.cols()));
+  }
+  void add_bytes(const char* data, size_t size) {
+    size_t i = 0;
+    for (; i + 8 <= size; i += 8) {
+      uint64_t word;
+      std::memcpy(&word, data + i, 8);
+      add_word(word);
+    }
+    uint64_t tail = 0;
+    std::memcpy(&tail, data + i, size - i);
+    add_word(tail);
+  }
+  void add_word(uint64_t word) { h = (h ^ word) * 1099511628211ull; }
+  uint64_t value() const { return h ^ (h >> 29); }
+};
+
+// Bump when the stored operators' computation (or anything they are computed from) changes:
+// files with another version compute them again.
+constexpr int kOperatorsVersion = 1;
+
 }  // namespace
+
+std::string operators_key(const model::Model& model, const FitProblemOptions& options) {
+  Fingerprint f;
+  const auto& t = model.tmesh;
+  Eigen::MatrixXd cells(t.cells.size(), 4);
+  for (size_t i = 0; i < t.cells.size(); ++i)
+    cells.row(i) << t.cells[i].s0, t.cells[i].t0, t.cells[i].s1, t.cells[i].t1;
+  f.add(cells);
+  f.add(t.knots);
+  f.add(t.knot_s);
+  f.add(t.knot_t);
+  f.add(t.copy_of);
+  f.add(model.identity_basis);
+  f.add(model.expression_basis);
+  f.add(model.shape_unit);
+  f.add(model.template_params);
+  char hex[17];
+  std::snprintf(hex, sizeof(hex), "%016llx", static_cast<unsigned long long>(f.value()));
+  char number[64];
+  std::snprintf(number, sizeof(number), "grid %d zeta %.17g", options.smoothness_grid,
+                options.zeta);
+  return "fit operators " + std::to_string(kOperatorsVersion) + "; " + number + "; model " + hex;
+}
+
+void store_operators(model::Model& model, const FitProblem& problem,
+                     const FitProblemOptions& options) {
+  model::StoredOperators o;
+  o.key = operators_key(model, options);
+  o.arrays["smoothness_gram"] = packed_lower(problem.smoothness_gram);
+  o.arrays["data_gram"] = packed_lower(problem.data_gram);
+  model.operators = std::move(o);
+}
 
 FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& options) {
   if (options.smoothness_grid < 4) throw Error("smoothness_grid must be at least 4");
@@ -185,10 +268,24 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   p.modes = stacked_modes(model, true);
   p.data_modes = masked_mode_rows(p.basis, p.modes, p.unit_groups);
   const int unknowns = static_cast<int>(p.unit_groups.size()) * p.data_modes.modes;
-  p.smoothness_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
-  add_masked_quadratic_gram(p.smoothness, p.modes, p.unit_groups, p.smoothness_gram);
-  p.data_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
-  add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, p.data_gram);
+  // Algorithm 1's Gram matrices: stored with the model (store_operators) or computed.
+  if (model.operators && model.operators->key == operators_key(model, options)) {
+    const auto& arrays = model.operators->arrays;
+    const auto stored = [&](const char* name) {
+      const auto it = arrays.find(name);
+      return it == arrays.end() ? Eigen::MatrixXd() : unpacked_lower(it->second, unknowns);
+    };
+    p.smoothness_gram = stored("smoothness_gram");
+    p.data_gram = stored("data_gram");
+  }
+  if (p.smoothness_gram.rows() != unknowns) {
+    p.smoothness_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
+    add_masked_quadratic_gram(p.smoothness, p.modes, p.unit_groups, p.smoothness_gram);
+  }
+  if (p.data_gram.rows() != unknowns) {
+    p.data_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
+    add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, p.data_gram);
+  }
   p.detail_operators = std::make_shared<const DetailOperators>(make_detail_operators(p));
   p.separator_slot = std::make_shared<SeparatorSlot>();
   return p;

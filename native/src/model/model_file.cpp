@@ -1,5 +1,6 @@
 #include "tsplinemm/model/model_file.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -234,6 +235,33 @@ HeadParts read_head(const Reader& r, const nlohmann::json& block, const std::str
   return h;
 }
 
+// The optional "operators" block: {"key", "names"} and an f8 array operators_<name> per name.
+constexpr const char* kOperatorPrefix = "operators_";
+
+std::vector<std::string> operator_names(const nlohmann::json& block, const std::string& what) {
+  if (!block.is_object() || !block.contains("key") || !block["key"].is_string())
+    throw Error(what + " has a malformed operators block");
+  return header_names(block, "names", what + "'s operators block");
+}
+
+StoredOperators read_operators(const nlohmann::json& header, const nlohmann::json& block,
+                               uint64_t span, const Reader& r, const std::string& what) {
+  StoredOperators o;
+  o.key = block["key"].get<std::string>();
+  const auto& arrays = header["arrays"];
+  for (const std::string& name : operator_names(block, what)) {
+    const std::string full = kOperatorPrefix + name;
+    const auto entry = std::find_if(arrays.begin(), arrays.end(),
+                                    [&](const nlohmann::json& e) { return e["name"] == full; });
+    if (entry == arrays.end()) throw Error(what + " has no array '" + full + "'");
+    const ArraySpec spec{full.c_str(), "f8", 0};
+    Reader one{r.bytes, r.data_begin, {{full, check_entry(*entry, spec, span, what)}}};
+    o.arrays[name] = one.get_array<double>(full);
+    if (!o.arrays[name].allFinite()) throw Error(what + " is inconsistent: non-finite operators");
+  }
+  return o;
+}
+
 std::string serialise_model(const Model& m) {
   const auto& t = m.tmesh;
   Writer w;
@@ -262,6 +290,8 @@ std::string serialise_model(const Model& m) {
   w.add("landmark_vertices", m.landmark_vertices);
   w.add("landmark_params", m.landmark_params);
   if (m.head) add_head(w, *m.head);
+  if (m.operators)
+    for (const auto& [name, array] : m.operators->arrays) w.add(kOperatorPrefix + name, array);
 
   nlohmann::json header;
   header["arrays"] = w.table;
@@ -269,6 +299,11 @@ std::string serialise_model(const Model& m) {
   header["expression_names"] = m.expression_names;
   header["shape_unit_names"] = shape_unit_names();
   if (m.head) header["head"] = {{"version", kHeadPartsVersion}, {"names", m.head->names}};
+  if (m.operators) {
+    std::vector<std::string> names;
+    for (const auto& entry : m.operators->arrays) names.push_back(entry.first);
+    header["operators"] = {{"key", m.operators->key}, {"names", names}};
+  }
   header["metadata"] =
       m.metadata_json.empty() ? nlohmann::json::object() : nlohmann::json::parse(m.metadata_json);
   const std::string text = header.dump();
@@ -396,6 +431,8 @@ Model parse_model(const std::string& bytes, const std::string& what) {
               m.expression_basis.allFinite() && m.template_params.allFinite() &&
               m.landmark_params.allFinite(),
           "non-finite values");
+  if (const auto block = header.find("operators"); block != header.end())
+    m.operators = read_operators(header, *block, data_end - data_begin, r, what);
   if (with_head) {
     m.head = read_head(r, *head_block, what);
     validate_head_parts(*m.head, static_cast<int>(v), m.identity_modes(), m.expression_modes(),

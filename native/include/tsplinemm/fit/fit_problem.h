@@ -5,6 +5,7 @@
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
 #include <memory>
+#include <string>
 
 #include "tsplinemm/fit/masked_modes.h"
 #include "tsplinemm/model/morphable_model.h"
@@ -72,7 +73,19 @@ struct FitProblem {
   std::shared_ptr<SeparatorSlot> separator_slot;
 };
 
-/// Builds the operators for a model.
+/// Builds the operators for a model. Those the model holds under this build's key for the model
+/// and `options` (store_operators: Algorithm 1's Gram matrices) are read, not computed.
 FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& options = {});
+
+/// The key stored operators must carry for make_fit_problem to read them: the operators'
+/// version (kept in step with their computation), `options`, and a fingerprint of the model's
+/// arrays they are computed from.
+std::string operators_key(const model::Model& model, const FitProblemOptions& options = {});
+
+/// Stores the costliest of `problem`'s per-model operators in `model` (the lower triangles of
+/// smoothness_gram and data_gram, ~15 MB for the default model), under operators_key, so a
+/// one-shot fit of the saved model file skips computing them. `problem` must be the model's.
+void store_operators(model::Model& model, const FitProblem& problem,
+                     const FitProblemOptions& options = {});
 
 }  // namespace tsplinemm::fit

@@ -6,7 +6,9 @@
 //   H bytes      JSON header: {"arrays": [{"name", "dtype" ("f8" | "f4" | "i4"), "shape",
 //                "offset", "nbytes"}], "identity_names", "expression_names", "metadata", and
 //                optionally "head": {"version", "names"} with the head_* arrays (head_parts.h;
-//                readers without it ignore the block, files without it load with no head)}
+//                readers without it ignore the block, files without it load with no head),
+//                and optionally "operators": {"key", "names"} with an f8 array operators_<name>
+//                per name (Model::operators, fit::store_operators; ignored likewise)}
 //   ...          raw array data; offsets are relative to the first byte after the header
 //   last 8 bytes uint64 FNV-1a hash of every byte before it
 // A model file is data, never code: every size is checked against the file length before any

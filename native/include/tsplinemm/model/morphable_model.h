@@ -3,6 +3,7 @@
 // P̄, identity and expression control-point bases P_id(i), P_ex(i), and the shape unit of every
 // control point (Sec. 3.1.2). Built by reverse computation from a vertex 3DMM (ICT-FaceKit).
 #include <Eigen/Core>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -17,6 +18,13 @@ enum ShapeUnit : int { kA = 0, kB1, kB2, kC, kD1, kD2, kE, kF, kG, kShapeUnitCou
 
 /// Names "A", "B1", "B2", "C", "D1", "D2", "E", "F", "G" (B1/D1 on the subject's right).
 const std::vector<std::string>& shape_unit_names();
+
+/// Arrays a fit's set-up would compute from the model (fit::store_operators), with the key of
+/// what they were computed from: a set-up that finds its own key reads them instead.
+struct StoredOperators {
+  std::string key;  ///< the operators' version, the options and a fingerprint of the model
+  std::map<std::string, Eigen::MatrixXd> arrays;  ///< by name
+};
 
 /// Control-point bases are stored flattened: column i of a basis is the (3n) vector
 /// [x_0, y_0, z_0, x_1, ...] of control-point displacements for mode i.
@@ -46,6 +54,9 @@ struct Model {
   /// The other ICT-FaceKit parts of the whole head (none in models built without them, e.g.
   /// narrow-region models and files written before the block existed).
   std::optional<HeadParts> head;
+  /// Operators the fit computes from the model, stored with it (fit/fit_problem.h stores and
+  /// checks them; none in files saved without them).
+  std::optional<StoredOperators> operators;
 
   int control_points() const { return tmesh.control_points(); }
   int template_vertices() const { return static_cast<int>(template_params.rows()); }
