@@ -38,6 +38,8 @@ def run_batch(client, model, listing, out_dir, options, method="tsmm-ref", names
 
     start = time.perf_counter()
     entries = _tsplinemm.read_batch_list(listing)
+    if not os.path.isfile(model):
+        raise ValueError(f"cannot read the model '{model}'")
     inputs = [("the --list file", listing), ("the --model file", model)]
     inputs += [("the scan file", s) for s, _, _ in entries] + [("the landmark file", m) for _, m, _ in entries]
     if os.path.isdir(out_dir):
