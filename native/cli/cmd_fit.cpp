@@ -117,6 +117,11 @@ int run_fit(const FitArgs& a) {
                  {"--report", a.report, false},
                  {"--landmarks-out", a.landmarks_out, false}},
                 {{"--scan", a.scan}, {"--landmarks", a.landmarks}, {"--model", a.model}});
+  // The scan is read while the model is loaded and its operators are set up (reading a
+  // million-point OBJ takes seconds). A reading error surfaces once they are, and a model or
+  // options error comes first.
+  std::future<ScanInput> reading =
+      std::async(std::launch::async, read_scan_input, a.scan, a.landmarks);
   const model::Model m = model::load_model(a.model);
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) || io::is_glb_path(a.neutral_out);
   // A model without head parts is refused before the fit; the head's rig is prepared while the
@@ -125,10 +130,6 @@ int run_fit(const FitArgs& a) {
   std::shared_future<fit::HeadRig> rig;
   if (needs_head) rig = std::async(std::launch::async, [&m] { return fit::make_head_rig(m); });
   const fit::FitOptions options = fit_options(a);
-  // The scan is read while the model's operators are built (~1 s; reading a million-point OBJ
-  // takes seconds too). A reading error surfaces once they are built, as before.
-  std::future<ScanInput> reading =
-      std::async(std::launch::async, read_scan_input, a.scan, a.landmarks);
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const nlohmann::json line = fit_and_write(
       m, problem, options, reading.get(), a.out, a.neutral_out, a.report, a.landmarks_out,
