@@ -113,6 +113,7 @@ std::string operators_key(const model::Model& model, const FitProblemOptions& op
   for (size_t i = 0; i < t.cells.size(); ++i)
     cells.row(i) << t.cells[i].s0, t.cells[i].t0, t.cells[i].s1, t.cells[i].t1;
   f.add(cells);
+  f.add(Eigen::Vector4d(t.domain.s0, t.domain.t0, t.domain.s1, t.domain.t1));
   f.add(t.knots);
   f.add(t.knot_s);
   f.add(t.knot_t);
