@@ -24,6 +24,7 @@ ALLOWED = {
     "texture": {"core", "geometry", "io"},
     "fit": {"core", "geometry", "registration", "spline", "model", "io"},
     "json": {"core", "geometry", "registration", "spline", "model", "io", "fit"},
+    "batch": {"core", "geometry", "registration", "spline", "model", "io", "fit", "json", "texture"},
 }
 INCLUDE = re.compile(r'^\s*#\s*include\s*"tsplinemm/([a-z_]+)/[^"]+"', re.M)
 
