@@ -50,6 +50,8 @@ def create_face(context, model_path="", matrix=None, name="TSplineFace", whole_h
     entry = model_cache.get_model(model_cache.resolve_model_path(model_path))
     surface_points = entry.evaluate(entry.mean)
     mesh = mesh_data.new_polygon_mesh(name, surface_points, entry.faces)
+    if entry.face_loop_uvs is not None:
+        mesh_data.set_loop_uvs(mesh, head.UV_MAP, entry.face_loop_uvs)  # ICT's face UVs
     face = bpy.data.objects.new(name, mesh)
     _link_like(face, context)
     handles = entry.handles

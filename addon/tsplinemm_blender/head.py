@@ -42,6 +42,8 @@ def create(face, entry):
     for part in topology.part_names:
         mesh.materials.append(_material(part))
     mesh_data.set_polygon_materials(mesh, topology.material_index)
+    if not face.data.uv_layers and entry.face_loop_uvs is not None:
+        mesh_data.set_loop_uvs(face.data, UV_MAP, entry.face_loop_uvs)  # a face made without them
     if not face.data.materials:
         face.data.materials.append(_material("face"))  # the same skin as the head's, seamless
     head = bpy.data.objects.new(name, mesh)

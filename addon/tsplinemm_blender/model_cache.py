@@ -70,6 +70,17 @@ class ModelEntry:
         self._head = None  # HeadTopology, made on first use; False: the model has no head parts
 
     @property
+    def face_loop_uvs(self):
+        """(L, 2) ICT's texture coordinates per corner of the face's polygons (the template's faces
+        are ICT's face part's, in order), or None for a model without head parts."""
+        parts = self.model.head
+        if parts is None:
+            return None
+        faces = np.asarray(parts.faces, np.int64)[:parts.face_begin[1]]
+        face_uvs = np.asarray(parts.face_uvs, np.int64)[:parts.face_begin[1]]
+        return np.asarray(parts.uvs, np.float64)[face_uvs[faces >= 0]]
+
+    @property
     def head(self):
         """The whole head's topology (HeadTopology), or None for a model without head parts."""
         if self._head is None:

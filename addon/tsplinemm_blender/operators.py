@@ -11,7 +11,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Matrix, Vector
 
 from . import (capture, engine_export, face_actions, face_data, face_sync, fitting, head, landmarks, mesh_data,
-               model_cache, native)
+               model_cache, native, texture_bake)
 from .model_cache import FaceError
 
 
@@ -632,6 +632,79 @@ class TSPLINEMM_OT_export_for_engines(_OnFace, bpy.types.Operator, ExportHelper)
         return {"FINISHED"}
 
 
+class TSPLINEMM_OT_bake_scan_colours(bpy.types.Operator):
+    """Bake the scan's colour (its colour attribute, or the image texture on its material) onto the
+    face's UV layout: an image on the face's skin material. Fit the face to the scan first"""
+    bl_idname = "tsplinemm.bake_scan_colours"
+    bl_label = "Bake Scan Colours"
+    bl_options = {"REGISTER", "UNDO"}
+
+    size: IntProperty(name="Size", default=2048, min=16, max=16384,
+                      description="Texels per side of the square image (2048: 2K, what most engines expect)")
+    scan_name: StringProperty(name="Scan", default="", description="The scan object (empty: the selected one, "
+                                                                   "else the scan the face was fitted to)")
+
+    @classmethod
+    def poll(cls, context):
+        return _scan_poll(cls, context)
+
+    def _start(self, context):
+        self.face = face_data.active_face(context)
+        scan = _find_scan(context, self.face, self.scan_name)
+        kwargs = texture_bake.prepare(self.face, scan, context.evaluated_depsgraph_get(), self.size)
+        return texture_bake.BakeJob(kwargs).start()
+
+    def _finish(self, job):
+        if job.error:
+            self.report({"ERROR"}, job.error)
+            return {"CANCELLED"}
+        image_rgb, report = job.result
+        texture_bake.apply(self.face, image_rgb, report)
+        covered = report["sampled_texels"] / max(report["region_texels"], 1)
+        self.report({"INFO"}, f"'{self.face.name}': {self.size} x {self.size} texture, {100 * covered:.0f} % of the "
+                              f"face from the scan (the rest filled), {report['ms'] / 1000:.1f} s")
+        return {"FINISHED"}
+
+    def execute(self, context):
+        try:
+            job = self._start(context)
+        except (FaceError, native.NativeUnavailable, ValueError) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return self._finish(job.wait())
+
+    def invoke(self, context, event):
+        try:
+            self.job = self._start(context)
+        except (FaceError, native.NativeUnavailable, ValueError) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self.timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0, 100)
+        self.ticks = 0
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self.timer)
+        wm.progress_end()
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._stop(context)
+            self.report({"WARNING"}, "bake cancelled: nothing changed")
+            return {"CANCELLED"}  # the worker's result is dropped
+        if event.type == "TIMER":
+            self.ticks += 1
+            context.window_manager.progress_update(min(95, self.ticks * 4))  # ~2 s for a 2K bake
+            if self.job.done():
+                self._stop(context)
+                return self._finish(self.job)
+        return {"PASS_THROUGH"}
+
+
 class TSPLINEMM_OT_add_head(_OnFace, bpy.types.Operator):
     """Add the rest of the head around the face: eyes, teeth, gums and tongue, mouth, lashes, head and
     neck, in ICT-FaceKit's topology with its UVs and a material per part; it follows the face and its
@@ -889,6 +962,7 @@ classes = (
     TSPLINEMM_OT_export_shape_keys,
     TSPLINEMM_OT_remove_shape_keys,
     TSPLINEMM_OT_export_for_engines,
+    TSPLINEMM_OT_bake_scan_colours,
     TSPLINEMM_OT_add_head,
     TSPLINEMM_OT_remove_head,
     TSPLINEMM_OT_import_live_link,

@@ -109,6 +109,27 @@ void bind_mesh(py::module_& m) {
       .def_readonly("material_names", &io::Mesh::material_names, "OBJ usemtl names")
       .def_readonly("face_materials", &io::Mesh::face_materials,
                     "(f,) per triangle an index into material_names (-1: none)")
+      .def(
+          "set_texture_coordinates",
+          [](io::Mesh& mesh, const py::object& texcoords, const py::object& face_texcoords,
+             const py::object& face_materials, const std::vector<std::string>& material_names) {
+            io::Mesh changed = mesh;
+            changed.texcoords = to_double_matrix<2>(texcoords, "texcoords");
+            changed.face_texcoords = to_int_matrix<3>(face_texcoords, "face_texcoords");
+            changed.material_names = material_names;
+            changed.face_materials =
+                face_materials.is_none()
+                    ? Eigen::VectorXi(Eigen::VectorXi::Zero(changed.faces.rows()))
+                    : Eigen::VectorXi(int_matrix(face_materials, "face_materials", 1).col(0));
+            if (changed.material_names.empty()) changed.material_names = {"material"};
+            io::validate_mesh(changed, "Mesh");
+            mesh = std::move(changed);
+          },
+          py::arg("texcoords"), py::arg("face_texcoords"), py::arg("face_materials") = py::none(),
+          py::arg("material_names") = std::vector<std::string>{},
+          "Sets the texture coordinates as an OBJ's vt would (e.g. a Blender UV map): texcoords "
+          "(t, 2), face_texcoords (f, 3) per triangle, face_materials (f,) into material_names "
+          "(None: every triangle the first material). ValueError for inconsistent sizes.")
       .def("__repr__", [](const io::Mesh& mesh) {
         return "<Mesh " + std::to_string(mesh.vertices.rows()) + " vertices, " +
                std::to_string(mesh.faces.rows()) + " triangles, " +

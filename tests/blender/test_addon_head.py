@@ -53,6 +53,13 @@ def test_new_face_has_the_whole_head_in_icts_topology_uvs_and_materials(tsm, mod
     faces = np.asarray(parts.faces)[parts.face_begin[1]:]
     face_uvs = np.asarray(parts.face_uvs)[parts.face_begin[1]:]
     np.testing.assert_allclose(uv.reshape(-1, 2), np.asarray(parts.uvs)[face_uvs[faces >= 0]], atol=1e-6)
+    # The face has ICT's face UVs too (its polygons are ICT's face part's, in order).
+    face_uv = np.empty(len(face.data.loops) * 2, np.float32)
+    face.data.uv_layers.active.data.foreach_get("uv", face_uv)
+    part0 = slice(0, parts.face_begin[1])
+    np.testing.assert_allclose(face_uv.reshape(-1, 2),
+                               np.asarray(parts.uvs)[np.asarray(parts.face_uvs)[part0][np.asarray(parts.faces)[part0] >= 0]],
+                               atol=1e-6)
     # One material per part, each polygon in its part's slot.
     assert [m.name for m in head.data.materials] == ["TSM " + n for n in parts.names[1:]]
     index = np.empty(len(head.data.polygons), np.int32)
@@ -229,6 +236,7 @@ def test_export_for_engines_round_trip_keeps_keys_uvs_and_parts(model, tmp_path,
             offset = theirs[key] - theirs[imported.data.shape_keys.key_blocks[0].name]
             np.testing.assert_allclose(offset, (ours[key] - ours["Basis"])[index], atol=1e-5 * size)
     # UVs and the parts' materials came along.
+    assert len(face_in.data.uv_layers) == 1  # the face's UVs came along too
     materials = {m.name.rsplit(".", 1)[0] for m in head_in.data.materials}  # the importer adds .001
     assert materials == {m.name for m in head.data.materials}
     uv = np.empty(len(head_in.data.loops) * 2, np.float32)
