@@ -30,6 +30,17 @@ def add_face():
     return face, face.tsplinemm.cage
 
 
+def posed_face(model, seed):
+    """A new face with random identity (α ~ N(0, 0.5²)) and expression (β ~ U(0, 0.4)) coefficients
+    per shape unit. Returns (face, cage, α, β)."""
+    face, cage = add_face()
+    rng = np.random.default_rng(seed)
+    alpha = rng.normal(size=(len(model.identity_names), 9)) * 0.5
+    beta = rng.uniform(0, 0.4, size=(len(model.expression_names), 9))
+    sub("face_actions").set_coefficients(face, alpha, beta)
+    return face, cage, alpha, beta
+
+
 def coords(obj):
     return sub("mesh_data").coords(obj.data)
 

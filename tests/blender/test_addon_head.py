@@ -155,11 +155,7 @@ from gltf_check import validate_glb  # noqa: E402
 
 
 def fitted_looking_face(model):
-    face, cage = add_face()
-    rng = np.random.default_rng(5)
-    alpha = rng.normal(size=(len(model.identity_names), 9)) * 0.5
-    beta = rng.uniform(0, 0.4, size=(len(model.expression_names), 9))
-    sub("face_actions").set_coefficients(face, alpha, beta)
+    face, cage, _, _ = posed_face(model, seed=5)
     face.matrix_world = Matrix.Translation((1.0, 2.0, 3.0)) @ Matrix.Scale(10.0, 4)  # mm-like
     bpy.context.view_layer.update()
     select_only(face)

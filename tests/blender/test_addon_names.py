@@ -13,11 +13,7 @@ def modes_of(model):
 
 
 def exported(model):
-    face, cage = add_face()
-    rng = np.random.default_rng(7)
-    alpha = rng.normal(size=(len(model.identity_names), 9)) * 0.5
-    beta = rng.uniform(0, 0.4, size=(len(model.expression_names), 9))
-    sub("face_actions").set_coefficients(face, alpha, beta)
+    face, cage, alpha, beta = posed_face(model, seed=7)
     select_only(face)
     assert bpy.ops.tsplinemm.export_shape_keys() == {"FINISHED"}
     return face, cage
