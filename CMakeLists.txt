@@ -77,13 +77,15 @@ tsplinemm_layer(model tsplinemm_spline tsplinemm_param tsplinemm_io nlohmann_jso
 tsplinemm_layer(registration tsplinemm_geometry)
 # texture/: the scan's colour baked onto a mesh's UV layout (texture/bake_texture.h).
 tsplinemm_layer(texture tsplinemm_geometry tsplinemm_io)
+# transfer/: any mesh bound to a surface and the surface's keys written on it (docs/key_transfer.md).
+tsplinemm_layer(transfer tsplinemm_geometry)
 tsplinemm_layer(fit tsplinemm_model tsplinemm_registration tsplinemm_geometry)
 # JSON forms of the fit's typed options and report (the CLI's files, the bindings' dicts).
 tsplinemm_layer(json tsplinemm_fit nlohmann_json::nlohmann_json)
 # One fit's files and the batch's scan list (what fit, fit-batch and the Dask entry write).
-tsplinemm_layer(batch tsplinemm_json tsplinemm_texture)
+tsplinemm_layer(batch tsplinemm_json tsplinemm_texture tsplinemm_transfer)
 add_library(tsplinemm_all INTERFACE)
-target_link_libraries(tsplinemm_all INTERFACE tsplinemm_batch tsplinemm_texture tsplinemm_json tsplinemm_fit tsplinemm_registration tsplinemm_geometry
+target_link_libraries(tsplinemm_all INTERFACE tsplinemm_batch tsplinemm_transfer tsplinemm_texture tsplinemm_json tsplinemm_fit tsplinemm_registration tsplinemm_geometry
                                               tsplinemm_model tsplinemm_io tsplinemm_param
                                               tsplinemm_spline)
 add_custom_target(check_layers ALL

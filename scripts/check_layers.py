@@ -22,9 +22,11 @@ ALLOWED = {
     "model": {"core", "spline", "param", "io"},
     "registration": {"core", "geometry"},
     "texture": {"core", "geometry", "io"},
+    "transfer": {"core", "geometry"},
     "fit": {"core", "geometry", "registration", "spline", "model", "io"},
     "json": {"core", "geometry", "registration", "spline", "model", "io", "fit"},
-    "batch": {"core", "geometry", "registration", "spline", "model", "io", "fit", "json", "texture"},
+    "batch": {"core", "geometry", "registration", "spline", "model", "io", "fit", "json", "texture",
+              "transfer"},
 }
 INCLUDE = re.compile(r'^\s*#\s*include\s*"tsplinemm/([a-z_]+)/[^"]+"', re.M)
 

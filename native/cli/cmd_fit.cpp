@@ -16,6 +16,7 @@
 #include "commands.h"
 #include "tsplinemm/batch/batch_list.h"
 #include "tsplinemm/batch/fit_files.h"
+#include "tsplinemm/batch/key_transfer.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
@@ -51,6 +52,13 @@ struct FitArgs {
   CLI::Option *method_option = nullptr, *up_option = nullptr, *forward_option = nullptr,
               *identity_option = nullptr, *detail_rounds_option = nullptr,
               *mirror_weight_option = nullptr;
+};
+
+// `transfer-keys`: the fit's arguments (model, scan, landmarks, options) and the target's.
+struct TransferArgs {
+  FitArgs fit;
+  std::string target;
+  batch::KeyTransferOptions keys;
 };
 
 struct BatchArgs {
@@ -166,6 +174,69 @@ int run_fit(const FitArgs& a) {
                     needs_head ? &rig : nullptr, a.whole_head, a.texture_out, a.bake);
   std::printf("%s\n", line.dump().c_str());
   warn_if_doubtful(line, a.scan);
+  return 0;
+}
+
+// Fits the scan, binds the target mesh to the fitted head (in the fitted pose, the scan's) and
+// writes the target with every key as a morph target (.glb). The target is read and checked
+// before the fit; nothing is written unless everything succeeded.
+int run_transfer_keys(const TransferArgs& t) {
+  const auto start = Clock::now();
+  const FitArgs& a = t.fit;
+  check_outputs({{"--out", t.fit.out, false}, {"--report", a.report, false}},
+                {{"--scan", a.scan},
+                 {"--landmarks", a.landmarks},
+                 {"--model", a.model},
+                 {"--target", t.target}});
+  if (!io::is_glb_path(a.out))
+    throw Error("--out '" + a.out + "': the keyed mesh is written as glTF binary (use .glb)");
+  const io::Mesh target = io::read_mesh(t.target);
+  if (target.faces.rows() == 0)
+    throw Error("target '" + t.target + "' has no faces (a mesh is needed, not a point cloud)");
+  std::future<ScanInput> reading =
+      std::async(std::launch::async, read_scan_input, a.scan, a.landmarks, false);
+  const model::Model m = model::load_model(a.model);
+  if (!m.head) fit::make_head_rig(m);  // a model without head parts: its one-line error
+  std::future<fit::HeadRig> rig_future =
+      std::async(std::launch::async, [&m] { return fit::make_head_rig(m); });
+  const fit::FitOptions options = fit_options(a);
+  const fit::FitProblem problem = fit::make_fit_problem(m);
+  const ScanInput input = reading.get();
+  const fit::FitResult result = fit::fit_scan(
+      problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
+  const fit::HeadRig rig = rig_future.get();
+  const fit::HeadMesh head = fit::whole_head(rig, result.neutral, result.model_to_scan);
+  const model::NameStyle names = model::name_style_from_name(a.names);
+  const batch::KeySurface surface = batch::key_surface(
+      m, rig, head, batch::fitted_head(m, rig, head, result), names, t.keys);
+  const batch::TargetKeys keyed =
+      batch::transfer_head_keys(surface, target, t.keys, "target '" + t.target + "'");
+  const std::string stem = std::filesystem::path(t.target).stem().string();
+  const std::string glb =
+      io::gltf_binary(batch::target_part_mesh(target, keyed.keys, stem.empty() ? "target" : stem));
+  nlohmann::json line = batch::bind_report_json(keyed.bind.report);
+  line["output"] = a.out;
+  line["keys"] = keyed.keys.names.size();
+  line["eye_distance"] = surface.eye_distance;
+  line["fit_mean_distance"] = result.report.mean_distance;
+  line["doubtful"] = result.report.reliability.doubtful;
+  line["total_ms"] = ms_since(start);
+  io::write_file_atomically(a.out, glb);
+  if (!a.report.empty()) {
+    nlohmann::json report = batch::fit_report_json(m, result, a.out, names);
+    report["key_transfer"] = line;
+    try {
+      io::write_file_atomically(a.report, report.dump(2) + "\n");
+    } catch (...) {
+      io::remove_written(a.out);
+      throw;
+    }
+  }
+  std::printf("%s\n", line.dump().c_str());
+  if (result.report.reliability.doubtful) {
+    nlohmann::json warn = {{"doubtful", true}, {"warnings", result.report.reliability.reasons}};
+    warn_if_doubtful(warn, a.scan);
+  }
   return 0;
 }
 
@@ -352,6 +423,31 @@ void register_fit(CLI::App& app, Action& action) {
                    "the keys as morph targets), or .obj, .ply, .stl");
   bake->add_option("--report", t.report, "JSON report of the fit, with the bake's figures");
   bake->callback([&action] { action = [] { return run_fit(t); }; });
+
+  static TransferArgs k;
+  auto* keys = app.add_subcommand(
+      "transfer-keys",
+      "Fit a scan and write its keys (52 ARKit shapes) on any mesh placed over it (the scan "
+      "itself, a sculpt, a character head): the mesh as .glb with the keys as morph targets, "
+      "its vertices and UVs as they were");
+  add_fit_options(keys, k.fit);
+  keys->add_option("--scan", k.fit.scan, "Scan: OBJ, PLY (ascii/binary) or STL")->required();
+  keys->add_option("--landmarks", k.fit.landmarks, "Landmark file: lines 'INDEX X Y Z' (iBUG-68)");
+  keys->add_option("--target", k.target,
+                   "The mesh to key (.obj, .ply, .stl), over the scan in its frame and units")
+      ->required();
+  keys->add_option("--out", k.fit.out, "The keyed mesh (.glb)")->required();
+  keys->add_option("--report", k.fit.report, "JSON report of the fit, with the binding's figures");
+  keys->add_option("--full-distance", k.keys.full_distance,
+                   "Full motion up to this distance from the fitted head, in eye distances")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  keys->add_option("--zero-distance", k.keys.zero_distance,
+                   "No motion from this distance from the head on (hair, shoulders), in eye "
+                   "distances; a smooth fade between")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  keys->callback([&action] { action = [] { return run_transfer_keys(k); }; });
 
   static BatchArgs b;
   auto* batch = app.add_subcommand(

@@ -19,7 +19,8 @@ void register_bench_fit(CLI::App& app, Action& action);
 /// Adds `build-model` (ICT-FaceKit -> .tsmm) and `info` (a model's figures as JSON).
 void register_model_commands(CLI::App& app, Action& action);
 
-/// Adds `fit` (scan -> fitted face), `fit-batch` (a list of scans, one model set-up) and
+/// Adds `fit` (scan -> fitted face), `fit-batch` (a list of scans, one model set-up),
+/// `bake-texture`, `transfer-keys` (the keys on any mesh, .glb) and
 /// `fit-options` (every fit option and its default).
 void register_fit(CLI::App& app, Action& action);
 

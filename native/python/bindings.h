@@ -19,6 +19,7 @@ void bind_batch(py::module_& m);
 /// The whole head: HeadParts, HeadRig, HeadMesh, add_head_parts.
 void bind_head(py::module_& m);
 void bind_texture(py::module_& m);
+void bind_transfer(py::module_& m);
 /// Adds the submodule ibug (core/ibug.h).
 void bind_ibug(py::module_& m);
 }  // namespace tsplinemm::python

@@ -19,5 +19,6 @@ PYBIND11_MODULE(_tsplinemm, m) {
   tsplinemm::python::bind_batch(m);
   tsplinemm::python::bind_head(m);
   tsplinemm::python::bind_texture(m);
+  tsplinemm::python::bind_transfer(m);
   tsplinemm::python::bind_ibug(m);
 }

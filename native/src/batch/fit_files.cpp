@@ -5,6 +5,7 @@
 #include <optional>
 #include <vector>
 
+#include "tsplinemm/batch/key_transfer.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/io/files.h"
 #include "tsplinemm/io/gltf.h"
@@ -73,12 +74,9 @@ io::PartMesh head_part_mesh(const model::Model& m, const model::HeadParts& parts
   mesh.part_face_begin = parts.face_begin;
   // The keys as the add-on names them (model/blendshape_names.h): an ARKit key of two ICT
   // halves moves both, tongueOut (no expression) is an empty target.
-  for (const model::BlendShapeKey& key : model::blendshape_keys(m.expression_names, names)) {
-    Eigen::MatrixX3d delta = Eigen::MatrixX3d::Zero(head.vertices.rows(), 3);
-    for (int e : key.expressions) delta += head.expression_deltas[e];
-    mesh.target_names.push_back(key.name);
-    mesh.target_deltas.push_back(std::move(delta));
-  }
+  NamedKeys keys = head_keys(m, head, names);
+  mesh.target_names = std::move(keys.names);
+  mesh.target_deltas = std::move(keys.deltas);
   return mesh;
 }
 
@@ -125,11 +123,7 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
   if (rig) {
     head = fit::whole_head(*rig, result.neutral, result.model_to_scan);
     if (whole_head || !files.texture_out.empty()) {
-      // The fitted expression's weights per key: β averaged over the shape units.
-      const Eigen::VectorXd weights = result.expression.rows() == m.expression_modes()
-                                          ? Eigen::VectorXd(result.expression.rowwise().mean())
-                                          : Eigen::VectorXd::Zero(m.expression_modes());
-      fitted_head = fit::pose_head(*rig, *head, result.fitted, weights);
+      fitted_head = batch::fitted_head(m, *rig, *head, result);
     }
   }
   nlohmann::json report = fit_report_json(

@@ -57,21 +57,30 @@ Eigen::MatrixX2i mesh_edges(const Eigen::MatrixXi& faces, Eigen::Index vertex_co
   return edges;
 }
 
-Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary_vertex_mask(const Eigen::MatrixXi& faces,
-                                                            Eigen::Index vertex_count) {
-  check_triangles(faces, vertex_count, "boundary_vertex_mask: faces");
+Eigen::MatrixX2i boundary_edges(const Eigen::MatrixXi& faces, Eigen::Index vertex_count) {
+  check_triangles(faces, vertex_count, "boundary_edges: faces");
   const std::vector<uint64_t> keys = sorted_edge_keys(faces);
-  Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary =
-      Eigen::Matrix<bool, Eigen::Dynamic, 1>::Constant(vertex_count, false);
+  std::vector<uint64_t> once;
   for (size_t i = 0; i < keys.size();) {
     size_t j = i + 1;
     while (j < keys.size() && keys[j] == keys[i]) ++j;
-    if (j - i == 1) {
-      boundary[static_cast<Eigen::Index>(keys[i] >> 32)] = true;
-      boundary[static_cast<Eigen::Index>(keys[i] & 0xffffffffu)] = true;
-    }
+    if (j - i == 1) once.push_back(keys[i]);
     i = j;
   }
+  Eigen::MatrixX2i edges(static_cast<Eigen::Index>(once.size()), 2);
+  for (size_t e = 0; e < once.size(); ++e) {
+    edges(static_cast<Eigen::Index>(e), 0) = static_cast<int>(once[e] >> 32);
+    edges(static_cast<Eigen::Index>(e), 1) = static_cast<int>(once[e] & 0xffffffffu);
+  }
+  return edges;
+}
+
+Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary_vertex_mask(const Eigen::MatrixXi& faces,
+                                                            Eigen::Index vertex_count) {
+  const Eigen::MatrixX2i edges = boundary_edges(faces, vertex_count);
+  Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary =
+      Eigen::Matrix<bool, Eigen::Dynamic, 1>::Constant(vertex_count, false);
+  for (Eigen::Index e = 0; e < edges.rows(); ++e) boundary[edges(e, 0)] = boundary[edges(e, 1)] = true;
   return boundary;
 }
 

@@ -124,7 +124,7 @@ std::string gltf_binary(const PartMesh& mesh) {
   model.asset.generator = "tsplinemm";
   model.buffers.emplace_back();
   tinygltf::Node root;
-  root.name = "head";
+  root.name = mesh.root_name;
   // The baked texture: the PNG's bytes in the buffer, one image, sampler and texture.
   if (!mesh.base_colour_png.empty()) {
     tinygltf::Image image;
@@ -181,7 +181,7 @@ std::string gltf_binary(const PartMesh& mesh) {
     tinygltf::Primitive primitive;
     primitive.mode = TINYGLTF_MODE_TRIANGLES;
     primitive.attributes["POSITION"] = add_floats(model, positions, 3);
-    primitive.attributes["TEXCOORD_0"] = add_floats(model, uvs, 2);
+    if (mesh.uvs.rows() > 0) primitive.attributes["TEXCOORD_0"] = add_floats(model, uvs, 2);
     {
       const int view = add_view(model, indices.data(), indices.size() * sizeof(uint32_t),
                                 TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER);
@@ -205,7 +205,7 @@ std::string gltf_binary(const PartMesh& mesh) {
           values.push_back(static_cast<float>(delta(s, c)));
           largest = std::max(largest, std::abs(delta(s, c)));
         }
-      if (largest <= still) continue;
+      if (largest <= still && !mesh.keep_still_targets) continue;
       primitive.targets.push_back({{"POSITION", add_floats(model, values, 3)}});
       names.emplace_back(mesh.target_names[t]);
     }
@@ -234,7 +234,7 @@ std::string gltf_binary(const PartMesh& mesh) {
   }
   model.nodes.push_back(root);
   tinygltf::Scene scene;
-  scene.name = "head";
+  scene.name = mesh.root_name;
   scene.nodes.push_back(static_cast<int>(model.nodes.size() - 1));
   model.scenes.push_back(scene);
   model.defaultScene = 0;

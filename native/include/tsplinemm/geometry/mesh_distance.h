@@ -9,7 +9,12 @@
 
 namespace tsplinemm::geometry {
 
-/// Closest point on triangle (a, b, c) to p (Ericson, Real-Time Collision Detection, 5.1.5).
+/// Closest point x on triangle (a, b, c) to p as (v, w): x = a + v (b - a) + w (c - a), so its
+/// barycentric coordinates are (1 - v - w, v, w) (Ericson, Real-Time Collision Detection, 5.1.5).
+Eigen::Vector2d closest_point_coordinates(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                                          const Eigen::Vector3d& b, const Eigen::Vector3d& c);
+
+/// Closest point on triangle (a, b, c) to p (closest_point_coordinates' point).
 Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
                                           const Eigen::Vector3d& b, const Eigen::Vector3d& c);
 

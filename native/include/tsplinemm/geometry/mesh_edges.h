@@ -20,6 +20,13 @@ void check_triangles(const Eigen::MatrixXi& faces, Eigen::Index vertex_count, co
 /// @return E x 2 edges.
 Eigen::MatrixX2i mesh_edges(const Eigen::MatrixXi& faces, Eigen::Index vertex_count);
 
+/// The boundary edges of a triangle mesh (used by exactly one triangle), each as (a, b) with
+/// a < b, sorted.
+/// @param faces        F x 3 triangles, 0-based.
+/// @param vertex_count number of vertices (for the index check).
+/// @return E x 2 edges.
+Eigen::MatrixX2i boundary_edges(const Eigen::MatrixXi& faces, Eigen::Index vertex_count);
+
 /// Which vertices lie on a boundary edge, i.e. an edge used by exactly one triangle.
 /// Vertices used by no triangle are not boundary vertices.
 /// @param faces        F x 3 triangles, 0-based.

@@ -17,7 +17,7 @@ struct PartMesh {
   /// V x 3 positions.
   Eigen::MatrixX3d vertices;
   /// F x 4 faces (-1 in column 3 for a triangle), F x 4 indices into `uvs` per corner (-1:
-  /// none, (0, 0) is written), T x 2 texture coordinates.
+  /// none, (0, 0) is written), T x 2 texture coordinates (none: no TEXCOORD_0 is written).
   Eigen::MatrixX4i faces, face_uvs;
   Eigen::MatrixX2d uvs;
   /// Part k owns faces [part_face_begin[k], part_face_begin[k+1]).
@@ -26,13 +26,18 @@ struct PartMesh {
   /// Morph targets: names and V x 3 position deltas.
   std::vector<std::string> target_names;
   std::vector<Eigen::MatrixX3d> target_deltas;
+  /// true: every part keeps every target, still ones too (a mesh whose key set must be whole,
+  /// e.g. the 52 ARKit keys of a transferred mesh, tongueOut empty).
+  bool keep_still_targets = false;
+  /// Name of the root node and the scene.
+  std::string root_name = "head";
   /// A PNG file's bytes, embedded as the base-colour texture (TEXCOORD_0) of the materials of
   /// the parts named in `textured_parts`; empty: no texture.
   std::string base_colour_png;
   std::vector<std::string> textured_parts;
 };
 
-/// The .glb file's bytes (one scene, a root node "head" with one child node and mesh per part,
+/// The .glb file's bytes (one scene, a root node (root_name) with one child node and mesh per part,
 /// a material per part).
 /// @throws tsplinemm::Error for inconsistent sizes or non-finite values.
 std::string gltf_binary(const PartMesh& mesh);
