@@ -84,8 +84,7 @@ TEST(BindSurface, ReversedTargetWindingIsTakenReversed) {
   const BindResult bound =
       bind_to_surface(surface.vertices, surface.faces, {}, target.vertices, target.faces, options);
   EXPECT_TRUE(bound.report.reversed_normals);
-  for (int i = 0; i < target.vertices.rows(); ++i)
-    EXPECT_GE(bound.binding.triangle[i], 50);
+  for (int i = 0; i < target.vertices.rows(); ++i) EXPECT_GE(bound.binding.triangle[i], 50);
 }
 
 TEST(BindSurface, FalloffIsFullNearNoneFarAndSmoothBetween) {
@@ -97,7 +96,8 @@ TEST(BindSurface, FalloffIsFullNearNoneFarAndSmoothBetween) {
   BindOptions options;
   options.full_distance = 0.3;
   options.zero_distance = 1.2;
-  const BindResult bound = bind_to_surface(surface.vertices, surface.faces, {}, target, {}, options);
+  const BindResult bound =
+      bind_to_surface(surface.vertices, surface.faces, {}, target, {}, options);
   const auto deltas = transfer_deltas(surface.vertices, surface.faces, bound.binding, keys);
   for (int i = 0; i < 40; ++i) {
     const double d = 0.05 * i, w = bound.binding.weight[i];
@@ -125,7 +125,8 @@ TEST(TransferDeltas, OffsetFollowsTheKeyedNormalOfARigidTurn) {
   BindOptions options;
   options.full_distance = 1;
   options.zero_distance = 2;
-  const BindResult bound = bind_to_surface(surface.vertices, surface.faces, {}, target, {}, options);
+  const BindResult bound =
+      bind_to_surface(surface.vertices, surface.faces, {}, target, {}, options);
   const auto deltas = transfer_deltas(surface.vertices, surface.faces, bound.binding, keys);
   for (int i = 0; i < 3; ++i) {
     const Eigen::RowVector3d expected = target.row(i) * turn.transpose() - target.row(i);
@@ -135,8 +136,8 @@ TEST(TransferDeltas, OffsetFollowsTheKeyedNormalOfARigidTurn) {
 
 TEST(TransferDeltas, RefusesKeysOfAnotherSize) {
   const Grid surface = grid(5, 1, 0);
-  const BindResult bound = bind_to_surface(surface.vertices, surface.faces, {},
-                                           surface.vertices, surface.faces);
+  const BindResult bound =
+      bind_to_surface(surface.vertices, surface.faces, {}, surface.vertices, surface.faces);
   EXPECT_THROW(transfer_deltas(surface.vertices, surface.faces, bound.binding,
                                {Eigen::MatrixX3d::Zero(3, 3)}),
                Error);

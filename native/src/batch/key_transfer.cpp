@@ -64,8 +64,8 @@ KeySurface key_surface(const model::Model& m, const fit::HeadRig& rig, const fit
   // The openings are holes of the face's own triangles (the template's); the labels spread over
   // the chosen parts.
   const Eigen::MatrixXi face = io::triangulate_polygons(m.template_faces);
-  s.sides = transfer::opening_sides(s.vertices, s.faces, face, m.landmark_vertices,
-                                    options.openings);
+  s.sides =
+      transfer::opening_sides(s.vertices, s.faces, face, m.landmark_vertices, options.openings);
   s.eye_distance = (s.vertices.row(m.landmark_vertices[ibug::kRightEyeOuter]) -
                     s.vertices.row(m.landmark_vertices[ibug::kLeftEyeOuter]))
                        .norm();
@@ -93,9 +93,8 @@ TargetKeys transfer_head_keys(const KeySurface& surface, const io::Mesh& target,
     throw Error(line);
   }
   out.keys.names = surface.keys.names;
-  out.keys.deltas =
-      transfer::transfer_deltas(surface.vertices, surface.faces, out.bind.binding,
-                                surface.keys.deltas);
+  out.keys.deltas = transfer::transfer_deltas(surface.vertices, surface.faces, out.bind.binding,
+                                              surface.keys.deltas);
   return out;
 }
 
@@ -103,7 +102,8 @@ io::PartMesh target_part_mesh(const io::Mesh& target, const NamedKeys& keys,
                               const std::string& name) {
   io::PartMesh mesh;
   mesh.vertices = target.vertices;
-  const bool uvs = target.texcoords.rows() > 0 && target.face_texcoords.rows() == target.faces.rows();
+  const bool uvs =
+      target.texcoords.rows() > 0 && target.face_texcoords.rows() == target.faces.rows();
   if (!uvs && target.polygons.rows() > 0) {
     mesh.faces = target.polygons;
   } else {
@@ -126,12 +126,18 @@ io::PartMesh target_part_mesh(const io::Mesh& target, const NamedKeys& keys,
 }
 
 nlohmann::json bind_report_json(const transfer::BindReport& r) {
-  return {{"target_vertices", r.target_vertices}, {"bound", r.bound},
-          {"full", r.full},                       {"bound_fraction", r.bound_fraction},
-          {"max_distance", r.max_distance},       {"mean_distance", r.mean_distance},
-          {"normal_fallbacks", r.normal_fallbacks}, {"side_changes", r.side_changes},
-          {"reversed_normals", r.reversed_normals}, {"full_distance", r.full_distance},
-          {"zero_distance", r.zero_distance},     {"bind_ms", r.ms}};
+  return {{"target_vertices", r.target_vertices},
+          {"bound", r.bound},
+          {"full", r.full},
+          {"bound_fraction", r.bound_fraction},
+          {"max_distance", r.max_distance},
+          {"mean_distance", r.mean_distance},
+          {"normal_fallbacks", r.normal_fallbacks},
+          {"side_changes", r.side_changes},
+          {"reversed_normals", r.reversed_normals},
+          {"full_distance", r.full_distance},
+          {"zero_distance", r.zero_distance},
+          {"bind_ms", r.ms}};
 }
 
 }  // namespace tsplinemm::batch

@@ -87,7 +87,9 @@ struct Surface {
 };
 
 // The other rim's label of an opening side (sides come in pairs 2k + 1, 2k + 2).
-int other_side(int side) { return side % 2 == 1 ? side + 1 : side - 1; }
+int other_side(int side) {
+  return side % 2 == 1 ? side + 1 : side - 1;
+}
 
 // What one target vertex found: its best candidate, and per rim of its opening the best one.
 struct Found {
@@ -164,8 +166,8 @@ BindResult bind_to_surface(const Eigen::MatrixX3d& surface_vertices,
 
   const Surface s(surface_vertices, surface_faces, surface_sides);
   BindReport report;
-  const double diagonal = (surface_vertices.colwise().maxCoeff() -
-                           surface_vertices.colwise().minCoeff()).norm();
+  const double diagonal =
+      (surface_vertices.colwise().maxCoeff() - surface_vertices.colwise().minCoeff()).norm();
   report.full_distance = options.full_distance > 0 ? options.full_distance : 0.05 * diagonal;
   report.zero_distance = options.zero_distance > 0 ? options.zero_distance : 0.15 * diagonal;
   if (!(report.zero_distance > report.full_distance))
@@ -198,8 +200,8 @@ BindResult bind_to_surface(const Eigen::MatrixX3d& surface_vertices,
     std::vector<int> scratch;
 #pragma omp for schedule(dynamic, 512) reduction(+ : fallbacks)
     for (int i = 0; i < n; ++i) {
-      found[i] = find(s, target_vertices.row(i).transpose(), normals.row(i).transpose(), min_cos,
-                      k, scratch);
+      found[i] = find(s, target_vertices.row(i).transpose(), normals.row(i).transpose(), min_cos, k,
+                      scratch);
       fallbacks += found[i].fallback && found[i].best.distance < report.zero_distance;
     }
   }
@@ -213,7 +215,8 @@ BindResult bind_to_surface(const Eigen::MatrixX3d& surface_vertices,
   if (target_faces.rows() > 0 && options.side_passes > 0) {
     const Eigen::MatrixX2i edges = geometry::mesh_edges(target_faces, n);
     std::vector<int> first(n + 1, 0), next(2 * edges.rows());
-    for (Eigen::Index e = 0; e < edges.rows(); ++e) ++first[edges(e, 0) + 1], ++first[edges(e, 1) + 1];
+    for (Eigen::Index e = 0; e < edges.rows(); ++e)
+      ++first[edges(e, 0) + 1], ++first[edges(e, 1) + 1];
     for (int i = 0; i < n; ++i) first[i + 1] += first[i];
     std::vector<int> fill(first.begin(), first.end() - 1);
     for (Eigen::Index e = 0; e < edges.rows(); ++e) {
@@ -264,9 +267,10 @@ BindResult bind_to_surface(const Eigen::MatrixX3d& surface_vertices,
         (own != 0 && side[i] != own) ? f.rim[side[i] - (own % 2 == 1 ? own : own - 1)] : f.best;
     b.triangle[i] = c.triangle;
     b.barycentric.row(i) << 1 - c.v - c.w, c.v, c.w;
-    const Eigen::RowVector3d x = b.barycentric(i, 0) * surface_vertices.row(surface_faces(c.triangle, 0)) +
-                                 b.barycentric(i, 1) * surface_vertices.row(surface_faces(c.triangle, 1)) +
-                                 b.barycentric(i, 2) * surface_vertices.row(surface_faces(c.triangle, 2));
+    const Eigen::RowVector3d x =
+        b.barycentric(i, 0) * surface_vertices.row(surface_faces(c.triangle, 0)) +
+        b.barycentric(i, 1) * surface_vertices.row(surface_faces(c.triangle, 1)) +
+        b.barycentric(i, 2) * surface_vertices.row(surface_faces(c.triangle, 2));
     b.offset.row(i) = target_vertices.row(i) - x;
     b.distance[i] = c.distance;
     b.weight[i] = falloff_weight(c.distance, report.full_distance, report.zero_distance);

@@ -24,9 +24,15 @@ struct Opening {
 
 const Opening kOpenings[] = {
     {"mouth", {60, 64}, {61, 62, 63}, {65, 66, 67}, kUpperLip},
-    {"right eye", {ibug::kRightEyeOuter, ibug::kRightEyeInner}, {37, 38, 38}, {40, 41, 41},
+    {"right eye",
+     {ibug::kRightEyeOuter, ibug::kRightEyeInner},
+     {37, 38, 38},
+     {40, 41, 41},
      kRightUpperLid},
-    {"left eye", {ibug::kLeftEyeInner, ibug::kLeftEyeOuter}, {43, 44, 44}, {46, 47, 47},
+    {"left eye",
+     {ibug::kLeftEyeInner, ibug::kLeftEyeOuter},
+     {43, 44, 44},
+     {46, 47, 47},
      kLeftUpperLid},
 };
 
@@ -139,7 +145,8 @@ Eigen::VectorXi opening_sides(const Eigen::MatrixX3d& surface_vertices,
   const Eigen::MatrixX2i edges = geometry::mesh_edges(surface_faces, n);
   std::vector<int> first(n + 1, 0), next(2 * edges.rows());
   std::vector<double> length(2 * edges.rows());
-  for (Eigen::Index e = 0; e < edges.rows(); ++e) ++first[edges(e, 0) + 1], ++first[edges(e, 1) + 1];
+  for (Eigen::Index e = 0; e < edges.rows(); ++e)
+    ++first[edges(e, 0) + 1], ++first[edges(e, 1) + 1];
   for (Eigen::Index i = 0; i < n; ++i) first[i + 1] += first[i];
   std::vector<int> fill(first.begin(), first.end() - 1);
   for (Eigen::Index e = 0; e < edges.rows(); ++e) {

@@ -36,7 +36,8 @@ std::vector<Eigen::MatrixX3d> transfer_deltas(const Eigen::MatrixX3d& surface_ve
   const Eigen::Index n = binding.triangle.size();
   if (binding.barycentric.rows() != n || binding.offset.rows() != n || binding.weight.size() != n)
     throw Error("key transfer: the binding's arrays differ in length");
-  if (n > 0 && (binding.triangle.minCoeff() < 0 || binding.triangle.maxCoeff() >= surface_faces.rows()))
+  if (n > 0 &&
+      (binding.triangle.minCoeff() < 0 || binding.triangle.maxCoeff() >= surface_faces.rows()))
     throw Error("key transfer: the binding names a triangle the surface does not have");
   for (size_t k = 0; k < key_deltas.size(); ++k)
     if (key_deltas[k].rows() != surface_vertices.rows() || !key_deltas[k].allFinite())
