@@ -15,6 +15,7 @@ it in its own layer (tests/blender/test_import_graph.py checks it).
             capture        ARKit capture playback: a Live Link Face CSV onto the keys as keyframes
             engine_export  Export for Engines: the face and its head as .glb / .fbx (Blender's exporters)
             texture_bake   Bake Scan Colours: the scan's colour onto the face's UVs (native bake)
+            key_transfer   Transfer Shape Keys: the face's keys onto any mesh over it (native binding)
             face_actions   create a face, set coefficients, apply a fit, snapshots, key export
             landmarks      iBUG-68 landmark empties, the scan's symmetry plane
             fitting        scan arrays, the one call of the native fit, FitJob (worker thread)

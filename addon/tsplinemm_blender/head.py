@@ -128,16 +128,20 @@ def _ensure_keys(head, face, names):
     keys = head.data.shape_keys
     keys.use_relative = True
     for name in names[1:]:
-        block = head.shape_key_add(name=name, from_mix=False)
-        source = face_keys.key_blocks[name]
-        block.slider_min, block.slider_max = source.slider_min, source.slider_max
-        driver = block.driver_add("value").driver
-        driver.type = "AVERAGE"  # the one variable's value: no Python expression to trust
-        variable = driver.variables.new()
-        variable.type = "SINGLE_PROP"
-        variable.targets[0].id_type = "KEY"
-        variable.targets[0].id = face_keys
-        variable.targets[0].data_path = f'key_blocks["{name}"].value'
+        drive_from(head.shape_key_add(name=name, from_mix=False), face_keys, name)
+
+
+def drive_from(block, face_keys, name):
+    """Makes a shape key's value follow the face's key `name` (a driver; slider range copied)."""
+    source = face_keys.key_blocks[name]
+    block.slider_min, block.slider_max = source.slider_min, source.slider_max
+    driver = block.driver_add("value").driver
+    driver.type = "AVERAGE"  # the one variable's value: no Python expression to trust
+    variable = driver.variables.new()
+    variable.type = "SINGLE_PROP"
+    variable.targets[0].id_type = "KEY"
+    variable.targets[0].id = face_keys
+    variable.targets[0].data_path = f'key_blocks["{name}"].value'
 
 
 def _drivers_follow(keys, face_keys, names):

@@ -11,7 +11,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Matrix, Vector
 
 from . import (capture, engine_export, face_actions, face_data, face_sync, fitting, head, landmarks, mesh_data,
-               model_cache, native, texture_bake)
+               key_transfer, model_cache, native, texture_bake)
 from .model_cache import FaceError
 
 
@@ -705,6 +705,38 @@ class TSPLINEMM_OT_bake_scan_colours(bpy.types.Operator):
         return {"PASS_THROUGH"}
 
 
+class TSPLINEMM_OT_transfer_shape_keys(bpy.types.Operator):
+    """Give the selected mesh (the scan, a sculpt, your character's head in its own topology, placed
+    over the fitted face) the face's expression keys: each vertex bound to the face's surface, the
+    mouth and eyes kept apart, far vertices (hair, shoulders) still. Its vertices, UVs and Basis stay
+    as they are"""
+    bl_idname = "tsplinemm.transfer_shape_keys"
+    bl_label = "Transfer Shape Keys"
+    bl_options = {"REGISTER", "UNDO"}
+
+    follow: BoolProperty(name="Follow the Face's Keys", default=True,
+                         description="Drive each key's value by the face's key of the same name, so sliders and "
+                                     "capture playback on the face move the mesh too (the face gets its keys first)")
+    target_name: StringProperty(name="Mesh", default="", description="The mesh to give the keys (empty: the "
+                                                                    "selected mesh that is not part of the face)")
+
+    @classmethod
+    def poll(cls, context):
+        return _scan_poll(cls, context)
+
+    def execute(self, context):
+        face = face_data.active_face(context)
+        try:
+            target = _find_scan(context, face, self.target_name)
+            count, report = key_transfer.transfer(face, target, self.follow)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"'{target.name}': {count} keys from '{face.name}', "
+                              f"{100 * report['bound_fraction']:.0f} % of its vertices follow the face")
+        return {"FINISHED"}
+
+
 class TSPLINEMM_OT_add_head(_OnFace, bpy.types.Operator):
     """Add the rest of the head around the face: eyes, teeth, gums and tongue, mouth, lashes, head and
     neck, in ICT-FaceKit's topology with its UVs and a material per part; it follows the face and its
@@ -963,6 +995,7 @@ classes = (
     TSPLINEMM_OT_remove_shape_keys,
     TSPLINEMM_OT_export_for_engines,
     TSPLINEMM_OT_bake_scan_colours,
+    TSPLINEMM_OT_transfer_shape_keys,
     TSPLINEMM_OT_add_head,
     TSPLINEMM_OT_remove_head,
     TSPLINEMM_OT_import_live_link,

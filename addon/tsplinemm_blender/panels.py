@@ -222,6 +222,7 @@ class TSPLINEMM_PT_export(_FacePanel, bpy.types.Panel):
         layout.operator("tsplinemm.export_shape_keys", icon="SHAPEKEY_DATA")
         layout.operator("tsplinemm.export_for_engines", icon="EXPORT")
         layout.operator("tsplinemm.bake_scan_colours", icon="TEXTURE")
+        layout.operator("tsplinemm.transfer_shape_keys", icon="MOD_DATA_TRANSFER")
         layout.operator("tsplinemm.import_live_link", text="Import ARKit Capture", icon="ANIM")
         if head.head_object(face) is None:
             layout.operator("tsplinemm.add_head", icon="USER")
