@@ -16,9 +16,11 @@
 #include "commands.h"
 #include "tsplinemm/batch/batch_list.h"
 #include "tsplinemm/batch/fit_files.h"
+#include "tsplinemm/batch/sequence_files.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
+#include "tsplinemm/fit/fit_sequence.h"
 #include "tsplinemm/fit/whole_head.h"
 #include "tsplinemm/io/files.h"
 #include "tsplinemm/io/gltf.h"
@@ -118,9 +120,8 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
       fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
   batch::HeadOutputs head{head_rig ? &head_rig->get() : nullptr, whole_head, &input.scan,
                           &input.textures, bake};
-  return batch::write_fit_files(m, result,
-                                {out, neutral_out, report_path, landmarks_out, "", texture_out},
-                                names, head);
+  return batch::write_fit_files(
+      m, result, {out, neutral_out, report_path, landmarks_out, "", texture_out}, names, head);
 }
 
 // One line on stderr for a fit that may be wrong (its outputs are written all the same).
@@ -148,8 +149,8 @@ int run_fit(const FitArgs& a) {
   // The scan is read while the model is loaded and its operators are set up (reading a
   // million-point OBJ takes seconds). A reading error surfaces once they are, and a model or
   // options error comes first.
-  std::future<ScanInput> reading = std::async(std::launch::async, read_scan_input, a.scan,
-                                              a.landmarks, !a.texture_out.empty());
+  std::future<ScanInput> reading =
+      std::async(std::launch::async, read_scan_input, a.scan, a.landmarks, !a.texture_out.empty());
   const model::Model m = model::load_model(a.model);
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) ||
                           io::is_glb_path(a.neutral_out) || !a.texture_out.empty();
@@ -169,6 +170,28 @@ int run_fit(const FitArgs& a) {
   return 0;
 }
 
+// No output may be a scan or landmark file of the list (a list in the output folder naming
+// scans there), the list or the model. Checked before the folder is made, so a refusal leaves
+// nothing; a folder that is not there yet holds no input to overwrite.
+void check_list_outputs(const std::string& list, const std::string& model,
+                        const std::vector<batch::BatchEntry>& entries,
+                        const std::filesystem::path& dir, const std::vector<OutputFile>& outputs) {
+  std::vector<std::pair<std::string, std::string>> inputs = {{"--list", list}, {"--model", model}};
+  for (const batch::BatchEntry& e : entries) {
+    inputs.emplace_back("scan", e.scan);
+    inputs.emplace_back("landmark", e.landmarks);
+  }
+  std::error_code ec;
+  if (std::filesystem::is_directory(dir, ec)) check_outputs(outputs, inputs);
+}
+
+void make_folder(const std::string& dir) {
+  std::error_code failed_to_create;
+  std::filesystem::create_directories(dir, failed_to_create);
+  if (failed_to_create)
+    throw Error("cannot create the output folder '" + dir + "': " + failed_to_create.message());
+}
+
 // Fits every scan of the list with one model set-up, `jobs` scans at a time (each fit uses its
 // share of the cores). A scan that cannot be fitted is reported and skipped (no file of it is
 // written); the exit code is 2 when any failed.
@@ -176,26 +199,12 @@ int run_fit_batch(const BatchArgs& a) {
   const auto start = Clock::now();
   const std::vector<batch::BatchEntry> entries = batch::read_batch_list(a.list);
   const std::filesystem::path dir(a.out_dir);
-  // No output may be a scan or landmark file of the list (a list in the output folder naming
-  // scans there), the list or the model. Checked before the folder is made, so a refusal leaves
-  // nothing; a folder that is not there yet holds no input to overwrite.
-  std::vector<std::pair<std::string, std::string>> inputs = {{"--list", a.list},
-                                                             {"--model", a.fit.model}};
-  for (const batch::BatchEntry& e : entries) {
-    inputs.emplace_back("scan", e.scan);
-    inputs.emplace_back("landmark", e.landmarks);
-  }
   std::vector<OutputFile> outputs = {{"the batch summary", (dir / batch::kBatchSummary).string()}};
   for (const batch::BatchEntry& e : entries)
     for (const std::string& name : batch::batch_outputs(e.stem, a.write_landmarks))
       outputs.push_back({"an output of scan '" + e.scan + "'", (dir / name).string()});
-  std::error_code ec;
-  if (std::filesystem::is_directory(dir, ec)) check_outputs(outputs, inputs);
-  std::error_code failed_to_create;
-  std::filesystem::create_directories(a.out_dir, failed_to_create);
-  if (failed_to_create)
-    throw Error("cannot create the output folder '" + a.out_dir +
-                "': " + failed_to_create.message());
+  check_list_outputs(a.list, a.fit.model, entries, dir, outputs);
+  make_folder(a.out_dir);
   const model::Model m = model::load_model(a.fit.model);
   const fit::FitOptions options = fit_options(a.fit);
   const fit::FitProblem problem = fit::make_fit_problem(m);
@@ -249,6 +258,76 @@ int run_fit_batch(const BatchArgs& a) {
       {"wall_ms", ms_since(start)}};
   io::write_file_atomically((dir / batch::kBatchSummary).string(), summary.dump(2) + "\n");
   return failed ? 2 : 0;
+}
+
+struct SequenceArgs {
+  FitArgs fit;  // model, method, axes, detail_rounds, mirror_weight, names, options
+  std::string list, out_dir, neutral = "neutral.obj";
+  fit::SequenceOptions sequence;
+  double fps = 30;
+  int jobs = 1;
+  bool frames_out = false;
+};
+
+// Fits the frames of one person alone (`jobs` at a time), joins them into one identity with the
+// weights smoothed in time, and writes the neutral, the weights (CSV, JSON) and optionally each
+// frame's face. A frame that cannot be fitted fails the sequence (exit 2, no file written).
+int run_fit_sequence(const SequenceArgs& a) {
+  const auto start = Clock::now();
+  const std::vector<batch::BatchEntry> entries = batch::read_sequence_list(a.list);
+  batch::SequenceFiles files{a.out_dir, a.neutral, a.frames_out, a.fps};
+  if (std::filesystem::path(a.neutral).has_parent_path())
+    throw Error("--neutral '" + a.neutral + "' is a file name in --out-dir, not a path");
+  const std::vector<std::string> names = batch::sequence_outputs(entries, files);
+  const std::filesystem::path dir(a.out_dir);
+  std::vector<OutputFile> outputs;
+  for (size_t k = 0; k < names.size(); ++k)
+    outputs.push_back(
+        {k == 0 ? "--neutral" : "an output", (dir / names[k]).string(), k == 0 || k > 2, k == 0});
+  check_list_outputs(a.list, a.fit.model, entries, dir, outputs);
+  const bool glb = io::is_glb_path(a.neutral);
+  const model::Model m = model::load_model(a.fit.model);
+  if (glb && !m.head) fit::make_head_rig(m);  // (refuses a model without head parts)
+  const fit::FitOptions options = fit_options(a.fit);
+  std::vector<io::Mesh> scans;
+  std::vector<io::Landmarks> marks(entries.size());
+  std::vector<const io::Landmarks*> landmarks;
+  std::vector<std::string> scan_names;
+  std::vector<bool> cuts;
+  for (size_t k = 0; k < entries.size(); ++k) {
+    const ScanInput input = read_scan_input(entries[k].scan, entries[k].landmarks);
+    scans.push_back(input.scan);
+    if (input.landmarks) marks[k] = *input.landmarks;
+    landmarks.push_back(input.landmarks ? &marks[k] : nullptr);
+    scan_names.push_back(entries[k].scan);
+    cuts.push_back(entries[k].cut_before);
+  }
+  const fit::FitProblem problem = fit::make_fit_problem(m);
+  const auto fit_start = Clock::now();
+  const std::vector<fit::FitResult> frames =
+      fit::fit_frames(problem, scans, landmarks, options, a.jobs, scan_names);
+  const double frames_ms = ms_since(fit_start);
+  const fit::SequenceFit sequence = fit::join_sequence(problem, options, frames, cuts, a.sequence);
+  make_folder(a.out_dir);
+  std::optional<fit::HeadRig> rig;
+  if (glb) rig = fit::make_head_rig(m);
+  const nlohmann::json summary =
+      batch::write_sequence_files(m, entries, frames, sequence, files,
+                                  model::name_style_from_name(a.fit.names), rig ? &*rig : nullptr);
+  const long doubtful = std::count_if(frames.begin(), frames.end(), [](const fit::FitResult& r) {
+    return r.report.reliability.doubtful;
+  });
+  const nlohmann::json line = {
+      {"neutral", summary["neutral"]}, {"csv", summary["csv"]},
+      {"frames", frames.size()},       {"doubtful", doubtful},
+      {"frames_ms", frames_ms},        {"per_frame_ms", frames_ms / frames.size()},
+      {"join_ms", sequence.join_ms},   {"wall_ms", ms_since(start)}};
+  std::printf("%s\n", line.dump().c_str());
+  for (size_t k = 0; k < frames.size(); ++k)
+    if (frames[k].report.reliability.doubtful)
+      std::fprintf(stderr, "tsplinemm: warning: %s: the frame's fit may be wrong\n",
+                   entries[k].scan.c_str());
+  return 0;
 }
 
 // The options `fit` and `fit-batch` share.
@@ -372,6 +451,36 @@ void register_fit(CLI::App& app, Action& action) {
   batch->add_flag("--write-landmarks", b.write_landmarks,
                   "Also write each scan's fitted landmarks, OUT_DIR/<name>_landmarks.txt");
   batch->callback([&action] { action = [] { return run_fit_batch(b); }; });
+
+  static SequenceArgs q;
+  auto* seq = app.add_subcommand(
+      "fit-sequence",
+      "Fit the frames of one person with one identity: OUT_DIR/neutral.obj, weights.csv (Live "
+      "Link Face), weights.json, and with --frames-out <name>.obj per frame");
+  add_fit_options(seq, q.fit);
+  seq->add_option("--list", q.list,
+                  "Frames in time order: a scan list as fit-batch's ('SCAN [LANDMARKS]' per "
+                  "line; a line 'cut' starts a new shot), or a folder of scans (by name, "
+                  "<name>_landmarks.txt beside each)")
+      ->required();
+  seq->add_option("--out-dir", q.out_dir, "Folder for the outputs (created if missing)")
+      ->required();
+  seq->add_option("--smooth", q.sequence.smoothness,
+                  "Weight on the frame-to-frame change of the expression weights (0: none)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  seq->add_option("--neutral", q.neutral,
+                  "The neutral face's file name in OUT_DIR (.obj, .ply, .stl; .glb: the whole "
+                  "head with the keys)")
+      ->capture_default_str();
+  seq->add_option("--fps", q.fps, "The frames' rate, for the CSV's timecodes")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  seq->add_option("--jobs", q.jobs, "Frames fitted at once (they share the cores)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
+  seq->add_flag("--frames-out", q.frames_out, "Also write each frame's fitted face, <name>.obj");
+  seq->callback([&action] { action = [] { return run_fit_sequence(q); }; });
 
   auto* options = app.add_subcommand(
       "fit-options", "Print every fit option with its default, as the JSON --options reads");

@@ -14,6 +14,7 @@
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/expression_weights.h"
 #include "tsplinemm/fit/fit_scan.h"
+#include "tsplinemm/fit/fit_sequence.h"
 #include "tsplinemm/json/fit_json.h"
 
 namespace tsplinemm::python {
@@ -94,6 +95,63 @@ fit::FitOptions options_from(const py::object& options) {
               std::string(py::str(options.get_type().attr("__name__"))) + ")");
 }
 
+// A scan from numpy arrays: vertices (n, 3), optional triangles (f, 3).
+io::Mesh scan_from(const Eigen::MatrixXd& vertices, const py::object& faces) {
+  if (vertices.cols() != 3) throw Error("vertices must have shape (n, 3)");
+  io::Mesh scan;
+  scan.vertices = vertices;
+  if (!faces.is_none()) {
+    const Eigen::MatrixXi f = faces.cast<Eigen::MatrixXi>();
+    if (f.size() && f.cols() != 3) throw Error("faces must have shape (f, 3)");
+    scan.faces = f;
+  }
+  return scan;
+}
+
+// Landmarks from iBUG numbers and positions (None: none); whether there are any.
+bool landmarks_from(const py::object& indices, const py::object& positions, io::Landmarks& lm) {
+  if (indices.is_none()) return false;
+  lm.indices = indices.cast<Eigen::VectorXi>();
+  const Eigen::MatrixXd pos = positions.cast<Eigen::MatrixXd>();
+  if (pos.cols() != 3 || pos.rows() != lm.indices.size())
+    throw Error("landmark_positions must have shape (len(landmark_indices), 3)");
+  lm.positions = pos;
+  return true;
+}
+
+// progress(stage, fraction) -> options.progress (None: none); False cancels.
+void set_progress(fit::FitOptions& o, const py::object& progress) {
+  if (progress.is_none()) return;
+  o.progress = [progress](const std::string& stage, double fraction) {
+    py::gil_scoped_acquire gil;
+    const py::object r = progress(stage, fraction);
+    return r.is_none() || r.cast<bool>();
+  };
+}
+
+// Fitter.fit's dict of a result.
+py::dict result_dict(const fit::FitResult& r, const fit::FitProblem& problem) {
+  py::dict out;
+  out["fitted"] = r.fitted;
+  out["neutral"] = r.neutral;
+  out["vertex_distance"] = r.vertex_distance;
+  out["vertex_weight"] = r.vertex_weight;
+  out["identity"] = r.identity;
+  out["expression"] = r.expression;
+  out["control_points"] = r.control_points;
+  out["identity_control_points"] = r.identity_control_points;
+  out["identity_detail"] = r.identity_detail;
+  out["expression_detail"] = r.expression_detail;
+  out["model_to_scan"] = r.model_to_scan.matrix();
+  out["converged"] = r.converged;
+  nlohmann::json report = json::to_json(r.report);
+  report["expressions"] = json::expression_weights_json(r.report, problem.model->expression_names,
+                                                        model::NameStyle::arkit);
+  out["report"] = to_python(report);
+  out["expression_weights"] = r.report.expression_weights;
+  return out;
+}
+
 }  // namespace
 
 void bind_fit(py::module_& m) {
@@ -148,59 +206,21 @@ void bind_fit(py::module_& m) {
              py::object landmark_indices, py::object landmark_positions, py::object method,
              py::object up, py::object forward, py::object identity_only, py::object progress,
              py::object options) {
-            if (vertices.cols() != 3) throw Error("vertices must have shape (n, 3)");
-            io::Mesh scan;
-            scan.vertices = vertices;
-            if (!faces.is_none()) {
-              const Eigen::MatrixXi f = faces.cast<Eigen::MatrixXi>();
-              if (f.size() && f.cols() != 3) throw Error("faces must have shape (f, 3)");
-              scan.faces = f;
-            }
+            const io::Mesh scan = scan_from(vertices, faces);
             io::Landmarks lm;
-            const bool has_landmarks = !landmark_indices.is_none();
-            if (has_landmarks) {
-              lm.indices = landmark_indices.cast<Eigen::VectorXi>();
-              const Eigen::MatrixXd pos = landmark_positions.cast<Eigen::MatrixXd>();
-              if (pos.cols() != 3 || pos.rows() != lm.indices.size())
-                throw Error("landmark_positions must have shape (len(landmark_indices), 3)");
-              lm.positions = pos;
-            }
+            const bool has_landmarks = landmarks_from(landmark_indices, landmark_positions, lm);
             fit::FitOptions o = options_from(options);
             if (!method.is_none()) o.method = fit::fit_method_from_name(method.cast<std::string>());
             if (!up.is_none()) o.alignment.up = up.cast<Eigen::Vector3d>();
             if (!forward.is_none()) o.alignment.forward = forward.cast<Eigen::Vector3d>();
             if (!identity_only.is_none()) o.expressions = !identity_only.cast<bool>();
-            if (!progress.is_none()) {
-              o.progress = [progress](const std::string& stage, double fraction) {
-                py::gil_scoped_acquire gil;
-                const py::object r = progress(stage, fraction);
-                return r.is_none() || r.cast<bool>();
-              };
-            }
+            set_progress(o, progress);
             fit::FitResult r;
             {
               py::gil_scoped_release release;
               r = fit::fit_scan(self.problem, scan, has_landmarks ? &lm : nullptr, o);
             }
-            py::dict out;
-            out["fitted"] = r.fitted;
-            out["neutral"] = r.neutral;
-            out["vertex_distance"] = r.vertex_distance;
-            out["vertex_weight"] = r.vertex_weight;
-            out["identity"] = r.identity;
-            out["expression"] = r.expression;
-            out["control_points"] = r.control_points;
-            out["identity_control_points"] = r.identity_control_points;
-            out["identity_detail"] = r.identity_detail;
-            out["expression_detail"] = r.expression_detail;
-            out["model_to_scan"] = r.model_to_scan.matrix();
-            out["converged"] = r.converged;
-            nlohmann::json report = json::to_json(r.report);
-            report["expressions"] = json::expression_weights_json(
-                r.report, self.problem.model->expression_names, model::NameStyle::arkit);
-            out["report"] = to_python(report);
-            out["expression_weights"] = r.report.expression_weights;
-            return out;
+            return result_dict(r, self.problem);
           },
           py::arg("vertices"), py::arg("faces") = py::none(),
           py::arg("landmark_indices") = py::none(), py::arg("landmark_positions") = py::none(),
@@ -216,6 +236,89 @@ void bind_fit(py::module_& m) {
           "vertex_distance,\n"
           "vertex_weight, coefficients, control points, model_to_scan, converged, report\n"
           "(its 'expressions': the weights by ARKit name), expression_weights (model order).")
+      .def(
+          "fit_sequence",
+          [](Fitter& self, const py::list& frames, py::object options, double smooth,
+             const std::vector<int>& cuts, int jobs, int rounds, double expression_prior,
+             py::object progress) {
+            fit::FitOptions o = options_from(options);
+            set_progress(o, progress);
+            std::vector<io::Mesh> scans;
+            std::vector<io::Landmarks> marks(frames.size());
+            std::vector<const io::Landmarks*> landmarks;
+            for (size_t k = 0; k < frames.size(); ++k) {
+              const py::dict f = frames[k].cast<py::dict>();
+              auto get = [&](const char* key) {
+                return f.contains(key) ? py::object(f[key]) : py::object(py::none());
+              };
+              scans.push_back(scan_from(get("vertices").cast<Eigen::MatrixXd>(), get("faces")));
+              landmarks.push_back(
+                  landmarks_from(get("landmark_indices"), get("landmark_positions"), marks[k])
+                      ? &marks[k]
+                      : nullptr);
+            }
+            std::vector<bool> cut(frames.size(), false);
+            for (int k : cuts) {
+              if (k < 0 || k >= static_cast<int>(frames.size()))
+                throw Error("cut " + std::to_string(k) + " is not a frame of the sequence");
+              cut[k] = true;
+            }
+            fit::SequenceOptions so;
+            so.smoothness = smooth;
+            so.rounds = rounds;
+            so.expression_prior = expression_prior;
+            std::vector<fit::FitResult> results;
+            fit::SequenceFit seq;
+            {
+              py::gil_scoped_release release;
+              results = fit::fit_frames(self.problem, scans, landmarks, o, jobs);
+              fit::report_progress(o, "joining the frames", 1.0);
+              seq = fit::join_sequence(self.problem, o, results, cut, so);
+            }
+            py::list out_frames;
+            for (size_t k = 0; k < results.size(); ++k) {
+              py::dict d = result_dict(results[k], self.problem);
+              const fit::SequenceFrame& f = seq.frames[k];
+              d["own_neutral"] = d["neutral"];
+              d["own_expression_weights"] = d["expression_weights"];
+              d["neutral"] = f.neutral;
+              d["model_to_scan"] = f.model_to_scan.matrix();
+              d["control_points"] = f.control_points;
+              d["expression"] = f.expression;
+              d["expression_detail"] = f.expression_detail;
+              const std::vector<double> w(f.weights.data(), f.weights.data() + f.weights.size());
+              d["expression_weights"] = w;
+              d["expressions"] = to_python(json::expression_weights_json(
+                  w, self.problem.model->expression_names, model::NameStyle::arkit));
+              out_frames.append(d);
+            }
+            py::dict out;
+            out["frames"] = out_frames;
+            out["identity"] = seq.identity;
+            out["identity_control_points"] = seq.identity_control_points;
+            out["identity_detail"] = seq.identity_detail;
+            out["neutral"] = seq.frames[0].neutral;
+            out["weight_change"] = seq.weight_change;
+            out["join_ms"] = seq.join_ms;
+            return out;
+          },
+          py::arg("frames"), py::arg("options") = py::none(),
+          py::arg("smooth") = fit::SequenceOptions().smoothness,
+          py::arg("cuts") = std::vector<int>(), py::arg("jobs") = 1,
+          py::arg("rounds") = fit::SequenceOptions().rounds,
+          py::arg("expression_prior") = fit::SequenceOptions().expression_prior,
+          py::arg("progress") = py::none(),
+          "Fit the frames of one person (a list of dicts: vertices, optional faces,\n"
+          "landmark_indices, landmark_positions) with one identity: each frame fitted alone\n"
+          "(jobs at a time), then the shared α and ξ_id and per-frame β with the weights'\n"
+          "frame-to-frame change weighted by smooth (none across the frames listed in cuts, each\n"
+          "starting a new shot). progress(stage, fraction) may return False to cancel (raises\n"
+          "FitCancelled). Returns a dict: neutral (the shared neutral in frame 0's scan frame),\n"
+          "identity, identity_control_points, identity_detail, weight_change, join_ms, and\n"
+          "frames: per frame Fitter.fit's dict with the sequence's neutral (in its own scan\n"
+          "frame), model_to_scan and control_points (the sequence's model frame), expression, "
+          "expression_detail, expression_weights and expressions (by ARKit\n"
+          "name); own_neutral and own_expression_weights are the frame's fitted alone.")
       .def(
           "fit_files",
           [](Fitter& self, const std::string& scan, const std::string& out,

@@ -226,3 +226,47 @@ def scores(tsm, fitted, truth_vertices, truth_triangles, fitted_triangles, eye_d
         "truth_to_fit_pct": pct * from_truth.mean(),
         "correspondence_pct": pct * correspondence.mean(),
     }
+
+
+def sequence(facekit, seed, frames=10, expressions=("jawOpen", "mouthSmile_L"), held_out=(),
+             units=10.0, max_turn_deg=10.0):
+    """One person's frames (a 4-D capture): a random identity of all 100 modes whose in-model
+    `expressions` follow smooth random curves in [0, 0.8] over the frames; each name of
+    `held_out` (expressions the fitting model lacks) is on at 0.5 for a run of fewer than half
+    of the frames. Every frame is re-triangulated, posed (a random pose, the head turning up to
+    `max_turn_deg` from it and moving) and its landmarks clicked. Returns a list of dicts:
+    vertices, faces, landmark_indices, landmark_positions, truth (the posed face), neutral (the
+    true neutral in the frame's pose), weights ({name: weight}), eye (eye-corner distance)."""
+    rng = np.random.default_rng(seed)
+    tris = face_triangles(facekit)
+    alpha = rng.normal(size=len(facekit.identity_modes))
+    neutral = facekit.neutral + np.tensordot(alpha, facekit.identity_modes, axes=1)
+    base = random_pose(rng, units=units)
+    t = np.arange(frames) / max(frames - 1, 1)
+    curves = {}
+    for name in expressions:
+        phase, speed = rng.uniform(0, 2 * np.pi), rng.uniform(0.3, 1.0)
+        curves[name] = 0.4 + 0.4 * np.sin(2 * np.pi * speed * t + phase)
+    for name in held_out:
+        length = max(1, (frames - 1) // 3)
+        start = int(rng.integers(0, frames - length + 1))
+        curves[name] = np.where((np.arange(frames) >= start) & (np.arange(frames) < start + length),
+                                0.5, 0.0)
+    out = []
+    for f in range(frames):
+        weights = {name: float(curve[f]) for name, curve in curves.items()}
+        posed = neutral.copy()
+        for name, w in weights.items():
+            posed += w * facekit.expression_modes[facekit.expression_names.index(name)]
+        posed, face_neutral = posed[:FACE_VERTICES], neutral[:FACE_VERTICES]
+        verts, faces = subdivide(posed, tris, rng)
+        turn = random_pose(rng, units=1.0, max_angle_deg=max_turn_deg)
+        turn[:3, 3] = rng.uniform(-1, 1, 3)  # cm
+        pose = base @ turn
+        truth = apply(pose, posed)
+        idx, lm = landmark_clicks(facekit, truth, rng)
+        out.append(dict(vertices=apply(pose, verts), faces=faces, landmark_indices=idx,
+                        landmark_positions=lm, truth=truth, neutral=apply(pose, face_neutral),
+                        weights={n: w for n, w in weights.items() if n not in held_out},
+                        eye=np.linalg.norm(truth[EYE_CORNERS[0]] - truth[EYE_CORNERS[1]])))
+    return out

@@ -1,5 +1,6 @@
 #include "tsplinemm/batch/batch_list.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -16,7 +17,10 @@ std::vector<std::string> batch_outputs(const std::string& stem, bool landmarks) 
   return files;
 }
 
-std::vector<BatchEntry> read_batch_list(const std::string& path) {
+namespace {
+
+// A scan list; with `cuts`, a line `cut` marks the next scan's cut_before.
+std::vector<BatchEntry> read_list(const std::string& path, bool cuts) {
   std::ifstream in(path);
   if (!in) throw Error("cannot read the scan list '" + path + "'");
   const std::filesystem::path base = std::filesystem::path(path).parent_path();
@@ -27,6 +31,7 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
   std::vector<BatchEntry> entries;
   std::map<std::string, int> outputs = {{kBatchSummary, 0}};  // file name -> line naming it
   std::string line;
+  bool cut = false;
   for (int number = 1; std::getline(in, line); ++number) {
     if (number == 1) line = std::string(io::strip_utf8_bom(line));
     if (const size_t hash = line.find('#'); hash != std::string::npos) line.erase(hash);
@@ -43,11 +48,16 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
       for (std::string f; ss >> f;) fields.push_back(f);
     }
     if (fields.empty()) continue;
+    if (cuts && fields.size() == 1 && fields[0] == "cut") {
+      cut = !entries.empty();  // (a cut before the first frame changes nothing)
+      continue;
+    }
     if (fields.size() > 2)
       throw Error(path + ":" + std::to_string(number) +
                   ": expected 'SCAN [LANDMARKS]' (separate paths with spaces by a tab)");
     BatchEntry e{resolve(fields[0]), fields.size() > 1 ? resolve(fields[1]) : "",
-                 std::filesystem::path(fields[0]).stem().string()};
+                 std::filesystem::path(fields[0]).stem().string(), cut};
+    cut = false;
     // Outputs are named after the scan: two scans of the same name (or one named like another's
     // neutral face, or like the summary) would overwrite each other.
     for (const std::string& name : batch_outputs(e.stem, true)) {
@@ -62,6 +72,38 @@ std::vector<BatchEntry> read_batch_list(const std::string& path) {
     entries.push_back(std::move(e));
   }
   if (entries.empty()) throw Error("the scan list '" + path + "' names no scan");
+  return entries;
+}
+
+}  // namespace
+
+std::vector<BatchEntry> read_batch_list(const std::string& path) {
+  return read_list(path, false);
+}
+
+std::vector<BatchEntry> read_sequence_list(const std::string& path) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!fs::is_directory(path, ec)) return read_list(path, true);
+  std::vector<fs::path> scans;
+  for (const fs::directory_entry& e : fs::directory_iterator(path, ec)) {
+    std::string ext = e.path().extension().string();
+    for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    if (e.is_regular_file() && (ext == ".obj" || ext == ".ply" || ext == ".stl"))
+      scans.push_back(e.path());
+  }
+  if (ec) throw Error("cannot read the folder '" + path + "': " + ec.message());
+  std::sort(scans.begin(), scans.end());
+  std::vector<BatchEntry> entries;
+  for (const fs::path& scan : scans) {
+    const fs::path marks = scan.parent_path() / (scan.stem().string() + "_landmarks.txt");
+    entries.push_back({scan.string(), fs::exists(marks, ec) ? marks.string() : std::string(),
+                       scan.stem().string()});
+    if (entries.size() > 1 && entries.back().stem == entries[entries.size() - 2].stem)
+      throw Error("the folder '" + path + "' holds two scans named '" + scan.stem().string() +
+                  "' (outputs are named after the scan)");
+  }
+  if (entries.empty()) throw Error("the folder '" + path + "' holds no .obj, .ply or .stl scan");
   return entries;
 }
 

@@ -201,6 +201,14 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
   return line;
 }
 
+void write_face_file(const std::string& path, const model::Model& m, const Eigen::MatrixX3d& face,
+                     const registration::Similarity& model_to_scan, const fit::HeadRig* rig,
+                     model::NameStyle names) {
+  std::optional<fit::HeadMesh> head;
+  if (rig && io::is_glb_path(path)) head = fit::whole_head(*rig, face, model_to_scan);
+  write_fit_mesh(path, m, rig, head ? &*head : nullptr, face, nullptr, names, "");
+}
+
 nlohmann::json fit_scan_files(const fit::FitProblem& problem, const std::string& scan,
                               const std::string& landmarks, const fit::FitOptions& options,
                               const FitFiles& files, model::NameStyle names) {

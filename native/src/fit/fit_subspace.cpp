@@ -5,7 +5,7 @@
 #include <algorithm>
 
 #include "tsplinemm/core/error.h"
-#include "tsplinemm/geometry/dense_cholesky.h"
+#include "tsplinemm/fit/held_solve.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -44,22 +44,15 @@ struct SubspaceFitter::State {
   /// Each sample's data rows: (group, position in the group's rows).
   std::vector<std::vector<std::pair<int, int>>> sample_rows;
 
-  // The factorised round: L (lower triangle, in place of the normal matrix), its weights, μ and
-  // prior, and the last solution (the next round's starting point).
-  Eigen::MatrixXd factor;
+  // The factorised round: its factor (and the A⁻¹ columns of the unknowns held at 0 so far, kept
+  // as long as the factor: the identity separation's factor never changes, so later fits mostly
+  // find theirs there), its weights, μ and prior, and the last solution (the next round's start).
+  HeldSolver held;
   bool factored = false;
-  double mu = 0;
+  double mu = 0, mean_diagonal = 0;
   Eigen::VectorXd factored_weights, prior_diagonal, x;
-  // A⁻¹ e_k of the unknowns k held at 0 so far (β >= 0), kept as long as the factor: the
-  // identity separation's factor never changes, so later fits mostly find theirs here.
-  Eigen::MatrixXd inverse_columns;
-  std::vector<int> inverse_slot;  // unknown -> column of inverse_columns, or -1
 
-  auto lower() const { return factor.triangularView<Eigen::Lower>(); }
-  auto upper() const { return factor.transpose().triangularView<Eigen::Upper>(); }  // Lᵀ
-  Eigen::VectorXd precondition(const Eigen::VectorXd& r) const {
-    return upper().solve(Eigen::VectorXd(lower().solve(r)));
-  }
+  Eigen::VectorXd precondition(const Eigen::VectorXd& r) const { return held.solve(r); }
 };
 
 SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions& options)
@@ -99,6 +92,68 @@ SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions&
 
 SubspaceFitter::~SubspaceFitter() = default;
 
+// The lower triangle of Eq. (7)'s normal matrix for these weights, in st.held.matrix() (μ, the
+// gap weight, the priors and their scale in the state): see solve() below.
+void SubspaceFitter::assemble(const Eigen::VectorXd& weights) {
+  const FitProblem& problem = problem_;
+  const SubspaceOptions& options = options_;
+  State& st = *state_;
+  const int n = problem.model->control_points();
+  const int samples = static_cast<int>(problem.basis.rows());
+  const bool gaps = options.contour_gaps > 0;
+  const MaskedModeRows& data_modes = *st.data_modes;
+  const int ng = st.ng, modes = st.modes, n_id = st.n_id, n_ex = st.n_ex;
+
+  // μ balances E_s against E_f by their traces on the control points.
+  const Eigen::VectorXd row_norms =
+      Eigen::VectorXd(problem.basis.cwiseAbs2() * Eigen::VectorXd::Ones(n));
+  st.mu = options.smoothness * weights.dot(row_norms) /
+          std::max(1e-300, problem.smoothness.diagonal().sum());
+  st.gap_mu = gaps ? options.contour_gaps * weights.dot(row_norms) /
+                         std::max(1e-300, problem.contour_gaps.diagonal().sum())
+                   : 0.0;
+  Eigen::MatrixXd& a = st.held.matrix();
+  // Data term: the all-samples Gram matrix minus the part of the samples with w < 1 when they
+  // are the minority (the usual scan: 5-20 % missing), else built from the weighted rows.
+  const Eigen::VectorXd shortfall = Eigen::VectorXd::Ones(samples) - weights;
+  const bool subtract = st.full_data_gram && weights.minCoeff() >= 0 && weights.maxCoeff() <= 1 &&
+                        (shortfall.array() > 0).count() < samples / 2;
+  if (data_modes.modes == modes) {
+    // One pass over the lower triangle: the factorisation reads nothing else.
+    a.resize(ng * modes, ng * modes);
+    if (subtract)
+      a.triangularView<Eigen::Lower>() = st.mu * *st.smoothness_gram + *st.full_data_gram;
+    else
+      a.triangularView<Eigen::Lower>() = st.mu * *st.smoothness_gram;
+  } else {
+    a.setZero(ng * modes, ng * modes);
+    add_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
+    if (subtract) add_leading_blocks(*st.full_data_gram, ng, data_modes.modes, modes, 1.0, a);
+  }
+  if (subtract) {
+    add_masked_gram(data_modes, shortfall, modes, -1.0, a);
+  } else {
+    add_masked_gram(data_modes, weights, modes, 1.0, a);
+  }
+  const double mean_diagonal = st.mean_diagonal = a.diagonal().mean();
+  // (After the mean diagonal: the priors stay what they are without the gap term.)
+  if (gaps) add_leading_blocks(st.gap_gram, ng, data_modes.modes, modes, st.gap_mu, a);
+  st.prior_diagonal.resize(ng * modes);
+  for (int g = 0; g < ng; ++g) {
+    st.prior_diagonal.segment(g * modes, n_id).setConstant(options.prior * mean_diagonal);
+    st.prior_diagonal.segment(g * modes + n_id, n_ex)
+        .setConstant(options.expression_prior * mean_diagonal);
+  }
+  a.diagonal() += st.prior_diagonal;
+  if (options.expression_coupling > 0 && n_ex > 0 && ng > 1) {
+    const double c = options.expression_coupling * mean_diagonal;
+    for (int g = 0; g < ng; ++g)
+      for (int k = 0; k < ng; ++k)
+        for (int e = 0; e < n_ex; ++e)
+          a(g * modes + n_id + e, k * modes + n_id + e) += c * ((g == k ? 1.0 : 0.0) - 1.0 / ng);
+  }
+}
+
 // Eq. (7): with P(x) = P̄ + Σ_g mask_g ⊙ (Y x_g), E_M is quadratic in x. Its normal matrix is
 //   Σ_c (B mask ⊙ Y_c)ᵀ W (B mask ⊙ Y_c) + μ Σ_c (R mask ⊙ Y_c)ᵀ(R mask ⊙ Y_c)   (Q_s = RᵀR),
 // whose operator rows are precomputed per model (FitProblem::data_modes, smoothness_gram); a
@@ -122,7 +177,6 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
   if (gaps && (!gap_reference || gap_reference->rows() != n))
     throw Error("fit_subspace: the contour-gap term needs its reference control points");
   if (weights.sum() < 10) throw Error("too few scan correspondences to fit (is the scan a face?)");
-  const auto& groups = *st.groups;
   const MaskedModeRows& data_modes = *st.data_modes;
   const int ng = st.ng, modes = st.modes, n_id = st.n_id, n_ex = st.n_ex;
 
@@ -132,79 +186,17 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
       if (weights(j) != st.factored_weights(j)) changed.push_back(j);
 
   auto factorise = [&] {
-    // μ balances E_s against E_f by their traces on the control points.
-    const Eigen::VectorXd row_norms =
-        Eigen::VectorXd(problem.basis.cwiseAbs2() * Eigen::VectorXd::Ones(n));
-    st.mu = options.smoothness * weights.dot(row_norms) /
-            std::max(1e-300, problem.smoothness.diagonal().sum());
-    st.gap_mu = gaps ? options.contour_gaps * weights.dot(row_norms) /
-                           std::max(1e-300, problem.contour_gaps.diagonal().sum())
-                     : 0.0;
-    Eigen::MatrixXd& a = st.factor;
-    // Data term: the all-samples Gram matrix minus the part of the samples with w < 1 when they
-    // are the minority (the usual scan: 5-20 % missing), else built from the weighted rows.
-    const Eigen::VectorXd shortfall = Eigen::VectorXd::Ones(samples) - weights;
-    const bool subtract = st.full_data_gram && weights.minCoeff() >= 0 && weights.maxCoeff() <= 1 &&
-                          (shortfall.array() > 0).count() < samples / 2;
-    if (data_modes.modes == modes) {
-      // One pass over the lower triangle: the factorisation reads nothing else.
-      a.resize(ng * modes, ng * modes);
-      if (subtract)
-        a.triangularView<Eigen::Lower>() = st.mu * *st.smoothness_gram + *st.full_data_gram;
-      else
-        a.triangularView<Eigen::Lower>() = st.mu * *st.smoothness_gram;
-    } else {
-      a.setZero(ng * modes, ng * modes);
-      add_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
-      if (subtract) add_leading_blocks(*st.full_data_gram, ng, data_modes.modes, modes, 1.0, a);
-    }
-    if (subtract) {
-      add_masked_gram(data_modes, shortfall, modes, -1.0, a);
-    } else {
-      add_masked_gram(data_modes, weights, modes, 1.0, a);
-    }
-    const double mean_diagonal = a.diagonal().mean();
-    // (After the mean diagonal: the priors stay what they are without the gap term.)
-    if (gaps) add_leading_blocks(st.gap_gram, ng, data_modes.modes, modes, st.gap_mu, a);
-    st.prior_diagonal.resize(ng * modes);
-    for (int g = 0; g < ng; ++g) {
-      st.prior_diagonal.segment(g * modes, n_id).setConstant(options.prior * mean_diagonal);
-      st.prior_diagonal.segment(g * modes + n_id, n_ex)
-          .setConstant(options.expression_prior * mean_diagonal);
-    }
-    a.diagonal() += st.prior_diagonal;
-    if (options.expression_coupling > 0 && n_ex > 0 && ng > 1) {
-      const double c = options.expression_coupling * mean_diagonal;
-      for (int g = 0; g < ng; ++g)
-        for (int k = 0; k < ng; ++k)
-          for (int e = 0; e < n_ex; ++e)
-            a(g * modes + n_id + e, k * modes + n_id + e) += c * ((g == k ? 1.0 : 0.0) - 1.0 / ng);
-    }
+    assemble(weights);
     // SPD (data + smoothness + prior): blocked Cholesky on the lower triangle, in place.
-    if (!geometry::llt_in_place(a))
-      throw Error("fit_subspace: the system is not positive definite");
+    if (!st.held.factorise()) throw Error("fit_subspace: the system is not positive definite");
     st.factored = true;
     st.factored_weights = weights;
-    st.inverse_columns.resize(ng * modes, 0);
-    st.inverse_slot.assign(ng * modes, -1);
     changed.clear();
   };
   const bool refactor = !st.factored || changed.size() > options.max_changed_weights * samples;
   if (refactor) factorise();
 
-  // Right-hand side Σ_c Y_gcᵀ (Bᵀ W (T - B P̄) + μ Q_s (P_ref - P̄))_c.
-  const Eigen::SparseMatrix<double> b = problem.basis;
-  // (+ μ_g Q_g (P_g - P̄) of the contour-gap term.)
-  Eigen::MatrixX3d residual_rhs =
-      Eigen::MatrixX3d(b.transpose() * (weights.asDiagonal() * (targets - b * model.mean))) +
-      st.mu * (problem.smoothness * (reference - model.mean));
-  if (gaps) residual_rhs += st.gap_mu * (problem.contour_gaps * (*gap_reference - model.mean));
-  Eigen::VectorXd rhs_x = Eigen::VectorXd::Zero(ng * modes);
-  for (int g = 0; g < ng; ++g)
-    for (int i : groups[g])
-      for (int c = 0; c < 3; ++c)
-        rhs_x.segment(g * modes, modes) +=
-            residual_rhs(i, c) * problem.modes.row(3 * i + c).head(modes).transpose();
+  const Eigen::VectorXd rhs_x = right_hand_side(targets, weights, reference, gap_reference);
 
   // A v = L Lᵀ v + Σ_s Δw_s Σ_c D_sc (D_sc · v), D_sc = the data row of sample s, coordinate c.
   // The changed samples' rows are gathered per group into contiguous matrices first (the stored
@@ -235,7 +227,7 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
     }
   }
   auto apply = [&](const Eigen::VectorXd& v) -> Eigen::VectorXd {
-    Eigen::VectorXd y = st.lower() * Eigen::VectorXd(st.upper() * v);
+    Eigen::VectorXd y = st.held.multiply(v);
     if (changed.empty()) return y;
     Eigen::VectorXd dv = Eigen::VectorXd::Zero(delta.size());  // D v, then ΔW D v
     for (int g = 0; g < ng; ++g) {
@@ -289,57 +281,55 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
     }
   }
   if (!x.allFinite()) throw Error("fit_subspace: the system could not be solved");
-  if (options.nonnegative_expressions && n_ex > 0 && changed.empty()) {
-    // Blend-shape weights are >= 0: the negative ones are held at 0 and the rest re-solved
-    // (x = x0 - A⁻¹E λ with Eᵀx = 0 for the held entries E), until none is negative; so are
-    // the expressions below the smallest weight taken for one, in every unit.
-    const Eigen::VectorXd x0 = x;
-    std::vector<int> held;
-    auto hold = [&](int k) {
-      if (std::find(held.begin(), held.end(), k) == held.end()) held.push_back(k);
-    };
-    for (int round = 0; round < 16; ++round) {
-      const size_t before = held.size();
-      for (int g = 0; g < ng; ++g)
-        for (int e = 0; e < n_ex; ++e)
-          if (x(g * modes + n_id + e) < 0) hold(g * modes + n_id + e);
-      if (held.size() == before && options.min_expression_weight > 0)
-        for (int e = 0; e < n_ex; ++e) {
-          double mean = 0;
-          for (int g = 0; g < ng; ++g) mean += x(g * modes + n_id + e) / ng;
-          if (mean < options.min_expression_weight)
-            for (int g = 0; g < ng; ++g) hold(g * modes + n_id + e);
-        }
-      if (held.size() == before) break;
-      const int h = static_cast<int>(held.size());
-      std::vector<int> missing;
-      for (int k : held)
-        if (st.inverse_slot[k] < 0) missing.push_back(k);
-      if (!missing.empty()) {
-        Eigen::MatrixXd fresh = Eigen::MatrixXd::Zero(x.size(), missing.size());
-        for (size_t j = 0; j < missing.size(); ++j) fresh(missing[j], j) = 1;
-        st.lower().solveInPlace(fresh);
-        st.upper().solveInPlace(fresh);
-        const Eigen::Index first = st.inverse_columns.cols();
-        st.inverse_columns.conservativeResize(Eigen::NoChange, first + fresh.cols());
-        st.inverse_columns.rightCols(fresh.cols()) = fresh;
-        for (size_t j = 0; j < missing.size(); ++j)
-          st.inverse_slot[missing[j]] = static_cast<int>(first + j);
-      }
-      Eigen::MatrixXd columns(x.size(), h);  // A⁻¹E
-      for (int j = 0; j < h; ++j) columns.col(j) = st.inverse_columns.col(st.inverse_slot[held[j]]);
-      Eigen::MatrixXd m(h, h);
-      Eigen::VectorXd held_x0(h);
-      for (int j = 0; j < h; ++j) {
-        held_x0(j) = x0(held[j]);
-        for (int i = 0; i < h; ++i) m(i, j) = columns(held[i], j);
-      }
-      x = x0 - columns * m.ldlt().solve(held_x0);
-      for (int k : held) x(k) = 0;
-    }
-  }
+  // Blend-shape weights are >= 0: the negative ones (then those below the smallest weight taken
+  // for an expression, in every unit) are held at 0 and the rest re-solved.
+  if (options.nonnegative_expressions && n_ex > 0 && changed.empty())
+    x = st.held.hold_expressions(x, {ng, modes, n_id, n_ex, options.min_expression_weight});
   st.x = x;
 
+  const int iterations = out.iterations;
+  out = solution(x, targets, weights, reference);
+  out.iterations = iterations;
+  return out;
+}
+
+// Eq. (7)'s right-hand side Σ_c Y_gcᵀ (Bᵀ W (T - B P̄) + μ Q_s (P_ref - P̄))_c
+// (+ μ_g Q_g (P_g - P̄) of the contour-gap term), for the assembled μ.
+Eigen::VectorXd SubspaceFitter::right_hand_side(const Eigen::MatrixX3d& targets,
+                                                const Eigen::VectorXd& weights,
+                                                const Eigen::MatrixX3d& reference,
+                                                const Eigen::MatrixX3d* gap_reference) const {
+  const FitProblem& problem = problem_;
+  const State& st = *state_;
+  const model::Model& model = *problem.model;
+  const auto& groups = *st.groups;
+  const int ng = st.ng, modes = st.modes;
+  const bool gaps = options_.contour_gaps > 0;
+  const Eigen::SparseMatrix<double> b = problem.basis;
+  Eigen::MatrixX3d residual_rhs =
+      Eigen::MatrixX3d(b.transpose() * (weights.asDiagonal() * (targets - b * model.mean))) +
+      st.mu * (problem.smoothness * (reference - model.mean));
+  if (gaps) residual_rhs += st.gap_mu * (problem.contour_gaps * (*gap_reference - model.mean));
+  Eigen::VectorXd rhs_x = Eigen::VectorXd::Zero(ng * modes);
+  for (int g = 0; g < ng; ++g)
+    for (int i : groups[g])
+      for (int c = 0; c < 3; ++c)
+        rhs_x.segment(g * modes, modes) +=
+            residual_rhs(i, c) * problem.modes.row(3 * i + c).head(modes).transpose();
+  return rhs_x;
+}
+
+SubspaceSolution SubspaceFitter::solution(const Eigen::VectorXd& x, const Eigen::MatrixX3d& targets,
+                                          const Eigen::VectorXd& weights,
+                                          const Eigen::MatrixX3d& reference) const {
+  const FitProblem& problem = problem_;
+  const SubspaceOptions& options = options_;
+  const State& st = *state_;
+  const model::Model& model = *problem.model;
+  const auto& groups = *st.groups;
+  const int ng = st.ng, modes = st.modes, n_id = st.n_id, n_ex = st.n_ex;
+  if (x.size() != ng * modes) throw Error("fit_subspace: the coefficients have the wrong size");
+  SubspaceSolution out;
   const auto& group_unit = *st.group_unit;
   const int cols = options.per_unit ? model::kShapeUnitCount : 1;
   out.identity = Eigen::MatrixXd::Zero(n_id, cols);
@@ -362,6 +352,26 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
   out.data_energy = (weights.asDiagonal() * diff.rowwise().squaredNorm()).sum();
   const Eigen::MatrixX3d dp = out.control_points - reference;
   out.smoothness_energy = st.mu * (dp.transpose() * (problem.smoothness * dp)).trace();
+  return out;
+}
+
+NormalEquations SubspaceFitter::normal_equations(const Eigen::MatrixX3d& targets,
+                                                 const Eigen::VectorXd& weights,
+                                                 const Eigen::MatrixX3d& reference,
+                                                 const Eigen::MatrixX3d* gap_reference) {
+  State& st = *state_;
+  if (options_.contour_gaps > 0 && !gap_reference)
+    throw Error("fit_subspace: the contour-gap term needs its reference control points");
+  assemble(weights);
+  st.factored = false;  // (the factor's place now holds the matrix)
+  NormalEquations out;
+  out.matrix = st.held.matrix();
+  out.matrix.triangularView<Eigen::StrictlyUpper>() = out.matrix.transpose();
+  out.rhs = right_hand_side(targets, weights, reference, gap_reference);
+  out.mean_diagonal = st.mean_diagonal;
+  out.identity_modes = st.n_id;
+  out.expression_modes = st.n_ex;
+  out.groups = st.ng;
   return out;
 }
 

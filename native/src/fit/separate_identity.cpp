@@ -3,8 +3,6 @@
 #include <omp.h>
 
 namespace tsplinemm::fit {
-namespace {
-
 SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
                                     const SeparationOptions& options) {
   SubspaceOptions o = subspace;
@@ -18,8 +16,6 @@ SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
   o.expressions = true;
   return o;
 }
-
-}  // namespace
 
 IdentitySeparator::IdentitySeparator(const FitProblem& problem, const SubspaceOptions& subspace,
                                      const SeparationOptions& options)

@@ -218,16 +218,21 @@ json to_json(const fit::FitReport& r) {
 json expression_weights_json(const fit::FitReport& report,
                              const std::vector<std::string>& expression_names,
                              model::NameStyle style) {
+  return expression_weights_json(report.expression_weights, expression_names, style);
+}
+
+json expression_weights_json(const std::vector<double>& weights,
+                             const std::vector<std::string>& expression_names,
+                             model::NameStyle style) {
   json out = json::object();
-  if (report.expression_weights.empty()) return out;
-  if (report.expression_weights.size() != expression_names.size())
-    throw Error("the report has " + std::to_string(report.expression_weights.size()) +
-                " expression weights for " + std::to_string(expression_names.size()) +
-                " expressions");
+  if (weights.empty()) return out;
+  if (weights.size() != expression_names.size())
+    throw Error("the report has " + std::to_string(weights.size()) + " expression weights for " +
+                std::to_string(expression_names.size()) + " expressions");
   for (const model::BlendShapeKey& key : model::blendshape_keys(expression_names, style)) {
     if (key.expressions.empty()) continue;
     double sum = 0;
-    for (const int e : key.expressions) sum += report.expression_weights[e];
+    for (const int e : key.expressions) sum += weights[e];
     out[key.name] = sum / static_cast<double>(key.expressions.size());
   }
   return out;

@@ -9,8 +9,8 @@
 #include "tsplinemm/fit/whole_head.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/model/blendshape_names.h"
-#include "tsplinemm/texture/bake_texture.h"
 #include "tsplinemm/model/morphable_model.h"
+#include "tsplinemm/texture/bake_texture.h"
 
 namespace tsplinemm::batch {
 
@@ -32,7 +32,7 @@ struct HeadOutputs {
   bool whole_head = false;            ///< OBJ/PLY/STL outputs: the other parts after the face
   const io::Mesh* scan = nullptr;     ///< the fitted scan, for FitFiles::texture_out
   const std::vector<io::RgbImage>* textures = nullptr;  ///< its images (io/texture_files.h)
-  texture::BakeOptions bake;          ///< how the texture is baked
+  texture::BakeOptions bake;                            ///< how the texture is baked
 };
 
 /// Whether this process asked glibc for transparent huge pages (GLIBC_TUNABLES holds
@@ -51,6 +51,13 @@ nlohmann::json fit_report_json(const model::Model& model, const fit::FitResult& 
 nlohmann::json write_fit_files(const model::Model& model, const fit::FitResult& result,
                                const FitFiles& files, model::NameStyle names,
                                const HeadOutputs& head = {});
+
+/// Writes one face as `fit` writes its outputs: .obj/.ply/.stl the face (template vertex order),
+/// .glb the whole head made from it as a neutral face (with the keys as morph targets; `rig`
+/// needed) in the pose `model_to_scan` (the head's parts follow the face through it).
+void write_face_file(const std::string& path, const model::Model& model,
+                     const Eigen::MatrixX3d& face, const registration::Similarity& model_to_scan,
+                     const fit::HeadRig* rig, model::NameStyle names);
 
 /// One scan of a batch: reads the scan (and its landmark file, when not empty), fits it with
 /// `problem` (its model) and writes its files as write_fit_files does.

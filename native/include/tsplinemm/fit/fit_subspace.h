@@ -56,6 +56,17 @@ struct SubspaceSolution {
   int iterations = 0;
 };
 
+/// Eq. (7)'s normal equations A x = b unsolved, for solvers that couple several fits
+/// (fit_sequence.h). x is group-major: per shape unit (group, in FitProblem::unit_groups' order)
+/// its N_id α, then its N_ex β.
+struct NormalEquations {
+  Eigen::MatrixXd matrix;  ///< A (symmetric, both triangles)
+  Eigen::VectorXd rhs;     ///< b
+  /// A's mean diagonal without the priors and the contour-gap term: the scale of the priors.
+  double mean_diagonal = 0;
+  int identity_modes = 0, expression_modes = 0, groups = 0;
+};
+
 /// Eq. (7) for the rounds of Algorithm 1 (fixed model, changing correspondences). The first
 /// round builds the normal matrix and factorises it; a later round differs from it only in the
 /// samples whose weight changed (and in the targets), so it is solved by conjugate gradients
@@ -76,8 +87,27 @@ class SubspaceFitter {
                          const Eigen::MatrixX3d& reference,
                          const Eigen::MatrixX3d* gap_reference = nullptr);
 
+  /// The normal equations solve() would solve for these correspondences, unsolved (arguments as
+  /// solve()'s). Discards the fitter's factorisation: the next solve() factorises again.
+  NormalEquations normal_equations(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
+                                   const Eigen::MatrixX3d& reference,
+                                   const Eigen::MatrixX3d* gap_reference = nullptr);
+
+  /// The surface and energies of coefficients x (NormalEquations' layout) for these
+  /// correspondences; iterations 0.
+  /// The right-hand side b of the normal equations last assembled (normal_equations() or
+  /// solve()) for other targets (arguments as solve()'s; the weights as assembled).
+  Eigen::VectorXd right_hand_side(const Eigen::MatrixX3d& targets, const Eigen::VectorXd& weights,
+                                  const Eigen::MatrixX3d& reference,
+                                  const Eigen::MatrixX3d* gap_reference) const;
+
+  SubspaceSolution solution(const Eigen::VectorXd& x, const Eigen::MatrixX3d& targets,
+                            const Eigen::VectorXd& weights,
+                            const Eigen::MatrixX3d& reference) const;
+
  private:
   struct State;
+  void assemble(const Eigen::VectorXd& weights);
   const FitProblem& problem_;
   SubspaceOptions options_;
   std::unique_ptr<State> state_;

@@ -44,6 +44,10 @@ struct SeparationOptions {
   double contour_gaps = 0.3;
 };
 
+/// Algorithm 1's options with the separation's priors, coupling, constraints and gap term.
+SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
+                                    const SeparationOptions& options);
+
 struct IdentitySeparation {
   /// α and β per shape unit (N_id x 9, N_ex x 9) of the separating fit.
   Eigen::MatrixXd identity, expression;

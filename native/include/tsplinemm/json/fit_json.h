@@ -28,6 +28,11 @@ nlohmann::json expression_weights_json(const fit::FitReport& report,
                                        const std::vector<std::string>& expression_names,
                                        model::NameStyle style);
 
+/// The same of one weight per model expression (a sequence's frame, say).
+nlohmann::json expression_weights_json(const std::vector<double>& weights,
+                                       const std::vector<std::string>& expression_names,
+                                       model::NameStyle style);
+
 /// Every option of the tree by name ({"details": {"contour": 1.0, ...}, ...}).
 nlohmann::json to_json(const fit::FitOptions& options);
 

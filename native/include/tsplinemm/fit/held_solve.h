@@ -1,0 +1,39 @@
+#pragma once
+// A dense SPD system A x = b factorised once (A = L Lᵀ), solved as it is and with some unknowns
+// held at 0: x = x₀ - A⁻¹E (Eᵀ A⁻¹ E)⁻¹ Eᵀ x₀ (E the held unknowns' unit vectors), the columns
+// A⁻¹ e_k kept for later solves through the same factor. Blend-shape weights held >= 0 by it
+// (Algorithm 1's identity separation, the sequence fit's expressions).
+#include <Eigen/Core>
+#include <vector>
+
+namespace tsplinemm::fit {
+
+/// Where the blend-shape weights sit in the unknowns: per group (shape unit) `modes` unknowns,
+/// the expressions at [first, first + count).
+struct ExpressionLayout {
+  int groups = 0, modes = 0, first = 0, count = 0;
+  /// An expression whose weight (mean over the groups) is below this is held at 0 in every
+  /// group too (0: only negative weights are held).
+  double min_weight = 0.0;
+};
+
+class HeldSolver {
+ public:
+  /// The matrix to factorise: fill its lower triangle, then factorise().
+  Eigen::MatrixXd& matrix() { return factor_; }
+  /// A = L Lᵀ in place (both cores); false when A is not positive definite. Forgets the kept
+  /// columns of the previous factor.
+  bool factorise();
+  Eigen::VectorXd solve(const Eigen::VectorXd& b) const;     ///< A⁻¹ b
+  Eigen::VectorXd multiply(const Eigen::VectorXd& v) const;  ///< A v = L (Lᵀ v)
+  /// x₀ = A⁻¹ b re-solved with every negative weight of `layout` held at 0 (then those below
+  /// layout.min_weight), until none is left: at most 16 passes.
+  Eigen::VectorXd hold_expressions(const Eigen::VectorXd& x0, const ExpressionLayout& layout);
+
+ private:
+  Eigen::MatrixXd factor_;           // L in the lower triangle
+  Eigen::MatrixXd inverse_columns_;  // A⁻¹ e_k of the unknowns held so far
+  std::vector<int> inverse_slot_;    // unknown -> column of inverse_columns_, or -1
+};
+
+}  // namespace tsplinemm::fit
