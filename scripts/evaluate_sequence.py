@@ -72,10 +72,10 @@ def main():
             r = fitter.fit(f["vertices"], f["faces"], f["landmark_indices"], f["landmark_positions"],
                            method="3dmm-global")
             rows["glb_identity"].append(identity_error(r["neutral"], f))
-        t0 = time.time()
-        single = fitter.fit(frames[0]["vertices"], frames[0]["faces"], frames[0]["landmark_indices"],
-                            frames[0]["landmark_positions"])
-        rows["single_ms"].append(1000 * (time.time() - t0))
+        for f in frames:  # every frame fitted alone, timed
+            t0 = time.time()
+            fitter.fit(f["vertices"], f["faces"], f["landmark_indices"], f["landmark_positions"])
+            rows["single_ms"].append(1000 * (time.time() - t0))
         t0 = time.time()
         seq = fitter.fit_sequence(frames, **smooth)
         rows["frame_ms"].append(1000 * (time.time() - t0) / len(frames))
@@ -102,7 +102,7 @@ def main():
                         "sequence": mean["sequence_weights"],
                         "sequence, smooth 0": mean["unsmoothed_weights"]},
         "weights_mae_per_expression": per_expression,
-        "ms": {"single-scan fit": mean["single_ms"], "sequence per frame": mean["frame_ms"],
+        "ms": {"single-scan fit (mean over the frames)": mean["single_ms"], "sequence per frame": mean["frame_ms"],
                "sequence per frame, jobs 2": mean["frame_ms_jobs2"]},
     }
     print(json.dumps(result, indent=1))

@@ -45,7 +45,7 @@ void check_frames(const FitProblem& problem, const FitOptions& options,
                   "T-spline method with expressions");
 }
 
-// The rows and columns `index` of `a`.
+// The rows `rows` and columns `cols` of `a`.
 Eigen::MatrixXd part(const Eigen::MatrixXd& a, const std::vector<int>& rows,
                      const std::vector<int>& cols) {
   Eigen::MatrixXd out(rows.size(), cols.size());
