@@ -138,3 +138,22 @@ def test_cli_writes_the_neutral_and_a_capture_the_addon_reads(tsm, cli, small_mo
     assert bad.returncode == 2 and "missing.ply" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())
+
+
+def test_cli_reads_a_folder_of_frames(tsm, cli, small_model, frames, tmp_path):
+    scans = tmp_path / "frames"
+    scans.mkdir()
+    for k, f in enumerate(frames[:2]):  # by name: b0 before b1; their landmarks beside them
+        tsm.write_ply(str(scans / f"b{k}.ply"), tsm.Mesh(f["vertices"], f["faces"]))
+        tsm.write_landmarks(str(scans / f"b{k}_landmarks.txt"), f["landmark_indices"],
+                            f["landmark_positions"])
+    base = [cli, "fit-sequence", "--model", str(small_model[0]), "--list", str(scans)]
+    refused = subprocess.run(base + ["--out-dir", str(tmp_path / "o"), "--neutral", "x/n.obj"],
+                             capture_output=True, text=True)
+    assert refused.returncode == 2 and "is a file name in --out-dir" in refused.stderr
+    run = subprocess.run(base + ["--out-dir", str(tmp_path / "o"), "--smooth", "0"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((tmp_path / "o" / "weights.json").read_text())
+    assert [Path(f["scan"]).name for f in summary["frames"]] == ["b0.ply", "b1.ply"]
+    assert all(f["converged"] for f in summary["frames"])
