@@ -593,7 +593,7 @@ class TSPLINEMM_OT_remove_shape_keys(bpy.types.Operator):
 class TSPLINEMM_OT_export_for_engines(_OnFace, bpy.types.Operator, ExportHelper):
     """Write the face and its whole head for a game engine or another tool: glTF 2.0 binary (.glb)
     or FBX, with UVs, the parts' materials and exactly the expression keys (ARKit's 52 by default) as
-    morph targets on the neutral identity. The scene is not changed"""
+    morph targets on the neutral identity. A face without keys gets them first; nothing else changes"""
     bl_idname = "tsplinemm.export_for_engines"
     bl_label = "Export for Engines"
     bl_options = {"REGISTER", "UNDO"}
