@@ -11,9 +11,13 @@ case-sensitive per style) and drive every key of the face that makes the same sh
 ARKit's BrowInnerUp drives both ICT halves, ICT halves drive ARKit's browInnerUp with their mean.
 The first row lands on `start_frame`; later rows at start + (t - t0) * scene fps (fractional frames
 kept). Existing keyframes of a driven key inside the capture's frame range are replaced, those
-outside it kept. Head rotation (optional) goes onto the face object's rotation; eye rotations are
-kept as keyframed custom properties of the face (LeftEyeYaw, ...): the surface has no eyeballs,
-and the eyeLook* columns already turn its lids.
+outside it kept. Head rotation (optional) goes onto the face object's rotation. Eye rotations
+(default on) turn the eyes: each eye's yaw and pitch become the weights of its eyeLook* keys that
+turn the model's eyeball by that much (head.eye_look_turns; yaw > 0 toward the face's left, pitch
+> 0 downward, ARKit's face-anchor axes; roll is not a gaze), so the head's eyeballs and the lids
+follow the captured gaze and the eyeLook* columns are not used; turns beyond a key's range stop at
+weight 1. The rotations are also kept as keyframed custom properties of the face (LeftEyeYaw, ...)
+for a rig of one's own.
 
 Nothing is changed before the whole file is read and checked: a malformed file raises
 CaptureError (one line naming the file, the line and what is wrong)."""
@@ -25,11 +29,13 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import key_names
+from . import head, key_names, model_cache
+from .model_cache import FaceError
 
 TIMECODE, COUNTS = "Timecode", ("BlendShapeCount", "BlendshapeCount")
 HEAD = ("HeadYaw", "HeadPitch", "HeadRoll")
 EYES = ("LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll", "RightEyeYaw", "RightEyePitch", "RightEyeRoll")
+SIDES = ("Left", "Right")
 _TIMECODE = re.compile(r"^(\d+):(\d{1,2}):(\d{1,2})[:;](\d+(?:\.\d+)?)$")
 
 
@@ -161,13 +167,54 @@ def _head_eulers(face, capture):
     return np.array(out), mode
 
 
+def gaze_weights(turns, yaw, pitch):
+    """{eyeLook key: (n,) weights in [0, 1]} that turn one eye by (yaw, pitch) per row (radians),
+    from turns = {key: (yaw, pitch) of the key at 1} (head.eye_look_turns) of that eye's keys: each
+    key turns about one axis (its larger component), in one direction."""
+    out = {}
+    for name, (key_yaw, key_pitch) in turns.items():
+        turn, wanted = (key_yaw, yaw) if abs(key_yaw) >= abs(key_pitch) else (key_pitch, pitch)
+        # A key blends the eyeball's vertices linearly toward the turned ones, so weight w turns
+        # it by atan2(w sin θ, 1 - w + w cos θ); solved for w (exact about one axis).
+        t = np.tan(np.clip(wanted / np.sign(turn), 0.0, abs(turn)))
+        out[name] = np.clip(t / (np.sin(abs(turn)) + t * (1.0 - np.cos(abs(turn)))), 0.0, 1.0)
+    return out
+
+
+def _eye_turns(face):
+    """head.eye_look_turns of the face's model, {} when the model is missing or has no eyeballs."""
+    try:
+        return head.eye_look_turns(model_cache.get_model(model_cache.model_path_of(face)))
+    except FaceError:
+        return {}
+
+
+def _gaze_drives(face, capture, blocks):
+    """{face key: (rotation columns, values)} for the eyeLook keys the eye rotations set, per eye
+    whose yaw and pitch columns the capture has."""
+    turns = _eye_turns(face)
+    out = {}
+    for side in SIDES:
+        columns = (f"{side}EyeYaw", f"{side}EyePitch")
+        mine = {name: turns[name] for name in head.EYE_LOOKS[side] if name in turns}
+        if not mine or not all(c in capture.columns for c in columns):
+            continue
+        for name, values in gaze_weights(mine, *(capture.columns[c] for c in columns)).items():
+            for block in blocks:
+                if key_names.same_shape(name, block.name):
+                    out[block.name] = (list(columns), values)
+    return out
+
+
 def import_live_link_csv(face, path, capture_fps=60.0, start_frame=None, head_rotation=False, eye_rotation=True,
                          scene=None):
     """Plays a Live Link Face CSV back on the face's shape keys (module doc). Returns a dict:
     frames (rows), first_frame, last_frame, keys (key -> columns driving it), missing (blend-shape
-    columns the face has no key for), unknown (columns of no known meaning), head and eyes (whether
-    they were keyed). scene: whose frame rate and current frame (start_frame None) count
-    (default: the context's). Raises CaptureError, with nothing changed."""
+    columns the face has no key for), superseded (eyeLook* columns the eye rotations replace),
+    unknown (columns of no known meaning), head (whether it was keyed) and eyes ("rotation": the
+    eyeLook* keys from the eye rotations, "properties": the rotations only kept as custom
+    properties, the model having no eyeballs, or ""). scene: whose frame rate and current frame
+    (start_frame None) count (default: the context's). Raises CaptureError, with nothing changed."""
     scene = scene or bpy.context.scene
     capture = read_live_link_csv(path, capture_fps)
     keys = face.data.shape_keys
@@ -182,11 +229,15 @@ def import_live_link_csv(face, path, capture_fps=60.0, start_frame=None, head_ro
     fps = scene.render.fps / scene.render.fps_base
     start = scene.frame_current if start_frame is None else start_frame
     frames = start + capture.times * fps
-    action = _action(keys, f"{face.name}_capture")
-    for name, columns in drives.items():
-        values = np.mean([capture.columns[c] for c in columns], axis=0)
-        _replace_keyframes(action, keys.key_blocks[name].path_from_id("value"), frames, values)
+    values = {name: np.mean([capture.columns[c] for c in columns], axis=0) for name, columns in drives.items()}
     eyes = eye_rotation and any(name in capture.columns for name in EYES)
+    gaze = _gaze_drives(face, capture, blocks) if eyes else {}
+    superseded = sorted({c for name in gaze for c in drives.get(name, ())})
+    for name, (columns, weights) in gaze.items():
+        drives[name], values[name] = columns, weights
+    action = _action(keys, f"{face.name}_capture")
+    for name, curve in values.items():
+        _replace_keyframes(action, keys.key_blocks[name].path_from_id("value"), frames, curve)
     if head_rotation or eyes:
         object_action = _action(face, f"{face.name}_capture_head")
         if head_rotation:
@@ -200,4 +251,5 @@ def import_live_link_csv(face, path, capture_fps=60.0, start_frame=None, head_ro
                     face[name] = float(capture.columns[name][0])
                     _replace_keyframes(object_action, f'["{name}"]', frames, capture.columns[name], "Eyes")
     return {"frames": len(frames), "first_frame": float(frames[0]), "last_frame": float(frames[-1]),
-            "keys": drives, "missing": missing, "unknown": unknown, "head": bool(head_rotation), "eyes": bool(eyes)}
+            "keys": drives, "missing": missing, "superseded": superseded, "unknown": unknown,
+            "head": bool(head_rotation), "eyes": ("rotation" if gaze else "properties") if eyes else ""}

@@ -11,6 +11,7 @@ renamed into place, so a failed export leaves no partial file.
 import os
 
 import bpy
+import numpy as np
 
 from . import face_actions, face_data, face_sync, head, shape_keys
 from .constants import HEAT_COLOR, INFLUENCE_COLOR
@@ -18,6 +19,11 @@ from .model_cache import FaceError
 
 FORMATS = {"GLB": ".glb", "FBX": ".fbx"}
 _NOT_FOR_ENGINES = (shape_keys.SCAN, *shape_keys.PARTS)
+# A key's offset below this fraction of the mesh's size (1.5 µm on a 30 cm head) is written as no
+# offset: the expression subspace's least-squares residue, which no engine can show. FBX then
+# stores only the moved vertices (a third fewer, the file a third smaller), and Blender's FBX
+# exporter, which tests each vertex of each key in Python, takes its fast path for the rest.
+NEGLIGIBLE_OFFSET = 5e-6
 
 
 def export_for_engines(face, path, file_format="GLB", animation=False, key_normals=False):
@@ -96,10 +102,27 @@ def _engine_copies(originals, renamed, animation):
             if not animation:
                 for block in keys.key_blocks:
                     block.value = 0.0  # the engine's neutral: the identity
+            _drop_negligible_offsets(mesh)
     for copy, obj in zip(copies[1:], originals[1:]):
         copy.parent = copies[0]
         copy.matrix_parent_inverse = obj.matrix_parent_inverse.copy()
     return copies
+
+
+def _drop_negligible_offsets(mesh):
+    """Each key's vertices that move less than NEGLIGIBLE_OFFSET × the mesh's size get the rest
+    position's exact coordinates (the exporters compare keys with the mesh's vertices)."""
+    rest = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", rest)
+    rest = rest.reshape(-1, 3)
+    tolerance = NEGLIGIBLE_OFFSET * float(np.ptp(rest, axis=0).max())
+    key = np.empty_like(rest)
+    for block in mesh.shape_keys.key_blocks[1:]:
+        block.data.foreach_get("co", key.reshape(-1))
+        still = np.abs(key - rest).max(axis=1) <= tolerance
+        if still.any():
+            key[still] = rest[still]
+            block.data.foreach_set("co", key.reshape(-1))
 
 
 def _write(copies, path, file_format, animation, key_normals):

@@ -22,6 +22,42 @@ UV_MAP = "UVMap"  # the name Blender gives a first UV map (what exporters and en
 IRIS = "tsm_iris"  # per vertex: the eyeball's cosine from its front (the eye material's iris)
 
 
+EYE_LOOKS = {side: tuple(f"eyeLook{d}{side}" for d in ("In", "Out", "Up", "Down")) for side in ("Left", "Right")}
+
+
+def eye_look_turns(entry):
+    """{ARKit eyeLook key: (yaw, pitch)}: how far the key at 1 turns its eyeball (radians, from the
+    eyeball's rigid motion on the model's mean head; yaw about the up axis +Y, positive toward +X,
+    the face's left; pitch about +X, positive downward); {} for a model without head parts."""
+    topology = entry.head
+    if topology is None:
+        return {}
+    rig, parts = topology.rig, topology.rig.parts
+    whole = rig.whole_head(entry.mean_surface, model_to_face=native.get().Similarity(), with_expressions=False)
+    begin = np.asarray(parts.vertex_begin)
+    balls = [slice(begin[k], begin[k + 1]) for k, name in enumerate(parts.names) if name.startswith("eyeball")]
+    turns = {}
+    for name in EYE_LOOKS["Left"] + EYE_LOOKS["Right"]:
+        try:
+            expressions = entry.key_expressions(name)
+        except KeyError:  # a model without that key
+            continue
+        delta = sum((rig.expression_delta(whole, i) for i in expressions), np.zeros((1, 3)))
+        if not np.any(delta):
+            continue
+        ball = max(balls, key=lambda b: np.abs(delta[b]).max())  # the eyeball the key turns
+        gaze = _rotation(whole.vertices[ball], whole.vertices[ball] + delta[ball]) @ (0.0, 0.0, 1.0)
+        turns[name] = (float(np.arctan2(gaze[0], gaze[2])), float(np.arctan2(-gaze[1], np.hypot(gaze[0], gaze[2]))))
+    return turns
+
+
+def _rotation(before, after):
+    """The rotation that best takes the points `before` to `after` about their centroids (Kabsch)."""
+    u, _, vt = np.linalg.svd((before - before.mean(axis=0)).T @ (after - after.mean(axis=0)))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
 def head_object(face):
     """The face's head object, or None (no head, or it was deleted)."""
     head = face.tsplinemm.head

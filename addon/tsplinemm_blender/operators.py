@@ -793,8 +793,9 @@ class TSPLINEMM_OT_import_live_link(_OnFace, bpy.types.Operator, ImportHelper):
     head_rotation: BoolProperty(name="Head Rotation", default=False,
                                 description="Key the face object's rotation from HeadYaw / HeadPitch / HeadRoll")
     eye_rotation: BoolProperty(name="Eye Rotations", default=True,
-                               description="Keep the eye rotations as keyframed custom properties of the face "
-                                           "(LeftEyeYaw, ...); the eyeLook* keys carry the gaze on the surface")
+                               description="Turn the eyes by the capture's eye yaw and pitch (the eyeLook* keys "
+                                           "set to turn the eyeballs that far, the lids following; also kept as "
+                                           "custom properties LeftEyeYaw, ...). Off: the eyeLook* columns")
 
     def execute(self, context):
         face = face_data.active_face(context)
@@ -807,6 +808,8 @@ class TSPLINEMM_OT_import_live_link(_OnFace, bpy.types.Operator, ImportHelper):
             return {"CANCELLED"}
         self.report({"INFO"}, f"'{face.name}': {result['frames']} frames onto {len(result['keys'])} shape keys, "
                               f"frames {result['first_frame']:g}-{result['last_frame']:g}")
+        if result["eyes"] == "properties":
+            self.report({"WARNING"}, "the model has no eyeballs: eye rotations kept as custom properties only")
         for what, names in (("no shape key on the face for", result["missing"]),
                             ("columns of no known meaning, not used:", result["unknown"])):
             if names:

@@ -21,9 +21,10 @@ BUILD_DIR = os.path.abspath(os.environ.get("TSPLINEMM_BUILD_DIR", os.path.join(R
 ICT_DIR = os.path.abspath(os.environ.get("TSPLINEMM_ICT_DIR", os.path.join(REPO, "..", "shared", "ict-facekit",
                                                                              "FaceXModel")))
 # A model small enough to build in seconds: 10 identity modes, the expressions the tests use (the
-# browInnerUp halves make one ARKit key).
+# browInnerUp halves make one ARKit key; the left eye's four gaze keys and one of the right's).
 TEST_MODEL_ARGS = ["--identity-modes", "10", "--expressions",
-                   "jawOpen,mouthSmile_L,mouthSmile_R,eyeBlink_L,eyeBlink_R,browInnerUp_L,browInnerUp_R"]
+                   "jawOpen,mouthSmile_L,mouthSmile_R,eyeBlink_L,eyeBlink_R,browInnerUp_L,browInnerUp_R,"
+                   "eyeLookIn_L,eyeLookOut_L,eyeLookUp_L,eyeLookDown_L,eyeLookIn_R"]
 
 
 def log(text):

@@ -86,8 +86,13 @@ def test_a_capture_plays_back_on_the_keys_in_every_spelling(model, tmp_path, spe
         column[key_of("browInnerUp")]
     np.testing.assert_allclose(fcurve_points(face, "browInnerUp")[:, 1], brow, atol=1e-5)
     # The shapes the face lacks are reported, none silently dropped.
-    driven = {c for cs in result["keys"].values() for c in cs}
-    assert set(result["missing"]) | driven == set(names) and not driven & set(result["missing"])
+    # The eye rotations set the eyeLook keys (the eyeLook columns are superseded, and say so).
+    driven = {c for cs in result["keys"].values() for c in cs} & set(names)
+    gaze_keys = [k for k in result["keys"] if "eyeLook" in k]
+    assert result["eyes"] == "rotation" and len(gaze_keys) == 5 and len(result["superseded"]) == 5
+    assert all("eyeLook" in c or "EyeLook" in c for c in result["superseded"])
+    assert set(result["missing"]) | driven | set(result["superseded"]) == set(names)
+    assert not driven & set(result["missing"])
     assert ("TongueOut" if spelling == "capitalised" else "tongueOut") in result["missing"] or spelling == "ict"
     assert result["unknown"] == []
     # Played back: the key's value follows the capture between frames too.
@@ -123,6 +128,59 @@ def test_the_operator_reports_missing_columns_and_head_rotation_is_an_option(mod
     result = sub("capture").import_live_link_csv(face, str(path))
     assert "CheekPuff" in result["missing"] and "TongueOut" in result["missing"]
     assert result["unknown"] == ["Mystery"]
+
+
+def gaze_of(points, rest):
+    """(yaw, pitch) of an eyeball's front (+z) after the rigid motion rest -> points (Kabsch)."""
+    u, _, vt = np.linalg.svd((rest - rest.mean(axis=0)).T @ (points - points.mean(axis=0)))
+    rotation = vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))]) @ u.T
+    g = rotation @ np.array([0.0, 0.0, 1.0])
+    return np.arctan2(g[0], g[2]), np.arctan2(-g[1], np.hypot(g[0], g[2]))
+
+
+def test_eye_rotations_turn_the_eyeballs_through_the_eye_look_keys(model, tmp_path):
+    face = exported_face()
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 60, 1.0
+    turns = sub("head").eye_look_turns(sub("model_cache").get_model(sub("model_cache").model_path_of(face)))
+    # The model's eyeLook keys turn the eyeballs (ICT's own shapes move only the lids): the test
+    # model has the left eye's four and eyeLookInRight.
+    degrees = {k: np.degrees(max(abs(y), abs(p))) for k, (y, p) in turns.items()}
+    assert sorted(turns) == ["eyeLookDownLeft", "eyeLookInLeft", "eyeLookInRight", "eyeLookOutLeft", "eyeLookUpLeft"]
+    assert all(abs(d - 30) < 0.5 for k, d in degrees.items() if "In" in k or "Out" in k)
+    assert abs(degrees["eyeLookUpLeft"] - 25) < 0.5 and abs(degrees["eyeLookDownLeft"] - 30) < 0.5
+    # Both eyes: looking left and a little down, right and up, beyond the keys' range.
+    yaw, pitch = np.array([0.0, 0.2, -0.3, 0.9]), np.array([0.0, 0.1, -0.15, 0.0])
+    names = arkit_names()
+    lines = [",".join(["Timecode", "BlendShapeCount", *names, *EYES])]
+    for r in range(4):
+        eyes = [yaw[r], pitch[r], 0.0, yaw[r], pitch[r], 0.0]
+        lines.append(",".join([f"00:00:01:{r:02d}", "52", *["0.5"] * len(names), *(f"{v:.6f}" for v in eyes)]))
+    path = tmp_path / "gaze.csv"
+    path.write_text("\n".join(lines) + "\n")
+    result = sub("capture").import_live_link_csv(face, str(path), capture_fps=60, start_frame=1)
+    assert result["eyes"] == "rotation" and result["keys"]["eyeLookOutLeft"] == ["LeftEyeYaw", "LeftEyePitch"]
+    out_left = fcurve_points(face, "eyeLookOutLeft")[:, 1]
+    assert out_left[0] == 0 and 0.3 < out_left[1] < 0.45 and out_left[2] == 0 and out_left[3] == pytest.approx(1)
+    assert fcurve_points(face, "eyeLookInRight")[1, 1] == pytest.approx(out_left[1], abs=1e-3)  # both 30°
+    assert fcurve_points(face, "eyeLookInLeft")[2, 1] > 0 and fcurve_points(face, "eyeLookInLeft")[1, 1] == 0
+    assert fcurve_points(face, "eyeLookUpLeft")[2, 1] > 0 and fcurve_points(face, "eyeLookUpLeft")[1, 1] == 0
+    # The head's eyeballs, as evaluated at each row's frame, look where the capture says.
+    head = face.tsplinemm.head
+    parts = sub("model_cache").get_model(sub("model_cache").model_path_of(face)).head
+    rest = key_coords(head, "Basis")
+    limit = np.radians(30)
+    # The left eye has every gaze key; the right eye only turns toward its nose (+x).
+    expected = {"eyeball_left": (np.clip(yaw, -limit, limit), pitch),
+                "eyeball_right": (np.clip(yaw, 0, limit), np.zeros(4))}
+    for r in range(4):
+        scene.frame_set(1 + r)
+        points = evaluated_coords(head)
+        for part, (yaws, pitches) in expected.items():
+            ball = parts.part_of_vertex == 1 + parts.part_names.index(part)
+            got_yaw, got_pitch = gaze_of(points[ball], rest[ball])
+            assert got_yaw == pytest.approx(yaws[r], abs=0.01), (r, part)
+            assert got_pitch == pytest.approx(pitches[r], abs=0.01), (r, part)
 
 
 def with_cell(line, index, text):

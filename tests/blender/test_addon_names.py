@@ -50,7 +50,8 @@ def animate(face, key, values):
 def test_keys_carry_arkit_names_by_default(model):
     face, cage = exported(model)
     assert face.tsplinemm.key_names == "ARKIT"
-    assert names(face) == ["Basis", "Scan", "eyeBlinkLeft", "eyeBlinkRight", "jawOpen", "mouthSmileLeft",
+    assert names(face) == ["Basis", "Scan", "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft",
+                           "eyeLookUpLeft", "eyeBlinkRight", "eyeLookInRight", "jawOpen", "mouthSmileLeft",
                            "mouthSmileRight", "browInnerUp"]  # Apple's order
     # browInnerUp moves both ICT halves at once; the others one mode each.
     np.testing.assert_allclose(offset(model, face, "browInnerUp"),
@@ -70,7 +71,8 @@ def test_changing_the_style_renames_in_place_with_keyframes(model):
     animate(face, "browInnerUp", [(2, 0.0), (6, 0.7)])
     own = face.shape_key_add(name="mySculpt", from_mix=False)
     pg.key_names = "ICT"
-    assert names(face) == ["Basis", "Scan", "eyeBlink_L", "eyeBlink_R", "jawOpen", "mouthSmile_L",
+    assert names(face) == ["Basis", "Scan", "eyeBlink_L", "eyeLookDown_L", "eyeLookIn_L", "eyeLookOut_L",
+                           "eyeLookUp_L", "eyeBlink_R", "eyeLookIn_R", "jawOpen", "mouthSmile_L",
                            "mouthSmile_R", "browInnerUp_L", "mySculpt", "browInnerUp_R"]
     assert keyframes(face, "eyeBlink_L") == [(1, 0.0), (5, 1.0), (9, 0.0)]
     # One ARKit key -> both halves, both with its animation and each with its own mode.
@@ -87,8 +89,9 @@ def test_changing_the_style_renames_in_place_with_keyframes(model):
     assert not any(m.edited for m in pg.managed_keys)
     # And back: the halves (animated alike) make one browInnerUp again.
     pg.key_names = "CAPITALISED"
-    assert names(face)[:8] == ["Basis", "Scan", "EyeBlinkLeft", "EyeBlinkRight", "JawOpen", "MouthSmileLeft",
-                               "MouthSmileRight", "BrowInnerUp"]
+    assert names(face)[:13] == ["Basis", "Scan", "EyeBlinkLeft", "EyeLookDownLeft", "EyeLookInLeft",
+                                "EyeLookOutLeft", "EyeLookUpLeft", "EyeBlinkRight", "EyeLookInRight", "JawOpen",
+                                "MouthSmileLeft", "MouthSmileRight", "BrowInnerUp"]
     assert keyframes(face, "BrowInnerUp") == [(2, 0.0), (6, pytest.approx(0.7))]
     np.testing.assert_allclose(offset(model, face, "BrowInnerUp"),
                                mode_offset(model, "browInnerUp_L", "browInnerUp_R"), atol=2e-4)

@@ -3,6 +3,7 @@ model file's head block, following the face's identity and expressions."""
 import json
 import re
 import struct
+import subprocess
 
 import numpy as np
 import pytest
@@ -210,3 +211,38 @@ def test_bad_input_is_refused(rig, identity_face):
     bad[5, 1] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
         rig.whole_head(bad)
+
+
+def gaze(before, after):
+    """(yaw, pitch) in degrees of the front (+z) after the rigid motion before -> after (Kabsch):
+    yaw toward +x (the face's left), pitch downward."""
+    u, _, vt = np.linalg.svd((before - before.mean(axis=0)).T @ (after - after.mean(axis=0)))
+    rotation = vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))]) @ u.T
+    g = rotation @ np.array([0.0, 0.0, 1.0])
+    return np.degrees(np.arctan2(g[0], g[2])), np.degrees(np.arctan2(-g[1], np.hypot(g[0], g[2])))
+
+
+def test_eye_look_keys_turn_the_eyeballs(tsm, cli, ict_dir, tmp_path):
+    # ICT's eyeLook shapes leave the eyeballs still; the head block turns them (docs/whole_head.md).
+    path = tmp_path / "eyes.tsmm"
+    run = subprocess.run([cli, "build-model", "--ict", str(ict_dir), "--out", str(path), "--identity-modes", "2",
+                          "--expressions", "eyeLookOut_L,eyeLookIn_R,eyeLookUp_R,eyeLookDown_L"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    model = tsm.load_model(str(path))
+    rig = tsm.HeadRig(model)
+    head = rig.whole_head(model.evaluate(model.control_points_for(np.zeros(2), np.zeros(0))),
+                          model_to_face=tsm.Similarity())
+    names, parts = list(model.expression_names), rig.parts
+    balls = {side: slice(parts.vertex_begin[parts.names.index(f"eyeball_{side}")],
+                         parts.vertex_begin[parts.names.index(f"eyeball_{side}") + 1]) for side in ("left", "right")}
+    expected = {"eyeLookOut_L": ("left", (30, 0)), "eyeLookIn_R": ("right", (30, 0)),
+                "eyeLookUp_R": ("right", (0, -25)), "eyeLookDown_L": ("left", (0, 30))}
+    for name, (side, angles) in expected.items():
+        delta = head.expression_deltas[names.index(name)]
+        rest = head.vertices[balls[side]]
+        np.testing.assert_allclose(gaze(rest, rest + delta[balls[side]]), angles, atol=0.05)
+        # Turned, not stretched: distances kept to float32 precision; the other eye and the teeth still.
+        np.testing.assert_allclose(pairwise(rest + delta[balls[side]]), pairwise(rest), rtol=1e-4)
+        other = balls["right" if side == "left" else "left"]
+        assert np.abs(delta[other]).max() < 1e-2 and np.abs(delta[UPPER_TEETH]).max() < 1e-2

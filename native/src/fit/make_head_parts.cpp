@@ -1,6 +1,9 @@
 #include "tsplinemm/fit/make_head_parts.h"
 
+#include <Eigen/Geometry>
+#include <Eigen/QR>
 #include <algorithm>
+#include <string>
 
 #include "tsplinemm/core/error.h"
 
@@ -38,6 +41,44 @@ constexpr int kRigidRanges[][2] = {{21451, 23021}, {23021, 24591}, {17039, 19247
 Eigen::VectorXd flat(const Eigen::MatrixX3d& points) {
   const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> rows = points;
   return Eigen::Map<const Eigen::VectorXd>(rows.data(), rows.size());
+}
+
+// The centre of the sphere that best fits the points (linear least squares on |x|² = 2 c·x + k).
+Eigen::RowVector3d sphere_centre(const Eigen::MatrixX3d& points) {
+  Eigen::MatrixX4d a(points.rows(), 4);
+  a << 2 * points, Eigen::VectorXd::Ones(points.rows());
+  const Eigen::VectorXd b = points.rowwise().squaredNorm();
+  return a.colPivHouseholderQr().solve(b).head<3>().transpose();
+}
+
+// The eyeball turn of an ICT eyeLook expression: the eyeball's vertex range and the rotation
+// (ICT's frame: the eyes look along +z, +x is the face's left, +y up), or an empty range.
+struct EyeTurn {
+  int begin = 0, end = 0;
+  Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
+};
+
+EyeTurn eye_turn(const std::string& expression, const HeadOptions& options) {
+  const bool left = expression.size() > 2 && expression.compare(expression.size() - 2, 2, "_L") == 0;
+  const bool right = expression.size() > 2 && expression.compare(expression.size() - 2, 2, "_R") == 0;
+  if (expression.rfind("eyeLook", 0) != 0 || !(left || right)) return {};
+  const std::string look = expression.substr(0, expression.size() - 2);
+  constexpr double kDegree = 3.14159265358979323846 / 180.0;
+  // Out turns the eye away from the nose: toward +x for the left eye (about +y, positive).
+  double yaw = 0, pitch = 0;
+  if (look == "eyeLookOut") yaw = (left ? 1 : -1) * options.eye_look_sideways_degrees;
+  else if (look == "eyeLookIn") yaw = (left ? -1 : 1) * options.eye_look_sideways_degrees;
+  else if (look == "eyeLookUp") pitch = -options.eye_look_up_degrees;  // about +x, +z to -y is down
+  else if (look == "eyeLookDown") pitch = options.eye_look_down_degrees;
+  else return {};
+  EyeTurn turn;
+  const IctPart& ball = kIctParts[left ? 7 : 8];
+  turn.begin = ball.first_vertex;
+  turn.end = kIctParts[left ? 8 : 9].first_vertex;
+  turn.rotation = (Eigen::AngleAxisd(yaw * kDegree, Eigen::Vector3d::UnitY()) *
+                   Eigen::AngleAxisd(pitch * kDegree, Eigen::Vector3d::UnitX()))
+                      .toRotationMatrix();
+  return turn;
 }
 
 int index_of(const std::vector<std::string>& names, const std::string& name) {
@@ -94,9 +135,19 @@ model::HeadParts make_head_parts(const model::FaceKit& facekit, const model::Mod
     if (source < 0)
       throw Error("the FaceKit has no expression '" + model.expression_names[e] + "' of the model");
     const Eigen::MatrixX3d& ict = facekit.expression_modes[source];
-    p.expression_deltas.col(e) =
-        flat(follow_face(rig, ict.bottomRows(np), ict.topRows(vf), rig.face_expression[e], rest))
-            .cast<float>();
+    Eigen::MatrixX3d delta =
+        follow_face(rig, ict.bottomRows(np), ict.topRows(vf), rig.face_expression[e], rest);
+    // eyeLook* turn the eyeball about its centre (ICT's shapes leave it still).
+    const EyeTurn turn = eye_turn(model.expression_names[e], options);
+    if (turn.end > turn.begin) {  // turned where the key puts it: the motions compose rigidly
+      const Eigen::Index first = turn.begin - vf, count = turn.end - turn.begin;
+      const Eigen::MatrixX3d moved = rest.middleRows(first, count) + delta.middleRows(first, count);
+      const Eigen::RowVector3d centre = sphere_centre(moved);
+      delta.middleRows(first, count) =
+          ((moved.rowwise() - centre) * turn.rotation.transpose()).rowwise() + centre -
+          rest.middleRows(first, count);
+    }
+    p.expression_deltas.col(e) = flat(delta).cast<float>();
   }
   return p;
 }

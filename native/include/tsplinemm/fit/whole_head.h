@@ -29,6 +29,12 @@ struct HeadOptions {
   double screening = 1e-3;
   /// Identity modes of the parts make_head_parts stores (at most the model's).
   int identity_modes = 20;
+  /// How far eyeLookIn / eyeLookOut at 1 turn the eyeball, in degrees (ICT's eyeLook shapes move
+  /// only the lids; ARKit's gaze keys at 1 are "maximum movement", rigs use 25-35°).
+  double eye_look_sideways_degrees = 30.0;
+  /// How far eyeLookUp / eyeLookDown at 1 turn the eyeball, in degrees.
+  double eye_look_up_degrees = 25.0;
+  double eye_look_down_degrees = 30.0;
 };
 
 /// What the parts need per model, prepared once (like FitProblem): the face's modes at the
