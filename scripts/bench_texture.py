@@ -18,6 +18,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+sys.path.insert(0, str(REPO / "tests"))  # gltf_check.py, which test_texture imports
 BUILD = Path(os.environ.get("TSPLINEMM_BUILD_DIR", REPO / "build"))
 sys.path.insert(0, str(BUILD))
 

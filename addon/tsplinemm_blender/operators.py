@@ -641,6 +641,9 @@ class TSPLINEMM_OT_bake_scan_colours(bpy.types.Operator):
 
     size: IntProperty(name="Size", default=2048, min=16, max=16384,
                       description="Texels per side of the square image (2048: 2K, what most engines expect)")
+    mirror: BoolProperty(name="Mirror", default=True,
+                         description="Where the scan misses one side of the face, take its colour at the mirror "
+                                     "point on the other side where it was seen (else only a smooth fill)")
     scan_name: StringProperty(name="Scan", default="", description="The scan object (empty: the selected one, "
                                                                    "else the scan the face was fitted to)")
 
@@ -651,7 +654,7 @@ class TSPLINEMM_OT_bake_scan_colours(bpy.types.Operator):
     def _start(self, context):
         self.face = face_data.active_face(context)
         scan = _find_scan(context, self.face, self.scan_name)
-        kwargs = texture_bake.prepare(self.face, scan, context.evaluated_depsgraph_get(), self.size)
+        kwargs = texture_bake.prepare(self.face, scan, context.evaluated_depsgraph_get(), self.size, self.mirror)
         return texture_bake.BakeJob(kwargs).start()
 
     def _finish(self, job):
@@ -661,8 +664,10 @@ class TSPLINEMM_OT_bake_scan_colours(bpy.types.Operator):
         image_rgb, report = job.result
         texture_bake.apply(self.face, image_rgb, report)
         covered = report["sampled_texels"] / max(report["region_texels"], 1)
+        mirrored = report["mirrored_texels"] / max(report["region_texels"], 1)
         self.report({"INFO"}, f"'{self.face.name}': {self.size} x {self.size} texture, {100 * covered:.0f} % of the "
-                              f"face from the scan (the rest filled), {report['ms'] / 1000:.1f} s")
+                              f"face from the scan, {100 * mirrored:.0f} % mirrored (the rest filled), "
+                              f"{report['ms'] / 1000:.1f} s")
         return {"FINISHED"}
 
     def execute(self, context):

@@ -115,8 +115,9 @@ def _scan_mesh(scan, depsgraph):
         evaluated.to_mesh_clear()
 
 
-def prepare(face, scan, depsgraph, size):
-    """Everything the bake needs, read from the scene now: (kwargs of bake_texture)."""
+def prepare(face, scan, depsgraph, size, mirror=True):
+    """Everything the bake needs, read from the scene now: (kwargs of bake_texture); `mirror`: the
+    texels the scan misses take the colour at their mirror point (the template's symmetry)."""
     entry, cage = face_data.check_face(face)
     parts = entry.model.head
     if parts is None:
@@ -127,8 +128,11 @@ def prepare(face, scan, depsgraph, size):
     surface = mesh_data.transform(face.matrix_world, entry.evaluate(cage_points))  # on the scan
     scan_mesh, textures = _scan_mesh(scan, depsgraph)
     end = parts.face_begin[1]
-    return dict(vertices=surface, faces=np.asarray(parts.faces)[:end], face_uvs=np.asarray(parts.face_uvs)[:end],
-                uvs=np.asarray(parts.uvs), scan=scan_mesh, textures=textures, size=int(size))
+    kwargs = dict(vertices=surface, faces=np.asarray(parts.faces)[:end], face_uvs=np.asarray(parts.face_uvs)[:end],
+                  uvs=np.asarray(parts.uvs), scan=scan_mesh, textures=textures, size=int(size))
+    if mirror:
+        kwargs["mirror"] = native.get().mirror_vertices(np.asarray(parts.neutral)[:len(surface)])
+    return kwargs
 
 
 class BakeJob:

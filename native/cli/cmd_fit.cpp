@@ -203,13 +203,13 @@ int run_transfer_keys(const TransferArgs& t) {
   const fit::FitOptions options = fit_options(a);
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const ScanInput input = reading.get();
-  const fit::FitResult result = fit::fit_scan(
-      problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
+  const fit::FitResult result =
+      fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
   const fit::HeadRig rig = rig_future.get();
   const fit::HeadMesh head = fit::whole_head(rig, result.neutral, result.model_to_scan);
   const model::NameStyle names = model::name_style_from_name(a.names);
-  const batch::KeySurface surface = batch::key_surface(
-      m, rig, head, batch::fitted_head(m, rig, head, result), names, t.keys);
+  const batch::KeySurface surface =
+      batch::key_surface(m, rig, head, batch::fitted_head(m, rig, head, result), names, t.keys);
   const batch::TargetKeys keyed =
       batch::transfer_head_keys(surface, target, t.keys, "target '" + t.target + "'");
   const std::string stem = std::filesystem::path(t.target).stem().string();
@@ -438,7 +438,8 @@ void add_fit_options(CLI::App* cmd, FitArgs& a) {
 }
 
 // The bake's settings (texture/bake_texture.h), on `fit` and `bake-texture`.
-void add_bake_options(CLI::App* cmd, texture::BakeOptions& bake, const std::string& size_flag) {
+void add_bake_options(CLI::App* cmd, texture::BakeOptions& bake, const std::string& size_flag,
+                      const std::string& mirror_flag) {
   cmd->add_option(size_flag, bake.size, "Texture width and height in texels (16-16384)")
       ->capture_default_str()
       ->check(CLI::Range(16, 16384));
@@ -451,6 +452,9 @@ void add_bake_options(CLI::App* cmd, texture::BakeOptions& bake, const std::stri
                   "Texels of padding around each UV island (for mip-maps)")
       ->capture_default_str()
       ->check(CLI::Range(0, 256));
+  cmd->add_flag(mirror_flag + ",!--no-" + mirror_flag.substr(2), bake.mirror,
+                "Texels the scan misses take its colour at their mirror point on the other side "
+                "of the face where it was seen (default on)");
 }
 
 }  // namespace
@@ -479,7 +483,7 @@ void register_fit(CLI::App& app, Action& action) {
   cmd->add_option("--texture-out", a.texture_out,
                   "The scan's colour (OBJ MTL texture or PLY vertex colours) baked onto the "
                   "head's skin UV layout, as PNG; a .glb output then wears it");
-  add_bake_options(cmd, a.bake, "--texture-size");
+  add_bake_options(cmd, a.bake, "--texture-size", "--texture-mirror");
   cmd->callback([&action] { action = [] { return run_fit(a); }; });
 
   static FitArgs t;
@@ -496,7 +500,7 @@ void register_fit(CLI::App& app, Action& action) {
       ->required();
   bake->add_option("--landmarks", t.landmarks, "Landmark file: lines 'INDEX X Y Z' (iBUG-68)");
   bake->add_option("--out", t.texture_out, "The texture (.png)")->required();
-  add_bake_options(bake, t.bake, "--size");
+  add_bake_options(bake, t.bake, "--size", "--mirror");
   bake->add_option("--head-out", t.out,
                    "Also the fitted head: .glb (the neutral whole head wearing the texture, with "
                    "the keys as morph targets), or .obj, .ply, .stl");

@@ -1,6 +1,7 @@
 // Bindings of the texture bake (texture/bake_texture.h) and of a textured scan's images.
 #include <pybind11/eigen.h>
 #include <pybind11/stl.h>
+#include <pybind11/stl/filesystem.h>
 
 #include <filesystem>
 
@@ -8,6 +9,7 @@
 #include "convert.h"
 #include "tsplinemm/io/texture_files.h"
 #include "tsplinemm/texture/bake_texture.h"
+#include "tsplinemm/texture/mirror_texels.h"
 
 namespace tsplinemm::python {
 
@@ -33,10 +35,21 @@ void bind_texture(py::module_& m) {
       "an (H, W, 3) uint8 array (PNG or JPEG), or None. ValueError naming an unreadable file.");
 
   m.def(
+      "mirror_vertices",
+      [](const py::handle& vertices, double tolerance) {
+        return texture::mirror_vertices(points3(vertices, "mirror_vertices: vertices"), tolerance);
+      },
+      py::arg("vertices"), py::arg("tolerance") = 0.0,
+      "Each vertex's mirror vertex of a left/right symmetric template (V, 3) (x across): the "
+      "vertex nearest its reflection in x = mean x, -1 when none lies within tolerance (0: 1 % "
+      "of the bounding-box diagonal). For bake_texture's mirror.");
+
+  m.def(
       "bake_texture",
       [](const py::handle& vertices, const py::handle& faces, const py::handle& face_uvs,
          const py::handle& uvs, const io::Mesh& scan, const py::object& textures, int size,
-         double max_distance, double max_normal_angle, bool fill, int padding) {
+         double max_distance, double max_normal_angle, bool fill, int padding,
+         const py::object& mirror) {
         const Eigen::MatrixX3d v = points3(vertices, "bake_texture: vertices");
         const auto quads = [](const py::handle& obj, const char* what) {
           const py::array raw = numpy_array(obj, what);
@@ -60,14 +73,17 @@ void bind_texture(py::module_& m) {
         options.max_normal_angle = max_normal_angle;
         options.fill = fill;
         options.padding = padding;
+        const Eigen::VectorXi mirror_map =
+            mirror.is_none() ? Eigen::VectorXi() : int_vector(mirror, "bake_texture: mirror");
         texture::BakeResult result = [&] {
           py::gil_scoped_release release;
-          return texture::bake_texture(v, f, fu, uv, scan, images, options);
+          return texture::bake_texture(v, f, fu, uv, scan, images, options, mirror_map);
         }();
         const texture::BakeReport& r = result.report;
         py::dict report;
         report["region_texels"] = r.region_texels;
         report["sampled_texels"] = r.sampled_texels;
+        report["mirrored_texels"] = r.mirrored_texels;
         report["filled_texels"] = r.filled_texels;
         report["padded_texels"] = r.padded_texels;
         report["max_distance"] = r.max_distance;
@@ -76,6 +92,9 @@ void bind_texture(py::module_& m) {
         report["seam_max_sampled"] = r.seam_max_sampled;
         report["seam_edges"] = r.seam_edges;
         report["ms"] = r.ms;
+        report["stages_ms"] =
+            py::dict(py::arg("raster") = r.raster_ms, py::arg("sample") = r.sample_ms,
+                     py::arg("fill") = r.fill_ms);
         py::array_t<uint8_t> state({py::ssize_t(size), py::ssize_t(size)});
         std::copy(result.image.state.begin(), result.image.state.end(), state.mutable_data());
         report["state"] = state;
@@ -87,7 +106,7 @@ void bind_texture(py::module_& m) {
       py::arg("max_distance") = texture::BakeOptions().max_distance,
       py::arg("max_normal_angle") = texture::BakeOptions().max_normal_angle,
       py::arg("fill") = texture::BakeOptions().fill,
-      py::arg("padding") = texture::BakeOptions().padding,
+      py::arg("padding") = texture::BakeOptions().padding, py::arg("mirror") = py::none(),
       "Bakes a scan's colour onto a mesh's UV layout (e.g. the fitted head's face part: "
       "HeadParts.faces / face_uvs / uvs rows of the face, vertices in the scan's frame). "
       "vertices (V, 3); faces and face_uvs (F, 3) or (F, 4) (-1 in column 3: a triangle); uvs "
@@ -96,9 +115,12 @@ void bind_texture(py::module_& m) {
       "(read_textures(path, scan); None for a material without). size: texels per side "
       "(16-16384); max_distance: farthest hit along the normal in scan units (0: 0.5 % of the "
       "mesh's size); max_normal_angle: degrees; fill: push-pull fill of what the scan misses; "
-      "padding: texels of dilation around the islands. Returns (image (size, size, 3) float32 "
+      "padding: texels of dilation around the islands; mirror: per vertex its mirror vertex "
+      "(mirror_vertices; -1 none), so that texels the scan misses take the colour at their "
+      "mirror point where it was seen (None: no mirroring). Returns (image (size, size, 3) float32 "
       "0-1, row 0 at the top, report dict: texel counts, seam figures, ms, and state "
-      "(size, size) uint8: 0 empty, 1 sampled, 2 filled, 3 padded). ValueError for a scan "
+      "(size, size) uint8: 0 empty, 1 sampled, 2 filled, 3 padded, 4 mirrored). ValueError for a "
+      "scan "
       "without triangles or colours, or bad sizes.");
 }
 

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "tsplinemm/texture/fill_texels.h"
+#include "tsplinemm/texture/mirror_texels.h"
 #include "tsplinemm/texture/uv_raster.h"
 
 namespace tsplinemm::texture {
@@ -98,6 +99,23 @@ TEST(Dilate, PadsExactlyTheGivenWidthWithTheEdgeColour) {
           << x << "," << y;
       if (reach <= 3) EXPECT_FLOAT_EQ(image.rgb[3 * i], 0.5f);
     }
+}
+
+TEST(MirrorVertices, PairsReflectionsKeepsThePlaneAndRefusesStrays) {
+  // Symmetric about x = 3 (the mean x): two pairs and two vertices on the plane; then one of
+  // those moved off it, so that its reflection lands 1.5 from any vertex.
+  Eigen::MatrixX3d v(6, 3);
+  v << 1, 0, 0, 5, 0, 0, 2, 1, 0, 4, 1, 0, 3, 2, 0, 3, 9, 4;
+  const Eigen::VectorXi m = mirror_vertices(v, 0.5);
+  EXPECT_EQ(m[0], 1);
+  EXPECT_EQ(m[1], 0);
+  EXPECT_EQ(m[2], 3);
+  EXPECT_EQ(m[3], 2);
+  EXPECT_EQ(m[4], 4);
+  EXPECT_EQ(m[5], 5);  // on the plane too
+  v(5, 0) = 3.9;       // the mean x is now 3.15: the reflection is at x = 2.4
+  const Eigen::VectorXi n = mirror_vertices(v, 0.5);
+  EXPECT_EQ(n[5], -1);
 }
 
 }  // namespace

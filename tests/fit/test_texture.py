@@ -135,7 +135,8 @@ def scans(tsm, facekit, tmp_path_factory):
         out.writelines(f"3 {t[0]} {t[1]} {t[2]}\n" for t in faces)
     write_textured_obj(folder, verts, faces, wavelength, 1024)
     tsm.write_landmarks(str(folder / "scan.lm"), idx, lm)
-    return dict(folder=folder, lm=folder / "scan.lm", wavelength=wavelength, vertices=len(verts))
+    return dict(folder=folder, lm=folder / "scan.lm", wavelength=wavelength, vertices=len(verts),
+                face=syn.apply(pose, posed))
 
 
 def bake(cli, model, scan, lm, *args):
@@ -266,3 +267,75 @@ def test_binding_bakes_vertex_colours_onto_a_plane(tsm):
     with pytest.raises(ValueError, match="no colours"):
         tsm.bake_texture(quad, np.array([[0, 1, 2, 3]]), np.array([[0, 1, 2, 3]]), quad[:, :2],
                          tsm.Mesh(pts, np.array(tri)), size=64)
+
+
+def symmetric_colour(points, plane_x, wavelength):
+    """A left/right symmetric procedural colour (0-1): sinusoids of |x - plane_x| and y."""
+    s = 2 * np.pi / wavelength
+    x, y = np.abs(points[:, 0] - plane_x), points[:, 1]
+    return np.stack([0.5 + 0.35 * np.cos(s * x), 0.5 + 0.35 * np.cos(s * y + 1.0),
+                     0.5 + 0.3 * np.sin(s * (x + y) * 0.7)], axis=1)
+
+
+def test_mirroring_fills_the_side_a_half_face_scan_misses(tsm, facekit, small_model):
+    """A scan of one half of the face (and a strip across the middle), coloured symmetrically:
+    the missed side's texels take the colour at their mirror point, far closer to the truth than
+    the push-pull fill alone."""
+    parts = tsm.load_model(str(small_model[0])).head
+    fb = np.asarray(parts.face_begin)
+    faces, face_uvs = np.asarray(parts.faces)[fb[0]:fb[1]], np.asarray(parts.face_uvs)[fb[0]:fb[1]]
+    uvs = np.asarray(parts.uvs)
+    template = np.asarray(parts.neutral)[:syn.FACE_VERTICES]
+    plane_x = template[:, 0].mean()
+    rng = np.random.default_rng(5)
+    face, _ = syn.draw_face(facekit, rng, identity_scale=0.3)
+    verts, tris = syn.subdivide(face, syn.face_triangles(facekit), rng)
+    width = np.ptp(face[:, 0])
+    seen = verts[tris, 0].min(axis=1) > plane_x - 0.05 * width  # one side and a strip of the other
+    colour = symmetric_colour(verts, plane_x, 0.3 * width)
+    pose = syn.random_pose(rng, units=10)  # the bake runs in the scan's frame
+    scan = tsm.Mesh(syn.apply(pose, verts), tris[seen])
+    scan.colours = colour
+    mirror = tsm.mirror_vertices(template)
+    assert (mirror >= 0).mean() > 0.95 and (mirror[mirror[mirror >= 0]] == np.flatnonzero(mirror >= 0)).mean() > 0.9
+    used = faces >= 0
+    corners = faces[used]
+    missed = face[corners, 0] < plane_x - 0.15 * width  # well inside the side the scan misses
+    truth = symmetric_colour(face[corners], plane_x, 0.3 * width)
+    errors = {}
+    for name, kwargs in (("mirror", dict(mirror=mirror)), ("fill only", {})):
+        image, report = tsm.bake_texture(syn.apply(pose, face), faces, face_uvs, uvs, scan, size=256, **kwargs)
+        baked = bilinear(image, uvs[face_uvs[used]])
+        errors[name] = np.abs(baked - truth).max(axis=1)[missed].mean()
+        assert (report["mirrored_texels"] > 0.3 * report["region_texels"]) == (name == "mirror")
+    print(f"\nmissed side's mean error: mirrored {errors['mirror']:.4f}, fill only {errors['fill only']:.4f}")
+    assert errors["mirror"] <= 0.03 and errors["mirror"] < 0.25 * errors["fill only"], errors
+
+
+def test_a_jpeg_texture_bakes_like_the_png(tsm, small_model, scans, tmp_path):
+    """The OBJ's MTL names a JPEG (the PNG's texels, quality 90, 4:2:0): the bake onto the face the
+    scan was made from matches the PNG's bake within the JPEG's own error."""
+    image_module = pytest.importorskip("PIL.Image")  # Debian's python3-pil writes the JPEG
+    for name in ("scan.obj", "skin.png"):
+        (tmp_path / name).write_bytes((scans["folder"] / name).read_bytes())
+    image_module.fromarray(read_png(tmp_path / "skin.png")).save(tmp_path / "skin.jpg", quality=90)
+    parts = tsm.load_model(str(small_model[0])).head
+    fb = np.asarray(parts.face_begin)
+    faces, face_uvs = np.asarray(parts.faces)[fb[0]:fb[1]], np.asarray(parts.face_uvs)[fb[0]:fb[1]]
+    uvs = np.asarray(parts.uvs)
+    used = faces >= 0
+    truth = colour_of(scans["face"][faces[used]], scans["wavelength"])
+    errors, textures = {}, {}
+    for kind in ("png", "jpg"):
+        (tmp_path / "scan.mtl").write_text(f"newmtl skin\nKd 1 1 1\nmap_Kd skin.{kind}\n")
+        scan = tsm.read_mesh(str(tmp_path / "scan.obj"))
+        textures[kind] = tsm.read_textures(str(tmp_path / "scan.obj"), scan)
+        image, _ = tsm.bake_texture(scans["face"], faces, face_uvs, uvs, scan, textures=textures[kind], size=SIZE)
+        errors[kind] = np.abs(bilinear(image, uvs[face_uvs[used]]) - truth).max(axis=1)
+    # The JPEG's own error: its texels against the PNG's (largest channel, 0-1).
+    jpeg_error = np.abs(textures["jpg"][0].astype(float) - textures["png"][0]).max(axis=2) / 255
+    print(f"\nmean error png {errors['png'].mean():.4f}, jpg {errors['jpg'].mean():.4f}; "
+          f"the JPEG's texels {jpeg_error.mean():.4f}")
+    assert 0 < jpeg_error.mean() < 0.02  # a lossy copy, decoded
+    assert errors["jpg"].mean() <= errors["png"].mean() + jpeg_error.mean()
+    assert errors["jpg"].mean() <= 0.02

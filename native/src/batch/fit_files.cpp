@@ -13,6 +13,7 @@
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/io/png_image.h"
 #include "tsplinemm/json/fit_json.h"
+#include "tsplinemm/texture/mirror_texels.h"
 
 namespace tsplinemm::batch {
 namespace {
@@ -54,6 +55,15 @@ std::pair<Eigen::MatrixX4i, Eigen::MatrixX4i> skin_faces(const model::HeadParts&
     uvs.row(r) = parts.face_uvs.row(rows[r]);
   }
   return {faces, uvs};
+}
+
+// Per head vertex its mirror vertex on the face (ICT's neutral face is left/right symmetric),
+// -1 off the face, for the bake's mirroring.
+Eigen::VectorXi skin_mirror(const model::HeadParts& parts) {
+  Eigen::VectorXi mirror = Eigen::VectorXi::Constant(parts.vertices(), -1);
+  mirror.head(parts.face_vertices()) =
+      texture::mirror_vertices(parts.neutral.topRows(parts.face_vertices()));
+  return mirror;
 }
 
 // The whole head as glTF: ICT's parts and UVs, the keys as morph targets, the baked texture (if
@@ -138,7 +148,7 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
     const texture::BakeOptions& bake = head_outputs.bake;
     const texture::BakeResult baked =
         texture::bake_texture(*fitted_head, faces, face_uvs, rig->parts.uvs, *head_outputs.scan,
-                              *head_outputs.textures, bake);
+                              *head_outputs.textures, bake, skin_mirror(rig->parts));
     texture_png = io::png_bytes(texture::to_rgb8(baked.image));
     const texture::BakeReport& r = baked.report;
     texture_line = {{"output", files.texture_out},
@@ -147,10 +157,12 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
                     {"seam_max", r.seam_max},
                     {"seam_max_sampled", r.seam_max_sampled},
                     {"max_distance", r.max_distance},
+                    {"mirrored", double(r.mirrored_texels) / std::max<int64_t>(r.region_texels, 1)},
                     {"bake_ms", r.ms}};
     report["texture"] = texture_line;
     report["texture"]["region_texels"] = r.region_texels;
     report["texture"]["sampled_texels"] = r.sampled_texels;
+    report["texture"]["mirrored_texels"] = r.mirrored_texels;
     report["texture"]["filled_texels"] = r.filled_texels;
     report["texture"]["padded_texels"] = r.padded_texels;
     report["texture"]["seam_mean"] = r.seam_mean;

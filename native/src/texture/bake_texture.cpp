@@ -9,6 +9,7 @@
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/geometry/normals.h"
+#include "tsplinemm/texture/mirror_texels.h"
 #include "tsplinemm/texture/sample_image.h"
 #include "tsplinemm/texture/uv_raster.h"
 
@@ -210,9 +211,11 @@ void measure_seams(const TexelImage& image, const Eigen::MatrixXi& triangles,
 BakeResult bake_texture(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX4i& faces,
                         const Eigen::MatrixX4i& face_uvs, const Eigen::MatrixX2d& uvs,
                         const io::Mesh& scan, const std::vector<io::RgbImage>& images,
-                        const BakeOptions& options) {
+                        const BakeOptions& options, const Eigen::VectorXi& mirror) {
   const auto start = Clock::now();
   check_inputs(vertices, faces, face_uvs, uvs, scan, images, options);
+  if (mirror.size() && (mirror.size() != vertices.rows() || mirror.maxCoeff() >= vertices.rows()))
+    throw Error("bake_texture: the mirror map needs one entry per vertex, each a vertex or -1");
   // The faces as triangles (quads split as io::triangulate_polygons does), with their UV corners.
   const Eigen::MatrixXi triangles = io::triangulate_polygons(faces);
   const Eigen::MatrixXi triangle_uvs = io::triangulate_polygons(face_uvs);
@@ -239,117 +242,170 @@ BakeResult bake_texture(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX4i
   report.max_distance = distance;
   const double min_cos = std::cos(options.max_normal_angle * M_PI / 180);
 
-  // Texels per triangle (CSR), so each triangle gathers its scan candidates once.
+  // Each triangle's texels: the texels of its UV box that the raster gave it.
   const Eigen::Index triangle_count = triangles.rows();
-  std::vector<int> first(triangle_count + 1, 0), texels;
-  for (const int32_t t : raster.triangle)
-    if (t >= 0) ++first[t + 1];
-  for (Eigen::Index t = 0; t < triangle_count; ++t) first[t + 1] += first[t];
-  texels.resize(first[triangle_count]);
-  {
-    std::vector<int> fill(first.begin(), first.end() - 1);
-    for (size_t i = 0; i < raster.triangle.size(); ++i)
-      if (raster.triangle[i] >= 0) texels[fill[raster.triangle[i]]++] = static_cast<int>(i);
-  }
-  report.region_texels = static_cast<int64_t>(texels.size());
+  const int size = options.size;
+  const auto texel_box = [&](Eigen::Index t, int box[4]) {
+    double lo[2] = {INFINITY, INFINITY}, hi[2] = {-INFINITY, -INFINITY};
+    for (int k = 0; k < 3; ++k) {
+      const int j = triangle_uvs(t, k);
+      if (j < 0) return false;
+      const double x = uvs(j, 0) * size, y = (1 - uvs(j, 1)) * size;
+      lo[0] = std::min(lo[0], x), hi[0] = std::max(hi[0], x);
+      lo[1] = std::min(lo[1], y), hi[1] = std::max(hi[1], y);
+    }
+    for (int k = 0; k < 2; ++k) {
+      box[k] = std::max(0, static_cast<int>(std::floor(std::clamp(lo[k], -1.0, size + 1.0) - 0.5)));
+      box[2 + k] =
+          std::min(size - 1, static_cast<int>(std::ceil(std::clamp(hi[k], -1.0, size + 1.0))));
+    }
+    return box[0] <= box[2] && box[1] <= box[3];
+  };
+  int64_t region_texels = 0, sampled_texels = 0;
 
-#pragma omp parallel
+#pragma omp parallel reduction(+ : region_texels, sampled_texels)
   {
+    // Per mesh triangle: its corners, unit normal, and the scan triangles a texel's line can hit.
     std::vector<Candidate> candidates;
-    std::vector<int> nearby;
-#pragma omp for schedule(dynamic, 64)
-    for (Eigen::Index t = 0; t < triangle_count; ++t) {
-      if (first[t] == first[t + 1]) continue;
-      const Eigen::Vector3d a = vertices.row(triangles(t, 0)), b = vertices.row(triangles(t, 1)),
-                            c = vertices.row(triangles(t, 2));
-      Eigen::Vector3d face_normal = (b - a).cross(c - a);
+    Eigen::Vector3d a, b, c, face_normal;
+    // The mesh triangle that last listed each scan triangle (a grid lists one in several cells).
+    std::vector<int> listed_for(scan.faces.rows(), -1);
+    const auto gather = [&](Eigen::Index t) {
+      a = vertices.row(triangles(t, 0)), b = vertices.row(triangles(t, 1)),
+      c = vertices.row(triangles(t, 2));
+      face_normal = (b - a).cross(c - a);
       face_normal = face_normal.norm() > 0 ? Eigen::Vector3d(face_normal.normalized())
                                            : Eigen::Vector3d(normals.row(triangles(t, 0)));
-      // Scan triangles in the grid cells of the triangle's box grown by the distance.
       const Eigen::Vector3d box_lo = a.cwiseMin(b).cwiseMin(c).array() - distance,
                             box_hi = a.cwiseMax(b).cwiseMax(c).array() + distance;
-      nearby.clear();
+      // The texels' lines p + s n (|s| <= distance) stay within `slack` of the triangle's
+      // prism: n lies in the cone of the corner normals around the face normal.
+      double sin_max = 0;
+      for (int k = 0; k < 3; ++k) {
+        const double cos_k = normals.row(triangles(t, k)).dot(face_normal);
+        sin_max = cos_k > 0 ? std::max(sin_max, std::sqrt(std::max(0.0, 1 - cos_k * cos_k))) : 1;
+      }
+      const double slack = distance * sin_max * 1.0001 + 1e-6 * (box_hi - box_lo).norm();
+      const Eigen::Vector3d corners[3] = {a, b, c};
+      Eigen::Vector3d outward[3];  // in-plane outward normals of the edges k -> k+1
+      for (int k = 0; k < 3; ++k)
+        outward[k] = (corners[(k + 1) % 3] - corners[k]).cross(face_normal).normalized();
+      candidates.clear();
+      const auto consider = [&](int s) {
+        if (listed_for[s] == t) return;
+        listed_for[s] = static_cast<int>(t);
+        if (std::abs(sampler.face_normals.row(s).dot(face_normal)) < min_cos) return;
+        const Eigen::Vector3d p[3] = {scan.vertices.row(scan.faces(s, 0)),
+                                      scan.vertices.row(scan.faces(s, 1)),
+                                      scan.vertices.row(scan.faces(s, 2))};
+        // Separating axes: the face normal (beyond the distance on one side) and the edges'
+        // outward normals (beyond the slack): no texel's line can reach the scan triangle.
+        const auto beyond = [&](const Eigen::Vector3d& axis, const Eigen::Vector3d& from, double lo,
+                                double hi) {
+          const double d0 = axis.dot(p[0] - from), d1 = axis.dot(p[1] - from),
+                       d2 = axis.dot(p[2] - from);
+          return std::min({d0, d1, d2}) > hi || std::max({d0, d1, d2}) < lo;
+        };
+        if (beyond(face_normal, a, -distance, distance)) return;
+        if (beyond(outward[0], a, -INFINITY, slack) || beyond(outward[1], b, -INFINITY, slack) ||
+            beyond(outward[2], c, -INFINITY, slack))
+          return;
+        candidates.push_back({p[0], p[1] - p[0], p[2] - p[0], s});
+      };
+      // Scan triangles in the grid cells of the triangle's box grown by the distance.
       sampler.for_cells(box_lo, box_hi, [&](int cell) {
         for (int j = sampler.first[cell]; j < sampler.first[cell + 1]; ++j)
-          nearby.push_back(sampler.listed[j]);
+          consider(sampler.listed[j]);
       });
-      std::sort(nearby.begin(), nearby.end());
-      nearby.erase(std::unique(nearby.begin(), nearby.end()), nearby.end());
-      candidates.clear();
-      // Only scan triangles whose own bounding box meets that box.
-      for (const int s : nearby) {
-        if (std::abs(sampler.face_normals.row(s).dot(face_normal)) < min_cos) continue;
-        const Eigen::Vector3d p0 = scan.vertices.row(scan.faces(s, 0)),
-                              p1 = scan.vertices.row(scan.faces(s, 1)),
-                              p2 = scan.vertices.row(scan.faces(s, 2));
-        if ((p0.cwiseMax(p1).cwiseMax(p2).array() < box_lo.array()).any() ||
-            (p0.cwiseMin(p1).cwiseMin(p2).array() > box_hi.array()).any())
-          continue;
-        const Eigen::Vector3d o = scan.vertices.row(scan.faces(s, 0));
-        candidates.push_back({o, Eigen::Vector3d(scan.vertices.row(scan.faces(s, 1))) - o,
-                              Eigen::Vector3d(scan.vertices.row(scan.faces(s, 2))) - o, s});
-      }
-      if (candidates.empty()) continue;
-      for (int j = first[t]; j < first[t + 1]; ++j) {
-        const int i = texels[j];
-        const double w1 = raster.b1[i], w2 = raster.b2[i], w0 = 1 - w1 - w2;
-        const Eigen::Vector3d p = w0 * a + w1 * b + w2 * c;
-        Eigen::Vector3d n = w0 * normals.row(triangles(t, 0)) + w1 * normals.row(triangles(t, 1)) +
-                            w2 * normals.row(triangles(t, 2));
-        n = n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : face_normal;
-        // Möller-Trumbore against the line p + s n, nearest |s| <= distance.
-        double best = distance;
-        int hit = -1;
-        double hit_u = 0, hit_v = 0;
-        for (const Candidate& k : candidates) {
-          const Eigen::Vector3d h = n.cross(k.e2);
-          const double det = k.e1.dot(h);
-          if (std::abs(det) < 1e-300) continue;
-          const double inv = 1 / det;
-          const Eigen::Vector3d sv = p - k.origin;
-          const double u = inv * sv.dot(h);
-          if (u < 0 || u > 1) continue;
-          const Eigen::Vector3d q = sv.cross(k.e1);
-          const double v = inv * n.dot(q);
-          if (v < 0 || u + v > 1) continue;
-          const double s = std::abs(inv * k.e2.dot(q));
-          if (s <= best) {
-            best = s;
-            hit = k.triangle;
-            hit_u = u;
-            hit_v = v;
-          }
+    };
+    // Texel i of triangle t: the scan's colour where the line along its normal hits nearest.
+    const auto sample_texel = [&](Eigen::Index t, size_t i) {
+      const double w1 = raster.b1[i], w2 = raster.b2[i], w0 = 1 - w1 - w2;
+      const Eigen::Vector3d p = w0 * a + w1 * b + w2 * c;
+      Eigen::Vector3d n = w0 * normals.row(triangles(t, 0)) + w1 * normals.row(triangles(t, 1)) +
+                          w2 * normals.row(triangles(t, 2));
+      n = n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : face_normal;
+      // Möller-Trumbore against the line p + s n, nearest |s| <= distance.
+      double best = distance;
+      int hit = -1;
+      double hit_u = 0, hit_v = 0;
+      for (const Candidate& k : candidates) {
+        const Eigen::Vector3d h = n.cross(k.e2);
+        const double det = k.e1.dot(h);
+        if (std::abs(det) < 1e-300) continue;
+        const double inv = 1 / det;
+        const Eigen::Vector3d sv = p - k.origin;
+        const double u = inv * sv.dot(h);
+        if (u < 0 || u > 1) continue;
+        const Eigen::Vector3d q = sv.cross(k.e1);
+        const double v = inv * n.dot(q);
+        if (v < 0 || u + v > 1) continue;
+        const double s = std::abs(inv * k.e2.dot(q));
+        if (s <= best) {
+          best = s;
+          hit = k.triangle;
+          hit_u = u;
+          hit_v = v;
         }
-        if (hit < 0) continue;
-        float colour[3];
-        if (!sampler.colour(hit, hit_u, hit_v, colour)) continue;
-        for (int k = 0; k < 3; ++k) image.rgb[3 * size_t(i) + k] = std::clamp(colour[k], 0.f, 1.f);
-        image.state[i] = TexelImage::kSampled;
       }
+      float colour[3];
+      if (hit < 0 || !sampler.colour(hit, hit_u, hit_v, colour)) return 0;
+      for (int k = 0; k < 3; ++k) image.rgb[3 * i + k] = std::clamp(colour[k], 0.f, 1.f);
+      image.state[i] = TexelImage::kSampled;
+      return 1;
+    };
+#pragma omp for schedule(dynamic, 64)
+    for (Eigen::Index t = 0; t < triangle_count; ++t) {
+      int box[4];
+      if (!texel_box(t, box)) continue;
+      bool gathered = false;
+      for (int y = box[1]; y <= box[3]; ++y)
+        for (int x = box[0]; x <= box[2]; ++x) {
+          const size_t i = size_t(y) * size + x;
+          if (raster.triangle[i] != t) continue;
+          ++region_texels;
+          if (!gathered) {
+            gather(t);
+            gathered = true;
+          }
+          if (!candidates.empty()) sampled_texels += sample_texel(t, i);
+        }
     }
   }
+  report.region_texels = region_texels;
+  report.sampled_texels = sampled_texels;
   report.sample_ms = ms_since(start) - report.raster_ms;
-  report.sampled_texels =
-      std::count(image.state.begin(), image.state.end(), uint8_t(TexelImage::kSampled));
-  std::vector<uint8_t> region(raster.triangle.size());
-  for (size_t i = 0; i < region.size(); ++i) region[i] = raster.triangle[i] >= 0;
-  if (options.fill) push_pull_fill(image, region);
-  report.filled_texels =
-      std::count(image.state.begin(), image.state.end(), uint8_t(TexelImage::kFilled));
+  if (options.mirror && mirror.size())
+    report.mirrored_texels = mirror_fill(image, raster, triangles, triangle_uvs, uvs, mirror);
+  const int64_t texels = int64_t(size) * size;
+  if (options.fill) {
+    std::vector<uint8_t> region(texels);
+#pragma omp parallel for schedule(static)
+    for (int64_t i = 0; i < texels; ++i) region[i] = raster.triangle[i] >= 0;
+    push_pull_fill(image, region);
+  }
   dilate(image, options.padding);
-  report.padded_texels =
-      std::count(image.state.begin(), image.state.end(), uint8_t(TexelImage::kPadded));
   // The background beyond the padding: the mean colour, so the coarsest mip-maps stay near it.
-  double mean[3] = {0, 0, 0};
-  int64_t used = 0;
-  for (size_t i = 0; i < image.state.size(); ++i)
-    if (image.state[i] != TexelImage::kEmpty) {
-      for (int k = 0; k < 3; ++k) mean[k] += image.rgb[3 * i + k];
-      ++used;
-    }
-  for (size_t i = 0; used && i < image.state.size(); ++i)
-    if (image.state[i] == TexelImage::kEmpty)
-      for (int k = 0; k < 3; ++k) image.rgb[3 * i + k] = static_cast<float>(mean[k] / used);
+  double r = 0, g = 0, bl = 0;
+  int64_t used = 0, filled = 0, padded = 0;
+#pragma omp parallel for schedule(static) reduction(+ : r, g, bl, used, filled, padded)
+  for (int64_t i = 0; i < texels; ++i) {
+    const uint8_t state = image.state[i];
+    if (state == TexelImage::kEmpty) continue;
+    r += image.rgb[3 * i], g += image.rgb[3 * i + 1], bl += image.rgb[3 * i + 2];
+    ++used;
+    filled += state == TexelImage::kFilled;
+    padded += state == TexelImage::kPadded;
+  }
+  report.filled_texels = filled;
+  report.padded_texels = padded;
+  const float mean[3] = {float(r / std::max<int64_t>(used, 1)),
+                         float(g / std::max<int64_t>(used, 1)),
+                         float(bl / std::max<int64_t>(used, 1))};
+#pragma omp parallel for schedule(static) if (used)
+  for (int64_t i = 0; i < texels; ++i)
+    if (used && image.state[i] == TexelImage::kEmpty)
+      for (int k = 0; k < 3; ++k) image.rgb[3 * i + k] = mean[k];
   report.fill_ms = ms_since(start) - report.raster_ms - report.sample_ms;
   measure_seams(image, triangles, triangle_uvs, uvs, report);
   report.ms = ms_since(start);

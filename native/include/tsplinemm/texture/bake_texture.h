@@ -3,7 +3,8 @@
 // layout). For each texel the UV raster gives the mesh point (barycentric interpolation of its
 // vertices and vertex normals); the scan is hit along that normal within a distance; the scan's
 // colour there (its texture, bilinear, or its vertex colours, barycentric) is the texel's.
-// Texels no scan triangle is hit for are filled smoothly (push-pull), and the islands padded.
+// Texels no scan triangle is hit for take the colour at their mirror point where the scan saw
+// it, the rest are filled smoothly (push-pull), and the islands padded.
 #include <Eigen/Core>
 #include <cstdint>
 #include <vector>
@@ -24,6 +25,10 @@ struct BakeOptions {
   /// Scan triangles whose normal differs from the mesh's by more (degrees; either orientation,
   /// scans' windings vary) are not hit: keeps an upper lip from taking the lower lip's colour.
   double max_normal_angle = 60;
+  /// Give the texels the scan misses the scan's colour at their mirror point on the other side
+  /// of the face where it was seen (mirror_texels.h; needs bake_texture's `mirror`), before the
+  /// fill.
+  bool mirror = true;
   /// Fill the texels the scan misses by push-pull from the sampled ones (else they stay empty
   /// and only the padding reaches into them).
   bool fill = true;
@@ -33,11 +38,12 @@ struct BakeOptions {
 
 /// What a bake found.
 struct BakeReport {
-  int64_t region_texels = 0;   ///< texels inside the mesh's UV triangles
-  int64_t sampled_texels = 0;  ///< of those, the ones that took the scan's colour
-  int64_t filled_texels = 0;   ///< the ones push-pull filled
-  int64_t padded_texels = 0;   ///< texels outside the islands the padding reached
-  double max_distance = 0;     ///< the distance used (scan units)
+  int64_t region_texels = 0;    ///< texels inside the mesh's UV triangles
+  int64_t sampled_texels = 0;   ///< of those, the ones that took the scan's colour
+  int64_t mirrored_texels = 0;  ///< the ones that took the colour at their mirror point
+  int64_t filled_texels = 0;    ///< the ones push-pull filled
+  int64_t padded_texels = 0;    ///< texels outside the islands the padding reached
+  double max_distance = 0;      ///< the distance used (scan units)
   /// UV seams (mesh edges whose two sides have different texture coordinates): the largest and
   /// mean colour difference (0-1, largest channel) between the two sides, 8 points per edge;
   /// over every seam, and over the seam points where both sides were sampled.
@@ -63,11 +69,13 @@ struct BakeResult {
 /// @param images   per scan material (scan.material_names; one image when the scan names none),
 ///                 the texture; an empty (0 x 0) image for a material without one.
 /// @param options  bake settings.
+/// @param mirror   per vertex, its mirror vertex across the face's symmetry plane
+///                 (mirror_vertices of the symmetric template), -1 for none; empty: no mirroring.
 /// @throws tsplinemm::Error for a scan without triangles or colours, bad sizes or options.
 BakeResult bake_texture(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX4i& faces,
                         const Eigen::MatrixX4i& face_uvs, const Eigen::MatrixX2d& uvs,
                         const io::Mesh& scan, const std::vector<io::RgbImage>& images,
-                        const BakeOptions& options = {});
+                        const BakeOptions& options = {}, const Eigen::VectorXi& mirror = {});
 
 /// Checks that the scan has a colour to bake: vertex colours, or texture coordinates on every
 /// triangle and an image.

@@ -12,6 +12,7 @@ namespace tsplinemm::texture {
 template <typename T>
 void sample_bilinear(const T* rgb, int width, int height, double u, double v, double scale,
                      float out[3], bool repeat = true) {
+  if (!std::isfinite(u) || !std::isfinite(v)) u = v = 0;
   if (repeat) {
     u -= std::floor(u);
     v -= std::floor(v);
@@ -22,8 +23,11 @@ void sample_bilinear(const T* rgb, int width, int height, double u, double v, do
   const double x = u * width - 0.5, y = (1.0 - v) * height - 0.5;
   const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
   const double ax = x - x0, ay = y - y0;
+  // x0 is in [-1, n - 1] (u and v are in [0, 1]): only the edges wrap or clamp.
   const auto wrap = [repeat](int i, int n) {
-    return repeat ? ((i % n) + n) % n : std::clamp(i, 0, n - 1);
+    if (i < 0) return repeat ? n - 1 : 0;
+    if (i >= n) return repeat ? 0 : n - 1;
+    return i;
   };
   const int xs[2] = {wrap(x0, width), wrap(x0 + 1, width)};
   const int ys[2] = {wrap(y0, height), wrap(y0 + 1, height)};
