@@ -35,14 +35,10 @@ def peak_mb(command):
     return json.loads(run.stdout), max(after, before) / 1024
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR", str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
-    ap.add_argument("--size", type=int, default=2048)
-    ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
-    facekit = tsm.read_facekit(args.ict, identity_modes=10, expressions=["jawOpen"])
+def write_generated_scan(folder, ict, texels=2048):
+    """folder/scan.obj + MTL + a texels² PNG (test_texture's colour_of) and scan.lm: a ~37k-vertex
+    generated face in mm, posed. Returns (vertices, triangles, the colour's wavelength)."""
+    facekit = tsm.read_facekit(ict, identity_modes=10, expressions=["jawOpen"])
     rng = np.random.default_rng(3)
     posed, _ = syn.draw_face(facekit, rng)
     verts, faces = syn.subdivide(posed, syn.face_triangles(facekit), rng)
@@ -50,11 +46,22 @@ def main():
     verts = syn.apply(pose, verts)
     idx, lm = syn.landmark_clicks(facekit, syn.apply(pose, posed), rng)
     wavelength = 0.6 * np.ptp(verts[:, 0])
+    write_textured_obj(folder, verts, faces, wavelength, texels)
+    tsm.write_landmarks(str(folder / "scan.lm"), idx, lm)
+    return verts, faces, wavelength
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
+    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR", str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    ap.add_argument("--size", type=int, default=2048)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         n = 2048
-        write_textured_obj(tmp, verts, faces, wavelength, n)
-        tsm.write_landmarks(str(tmp / "scan.lm"), idx, lm)
+        verts, _, _ = write_generated_scan(tmp, args.ict, n)
         common = ["--model", args.model, "--scan", str(tmp / "scan.obj"), "--landmarks", str(tmp / "scan.lm")]
         _, fit_mb = peak_mb([str(BUILD / "tsplinemm"), "fit", *common, "--out", str(tmp / "fit.obj")])
         runs = []

@@ -19,6 +19,7 @@ PACKAGES=(
   libstb-dev                               # stb_image: a scan's texture (PNG, JPEG) for bake-texture
   libosd-dev libgtest-dev                  # OpenSubdiv oracle + C++ tests
   python3-pytest                           # the test suite
+  python3-pil                              # a JPEG scan texture in tests/fit/test_texture.py
   python3-scipy                            # scipy.spatial.Delaunay: the scanner-like generated scans (tests/fit/scanner.py)
   python3-distributed                      # Dask: fit-batch lists on a cluster (python/tsplinemm_dask, docs/batches.md)
   blender                                  # the add-on and its background-mode tests

@@ -145,6 +145,17 @@ def bake(cli, model, scan, lm, *args):
                           capture_output=True, text=True)
 
 
+def border_vertices(faces):
+    """The vertices of edges only one face (F x 4, -1: a triangle) uses."""
+    edges = {}
+    for row in faces:
+        k = 4 if row[3] >= 0 else 3
+        for i in range(k):
+            e = tuple(sorted((row[i], row[(i + 1) % k])))
+            edges[e] = edges.get(e, 0) + 1
+    return {v for e, c in edges.items() if c == 1 for v in e}
+
+
 def face_errors(tsm, model_path, png, fit_obj, wavelength):
     """Per face corner: |baked - true colour| (largest channel, 0-1), and whether the corner is
     on the face's UV border."""
@@ -158,14 +169,7 @@ def face_errors(tsm, model_path, png, fit_obj, wavelength):
     truth = colour_of(fitted[faces[used]], wavelength)
     baked = bilinear(read_png(png), uvs[face_uvs[used]]) / 255
     error = np.abs(baked - truth).max(axis=1)
-    # Border corners: vertices of edges only one face uses.
-    edges = {}
-    for row in faces:
-        k = 4 if row[3] >= 0 else 3
-        for i in range(k):
-            e = tuple(sorted((row[i], row[(i + 1) % k])))
-            edges[e] = edges.get(e, 0) + 1
-    border = {v for e, c in edges.items() if c == 1 for v in e}
+    border = border_vertices(faces)
     on_border = np.array([v in border for v in faces[used]])
     return error, on_border
 
