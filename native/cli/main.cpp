@@ -19,13 +19,17 @@ namespace {
 // mode, Debian's default) when GLIBC_TUNABLES asks at start-up, so the command restarts itself
 // once with that tunable; TSPLINEMM_HUGEPAGES=0 (or a hugetlb tunable of the caller's own)
 // leaves the process as it is. Results are the same either way; only page sizes differ.
+// Only the main arena's heap is advised: the threads' own arenas (the scan reader, the identity
+// separation, OpenMP workers) would fault in ~70 MB of 4 KB pages (~17,000 faults, ~0.15-0.4 s),
+// so the restart also keeps every thread on the main arena (glibc.malloc.arena_max=1).
 void restart_on_huge_pages(char** argv) {
   const char* setting = std::getenv("TSPLINEMM_HUGEPAGES");
   if (setting && std::string(setting) == "0") return;
   const char* current = std::getenv("GLIBC_TUNABLES");
   const std::string before = current ? current : "";
   if (before.find("glibc.malloc.hugetlb") != std::string::npos) return;
-  const std::string tunables = before + (before.empty() ? "" : ":") + "glibc.malloc.hugetlb=1";
+  const std::string tunables =
+      before + (before.empty() ? "" : ":") + "glibc.malloc.hugetlb=1:glibc.malloc.arena_max=1";
   // Started through the dynamic loader (`ld-linux-x86-64.so.2 tsplinemm ...`), /proc/self/exe
   // is the loader, which would take the subcommand for the program: no restart then.
   char self[4096];
