@@ -195,6 +195,41 @@ TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndO
             fit::make_fit_problem(plain, other).smoothness_gram);
 }
 
+TEST(FitProblem, StoredSeparatorFactorSeparatesAsAComputedOneAndOnlyForItsOptions) {
+  model::Model m = small_model(4, 3, 1);
+  m.identity_names = {"i0", "i1", "i2", "i3"};
+  m.expression_names = {"e0", "e1", "e2"};
+  m.template_vertex_ids =
+      Eigen::VectorXi::LinSpaced(m.template_vertices(), 0, m.template_vertices() - 1);
+  const fit::FitProblem computed = fit::make_fit_problem(m);
+  fit::store_operators(m, computed);
+  const model::Model back = model::parse_model(model::serialise_model(m));
+  const fit::FitProblem read = fit::make_fit_problem(back);
+  ASSERT_EQ(read.separator_factor.rows(), read.smoothness_gram.rows());
+  ASSERT_EQ(read.separator_stamp.size(), 6);
+  // A face with expressions on: some held at 0 (negative or weak), some kept.
+  Eigen::VectorXd beta(3);
+  beta << 0.8, -0.3, 0.05;
+  const Eigen::MatrixX3d face = m.control_points_for(0.5 * Eigen::VectorXd::Ones(4), beta) +
+                                1e-3 * Eigen::MatrixX3d::Random(m.control_points(), 3);
+  const fit::SubspaceOptions subspace;
+  const fit::SeparationOptions options;
+  fit::IdentitySeparator stored(read, subspace, options);
+  EXPECT_TRUE(stored.factorised());  // adopted, not factorised
+  fit::IdentitySeparator fresh(computed, subspace, options);
+  EXPECT_FALSE(fresh.factorised());
+  const fit::IdentitySeparation a = stored.separate(face), b = fresh.separate(face);
+  EXPECT_LT((a.expression - b.expression).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_LT((a.identity_control_points - b.identity_control_points).cwiseAbs().maxCoeff(), 1e-9);
+  // Both sides of the constraint: some weights held at 0, some kept.
+  EXPECT_EQ(a.expression.minCoeff(), 0.0);
+  EXPECT_GT(a.expression.maxCoeff(), 0.0);
+  // Other separation options do not read it.
+  fit::SeparationOptions other = options;
+  other.prior = 0.2;
+  EXPECT_FALSE(fit::IdentitySeparator(read, subspace, other).factorised());
+}
+
 TEST(FitSubspace, PerUnitSolutionEqualsDenseSolveOfEquation7) {
   const model::Model m = small_model(4, 3, 1);
   const fit::FitProblem p = fit::make_fit_problem(m);

@@ -136,6 +136,16 @@ void store_operators(model::Model& model, const FitProblem& problem,
   o.key = operators_key(model, options);
   o.arrays["smoothness_gram"] = packed_lower(problem.smoothness_gram);
   o.arrays["data_gram"] = packed_lower(problem.data_gram);
+  // The identity separation's factor for the default options (the one every fit uses unless
+  // told otherwise), with the options it is for.
+  const SubspaceOptions separation = separation_subspace(SubspaceOptions(), SeparationOptions());
+  const StoredFactor f =
+      IdentitySeparator(problem, SubspaceOptions(), SeparationOptions()).stored_factor();
+  o.arrays["separator_factor"] = packed_lower(f.factor);
+  o.arrays["separator_held_inverse"] = packed_lower(f.held_inverse);
+  Eigen::VectorXd stamp(separator_stamp(separation).size() + 1);
+  stamp << separator_stamp(separation), f.mean_diagonal;
+  o.arrays["separator_stamp"] = stamp;
   model.operators = std::move(o);
 }
 
@@ -278,6 +288,18 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
     };
     p.smoothness_gram = stored("smoothness_gram");
     p.data_gram = stored("data_gram");
+    const auto stamp = arrays.find("separator_stamp");
+    const Eigen::Index expressions =
+        static_cast<Eigen::Index>(p.unit_groups.size()) * model.expression_modes();
+    if (stamp != arrays.end() && stamp->second.cols() == 1) {
+      p.separator_factor = stored("separator_factor");
+      const auto held = arrays.find("separator_held_inverse");
+      if (held != arrays.end())
+        p.separator_held_inverse = unpacked_lower(held->second, expressions);
+      p.separator_held_inverse.triangularView<Eigen::StrictlyUpper>() =
+          p.separator_held_inverse.transpose();
+      if (p.separator_factor.rows() == unknowns) p.separator_stamp = stamp->second.col(0);
+    }
   }
   if (p.smoothness_gram.rows() != unknowns) {
     p.smoothness_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);

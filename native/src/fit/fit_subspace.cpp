@@ -79,11 +79,6 @@ SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions&
   if (options.per_unit && problem.data_gram.rows() == problem.smoothness_gram.rows())
     st.full_data_gram = &problem.data_gram;
   st.ng = static_cast<int>(st.groups->size());
-  if (options.contour_gaps > 0) {
-    const int unknowns = st.ng * problem.modes.cols();
-    st.gap_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
-    add_masked_quadratic_gram(problem.contour_gaps, problem.modes, *st.groups, st.gap_gram);
-  }
   st.sample_rows.resize(problem.basis.rows());
   for (int g = 0; g < st.ng; ++g)
     for (size_t q = 0; q < st.data_modes->rows[g].size(); ++q)
@@ -92,26 +87,37 @@ SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions&
 
 SubspaceFitter::~SubspaceFitter() = default;
 
+// μ balances E_s against E_f by their traces on the control points (and μ_g E_g likewise).
+void SubspaceFitter::set_scales(const Eigen::VectorXd& weights) {
+  const FitProblem& problem = problem_;
+  State& st = *state_;
+  const int n = problem.model->control_points();
+  const Eigen::VectorXd row_norms =
+      Eigen::VectorXd(problem.basis.cwiseAbs2() * Eigen::VectorXd::Ones(n));
+  st.mu = options_.smoothness * weights.dot(row_norms) /
+          std::max(1e-300, problem.smoothness.diagonal().sum());
+  st.gap_mu = options_.contour_gaps > 0
+                  ? options_.contour_gaps * weights.dot(row_norms) /
+                        std::max(1e-300, problem.contour_gaps.diagonal().sum())
+                  : 0.0;
+}
+
 // The lower triangle of Eq. (7)'s normal matrix for these weights, in st.held.matrix() (μ, the
 // gap weight, the priors and their scale in the state): see solve() below.
 void SubspaceFitter::assemble(const Eigen::VectorXd& weights) {
   const FitProblem& problem = problem_;
   const SubspaceOptions& options = options_;
   State& st = *state_;
-  const int n = problem.model->control_points();
   const int samples = static_cast<int>(problem.basis.rows());
   const bool gaps = options.contour_gaps > 0;
   const MaskedModeRows& data_modes = *st.data_modes;
   const int ng = st.ng, modes = st.modes, n_id = st.n_id, n_ex = st.n_ex;
-
-  // μ balances E_s against E_f by their traces on the control points.
-  const Eigen::VectorXd row_norms =
-      Eigen::VectorXd(problem.basis.cwiseAbs2() * Eigen::VectorXd::Ones(n));
-  st.mu = options.smoothness * weights.dot(row_norms) /
-          std::max(1e-300, problem.smoothness.diagonal().sum());
-  st.gap_mu = gaps ? options.contour_gaps * weights.dot(row_norms) /
-                         std::max(1e-300, problem.contour_gaps.diagonal().sum())
-                   : 0.0;
+  set_scales(weights);
+  if (gaps && st.gap_gram.rows() == 0) {
+    const int unknowns = st.ng * static_cast<int>(problem.modes.cols());
+    st.gap_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
+    add_masked_quadratic_gram(problem.contour_gaps, problem.modes, *st.groups, st.gap_gram);
+  }
   Eigen::MatrixXd& a = st.held.matrix();
   // Data term: the all-samples Gram matrix minus the part of the samples with w < 1 when they
   // are the minority (the usual scan: 5-20 % missing), else built from the weighted rows.
@@ -372,6 +378,36 @@ NormalEquations SubspaceFitter::normal_equations(const Eigen::MatrixX3d& targets
   out.identity_modes = st.n_id;
   out.expression_modes = st.n_ex;
   out.groups = st.ng;
+  return out;
+}
+
+void SubspaceFitter::adopt_factor(const Eigen::VectorXd& weights, const StoredFactor& stored) {
+  State& st = *state_;
+  const int unknowns = st.ng * st.modes;
+  if (stored.factor.rows() != unknowns || stored.factor.cols() != unknowns ||
+      weights.size() != problem_.basis.rows())
+    throw Error("fit_subspace: the stored factor does not fit this system");
+  set_scales(weights);
+  st.held.adopt(stored.factor, stored.held_inverse);
+  st.mean_diagonal = stored.mean_diagonal;
+  st.factored = true;
+  st.factored_weights = weights;
+  st.x.resize(0);
+}
+
+StoredFactor SubspaceFitter::factor(const Eigen::VectorXd& weights) {
+  State& st = *state_;
+  if (!st.factored || st.factored_weights != weights) {
+    assemble(weights);
+    if (!st.held.factorise()) throw Error("fit_subspace: the system is not positive definite");
+    st.factored = true;
+    st.factored_weights = weights;
+  }
+  StoredFactor out;
+  out.factor = st.held.matrix();
+  if (options_.nonnegative_expressions && st.n_ex > 0)
+    out.held_inverse = st.held.held_inverse({st.ng, st.modes, st.n_id, st.n_ex});
+  out.mean_diagonal = st.mean_diagonal;
   return out;
 }
 

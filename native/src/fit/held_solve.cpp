@@ -8,9 +8,13 @@
 namespace tsplinemm::fit {
 
 bool HeldSolver::factorise() {
-  inverse_columns_.resize(factor_.rows(), 0);
-  inverse_slot_.assign(factor_.rows(), -1);
+  held_inverse_.resize(0, 0);
   return geometry::llt_in_place(factor_);
+}
+
+void HeldSolver::adopt(Eigen::MatrixXd factor, Eigen::MatrixXd held_inverse) {
+  factor_ = std::move(factor);
+  held_inverse_ = std::move(held_inverse);
 }
 
 Eigen::VectorXd HeldSolver::solve(const Eigen::VectorXd& b) const {
@@ -23,53 +27,58 @@ Eigen::VectorXd HeldSolver::multiply(const Eigen::VectorXd& v) const {
          Eigen::VectorXd(factor_.transpose().triangularView<Eigen::Upper>() * v);
 }
 
+const Eigen::MatrixXd& HeldSolver::held_inverse(const ExpressionLayout& layout) {
+  const Eigen::Index count = static_cast<Eigen::Index>(layout.groups) * layout.count;
+  if (held_inverse_.rows() == count) return held_inverse_;
+  // Y = L⁻¹ E, then M = YᵀY (the lower triangle by a rank update, mirrored).
+  Eigen::MatrixXd y = Eigen::MatrixXd::Zero(factor_.rows(), count);
+  for (int g = 0; g < layout.groups; ++g)
+    for (int e = 0; e < layout.count; ++e)
+      y(static_cast<Eigen::Index>(g) * layout.modes + layout.first + e,
+        static_cast<Eigen::Index>(g) * layout.count + e) = 1;
+  factor_.triangularView<Eigen::Lower>().solveInPlace(y);
+  held_inverse_.setZero(count, count);
+  held_inverse_.selfadjointView<Eigen::Lower>().rankUpdate(y.transpose());
+  held_inverse_.triangularView<Eigen::StrictlyUpper>() = held_inverse_.transpose();
+  return held_inverse_;
+}
+
 Eigen::VectorXd HeldSolver::hold_expressions(const Eigen::VectorXd& x0,
                                              const ExpressionLayout& layout) {
   Eigen::VectorXd x = x0;
-  std::vector<int> held;
+  std::vector<int> held;  // positions in M: g · count + e
   auto hold = [&](int k) {
     if (std::find(held.begin(), held.end(), k) == held.end()) held.push_back(k);
   };
   const int ng = layout.groups;
   auto at = [&](int g, int e) { return g * layout.modes + layout.first + e; };
+  auto unknown = [&](int k) { return at(k / layout.count, k % layout.count); };
   for (int round = 0; round < 16; ++round) {
     const size_t before = held.size();
     for (int g = 0; g < ng; ++g)
       for (int e = 0; e < layout.count; ++e)
-        if (x(at(g, e)) < 0) hold(at(g, e));
+        if (x(at(g, e)) < 0) hold(g * layout.count + e);
     if (held.size() == before && layout.min_weight > 0)
       for (int e = 0; e < layout.count; ++e) {
         double mean = 0;
         for (int g = 0; g < ng; ++g) mean += x(at(g, e)) / ng;
         if (mean < layout.min_weight)
-          for (int g = 0; g < ng; ++g) hold(at(g, e));
+          for (int g = 0; g < ng; ++g) hold(g * layout.count + e);
       }
     if (held.size() == before) break;
+    const Eigen::MatrixXd& inverse = held_inverse(layout);
     const int h = static_cast<int>(held.size());
-    std::vector<int> missing;
-    for (int k : held)
-      if (inverse_slot_[k] < 0) missing.push_back(k);
-    if (!missing.empty()) {
-      Eigen::MatrixXd fresh = Eigen::MatrixXd::Zero(x.size(), missing.size());
-      for (size_t j = 0; j < missing.size(); ++j) fresh(missing[j], j) = 1;
-      factor_.triangularView<Eigen::Lower>().solveInPlace(fresh);
-      factor_.transpose().triangularView<Eigen::Upper>().solveInPlace(fresh);
-      const Eigen::Index first = inverse_columns_.cols();
-      inverse_columns_.conservativeResize(Eigen::NoChange, first + fresh.cols());
-      inverse_columns_.rightCols(fresh.cols()) = fresh;
-      for (size_t j = 0; j < missing.size(); ++j)
-        inverse_slot_[missing[j]] = static_cast<int>(first + j);
-    }
-    Eigen::MatrixXd columns(x.size(), h);  // A⁻¹E
-    for (int j = 0; j < h; ++j) columns.col(j) = inverse_columns_.col(inverse_slot_[held[j]]);
-    Eigen::MatrixXd m(h, h);
+    Eigen::MatrixXd m(h, h);  // E_hᵀ A⁻¹ E_h
     Eigen::VectorXd held_x0(h);
     for (int j = 0; j < h; ++j) {
-      held_x0(j) = x0(held[j]);
-      for (int i = 0; i < h; ++i) m(i, j) = columns(held[i], j);
+      held_x0(j) = x0(unknown(held[j]));
+      for (int i = 0; i < h; ++i) m(i, j) = inverse(held[i], held[j]);
     }
-    x = x0 - columns * m.ldlt().solve(held_x0);
-    for (int k : held) x(k) = 0;
+    const Eigen::VectorXd y = m.ldlt().solve(held_x0);
+    Eigen::VectorXd spread = Eigen::VectorXd::Zero(x.size());  // E_h y
+    for (int j = 0; j < h; ++j) spread(unknown(held[j])) = y(j);
+    x = x0 - solve(spread);
+    for (int k : held) x(unknown(k)) = 0;
   }
   return x;
 }

@@ -17,11 +17,33 @@ SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
   return o;
 }
 
+Eigen::VectorXd separator_stamp(const SubspaceOptions& o) {
+  Eigen::VectorXd stamp(5);
+  stamp << o.smoothness, o.prior, o.expression_prior, o.expression_coupling, o.contour_gaps;
+  return stamp;
+}
+
 IdentitySeparator::IdentitySeparator(const FitProblem& problem, const SubspaceOptions& subspace,
                                      const SeparationOptions& options)
     : problem_(&problem),
       subspace_(separation_subspace(subspace, options)),
-      fitter_(problem, subspace_) {}
+      fitter_(problem, subspace_) {
+  // The factor stored with the model when it was made for these options.
+  const Eigen::VectorXd stamp = separator_stamp(subspace_);
+  const Eigen::VectorXd& stored = problem.separator_stamp;
+  if (stored.size() == stamp.size() + 1 && stored.head(stamp.size()) == stamp) {
+    fitter_.adopt_factor(
+        Eigen::VectorXd::Ones(problem.basis.rows()),
+        {problem.separator_factor, problem.separator_held_inverse, stored(stamp.size())});
+    factorised_ = true;
+  }
+}
+
+StoredFactor IdentitySeparator::stored_factor() {
+  const std::lock_guard<std::mutex> lock(mutex_);
+  factorised_ = true;
+  return fitter_.factor(Eigen::VectorXd::Ones(problem_->basis.rows()));
+}
 
 bool IdentitySeparator::made_for(const FitProblem& problem, const SubspaceOptions& subspace,
                                  const SeparationOptions& options) const {

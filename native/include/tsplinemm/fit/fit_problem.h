@@ -67,6 +67,10 @@ struct FitProblem {
   /// Laplacian editor of the samples' triangulation (default options), shared by the fits of
   /// this model: fits with the same landmark set reuse its factorisation.
   std::shared_ptr<registration::LaplacianEditor> laplacian_editor;
+  /// The identity separation's factorised normal matrix as stored with the model
+  /// (separate_identity.h: separator_stamp; empty: none stored, the separator factorises).
+  Eigen::MatrixXd separator_factor, separator_held_inverse;
+  Eigen::VectorXd separator_stamp;  ///< the options it was made for, then its mean diagonal
   /// Algorithm 2's sparsity pattern and term positions (refine_details.h).
   std::shared_ptr<const DetailOperators> detail_operators;
   /// The identity separator of this model's fits (separate_identity.h), made at first use.
@@ -83,8 +87,9 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
 std::string operators_key(const model::Model& model, const FitProblemOptions& options = {});
 
 /// Stores the costliest of `problem`'s per-model operators in `model` (the lower triangles of
-/// smoothness_gram and data_gram, ~15 MB for the default model), under operators_key, so a
-/// one-shot fit of the saved model file skips computing them. `problem` must be the model's.
+/// smoothness_gram and data_gram, and of the identity separation's factor and held inverse for
+/// the default options: ~24 MB for the default model), under operators_key, so a one-shot fit of
+/// the saved model file skips computing them. `problem` must be the model's.
 void store_operators(model::Model& model, const FitProblem& problem,
                      const FitProblemOptions& options = {});
 

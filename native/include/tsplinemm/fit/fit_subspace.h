@@ -67,6 +67,13 @@ struct NormalEquations {
   int identity_modes = 0, expression_modes = 0, groups = 0;
 };
 
+/// A factorised normal matrix of Eq. (7) as a SubspaceFitter keeps it (to store and adopt).
+struct StoredFactor {
+  Eigen::MatrixXd factor;        ///< L of A = L Lᵀ, in the lower triangle
+  Eigen::MatrixXd held_inverse;  ///< HeldSolver::held_inverse (empty: made when needed)
+  double mean_diagonal = 0;      ///< A's mean diagonal without priors and gap term
+};
+
 /// Eq. (7) for the rounds of Algorithm 1 (fixed model, changing correspondences). The first
 /// round builds the normal matrix and factorises it; a later round differs from it only in the
 /// samples whose weight changed (and in the targets), so it is solved by conjugate gradients
@@ -101,12 +108,19 @@ class SubspaceFitter {
                                   const Eigen::MatrixX3d& reference,
                                   const Eigen::MatrixX3d* gap_reference) const;
 
+  /// Takes a factor made before for these weights with the same options (factor()), instead
+  /// of assembling and factorising at the next solve().
+  void adopt_factor(const Eigen::VectorXd& weights, const StoredFactor& stored);
+  /// The factor for these weights (the one kept when it is for them, else made now).
+  StoredFactor factor(const Eigen::VectorXd& weights);
+
   SubspaceSolution solution(const Eigen::VectorXd& x, const Eigen::MatrixX3d& targets,
                             const Eigen::VectorXd& weights,
                             const Eigen::MatrixX3d& reference) const;
 
  private:
   struct State;
+  void set_scales(const Eigen::VectorXd& weights);
   void assemble(const Eigen::VectorXd& weights);
   const FitProblem& problem_;
   SubspaceOptions options_;

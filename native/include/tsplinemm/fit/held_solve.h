@@ -1,8 +1,10 @@
 #pragma once
 // A dense SPD system A x = b factorised once (A = L Lᵀ), solved as it is and with some unknowns
-// held at 0: x = x₀ - A⁻¹E (Eᵀ A⁻¹ E)⁻¹ Eᵀ x₀ (E the held unknowns' unit vectors), the columns
-// A⁻¹ e_k kept for later solves through the same factor. Blend-shape weights held >= 0 by it
-// (Algorithm 1's identity separation, the sequence fit's expressions).
+// held at 0: x = x₀ - A⁻¹ E_h (E_hᵀ A⁻¹ E_h)⁻¹ E_hᵀ x₀ (E_h the held unknowns' unit vectors).
+// E_hᵀ A⁻¹ E_h is read from M = Eᵀ A⁻¹ E over every blend-shape weight's unknown (E their unit
+// vectors; M = YᵀY with Y = L⁻¹E), made once per factor, so a pass costs one h x h solve and
+// one solve through the factor. Blend-shape weights held >= 0 by it (Algorithm 1's identity
+// separation, the sequence fit's expressions).
 #include <Eigen/Core>
 #include <vector>
 
@@ -30,10 +32,16 @@ class HeldSolver {
   /// layout.min_weight), until none is left: at most 16 passes.
   Eigen::VectorXd hold_expressions(const Eigen::VectorXd& x0, const ExpressionLayout& layout);
 
+  /// M = Eᵀ A⁻¹ E of `layout`'s weights (group-major: group g's weight e at g · count + e),
+  /// made now if it is not yet.
+  const Eigen::MatrixXd& held_inverse(const ExpressionLayout& layout);
+  /// Takes a factor made before (`factor`: L in the lower triangle, as factorise() leaves it)
+  /// and, when not empty, its held_inverse() for the layout hold_expressions() will be given.
+  void adopt(Eigen::MatrixXd factor, Eigen::MatrixXd held_inverse);
+
  private:
-  Eigen::MatrixXd factor_;           // L in the lower triangle
-  Eigen::MatrixXd inverse_columns_;  // A⁻¹ e_k of the unknowns held so far
-  std::vector<int> inverse_slot_;    // unknown -> column of inverse_columns_, or -1
+  Eigen::MatrixXd factor_;        // L in the lower triangle
+  Eigen::MatrixXd held_inverse_;  // M (both triangles), or empty: not made yet
 };
 
 }  // namespace tsplinemm::fit

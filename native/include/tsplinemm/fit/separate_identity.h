@@ -48,6 +48,10 @@ struct SeparationOptions {
 SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
                                     const SeparationOptions& options);
 
+/// What a stored separation factor was made for (FitProblem::separator_stamp without its last
+/// entry): the options of `separation_subspace`'s result its normal matrix depends on.
+Eigen::VectorXd separator_stamp(const SubspaceOptions& separation);
+
 struct IdentitySeparation {
   /// α and β per shape unit (N_id x 9, N_ex x 9) of the separating fit.
   Eigen::MatrixXd identity, expression;
@@ -81,6 +85,9 @@ class IdentitySeparator {
   /// Factorises the separation's normal matrix now (the first separate() does it otherwise).
   void factorise();
 
+  /// The factorised normal matrix with the held inverse of its expressions, for storing
+  /// (FitProblem::separator_factor); factorises now if it is not yet.
+  StoredFactor stored_factor();
   /// Whether the normal matrix is factorised (a separate() costs only solves).
   bool factorised() const { return factorised_; }
 
