@@ -41,12 +41,28 @@ def read_glb(path):
     assert bin_kind == b"BIN\0"
     blob = data[28 + size:28 + size + bin_size]
 
+    dtypes = {5126: np.float32, 5125: np.uint32, 5123: np.uint16}
+
+    def read(view_index, byte_offset, dtype, count):
+        view = doc["bufferViews"][view_index]
+        return np.frombuffer(blob, dtype, count, view.get("byteOffset", 0) + byte_offset)
+
     def array(index):
+        """An accessor's values, a sparse one's (glTF 2.0 Sec. 3.6.2.3) written over its base."""
         a = doc["accessors"][index]
-        view = doc["bufferViews"][a["bufferView"]]
         width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3}[a["type"]]
-        dtype = {5126: np.float32, 5125: np.uint32}[a["componentType"]]
-        start = view.get("byteOffset", 0) + a.get("byteOffset", 0)
-        return np.frombuffer(blob, dtype, a["count"] * width, start).reshape(a["count"], width)
+        dtype = dtypes[a["componentType"]]
+        if "bufferView" in a:
+            out = read(a["bufferView"], a.get("byteOffset", 0), dtype, a["count"] * width).reshape(a["count"], width)
+        else:
+            out = np.zeros((a["count"], width), dtype)
+        if "sparse" in a:
+            sparse = a["sparse"]
+            idx, val = sparse["indices"], sparse["values"]
+            rows = read(idx["bufferView"], idx.get("byteOffset", 0), dtypes[idx["componentType"]], sparse["count"])
+            assert np.all(np.diff(rows.astype(np.int64)) > 0)  # strictly increasing, as glTF asks
+            out = out.copy()
+            out[rows] = read(val["bufferView"], val.get("byteOffset", 0), dtype, sparse["count"] * width).reshape(-1, width)
+        return out
 
     return doc, array

@@ -1,14 +1,18 @@
 // `tsplinemm bench-fit`: wall time, per-stage times and peak memory of `fit` over scans of
 // growing size (synthesised from the model: a random face with expressions, in random pose and
 // millimetres), or of one given scan. Prints one JSON object.
+#include <omp.h>
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 
 #include "commands.h"
@@ -17,6 +21,7 @@
 #include "tsplinemm/core/ibug.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
+#include "tsplinemm/fit/whole_head.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/json/fit_json.h"
@@ -142,7 +147,44 @@ struct BenchFitArgs {
   std::vector<int> splits{1, 2, 4, 7, 10};
   int repeats = 1;
   int detail_rounds = fit::FitOptions().detail_rounds;
+  bool head_glb = false;  // also time what `fit --out head.glb` adds to `--out fit.obj`
 };
+
+// What `fit --out head.glb` adds to `fit --out fit.obj` for one fit, the fastest of `repeats`
+// each: the head's rig (made beside the fit in `fit`, on one thread), and writing the fit's
+// outputs as .glb (the whole head, its keys as morph targets) beside writing them as .obj.
+nlohmann::json time_head_glb(const fit::FitProblem& problem, const fit::FitResult& result,
+                             int repeats) {
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("tsplinemm-bench-" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string obj = (dir / "fit.obj").string(), glb = (dir / "head.glb").string();
+  double rig_ms = 1e300, obj_ms = 1e300, glb_ms = 1e300;
+  std::optional<fit::HeadRig> rig;
+  const int threads = omp_get_max_threads();
+  omp_set_num_threads(1);  // as `fit` makes it
+  for (int r = 0; r < std::max(1, repeats); ++r) {
+    const auto t = Clock::now();
+    rig = fit::make_head_rig(problem);
+    rig_ms = std::min(rig_ms, ms_since(t));
+  }
+  omp_set_num_threads(threads);
+  const model::Model& m = *problem.model;
+  const model::NameStyle names = model::NameStyle::arkit;
+  for (int r = 0; r < std::max(1, repeats); ++r) {
+    auto t = Clock::now();
+    batch::write_fit_files(m, result, {obj}, names);
+    obj_ms = std::min(obj_ms, ms_since(t));
+    t = Clock::now();
+    batch::write_fit_files(m, result, {glb}, names, {&*rig});
+    glb_ms = std::min(glb_ms, ms_since(t));
+  }
+  const auto bytes = std::filesystem::file_size(glb);
+  std::filesystem::remove_all(dir);
+  return {{"rig_ms", rig_ms},       {"write_obj_ms", obj_ms},
+          {"write_glb_ms", glb_ms}, {"head_glb_ms", rig_ms + glb_ms - obj_ms},
+          {"glb_bytes", bytes},     {"glb_mb", bytes / 1e6}};
+}
 
 int run_bench_fit(const BenchFitArgs& a) {
   nlohmann::json out;
@@ -161,22 +203,25 @@ int run_bench_fit(const BenchFitArgs& a) {
   // The fastest of the repeats after the first (warm: the first fit of a process also pays the
   // symbolic analyses and first touches of its memory; with one repeat, the first): its report,
   // and the fitted face for scoring. first_fit_ms is the first repeat's time.
+  std::optional<fit::FitResult> first_result;  // the first scan's, for --head-glb
   auto one_fit = [&](const io::Mesh& scan, const io::Landmarks* lm, Eigen::MatrixX3d* fitted) {
     nlohmann::json best;
     double first_ms = 0;
     for (int r = 0; r < std::max(1, a.repeats); ++r) {
       const auto tf = Clock::now();
-      const fit::FitResult result = fit::fit_scan(problem, scan, lm, options);
+      fit::FitResult result = fit::fit_scan(problem, scan, lm, options);
       const double wall = ms_since(tf);
+      if (a.head_glb && !first_result) first_result = std::move(result);
       if (r == 0) first_ms = wall;
       if (best.is_null() || r == 1 || wall < best["fit_ms"].get<double>()) {
-        const nlohmann::json report = json::to_json(result.report);
+        const fit::FitResult& kept = first_result && r == 0 ? *first_result : result;
+        const nlohmann::json report = json::to_json(kept.report);
         best = {{"scan_points", scan.vertices.rows()},
                 {"scan_faces", scan.faces.rows()},
                 {"fit_ms", wall},
                 {"stages", report["stages"]},
                 {"converged", report["converged"]}};
-        if (fitted) *fitted = result.fitted;
+        if (fitted) *fitted = kept.fitted;
       }
     }
     best["first_fit_ms"] = first_ms;
@@ -217,6 +262,7 @@ int run_bench_fit(const BenchFitArgs& a) {
   out["one_shot_ms"] = one_shot;
   out["warm_fit_ms"] = runs[0]["fit_ms"];
   out["one_shot_over_warm"] = one_shot / runs[0]["fit_ms"].get<double>();
+  if (a.head_glb) out["head_glb"] = time_head_glb(problem, *first_result, a.repeats);
   out["peak_rss_mb"] = peak_rss_mb();
   out["huge_pages"] = batch::on_huge_pages();
   std::printf("%s\n", out.dump(2).c_str());
@@ -248,6 +294,9 @@ void register_bench_fit(CLI::App& app, Action& action) {
   cmd->add_option("--detail-rounds", a.detail_rounds, "Rounds of Algorithm 2")
       ->capture_default_str()
       ->check(CLI::Range(0, 10));
+  cmd->add_flag("--head-glb", a.head_glb,
+                "Also time what `fit --out head.glb` adds to `--out fit.obj` (head_glb: the "
+                "head's rig, writing .glb beside .obj, the .glb's size; the first scan's fit)");
   cmd->callback([&action] { action = [] { return run_bench_fit(a); }; });
 }
 

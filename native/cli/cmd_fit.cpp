@@ -154,25 +154,34 @@ int run_fit(const FitArgs& a) {
   if (!a.texture_out.empty() && !is_png_path(a.texture_out))
     throw Error(a.texture_flag + " '" + a.texture_out +
                 "': the texture is written as PNG (use .png)");
-  // The scan is read while the model is loaded and its operators are set up (reading a
-  // million-point OBJ takes seconds). A reading error surfaces once they are, and a model or
-  // options error comes first.
+  // The landmark file (small) is read first, so its error costs no model load. The scan is read
+  // while the model is loaded and its operators are set up (reading a million-point OBJ takes
+  // seconds). A scan reading error surfaces once they are, and a model or options error comes
+  // first.
+  std::optional<io::Landmarks> landmarks;
+  if (!a.landmarks.empty()) landmarks = io::read_landmarks(a.landmarks);
   std::future<ScanInput> reading =
-      std::async(std::launch::async, read_scan_input, a.scan, a.landmarks, !a.texture_out.empty());
+      std::async(std::launch::async, read_scan_input, a.scan, "", !a.texture_out.empty());
   const model::Model m = model::load_model(a.model);
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) ||
                           io::is_glb_path(a.neutral_out) || !a.texture_out.empty();
-  // A model without head parts is refused before the fit; the head's rig is prepared while the
-  // scan is fitted.
+  // A model without head parts is refused before the fit.
   if (needs_head && !m.head) fit::make_head_rig(m);
-  std::shared_future<fit::HeadRig> rig;
-  if (needs_head) rig = std::async(std::launch::async, [&m] { return fit::make_head_rig(m); });
   const fit::FitOptions options = fit_options(a);
   const fit::FitProblem problem = fit::make_fit_problem(m);
+  // The head's rig is prepared while the scan is fitted, on one thread (the fit has the cores).
+  std::shared_future<fit::HeadRig> rig;
+  if (needs_head)
+    rig = std::async(std::launch::async, [&problem] {
+      omp_set_num_threads(1);
+      return fit::make_head_rig(problem);
+    });
+  ScanInput input = reading.get();
+  input.landmarks = std::move(landmarks);
   const nlohmann::json line =
-      fit_and_write(m, problem, options, reading.get(), a.out, a.neutral_out, a.report,
-                    a.landmarks_out, model::name_style_from_name(a.names),
-                    needs_head ? &rig : nullptr, a.whole_head, a.texture_out, a.bake);
+      fit_and_write(m, problem, options, input, a.out, a.neutral_out, a.report, a.landmarks_out,
+                    model::name_style_from_name(a.names), needs_head ? &rig : nullptr, a.whole_head,
+                    a.texture_out, a.bake);
   std::printf("%s\n", line.dump().c_str());
   warn_if_doubtful(line, a.scan);
   return 0;
@@ -203,13 +212,13 @@ int run_transfer_keys(const TransferArgs& t) {
   const fit::FitOptions options = fit_options(a);
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const ScanInput input = reading.get();
-  const fit::FitResult result = fit::fit_scan(
-      problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
+  const fit::FitResult result =
+      fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
   const fit::HeadRig rig = rig_future.get();
   const fit::HeadMesh head = fit::whole_head(rig, result.neutral, result.model_to_scan);
   const model::NameStyle names = model::name_style_from_name(a.names);
-  const batch::KeySurface surface = batch::key_surface(
-      m, rig, head, batch::fitted_head(m, rig, head, result), names, t.keys);
+  const batch::KeySurface surface =
+      batch::key_surface(m, rig, head, batch::fitted_head(m, rig, head, result), names, t.keys);
   const batch::TargetKeys keyed =
       batch::transfer_head_keys(surface, target, t.keys, "target '" + t.target + "'");
   const std::string stem = std::filesystem::path(t.target).stem().string();

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 import synthetic as syn
 from gltf_check import read_glb, validate_glb
@@ -41,9 +42,11 @@ def fitted(cli, small_model, scan_files, tmp_path_factory):
     face, head, whole = folder / "fit.obj", folder / "head.glb", folder / "fit_head.obj"
     run = fit(cli, small_model[0], scan_files, "--out", face, "--neutral-out", head)
     assert run.returncode == 0, run.stderr
-    run = fit(cli, small_model[0], scan_files, "--out", whole, "--whole-head")
+    neutral, report = folder / "neutral_head.obj", folder / "report.json"
+    run = fit(cli, small_model[0], scan_files, "--out", whole, "--whole-head", "--neutral-out", neutral,
+              "--report", report)
     assert run.returncode == 0, run.stderr
-    return dict(face=face, head=head, whole=whole)
+    return dict(face=face, head=head, whole=whole, neutral=neutral, report=report)
 
 
 def test_glb_passes_the_khronos_validator(fitted):
@@ -90,6 +93,41 @@ def test_glb_parts_meet_the_face_and_jaw_moves_teeth(tsm, small_model, fitted):
     assert (moved < 0.05 * moved.max()).sum() > 1000  # the upper teeth stay
 
 
+def test_glb_targets_read_back_as_the_dense_keys(tsm, small_model, fitted):
+    # The keys computed here from the fit's neutral head (its OBJ) and frame (the report), against
+    # each part's morph targets as any reader expands them (most are sparse accessors).
+    model = tsm.load_model(str(small_model[0]))
+    rig = tsm.HeadRig(model)
+    neutral = np.asarray(tsm.read_mesh(str(fitted["neutral"])).vertices)
+    frame = json.loads(fitted["report"].read_text())["model_to_scan"]
+    head = rig.whole_head(neutral[:model.template_vertices],
+                          model_to_face=tsm.Similarity(frame["scale"], np.array(frame["rotation"]),
+                                                       np.array(frame["translation"])))
+    deltas = [np.asarray(d) for d in head.expression_deltas]
+    keys = {k.name: sum((deltas[e] for e in k.expressions), np.zeros_like(neutral))
+            for k in tsm.blendshape_keys(list(model.expression_names), "arkit")}
+    doc, array = read_glb(fitted["head"])
+    size = np.linalg.norm(np.ptp(neutral, axis=0))
+    parts = model.head
+    sparse = total = 0
+    for k, mesh in enumerate(doc["meshes"]):
+        (primitive,) = mesh["primitives"]
+        # The part's glTF vertices are its faces' vertices (split by UV): matched by place.
+        faces = np.asarray(parts.faces)[parts.face_begin[k]:parts.face_begin[k + 1]]
+        candidates = np.unique(faces[faces >= 0])
+        positions = array(primitive["attributes"]["POSITION"]).astype(float)
+        gap, nearest = cKDTree(neutral[candidates]).query(positions)
+        source = candidates[nearest]
+        assert gap.max() < 1e-5 * size
+        for name, target in zip(mesh.get("extras", {}).get("targetNames", []), primitive.get("targets", [])):
+            sparse += "sparse" in doc["accessors"][target["POSITION"]]
+            total += 1
+            # Equal to float precision; a vertex moved by at most 1e-6 of the head's size reads as 0.
+            np.testing.assert_allclose(array(target["POSITION"]), keys[name][source], rtol=0,
+                                       atol=2e-6 * size)
+    assert 0 < sparse < total  # sparse where a key moves few of a part's vertices, else dense
+
+
 def test_whole_head_appends_the_parts_after_the_face(tsm, fitted):
     face = tsm.read_mesh(str(fitted["face"]))
     whole = tsm.read_mesh(str(fitted["whole"]))
@@ -118,3 +156,14 @@ def test_glb_for_a_model_without_head_parts_fails_cleanly(tsm, cli, small_model,
     assert not out.exists() and list(tmp_path.iterdir()) == [old]
     run = fit(cli, small_model[0], scan_files, "--out", tmp_path / "head.gltf")
     assert run.returncode == 2 and ".glb" in run.stderr
+
+
+def test_a_malformed_landmark_file_fails_before_the_model_loads(cli, small_model, scan_files, tmp_path):
+    bad = tmp_path / "bad.lm"
+    bad.write_text("not a landmark line\n")
+    out = tmp_path / "head.glb"
+    for model in (small_model[0], tmp_path / "missing.tsmm"):
+        run = fit(cli, model, (scan_files[0], bad), "--out", out)
+        # The landmark file's error, even for a model that is not there: it is read first.
+        assert run.returncode == 2 and "bad.lm" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.lm"]

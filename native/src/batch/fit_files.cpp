@@ -56,10 +56,10 @@ std::pair<Eigen::MatrixX4i, Eigen::MatrixX4i> skin_faces(const model::HeadParts&
   return {faces, uvs};
 }
 
-// The whole head as glTF: ICT's parts and UVs, the keys as morph targets, the baked texture (if
-// any, PNG bytes) on the skin.
+// The whole head as glTF: ICT's parts and UVs, the keys as morph targets (the head's expression
+// deltas, taken: `head` keeps its vertices), the baked texture (if any, PNG bytes) on the skin.
 io::PartMesh head_part_mesh(const model::Model& m, const model::HeadParts& parts,
-                            const fit::HeadMesh& head, model::NameStyle names,
+                            fit::HeadMesh&& head, model::NameStyle names,
                             const std::string& texture_png) {
   io::PartMesh mesh;
   if (!texture_png.empty()) {
@@ -74,21 +74,20 @@ io::PartMesh head_part_mesh(const model::Model& m, const model::HeadParts& parts
   mesh.part_face_begin = parts.face_begin;
   // The keys as the add-on names them (model/blendshape_names.h): an ARKit key of two ICT
   // halves moves both, tongueOut (no expression) is an empty target.
-  NamedKeys keys = head_keys(m, head, names);
+  NamedKeys keys = head_keys(m, std::move(head), names);
   mesh.target_names = std::move(keys.names);
   mesh.target_deltas = std::move(keys.deltas);
   return mesh;
 }
 
-// Writes one fit output: a .glb holds the neutral whole head with its keys; OBJ/PLY/STL the face
-// (and, with the whole head, the other parts after it) of `face`'s pose.
+// Writes one fit output: a .glb holds `glb` (the neutral whole head with its keys); OBJ/PLY/STL
+// the face (and, with the whole head, the other parts after it) of `face`'s pose.
 void write_fit_mesh(const std::string& path, const model::Model& m, const fit::HeadRig* rig,
-                    const fit::HeadMesh* head, const Eigen::MatrixX3d& face,
-                    const Eigen::MatrixX3d* head_vertices, model::NameStyle names,
-                    const std::string& texture_png) {
+                    const std::string* glb, const Eigen::MatrixX3d& face,
+                    const Eigen::MatrixX3d* head_vertices) {
   if (io::is_glb_path(path)) {
-    if (!head) throw Error("'" + path + "': a .glb output needs the whole head's rig");
-    io::write_glb(path, head_part_mesh(m, rig->parts, *head, names, texture_png));
+    if (!glb) throw Error("'" + path + "': a .glb output needs the whole head's rig");
+    io::write_file_atomically(path, *glb);
   } else if (head_vertices) {
     io::write_mesh(path, head_mesh(m, rig->parts, *head_vertices));
   } else {
@@ -158,6 +157,10 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
     report["texture"]["stages_ms"] = {
         {"raster", r.raster_ms}, {"sample", r.sample_ms}, {"fill", r.fill_ms}};
   }
+  // The .glb's bytes, once for every .glb output (each holds the neutral head with its keys).
+  std::optional<std::string> glb;
+  if (head && (io::is_glb_path(files.out) || io::is_glb_path(files.neutral_out)))
+    glb = io::gltf_binary(head_part_mesh(m, rig->parts, std::move(*head), names, texture_png));
   // Each file is atomic; should a later one fail (disk full), the earlier ones of this scan go
   // too, so a scan leaves all of its files or none.
   std::vector<std::string> written;
@@ -167,13 +170,13 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
       written.push_back(files.texture_out);
     }
     if (!files.out.empty()) {
-      write_fit_mesh(files.out, m, rig, head ? &*head : nullptr, result.fitted,
-                     whole_head ? &*fitted_head : nullptr, names, texture_png);
+      write_fit_mesh(files.out, m, rig, glb ? &*glb : nullptr, result.fitted,
+                     whole_head ? &*fitted_head : nullptr);
       written.push_back(files.out);
     }
     if (!files.neutral_out.empty()) {
-      write_fit_mesh(files.neutral_out, m, rig, head ? &*head : nullptr, result.neutral,
-                     whole_head ? &head->vertices : nullptr, names, texture_png);
+      write_fit_mesh(files.neutral_out, m, rig, glb ? &*glb : nullptr, result.neutral,
+                     whole_head ? &head->vertices : nullptr);
       written.push_back(files.neutral_out);
     }
     if (!files.landmarks_out.empty()) {
@@ -198,9 +201,11 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
 void write_face_file(const std::string& path, const model::Model& m, const Eigen::MatrixX3d& face,
                      const registration::Similarity& model_to_scan, const fit::HeadRig* rig,
                      model::NameStyle names) {
-  std::optional<fit::HeadMesh> head;
-  if (rig && io::is_glb_path(path)) head = fit::whole_head(*rig, face, model_to_scan);
-  write_fit_mesh(path, m, rig, head ? &*head : nullptr, face, nullptr, names, "");
+  std::optional<std::string> glb;
+  if (rig && io::is_glb_path(path))
+    glb = io::gltf_binary(
+        head_part_mesh(m, rig->parts, fit::whole_head(*rig, face, model_to_scan), names, ""));
+  write_fit_mesh(path, m, rig, glb ? &*glb : nullptr, face, nullptr);
 }
 
 nlohmann::json fit_scan_files(const fit::FitProblem& problem, const std::string& scan,

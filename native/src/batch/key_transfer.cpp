@@ -17,14 +17,41 @@ Eigen::MatrixXi triangles_of(const Eigen::MatrixX4i& faces, int begin, int end) 
 
 }  // namespace
 
-NamedKeys head_keys(const model::Model& m, const fit::HeadMesh& head, model::NameStyle names) {
+namespace {
+
+// The keys of `deltas` (per expression), each delta of a one-expression key moved out of it when
+// `movable` is `deltas` itself (ARKit's combined halves and empty keys are made anew).
+NamedKeys named_keys(const model::Model& m, const std::vector<Eigen::MatrixX3d>& deltas,
+                     Eigen::Index vertices, model::NameStyle names,
+                     std::vector<Eigen::MatrixX3d>* movable) {
   NamedKeys keys;
-  for (const model::BlendShapeKey& key : model::blendshape_keys(m.expression_names, names)) {
-    Eigen::MatrixX3d delta = Eigen::MatrixX3d::Zero(head.vertices.rows(), 3);
-    for (int e : key.expressions) delta += head.expression_deltas[e];
+  const std::vector<model::BlendShapeKey> all = model::blendshape_keys(m.expression_names, names);
+  std::vector<int> uses(deltas.size(), 0);
+  for (const model::BlendShapeKey& key : all)
+    for (int e : key.expressions) ++uses[e];
+  for (const model::BlendShapeKey& key : all) {
     keys.names.push_back(key.name);
+    if (movable && key.expressions.size() == 1 && uses[key.expressions[0]] == 1) {
+      keys.deltas.push_back(std::move((*movable)[key.expressions[0]]));
+      continue;
+    }
+    Eigen::MatrixX3d delta = Eigen::MatrixX3d::Zero(vertices, 3);
+    for (int e : key.expressions) delta += deltas[e];
     keys.deltas.push_back(std::move(delta));
   }
+  return keys;
+}
+
+}  // namespace
+
+NamedKeys head_keys(const model::Model& m, const fit::HeadMesh& head, model::NameStyle names) {
+  return named_keys(m, head.expression_deltas, head.vertices.rows(), names, nullptr);
+}
+
+NamedKeys head_keys(const model::Model& m, fit::HeadMesh&& head, model::NameStyle names) {
+  NamedKeys keys =
+      named_keys(m, head.expression_deltas, head.vertices.rows(), names, &head.expression_deltas);
+  head.expression_deltas.clear();
   return keys;
 }
 

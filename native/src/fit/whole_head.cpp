@@ -2,6 +2,7 @@
 
 #include <Eigen/LU>
 #include <algorithm>
+#include <exception>
 #include <numeric>
 #include <utility>
 
@@ -82,13 +83,14 @@ Eigen::MatrixX3d part_rows(const model::HeadParts& parts, const Eigen::MatrixX3d
 
 // The parts' stored delta of an expression (model frame, P x 3), each rigid range turned and
 // scaled like the range itself (rigid_linear).
-Eigen::MatrixX3d stored_part_delta(const HeadRig& rig, const std::vector<Eigen::Matrix3d>& rigid_linear,
-                                   int e) {
+Eigen::MatrixX3d stored_part_delta(const HeadRig& rig,
+                                   const std::vector<Eigen::Matrix3d>& rigid_linear, int e) {
   const model::HeadParts& p = rig.parts;
   const int vf = p.face_vertices();
   Eigen::MatrixX3d delta = as_points(p.expression_deltas.col(e).cast<double>());
   for (Eigen::Index r = 0; r < p.rigid_ranges.rows(); ++r) {
-    const int begin = p.rigid_ranges(r, 0) - vf, count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);
+    const int begin = p.rigid_ranges(r, 0) - vf,
+              count = p.rigid_ranges(r, 1) - p.rigid_ranges(r, 0);
     delta.middleRows(begin, count) = delta.middleRows(begin, count) * rigid_linear[r].transpose();
   }
   return delta;
@@ -108,6 +110,27 @@ Eigen::MatrixX3d head_delta(const HeadRig& rig, const Eigen::MatrixX3d& face_del
   return full;
 }
 
+// S = B P of one mode (column `mode` of a 3n x modes basis, [x0, y0, z0, x1, ...]) at the rows of
+// `b`, on the calling thread (the rig is made beside a fit that has the cores).
+Eigen::MatrixX3d evaluate_mode(const spline::SparseMatrixR& b, const Eigen::MatrixXd& modes,
+                               int mode) {
+  const double* p = modes.col(mode).data();
+  Eigen::MatrixX3d out(b.rows(), 3);
+  for (Eigen::Index r = 0; r < b.rows(); ++r) {
+    double x = 0, y = 0, z = 0;
+    for (spline::SparseMatrixR::InnerIterator it(b, r); it; ++it) {
+      const double* q = p + 3 * it.index();
+      x += it.value() * q[0];
+      y += it.value() * q[1];
+      z += it.value() * q[2];
+    }
+    out(r, 0) = x;
+    out(r, 1) = y;
+    out(r, 2) = z;
+  }
+  return out;
+}
+
 }  // namespace
 
 HeadRig make_head_rig(const model::Model& model, const HeadOptions& options) {
@@ -118,8 +141,14 @@ HeadRig make_head_rig(const model::Model& model, const HeadOptions& options) {
   return make_head_rig(model, *model.head, options);
 }
 
-HeadRig make_head_rig(const model::Model& model, model::HeadParts parts,
-                      const HeadOptions& options) {
+HeadRig make_head_rig(const FitProblem& problem, const HeadOptions& options) {
+  const model::Model& model = *problem.model;
+  if (!model.head) make_head_rig(model, options);  // its one-line error
+  return make_head_rig(model, *model.head, options, &problem.basis);
+}
+
+HeadRig make_head_rig(const model::Model& model, model::HeadParts parts, const HeadOptions& options,
+                      const spline::SparseMatrixR* basis) {
   if (options.identity_prior <= 0 || options.screening <= 0)
     throw Error("head options: identity_prior and screening must be positive");
   HeadRig rig;
@@ -130,20 +159,22 @@ HeadRig make_head_rig(const model::Model& model, model::HeadParts parts,
   if (vf != model.template_vertices())
     throw Error("the head's face has " + std::to_string(vf) + " vertices, the model's template " +
                 std::to_string(model.template_vertices()));
-  const spline::SparseMatrixR basis = spline::Basis(model.tmesh).matrix(model.template_params);
-  rig.face_mean = spline::evaluate(basis, model.mean);
+  const spline::SparseMatrixR own_basis =
+      basis ? spline::SparseMatrixR() : spline::Basis(model.tmesh).matrix(model.template_params);
+  const spline::SparseMatrixR& b = basis ? *basis : own_basis;
+  if (b.rows() != vf || b.cols() != model.control_points())
+    throw Error("make_head_rig: the basis is not the model's at its template vertices");
+  rig.face_mean = spline::evaluate(b, model.mean);
   const int k = static_cast<int>(p.identity_modes.cols());
-  Eigen::MatrixXd a(3 * vf, k);
-  for (int i = 0; i < k; ++i) {
-    rig.face_identity.push_back(
-        spline::evaluate(basis, model::basis_mode(model.identity_basis, i)));
-    a.col(i) = Eigen::Map<const Eigen::VectorXd>(rig.face_identity.back().data(), 3 * vf);
-  }
+  for (int i = 0; i < k; ++i)
+    rig.face_identity.push_back(evaluate_mode(b, model.identity_basis, i));
   for (int e = 0; e < model.expression_modes(); ++e)
-    rig.face_expression.push_back(
-        spline::evaluate(basis, model::basis_mode(model.expression_basis, e)));
-  const Eigen::MatrixXd gram =
-      a.transpose() * a / vf + options.identity_prior * Eigen::MatrixXd::Identity(k, k);
+    rig.face_expression.push_back(evaluate_mode(b, model.expression_basis, e));
+  // AᵀA / V_face + λ I, A's columns the flattened face_identity.
+  Eigen::MatrixXd gram = options.identity_prior * Eigen::MatrixXd::Identity(k, k);
+  for (int i = 0; i < k; ++i)
+    for (int j = 0; j <= i; ++j)
+      gram(j, i) = gram(i, j) += rig.face_identity[i].cwiseProduct(rig.face_identity[j]).sum() / vf;
   rig.ridge.compute(gram);
 
   // Part vertices that are a face vertex (lids' lacrimal fluid, occlusion and lash roots).
@@ -223,8 +254,7 @@ Eigen::MatrixX3d follow_face(const HeadRig& rig, const Eigen::MatrixX3d& part_de
 
 HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
                     const std::optional<registration::Similarity>& model_to_face,
-                    const std::vector<Eigen::MatrixX3d>& expression_deltas,
-                    bool with_expressions) {
+                    const std::vector<Eigen::MatrixX3d>& expression_deltas, bool with_expressions) {
   const model::HeadParts& p = rig.parts;
   const int vf = p.face_vertices(), np = p.part_vertices();
   const int expressions = static_cast<int>(rig.face_expression.size());
@@ -297,18 +327,27 @@ HeadMesh whole_head(const HeadRig& rig, const Eigen::MatrixX3d& neutral_face,
   // model's keys.
   const double tolerance =
       1e-9 * (rig.face_mean.colwise().maxCoeff() - rig.face_mean.colwise().minCoeff()).norm();
-  for (int e = 0; e < expressions; ++e) {
-    if (expression_deltas.empty()) {
-      out.expression_deltas.push_back(expression_delta(rig, out, e));
-      continue;
+  // Each expression apart (the factor's solves only read it): in parallel; the first error is
+  // thrown after the loop.
+  out.expression_deltas.resize(expressions);
+  std::exception_ptr failure;
+#pragma omp parallel for schedule(dynamic)
+  for (int e = 0; e < expressions; ++e) try {
+      if (expression_deltas.empty()) {
+        out.expression_deltas[e] = expression_delta(rig, out, e);
+        continue;
+      }
+      const Eigen::MatrixX3d& face_delta = expression_deltas[e];
+      Eigen::MatrixX3d delta = stored_part_delta(rig, out.rigid_linear, e);
+      const Eigen::MatrixX3d face_model = face_delta * linear.inverse().transpose();
+      if ((face_model - rig.face_expression[e]).cwiseAbs().maxCoeff() > tolerance)
+        delta = follow_face(rig, delta, rig.face_expression[e], face_model, parts_model);
+      out.expression_deltas[e] = head_delta(rig, face_delta, delta, linear);
+    } catch (...) {
+#pragma omp critical(whole_head_failure)
+      if (!failure) failure = std::current_exception();
     }
-    const Eigen::MatrixX3d& face_delta = expression_deltas[e];
-    Eigen::MatrixX3d delta = stored_part_delta(rig, out.rigid_linear, e);
-    const Eigen::MatrixX3d face_model = face_delta * linear.inverse().transpose();
-    if ((face_model - rig.face_expression[e]).cwiseAbs().maxCoeff() > tolerance)
-      delta = follow_face(rig, delta, rig.face_expression[e], face_model, parts_model);
-    out.expression_deltas.push_back(head_delta(rig, face_delta, delta, linear));
-  }
+  if (failure) std::rethrow_exception(failure);
   return out;
 }
 
@@ -329,8 +368,8 @@ Eigen::MatrixX3d pose_head(const HeadRig& rig, const HeadMesh& head,
     throw Error("pose_head: one weight per expression");
   std::vector<Eigen::MatrixX3d> deltas(weights.size());
   for (Eigen::Index e = 0; e < weights.size(); ++e)
-    deltas[e] = weights[e] != 0.0 ? expression_delta(rig, head, static_cast<int>(e))
-                                  : Eigen::MatrixX3d();
+    deltas[e] =
+        weights[e] != 0.0 ? expression_delta(rig, head, static_cast<int>(e)) : Eigen::MatrixX3d();
   return pose_head(rig, head.vertices, deltas, posed_face, weights);
 }
 

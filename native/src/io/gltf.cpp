@@ -5,9 +5,11 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <map>
-#include <sstream>
+#include <ostream>
+#include <streambuf>
 #include <utility>
 
 #include "tsplinemm/core/error.h"
@@ -17,6 +19,8 @@ namespace tsplinemm::io {
 namespace {
 
 constexpr double kStill = 1e-6;
+// Bytes per stored row of a morph target: dense (3 floats), sparse (an index and 3 floats).
+constexpr size_t kDenseRowBytes = 12, kSparseRowBytes = 16;
 
 // Appends raw values to the one buffer, 4-byte aligned, and returns the buffer view.
 int add_view(tinygltf::Model& model, const void* data, size_t bytes, int target) {
@@ -33,16 +37,8 @@ int add_view(tinygltf::Model& model, const void* data, size_t bytes, int target)
   return static_cast<int>(model.bufferViews.size() - 1);
 }
 
-// A float VEC2/VEC3 accessor over rows of `values` (with min and max, which glTF asks of
-// positions and morph targets).
-int add_floats(tinygltf::Model& model, const std::vector<float>& values, int columns) {
-  const int view =
-      add_view(model, values.data(), values.size() * sizeof(float), TINYGLTF_TARGET_ARRAY_BUFFER);
-  tinygltf::Accessor a;
-  a.bufferView = view;
-  a.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
-  a.count = values.size() / columns;
-  a.type = columns == 2 ? TINYGLTF_TYPE_VEC2 : TINYGLTF_TYPE_VEC3;
+// Per column c of `values` (rows of `columns` floats), its least and largest value.
+void add_bounds(tinygltf::Accessor& a, const std::vector<float>& values, int columns) {
   a.minValues.assign(columns, 0.0);
   a.maxValues.assign(columns, 0.0);
   for (int c = 0; c < columns; ++c) {
@@ -54,6 +50,49 @@ int add_floats(tinygltf::Model& model, const std::vector<float>& values, int col
     a.minValues[c] = lo;
     a.maxValues[c] = hi;
   }
+}
+
+// A float VEC2/VEC3 accessor over rows of `values` (with min and max, which glTF asks of
+// positions and morph targets).
+int add_floats(tinygltf::Model& model, const std::vector<float>& values, int columns) {
+  const int view =
+      add_view(model, values.data(), values.size() * sizeof(float), TINYGLTF_TARGET_ARRAY_BUFFER);
+  tinygltf::Accessor a;
+  a.bufferView = view;
+  a.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
+  a.count = values.size() / columns;
+  a.type = columns == 2 ? TINYGLTF_TYPE_VEC2 : TINYGLTF_TYPE_VEC3;
+  add_bounds(a, values, columns);
+  model.accessors.push_back(a);
+  return static_cast<int>(model.accessors.size() - 1);
+}
+
+// A sparse VEC3 float accessor (glTF 2.0 Sec. 3.6.2.3): `values` (rows of 3) is zero but at the
+// rows `moved` (ascending), and only those rows are stored, after their indices; no buffer view
+// of its own, so every other row reads as zero.
+int add_sparse_vec3(tinygltf::Model& model, const std::vector<float>& values,
+                    const std::vector<uint32_t>& moved) {
+  tinygltf::Accessor a;
+  a.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
+  a.count = values.size() / 3;
+  a.type = TINYGLTF_TYPE_VEC3;
+  add_bounds(a, values, 3);
+  a.sparse.isSparse = true;
+  a.sparse.count = static_cast<int>(moved.size());
+  if (a.count <= 65536) {
+    const std::vector<uint16_t> small(moved.begin(), moved.end());
+    a.sparse.indices.bufferView = add_view(model, small.data(), small.size() * 2, 0);
+    a.sparse.indices.componentType = TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
+  } else {
+    a.sparse.indices.bufferView = add_view(model, moved.data(), moved.size() * 4, 0);
+    a.sparse.indices.componentType = TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT;
+  }
+  a.sparse.indices.byteOffset = 0;
+  std::vector<float> rows;
+  rows.reserve(moved.size() * 3);
+  for (const uint32_t i : moved) rows.insert(rows.end(), &values[3 * i], &values[3 * i + 3]);
+  a.sparse.values.bufferView = add_view(model, rows.data(), rows.size() * sizeof(float), 0);
+  a.sparse.values.byteOffset = 0;
   model.accessors.push_back(a);
   return static_cast<int>(model.accessors.size() - 1);
 }
@@ -115,6 +154,26 @@ void check(const PartMesh& mesh) {
     require(d.rows() == v && d.allFinite(), "morph targets need finite deltas per vertex");
 }
 
+// A stream into one string: the .glb's bytes written once, where they are returned from.
+class StringSink : public std::streambuf {
+ public:
+  explicit StringSink(size_t expected) { bytes_.reserve(expected); }
+  std::string take() { return std::move(bytes_); }
+
+ protected:
+  std::streamsize xsputn(const char* data, std::streamsize n) override {
+    bytes_.append(data, static_cast<size_t>(n));
+    return n;
+  }
+  int_type overflow(int_type c) override {
+    if (!traits_type::eq_int_type(c, traits_type::eof())) bytes_.push_back(static_cast<char>(c));
+    return traits_type::not_eof(c);
+  }
+
+ private:
+  std::string bytes_;
+};
+
 }  // namespace
 
 std::string gltf_binary(const PartMesh& mesh) {
@@ -123,6 +182,10 @@ std::string gltf_binary(const PartMesh& mesh) {
   model.asset.version = "2.0";
   model.asset.generator = "tsplinemm";
   model.buffers.emplace_back();
+  // At most: per face corner a position, a UV and every target dense, 6 indices per face.
+  model.buffers[0].data.reserve(
+      mesh.base_colour_png.size() + 4096 * (mesh.target_deltas.size() + 4) +
+      mesh.faces.size() * (20 + 12 * mesh.target_deltas.size()) + mesh.faces.rows() * 24);
   tinygltf::Node root;
   root.name = mesh.root_name;
   // The baked texture: the PNG's bytes in the buffer, one image, sampler and texture.
@@ -193,20 +256,38 @@ std::string gltf_binary(const PartMesh& mesh) {
       model.accessors.push_back(a);
       primitive.indices = static_cast<int>(model.accessors.size() - 1);
     }
-    // A part keeps the targets that move it (the eyeballs the eyeLook keys, the teeth the jaw's).
+    // A part keeps the targets that move it (the eyeballs the eyeLook keys, the teeth the jaw's),
+    // each as a sparse accessor of the vertices it moves when that is smaller than all of them.
     std::vector<tinygltf::Value> names;
+    std::vector<float> values(source.size() * 3);
+    std::vector<uint32_t> moved;
     for (size_t t = 0; t < mesh.target_deltas.size(); ++t) {
       const Eigen::MatrixX3d& delta = mesh.target_deltas[t];
-      std::vector<float> values;
-      values.reserve(source.size() * 3);
-      double largest = 0;
-      for (const int s : source)
+      moved.clear();
+      for (size_t i = 0; i < source.size(); ++i) {
+        double largest = 0;
         for (int c = 0; c < 3; ++c) {
-          values.push_back(static_cast<float>(delta(s, c)));
-          largest = std::max(largest, std::abs(delta(s, c)));
+          values[3 * i + c] = static_cast<float>(delta(source[i], c));
+          largest = std::max(largest, std::abs(delta(source[i], c)));
         }
-      if (largest <= still && !mesh.keep_still_targets) continue;
-      primitive.targets.push_back({{"POSITION", add_floats(model, values, 3)}});
+        if (largest > still) moved.push_back(static_cast<uint32_t>(i));
+      }
+      if (moved.empty() && !mesh.keep_still_targets) continue;
+      int accessor;
+      if (!moved.empty() && moved.size() * kSparseRowBytes < source.size() * kDenseRowBytes) {
+        // The still rows read as zero: they are zero in the bounds too.
+        for (size_t i = 0, next = 0; i < source.size(); ++i) {
+          if (next < moved.size() && moved[next] == i) {
+            ++next;
+            continue;
+          }
+          std::fill_n(&values[3 * i], 3, 0.f);
+        }
+        accessor = add_sparse_vec3(model, values, moved);
+      } else {
+        accessor = add_floats(model, values, 3);
+      }
+      primitive.targets.push_back({{"POSITION", accessor}});
       names.emplace_back(mesh.target_names[t]);
     }
     model.materials.push_back(material_for(mesh.part_names[part]));
@@ -238,11 +319,12 @@ std::string gltf_binary(const PartMesh& mesh) {
   scene.nodes.push_back(static_cast<int>(model.nodes.size() - 1));
   model.scenes.push_back(scene);
   model.defaultScene = 0;
-  std::ostringstream out;
+  StringSink sink(model.buffers[0].data.size() + (1 << 20));
+  std::ostream out(&sink);
   tinygltf::TinyGLTF writer;
   if (!writer.WriteGltfSceneToStream(&model, out, /*prettyPrint=*/false, /*writeBinary=*/true))
     throw Error("cannot write glTF: the writer failed");
-  return out.str();
+  return sink.take();
 }
 
 bool is_glb_path(const std::string& path) {

@@ -28,6 +28,9 @@ struct NamedKeys {
 /// The whole head's keys in a naming style (model/blendshape_names.h): an ARKit key of two ICT
 /// halves moves both, tongueOut (no expression) is all zeros.
 NamedKeys head_keys(const model::Model& model, const fit::HeadMesh& head, model::NameStyle names);
+/// The same taking the head's expression deltas (a key of one expression gets its delta moved,
+/// not copied; head.expression_deltas is left empty).
+NamedKeys head_keys(const model::Model& model, fit::HeadMesh&& head, model::NameStyle names);
 
 /// The whole head of a fit in the fitted pose (the scan's): the neutral head moved by the keys
 /// weighted by the fit's β averaged over the shape units (fit::pose_head), meeting the fitted face.

@@ -14,6 +14,7 @@
 #include <optional>
 #include <vector>
 
+#include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/model/morphable_model.h"
 #include "tsplinemm/registration/similarity.h"
 
@@ -55,9 +56,13 @@ struct HeadRig {
 /// Prepares the rig of a model with a head block.
 /// @throws tsplinemm::Error when the model has none ("rebuild it with build-model").
 HeadRig make_head_rig(const model::Model& model, const HeadOptions& options = {});
-/// The same for a head block not (yet) in a model (make_head_parts builds one).
-HeadRig make_head_rig(const model::Model& model, model::HeadParts parts,
-                      const HeadOptions& options);
+/// The same for a fit problem's model, with the problem's basis at the template vertices (not
+/// computed again).
+HeadRig make_head_rig(const FitProblem& problem, const HeadOptions& options = {});
+/// The same for a head block not (yet) in a model (make_head_parts builds one); `basis`: the
+/// model's basis at its template vertices if at hand (FitProblem::basis), else computed.
+HeadRig make_head_rig(const model::Model& model, model::HeadParts parts, const HeadOptions& options,
+                      const spline::SparseMatrixR* basis = nullptr);
 
 /// The whole head: ICT's vertices, faces and UVs (rig.parts) with the fitted face.
 struct HeadMesh {

@@ -4,7 +4,9 @@
 // vertices are split where a vertex has several texture coordinates, so every glTF vertex has
 // one; each part keeps the morph targets that move it (by more than 1e-6 of the mesh's size),
 // their names in the mesh's extras.targetNames (the convention Blender's and three.js'
-// importers read).
+// importers read). A target that moves fewer than 3/4 of a part's vertices is a sparse accessor
+// (glTF 2.0 Sec. 3.6.2.3) of the vertices it moves: the others (moved by at most 1e-6 of the
+// mesh's size) read as zero.
 #include <Eigen/Core>
 #include <array>
 #include <string>
