@@ -11,7 +11,8 @@ it in its own layer (tests/blender/test_import_graph.py checks it).
             panels         the sidebar tab
             properties     the per-face data on objects; its update callbacks call the logic
             preferences    the add-on preferences and the native-core status box
-  logic     live_edit      throttled syncs, deferred shape keys, the bpy.app handlers
+  logic     sequence_fit   Fit Sequence: frames of one person, one identity, the keys keyed per frame
+            live_edit      throttled syncs, deferred shape keys, the bpy.app handlers
             capture        ARKit capture playback: a Live Link Face CSV onto the keys as keyframes
             engine_export  Export for Engines: the face and its head as .glb / .fbx (Blender's exporters)
             texture_bake   Bake Scan Colours: the scan's colour onto the face's UVs (native bake)

@@ -163,13 +163,20 @@ def _head_eulers(face, capture):
 
 def import_live_link_csv(face, path, capture_fps=60.0, start_frame=None, head_rotation=False, eye_rotation=True,
                          scene=None):
-    """Plays a Live Link Face CSV back on the face's shape keys (module doc). Returns a dict:
-    frames (rows), first_frame, last_frame, keys (key -> columns driving it), missing (blend-shape
-    columns the face has no key for), unknown (columns of no known meaning), head and eyes (whether
-    they were keyed). scene: whose frame rate and current frame (start_frame None) count
-    (default: the context's). Raises CaptureError, with nothing changed."""
+    """Plays a Live Link Face CSV back on the face's shape keys (module doc): read_live_link_csv,
+    then play_capture. Raises CaptureError, with nothing changed."""
+    return play_capture(face, read_live_link_csv(path, capture_fps), start_frame, head_rotation, eye_rotation, scene)
+
+
+def play_capture(face, capture, start_frame=None, head_rotation=False, eye_rotation=True, scene=None):
+    """Plays a Capture (read_live_link_csv's, or one made of fitted weights) on the face's shape
+    keys. Returns a dict: frames (rows), first_frame, last_frame, keys (key -> columns driving it),
+    missing (blend-shape columns the face has no key for), unknown (columns of no known meaning),
+    head and eyes (whether they were keyed). scene: whose frame rate and current frame
+    (start_frame None) count (default: the context's). Raises CaptureError, with nothing
+    changed."""
     scene = scene or bpy.context.scene
-    capture = read_live_link_csv(path, capture_fps)
+    path = capture.path
     keys = face.data.shape_keys
     if keys is None or len(keys.key_blocks) < 2:
         raise CaptureError(f"'{face.name}' has no shape keys: press Export Shape Keys first")

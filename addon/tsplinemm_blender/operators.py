@@ -1,5 +1,5 @@
-"""Operators (tsplinemm.*). Every operator works non-interactively through execute(); Fit Scan is
-modal (worker thread, progress bar, Esc) only when invoked from the UI."""
+"""Operators (tsplinemm.*). Every operator works non-interactively through execute(); Fit Scan and
+Fit Sequence are modal (worker thread, progress bar, Esc) only when invoked from the UI."""
 import math
 import time
 
@@ -11,7 +11,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Matrix, Vector
 
 from . import (capture, engine_export, face_actions, face_data, face_sync, fitting, head, landmarks, mesh_data,
-               key_transfer, model_cache, native, texture_bake)
+               key_transfer, model_cache, native, sequence_fit, texture_bake)
 from .model_cache import FaceError
 
 
@@ -369,7 +369,84 @@ class TSPLINEMM_OT_reset_coefficients(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
+class _FitRun:
+    """A native fit on a worker: _prepare(context) makes its fitting.FitJob, _finish(context, job)
+    applies it. execute() runs it synchronously; invoke() from the UI runs it modal (progress in
+    the status bar, Esc cancels and leaves the scene unchanged)."""
+
+    # -- non-interactive ------------------------------------------------------------------
+
+    def execute(self, context):
+        try:
+            job = self._prepare(context)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        job.on_progress = lambda stage, fraction: wm.progress_update(int(100 * fraction))
+        try:
+            job.run()
+        finally:
+            wm.progress_end()
+        return self._finish(context, job)
+
+    # -- interactive ----------------------------------------------------------------------
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        return self._start_modal(context)
+
+    def _start_modal(self, context):
+        try:
+            self._job = self._prepare(context)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self._job.start()
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        self._status(context, "starting")
+        return {"RUNNING_MODAL"}
+
+    def _status(self, context, stage):
+        text = f"T-spline fit: {stage} ({100 * self._job.fraction:.0f} %)  Esc: cancel"
+        if context.workspace is not None:
+            context.workspace.status_text_set(text)
+        if context.area is not None:
+            context.area.header_text_set(text)
+
+    def _end_modal(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        if context.area is not None:
+            context.area.header_text_set(None)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC" and event.value == "PRESS":
+            job.cancel()
+            self._status(context, "cancelling")
+            return {"RUNNING_MODAL"}
+        if event.type == "TIMER":
+            context.window_manager.progress_update(int(100 * job.fraction))
+            if job.done():
+                self._end_modal(context)
+                return self._finish(context, job)
+            self._status(context, "cancelling" if job.cancel_requested else job.stage)
+            return {"RUNNING_MODAL"}
+        if event.type in {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM"}:
+            return {"PASS_THROUGH"}
+        return {"RUNNING_MODAL"}
+
+
+class TSPLINEMM_OT_fit_scan(_FitRun, bpy.types.Operator):
     """Fit the active T-spline face to the selected scan mesh (the scan is not modified)"""
     bl_idname = "tsplinemm.fit_scan"
     bl_label = "Fit Scan"
@@ -459,73 +536,69 @@ class TSPLINEMM_OT_fit_scan(bpy.types.Operator):
             self.report({"INFO"}, "Fitted: " + pg.fit_summary)
         return {"FINISHED"}
 
-    # -- non-interactive ------------------------------------------------------------------
 
-    def execute(self, context):
-        try:
-            job = self._prepare(context)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        job.on_progress = lambda stage, fraction: wm.progress_update(int(100 * fraction))
-        try:
-            job.run()
-        finally:
-            wm.progress_end()
-        return self._finish(context, job)
+class TSPLINEMM_OT_fit_sequence(_FitRun, bpy.types.Operator):
+    """Fit the face to the frames of one person (a folder of scans, or a fit-sequence list file;
+    landmark files beside them): one identity for all, and the face's shape keys keyed once per
+    frame with the frames' expressions"""
+    bl_idname = "tsplinemm.fit_sequence"
+    bl_label = "Fit Sequence"
+    bl_options = {"REGISTER", "UNDO"}
 
-    # -- interactive ----------------------------------------------------------------------
+    filepath: StringProperty(name="Frames", subtype="FILE_PATH", default="",
+                             description="A folder of scans (.obj, .ply, .stl by name, <name>_landmarks.txt beside "
+                                         "each), or a list file of them ('SCAN [LANDMARKS]' per line; 'cut': a new shot)")
+    filter_glob: StringProperty(default="*.txt;*.obj;*.ply;*.stl", options={"HIDDEN"})
+    method: EnumProperty(name="Method", items=fitting.METHODS, default="tsmm-ref")
+    smooth: FloatProperty(name="Smoothing", default=0.1, min=0.0, max=100.0,
+                          description="Weight on the frame-to-frame change of the expressions (0: none)")
+
+    @classmethod
+    def poll(cls, context):
+        return _face_poll(cls, context)
 
     def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
+        if not self.filepath and not bpy.app.background and context.window is not None:
+            self._browsing = True
+            context.window_manager.fileselect_add(self)
+            return {"RUNNING_MODAL"}
+        return super().invoke(context, event)
+
+    def execute(self, context):
+        if getattr(self, "_browsing", False):  # a path chosen in the file browser: run it modal
+            self._browsing = False
+            return self._start_modal(context)
+        return super().execute(context)
+
+    def _prepare(self, context):
+        face = face_data.active_face(context)
+        entry, _ = face_data.check_face(face)
+        frames, cuts = sequence_fit.read_frames(bpy.path.abspath(self.filepath))
+        self._face_name = face.name
+        self._started = time.perf_counter()
+        return fitting.FitJob(entry.fitter, call=sequence_fit.run_fit_sequence,
+                              **sequence_fit.fit_arguments(frames, cuts, self.method, self.smooth))
+
+    def _finish(self, context, job):
+        face = bpy.data.objects.get(self._face_name)
+        if job.cancelled:
+            self.report({"WARNING"}, "Fit cancelled: the scene is unchanged")
+            return {"CANCELLED"}
+        if job.error or face is None:
+            self.report({"ERROR"}, f"Fit failed: {job.error}" if job.error else "the face was deleted during the fit")
+            return {"CANCELLED"}
         try:
-            self._job = self._prepare(context)
-        except (FaceError, native.NativeUnavailable) as e:
+            played = sequence_fit.apply(face, job.result, context.scene)
+        except FaceError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
-        wm = context.window_manager
-        self._job.start()
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
-        self._status(context, "starting")
-        return {"RUNNING_MODAL"}
-
-    def _status(self, context, stage):
-        text = f"T-spline fit: {stage} ({100 * self._job.fraction:.0f} %)  Esc: cancel"
-        if context.workspace is not None:
-            context.workspace.status_text_set(text)
-        if context.area is not None:
-            context.area.header_text_set(text)
-
-    def _end_modal(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
-        if context.area is not None:
-            context.area.header_text_set(None)
-
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC" and event.value == "PRESS":
-            job.cancel()
-            self._status(context, "cancelling")
-            return {"RUNNING_MODAL"}
-        if event.type == "TIMER":
-            context.window_manager.progress_update(int(100 * job.fraction))
-            if job.done():
-                self._end_modal(context)
-                return self._finish(context, job)
-            self._status(context, "cancelling" if job.cancel_requested else job.stage)
-            return {"RUNNING_MODAL"}
-        if event.type in {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM"}:
-            return {"PASS_THROUGH"}
-        return {"RUNNING_MODAL"}
+        pg = face.tsplinemm
+        pg.fit_summary, pg.fit_converged = sequence_fit.summary(self.method, self.filepath, job.result,
+                                                                time.perf_counter() - self._started)
+        self.report({"INFO"} if pg.fit_converged else {"WARNING"},
+                    f"Fitted: {pg.fit_summary}; {len(played['keys'])} keys keyed on frames "
+                    f"{played['first_frame']:g}-{played['last_frame']:g}")
+        return {"FINISHED"}
 
 
 class TSPLINEMM_OT_export_shape_keys(bpy.types.Operator):
@@ -991,6 +1064,7 @@ classes = (
     TSPLINEMM_OT_pull_surface,
     TSPLINEMM_OT_reset_coefficients,
     TSPLINEMM_OT_fit_scan,
+    TSPLINEMM_OT_fit_sequence,
     TSPLINEMM_OT_export_shape_keys,
     TSPLINEMM_OT_remove_shape_keys,
     TSPLINEMM_OT_export_for_engines,

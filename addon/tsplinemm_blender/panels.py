@@ -114,6 +114,7 @@ class TSPLINEMM_PT_fit(_FacePanel, bpy.types.Panel):
             op.method = method
             op.use_landmarks = pg.use_landmarks
             op.mirror_missing = pg.mirror_missing
+        layout.operator("tsplinemm.fit_sequence", text="Fit Sequence of Scans...", icon="SEQUENCE")
         if pg.fit_summary:
             col = layout.column(align=True)
             if not pg.fit_converged:

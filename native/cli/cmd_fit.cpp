@@ -256,13 +256,6 @@ void check_list_outputs(const std::string& list, const std::string& model,
   if (std::filesystem::is_directory(dir, ec)) check_outputs(outputs, inputs);
 }
 
-void make_folder(const std::string& dir) {
-  std::error_code failed_to_create;
-  std::filesystem::create_directories(dir, failed_to_create);
-  if (failed_to_create)
-    throw Error("cannot create the output folder '" + dir + "': " + failed_to_create.message());
-}
-
 // Fits every scan of the list with one model set-up, `jobs` scans at a time (each fit uses its
 // share of the cores). A scan that cannot be fitted is reported and skipped (no file of it is
 // written); the exit code is 2 when any failed.
@@ -275,7 +268,7 @@ int run_fit_batch(const BatchArgs& a) {
     for (const std::string& name : batch::batch_outputs(e.stem, a.write_landmarks))
       outputs.push_back({"an output of scan '" + e.scan + "'", (dir / name).string()});
   check_list_outputs(a.list, a.fit.model, entries, dir, outputs);
-  make_folder(a.out_dir);
+  io::make_folder(a.out_dir);
   const model::Model m = model::load_model(a.fit.model);
   const fit::FitOptions options = fit_options(a.fit);
   const fit::FitProblem problem = fit::make_fit_problem(m);
@@ -364,35 +357,23 @@ int run_fit_sequence(const SequenceArgs& a) {
   std::vector<io::Landmarks> marks(entries.size());
   std::vector<const io::Landmarks*> landmarks;
   std::vector<std::string> scan_names;
-  std::vector<bool> cuts;
   for (size_t k = 0; k < entries.size(); ++k) {
     const ScanInput input = read_scan_input(entries[k].scan, entries[k].landmarks);
     scans.push_back(input.scan);
     if (input.landmarks) marks[k] = *input.landmarks;
     landmarks.push_back(input.landmarks ? &marks[k] : nullptr);
     scan_names.push_back(entries[k].scan);
-    cuts.push_back(entries[k].cut_before);
   }
   const fit::FitProblem problem = fit::make_fit_problem(m);
   const auto fit_start = Clock::now();
   const std::vector<fit::FitResult> frames =
       fit::fit_frames(problem, scans, landmarks, options, a.jobs, scan_names);
   const double frames_ms = ms_since(fit_start);
-  const fit::SequenceFit sequence = fit::join_sequence(problem, options, frames, cuts, a.sequence);
-  make_folder(a.out_dir);
-  std::optional<fit::HeadRig> rig;
-  if (glb) rig = fit::make_head_rig(m);
-  const nlohmann::json summary =
-      batch::write_sequence_files(m, entries, frames, sequence, files,
-                                  model::name_style_from_name(a.fit.names), rig ? &*rig : nullptr);
-  const long doubtful = std::count_if(frames.begin(), frames.end(), [](const fit::FitResult& r) {
-    return r.report.reliability.doubtful;
-  });
-  const nlohmann::json line = {
-      {"neutral", summary["neutral"]}, {"csv", summary["csv"]},
-      {"frames", frames.size()},       {"doubtful", doubtful},
-      {"frames_ms", frames_ms},        {"per_frame_ms", frames_ms / frames.size()},
-      {"join_ms", sequence.join_ms},   {"wall_ms", ms_since(start)}};
+  nlohmann::json line = batch::join_sequence_files(problem, options, entries, frames, a.sequence,
+                                                   files, model::name_style_from_name(a.fit.names));
+  line["frames_ms"] = frames_ms;
+  line["per_frame_ms"] = frames_ms / frames.size();
+  line["wall_ms"] = ms_since(start);
   std::printf("%s\n", line.dump().c_str());
   for (size_t k = 0; k < frames.size(); ++k)
     if (frames[k].report.reliability.doubtful)

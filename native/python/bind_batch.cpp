@@ -5,6 +5,7 @@
 #include "bindings.h"
 #include "convert.h"
 #include "tsplinemm/batch/batch_list.h"
+#include "tsplinemm/batch/sequence_files.h"
 #include "tsplinemm/json/fit_json.h"
 
 namespace tsplinemm::python {
@@ -22,6 +23,31 @@ void bind_batch(py::module_& m) {
       py::arg("path"),
       "The scans of a fit-batch list as (scan, landmarks or '', stem), paths resolved against the "
       "list's folder; raises ValueError for a malformed list or outputs that would collide.");
+  m.def(
+      "read_sequence_list",
+      [](const std::string& path) {
+        std::vector<std::tuple<std::string, std::string, std::string, bool>> out;
+        for (const batch::BatchEntry& e : batch::read_sequence_list(path))
+          out.emplace_back(e.scan, e.landmarks, e.stem, e.cut_before);
+        return out;
+      },
+      py::arg("path"),
+      "A sequence's frames in time order as fit-sequence reads them, (scan, landmarks or '', "
+      "stem, cut_before): a list file (fit-batch's, a line 'cut' starting a new shot) or a "
+      "folder (its .obj, .ply, .stl by name, <name>_landmarks.txt beside each); raises "
+      "ValueError for a malformed list or a folder without scans.");
+  m.def(
+      "sequence_outputs",
+      [](const std::string& path, const std::string& neutral, bool frames) {
+        batch::SequenceFiles files;
+        files.neutral = neutral;
+        files.frames = frames;
+        return batch::sequence_outputs(batch::read_sequence_list(path), files);
+      },
+      py::arg("path"), py::arg("neutral") = "neutral.obj", py::arg("frames") = false,
+      "The files fit-sequence writes for the sequence at path: [neutral, weights.csv, "
+      "weights.json] and <stem>.obj per frame when frames; raises ValueError when two would "
+      "collide.");
   m.def("batch_outputs", &batch::batch_outputs, py::arg("stem"), py::arg("landmarks") = false,
         "The files fit-batch writes for a scan named stem: [stem.obj, stem_neutral.obj, "
         "stem.json] and stem_landmarks.txt when landmarks.");

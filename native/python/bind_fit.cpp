@@ -11,6 +11,7 @@
 #include "bindings.h"
 #include "convert.h"
 #include "tsplinemm/batch/fit_files.h"
+#include "tsplinemm/batch/sequence_files.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/expression_weights.h"
 #include "tsplinemm/fit/fit_scan.h"
@@ -152,6 +153,110 @@ py::dict result_dict(const fit::FitResult& r, const fit::FitProblem& problem) {
   return out;
 }
 
+// A frame's fit as pickled (FrameFit, for a Dask worker's result): its surfaces, coefficients,
+// control points, pose and what fit-sequence's files report of it.
+py::dict frame_state(const fit::FitResult& r) {
+  py::dict d;
+  d["fitted"] = r.fitted;
+  d["neutral"] = r.neutral;
+  d["vertex_distance"] = r.vertex_distance;
+  d["vertex_weight"] = r.vertex_weight;
+  d["identity"] = r.identity;
+  d["expression"] = r.expression;
+  d["control_points"] = r.control_points;
+  d["identity_control_points"] = r.identity_control_points;
+  d["identity_detail"] = r.identity_detail;
+  d["expression_detail"] = r.expression_detail;
+  d["scale"] = r.model_to_scan.scale;
+  d["rotation"] = r.model_to_scan.rotation;
+  d["translation"] = r.model_to_scan.translation;
+  d["converged"] = r.converged;
+  d["method"] = r.report.method;
+  d["mean_distance"] = r.report.mean_distance;
+  d["doubtful"] = r.report.reliability.doubtful;
+  d["reasons"] = r.report.reliability.reasons;
+  d["total_ms"] = r.report.stages.total_ms;
+  d["expression_weights"] = r.report.expression_weights;
+  return d;
+}
+
+fit::FitResult frame_from_state(const py::dict& d) {
+  fit::FitResult r;
+  r.fitted = d["fitted"].cast<Eigen::MatrixX3d>();
+  r.neutral = d["neutral"].cast<Eigen::MatrixX3d>();
+  r.vertex_distance = d["vertex_distance"].cast<Eigen::VectorXd>();
+  r.vertex_weight = d["vertex_weight"].cast<Eigen::VectorXd>();
+  r.identity = d["identity"].cast<Eigen::MatrixXd>();
+  r.expression = d["expression"].cast<Eigen::MatrixXd>();
+  r.control_points = d["control_points"].cast<Eigen::MatrixX3d>();
+  r.identity_control_points = d["identity_control_points"].cast<Eigen::MatrixX3d>();
+  r.identity_detail = d["identity_detail"].cast<Eigen::MatrixX3d>();
+  r.expression_detail = d["expression_detail"].cast<Eigen::MatrixX3d>();
+  r.model_to_scan.scale = d["scale"].cast<double>();
+  r.model_to_scan.rotation = d["rotation"].cast<Eigen::Matrix3d>();
+  r.model_to_scan.translation = d["translation"].cast<Eigen::Vector3d>();
+  r.converged = d["converged"].cast<bool>();
+  r.report.model_to_scan = r.model_to_scan;
+  r.report.converged = r.converged;
+  r.report.method = d["method"].cast<std::string>();
+  r.report.mean_distance = d["mean_distance"].cast<double>();
+  r.report.reliability.doubtful = d["doubtful"].cast<bool>();
+  r.report.reliability.reasons = d["reasons"].cast<std::vector<std::string>>();
+  r.report.stages.total_ms = d["total_ms"].cast<double>();
+  r.report.expression_weights = d["expression_weights"].cast<std::vector<double>>();
+  return r;
+}
+
+// Fitter.fit_sequence's dict of the frames fitted alone and their join.
+py::dict sequence_dict(const std::vector<fit::FitResult>& results, const fit::SequenceFit& seq,
+                       const fit::FitProblem& problem) {
+  py::list out_frames;
+  for (size_t k = 0; k < results.size(); ++k) {
+    py::dict d = result_dict(results[k], problem);
+    const fit::SequenceFrame& f = seq.frames[k];
+    d["own_neutral"] = d["neutral"];
+    d["own_expression_weights"] = d["expression_weights"];
+    d["neutral"] = f.neutral;
+    d["model_to_scan"] = f.model_to_scan.matrix();
+    d["control_points"] = f.control_points;
+    d["expression"] = f.expression;
+    d["expression_detail"] = f.expression_detail;
+    const std::vector<double> w(f.weights.data(), f.weights.data() + f.weights.size());
+    d["expression_weights"] = w;
+    d["expressions"] = to_python(
+        json::expression_weights_json(w, problem.model->expression_names, model::NameStyle::arkit));
+    out_frames.append(d);
+  }
+  py::dict out;
+  out["frames"] = out_frames;
+  out["identity"] = seq.identity;
+  out["identity_control_points"] = seq.identity_control_points;
+  out["identity_detail"] = seq.identity_detail;
+  out["neutral"] = seq.frames[0].neutral;
+  out["weight_change"] = seq.weight_change;
+  out["join_ms"] = seq.join_ms;
+  return out;
+}
+
+fit::SequenceOptions sequence_options(double smooth, int rounds, double expression_prior) {
+  fit::SequenceOptions so;
+  so.smoothness = smooth;
+  so.rounds = rounds;
+  so.expression_prior = expression_prior;
+  return so;
+}
+
+// Per frame whether a cut comes before it, from the frames listed in `cuts`.
+std::vector<bool> cut_flags(const std::vector<int>& cuts, size_t frames) {
+  std::vector<bool> cut(frames, false);
+  for (int k : cuts) {
+    if (k < 0 || k >= static_cast<int>(frames))
+      throw Error("cut " + std::to_string(k) + " is not a frame of the sequence");
+    cut[k] = true;
+  }
+  return cut;
+}
+
 }  // namespace
 
 void bind_fit(py::module_& m) {
@@ -196,6 +301,20 @@ void bind_fit(py::module_& m) {
       .def("__repr__", [](const fit::FitOptions& o) {
         return "FitOptions.from_dict(" + json::to_json(o).dump() + ")";
       });
+
+  py::class_<fit::FitResult>(
+      m, "FrameFit",
+      "One frame's fit (Fitter.fit_frame) for Fitter.join_sequence_files; pickles its surfaces,\n"
+      "coefficients, control points, pose and the figures fit-sequence reports of it.")
+      .def_property_readonly("converged", [](const fit::FitResult& r) { return r.converged; })
+      .def_property_readonly("doubtful",
+                             [](const fit::FitResult& r) { return r.report.reliability.doubtful; })
+      .def_property_readonly("mean_distance",
+                             [](const fit::FitResult& r) { return r.report.mean_distance; })
+      .def_property_readonly("fit_ms",
+                             [](const fit::FitResult& r) { return r.report.stages.total_ms; })
+      .def(py::pickle([](const fit::FitResult& r) { return frame_state(r); },
+                      [](const py::dict& d) { return frame_from_state(d); }));
 
   py::class_<Fitter>(m, "Fitter", "Fits one model to scans (operators computed once).")
       .def(py::init<const model::Model&>(), py::arg("model"))
@@ -246,61 +365,30 @@ void bind_fit(py::module_& m) {
             std::vector<io::Mesh> scans;
             std::vector<io::Landmarks> marks(frames.size());
             std::vector<const io::Landmarks*> landmarks;
+            std::vector<std::string> names;
             for (size_t k = 0; k < frames.size(); ++k) {
               const py::dict f = frames[k].cast<py::dict>();
               auto get = [&](const char* key) {
                 return f.contains(key) ? py::object(f[key]) : py::object(py::none());
               };
+              names.push_back(get("name").is_none() ? "" : get("name").cast<std::string>());
               scans.push_back(scan_from(get("vertices").cast<Eigen::MatrixXd>(), get("faces")));
               landmarks.push_back(
                   landmarks_from(get("landmark_indices"), get("landmark_positions"), marks[k])
                       ? &marks[k]
                       : nullptr);
             }
-            std::vector<bool> cut(frames.size(), false);
-            for (int k : cuts) {
-              if (k < 0 || k >= static_cast<int>(frames.size()))
-                throw Error("cut " + std::to_string(k) + " is not a frame of the sequence");
-              cut[k] = true;
-            }
-            fit::SequenceOptions so;
-            so.smoothness = smooth;
-            so.rounds = rounds;
-            so.expression_prior = expression_prior;
+            const std::vector<bool> cut = cut_flags(cuts, frames.size());
+            const fit::SequenceOptions so = sequence_options(smooth, rounds, expression_prior);
             std::vector<fit::FitResult> results;
             fit::SequenceFit seq;
             {
               py::gil_scoped_release release;
-              results = fit::fit_frames(self.problem, scans, landmarks, o, jobs);
+              results = fit::fit_frames(self.problem, scans, landmarks, o, jobs, names);
               fit::report_progress(o, "joining the frames", 1.0);
               seq = fit::join_sequence(self.problem, o, results, cut, so);
             }
-            py::list out_frames;
-            for (size_t k = 0; k < results.size(); ++k) {
-              py::dict d = result_dict(results[k], self.problem);
-              const fit::SequenceFrame& f = seq.frames[k];
-              d["own_neutral"] = d["neutral"];
-              d["own_expression_weights"] = d["expression_weights"];
-              d["neutral"] = f.neutral;
-              d["model_to_scan"] = f.model_to_scan.matrix();
-              d["control_points"] = f.control_points;
-              d["expression"] = f.expression;
-              d["expression_detail"] = f.expression_detail;
-              const std::vector<double> w(f.weights.data(), f.weights.data() + f.weights.size());
-              d["expression_weights"] = w;
-              d["expressions"] = to_python(json::expression_weights_json(
-                  w, self.problem.model->expression_names, model::NameStyle::arkit));
-              out_frames.append(d);
-            }
-            py::dict out;
-            out["frames"] = out_frames;
-            out["identity"] = seq.identity;
-            out["identity_control_points"] = seq.identity_control_points;
-            out["identity_detail"] = seq.identity_detail;
-            out["neutral"] = seq.frames[0].neutral;
-            out["weight_change"] = seq.weight_change;
-            out["join_ms"] = seq.join_ms;
-            return out;
+            return sequence_dict(results, seq, self.problem);
           },
           py::arg("frames"), py::arg("options") = py::none(),
           py::arg("smooth") = fit::SequenceOptions().smoothness,
@@ -309,7 +397,8 @@ void bind_fit(py::module_& m) {
           py::arg("expression_prior") = fit::SequenceOptions().expression_prior,
           py::arg("progress") = py::none(),
           "Fit the frames of one person (a list of dicts: vertices, optional faces,\n"
-          "landmark_indices, landmark_positions) with one identity: each frame fitted alone\n"
+          "landmark_indices, landmark_positions, name: the frame's in an error) with one identity: "
+          "each frame fitted alone\n"
           "(jobs at a time), then the shared α and ξ_id and per-frame β with the weights'\n"
           "frame-to-frame change weighted by smooth (none across the frames listed in cuts, each\n"
           "starting a new shot). progress(stage, fraction) may return False to cancel (raises\n"
@@ -319,6 +408,65 @@ void bind_fit(py::module_& m) {
           "frame), model_to_scan and control_points (the sequence's model frame), expression, "
           "expression_detail, expression_weights and expressions (by ARKit\n"
           "name); own_neutral and own_expression_weights are the frame's fitted alone.")
+      .def(
+          "join_sequence",
+          [](Fitter& self, const std::vector<fit::FitResult>& frames, py::object options,
+             double smooth, const std::vector<int>& cuts, int rounds, double expression_prior) {
+            const fit::FitOptions o = options_from(options);
+            const fit::SequenceOptions so = sequence_options(smooth, rounds, expression_prior);
+            const std::vector<bool> cut = cut_flags(cuts, frames.size());
+            fit::SequenceFit seq;
+            {
+              py::gil_scoped_release release;
+              seq = fit::join_sequence(self.problem, o, frames, cut, so);
+            }
+            return sequence_dict(frames, seq, self.problem);
+          },
+          py::arg("frames"), py::arg("options") = py::none(),
+          py::arg("smooth") = fit::SequenceOptions().smoothness,
+          py::arg("cuts") = std::vector<int>(), py::arg("rounds") = fit::SequenceOptions().rounds,
+          py::arg("expression_prior") = fit::SequenceOptions().expression_prior,
+          "fit_sequence's second half: joins frames fitted alone (FrameFits of fit_frame, with\n"
+          "the options they were fitted with) into one identity; returns fit_sequence's dict.")
+      .def(
+          "fit_frame",
+          [](Fitter& self, const std::string& scan, const std::string& landmarks,
+             py::object options) {
+            const fit::FitOptions o = options_from(options);
+            py::gil_scoped_release release;
+            return batch::fit_scan_file(self.problem, scan, landmarks, o);
+          },
+          py::arg("scan"), py::arg("landmarks") = "", py::arg("options") = py::none(),
+          "Fit one frame of a sequence from its scan file (and landmark file, '' for none) as\n"
+          "fit-sequence fits each frame; returns a FrameFit (picklable: a Dask task's result)\n"
+          "for join_sequence_files.")
+      .def(
+          "join_sequence_files",
+          [](Fitter& self, const std::string& list, const std::vector<fit::FitResult>& frames,
+             const std::string& out_dir, py::object options, double smooth,
+             const std::string& neutral, double fps, bool frames_out, const std::string& names) {
+            const fit::FitOptions o = options_from(options);
+            const fit::SequenceOptions so = sequence_options(
+                smooth, fit::SequenceOptions().rounds, fit::SequenceOptions().expression_prior);
+            const batch::SequenceFiles files{out_dir, neutral, frames_out, fps};
+            const model::NameStyle style = model::name_style_from_name(names);
+            nlohmann::json line;
+            {
+              py::gil_scoped_release release;
+              line = batch::join_sequence_files(self.problem, o, batch::read_sequence_list(list),
+                                                frames, so, files, style);
+            }
+            return to_python(line);
+          },
+          py::arg("list"), py::arg("frames"), py::arg("out_dir"), py::arg("options") = py::none(),
+          py::arg("smooth") = fit::SequenceOptions().smoothness, py::arg("neutral") = "neutral.obj",
+          py::arg("fps") = 30.0, py::arg("frames_out") = false, py::arg("names") = "arkit",
+          "fit-sequence after its frames are fitted (fit_frame, one per frame of list, e.g. on\n"
+          "Dask workers): joins them into one identity (smooth: the weights' frame-to-frame\n"
+          "change; list's cuts) and writes out_dir/neutral (.glb: the whole head),\n"
+          "weights.csv, weights.json and with frames_out <stem>.obj per frame, as fit-sequence\n"
+          "writes them (each atomic, all or none). options: the frames' fit options. Returns\n"
+          "fit-sequence's line without the run's times (neutral, csv, frames, doubtful, join_ms).")
       .def(
           "fit_files",
           [](Fitter& self, const std::string& scan, const std::string& out,

@@ -1,5 +1,7 @@
-"""python3 -m tsplinemm_dask: `tsplinemm fit-batch` on a Dask cluster (docs/batches.md)."""
+"""python3 -m tsplinemm_dask: `tsplinemm fit-batch`, or with --sequence `tsplinemm fit-sequence`,
+on a Dask cluster (docs/batches.md)."""
 import argparse
+import json
 import sys
 
 
@@ -8,7 +10,8 @@ def parse(argv):
         prog="python3 -m tsplinemm_dask",
         description="Fit many scans on a Dask cluster: per scan OUT_DIR/<name>.obj, <name>_neutral.obj, "
                     "<name>.json, and OUT_DIR/batch.json, as tsplinemm fit-batch writes them; a scan that "
-                    "fails is reported and skipped. Paths must be the same on every worker.")
+                    "fails is reported and skipped. With --sequence: the frames of one person as tsplinemm "
+                    "fit-sequence fits and writes them. Paths must be the same on every worker.")
     p.add_argument("--scheduler", required=True, help="The Dask scheduler's address (tcp://HOST:8786)")
     p.add_argument("--model", required=True, help="Model file (.tsmm)")
     p.add_argument("--list", required=True, help="Text file, one scan per line: 'SCAN [LANDMARKS]' (as fit-batch)")
@@ -23,6 +26,15 @@ def parse(argv):
                    help="Names of the reports' expression weights")
     p.add_argument("--options", default="", help="JSON file of fit options by name; the flags above override it")
     p.add_argument("--write-landmarks", action="store_true", help="Also write OUT_DIR/<name>_landmarks.txt")
+    p.add_argument("--sequence", action="store_true",
+                   help="--list is a sequence (fit-sequence's list or folder of frames): the frames fitted on "
+                        "the cluster, joined here into OUT_DIR/neutral.obj, weights.csv, weights.json")
+    p.add_argument("--smooth", type=float, default=0.1,
+                   help="--sequence: weight on the frame-to-frame change of the expression weights (0: none)")
+    p.add_argument("--neutral", default="neutral.obj",
+                   help="--sequence: the neutral face's file name in OUT_DIR (.glb: the whole head)")
+    p.add_argument("--fps", type=float, default=30.0, help="--sequence: the frames' rate (the CSV's timecodes)")
+    p.add_argument("--frames-out", action="store_true", help="--sequence: also write each frame's face")
     p.add_argument("--timeout", type=float, default=30, help="Seconds to wait for the scheduler")
     return p.parse_args(argv)
 
@@ -54,10 +66,19 @@ def main(argv=None):
     from distributed import Client
 
     from .batch import run_batch
+    from .sequence import run_sequence
 
+    if not (a.smooth >= 0 and a.fps > 0):
+        print("tsplinemm_dask: error: --smooth must be at least 0 and --fps positive", file=sys.stderr)
+        return 2
     try:
         options = _tsplinemm.command_line_options(a.options, flags(a)).to_dict()
         with Client(a.scheduler, timeout=a.timeout) as client:
+            if a.sequence:
+                line = run_sequence(client, a.model, a.list, a.out_dir, options, smooth=a.smooth,
+                                    neutral=a.neutral, fps=a.fps, frames_out=a.frames_out, names=a.names)
+                print(json.dumps(line, sort_keys=True), flush=True)
+                return 0
             summary = run_batch(client, a.model, a.list, a.out_dir, options, method=a.method or "tsmm-ref",
                                 names=a.names, write_landmarks=a.write_landmarks)
     except (ValueError, OSError) as error:

@@ -10,21 +10,24 @@ import uuid
 from .task import fit_scan, write_atomically
 
 
-def check_outputs(entries, out_dir, inputs, write_landmarks):
-    """Refuses, before anything is fitted, an output that is one of the inputs (a list in the
-    output folder naming the scans there) or a folder."""
-    import _tsplinemm
-
+def check_outputs(names, out_dir, inputs):
+    """Refuses, before anything is fitted, an output (`names` in `out_dir`) that is one of the
+    inputs ((what, path) pairs: a list in the output folder naming the scans there) or a folder."""
     taken = {os.path.realpath(p): what for what, p in inputs if p}
-    outputs = [_tsplinemm.BATCH_SUMMARY]
-    for _, _, stem in entries:
-        outputs += _tsplinemm.batch_outputs(stem, write_landmarks)
-    for name in outputs:
+    for name in names:
         path = os.path.join(out_dir, name)
         if os.path.isdir(path):
             raise ValueError(f"'{path}' is a folder, not a file")
         if os.path.realpath(path) in taken:
             raise ValueError(f"'{path}' is {taken[os.path.realpath(path)]}: it would be overwritten")
+
+
+def list_inputs(model, listing, entries):
+    """The run's inputs as check_outputs takes them, after checking that the model is there."""
+    if not os.path.isfile(model):
+        raise ValueError(f"cannot read the model '{model}'")
+    inputs = [("the --list file", listing), ("the --model file", model)]
+    return inputs + [("the scan file", e[0]) for e in entries] + [("the landmark file", e[1]) for e in entries]
 
 
 def run_batch(client, model, listing, out_dir, options, method="tsmm-ref", names="arkit",
@@ -38,12 +41,12 @@ def run_batch(client, model, listing, out_dir, options, method="tsmm-ref", names
 
     start = time.perf_counter()
     entries = _tsplinemm.read_batch_list(listing)
-    if not os.path.isfile(model):
-        raise ValueError(f"cannot read the model '{model}'")
-    inputs = [("the --list file", listing), ("the --model file", model)]
-    inputs += [("the scan file", s) for s, _, _ in entries] + [("the landmark file", m) for _, m, _ in entries]
+    inputs = list_inputs(model, listing, entries)
     if os.path.isdir(out_dir):
-        check_outputs(entries, out_dir, inputs, write_landmarks)
+        names = [_tsplinemm.BATCH_SUMMARY]
+        for _, _, stem in entries:
+            names += _tsplinemm.batch_outputs(stem, write_landmarks)
+        check_outputs(names, out_dir, inputs)
     try:
         os.makedirs(out_dir, exist_ok=True)
     except OSError as error:

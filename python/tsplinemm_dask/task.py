@@ -69,3 +69,10 @@ def fit_scan(job):
     finally:
         shutil.rmtree(own, ignore_errors=True)
     return line
+
+
+def fit_frame(job):
+    """Fits one frame of a sequence; `job` is a dict: model, scan, landmarks ('' for none),
+    options. Returns its FrameFit (the client joins the frames); nothing is written here, so a
+    task run again costs time only."""
+    return fitter(job["model"]).fit_frame(job["scan"], job["landmarks"], job["options"])

@@ -17,7 +17,7 @@ PACKAGE = ADDON.name
 LAYERS = {
     "register": ("__init__",),
     "UI": ("operators", "panels", "properties", "preferences"),
-    "logic": ("live_edit", "capture", "engine_export", "texture_bake", "key_transfer", "face_actions", "landmarks", "fitting", "face_sync", "face_data", "head", "shape_keys",
+    "logic": ("sequence_fit", "live_edit", "capture", "engine_export", "texture_bake", "key_transfer", "face_actions", "landmarks", "fitting", "face_sync", "face_data", "head", "shape_keys",
               "model_cache", "key_names"),
     "base": ("mesh_data", "native", "settings", "constants"),
 }

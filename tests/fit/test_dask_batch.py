@@ -1,5 +1,6 @@
 """The Dask entry (python/tsplinemm_dask): a fit-batch list on a real scheduler and two real
-workers on localhost, one of them killed part-way."""
+workers on localhost, one of them killed part-way; a sequence's frames fitted there and joined
+on the client as fit-sequence joins them."""
 import json
 import math
 import os
@@ -22,10 +23,14 @@ SCANS = 6  # fitted ones; the list has one broken scan besides
 
 
 @pytest.fixture(scope="module")
-def scans(tsm, ict_dir, tmp_path_factory):
+def facekit(tsm, ict_dir):
+    return tsm.read_facekit(ict_dir, identity_modes=10, expressions=["jawOpen", "mouthSmile_L"])
+
+
+@pytest.fixture(scope="module")
+def scans(tsm, facekit, tmp_path_factory):
     """SCANS faces of random people and expressions (the small model's), each with its
     landmarks, and a broken scan; the list names them all."""
-    facekit = tsm.read_facekit(ict_dir, identity_modes=10, expressions=["jawOpen", "mouthSmile_L"])
     folder = tmp_path_factory.mktemp("dask_scans")
     lines = []
     for k in range(SCANS):
@@ -137,3 +142,55 @@ def test_a_bad_list_or_model_is_one_line_and_writes_nothing(small_model, cluster
                           str(tmp_path / "out")], env=cluster.env, capture_output=True, text=True)
     assert run.returncode == 2 and run.stderr.splitlines()[-1].startswith("tsplinemm_dask: error: cannot read the model")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_sequence_on_dask_writes_what_fit_sequence_writes(tsm, cli, small_model, facekit, cluster, tmp_path):
+    from gltf_check import read_glb, validate_glb
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for k, f in enumerate(syn.sequence(facekit, 11, frames=3)):  # a folder: by name, landmarks beside
+        tsm.write_ply(str(frames / f"f{k}.ply"), tsm.Mesh(f["vertices"], f["faces"]))
+        tsm.write_landmarks(str(frames / f"f{k}_landmarks.txt"), f["landmark_indices"], f["landmark_positions"])
+    common = ["--model", str(small_model[0]), "--list", "frames", "--neutral", "neutral.glb", "--frames-out",
+              "--fps", "24"]
+    dask = [sys.executable, "-m", "tsplinemm_dask", "--scheduler", cluster.address, "--sequence"]
+    run = subprocess.run([*dask, "--out-dir", "dask", *common], cwd=tmp_path, env=cluster.env,
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    line = json.loads(run.stdout)
+    assert line["frames"] == 3 and line["join_ms"] > 0 and line["per_frame_ms"] > 0
+    # fit-sequence with one thread per frame, as each worker has.
+    run = subprocess.run([cli, "fit-sequence", "--out-dir", "cli", "--jobs", "3", *common], cwd=tmp_path,
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    names = sorted(p.name for p in (tmp_path / "dask").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "cli").iterdir())
+    assert names == ["f0.obj", "f1.obj", "f2.obj", "neutral.glb", "weights.csv", "weights.json"]
+    a, b = (json.loads((tmp_path / d / "weights.json").read_text()) for d in ("dask", "cli"))
+    assert Path(a.pop("neutral")).name == Path(b.pop("neutral")).name == "neutral.glb"
+    assert Path(a.pop("csv")).name == Path(b.pop("csv")).name == "weights.csv"
+    assert same_report(a, b) and max(f["expressions"]["jawOpen"] for f in a["frames"]) > 0.1
+    # The CSV: its header and timecodes alike, its numbers as printed (6 decimals; a zero may be -0).
+    csv_a, csv_b = ([line.split(",") for line in (tmp_path / d / "weights.csv").read_text().splitlines()]
+                    for d in ("dask", "cli"))
+    assert csv_a[0] == csv_b[0] and [r[0] for r in csv_a] == [r[0] for r in csv_b] and len(csv_a) == 4
+    assert np.allclose(np.array([r[1:] for r in csv_a[1:]], float), np.array([r[1:] for r in csv_b[1:]], float), rtol=0, atol=1.5e-6)
+    for k in range(3):
+        ma, mb = (tsm.read_mesh(str(tmp_path / d / f"f{k}.obj")) for d in ("dask", "cli"))
+        assert np.allclose(ma.vertices, mb.vertices, rtol=0, atol=1e-9)
+    # The neutral head: the validator's 0 errors, and the same arrays (float32 in the file).
+    issues = validate_glb(tmp_path / "cli" / "neutral.glb")
+    assert issues["numErrors"] == 0, issues["messages"][:5]
+    (doc_a, array_a), (doc_b, array_b) = (read_glb(tmp_path / d / "neutral.glb") for d in ("dask", "cli"))
+    assert doc_a["meshes"] == doc_b["meshes"] and len(doc_a["accessors"]) == len(doc_b["accessors"])
+    for i, accessor in enumerate(doc_a["accessors"]):
+        if accessor["componentType"] == 5126:
+            assert np.allclose(array_a(i), array_b(i), rtol=1e-6, atol=1e-6), i
+    # A frame that cannot be read fails the sequence: one line naming it, exit 2, no file.
+    (frames / "f1.ply").write_text("ply\nformat ascii 1.0\nelement vertex 0\nend_header\n")
+    run = subprocess.run([*dask, "--out-dir", "bad", *common], cwd=tmp_path, env=cluster.env,
+                         capture_output=True, text=True)
+    errors = [line for line in run.stderr.splitlines() if line.startswith("tsplinemm")]
+    assert run.returncode == 2 and len(errors) == 1, run.stderr
+    assert "frame 2 (" in errors[0] and "f1.ply" in errors[0] and not (tmp_path / "bad").exists()

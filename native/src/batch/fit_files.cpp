@@ -203,14 +203,19 @@ void write_face_file(const std::string& path, const model::Model& m, const Eigen
   write_fit_mesh(path, m, rig, head ? &*head : nullptr, face, nullptr, names, "");
 }
 
-nlohmann::json fit_scan_files(const fit::FitProblem& problem, const std::string& scan,
-                              const std::string& landmarks, const fit::FitOptions& options,
-                              const FitFiles& files, model::NameStyle names) {
+fit::FitResult fit_scan_file(const fit::FitProblem& problem, const std::string& scan,
+                             const std::string& landmarks, const fit::FitOptions& options) {
   const io::Mesh mesh = io::read_mesh(scan);
   std::optional<io::Landmarks> marks;
   if (!landmarks.empty()) marks = io::read_landmarks(landmarks);
-  const fit::FitResult result = fit::fit_scan(problem, mesh, marks ? &*marks : nullptr, options);
-  return write_fit_files(*problem.model, result, files, names);
+  return fit::fit_scan(problem, mesh, marks ? &*marks : nullptr, options);
+}
+
+nlohmann::json fit_scan_files(const fit::FitProblem& problem, const std::string& scan,
+                              const std::string& landmarks, const fit::FitOptions& options,
+                              const FitFiles& files, model::NameStyle names) {
+  return write_fit_files(*problem.model, fit_scan_file(problem, scan, landmarks, options), files,
+                         names);
 }
 
 }  // namespace tsplinemm::batch

@@ -4,11 +4,13 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 #include <sstream>
 
 #include "tsplinemm/batch/fit_files.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/io/files.h"
+#include "tsplinemm/io/gltf.h"
 #include "tsplinemm/json/fit_json.h"
 
 namespace tsplinemm::batch {
@@ -124,6 +126,31 @@ nlohmann::json write_sequence_files(const model::Model& m, const std::vector<Bat
     throw;
   }
   return summary;
+}
+
+nlohmann::json join_sequence_files(const fit::FitProblem& problem, const fit::FitOptions& options,
+                                   const std::vector<BatchEntry>& entries,
+                                   const std::vector<fit::FitResult>& frames,
+                                   const fit::SequenceOptions& sequence, const SequenceFiles& files,
+                                   model::NameStyle names) {
+  if (entries.size() != frames.size())
+    throw Error("join_sequence_files: one fitted frame per entry of the list");
+  std::vector<bool> cuts;
+  for (const BatchEntry& e : entries) cuts.push_back(e.cut_before);
+  const fit::SequenceFit joined = fit::join_sequence(problem, options, frames, cuts, sequence);
+  io::make_folder(files.dir);
+  std::optional<fit::HeadRig> rig;
+  if (io::is_glb_path(files.neutral)) rig = fit::make_head_rig(*problem.model);
+  const nlohmann::json summary = write_sequence_files(*problem.model, entries, frames, joined,
+                                                      files, names, rig ? &*rig : nullptr);
+  const long doubtful = std::count_if(frames.begin(), frames.end(), [](const fit::FitResult& r) {
+    return r.report.reliability.doubtful;
+  });
+  return {{"neutral", summary["neutral"]},
+          {"csv", summary["csv"]},
+          {"frames", frames.size()},
+          {"doubtful", doubtful},
+          {"join_ms", joined.join_ms}};
 }
 
 }  // namespace tsplinemm::batch

@@ -308,9 +308,10 @@ std::vector<FitResult> fit_frames(const FitProblem& problem, const std::vector<i
     try {
       std::rethrow_exception(error);
     } catch (const std::exception& e) {
-      const std::string name = error_frame < static_cast<int>(names.size())
-                                   ? " ('" + names[error_frame] + "')"
-                                   : std::string();
+      const std::string name =
+          error_frame < static_cast<int>(names.size()) && !names[error_frame].empty()
+              ? " ('" + names[error_frame] + "')"
+              : std::string();
       throw Error("frame " + std::to_string(error_frame + 1) + name + ": " + e.what());
     }
   }

@@ -100,4 +100,11 @@ void write_file_atomically(const std::string& path, const std::string& bytes) {
   }
 }
 
+void make_folder(const std::string& dir) {
+  std::error_code failed_to_create;
+  fs::create_directories(dir, failed_to_create);
+  if (failed_to_create)
+    throw Error("cannot create the output folder '" + dir + "': " + failed_to_create.message());
+}
+
 }  // namespace tsplinemm::io

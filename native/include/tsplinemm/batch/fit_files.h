@@ -59,6 +59,11 @@ void write_face_file(const std::string& path, const model::Model& model,
                      const Eigen::MatrixX3d& face, const registration::Similarity& model_to_scan,
                      const fit::HeadRig* rig, model::NameStyle names);
 
+/// Reads a scan file (and its landmark file, when not empty) and fits it with `problem`.
+/// @throws tsplinemm::Error when the scan cannot be read or fitted.
+fit::FitResult fit_scan_file(const fit::FitProblem& problem, const std::string& scan,
+                             const std::string& landmarks, const fit::FitOptions& options);
+
 /// One scan of a batch: reads the scan (and its landmark file, when not empty), fits it with
 /// `problem` (its model) and writes its files as write_fit_files does.
 /// @throws tsplinemm::Error when the scan cannot be read or fitted, or a file written.

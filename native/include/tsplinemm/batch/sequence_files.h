@@ -49,4 +49,16 @@ nlohmann::json write_sequence_files(const model::Model& model,
                                     const fit::SequenceFit& sequence, const SequenceFiles& files,
                                     model::NameStyle names, const fit::HeadRig* rig = nullptr);
 
+/// fit-sequence once its frames are fitted (fit::fit_frames here, or each elsewhere: the Dask
+/// entry): joins them (fit::join_sequence, a cut before each entry that has one), makes the
+/// output folder and writes the files (write_sequence_files; a .glb neutral with the model's
+/// head rig). Returns fit-sequence's line without its times of the whole run: neutral, csv,
+/// frames, doubtful, join_ms.
+/// @throws tsplinemm::Error when the frames cannot be joined or a file written (none is left)
+nlohmann::json join_sequence_files(const fit::FitProblem& problem, const fit::FitOptions& options,
+                                   const std::vector<BatchEntry>& entries,
+                                   const std::vector<fit::FitResult>& frames,
+                                   const fit::SequenceOptions& sequence, const SequenceFiles& files,
+                                   model::NameStyle names);
+
 }  // namespace tsplinemm::batch

@@ -75,7 +75,7 @@ SequenceFit join_sequence(const FitProblem& problem, const FitOptions& options,
 
 /// Fits the frames alone, `jobs` at a time (each with its share of the cores), with `options`;
 /// options.progress hears the sequence's stage and fraction (returning false cancels: Cancelled).
-/// @param names  how to name each frame in an error ("frame 3 ('scan.obj'): ...")
+/// @param names  how to name each frame in an error ("frame 3 ('scan.obj'): ..."; empty: by number)
 /// @throws Error naming the first frame that cannot be fitted, Cancelled when asked to stop
 std::vector<FitResult> fit_frames(const FitProblem& problem, const std::vector<io::Mesh>& scans,
                                   const std::vector<const io::Landmarks*>& landmarks,

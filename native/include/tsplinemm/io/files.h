@@ -35,4 +35,8 @@ void remove_written(const std::string& path);
 /// @param bytes the complete file contents.
 void write_file_atomically(const std::string& path, const std::string& bytes);
 
+/// Creates the output folder `dir` and its parents (nothing when it exists).
+/// @throws tsplinemm::Error naming the folder when it cannot be created.
+void make_folder(const std::string& dir);
+
 }  // namespace tsplinemm::io
