@@ -88,9 +88,9 @@ class FitJob:
     """One fit (run_fit with the kwargs of fit_arguments, or call(fitter, kwargs, progress) doing
     another native fit) with progress and cancellation."""
 
-    def __init__(self, fitter, call=run_fit, **kwargs):
+    def __init__(self, fitter, call=None, **kwargs):
         self.fitter = fitter
-        self.call = call
+        self.call = call  # None: run_fit (looked up when the job runs)
         self.kwargs = kwargs
         self.stage = "starting"
         self.fraction = 0.0
@@ -119,7 +119,7 @@ class FitJob:
             self.error = "another fit is running; wait for it or cancel it (Esc)"
             return
         try:
-            self.result = self.call(self.fitter, self.kwargs, self._progress)
+            self.result = (self.call or run_fit)(self.fitter, self.kwargs, self._progress)
         except tsm.FitCancelled:
             self.cancelled = True
         except Exception as e:  # ValueError for bad scans/landmarks; anything else is reported too

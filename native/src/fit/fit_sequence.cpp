@@ -60,16 +60,29 @@ Eigen::VectorXd part(const Eigen::VectorXd& v, const std::vector<int>& rows) {
   return out;
 }
 
+// u_e(i) (N_ex x control points): how far expression mode e moves control point i, of the most
+// it moves any point.
+Eigen::MatrixXd expression_reach(const model::Model& model) {
+  const Eigen::Index n = model.control_points();
+  Eigen::MatrixXd reach(model.expression_modes(), n);
+  for (int e = 0; e < model.expression_modes(); ++e) {
+    for (Eigen::Index i = 0; i < n; ++i)
+      reach(e, i) = model.expression_basis.block<3, 1>(3 * i, e).norm();
+    reach.row(e) /= std::max(1e-12, reach.row(e).maxCoeff());
+  }
+  return reach;
+}
+
 // Per control point and coordinate, the weighted median over the frames (the value where the
-// frames' weight below and above it balance).
+// frames' weight below and above it balance; weights: frames x control points).
 Eigen::MatrixX3d weighted_median(const std::vector<Eigen::MatrixX3d>& frames,
-                                 const Eigen::VectorXd& weights) {
+                                 const Eigen::MatrixXd& weights) {
   Eigen::MatrixX3d out(frames[0].rows(), 3);
   std::vector<std::pair<double, double>> values(frames.size());
-  const double half = 0.5 * weights.sum();
   for (Eigen::Index i = 0; i < out.rows(); ++i)
     for (int c = 0; c < 3; ++c) {
-      for (size_t f = 0; f < frames.size(); ++f) values[f] = {frames[f](i, c), weights(f)};
+      const double half = 0.5 * weights.col(i).sum();
+      for (size_t f = 0; f < frames.size(); ++f) values[f] = {frames[f](i, c), weights(f, i)};
       std::sort(values.begin(), values.end());
       double below = 0;
       size_t k = 0;
@@ -181,6 +194,7 @@ SequenceFit join_sequence(const FitProblem& problem, const FitOptions& options,
       beta[f].segment(g * n_ex, n_ex) = frames[f].expression.col(problem.group_unit[g]);
   }
 
+  const Eigen::MatrixXd reach = expression_reach(model);
   Eigen::MatrixX3d neutral;
   std::vector<Eigen::MatrixX3d> targets(count), expression_offset(count);
   for (int pass = 0; pass < 2; ++pass) {
@@ -241,9 +255,11 @@ SequenceFit join_sequence(const FitProblem& problem, const FitOptions& options,
       out.frames[f].weights = expression_weights(model, sol.expression);
     }
     // Frames nearer neutral leave less of their expression in their neutral (the separation
-    // under-reads a weight more the stronger it is): each counts 1 / (0.1 + Σ_e w_e).
-    Eigen::VectorXd trust(count);
-    for (int f = 0; f < count; ++f) trust(f) = 1.0 / (0.1 + out.frames[f].weights.sum());
+    // under-reads a weight more the stronger it is), and only where that expression moves the
+    // face: frame f counts 1 / (0.1 + Σ_e w_f,e u_e(i)) at control point i.
+    Eigen::MatrixXd trust(count, reach.cols());
+    for (int f = 0; f < count; ++f)
+      trust.row(f) = (0.1 + (out.frames[f].weights.transpose() * reach).array()).inverse().matrix();
     neutral = weighted_median(neutral_of, trust);
   }
   // The details: ξ_id shared, each frame's ξ_ex what is left of its fit.

@@ -58,9 +58,11 @@ struct SequenceFit {
 ///    summed over the frames, their β fixed), then one Gauss–Seidel sweep over the frames:
 ///    (A_ββ + d_f s) β_f = b_βf - A_βα α + s Σ_n β_n over the d_f neighbours n of frame f in its
 ///    shot (none across a cut), β held >= 0 as the separation holds it;
-/// 3. the neutral face: per control point the weighted median over the frames of
-///    P_f - Σ β_f P_ex - ξ_ex,f, frame f weighted 1 / (0.1 + Σ_e w_f,e) (robust to an expression
-///    the model lacks in fewer than half of the frames; frames nearer neutral count more);
+/// 3. the neutral face: per control point i the weighted median over the frames of
+///    P_f - Σ β_f P_ex - ξ_ex,f, frame f weighted 1 / (0.1 + Σ_e w_f,e u_e(i)), u_e(i) how far
+///    mode e moves point i of the most it moves any (robust to an expression the model lacks in
+///    fewer than half of the frames; frames nearer neutral where their expressions move the face
+///    count more);
 /// 4. once more from 1 with every frame re-posed: π_f from its fit onto the neutral + its
 ///    expression (robustly);
 /// then ξ_id = the neutral - the identity part, and frame f's ξ_ex = P_f - Σ β_f P_ex - the
