@@ -157,3 +157,26 @@ def test_cli_reads_a_folder_of_frames(tsm, cli, small_model, frames, tmp_path):
     summary = json.loads((tmp_path / "o" / "weights.json").read_text())
     assert [Path(f["scan"]).name for f in summary["frames"]] == ["b0.ply", "b1.ply"]
     assert all(f["converged"] for f in summary["frames"])
+
+
+def test_frames_fitted_apart_and_joined_equal_the_sequence(tsm, fitter, frames, tmp_path):
+    """fit_sequence's two halves (what the Dask entry maps and joins): fit_frame per scan file,
+    its FrameFit through pickle, then join_sequence."""
+    import pickle
+
+    files = []
+    for k, f in enumerate(frames[:2]):
+        tsm.write_ply(str(tmp_path / f"f{k}.ply"), tsm.Mesh(f["vertices"], f["faces"]))
+        tsm.write_landmarks(str(tmp_path / f"f{k}.lm"), f["landmark_indices"], f["landmark_positions"])
+        files.append((str(tmp_path / f"f{k}.ply"), str(tmp_path / f"f{k}.lm")))
+    apart = [pickle.loads(pickle.dumps(fitter.fit_frame(scan, marks))) for scan, marks in files]
+    joined = fitter.join_sequence(apart, smooth=0.2)
+    read = [dict(vertices=tsm.read_mesh(s).vertices, faces=tsm.read_mesh(s).faces,
+                 landmark_indices=tsm.read_landmarks(m).indices, landmark_positions=tsm.read_landmarks(m).positions)
+            for s, m in files]
+    whole = fitter.fit_sequence(read, smooth=0.2)
+    assert np.allclose(joined["neutral"], whole["neutral"], rtol=0, atol=1e-9)
+    for a, b in zip(joined["frames"], whole["frames"]):
+        assert np.allclose(a["expression_weights"], b["expression_weights"], rtol=0, atol=1e-9)
+        assert np.allclose(a["model_to_scan"], b["model_to_scan"], rtol=0, atol=1e-9)
+    assert apart[0].converged == whole["frames"][0]["converged"] and apart[0].mean_distance > 0
