@@ -8,6 +8,8 @@ keys an engine has no use for (Scan, the Mean / Identity / Expression parts), th
 and the drivers, and are removed afterwards. The file is written next to its destination and
 renamed into place, so a failed export leaves no partial file.
 """
+import contextlib
+import operator
 import os
 
 import bpy
@@ -19,10 +21,10 @@ from .model_cache import FaceError
 
 FORMATS = {"GLB": ".glb", "FBX": ".fbx"}
 _NOT_FOR_ENGINES = (shape_keys.SCAN, *shape_keys.PARTS)
-# A key's offset below this fraction of the mesh's size (1.5 µm on a 30 cm head) is written as no
-# offset: the expression subspace's least-squares residue, which no engine can show. FBX then
-# stores only the moved vertices (a third fewer, the file a third smaller), and Blender's FBX
-# exporter, which tests each vertex of each key in Python, takes its fast path for the rest.
+# In an FBX, a key's offset below this fraction of the mesh's size (1.5 µm on a 30 cm head) is
+# written as no offset: the expression subspace's least-squares residue, which no engine can show.
+# FBX stores only a key's moved vertices (a third fewer, the file a third smaller), and Blender's
+# FBX exporter, which tests each vertex of each key in Python, takes its fast path for the rest.
 NEGLIGIBLE_OFFSET = 5e-6
 
 
@@ -53,7 +55,7 @@ def export_for_engines(face, path, file_format="GLB", animation=False, key_norma
     selection = (list(bpy.context.selected_objects), bpy.context.view_layer.objects.active)
     try:
         with face_data.suspended():
-            copies = _engine_copies(originals, renamed, animation)
+            copies = _engine_copies(originals, renamed, animation, file_format)
             _write(copies, temporary, file_format, animation, key_normals)
         os.replace(temporary, path)
     except (RuntimeError, OSError) as e:
@@ -73,7 +75,7 @@ def _key_names_of(objects):
             if o.data.shape_keys is not None else [] for o in objects]
 
 
-def _engine_copies(originals, renamed, animation):
+def _engine_copies(originals, renamed, animation, file_format):
     """Copies of the objects for an engine, linked to the scene and named like the originals."""
     collection = bpy.context.scene.collection
     copies = []
@@ -102,7 +104,8 @@ def _engine_copies(originals, renamed, animation):
             if not animation:
                 for block in keys.key_blocks:
                     block.value = 0.0  # the engine's neutral: the identity
-            _drop_negligible_offsets(mesh)
+            if file_format == "FBX":  # glTF stores every vertex of a target: nothing to gain
+                _drop_negligible_offsets(mesh)
     for copy, obj in zip(copies[1:], originals[1:]):
         copy.parent = copies[0]
         copy.matrix_parent_inverse = obj.matrix_parent_inverse.copy()
@@ -125,6 +128,29 @@ def _drop_negligible_offsets(mesh):
             block.data.foreach_set("co", key.reshape(-1))
 
 
+@contextlib.contextmanager
+def _exact_key_comparison():
+    """While Blender's FBX exporter runs: its test of whether a key moves a vertex (a Python
+    function called for every vertex of every key) as plain equality. The copies' keys hold their
+    rest position exactly wherever they move less than NEGLIGIBLE_OFFSET × the size, which is more
+    than the exporter's own tolerance (1e-6 of the coordinate) for coordinates within 5 sizes of
+    the origin: the same vertices are written, a quarter faster. Without that function (another
+    Blender), the exporter runs as it is."""
+    try:
+        from io_scene_fbx import export_fbx_bin
+    except ImportError:
+        export_fbx_bin = None
+    original = getattr(export_fbx_bin, "similar_values_iter", None)
+    if original is None:
+        yield
+        return
+    export_fbx_bin.similar_values_iter = operator.eq
+    try:
+        yield
+    finally:
+        export_fbx_bin.similar_values_iter = original
+
+
 def _write(copies, path, file_format, animation, key_normals):
     for obj in bpy.context.view_layer.objects:
         obj.select_set(False)
@@ -137,10 +163,11 @@ def _write(copies, path, file_format, animation, key_normals):
             export_texcoords=True, export_normals=True, export_colors=False, export_materials="EXPORT",
             export_morph=True, export_morph_normal=key_normals, export_animations=animation, export_yup=True)
     else:
-        result = bpy.ops.export_scene.fbx(
-            filepath=path, check_existing=False, use_selection=True, object_types={"MESH"},
-            use_mesh_modifiers=False, mesh_smooth_type="FACE", add_leaf_bones=False, bake_anim=animation,
-            path_mode="AUTO")
+        with _exact_key_comparison():
+            result = bpy.ops.export_scene.fbx(
+                filepath=path, check_existing=False, use_selection=True, object_types={"MESH"},
+                use_mesh_modifiers=False, mesh_smooth_type="FACE", add_leaf_bones=False, bake_anim=animation,
+                path_mode="AUTO")
     if "FINISHED" not in result or not os.path.exists(path):
         raise RuntimeError(f"Blender's {file_format} exporter did not write the file")
 
