@@ -2,7 +2,8 @@
 fitted to it (with its control cage) and its error heat map (docs/images/fit.png), a few of the
 fitted face's shape keys (docs/images/shape_keys.png), and the whole head around it with its
 default materials: neutral, jawOpen with a smile, a half blink looking left, and a frame of a
-played-back ARKit capture (docs/images/whole_head.png).
+played-back ARKit capture (docs/images/whole_head.png), and the eyes close up looking left, right,
+up and down (docs/images/eyes.png).
 
     blender -b --factory-startup --python scripts/render_docs.py -- \
         [--model out/model.tsmm] [--out docs/images] [--tile 256] [--samples 32]
@@ -41,6 +42,13 @@ HEAD_TILES = [
     ("head_jaw_smile", "jawOpen + smile", {"jawOpen": 0.55, "mouthSmileLeft": 0.8, "mouthSmileRight": 0.8}),
     ("head_blink_look", "half blink, looking left", {"eyeBlinkLeft": 0.45, "eyeBlinkRight": 0.45,
                                                      "eyeLookOutLeft": 0.9, "eyeLookInRight": 0.9}),
+]
+# The eyes close up (docs/images/eyes.png): the gaze keys at 1, both eyes the same way.
+EYE_TILES = [
+    ("eyes_left", "looking left", {"eyeLookOutLeft": 1.0, "eyeLookInRight": 1.0}),
+    ("eyes_right", "looking right", {"eyeLookInLeft": 1.0, "eyeLookOutRight": 1.0}),
+    ("eyes_up", "looking up", {"eyeLookUpLeft": 1.0, "eyeLookUpRight": 1.0}),
+    ("eyes_down", "looking down", {"eyeLookDownLeft": 1.0, "eyeLookDownRight": 1.0}),
 ]
 CAPTURE_FRAME = 40  # the frame of the generated capture shown in the last whole-head tile
 KEY_TILES = [
@@ -310,6 +318,38 @@ def main():
     scene.frame_set(CAPTURE_FRAME)
     tiles.append(render_tile(scene, os.path.join(tmp, "head_capture.png"), [face, head]))
     save_grid(tiles, 4, os.path.join(args.out, "whole_head.png"))
+
+    # 4. The eyes close up, from the front: each pair of gaze keys at 1 turns the eyeballs.
+    for k in keys:
+        k.value = 0.0
+    scene.frame_set(1)
+    face.data.shape_keys.animation_data_clear()  # the capture's keyframes would hold the keys
+    balls = evaluated_points(head)[part_vertices(head, "eyeball_left") | part_vertices(head, "eyeball_right")]
+    low, high = balls.min(axis=0), balls.max(axis=0)
+    pad = np.array([0.35, 0.0, 0.9]) * (high - low)
+    box = np.array([[x, y, z] for x in (low[0] - pad[0], high[0] + pad[0]) for y in (low[1], high[1])
+                    for z in (low[2] - pad[2], high[2] + pad[2])])
+    eye_w = args.tile * 3 // 4
+    eye_h = int(round(eye_w * 0.45))
+    scene.render.resolution_x, scene.render.resolution_y = 2 * eye_w, 2 * eye_h
+    frame_camera(scene, box, eye_w / eye_h, turn_deg=0.0, margin=1.0)
+    tiles = [render_keys(scene, tmp, name, keys, values, [face, head]) for name, _caption, values in EYE_TILES]
+    save_grid(tiles, 2, os.path.join(args.out, "eyes.png"))
+
+
+def part_vertices(obj, part):
+    """(V,) bool: the vertices of the head's polygons in material slot 'TSM <part>'."""
+    mesh = obj.data
+    slot = [m.name if m else "" for m in mesh.materials].index("TSM " + part)
+    material = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("material_index", material)
+    sizes = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    corners = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("vertex_index", corners)
+    out = np.zeros(len(mesh.vertices), bool)
+    out[corners[np.repeat(material == slot, sizes)]] = True
+    return out
 
 
 def render_keys(scene, tmp, name, keys, values, visible):
