@@ -1,5 +1,6 @@
 """Operators (tsplinemm.*). Every operator works non-interactively through execute(); Fit Scan and
 Fit Sequence are modal (worker thread, progress bar, Esc) only when invoked from the UI."""
+import functools
 import math
 import time
 
@@ -13,6 +14,19 @@ from mathutils import Matrix, Vector
 from . import (capture, engine_export, face_actions, face_data, face_sync, fitting, head, landmarks, mesh_data,
                key_transfer, model_cache, native, sequence_fit, texture_bake)
 from .model_cache import FaceError
+
+
+def _reports_errors(method):
+    """An operator method whose FaceError (or a native module that cannot load) becomes the
+    operator's one-line error report and CANCELLED, with nothing changed."""
+    @functools.wraps(method)
+    def run(self, context):  # (self, context) exactly: Blender checks an operator method's arity
+        try:
+            return method(self, context)
+        except (FaceError, native.NativeUnavailable) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+    return run
 
 
 def _object_mode(cls, context):
@@ -133,6 +147,7 @@ class TSPLINEMM_OT_add_face(bpy.types.Operator):
     def poll(cls, context):
         return _object_mode(cls, context)
 
+    @_reports_errors
     def execute(self, context):
         if not native.available():
             self.report({"ERROR"}, native.error())
@@ -141,19 +156,15 @@ class TSPLINEMM_OT_add_face(bpy.types.Operator):
         scan = (context.active_object if context.active_object in scans else scans[0]) \
             if self.on_scan and scans else None
         placed = ""
-        try:
-            entry = model_cache.get_model(model_cache.resolve_model_path(self.model_path))
-            if scan is not None:
-                matrix, placed = face_actions.placement_on_scan(entry, scan, context.evaluated_depsgraph_get())
-            else:
-                matrix = Matrix.Translation(context.scene.cursor.location)
-                if self.z_up:
-                    matrix = matrix @ Matrix.Rotation(math.pi / 2, 4, "X")
-                matrix = matrix @ Matrix.Scale(self.scale, 4)
-            face = face_actions.create_face(context, self.model_path, matrix, whole_head=self.whole_head)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        entry = model_cache.get_model(model_cache.resolve_model_path(self.model_path))
+        if scan is not None:
+            matrix, placed = face_actions.placement_on_scan(entry, scan, context.evaluated_depsgraph_get())
+        else:
+            matrix = Matrix.Translation(context.scene.cursor.location)
+            if self.z_up:
+                matrix = matrix @ Matrix.Rotation(math.pi / 2, 4, "X")
+            matrix = matrix @ Matrix.Scale(self.scale, 4)
+        face = face_actions.create_face(context, self.model_path, matrix, whole_head=self.whole_head)
         for obj in context.selected_objects:
             obj.select_set(obj == scan)  # the scan stays selected for the next step
         face.select_set(True)
@@ -209,18 +220,15 @@ class TSPLINEMM_OT_show_influence(bpy.types.Operator):
             return False
         return True
 
+    @_reports_errors
     def execute(self, context):
         cage = context.active_object
         face = face_data.owner_face(cage)
-        try:
-            entry, _ = face_data.check_face(face)
-            selected = face_actions.selected_control_points(cage)
-            if len(selected) != entry.n or not selected.any():
-                raise FaceError("select one or more control points of the cage first")
-            moved = face_actions.show_influence(face, entry, selected)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        entry, _ = face_data.check_face(face)
+        selected = face_actions.selected_control_points(cage)
+        if len(selected) != entry.n or not selected.any():
+            raise FaceError("select one or more control points of the cage first")
+        moved = face_actions.show_influence(face, entry, selected)
         space = context.space_data
         if space is not None and space.type == "VIEW_3D" and space.shading.type == "SOLID":
             space.shading.color_type = "VERTEX"  # Viewport Shading > Attribute
@@ -255,14 +263,11 @@ class TSPLINEMM_OT_pull_surface(bpy.types.Operator):
         face_sync.sync(face, full_keys=bpy.app.background)
         return len(indices)
 
+    @_reports_errors
     def execute(self, context):
         face = face_data.active_face(context)
-        try:
-            entry, cage = face_data.check_face(face)
-            moved = self._pull(face, entry, cage, mesh_data.coords(cage.data))
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        entry, cage = face_data.check_face(face)
+        moved = self._pull(face, entry, cage, mesh_data.coords(cage.data))
         self.report({"INFO"}, f"surface vertex {self.vertex} moved by {moved} control points")
         return {"FINISHED"}
 
@@ -354,18 +359,15 @@ class TSPLINEMM_OT_reset_coefficients(bpy.types.Operator):
     def poll(cls, context):
         return _face_poll(cls, context)
 
+    @_reports_errors
     def execute(self, context):
         face = face_data.active_face(context)
         pg = face.tsplinemm
-        try:
-            face_data.check_face(face)
-            face_actions.set_coefficients(
-                face,
-                np.zeros((len(pg.identity), 9)) if self.which in {"ALL", "IDENTITY"} else None,
-                np.zeros((len(pg.expression), 9)) if self.which in {"ALL", "EXPRESSION"} else None)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        face_data.check_face(face)
+        face_actions.set_coefficients(
+            face,
+            np.zeros((len(pg.identity), 9)) if self.which in {"ALL", "IDENTITY"} else None,
+            np.zeros((len(pg.expression), 9)) if self.which in {"ALL", "EXPRESSION"} else None)
         return {"FINISHED"}
 
 
@@ -376,12 +378,9 @@ class _FitRun:
 
     # -- non-interactive ------------------------------------------------------------------
 
+    @_reports_errors
     def execute(self, context):
-        try:
-            job = self._prepare(context)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        job = self._prepare(context)
         wm = context.window_manager
         wm.progress_begin(0, 100)
         job.on_progress = lambda stage, fraction: wm.progress_update(int(100 * fraction))
@@ -398,12 +397,9 @@ class _FitRun:
             return self.execute(context)
         return self._start_modal(context)
 
+    @_reports_errors
     def _start_modal(self, context):
-        try:
-            self._job = self._prepare(context)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        self._job = self._prepare(context)
         wm = context.window_manager
         self._job.start()
         self._timer = wm.event_timer_add(0.1, window=context.window)
@@ -623,14 +619,11 @@ class TSPLINEMM_OT_export_shape_keys(bpy.types.Operator):
     def poll(cls, context):
         return _face_poll(cls, context)
 
+    @_reports_errors
     def execute(self, context):
         face = face_data.active_face(context)
-        try:
-            count = face_actions.export_shape_keys(face, self.parts, self.overwrite_edited,
-                                                 1.0 if self.keep_scan_shape else 0.0)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        count = face_actions.export_shape_keys(face, self.parts, self.overwrite_edited,
+                                             1.0 if self.keep_scan_shape else 0.0)
         total = len(face.data.shape_keys.key_blocks)
         self.report({"INFO"}, f"'{face.name}': {count} derived shape keys" +
                     (f" ({total - count} of your own kept)" if total > count else ""))
@@ -652,13 +645,10 @@ class TSPLINEMM_OT_remove_shape_keys(bpy.types.Operator):
             return False
         return True
 
+    @_reports_errors
     def execute(self, context):
         face = face_data.active_face(context)
-        try:
-            removed = face_actions.remove_shape_keys(face)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        removed = face_actions.remove_shape_keys(face)
         self.report({"INFO"}, f"'{face.name}': removed {removed} shape keys")
         return {"FINISHED"}
 
@@ -691,15 +681,12 @@ class TSPLINEMM_OT_export_for_engines(_OnFace, bpy.types.Operator, ExportHelper)
         self.filename_ext = wanted
         return ExportHelper.check(self, context)
 
+    @_reports_errors
     def execute(self, context):
         face = face_data.active_face(context)
         start = time.perf_counter()
-        try:
-            objects, counts = engine_export.export_for_engines(face, self.filepath, self.file_format, self.animation,
-                                                               self.key_normals)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        objects, counts = engine_export.export_for_engines(face, self.filepath, self.file_format, self.animation,
+                                                           self.key_normals)
         self.report({"INFO"}, f"'{face.name}': {objects} object(s), {max(counts, default=0)} keys, written to "
                               f"{bpy.path.basename(self.filepath)} in {time.perf_counter() - start:.1f} s")
         return {"FINISHED"}
@@ -802,14 +789,11 @@ class TSPLINEMM_OT_transfer_shape_keys(bpy.types.Operator):
     def poll(cls, context):
         return _scan_poll(cls, context)
 
+    @_reports_errors
     def execute(self, context):
         face = face_data.active_face(context)
-        try:
-            target = _find_scan(context, face, self.target_name)
-            count, report = key_transfer.transfer(face, target, self.follow)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        target = _find_scan(context, face, self.target_name)
+        count, report = key_transfer.transfer(face, target, self.follow)
         self.report({"INFO"}, f"'{target.name}': {count} keys from '{face.name}', "
                               f"{100 * report['bound_fraction']:.0f} % of its vertices follow the face")
         return {"FINISHED"}
@@ -823,13 +807,10 @@ class TSPLINEMM_OT_add_head(_OnFace, bpy.types.Operator):
     bl_label = "Add Whole Head"
     bl_options = {"REGISTER", "UNDO"}
 
+    @_reports_errors
     def execute(self, context):
         face = face_data.active_face(context)
-        try:
-            obj = face_actions.add_head(face)
-        except (FaceError, native.NativeUnavailable) as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        obj = face_actions.add_head(face)
         self.report({"INFO"}, f"'{face.name}': head '{obj.name}' ({len(obj.data.vertices)} vertices)")
         return {"FINISHED"}
 
