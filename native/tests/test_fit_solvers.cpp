@@ -160,12 +160,18 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
   return {flat(m.mean) + masked * x, flat(m.mean) + masked * x_id};
 }
 
-TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndOptions) {
+// small_model(4, 3, 1) with mode names and template ids, as a model file stores them.
+model::Model named_small_model() {
   model::Model m = small_model(4, 3, 1);
   m.identity_names = {"i0", "i1", "i2", "i3"};
   m.expression_names = {"e0", "e1", "e2"};
   m.template_vertex_ids =
       Eigen::VectorXi::LinSpaced(m.template_vertices(), 0, m.template_vertices() - 1);
+  return m;
+}
+
+TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndOptions) {
+  model::Model m = named_small_model();
   const fit::FitProblem computed = fit::make_fit_problem(m);
   fit::store_operators(m, computed);
   // Through the file, bit for bit; a set-up reads them (marked here: a read value comes out).
@@ -196,11 +202,7 @@ TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndO
 }
 
 TEST(FitProblem, StoredSeparatorFactorSeparatesAsAComputedOneAndOnlyForItsOptions) {
-  model::Model m = small_model(4, 3, 1);
-  m.identity_names = {"i0", "i1", "i2", "i3"};
-  m.expression_names = {"e0", "e1", "e2"};
-  m.template_vertex_ids =
-      Eigen::VectorXi::LinSpaced(m.template_vertices(), 0, m.template_vertices() - 1);
+  model::Model m = named_small_model();
   const fit::FitProblem computed = fit::make_fit_problem(m);
   fit::store_operators(m, computed);
   const model::Model back = model::parse_model(model::serialise_model(m));
