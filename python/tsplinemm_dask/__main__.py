@@ -65,14 +65,19 @@ def main(argv=None):
                  "put the build folder on PYTHONPATH")
     from distributed import Client
 
-    from .batch import run_batch
-    from .sequence import run_sequence
+    from .batch import check_batch, run_batch
+    from .sequence import check_sequence, run_sequence
 
     if not (a.smooth >= 0 and a.fps > 0):
         print("tsplinemm_dask: error: --smooth must be at least 0 and --fps positive", file=sys.stderr)
         return 2
     try:
         options = _tsplinemm.command_line_options(a.options, flags(a)).to_dict()
+        # Bad input is refused before the scheduler is asked (no cluster needed to say so).
+        if a.sequence:
+            check_sequence(a.model, a.list, a.out_dir, a.neutral, a.frames_out)
+        else:
+            check_batch(a.model, a.list, a.out_dir, a.write_landmarks)
         with Client(a.scheduler, timeout=a.timeout) as client:
             if a.sequence:
                 line = run_sequence(client, a.model, a.list, a.out_dir, options, smooth=a.smooth,

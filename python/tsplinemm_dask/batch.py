@@ -30,6 +30,21 @@ def list_inputs(model, listing, entries):
     return inputs + [("the scan file", e[0]) for e in entries] + [("the landmark file", e[1]) for e in entries]
 
 
+def check_batch(model, listing, out_dir, write_landmarks=False):
+    """The entries of a fit-batch list, after refusing a bad list, a missing model or an output
+    that is an input (ValueError, one line): what can be checked before the cluster is asked."""
+    import _tsplinemm
+
+    entries = _tsplinemm.read_batch_list(listing)
+    inputs = list_inputs(model, listing, entries)
+    if os.path.isdir(out_dir):
+        names = [_tsplinemm.BATCH_SUMMARY]
+        for _, _, stem in entries:
+            names += _tsplinemm.batch_outputs(stem, write_landmarks)
+        check_outputs(names, out_dir, inputs)
+    return entries
+
+
 def run_batch(client, model, listing, out_dir, options, method="tsmm-ref", names="arkit",
               write_landmarks=False, out=sys.stdout, err=sys.stderr):
     """Fits every scan of `listing` on the cluster of `client` (a distributed.Client) and writes
@@ -40,13 +55,7 @@ def run_batch(client, model, listing, out_dir, options, method="tsmm-ref", names
     from distributed import as_completed
 
     start = time.perf_counter()
-    entries = _tsplinemm.read_batch_list(listing)
-    inputs = list_inputs(model, listing, entries)
-    if os.path.isdir(out_dir):
-        names = [_tsplinemm.BATCH_SUMMARY]
-        for _, _, stem in entries:
-            names += _tsplinemm.batch_outputs(stem, write_landmarks)
-        check_outputs(names, out_dir, inputs)
+    entries = check_batch(model, listing, out_dir, write_landmarks)
     try:
         os.makedirs(out_dir, exist_ok=True)
     except OSError as error:

@@ -9,6 +9,22 @@ from .batch import check_outputs, list_inputs
 from .task import fit_frame
 
 
+def check_sequence(model, listing, out_dir, neutral="neutral.obj", frames_out=False):
+    """The entries of a sequence list or folder, after refusing a bad list, a missing model, a
+    --neutral with a folder or an output that is an input (ValueError, one line): what can be
+    checked before the cluster is asked."""
+    import _tsplinemm
+
+    entries = _tsplinemm.read_sequence_list(listing)
+    if os.path.dirname(neutral):
+        raise ValueError(f"--neutral '{neutral}' is a file name in --out-dir, not a path")
+    outputs = _tsplinemm.sequence_outputs(listing, neutral, frames_out)
+    inputs = list_inputs(model, listing, entries)
+    if os.path.isdir(out_dir):
+        check_outputs(outputs, out_dir, inputs)
+    return entries
+
+
 def run_sequence(client, model, listing, out_dir, options, smooth=0.1, neutral="neutral.obj", fps=30.0,
                  frames_out=False, names="arkit"):
     """Fits the frames of `listing` (a sequence list or folder) on the cluster of `client` and
@@ -18,13 +34,7 @@ def run_sequence(client, model, listing, out_dir, options, smooth=0.1, neutral="
     import _tsplinemm
 
     start = time.perf_counter()
-    entries = _tsplinemm.read_sequence_list(listing)
-    if os.path.dirname(neutral):
-        raise ValueError(f"--neutral '{neutral}' is a file name in --out-dir, not a path")
-    outputs = _tsplinemm.sequence_outputs(listing, neutral, frames_out)
-    inputs = list_inputs(model, listing, entries)
-    if os.path.isdir(out_dir):
-        check_outputs(outputs, out_dir, inputs)
+    entries = check_sequence(model, listing, out_dir, neutral, frames_out)
     # The workers' working folders are their own: they are given absolute paths.
     jobs = [dict(model=os.path.abspath(model), scan=os.path.abspath(scan),
                  landmarks=os.path.abspath(marks) if marks else "", options=options)

@@ -130,14 +130,16 @@ def test_a_task_run_again_for_a_finished_scan_neither_fits_nor_writes(tmp_path):
 
 
 def test_a_bad_list_or_model_is_one_line_and_writes_nothing(small_model, cluster, tmp_path):
+    # Refused before the scheduler is asked: an address nothing listens on would time out.
+    nowhere = "tcp://127.0.0.1:9"
     (tmp_path / "list.txt").write_text("a.ply\n../b/a.ply\n")
-    run = subprocess.run([sys.executable, "-m", "tsplinemm_dask", "--scheduler", cluster.address, "--model",
+    run = subprocess.run([sys.executable, "-m", "tsplinemm_dask", "--scheduler", nowhere, "--timeout", "2", "--model",
                           str(small_model[0]), "--list", str(tmp_path / "list.txt"), "--out-dir", str(tmp_path / "out")],
                          env=cluster.env, capture_output=True, text=True)
     assert run.returncode == 2 and run.stderr.startswith("tsplinemm_dask: error:"), run.stderr
     assert "'a.obj' of scan '../b/a.ply' is also an output of line 1" in run.stderr.splitlines()[-1]
     (tmp_path / "list.txt").write_text("a.ply\n")
-    run = subprocess.run([sys.executable, "-m", "tsplinemm_dask", "--scheduler", cluster.address, "--model",
+    run = subprocess.run([sys.executable, "-m", "tsplinemm_dask", "--scheduler", nowhere, "--timeout", "2", "--model",
                           str(tmp_path / "none.tsmm"), "--list", str(tmp_path / "list.txt"), "--out-dir",
                           str(tmp_path / "out")], env=cluster.env, capture_output=True, text=True)
     assert run.returncode == 2 and run.stderr.splitlines()[-1].startswith("tsplinemm_dask: error: cannot read the model")
