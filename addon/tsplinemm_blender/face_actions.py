@@ -213,6 +213,45 @@ def show_influence(face, entry, selected):
     return int(np.count_nonzero(weights > 1e-6))
 
 
+CAGE_UNIT_MASK = "TSplineMM Shape Unit"  # the cage's Mask modifier while one unit is shown
+
+
+def show_cage_unit(face, entry, unit="ALL"):
+    """Shows only the cage's handles of one shape unit ('ALL': every handle): the others are hidden
+    (in Edit Mode neither drawn nor selectable, and deselected) and, in Object Mode, masked from the
+    wire by a Mask modifier on the unit's vertex group. Returns the number of points shown."""
+    cage = face.tsplinemm.cage
+    if cage is None:
+        raise FaceError(f"face '{face.name}' has lost its control cage")
+    if unit != "ALL" and unit not in SHAPE_UNITS:
+        raise FaceError(f"unknown shape unit '{unit}' (one of ALL, {', '.join(SHAPE_UNITS)})")
+    shown = entry.handles.copy()
+    if unit != "ALL":
+        shown &= entry.shape_unit == SHAPE_UNITS.index(unit)
+    editing = cage.mode == "EDIT"
+    if editing:  # the edit mesh has no foreach_set: write the flags to the mesh between two toggles
+        bpy.ops.object.mode_set(mode="OBJECT")
+    mesh = cage.data
+    edge_shown = shown[mesh_data.edges(mesh)].all(axis=1)
+    for items, keep in ((mesh.vertices, shown), (mesh.edges, edge_shown)):
+        items.foreach_set("hide", ~keep)
+        items.foreach_set("select", mesh_data.item_flags(items, "select") & keep)
+    mask = cage.modifiers.get(CAGE_UNIT_MASK)
+    if unit == "ALL":
+        if mask is not None:
+            cage.modifiers.remove(mask)
+    else:
+        if mask is None:
+            mask = cage.modifiers.new(CAGE_UNIT_MASK, "MASK")
+            mask.show_in_editmode = False  # Edit Mode hides by the flags: the edit cage stays plain
+        mask.vertex_group = "SU_" + unit
+    face.tsplinemm.cage_unit = unit
+    mesh.update()
+    if editing:
+        bpy.ops.object.mode_set(mode="EDIT")
+    return int(shown.sum())
+
+
 def heat_colors(distance, maximum):
     """Blue (0) - cyan - green - yellow - red (>= maximum) as (n, 4) linear RGBA."""
     t = np.clip(np.asarray(distance, np.float64) / max(maximum, 1e-30), 0.0, 1.0)

@@ -33,11 +33,16 @@ def world_coords(obj, mesh=None):
     return transform(obj.matrix_world, coords(mesh or obj.data))
 
 
+def item_flags(items, name):
+    """(n,) bool of a flag ('select', 'hide') of mesh.vertices, .edges or .polygons (object-mode data)."""
+    out = np.zeros(len(items), bool)
+    items.foreach_get(name, out)
+    return out
+
+
 def vertex_flags(mesh, name):
     """(n,) bool of a vertex flag ('select', 'hide') of object-mode data."""
-    out = np.zeros(len(mesh.vertices), bool)
-    mesh.vertices.foreach_get(name, out)
-    return out
+    return item_flags(mesh.vertices, name)
 
 
 def triangles(mesh):
@@ -121,7 +126,7 @@ def edit_mode_arrays(obj, attribute_names=(), flag_names=()):
         values.update({name: vertex_flags(mesh, name) for name in flag_names})
         return coords(mesh), values
 
-    plain = obj.data.shape_keys is None and not any(m.show_viewport for m in obj.modifiers)
+    plain = obj.data.shape_keys is None and not any(m.show_viewport and m.show_in_editmode for m in obj.modifiers)
     if plain:
         evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
         mesh = evaluated.to_mesh()

@@ -13,6 +13,7 @@ from mathutils import Matrix, Vector
 
 from . import (capture, engine_export, face_actions, face_data, face_sync, fitting, head, landmarks, mesh_data,
                key_transfer, model_cache, native, sequence_fit, texture_bake)
+from .constants import SHAPE_UNIT_LABELS, SHAPE_UNITS
 from .model_cache import FaceError
 
 
@@ -233,6 +234,43 @@ class TSPLINEMM_OT_show_influence(bpy.types.Operator):
         if space is not None and space.type == "VIEW_3D" and space.shading.type == "SOLID":
             space.shading.color_type = "VERTEX"  # Viewport Shading > Attribute
         self.report({"INFO"}, f"{int(selected.sum())} control points move {moved} surface vertices")
+        return {"FINISHED"}
+
+
+def _unit_items():
+    return [("ALL", "All Shape Units", "Every control point that moves the surface")] + [
+        (unit, f"{unit}: {SHAPE_UNIT_LABELS[unit].capitalize()}",
+         f"Only the control points of shape unit {unit} ({SHAPE_UNIT_LABELS[unit]}): the rest hidden, "
+         "so the points you grab are the ones that shape that region") for unit in SHAPE_UNITS]
+
+
+class TSPLINEMM_OT_show_cage_unit(bpy.types.Operator):
+    """Show the cage of one shape unit only (the T-mesh's points and edges of that region), or all of
+    it again; in Edit Mode the hidden points cannot be selected or moved"""
+    bl_idname = "tsplinemm.show_cage_unit"
+    bl_label = "Show Cage Unit"
+    bl_options = {"REGISTER", "UNDO"}
+
+    unit: EnumProperty(name="Shape Unit", items=_unit_items())
+
+    @classmethod
+    def poll(cls, context):
+        face = face_data.active_face(context)
+        if face is None or face.tsplinemm.cage is None:
+            cls.poll_message_set("Make a T-spline face or its cage active first")
+            return False
+        if context.mode not in {"OBJECT", "EDIT_MESH"} or (
+                context.mode == "EDIT_MESH" and context.active_object != face.tsplinemm.cage):
+            cls.poll_message_set("Use it in Object Mode, or in Edit Mode on the cage")
+            return False
+        return True
+
+    @_reports_errors
+    def execute(self, context):
+        face = face_data.active_face(context)
+        entry, _ = face_data.check_face(face)
+        count = face_actions.show_cage_unit(face, entry, self.unit)
+        self.report({"INFO"}, f"'{face.tsplinemm.cage.name}': {count} control points shown")
         return {"FINISHED"}
 
 
@@ -1050,6 +1088,7 @@ classes = (
     TSPLINEMM_OT_add_face,
     TSPLINEMM_OT_update_surface,
     TSPLINEMM_OT_show_influence,
+    TSPLINEMM_OT_show_cage_unit,
     TSPLINEMM_OT_pull_surface,
     TSPLINEMM_OT_reset_coefficients,
     TSPLINEMM_OT_fit_scan,

@@ -68,6 +68,9 @@ class TSPLINEMM_PT_main(_Panel, bpy.types.Panel):
                 col.label(text=line)
         if pg.cage is not None:
             col.label(text=f"Cage: {pg.cage.name}" + (" (Edit Mode)" if pg.cage.mode == "EDIT" else ""))
+            unit = pg.cage_unit
+            shown = "All Units" if unit in {"", "ALL"} else f"{unit}: {SHAPE_UNIT_LABELS.get(unit, unit).capitalize()}"
+            layout.operator_menu_enum("tsplinemm.show_cage_unit", "unit", text=f"Show: {shown}", icon="MOD_MASK")
             if pg.cage.mode == "EDIT":
                 row = layout.row(align=True)
                 row.operator("tsplinemm.show_influence", icon="MOD_VERTEX_WEIGHT")

@@ -122,6 +122,8 @@ class TSPLINEMM_PG_object(bpy.types.PropertyGroup):
                           description="The scan this face was placed on or fitted to (used when no scan is "
                                       "selected)")
     model_summary: StringProperty(name="Model", default="")
+    cage_unit: StringProperty(name="Cage Shape Unit", default="ALL",
+                              description="The shape unit whose control points the cage shows ('ALL': every handle)")
 
 
 class TSPLINEMM_PG_scene(bpy.types.PropertyGroup):

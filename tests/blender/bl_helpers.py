@@ -226,6 +226,11 @@ class RecordingLayout:
         self.log.append(("text", text if text is not None else op.get_rna_type().name))
         return _OperatorProps(op.get_rna_type())
 
+    def operator_menu_enum(self, idname, prop, text=None, icon="NONE", **kwargs):
+        props = self.operator(idname, text=text, icon=icon)
+        module, name = idname.split(".")
+        assert prop in getattr(getattr(bpy.ops, module), name).get_rna_type().properties, prop
+
     def template_list(self, listtype, list_id, dataptr, propname, active_dataptr, active_propname, **kwargs):
         assert hasattr(bpy.types, listtype), listtype
         assert propname in dataptr.bl_rna.properties and active_propname in active_dataptr.bl_rna.properties

@@ -498,6 +498,7 @@ def test_panels_and_preferences_draw_with_a_face(scan_data):
     assert ("list", "identity") in logs["TSPLINEMM_PT_identity"]
     assert sum(1 for k, v in logs["TSPLINEMM_PT_expression"] if v == "units") == 9  # the SU sliders
     assert ("operator", "tsplinemm.export_shape_keys") in logs["TSPLINEMM_PT_export"]
+    assert ("operator", "tsplinemm.show_cage_unit") in logs["TSPLINEMM_PT_main"]
     # The coefficient list rows.
     log = []
     bpy.types.TSPLINEMM_UL_coefficients.draw_item(None, bpy.context, RecordingLayout(log), face.tsplinemm,

@@ -246,6 +246,42 @@ def test_the_cage_shows_only_points_that_move_the_surface(model, basis):
     assert face.data.color_attributes.active_color.name == "tsm_influence"
 
 
+def test_the_cage_shows_one_shape_unit_at_a_time(model, basis):
+    face, cage, alpha, beta, detail = fitted_like_face(model)
+    units = sub("constants").SHAPE_UNITS
+    handles = ~sub("mesh_data").vertex_flags(cage.data, "hide")
+    nose = np.asarray(model.shape_unit) == units.index("C")
+    select_only(cage)
+    assert bpy.ops.tsplinemm.show_cage_unit(unit="C") == {"FINISHED"}
+    hidden = sub("mesh_data").vertex_flags(cage.data, "hide")
+    np.testing.assert_array_equal(~hidden, handles & nose)
+    edges = sub("mesh_data").edges(cage.data)
+    edge_hidden = sub("mesh_data").item_flags(cage.data.edges, "hide")
+    np.testing.assert_array_equal(edge_hidden, hidden[edges].any(axis=1))
+    # Object Mode draws only the unit's wire: the evaluated cage keeps the nose's points alone.
+    assert len(evaluated_coords(cage)) == int(nose.sum())
+    assert face.tsplinemm.cage_unit == "C"
+    # In Edit Mode only the unit can be selected and moved, and the surface still follows.
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        before = cage_now(cage)
+        bpy.ops.mesh.select_all(action="SELECT")
+        assert bpy.ops.transform.translate(value=world_step(cage, (0.0, 0.0, 0.3))) == {"FINISHED"}
+        bpy.context.view_layer.update()
+        P = assert_follows(model, face, cage, alpha, beta, detail)
+        np.testing.assert_array_equal(np.abs(P - before).max(axis=1) > 1e-6, handles & nose)
+        # Back to every handle without leaving Edit Mode.
+        assert bpy.ops.tsplinemm.show_cage_unit(unit="ALL") == {"FINISHED"}
+        assert cage.mode == "EDIT"
+        np.testing.assert_allclose(assert_follows(model, face, cage, alpha, beta, detail), P, atol=1e-6)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    P0 = coords(cage)
+    np.testing.assert_array_equal(~sub("mesh_data").vertex_flags(cage.data, "hide"), handles)
+    assert sub("face_actions").CAGE_UNIT_MASK not in cage.modifiers
+    assert len(evaluated_coords(cage)) == len(P0)
+
+
 def test_influence_follows_the_selection_when_asked(model, basis):
     face, cage = add_face()
     bpy.context.scene.tsplinemm.show_influence = True
