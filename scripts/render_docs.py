@@ -3,7 +3,8 @@ fitted to it (with its control cage) and its error heat map (docs/images/fit.png
 fitted face's shape keys (docs/images/shape_keys.png), and the whole head around it with its
 default materials: neutral, jawOpen with a smile, a half blink looking left, and a frame of a
 played-back ARKit capture (docs/images/whole_head.png), and the eyes close up looking left, right,
-up and down (docs/images/eyes.png).
+up and down (docs/images/eyes.png), and the control cage whole and per shape unit
+(docs/images/cage_units.png).
 
     blender -b --factory-startup --python scripts/render_docs.py -- \
         [--model out/model.tsmm] [--out docs/images] [--tile 256] [--samples 32]
@@ -50,6 +51,8 @@ EYE_TILES = [
     ("eyes_up", "looking up", {"eyeLookUpLeft": 1.0, "eyeLookUpRight": 1.0}),
     ("eyes_down", "looking down", {"eyeLookDownLeft": 1.0, "eyeLookDownRight": 1.0}),
 ]
+# The cage per shape unit (docs/images/cage_units.png): Show Cage Unit's choice per tile.
+CAGE_TILES = ("ALL", "B2", "C", "E")
 CAPTURE_FRAME = 40  # the frame of the generated capture shown in the last whole-head tile
 KEY_TILES = [
     ("neutral", "Basis (neutral)", {}),
@@ -105,8 +108,8 @@ def set_material(obj, mat):
 
 
 def cage_curve(cage, box, name="cage_lines", radius=0.00012):
-    """The control cage's edges as thin tubes (Cycles renders no bare edges), those with both ends
-    inside box = (low, high) corners: the control points far outside the face are left out."""
+    """The control cage's shown edges as thin tubes (Cycles renders no bare edges), those with both
+    ends inside box = (low, high) corners and not hidden (Show Cage Unit hides the other units)."""
     m = np.array(cage.matrix_world)
     co = np.empty(len(cage.data.vertices) * 3)
     cage.data.vertices.foreach_get("co", co)
@@ -117,7 +120,9 @@ def cage_curve(cage, box, name="cage_lines", radius=0.00012):
     curve.dimensions = "3D"
     curve.bevel_depth = radius
     curve.bevel_resolution = 0
-    inside = np.all((co >= box[0]) & (co <= box[1]), axis=1)
+    hidden = np.zeros(len(cage.data.vertices), bool)
+    cage.data.vertices.foreach_get("hide", hidden)
+    inside = np.all((co >= box[0]) & (co <= box[1]), axis=1) & ~hidden
     for a, b in edges.reshape(-1, 2):
         if not (inside[a] and inside[b]):
             continue
@@ -335,6 +340,29 @@ def main():
     frame_camera(scene, box, eye_w / eye_h, turn_deg=0.0, margin=1.0)
     tiles = [render_keys(scene, tmp, name, keys, values, [face, head]) for name, _caption, values in EYE_TILES]
     save_grid(tiles, 2, os.path.join(args.out, "eyes.png"))
+
+    # 5. The cage as Show Cage Unit shows it: every handle, then the left eye, nose and mouth units,
+    # over the fitted face (the cage is the fit's control points, the Scan key its surface).
+    for k in keys:
+        k.value = 0.0
+    keys["Scan"].value = 1.0
+    bpy.context.view_layer.update()
+    tile_w = args.tile * 3 // 4
+    tile_h = int(round(tile_w * 1.2))
+    scene.render.resolution_x, scene.render.resolution_y = 2 * tile_w, 2 * tile_h
+    frame_camera(scene, face_points, tile_w / tile_h, turn_deg=10.0)
+    set_material(face, skin)
+    pad = 0.05 * np.ptp(face_points, axis=0)
+    box = (face_points.min(axis=0) - pad, face_points.max(axis=0) + pad)
+    tiles = []
+    for unit in CAGE_TILES:
+        bpy.context.view_layer.objects.active = face
+        assert bpy.ops.tsplinemm.show_cage_unit(unit=unit) == {"FINISHED"}
+        lines = cage_curve(face.tsplinemm.cage, box, name=f"cage_{unit}")
+        set_material(lines, cage_mat)
+        tiles.append(render_tile(scene, os.path.join(tmp, f"cage_{unit}.png"), [face, lines]))
+    bpy.ops.tsplinemm.show_cage_unit(unit="ALL")
+    save_grid(tiles, 4, os.path.join(args.out, "cage_units.png"))
 
 
 def part_vertices(obj, part):

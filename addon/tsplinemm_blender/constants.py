@@ -7,9 +7,9 @@ ADDON_DIR = os.path.dirname(os.path.abspath(__file__))
 
 SHAPE_UNITS = ("A", "B1", "B2", "C", "D1", "D2", "E", "F", "G")  # == _tsplinemm.SHAPE_UNIT_NAMES
 SHAPE_UNIT_LABELS = {
-    "A": "forehead", "B1": "left eye", "B2": "right eye", "C": "nose", "D1": "left cheek",
-    "D2": "right cheek", "E": "mouth", "F": "chin", "G": "face contour",
-}
+    "A": "forehead", "B1": "right eye", "B2": "left eye", "C": "nose", "D1": "right cheek",
+    "D2": "left cheek", "E": "mouth", "F": "chin", "G": "face contour",
+}  # the subject's right and left, as ARKit's key names and shape_units.h say
 
 # Point attributes: the fit's expression detail on the cage, the fit's error on the surface.
 EXPRESSION_DETAIL = "tsm_expression_detail"

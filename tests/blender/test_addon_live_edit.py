@@ -280,6 +280,13 @@ def test_the_cage_shows_one_shape_unit_at_a_time(model, basis):
     np.testing.assert_array_equal(~sub("mesh_data").vertex_flags(cage.data, "hide"), handles)
     assert sub("face_actions").CAGE_UNIT_MASK not in cage.modifiers
     assert len(evaluated_coords(cage)) == len(P0)
+    # The menu names each unit by the subject's side: the "left eye" unit holds what eyeBlink_L moves.
+    labels = sub("constants").SHAPE_UNIT_LABELS
+    blink = np.asarray(model.expression_basis)[:, list(model.expression_names).index("eyeBlink_L")]
+    moved = np.bincount(np.asarray(model.shape_unit), weights=np.linalg.norm(blink.reshape(-1, 3), axis=1),
+                        minlength=9)
+    eyes = [k for k, unit in enumerate(units) if labels[unit].endswith(" eye")]
+    assert labels[units[max(eyes, key=lambda k: moved[k])]] == "left eye"
 
 
 def test_influence_follows_the_selection_when_asked(model, basis):
