@@ -124,7 +124,7 @@ def match_columns(capture, key_blocks):
     return drives, missing, unknown
 
 
-def _replace_keyframes(action, data_path, frames, values, group="", index=0):
+def replace_keyframes(action, data_path, frames, values, group="", index=0):
     """Sets an fcurve's keyframes inside [frames[0], frames[-1]] to (frames, values), linear;
     keyframes outside that range stay."""
     old = action.fcurves.find(data_path, index=index)
@@ -144,7 +144,8 @@ def _replace_keyframes(action, data_path, frames, values, group="", index=0):
     curve.update()
 
 
-def _action(id_block, name):
+def action_of(id_block, name):
+    """id_block's action, made (named `name`) when it has none."""
     if id_block.animation_data is None:
         id_block.animation_data_create()
     if id_block.animation_data.action is None:
@@ -242,21 +243,21 @@ def play_capture(face, capture, start_frame=None, head_rotation=False, eye_rotat
     superseded = sorted({c for name in gaze for c in drives.get(name, ())})
     for name, (columns, weights) in gaze.items():
         drives[name], values[name] = columns, weights
-    action = _action(keys, f"{face.name}_capture")
+    action = action_of(keys, f"{face.name}_capture")
     for name, curve in values.items():
-        _replace_keyframes(action, keys.key_blocks[name].path_from_id("value"), frames, curve)
+        replace_keyframes(action, keys.key_blocks[name].path_from_id("value"), frames, curve)
     if head_rotation or eyes:
-        object_action = _action(face, f"{face.name}_capture_head")
+        object_action = action_of(face, f"{face.name}_capture_head")
         if head_rotation:
             eulers, mode = _head_eulers(face, capture)
             face.rotation_mode = mode
             for axis in range(3):
-                _replace_keyframes(object_action, "rotation_euler", frames, eulers[:, axis], "Head", axis)
+                replace_keyframes(object_action, "rotation_euler", frames, eulers[:, axis], "Head", axis)
         if eyes:
             for name in EYES:
                 if name in capture.columns:
                     face[name] = float(capture.columns[name][0])
-                    _replace_keyframes(object_action, f'["{name}"]', frames, capture.columns[name], "Eyes")
+                    replace_keyframes(object_action, f'["{name}"]', frames, capture.columns[name], "Eyes")
     return {"frames": len(frames), "first_frame": float(frames[0]), "last_frame": float(frames[-1]),
             "keys": drives, "missing": missing, "superseded": superseded, "unknown": unknown,
             "head": bool(head_rotation), "eyes": ("rotation" if gaze else "properties") if eyes else ""}

@@ -586,6 +586,10 @@ class TSPLINEMM_OT_fit_sequence(_FitRun, bpy.types.Operator):
     method: EnumProperty(name="Method", items=fitting.METHODS, default="tsmm-ref")
     smooth: FloatProperty(name="Smoothing", default=0.1, min=0.0, max=100.0,
                           description="Weight on the frame-to-frame change of the expressions (0: none)")
+    head_motion: BoolProperty(name="Head Motion", default=True,
+                              description="Keyframe the face's location, rotation and scale on every frame from "
+                                          "its pose in that frame's scan, so the head moves as it did; off: the "
+                                          "face stays in the first frame's pose and only the expressions play")
 
     @classmethod
     def poll(cls, context):
@@ -622,12 +626,14 @@ class TSPLINEMM_OT_fit_sequence(_FitRun, bpy.types.Operator):
             self.report({"ERROR"}, f"Fit failed: {job.error}" if job.error else "the face was deleted during the fit")
             return {"CANCELLED"}
         try:
-            played = sequence_fit.apply(face, job.result, context.scene)
+            played = sequence_fit.apply(face, job.result, context.scene, self.head_motion)
+            entry, _ = face_data.check_face(face)
         except FaceError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         pg = face.tsplinemm
-        pg.fit_summary, pg.fit_converged = sequence_fit.summary(self.method, self.filepath, job.result,
+        pg.fit_summary, pg.fit_converged = sequence_fit.summary(self.method, self.filepath, job.result, entry,
+                                                                context.scene.unit_settings,
                                                                 time.perf_counter() - self._started)
         self.report({"INFO"} if pg.fit_converged else {"WARNING"},
                     f"Fitted: {pg.fit_summary}; {len(played['keys'])} keys keyed on frames "

@@ -25,7 +25,8 @@ def frames_dir(tsm, facekit, tmp_path_factory):
 def scene_state(face):
     scene = bpy.context.scene
     return (fingerprint(face), keys_state(face), face.data.shape_keys is not None and
-            face.data.shape_keys.animation_data is not None, scene.frame_start, scene.frame_end)
+            face.data.shape_keys.animation_data is not None, face.animation_data is not None and
+            face.animation_data.action is not None, scene.frame_start, scene.frame_end)
 
 
 def test_fit_sequence_keys_every_frame_with_the_native_weights(tsm, model, frames_dir):
@@ -62,7 +63,14 @@ def test_fit_sequence_keys_every_frame_with_the_native_weights(tsm, model, frame
         keyed += 1
     assert keyed >= 4 and max(max(f["expressions"].values()) for f in truth["frames"]) > 0.2
     assert (scene.frame_start, scene.frame_end) == (5, 7)
-    assert "3 frames" in face.tsplinemm.fit_summary
+    assert "3 frames" in face.tsplinemm.fit_summary and "% of the eye distance" in face.tsplinemm.fit_summary
+    # Head Motion: on each frame the face stands in that frame's pose in its scan.
+    poses = [np.asarray(f["model_to_scan"]) for f in truth["frames"]]
+    assert max(np.abs(p - poses[0]).max() for p in poses) > 1e-3  # the generated head moves
+    for k, pose in enumerate(poses):
+        scene.frame_set(5 + k)
+        assert np.allclose(np.array(face.matrix_world), pose, atol=1e-4), k
+    scene.frame_set(5)
     # One undo: the face, its keys and the frame range as they were.
     bpy.ops.ed.undo()
     assert scene_state(bpy.data.objects[name]) == before
