@@ -8,7 +8,9 @@ between steps, as it does between an artist's clicks): import the MeshMonk scan 
 OBJ importer, Add T-spline Face on it, Place Landmarks (the UI path: front view, snapping), Fit
 (the modal operator on its worker thread), move a cage vertex in Edit Mode with the transform
 operator and check the surface against a fresh evaluation, Show Influence, Pull Surface Point
-by simulated mouse events (Blender runs with --enable-event-simulate), Export Shape Keys.
+by simulated mouse events (Blender runs with --enable-event-simulate), Export Shape Keys, then
+Fit Sequence through its file browser: once cancelled with Esc while it runs (the scene must be
+unchanged), once to the end (the keys and the head motion keyed on every frame).
 A screenshot of the window after each step goes to DIR; DIR/ui_session.json says how it went.
 """
 import argparse
@@ -32,6 +34,7 @@ ap = argparse.ArgumentParser(prog="ui_session.py")
 ap.add_argument("--out", required=True)
 ap.add_argument("--model", required=True)
 ap.add_argument("--scan", required=True)
+ap.add_argument("--frames", default="", help="a folder of a sequence's frames for Fit Sequence (skipped if empty)")
 args = ap.parse_args(argv)
 os.makedirs(args.out, exist_ok=True)
 result = {"steps": [], "ok": False}
@@ -267,7 +270,105 @@ def export():
     return True
 
 
+def file_browser():
+    """(window, area, region) of the open file browser, or None."""
+    for window in bpy.context.window_manager.windows:
+        for area in window.screen.areas:
+            if area.type == "FILE_BROWSER":
+                return window, area, next(r for r in area.regions if r.type == "WINDOW")
+    return None
+
+
+def scene_state(face):
+    keys = face.data.shape_keys
+    return (len(keys.key_blocks) if keys else 0, keys is not None and keys.animation_data is not None
+            and keys.animation_data.action is not None, face.animation_data is not None and
+            face.animation_data.action is not None, tuple(round(v, 6) for row in face.matrix_world for v in row),
+            bpy.context.scene.frame_end)
+
+
+_seq = {"tick": 0, "run": 0}
+
+
+def face_data_package():
+    """The add-on's package name (as installed: tsplinemm_blender, or bl_ext.*.tsplinemm_blender)."""
+    face, _cage = face_and_cage()
+    return type(face.tsplinemm).__module__.rsplit(".", 1)[0]
+
+
+def fit_sequence():
+    """Fit Sequence as an artist runs it: the button opens the file browser, the frames' folder is
+    chosen and confirmed, the fit runs modal; the first run is cancelled with Esc once it shows
+    progress, the second runs to the end."""
+    face, _cage = face_and_cage()
+    step = _seq["tick"]
+    _seq["tick"] += 1
+    if step == 0:
+        _seq["before"] = scene_state(face)
+        face.tsplinemm.fit_summary = ""
+        select_only(face)
+        with bpy.context.temp_override(**view3d()):
+            assert bpy.ops.tsplinemm.fit_sequence("INVOKE_DEFAULT") == {"RUNNING_MODAL"}  # the browser
+        return False
+    if step == 1:
+        found = file_browser()
+        assert found is not None, "Fit Sequence opened no file browser"
+        window, area, region = found
+        params = area.spaces.active.params
+        params.directory = args.frames.encode()
+        params.filename = ""
+        if _seq["run"] == 0:
+            shot("8_sequence_browser")
+        return False
+    if step == 3:
+        window, area, region = file_browser()
+        with bpy.context.temp_override(window=window, area=area, region=region):
+            assert bpy.ops.file.execute() == {"FINISHED"}
+        _seq["start"] = time.time()
+        return False
+    if step < 4:
+        return False
+    assert time.time() - _seq["start"] < 300, "the sequence did not finish in 300 s"
+    if _seq["run"] == 0:
+        fitting = sys.modules[face_data_package() + ".fitting"]
+        if "escaped" not in _seq:
+            if not _seq.setdefault("progress", []):  # cancel it once it shows progress, as an artist does
+                fitting.PROGRESS_HOOKS.append(lambda stage, fraction: _seq["progress"].append(stage) and None)
+                _seq["progress"].append(None)
+                return False
+            if len(_seq["progress"]) < 3:
+                return False
+            view3d()["window"].event_simulate(type="ESC", value="PRESS")
+            view3d()["window"].event_simulate(type="ESC", value="RELEASE")
+            _seq["escaped"] = step
+            return False
+        if not fitting._fit_lock.acquire(blocking=False):
+            return False  # the worker has not stopped yet
+        fitting._fit_lock.release()
+        if step < _seq["escaped"] + 5:
+            return False  # the modal's timer sees the job end and reports
+        fitting.PROGRESS_HOOKS.clear()
+        result["sequence_cancelled_after"] = [stage for stage in _seq["progress"] if stage][-1]
+        assert not face.tsplinemm.fit_summary, "the cancelled sequence was applied"
+        assert scene_state(face) == _seq["before"], "a cancelled Fit Sequence changed the scene"
+        _seq.update(tick=0, run=1)
+        return False
+    if not face.tsplinemm.fit_summary:
+        return False
+    result["sequence_summary"] = face.tsplinemm.fit_summary
+    keys = face.data.shape_keys
+    assert keys.animation_data.action is not None and face.animation_data.action is not None
+    result["sequence_frames"] = bpy.context.scene.frame_end - bpy.context.scene.frame_start + 1
+    select_only(face)
+    with bpy.context.temp_override(**view3d()):
+        bpy.ops.view3d.view_selected()  # the frames' scans lie elsewhere: the face went with them
+    shot("9_sequence")
+    return True
+
+
 STEPS = [start, import_scan, add_face, place_landmarks, fit, edit_cage, leave_edit_mode, pull_surface, export]
+if args.frames:
+    STEPS.append(fit_sequence)
 
 
 def tick():
