@@ -1,6 +1,7 @@
 // Fitting-layer building blocks on synthetic data (no files): KD-tree against brute force,
 // Umeyama exactness, ICP on a smooth bumpy surface, Laplacian editing of a grid, nonrigid ICP in
-// per-vertex and graph mode, and the boundary / epsilon rules of the correspondences.
+// per-vertex and graph mode, the boundary / epsilon rules of the correspondences, and the scan
+// features the reliability check compares (nose tip, lip line).
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
@@ -9,6 +10,7 @@
 #include <random>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/fit/scan_features.h"
 #include "tsplinemm/geometry/dense_cholesky.h"
 #include "tsplinemm/geometry/kdtree.h"
 #include "tsplinemm/geometry/mesh_edges.h"
@@ -438,3 +440,50 @@ TEST(FitMirrorTargets, MissingSideIsTheSeenSideReflectedInTheScansOwnPlane) {
   EXPECT_DOUBLE_EQ(weights.head(half / 2).maxCoeff(), 0.5);
   EXPECT_DOUBLE_EQ(weights.tail(2 * half - half / 2).minCoeff(), 1.0);
 }
+
+namespace {
+
+// A face-like height field over [-1, 1]^2 in eye-corner distances, seen from +z: the nose tip at
+// the origin, the lip line (a narrow crease between the lips) 0.38 below it, the mentolabial
+// sulcus 0.58 below, on a gently curved face; sampled every `spacing`.
+Eigen::MatrixX3d profile_face(double spacing) {
+  const int n = static_cast<int>(std::lround(2 / spacing)) + 1;
+  Eigen::MatrixX3d p(n * n, 3);
+  const auto g = [](double t, double s) { return std::exp(-t * t / (2 * s * s)); };
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) {
+      const double x = -1 + spacing * i, y = -1 + spacing * j;
+      const double nose = 0.25 * g(x, 0.06) * g(y, 0.06);
+      const double lips = g(x, 0.15) * (0.06 * g(y + 0.38, 0.09) - 0.03 * g(y + 0.38, 0.012) -
+                                        0.03 * g(y + 0.58, 0.02));
+      p.row(j * n + i) << x, y, nose + lips - 0.3 * y * y - 0.5 * x * x;
+    }
+  return p;
+}
+
+TEST(FitScanFeatures, FindTheNoseTipAndTheLipLineNearAMisplacedFit) {
+  fit::FaceFrame frame;  // x, y, z as the height field's, the eye distance 1
+  frame.eye = 1;
+  const Eigen::MatrixX3d face = profile_face(0.005);
+  for (const Eigen::Vector3d fitted_tip :
+       {Eigen::Vector3d(0, 0, 0.2), Eigen::Vector3d(0.1, -0.3, 0)}) {
+    const fit::ScanFeatures found = fit::detect_scan_features(face, frame, fitted_tip);
+    ASSERT_TRUE(found.nose_tip && found.lip_line_below_nose);
+    EXPECT_LT(found.nose_tip->head<2>().norm(), 0.006);
+    EXPECT_NEAR(*found.lip_line_below_nose, 0.38, 0.01);
+  }
+  // A scan too coarse for the crease: the nose tip, no lip line; no points: nothing.
+  const fit::ScanFeatures coarse = fit::detect_scan_features(profile_face(0.04), frame, {0, 0, 0});
+  EXPECT_TRUE(coarse.nose_tip && !coarse.lip_line_below_nose);
+  EXPECT_FALSE(fit::detect_scan_features(Eigen::MatrixX3d(0, 3), frame, {0, 0, 0}).nose_tip);
+}
+
+TEST(FitScanFeatures, FaceFrameFromTheLandmarks) {
+  const fit::FaceFrame f =
+      fit::face_frame({-1, 0, 0}, {1, 0, 0}, {-0.5, -1, 0}, {0.5, -1, 0}, {0, -0.5, 0.6});
+  EXPECT_DOUBLE_EQ(f.eye, 2);
+  EXPECT_TRUE(f.axes.isApprox(Eigen::Matrix3d::Identity(), 1e-12));
+  EXPECT_EQ(fit::face_frame({0, 0, 0}, {0, 0, 0}, {0, -1, 0}, {0, -1, 0}, {0, 0, 1}).eye, 0);
+}
+
+}  // namespace

@@ -185,6 +185,28 @@ def half_face(facekit, rng, units=10.0):
                 eye=np.linalg.norm(posed[EYE_CORNERS[0]] - posed[EYE_CORNERS[1]]))
 
 
+def turned_face(facekit, seed, turn, crop=None, expressions=None):
+    """A random face (with `expressions`) turned `turn` degrees about the up axis and tipped 5°,
+    in mm, re-triangulated; with `crop`, cut to that many eye distances round the nose tip. Returns
+    the scan, its axes (up, forward), the true surface and the eye-corner distance."""
+    rng = np.random.default_rng(seed)
+    posed, _ = draw_face(facekit, rng, expressions=expressions)
+    verts, faces = subdivide(posed, face_triangles(facekit), rng)
+    a, b = np.radians(turn), np.radians(5)
+    rotation = (np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]) @
+                np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]]))
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = 10 * rotation, rng.uniform(-50, 50, 3)
+    scan, truth = apply(pose, verts), apply(pose, posed)
+    eye = np.linalg.norm(truth[EYE_CORNERS[0]] - truth[EYE_CORNERS[1]])
+    if crop:
+        keep = np.linalg.norm(scan - truth[facekit.landmarks68[ibug().NOSE_TIP]], axis=1) < crop * eye
+        remap = -np.ones(len(keep), int)
+        remap[keep] = np.arange(keep.sum())
+        scan, faces = scan[keep], remap[faces[keep[faces].all(axis=1)]]
+    return dict(vertices=scan, faces=faces, up=rotation[:, 1], forward=rotation[:, 2], truth=truth, eye=eye)
+
+
 class SurfaceDistance:
     """Distance from points to a triangle mesh, via its densely subdivided vertices and the
     tangent plane there (second-order accurate)."""

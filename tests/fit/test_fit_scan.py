@@ -782,6 +782,9 @@ def test_report_carries_the_fitted_landmarks_and_a_confident_reliability(tsm, fi
     assert rel["doubtful"] is False and rel["reasons"] == []
     assert rel["score"] > 0.9 and rel["face_matched_fraction"] > 0.9
     assert rel["median_distance_pct"] < 0.5 and rel["landmark_error_pct"] < 3
+    # The scan's own nose tip and lip line are where the fitted face has them (the thresholds
+    # are 12 and 10 %).
+    assert rel["nose_tip_offset_pct"] < 6 and rel["lip_line_offset_pct"] < 3
 
 
 def test_a_fit_that_misses_the_mouth_is_called_doubtful(tsm, fitter, facekit):
@@ -802,6 +805,31 @@ def test_a_fit_that_misses_the_mouth_is_called_doubtful(tsm, fitter, facekit):
         assert rel["score"] < 0.1
 
 
+def test_a_landmark_free_crop_whose_face_slid_is_called_doubtful(tsm, fitter, facekit):
+    """Face-only crops of heads turned 40°, fitted without landmarks (the axes given). On one the
+    face slides down over the scan and shrinks (eyes and nose tip 40-90 % of the eye distance
+    off) while more than half of each feature still meets the scan: only the scan's own nose tip
+    and lip line, compared with the fitted ones, give it away. On the other the fit is right, and
+    the same comparison finds the features where the fit put them."""
+    for seed, slid in ((1040, True), (40, False)):
+        s = syn.turned_face(facekit, seed, 40, crop=0.9)
+        truth, eye = s["truth"], s["eye"]
+        r = fitter.fit(s["vertices"], s["faces"], up=s["up"], forward=s["forward"])
+        fitted = {d["index"]: np.array(d["position"]) for d in r["report"]["landmarks"]}
+        worst = max(np.linalg.norm(p - truth[facekit.landmarks68[k]]) for k, p in fitted.items()) / eye
+        rel = r["report"]["reliability"]
+        assert rel["score"] > 0.5 and rel["median_distance_pct"] < 2  # the earlier checks pass
+        if slid:
+            assert worst > 0.3
+            assert rel["doubtful"] is True and rel["nose_tip_offset_pct"] > 30, rel
+            assert any(w.endswith("of the eye distance from the scan's most prominent point")
+                       for w in rel["reasons"]), rel["reasons"]
+        else:
+            assert worst < 0.1
+            assert rel["doubtful"] is False and rel["reasons"] == [], rel
+            assert rel["nose_tip_offset_pct"] < 6 and rel["lip_line_offset_pct"] < 3
+
+
 def test_reliability_thresholds_are_options(tsm, fitter, neutral_scan):
     s = neutral_scan
     r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True,
@@ -810,6 +838,11 @@ def test_reliability_thresholds_are_options(tsm, fitter, neutral_scan):
     assert rel["doubtful"] is True
     assert rel["reasons"] == [f"the fitted landmarks lie {rel['landmark_error_pct']:.1f} % of the eye "
                               "distance from the given ones"]
+    r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True,
+                   options={"reliability": {"max_lip_line_offset_pct": 1e-6}})
+    rel = r["report"]["reliability"]
+    assert rel["reasons"] == [f"the mouth lies {rel['lip_line_offset_pct']:.0f} % of the eye distance "
+                              "from the scan's lip line"]
 
 
 def test_cli_writes_the_fitted_landmarks_and_warns_on_a_doubtful_fit(tsm, cli, model_path, neutral_scan, tmp_path):

@@ -3,11 +3,13 @@
 #include <algorithm>
 #include <array>
 #include <cstdio>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "tsplinemm/core/ibug.h"
 #include "tsplinemm/core/median.h"
+#include "tsplinemm/fit/scan_features.h"
 #include "tsplinemm/model/shape_units.h"
 
 namespace tsplinemm::fit {
@@ -23,6 +25,37 @@ std::string one_decimal(double value) {
   char text[32];
   std::snprintf(text, sizeof text, "%.1f", value);
   return text;
+}
+
+// The scan's own nose tip and lip line against the fitted face's (scan_features.h), in the
+// scan's normalised frame (the offsets are ratios to the eye distance).
+void compare_features(const FitProblem& problem, const PreparedScan& prepared,
+                      const Eigen::MatrixX3d& fitted, const ReliabilityOptions& options,
+                      FitReliability& r) {
+  const auto at = [&](int landmark) -> std::optional<Eigen::Vector3d> {
+    const int sample = problem.landmark_samples(landmark);
+    if (sample < 0) return std::nullopt;
+    return prepared.to_scan.inverse().apply(Eigen::Vector3d(fitted.row(sample).transpose()));
+  };
+  const auto e36 = at(ibug::kRightEyeOuter), e45 = at(ibug::kLeftEyeOuter),
+             m48 = at(ibug::kMouthRight), m54 = at(ibug::kMouthLeft), tip = at(ibug::kNoseTip),
+             upper = at(ibug::kInnerUpperLip), lower = at(ibug::kInnerLowerLip);
+  if (!e36 || !e45 || !m48 || !m54 || !tip) return;
+  const FaceFrame frame = face_frame(*e36, *e45, *m48, *m54, *tip);
+  const ScanFeatures found = detect_scan_features(prepared.points, frame, *tip);
+  if (!found.nose_tip) return;
+  const Eigen::Vector3d offset = frame.axes * (*tip - *found.nose_tip) / frame.eye;
+  r.nose_tip_offset_pct = 100 * offset.head<2>().norm();
+  if (*r.nose_tip_offset_pct > options.max_nose_tip_offset_pct)
+    r.reasons.push_back("the nose tip lies " + percent(*r.nose_tip_offset_pct) +
+                        " of the eye distance from the scan's most prominent point");
+  if (!found.lip_line_below_nose || !upper || !lower) return;
+  const double fitted_below =
+      frame.axes.row(1).dot(*found.nose_tip - (*upper + *lower) / 2) / frame.eye;
+  r.lip_line_offset_pct = 100 * std::abs(fitted_below - *found.lip_line_below_nose);
+  if (*r.lip_line_offset_pct > options.max_lip_line_offset_pct)
+    r.reasons.push_back("the mouth lies " + percent(*r.lip_line_offset_pct) +
+                        " of the eye distance from the scan's lip line");
 }
 
 }  // namespace
@@ -41,9 +74,10 @@ io::Landmarks fitted_landmarks(const FitProblem& problem, const Eigen::MatrixX3d
   return out;
 }
 
-FitReliability assess_fit(const FitProblem& problem, const Eigen::MatrixX3d& fitted,
-                          const Eigen::VectorXd& vertex_distance, const Eigen::VectorXd& weights,
-                          const io::Landmarks* given, const ReliabilityOptions& options) {
+FitReliability assess_fit(const FitProblem& problem, const PreparedScan& prepared,
+                          const Eigen::MatrixX3d& fitted, const Eigen::VectorXd& vertex_distance,
+                          const Eigen::VectorXd& weights, const io::Landmarks* given,
+                          const ReliabilityOptions& options) {
   const model::Model& model = *problem.model;
   const double eye = (fitted.row(problem.landmark_samples(ibug::kRightEyeOuter)) -
                       fitted.row(problem.landmark_samples(ibug::kLeftEyeOuter)))
@@ -106,6 +140,7 @@ FitReliability assess_fit(const FitProblem& problem, const Eigen::MatrixX3d& fit
                             " % of the eye distance from the given ones");
     }
   }
+  compare_features(problem, prepared, fitted, options, r);
   r.doubtful = !r.reasons.empty();
   return r;
 }

@@ -132,7 +132,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
 
   // 8. Whether the fit can be trusted.
   report.reliability =
-      assess_fit(problem, out.fitted, measures.vertex_distance, rounds.weights,
+      assess_fit(problem, prepared, out.fitted, measures.vertex_distance, rounds.weights,
                  alignment.with_landmarks ? landmarks : nullptr, options.reliability);
 
   const TargetTimes& target_times = targets.times();

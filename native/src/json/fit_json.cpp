@@ -212,6 +212,8 @@ json to_json(const fit::FitReport& r) {
                         {"face_matched_fraction", q.face_matched_fraction},
                         {"median_distance_pct", q.median_distance_pct}};
   if (q.landmark_error_pct) out["reliability"]["landmark_error_pct"] = *q.landmark_error_pct;
+  if (q.nose_tip_offset_pct) out["reliability"]["nose_tip_offset_pct"] = *q.nose_tip_offset_pct;
+  if (q.lip_line_offset_pct) out["reliability"]["lip_line_offset_pct"] = *q.lip_line_offset_pct;
   return out;
 }
 

@@ -2,11 +2,13 @@
 // Whether a fit can be trusted. A fit whose surface lies on the scan can still have slid over it
 // (a landmark-free start that met the scan with the wrong part of the face, a crop the model
 // overhangs): the regions that carry the features — eyes, nose, mouth — must have met the scan,
-// closely, and given landmarks must lie where the fitted face has them.
+// closely, given landmarks must lie where the fitted face has them, and the features the scan's
+// geometry defines (its nose tip, its lip line: scan_features.h) where the fitted face has them.
 #include <Eigen/Core>
 
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_report.h"
+#include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/io/landmarks.h"
 
 namespace tsplinemm::fit {
@@ -22,6 +24,12 @@ struct ReliabilityOptions {
   /// Doubtful when the fitted landmarks lie farther than this from the given ones (mean, % of
   /// the eye-corner distance).
   double max_landmark_error_pct = 6.0;
+  /// Doubtful when the fitted nose tip lies farther across the face from the scan's most
+  /// prominent point than this (% of the eye-corner distance).
+  double max_nose_tip_offset_pct = 12.0;
+  /// Doubtful when the fitted lip line (iBUG 62 / 66) lies higher or lower than the scan's by
+  /// more than this (% of the eye-corner distance).
+  double max_lip_line_offset_pct = 10.0;
 };
 
 /// The fit's landmarks (every iBUG-68 point the model has a sample for) in the scan's frame.
@@ -32,8 +40,10 @@ io::Landmarks fitted_landmarks(const FitProblem& problem, const Eigen::MatrixX3d
 /// @param vertex_distance  their distance to the scan (scan units)
 /// @param weights          the last round's w(u_j) per sample (template vertex)
 /// @param given            the landmarks the fit was given (null: none)
-FitReliability assess_fit(const FitProblem& problem, const Eigen::MatrixX3d& fitted,
-                          const Eigen::VectorXd& vertex_distance, const Eigen::VectorXd& weights,
-                          const io::Landmarks* given, const ReliabilityOptions& options = {});
+/// @param prepared         the scan the features are found on
+FitReliability assess_fit(const FitProblem& problem, const PreparedScan& prepared,
+                          const Eigen::MatrixX3d& fitted, const Eigen::VectorXd& vertex_distance,
+                          const Eigen::VectorXd& weights, const io::Landmarks* given,
+                          const ReliabilityOptions& options = {});
 
 }  // namespace tsplinemm::fit

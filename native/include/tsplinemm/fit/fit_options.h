@@ -286,6 +286,11 @@ void describe_options(V& v, Of<ReliabilityOptions>) {
           "doubtful when the face lies farther from the scan (median, % of the eye distance)");
   v.field("max_landmark_error_pct", &T::max_landmark_error_pct, kPositive,
           "doubtful when the fitted landmarks lie farther from the given ones (mean, %)");
+  v.field(
+      "max_nose_tip_offset_pct", &T::max_nose_tip_offset_pct, kPositive,
+      "doubtful when the fitted nose tip lies farther from the scan's most prominent point (%)");
+  v.field("max_lip_line_offset_pct", &T::max_lip_line_offset_pct, kPositive,
+          "doubtful when the fitted lip line lies farther above or below the scan's (%)");
 }
 
 template <class V>

@@ -72,6 +72,10 @@ struct FitReliability {
   /// With landmarks: mean distance of the fitted face's landmarks to the given ones, % of the
   /// eye-corner distance.
   std::optional<double> landmark_error_pct;
+  /// The fitted nose tip's distance across the face from the scan's most prominent point, and
+  /// the fitted lip line's height above or below the scan's (% of the eye-corner distance; none
+  /// where the scan shows no such feature).
+  std::optional<double> nose_tip_offset_pct, lip_line_offset_pct;
 };
 
 struct FitReport {
