@@ -162,9 +162,10 @@ int run_fit(const FitArgs& a) {
   if (!a.landmarks.empty()) landmarks = io::read_landmarks(a.landmarks);
   std::future<ScanInput> reading =
       std::async(std::launch::async, read_scan_input, a.scan, "", !a.texture_out.empty());
-  const model::Model m = model::load_model(a.model);
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) ||
                           io::is_glb_path(a.neutral_out) || !a.texture_out.empty();
+  // The head block (a third of the file) is read only for the outputs that wear it.
+  const model::Model m = model::load_model(a.model, {needs_head});
   // A model without head parts is refused before the fit.
   if (needs_head && !m.head) fit::make_head_rig(m);
   const fit::FitOptions options = fit_options(a);

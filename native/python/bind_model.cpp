@@ -99,8 +99,10 @@ void bind_model(py::module_& m) {
           py::arg("values"), py::arg("max_value"), py::arg("path"), py::arg("size") = 900,
           "PNG heat map of one value per template vertex at its parameter point.");
 
-  m.def("load_model", &model::load_model, py::arg("path"),
-        "Read a .tsmm model file (ValueError for truncated, corrupt or wrong-version files).");
+  m.def(
+      "load_model", [](const std::string& path) { return model::load_model(path); },
+      py::arg("path"),
+      "Read a .tsmm model file (ValueError for truncated, corrupt or wrong-version files).");
   m.def(
       "model_from_bytes",
       [](const py::bytes& data) { return model::parse_model(std::string(data), "model bytes"); },

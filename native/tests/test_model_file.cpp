@@ -96,6 +96,40 @@ TEST(ModelFile, RoundTripIsBitExactAndTheSplitterReassemblesIt) {
   EXPECT_EQ(join(split(bytes)), bytes);  // the helpers below edit exactly what they change
 }
 
+// Version 2's checksum is XXH64 with seed 0: the reference library's values (libxxhash 0.8.1)
+// for inputs that take each of its paths (no stripe; stripes with 8-, 4- and 1-byte tails).
+TEST(ModelFile, ChecksumIsTheReferenceXxh64) {
+  std::string bytes;
+  for (int k = 0; k < 3; ++k)
+    for (int c = 0; c < 256; ++c) bytes.push_back(static_cast<char>(c));
+  bytes += "abcde";
+  EXPECT_EQ(model_file_checksum("", 2), 0xef46db3751d8e999ull);
+  EXPECT_EQ(model_file_checksum("a", 2), 0xd24ec4f1a98c6e5bull);
+  EXPECT_EQ(model_file_checksum("abc", 2), 0x44bc2cf5ad770999ull);
+  EXPECT_EQ(model_file_checksum(std::string(31, 'x'), 2), 0x60dd0d01083b99f0ull);
+  EXPECT_EQ(model_file_checksum(std::string(32, 'y'), 2), 0x64da1f1d3495ce66ull);
+  EXPECT_EQ(model_file_checksum(bytes, 2), 0x4d8cb6558d58cd89ull);
+  EXPECT_EQ(model_file_checksum("a", 1), (1469598103934665603ull ^ 'a') * 1099511628211ull);
+}
+
+// A file of format version 1 (FNV-1a checksum, as earlier builds wrote them) still loads, and
+// its checksum is checked by its own version's rule.
+TEST(ModelFile, VersionOneFilesLoad) {
+  const Parts p = split(serialise_model(tiny_model()));
+  const std::string old = join(p, 1);
+  uint64_t stored;
+  std::memcpy(&stored, old.data() + old.size() - 8, 8);
+  EXPECT_EQ(stored, model_file_checksum(std::string_view(old).substr(0, old.size() - 8), 1));
+  const Model back = parse_model(old);
+  EXPECT_EQ(back.control_points(), 16);
+  EXPECT_EQ(serialise_model(back), serialise_model(tiny_model()));  // rewritten as version 2
+  // Version 2 bytes ending in their FNV-1a sum are refused.
+  std::string mixed = join(p, 2);
+  const uint64_t fnv = model_file_checksum(std::string_view(mixed).substr(0, mixed.size() - 8), 1);
+  std::memcpy(&mixed[mixed.size() - 8], &fnv, 8);
+  expect_refused(mixed, "checksum mismatch");
+}
+
 TEST(ModelFile, FutureVersionSaysSoEvenWhenTheRestIsUnreadable) {
   std::string bytes = serialise_model(tiny_model());
   const uint32_t future = kModelFileVersion + 6;

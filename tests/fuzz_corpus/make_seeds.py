@@ -219,7 +219,7 @@ def model_seeds(tsm):
                     entry.update(changes)
         return model_bytes(arrays, table_edit=edit)
 
-    seed("model", "future_version.model", model_bytes(arrays, version=2), ("error", "written by a newer tsplinemm (format version 2)"))
+    seed("model", "future_version.model", model_bytes(arrays, version=3), ("error", "written by a newer tsplinemm (format version 3)"))
     seed("model", "version_0.model", model_bytes(arrays, version=0), ("error", "invalid format version 0"))
     seed("model", "truncated.model", good[: len(good) // 2], ("error", "corrupt or truncated"))
     seed("model", "flipped_bit.model", good[:100] + bytes([good[100] ^ 1]) + good[101:], ("error", "checksum mismatch"))

@@ -188,14 +188,15 @@ def test_model_file_keeps_the_head_and_older_files_load(tsm, model, tmp_path):
     model.save(str(path))
     again = tsm.load_model(str(path))
     np.testing.assert_array_equal(again.head.expression_deltas, model.head.expression_deltas)
-    # The same file as a build without the head block wrote it: it loads, without a head.
+    # The same file as a build without the head block wrote it (format version 1, FNV-1a): it
+    # loads, without a head.
     data = path.read_bytes()
     size = struct.unpack_from("<Q", data, 12)[0]
     header = json.loads(data[20:20 + size])
     del header["head"]
     header["arrays"] = [a for a in header["arrays"] if not a["name"].startswith("head_")]
     text = json.dumps(header).encode()
-    body = data[:8] + data[8:12] + struct.pack("<Q", len(text)) + text + data[20 + size:-8]
+    body = data[:8] + struct.pack("<IQ", 1, len(text)) + text + data[20 + size:-8]
     older = tsm.model_from_bytes(body + struct.pack("<Q", fnv1a(body)))
     assert older.head is None and older.control_points == model.control_points
     with pytest.raises(ValueError, match="no head parts"):

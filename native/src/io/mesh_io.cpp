@@ -1,10 +1,5 @@
 #include "tsplinemm/io/mesh_io.h"
 
-#include <fcntl.h>
-#include <sys/mman.h>
-#include <sys/stat.h>
-#include <unistd.h>
-
 #include <cctype>
 #include <cerrno>
 #include <cstring>
@@ -16,6 +11,7 @@
 #include "mesh_formats.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/io/files.h"
+#include "tsplinemm/io/mapped_file.h"
 
 namespace tsplinemm::io {
 namespace {
@@ -35,47 +31,6 @@ std::string describe_row(const Eigen::RowVector3d& p) {
   }
   return text + ")";
 }
-
-// A whole file as bytes, memory-mapped with MAP_POPULATE: one system call brings the pages in,
-// where reading into a fresh buffer would fault once per 4 KB page (the dominant cost for
-// large binary scans). Falls back to reading when the file cannot be mapped.
-class MappedFile {
- public:
-  explicit MappedFile(const std::string& path) {
-    std::error_code ec;
-    if (fs::is_directory(path, ec)) throw Error("'" + path + "' is a folder, not a file");
-    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) {
-      throw Error("cannot read '" + path + "': " + std::strerror(errno));
-    }
-    struct stat info;
-    if (::fstat(fd, &info) == 0 && S_ISREG(info.st_mode) && info.st_size > 0) {
-      void* map = ::mmap(nullptr, static_cast<size_t>(info.st_size), PROT_READ,
-                         MAP_PRIVATE | MAP_POPULATE, fd, 0);
-      if (map != MAP_FAILED) {
-        map_ = map;
-        size_ = static_cast<size_t>(info.st_size);
-      }
-    }
-    ::close(fd);
-    if (!map_) fallback_ = read_file_bytes(path);
-  }
-  ~MappedFile() {
-    if (map_) ::munmap(map_, size_);
-  }
-  MappedFile(const MappedFile&) = delete;
-  MappedFile& operator=(const MappedFile&) = delete;
-
-  std::string_view bytes() const {
-    return map_ ? std::string_view(static_cast<const char*>(map_), size_)
-                : std::string_view(fallback_);
-  }
-
- private:
-  void* map_ = nullptr;
-  size_t size_ = 0;
-  std::string fallback_;
-};
 
 // What every reader promises: at least one vertex and a valid mesh.
 Mesh checked_mesh(Mesh mesh, const std::string& path) {

@@ -7,10 +7,12 @@
 #include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <string_view>
 #include <vector>
 
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/io/files.h"
+#include "tsplinemm/io/mapped_file.h"
 
 namespace tsplinemm::model {
 namespace {
@@ -19,13 +21,61 @@ constexpr char kMagic[8] = {'T', 'S', 'M', 'M', 'O', 'D', 'E', 'L'};
 constexpr size_t kPrefix = 8 + 4 + 8;
 constexpr uint64_t kMaxHeader = 64ull << 20;
 
-uint64_t fnv1a(const char* data, size_t size) {
+// Format version 1's checksum: FNV-1a, byte by byte (some 1.3 ns a byte: 70 ms for a 53 MB file).
+uint64_t fnv1a(std::string_view data) {
   uint64_t h = 1469598103934665603ull;
-  for (size_t i = 0; i < size; ++i) {
-    h ^= static_cast<unsigned char>(data[i]);
+  for (const char c : data) {
+    h ^= static_cast<unsigned char>(c);
     h *= 1099511628211ull;
   }
   return h;
+}
+
+// Version 2's: XXH64 with seed 0 (Yann Collet's xxHash, as `xxhsum -H1` prints it), four
+// independent lanes over 32-byte stripes: some 0.1 ns a byte.
+constexpr uint64_t kP1 = 0x9E3779B185EBCA87ull, kP2 = 0xC2B2AE3D27D4EB4Full,
+                   kP3 = 0x165667B19E3779F9ull, kP4 = 0x85EBCA77C2B2AE63ull,
+                   kP5 = 0x27D4EB2F165667C5ull;
+
+uint64_t rotl(uint64_t x, int r) {
+  return (x << r) | (x >> (64 - r));
+}
+
+uint64_t read64(const char* p) {
+  uint64_t v;
+  std::memcpy(&v, p, 8);  // little endian hosts, as the format
+  return v;
+}
+
+uint64_t xxh64_round(uint64_t acc, uint64_t lane) {
+  return rotl(acc + lane * kP2, 31) * kP1;
+}
+
+uint64_t xxh64(std::string_view data) {
+  const char* p = data.data();
+  const char* const end = p + data.size();
+  uint64_t h;
+  if (data.size() >= 32) {
+    uint64_t v[4] = {kP1 + kP2, kP2, 0, 0 - kP1};
+    for (; p + 32 <= end; p += 32)
+      for (int k = 0; k < 4; ++k) v[k] = xxh64_round(v[k], read64(p + 8 * k));
+    h = rotl(v[0], 1) + rotl(v[1], 7) + rotl(v[2], 12) + rotl(v[3], 18);
+    for (int k = 0; k < 4; ++k) h = (h ^ xxh64_round(0, v[k])) * kP1 + kP4;
+  } else {
+    h = kP5;
+  }
+  h += data.size();
+  for (; p + 8 <= end; p += 8) h = rotl(h ^ xxh64_round(0, read64(p)), 27) * kP1 + kP4;
+  if (p + 4 <= end) {
+    uint32_t word;
+    std::memcpy(&word, p, 4);
+    h = rotl(h ^ (word * kP1), 23) * kP2 + kP3;
+    p += 4;
+  }
+  for (; p < end; ++p) h = rotl(h ^ (static_cast<unsigned char>(*p) * kP5), 11) * kP1;
+  h = (h ^ (h >> 33)) * kP2;
+  h = (h ^ (h >> 29)) * kP3;
+  return h ^ (h >> 32);
 }
 
 template <class T>
@@ -36,7 +86,7 @@ void put(std::string& out, T value) {
 }
 
 template <class T>
-T get(const std::string& in, size_t at) {
+T get(std::string_view in, size_t at) {
   T value;
   std::memcpy(&value, in.data() + at, sizeof(T));
   return value;
@@ -147,7 +197,7 @@ ArrayEntry check_entry(const nlohmann::json& entry, const ArraySpec& spec, uint6
 }
 
 struct Reader {
-  const std::string& bytes;
+  std::string_view bytes;
   size_t data_begin;
   std::map<std::string, ArrayEntry> entries;
 
@@ -312,7 +362,7 @@ std::string serialise_model(const Model& m) {
   put<uint64_t>(out, text.size());
   out += text;
   out += w.data;
-  put<uint64_t>(out, fnv1a(out.data(), out.size()));
+  put<uint64_t>(out, model_file_checksum(out, kModelFileVersion));
   return out;
 }
 
@@ -320,7 +370,11 @@ void save_model(const Model& model, const std::string& path) {
   io::write_file_atomically(path, serialise_model(model));
 }
 
-Model parse_model(const std::string& bytes, const std::string& what) {
+uint64_t model_file_checksum(std::string_view body, unsigned version) {
+  return version <= 1 ? fnv1a(body) : xxh64(body);
+}
+
+Model parse_model(std::string_view bytes, const std::string& what, const LoadOptions& options) {
   if (bytes.size() < kPrefix + 8 || std::memcmp(bytes.data(), kMagic, 8) != 0)
     throw Error(what +
                 " is not a tsplinemm model (no TSMMODEL header); build one with "
@@ -336,7 +390,7 @@ Model parse_model(const std::string& bytes, const std::string& what) {
   if (header_size > kMaxHeader || header_size > bytes.size() - kPrefix - 8)
     throw Error(what + " is truncated (its header runs past the end of the file)");
   const uint64_t stored = get<uint64_t>(bytes, bytes.size() - 8);
-  if (stored != fnv1a(bytes.data(), bytes.size() - 8))
+  if (stored != model_file_checksum(bytes.substr(0, bytes.size() - 8), version))
     throw Error(what + " is corrupt or truncated (checksum mismatch)");
 
   nlohmann::json header;
@@ -354,7 +408,7 @@ Model parse_model(const std::string& bytes, const std::string& what) {
   if (!header.is_object()) throw Error(what + " has a header that is not a JSON object");
   const size_t data_begin = kPrefix + header_size, data_end = bytes.size() - 8;
   const auto head_block = header.find("head");
-  const bool with_head = head_block != header.end();
+  const bool with_head = options.head && head_block != header.end();
   const Reader r{bytes, data_begin, check_table(header, data_end - data_begin, what, with_head)};
 
   Model m;
@@ -441,8 +495,9 @@ Model parse_model(const std::string& bytes, const std::string& what) {
   return m;
 }
 
-Model load_model(const std::string& path) {
-  return parse_model(io::read_file_bytes(path), "'" + path + "'");
+Model load_model(const std::string& path, const LoadOptions& options) {
+  const io::MappedFile file(path);
+  return parse_model(file.bytes(), "'" + path + "'", options);
 }
 
 }  // namespace tsplinemm::model
