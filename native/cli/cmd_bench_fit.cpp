@@ -189,10 +189,12 @@ nlohmann::json time_head_glb(const fit::FitProblem& problem, const fit::FitResul
 int run_bench_fit(const BenchFitArgs& a) {
   nlohmann::json out;
   auto t0 = Clock::now();
-  const model::Model m = model::load_model(a.model);
+  // As `fit` loads it: the head block only for the head's outputs.
+  model::Model m = model::load_model(a.model, {a.head_glb});
   out["model_load_ms"] = ms_since(t0);
   t0 = Clock::now();
   const fit::FitProblem problem = fit::make_fit_problem(m);
+  m.operators.reset();  // as `fit` does: the problem holds them
   out["fit_problem_ms"] = ms_since(t0);
   out["control_points"] = m.control_points();
   out["method"] = a.method;

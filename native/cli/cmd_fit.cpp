@@ -165,11 +165,13 @@ int run_fit(const FitArgs& a) {
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) ||
                           io::is_glb_path(a.neutral_out) || !a.texture_out.empty();
   // The head block (a third of the file) is read only for the outputs that wear it.
-  const model::Model m = model::load_model(a.model, {needs_head});
+  model::Model m = model::load_model(a.model, {needs_head});
   // A model without head parts is refused before the fit.
   if (needs_head && !m.head) fit::make_head_rig(m);
   const fit::FitOptions options = fit_options(a);
   const fit::FitProblem problem = fit::make_fit_problem(m);
+  // The stored operators are the problem's now: their pages go to the fit's matrices.
+  m.operators.reset();
   // The head's rig is prepared while the scan is fitted, on one thread (the fit has the cores).
   std::shared_future<fit::HeadRig> rig;
   if (needs_head)

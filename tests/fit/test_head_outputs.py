@@ -143,7 +143,8 @@ def test_glb_for_a_model_without_head_parts_fails_cleanly(tsm, cli, small_model,
     del header["head"]
     header["arrays"] = [a for a in header["arrays"] if not a["name"].startswith("head_")]
     text = json.dumps(header).encode()
-    body = data[:12] + struct.pack("<Q", len(text)) + text + data[20 + size:-8]
+    # As a build without head parts wrote it: format version 1, FNV-1a checksum.
+    body = data[:8] + struct.pack("<IQ", 1, len(text)) + text + data[20 + size:-8]
     h = 1469598103934665603
     for b in body:
         h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF

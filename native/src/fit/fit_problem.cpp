@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <future>
 #include <vector>
 
 #include "tsplinemm/core/error.h"
@@ -267,6 +268,11 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
     p.contour_gaps = Eigen::SparseMatrix<double>(gaps.transpose()) * gaps;
   }
 
+  // Algorithm 2's operators read only the basis, E_s and E_c: they are made on a thread of their
+  // own while the modes are set up (which writes none of those members).
+  std::future<DetailOperators> details =
+      std::async(std::launch::async, [&p] { return make_detail_operators(p); });
+
   p.unit_rows.assign(model::kShapeUnitCount, {});
   for (int i = 0; i < model.control_points(); ++i) p.unit_rows[model.shape_unit(i)].push_back(i);
   for (int u = 0; u < model::kShapeUnitCount; ++u)
@@ -309,7 +315,7 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
     p.data_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
     add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, p.data_gram);
   }
-  p.detail_operators = std::make_shared<const DetailOperators>(make_detail_operators(p));
+  p.detail_operators = std::make_shared<const DetailOperators>(details.get());
   p.separator_slot = std::make_shared<SeparatorSlot>();
   return p;
 }

@@ -3,9 +3,10 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <exception>
-#include <map>
 #include <mutex>
+#include <unordered_map>
 
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/geometry/cholesky_solve.h"
@@ -80,16 +81,30 @@ DetailOperators make_detail_operators(const FitProblem& problem) {
   ops.contour_values = scatter(problem.contour);
   ops.diagonal_at.resize(n);
   for (int i = 0; i < n; ++i) ops.diagonal_at[i] = slot(i, i);
-  // Samples in the same T-mesh cell have the same basis functions: their slots are found once.
+  // Samples in the same T-mesh cell have the same basis functions: their slots are found once
+  // (the first sample with a set of basis functions, found by the set's hash).
   ops.pair_offset.assign(b.rows(), 0);
-  std::map<std::vector<int>, int> block_of;  // basis functions -> offset of their slots
+  const auto row = [&](int j) {
+    return std::pair(b.innerIndexPtr() + b.outerIndexPtr()[j],
+                     b.innerIndexPtr() + b.outerIndexPtr()[j + 1]);
+  };
+  std::unordered_multimap<uint64_t, int> first_with;  // hash of the basis functions -> sample
+  first_with.reserve(b.rows());
   for (int j = 0; j < b.rows(); ++j) {
-    const int* begin = b.innerIndexPtr() + b.outerIndexPtr()[j];
-    const int* end = b.innerIndexPtr() + b.outerIndexPtr()[j + 1];
-    const auto [known, inserted] =
-        block_of.try_emplace(std::vector<int>(begin, end), static_cast<int>(ops.pair_at.size()));
-    ops.pair_offset[j] = known->second;
-    if (!inserted) continue;
+    const auto [begin, end] = row(j);
+    uint64_t h = 1469598103934665603ull;
+    for (const int* k = begin; k < end; ++k) h = (h ^ static_cast<uint32_t>(*k)) * 1099511628211ull;
+    const auto [from, to] = first_with.equal_range(h);
+    const auto same = std::find_if(from, to, [&](const auto& entry) {
+      const auto [other_begin, other_end] = row(entry.second);
+      return std::equal(begin, end, other_begin, other_end);
+    });
+    if (same != to) {
+      ops.pair_offset[j] = ops.pair_offset[same->second];
+      continue;
+    }
+    first_with.emplace(h, j);
+    ops.pair_offset[j] = static_cast<int>(ops.pair_at.size());
     for (const int* k = begin; k < end; ++k)
       for (const int* l = begin; l < end; ++l) ops.pair_at.push_back(slot(*k, *l));
   }
