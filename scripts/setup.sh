@@ -17,6 +17,7 @@ PACKAGES=(
   libpng-dev                               # PNG pictures (shape-unit map, heat maps)
   libtinygltf-dev                          # glTF 2.0 output (fit --out head.glb)
   libstb-dev                               # stb_image: a scan's texture (PNG, JPEG) for bake-texture
+  libxxhash-dev                            # XXH64: the model file's checksum (format version 2)
   libosd-dev libgtest-dev                  # OpenSubdiv oracle + C++ tests
   python3-pytest                           # the test suite
   python3-pil                              # a JPEG scan texture in tests/fit/test_texture.py

@@ -10,6 +10,9 @@
 #include <string_view>
 #include <vector>
 
+#define XXH_INLINE_ALL
+#include <xxhash.h>
+
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/io/files.h"
 #include "tsplinemm/io/mapped_file.h"
@@ -31,51 +34,10 @@ uint64_t fnv1a(std::string_view data) {
   return h;
 }
 
-// Version 2's: XXH64 with seed 0 (Yann Collet's xxHash, as `xxhsum -H1` prints it), four
-// independent lanes over 32-byte stripes: some 0.1 ns a byte.
-constexpr uint64_t kP1 = 0x9E3779B185EBCA87ull, kP2 = 0xC2B2AE3D27D4EB4Full,
-                   kP3 = 0x165667B19E3779F9ull, kP4 = 0x85EBCA77C2B2AE63ull,
-                   kP5 = 0x27D4EB2F165667C5ull;
-
-uint64_t rotl(uint64_t x, int r) {
-  return (x << r) | (x >> (64 - r));
-}
-
-uint64_t read64(const char* p) {
-  uint64_t v;
-  std::memcpy(&v, p, 8);  // little endian hosts, as the format
-  return v;
-}
-
-uint64_t xxh64_round(uint64_t acc, uint64_t lane) {
-  return rotl(acc + lane * kP2, 31) * kP1;
-}
-
+// Version 2's: XXH64 with seed 0 (Debian's libxxhash-dev, inlined from its header: no library
+// to link), four independent lanes over 32-byte stripes: some 0.1 ns a byte.
 uint64_t xxh64(std::string_view data) {
-  const char* p = data.data();
-  const char* const end = p + data.size();
-  uint64_t h;
-  if (data.size() >= 32) {
-    uint64_t v[4] = {kP1 + kP2, kP2, 0, 0 - kP1};
-    for (; p + 32 <= end; p += 32)
-      for (int k = 0; k < 4; ++k) v[k] = xxh64_round(v[k], read64(p + 8 * k));
-    h = rotl(v[0], 1) + rotl(v[1], 7) + rotl(v[2], 12) + rotl(v[3], 18);
-    for (int k = 0; k < 4; ++k) h = (h ^ xxh64_round(0, v[k])) * kP1 + kP4;
-  } else {
-    h = kP5;
-  }
-  h += data.size();
-  for (; p + 8 <= end; p += 8) h = rotl(h ^ xxh64_round(0, read64(p)), 27) * kP1 + kP4;
-  if (p + 4 <= end) {
-    uint32_t word;
-    std::memcpy(&word, p, 4);
-    h = rotl(h ^ (word * kP1), 23) * kP2 + kP3;
-    p += 4;
-  }
-  for (; p < end; ++p) h = rotl(h ^ (static_cast<unsigned char>(*p) * kP5), 11) * kP1;
-  h = (h ^ (h >> 33)) * kP2;
-  h = (h ^ (h >> 29)) * kP3;
-  return h ^ (h >> 32);
+  return XXH64(data.data(), data.size(), 0);
 }
 
 template <class T>
