@@ -65,6 +65,9 @@ def _find_in(directory):
 def load_from(candidates):
     """(module, path, error) from the first (label, directory) that loads; no global state."""
     reasons = []
+    # The fit's OpenMP threads sleep between parallel regions rather than spin beside Blender's own
+    # threads (libgomp reads the policy once, when the module loads it); the user's setting wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     for label, directory in candidates:
         try:
             path = _find_in(directory)

@@ -22,6 +22,10 @@ namespace {
 // Only the main arena's heap is advised: the threads' own arenas (the scan reader, the identity
 // separation, OpenMP workers) would fault in ~70 MB of 4 KB pages (~17,000 faults, ~0.15-0.4 s),
 // so the restart also keeps every thread on the main arena (glibc.malloc.arena_max=1).
+// It also sets OMP_WAIT_POLICY=PASSIVE unless the caller set a policy: OpenMP's threads then
+// sleep between parallel regions instead of spinning, which on a machine busy with other work
+// (a batch, Blender, another fit) took the MeshMonk one-shot fit from 2.2-2.9 s to 0.8-1.1 s of
+// wall time; libgomp reads the policy only at start-up, hence the restart.
 void restart_on_huge_pages(char** argv) {
   const char* setting = std::getenv("TSPLINEMM_HUGEPAGES");
   if (setting && std::string(setting) == "0") return;
@@ -39,8 +43,11 @@ void restart_on_huge_pages(char** argv) {
   const std::string name = exe.substr(exe.find_last_of('/') + 1);
   if (name.rfind("ld-", 0) == 0 || name.rfind("ld.so", 0) == 0) return;
   if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
+  const bool policy_given = std::getenv("OMP_WAIT_POLICY") != nullptr;
+  if (!policy_given) setenv("OMP_WAIT_POLICY", "PASSIVE", 1);
   execv(exe.c_str(), argv);
   // Not restarted: run on as started.
+  if (!policy_given) unsetenv("OMP_WAIT_POLICY");
   if (current)
     setenv("GLIBC_TUNABLES", before.c_str(), 1);
   else
