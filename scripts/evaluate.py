@@ -86,6 +86,7 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
                     continue
                 row.update(syn.scores(tsm, r["fitted"], scan["truth"], tris, tris, scan["eye"]))
                 row["landmarks_pct"] = landmark_errors(fk, r["fitted"], scan["truth"], scan["eye"])
+                row["doubtful"] = bool(r["report"]["reliability"]["doubtful"])
                 row["landmark_shifts_pct"] = landmark_shifts(fk, r["fitted"], scan["truth"], scan["eye"],
                                                              scan["head_frame"])
                 runs[m].append(row)
@@ -135,6 +136,14 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
             if refused:
                 cells[-1] += f" ({refused} refused)"
         lines.append(f"| {case_name} | " + " | ".join(cells) + " |")
+    # The report's doubtful flag (fit/assess_fit) against the bar: a fit with a scored
+    # landmark beyond 15 % of the eye distance must be flagged.
+    fits = [r for m in ("tsmm-ref", "tsmm-ref, landmark-free") for r in scored(runs[m])]
+    bad = [r for r in fits if max(r["landmarks_pct"].values()) > 15]
+    flagged = lambda rows: sum(r["doubtful"] for r in rows)  # noqa: E731
+    lines += ["", f"Doubtful (T-splineMM_Ref, five given and landmark-free): {flagged(fits)} of {len(fits)} fits; "
+              f"of the {len(bad)} with a landmark beyond 15 %, {flagged(bad)} flagged; of the others, "
+              f"{flagged(fits) - flagged(bad)} of {len(fits) - len(bad)}."]
     # Per landmark, T-splineMM_Ref, mean over the scans (given ones marked).
     lines += ["", "| iBUG landmark (T-splineMM_Ref) | five given: mean % | max % | mean offset x, y, z % | "
               "landmark-free: mean % | max % | mean offset x, y, z % |", "|---|---|---|---|---|---|---|"]

@@ -445,8 +445,10 @@ namespace {
 
 // A face-like height field over [-1, 1]^2 in eye-corner distances, seen from +z: the nose tip at
 // the origin, the lip line (a narrow crease between the lips) 0.38 below it, the mentolabial
-// sulcus 0.58 below, on a gently curved face; sampled every `spacing`.
-Eigen::MatrixX3d profile_face(double spacing) {
+// sulcus 0.58 below, on a gently curved face; sampled every `spacing`. With `shallow_crease` the
+// lips are two bumps (0.33 and 0.45 below the tip) that meet in a valley 0.39 below it, shallower
+// than a deeper sulcus.
+Eigen::MatrixX3d profile_face(double spacing, bool shallow_crease = false) {
   const int n = static_cast<int>(std::lround(2 / spacing)) + 1;
   Eigen::MatrixX3d p(n * n, 3);
   const auto g = [](double t, double s) { return std::exp(-t * t / (2 * s * s)); };
@@ -454,8 +456,11 @@ Eigen::MatrixX3d profile_face(double spacing) {
     for (int i = 0; i < n; ++i) {
       const double x = -1 + spacing * i, y = -1 + spacing * j;
       const double nose = 0.25 * g(x, 0.06) * g(y, 0.06);
-      const double lips = g(x, 0.15) * (0.06 * g(y + 0.38, 0.09) - 0.03 * g(y + 0.38, 0.012) -
-                                        0.03 * g(y + 0.58, 0.02));
+      const double lips =
+          g(x, 0.15) *
+          (shallow_crease
+               ? 0.03 * g(y + 0.33, 0.035) + 0.03 * g(y + 0.45, 0.035) - 0.05 * g(y + 0.58, 0.02)
+               : 0.06 * g(y + 0.38, 0.09) - 0.03 * g(y + 0.38, 0.012) - 0.03 * g(y + 0.58, 0.02));
       p.row(j * n + i) << x, y, nose + lips - 0.3 * y * y - 0.5 * x * x;
     }
   return p;
@@ -472,6 +477,12 @@ TEST(FitScanFeatures, FindTheNoseTipAndTheLipLineNearAMisplacedFit) {
     EXPECT_LT(found.nose_tip->head<2>().norm(), 0.006);
     EXPECT_NEAR(*found.lip_line_below_nose, 0.38, 0.01);
   }
+  // Closed lips meeting in a crease shallower than the sulcus below: the crease between the
+  // lips' convexities, not the sulcus.
+  const fit::ScanFeatures shallow =
+      fit::detect_scan_features(profile_face(0.005, true), frame, {0, 0, 0.2});
+  ASSERT_TRUE(shallow.lip_line_below_nose);
+  EXPECT_NEAR(*shallow.lip_line_below_nose, 0.39, 0.01);
   // A scan too coarse for the crease: the nose tip, no lip line; no points: nothing.
   const fit::ScanFeatures coarse = fit::detect_scan_features(profile_face(0.04), frame, {0, 0, 0});
   EXPECT_TRUE(coarse.nose_tip && !coarse.lip_line_below_nose);

@@ -830,6 +830,29 @@ def test_a_landmark_free_crop_whose_face_slid_is_called_doubtful(tsm, fitter, fa
             assert rel["nose_tip_offset_pct"] < 6 and rel["lip_line_offset_pct"] < 3
 
 
+def test_a_single_view_scan_whose_features_confirm_the_fit_is_not_doubtful(tsm, fitter, facekit):
+    """A scanner-like scan of a head turned 30-40° (the far eye in the projector's shadow, the
+    eye openings bridged): a good fit (every scored landmark within 5 % of the eye distance) meets
+    less than half of one eye, but the scan's nose tip and lip line lie where the fitted face has
+    them, so the lower threshold (min_feature_matched_confirmed) applies; asked for the usual
+    one, the report calls it doubtful."""
+    import scanner
+    s = scanner.scanner_scan(facekit, np.random.default_rng(0),
+                             scanner.CASES["neck+hair, eyes open, turned 30-40°, mm"])
+    for confirmed in (0.2, 0.5):
+        r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"],
+                       options={"reliability": {"min_feature_matched_confirmed": confirmed}})
+        rel = r["report"]["reliability"]
+        worst = max(np.linalg.norm(r["fitted"][facekit.landmarks68[k]] - s["truth"][facekit.landmarks68[k]])
+                    for k in scanner.SCORED) / s["eye"]
+        assert worst < 0.05 and 0.2 < rel["score"] < 0.5, rel
+        assert rel["nose_tip_offset_pct"] < 3 and rel["lip_line_offset_pct"] < 3, rel
+        if confirmed < rel["score"]:
+            assert rel["doubtful"] is False and rel["reasons"] == [], rel
+        else:
+            assert rel["reasons"] == [f"only {100 * rel['score']:.0f} % of the subject's right eye met the scan"]
+
+
 def test_reliability_thresholds_are_options(tsm, fitter, neutral_scan):
     s = neutral_scan
     r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True,

@@ -28,10 +28,10 @@ std::string one_decimal(double value) {
 }
 
 // The scan's own nose tip and lip line against the fitted face's (scan_features.h), in the
-// scan's normalised frame (the offsets are ratios to the eye distance).
+// scan's normalised frame (the offsets are ratios to the eye distance): r.nose_tip_offset_pct
+// and r.lip_line_offset_pct, each left empty where the scan does not show the feature.
 void compare_features(const FitProblem& problem, const PreparedScan& prepared,
-                      const Eigen::MatrixX3d& fitted, const ReliabilityOptions& options,
-                      FitReliability& r) {
+                      const Eigen::MatrixX3d& fitted, FitReliability& r) {
   const auto at = [&](int landmark) -> std::optional<Eigen::Vector3d> {
     const int sample = problem.landmark_samples(landmark);
     if (sample < 0) return std::nullopt;
@@ -46,16 +46,10 @@ void compare_features(const FitProblem& problem, const PreparedScan& prepared,
   if (!found.nose_tip) return;
   const Eigen::Vector3d offset = frame.axes * (*tip - *found.nose_tip) / frame.eye;
   r.nose_tip_offset_pct = 100 * offset.head<2>().norm();
-  if (*r.nose_tip_offset_pct > options.max_nose_tip_offset_pct)
-    r.reasons.push_back("the nose tip lies " + percent(*r.nose_tip_offset_pct) +
-                        " of the eye distance from the scan's most prominent point");
   if (!found.lip_line_below_nose || !upper || !lower) return;
   const double fitted_below =
       frame.axes.row(1).dot(*found.nose_tip - (*upper + *lower) / 2) / frame.eye;
   r.lip_line_offset_pct = 100 * std::abs(fitted_below - *found.lip_line_below_nose);
-  if (*r.lip_line_offset_pct > options.max_lip_line_offset_pct)
-    r.reasons.push_back("the mouth lies " + percent(*r.lip_line_offset_pct) +
-                        " of the eye distance from the scan's lip line");
 }
 
 }  // namespace
@@ -116,7 +110,14 @@ FitReliability assess_fit(const FitProblem& problem, const PreparedScan& prepare
     const double fraction = n ? double(m) / n : 0;
     if (fraction < r.score) r.score = fraction, weakest = region.name;
   }
-  if (r.score < options.min_feature_matched)
+  compare_features(problem, prepared, fitted, r);
+  const bool nose_off =
+      r.nose_tip_offset_pct && *r.nose_tip_offset_pct > options.max_nose_tip_offset_pct;
+  const bool lips_off =
+      r.lip_line_offset_pct && *r.lip_line_offset_pct > options.max_lip_line_offset_pct;
+  // Features the scan shows where the fit put them vouch for features it met only in part.
+  const bool confirmed = r.nose_tip_offset_pct && r.lip_line_offset_pct && !nose_off && !lips_off;
+  if (r.score < (confirmed ? options.min_feature_matched_confirmed : options.min_feature_matched))
     r.reasons.push_back("only " + percent(100 * r.score) + " of " + weakest + " met the scan");
   if (r.face_matched_fraction < options.min_face_matched)
     r.reasons.push_back("only " + percent(100 * r.face_matched_fraction) +
@@ -140,7 +141,12 @@ FitReliability assess_fit(const FitProblem& problem, const PreparedScan& prepare
                             " % of the eye distance from the given ones");
     }
   }
-  compare_features(problem, prepared, fitted, options, r);
+  if (nose_off)
+    r.reasons.push_back("the nose tip lies " + percent(*r.nose_tip_offset_pct) +
+                        " of the eye distance from the scan's most prominent point");
+  if (lips_off)
+    r.reasons.push_back("the mouth lies " + percent(*r.lip_line_offset_pct) +
+                        " of the eye distance from the scan's lip line");
   r.doubtful = !r.reasons.empty();
   return r;
 }

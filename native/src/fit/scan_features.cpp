@@ -19,6 +19,9 @@ constexpr double kSubnasale[2] = {0.05, 0.3};  // where below the tip the subnas
 constexpr double kLipGap = 0.1;                // the lip line at least this far below the subnasale
 constexpr double kMinLipConcavity = 0.02;      // the lip line's least concavity
 constexpr double kMinPeak = 0.004;             // a concavity peak counts from here
+// A shallower peak between the lips' convexities (c below -kLipConvexity) above the one found
+// is the lip line, when it reaches kMinLipBetween (closed lips meeting in a shallow crease).
+constexpr double kLipConvexity = 0.01, kMinLipBetween = 0.01;
 // The lip line is sought only where at least this fraction of the profile's steps down to
 // kResolved hold scan points (a coarser scan does not resolve the crease).
 constexpr double kMinFilled = 0.5, kResolved = 0.6;
@@ -95,11 +98,23 @@ ScanFeatures detect_scan_features(const Eigen::MatrixX3d& points, const FaceFram
         (subnasale < 0 || c[k] > c[subnasale]))
       subnasale = k;
   if (subnasale < 0) return out;
-  for (int k = subnasale + 1; k < steps; ++k)
-    if ((k - subnasale) * kStep >= kLipGap && peak(k) && c[k] >= kMinLipConcavity) {
-      out.lip_line_below_nose = (k + 0.5) * kStep;  // the step's middle
-      break;
-    }
+  const auto below_gap = [&](int k) { return (k - subnasale) * kStep >= kLipGap; };
+  int lip = -1;
+  for (int k = subnasale + 1; k < steps && lip < 0; ++k)
+    if (below_gap(k) && peak(k) && c[k] >= kMinLipConcavity) lip = k;
+  if (lip < 0) return out;
+  // The upper lip: the first run of convexity below the subnasale; the lower lip: the next one.
+  const auto convex = [&](int k) { return !std::isnan(c[k]) && c[k] < -kLipConvexity; };
+  int k = subnasale + 1;
+  while (k < lip && !convex(k)) ++k;
+  while (k < lip && !std::isnan(c[k]) && c[k] < 0) ++k;
+  const int upper_lip_end = k;
+  while (k < lip && !convex(k)) ++k;
+  int between = -1;
+  for (int j = upper_lip_end; k < lip && j < k; ++j)
+    if (below_gap(j) && peak(j) && c[j] >= kMinLipBetween && (between < 0 || c[j] > c[between]))
+      between = j;
+  out.lip_line_below_nose = ((between >= 0 ? between : lip) + 0.5) * kStep;  // the step's middle
   return out;
 }
 

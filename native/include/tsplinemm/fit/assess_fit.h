@@ -16,6 +16,11 @@ namespace tsplinemm::fit {
 struct ReliabilityOptions {
   /// Doubtful when less than this fraction of an eye, the nose or the mouth met the scan.
   double min_feature_matched = 0.5;
+  /// The same, when the scan's own nose tip and lip line lie where the fitted face has them
+  /// (within max_nose_tip_offset_pct / max_lip_line_offset_pct): a single-view scan that
+  /// bridges or shadows the eye openings, the nostrils and the lips meets less of each feature
+  /// on a good fit.
+  double min_feature_matched_confirmed = 0.2;
   /// Doubtful when less than this fraction of the face inside its contour met the scan.
   double min_face_matched = 0.4;
   /// Doubtful when the matched face lies farther from the scan than this (median, % of the

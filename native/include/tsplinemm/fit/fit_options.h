@@ -280,6 +280,8 @@ void describe_options(V& v, Of<ReliabilityOptions>) {
   using T = ReliabilityOptions;
   v.field("min_feature_matched", &T::min_feature_matched, kFraction,
           "doubtful when less of an eye, the nose or the mouth met the scan");
+  v.field("min_feature_matched_confirmed", &T::min_feature_matched_confirmed, kFraction,
+          "the same, when the scan's nose tip and lip line lie where the fitted face has them");
   v.field("min_face_matched", &T::min_face_matched, kFraction,
           "doubtful when less of the face inside its contour met the scan");
   v.field("max_median_distance_pct", &T::max_median_distance_pct, kPositive,

@@ -9,9 +9,11 @@
 //    point z(y) per height step in a narrow band about the tip's x), the concavity
 //    c(y) = (z(y - h) + z(y + h)) / 2 - z(y) peaks at the subnasale (the strongest peak just below
 //    the nose), at the lip line and at the mentolabial sulcus: the lip line is the first peak of
-//    at least kMinLipConcavity below the subnasale. A crease between closed lips and a gap the
-//    scanner bridged both make it; a scan too coarse to resolve it (fewer than half the
-//    profile's steps hold a point) has none.
+//    at least kMinLipConcavity below the subnasale, or a shallower one (kMinLipBetween) above it
+//    that lies between the lips' convexities (the first two runs of c < -kLipConvexity below the
+//    subnasale; closed lips can meet in a crease shallower than the sulcus). A crease between
+//    closed lips and a gap the scanner bridged both make it; a scan too coarse to resolve it
+//    (fewer than half the profile's steps hold a point) has none.
 #include <Eigen/Core>
 #include <optional>
 
