@@ -862,10 +862,13 @@ def test_reliability_thresholds_are_options(tsm, fitter, neutral_scan):
     assert rel["reasons"] == [f"the fitted landmarks lie {rel['landmark_error_pct']:.1f} % of the eye "
                               "distance from the given ones"]
     r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True,
-                   options={"reliability": {"max_lip_line_offset_pct": 1e-6}})
+                   options={"reliability": {"max_nose_tip_offset_pct": 1e-6, "max_lip_line_offset_pct": 1e-6}})
     rel = r["report"]["reliability"]
-    assert rel["reasons"] == [f"the mouth lies {rel['lip_line_offset_pct']:.0f} % of the eye distance "
-                              "from the scan's lip line"]
+    # The lip line lies between the fitted inner lips (offset 0: within any threshold); the nose tip
+    # is a little off the scan's most prominent point.
+    assert rel["lip_line_offset_pct"] == 0 and rel["nose_tip_offset_pct"] > 1e-6
+    assert rel["reasons"] == [f"the nose tip lies {rel['nose_tip_offset_pct']:.0f} % of the eye distance "
+                              "from the scan's most prominent point"]
 
 
 def test_cli_writes_the_fitted_landmarks_and_warns_on_a_doubtful_fit(tsm, cli, model_path, neutral_scan, tmp_path):

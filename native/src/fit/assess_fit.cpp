@@ -47,9 +47,14 @@ void compare_features(const FitProblem& problem, const PreparedScan& prepared,
   const Eigen::Vector3d offset = frame.axes * (*tip - *found.nose_tip) / frame.eye;
   r.nose_tip_offset_pct = 100 * offset.head<2>().norm();
   if (!found.lip_line_below_nose || !upper || !lower) return;
-  const double fitted_below =
-      frame.axes.row(1).dot(*found.nose_tip - (*upper + *lower) / 2) / frame.eye;
-  r.lip_line_offset_pct = 100 * std::abs(fitted_below - *found.lip_line_below_nose);
+  // The lip line (a closed mouth's crease, or a crease at an open mouth's edge) belongs anywhere
+  // between the fitted inner lips: the offset is its distance outside that span.
+  const auto below = [&](const Eigen::Vector3d& p) {
+    return frame.axes.row(1).dot(*found.nose_tip - p) / frame.eye;
+  };
+  const double top = std::min(below(*upper), below(*lower)), bottom = std::max(below(*upper), below(*lower));
+  const double line = *found.lip_line_below_nose;
+  r.lip_line_offset_pct = 100 * std::max({0.0, top - line, line - bottom});
 }
 
 }  // namespace
