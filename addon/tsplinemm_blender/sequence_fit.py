@@ -91,7 +91,9 @@ def frame_poses(face, result):
         else:
             turn = quat.to_euler(mode, previous) if previous is not None else quat.to_euler(mode)
         previous = turn
-        location.append(tuple(loc)), rotation.append(tuple(turn)), scale.append(tuple(size))
+        location.append(tuple(loc))
+        rotation.append(tuple(turn))
+        scale.append(tuple(size))
     return np.array(location), np.array(rotation), np.array(scale), ("QUATERNION" if quaternions else mode)
 
 
