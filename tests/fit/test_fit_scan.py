@@ -904,3 +904,22 @@ def test_cli_writes_the_fitted_landmarks_and_warns_on_a_doubtful_fit(tsm, cli, m
     summary = json.loads((out_dir / "batch.json").read_text())
     assert summary["doubtful"] == 1 and summary["scans"][0]["doubtful"] is True
     assert (out_dir / "scan_landmarks.txt").exists() and "warning" in run.stderr
+
+
+def test_identity_coupling_makes_the_shape_units_agree(tsm, fitter, facekit, neutral_scan):
+    s = neutral_scan
+    spread, surface = {}, {}
+    for coupling in (0.0, 1e3):
+        options = tsm.FitOptions.from_dict({"subspace": {"identity_coupling": coupling}})
+        r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], method="tsmm-su",
+                       identity_only=True, options=options)
+        alpha = np.asarray(r["identity"])  # identity modes x shape units
+        assert alpha.shape[1] == 9
+        spread[coupling] = np.abs(alpha - alpha.mean(axis=1, keepdims=True)).max()
+        surface[coupling] = score(tsm, facekit, r, s)["surface_pct"]
+    # Strongly coupled, the units' α are one global identity; the fit stays a face on the scan.
+    assert spread[1e3] < 0.01 * spread[0.0]
+    assert surface[0.0] < surface[1e3] < 2.0
+    with pytest.raises(ValueError, match="identity_coupling"):
+        fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"],
+                   options={"subspace": {"identity_coupling": -1}})

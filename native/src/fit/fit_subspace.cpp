@@ -151,13 +151,17 @@ void SubspaceFitter::assemble(const Eigen::VectorXd& weights) {
         .setConstant(options.expression_prior * mean_diagonal);
   }
   a.diagonal() += st.prior_diagonal;
-  if (options.expression_coupling > 0 && n_ex > 0 && ng > 1) {
-    const double c = options.expression_coupling * mean_diagonal;
+  // c Σ_g |x_g - x̄|² over a range of each group's coefficients (x̄ their mean over the groups).
+  auto couple = [&](double strength, int first, int count) {
+    if (strength <= 0 || count == 0 || ng < 2) return;
+    const double c = strength * mean_diagonal;
     for (int g = 0; g < ng; ++g)
-      for (int k = 0; k < ng; ++k)
-        for (int e = 0; e < n_ex; ++e)
-          a(g * modes + n_id + e, k * modes + n_id + e) += c * ((g == k ? 1.0 : 0.0) - 1.0 / ng);
-  }
+      for (int k = 0; k <= g; ++k)
+        for (int e = first; e < first + count; ++e)
+          a(g * modes + e, k * modes + e) += c * ((g == k ? 1.0 : 0.0) - 1.0 / ng);
+  };
+  couple(options.expression_coupling, n_id, n_ex);
+  couple(options.identity_coupling, 0, n_id);
 }
 
 // Eq. (7): with P(x) = P̄ + Σ_g mask_g ⊙ (Y x_g), E_M is quadratic in x. Its normal matrix is

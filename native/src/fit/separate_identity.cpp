@@ -12,6 +12,7 @@ SubspaceOptions separation_subspace(const SubspaceOptions& subspace,
   o.nonnegative_expressions = options.nonnegative_expressions;
   o.min_expression_weight = options.min_expression_weight;
   o.contour_gaps = options.contour_gaps;
+  o.identity_coupling = 0;  // its targets are the fitted surface itself: nothing slides
   o.per_unit = true;
   o.expressions = true;
   return o;

@@ -232,6 +232,8 @@ void describe_options(V& v, Of<SubspaceOptions>) {
   v.field("prior", &T::prior, kNonNegative, "Tikhonov prior on the coefficients");
   v.field("expression_prior", &T::expression_prior, kNonNegative,
           "Tikhonov prior on the expression coefficients β");
+  v.field("identity_coupling", &T::identity_coupling, kNonNegative,
+          "how strongly the shape units agree on the identity coefficients α");
   v.field("tolerance", &T::tolerance, kFraction,
           "relative residual at which the conjugate gradients stop");
   v.field("max_iterations", &T::max_iterations, Range{1, 10000}, "conjugate-gradient steps");

@@ -23,6 +23,10 @@ struct SubspaceOptions {
   /// blend shapes, so units that disagree about an expression's weight are more likely fitting
   /// something else (used by the identity separation; 0 in Algorithm 1).
   double expression_coupling = 0.0;
+  /// The same for the identity coefficients α: c Σ_g |α_g - ᾱ|². Independent units can slide
+  /// their part of the face along a scan whose surface does not say where it lies (scanner-like
+  /// scans: docs/evaluation.md); coupled, they fit a face the global modes cannot less closely.
+  double identity_coupling = 0.0;
   /// Weight of a contour-opening term |G (P - P_g)|² (FitProblem::contour_gaps = GᵀG; P_g given
   /// to solve), relative to E_f by their traces like `smoothness`: the identity separation holds
   /// the neutral's mouth and eye openings to its identity part's (0: no such term).
