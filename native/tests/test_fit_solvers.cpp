@@ -8,6 +8,7 @@
 
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
+#include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/geometry/mesh_distance.h"
@@ -207,7 +208,7 @@ TEST(FitProblem, StoredSeparatorFactorSeparatesAsAComputedOneAndOnlyForItsOption
   fit::store_operators(m, computed);
   const model::Model back = model::parse_model(model::serialise_model(m));
   const fit::FitProblem read = fit::make_fit_problem(back);
-  ASSERT_EQ(read.separator_factor.rows(), read.smoothness_gram.rows());
+  ASSERT_EQ(fit::packed_size(read.separator_factor.rows()), read.smoothness_gram.size());
   ASSERT_EQ(read.separator_stamp.size(), 6);
   // A face with expressions on: some held at 0 (negative or weak), some kept.
   Eigen::VectorXd beta(3);

@@ -10,6 +10,7 @@
 
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/median.h"
+#include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/io/mesh_io.h"
@@ -55,25 +56,6 @@ Eigen::VectorXd expression_activity(const model::Model& model) {
   std::vector<double> sorted(rms.data(), rms.data() + n);
   const double high = nth_value(sorted, (9 * n) / 10);
   return high > 0 ? Eigen::VectorXd((rms / high).cwiseMin(1.0)) : rms;
-}
-
-// The lower triangle of a square matrix, column by column, as one column; and back.
-Eigen::MatrixXd packed_lower(const Eigen::MatrixXd& a) {
-  const Eigen::Index n = a.rows();
-  Eigen::MatrixXd out(n * (n + 1) / 2, 1);
-  for (Eigen::Index j = 0, at = 0; j < n; at += n - j, ++j)
-    out.col(0).segment(at, n - j) = a.col(j).tail(n - j);
-  return out;
-}
-
-// The matrix of packed_lower's column (zero above the diagonal); empty when `packed` does not
-// fit an n x n matrix.
-Eigen::MatrixXd unpacked_lower(const Eigen::MatrixXd& packed, Eigen::Index n) {
-  if (packed.cols() != 1 || packed.rows() != n * (n + 1) / 2) return {};
-  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(n, n);
-  for (Eigen::Index j = 0, at = 0; j < n; at += n - j, ++j)
-    a.col(j).tail(n - j) = packed.col(0).segment(at, n - j);
-  return a;
 }
 
 // A 64-bit fingerprint of arrays' bytes (FNV-1a over 8-byte words, with a final mix).
@@ -135,8 +117,8 @@ void store_operators(model::Model& model, const FitProblem& problem,
                      const FitProblemOptions& options) {
   model::StoredOperators o;
   o.key = operators_key(model, options);
-  o.arrays["smoothness_gram"] = packed_lower(problem.smoothness_gram);
-  o.arrays["data_gram"] = packed_lower(problem.data_gram);
+  o.arrays["smoothness_gram"] = problem.smoothness_gram;
+  o.arrays["data_gram"] = problem.data_gram;
   // The identity separation's factor for the default options (the one every fit uses unless
   // told otherwise), with the options it is for.
   const SubspaceOptions separation = separation_subspace(SubspaceOptions(), SeparationOptions());
@@ -292,8 +274,16 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
       const auto it = arrays.find(name);
       return it == arrays.end() ? Eigen::MatrixXd() : unpacked_lower(it->second, unknowns);
     };
-    p.smoothness_gram = stored("smoothness_gram");
-    p.data_gram = stored("data_gram");
+    // The Gram matrices stay packed, as stored.
+    const auto stored_packed = [&](const char* name) {
+      const auto it = arrays.find(name);
+      return it == arrays.end() || it->second.cols() != 1 ||
+                     it->second.rows() != packed_size(unknowns)
+                 ? Eigen::VectorXd()
+                 : Eigen::VectorXd(it->second.col(0));
+    };
+    p.smoothness_gram = stored_packed("smoothness_gram");
+    p.data_gram = stored_packed("data_gram");
     const auto stamp = arrays.find("separator_stamp");
     const Eigen::Index expressions =
         static_cast<Eigen::Index>(p.unit_groups.size()) * model.expression_modes();
@@ -307,13 +297,15 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
       if (p.separator_factor.rows() == unknowns) p.separator_stamp = stamp->second.col(0);
     }
   }
-  if (p.smoothness_gram.rows() != unknowns) {
-    p.smoothness_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
-    add_masked_quadratic_gram(p.smoothness, p.modes, p.unit_groups, p.smoothness_gram);
+  if (p.smoothness_gram.size() != packed_size(unknowns)) {
+    Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
+    add_masked_quadratic_gram(p.smoothness, p.modes, p.unit_groups, gram);
+    p.smoothness_gram = packed_lower(gram);
   }
-  if (p.data_gram.rows() != unknowns) {
-    p.data_gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
-    add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, p.data_gram);
+  if (p.data_gram.size() != packed_size(unknowns)) {
+    Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
+    add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, gram);
+    p.data_gram = packed_lower(gram);
   }
   p.detail_operators = std::make_shared<const DetailOperators>(details.get());
   p.separator_slot = std::make_shared<SeparatorSlot>();

@@ -6,13 +6,14 @@
 
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/held_solve.h"
+#include "tsplinemm/fit/packed_lower.h"
 
 namespace tsplinemm::fit {
 namespace {
 
 // out += scale x the (groups · used) square block matrix made of the top-left used x used
 // corners of the blocks of `full` (block size `modes`): the identity-only system from the
-// all-modes one.
+// all-modes one. Only lower triangles are read and written.
 void add_leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, int used, double scale,
                         Eigen::MatrixXd& out) {
   if (used == modes) {
@@ -25,19 +26,34 @@ void add_leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, int 
           scale * full.block(g * modes, k * modes, used, used);
 }
 
+// The same from a packed lower triangle (packed_lower.h) of order groups · modes.
+void add_leading_blocks(const Eigen::VectorXd& packed, int groups, int modes, int used,
+                        double scale, Eigen::MatrixXd& out) {
+  const Eigen::Index n = static_cast<Eigen::Index>(groups) * modes;
+  for (int k = 0; k < groups; ++k)
+    for (int c = 0; c < used; ++c) {
+      const Eigen::Index col = static_cast<Eigen::Index>(k) * modes + c;
+      const Eigen::Index at = col * n - col * (col - 1) / 2;  // entry (col, col)
+      for (int g = k; g < groups; ++g)
+        for (int r = g == k ? c : 0; r < used; ++r)
+          out(g * used + r, k * used + c) +=
+              scale * packed(at + static_cast<Eigen::Index>(g) * modes + r - col);
+    }
+}
+
 }  // namespace
 
 struct SubspaceFitter::State {
   // Groups: the shape units (precomputed in the problem) or one global group (computed here).
   MaskedModeRows global_data;
-  Eigen::MatrixXd global_smoothness;
+  Eigen::VectorXd global_smoothness;  // packed
   std::vector<std::vector<int>> global_groups;
   std::vector<int> global_units{0};
   const std::vector<std::vector<int>>* groups = nullptr;
   const std::vector<int>* group_unit = nullptr;
   const MaskedModeRows* data_modes = nullptr;
-  const Eigen::MatrixXd* smoothness_gram = nullptr;
-  const Eigen::MatrixXd* full_data_gram = nullptr;  // per unit only (null: not precomputed)
+  const Eigen::VectorXd* smoothness_gram = nullptr;  // packed lower triangles
+  const Eigen::VectorXd* full_data_gram = nullptr;   // per unit only (null: not precomputed)
   Eigen::MatrixXd gap_gram;  // Σ_c (G mask ⊙ Y_c)ᵀ(G mask ⊙ Y_c), lower (contour_gaps > 0)
   double gap_mu = 0;
   int n_id = 0, n_ex = 0, modes = 0, ng = 0;
@@ -68,15 +84,15 @@ SubspaceFitter::SubspaceFitter(const FitProblem& problem, const SubspaceOptions&
     st.global_groups.push_back({});
     for (int i = 0; i < model.control_points(); ++i) st.global_groups.back().push_back(i);
     st.global_data = masked_mode_rows(problem.basis, problem.modes, st.global_groups);
-    st.global_smoothness = Eigen::MatrixXd::Zero(problem.modes.cols(), problem.modes.cols());
-    add_masked_quadratic_gram(problem.smoothness, problem.modes, st.global_groups,
-                              st.global_smoothness);
+    Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(problem.modes.cols(), problem.modes.cols());
+    add_masked_quadratic_gram(problem.smoothness, problem.modes, st.global_groups, gram);
+    st.global_smoothness = packed_lower(gram);
   }
   st.groups = options.per_unit ? &problem.unit_groups : &st.global_groups;
   st.group_unit = options.per_unit ? &problem.group_unit : &st.global_units;
   st.data_modes = options.per_unit ? &problem.data_modes : &st.global_data;
   st.smoothness_gram = options.per_unit ? &problem.smoothness_gram : &st.global_smoothness;
-  if (options.per_unit && problem.data_gram.rows() == problem.smoothness_gram.rows())
+  if (options.per_unit && problem.data_gram.size() == problem.smoothness_gram.size())
     st.full_data_gram = &problem.data_gram;
   st.ng = static_cast<int>(st.groups->size());
   st.sample_rows.resize(problem.basis.rows());
@@ -126,11 +142,8 @@ void SubspaceFitter::assemble(const Eigen::VectorXd& weights) {
                         (shortfall.array() > 0).count() < samples / 2;
   if (data_modes.modes == modes) {
     // One pass over the lower triangle: the factorisation reads nothing else.
-    a.resize(ng * modes, ng * modes);
-    if (subtract)
-      a.triangularView<Eigen::Lower>() = st.mu * *st.smoothness_gram + *st.full_data_gram;
-    else
-      a.triangularView<Eigen::Lower>() = st.mu * *st.smoothness_gram;
+    assign_packed_lower(*st.smoothness_gram, st.mu, subtract ? st.full_data_gram : nullptr,
+                        ng * modes, a);
   } else {
     a.setZero(ng * modes, ng * modes);
     add_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
