@@ -208,7 +208,8 @@ TEST(FitProblem, StoredSeparatorFactorSeparatesAsAComputedOneAndOnlyForItsOption
   fit::store_operators(m, computed);
   const model::Model back = model::parse_model(model::serialise_model(m));
   const fit::FitProblem read = fit::make_fit_problem(back);
-  ASSERT_EQ(fit::packed_size(read.separator_factor.rows()), read.smoothness_gram.size());
+  ASSERT_TRUE(read.separator_factor);
+  ASSERT_EQ(fit::packed_size(read.separator_factor->rows()), read.smoothness_gram.size());
   ASSERT_EQ(read.separator_stamp.size(), 6);
   // A face with expressions on: some held at 0 (negative or weak), some kept.
   Eigen::VectorXd beta(3);

@@ -124,7 +124,7 @@ void store_operators(model::Model& model, const FitProblem& problem,
   const SubspaceOptions separation = separation_subspace(SubspaceOptions(), SeparationOptions());
   const StoredFactor f =
       IdentitySeparator(problem, SubspaceOptions(), SeparationOptions()).stored_factor();
-  o.arrays["separator_factor"] = packed_lower(f.factor);
+  o.arrays["separator_factor"] = packed_lower(*f.factor);
   o.arrays["separator_held_inverse"] = packed_lower(f.held_inverse);
   Eigen::VectorXd stamp(separator_stamp(separation).size() + 1);
   stamp << separator_stamp(separation), f.mean_diagonal;
@@ -288,13 +288,13 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
     const Eigen::Index expressions =
         static_cast<Eigen::Index>(p.unit_groups.size()) * model.expression_modes();
     if (stamp != arrays.end() && stamp->second.cols() == 1) {
-      p.separator_factor = stored("separator_factor");
+      p.separator_factor = std::make_shared<const Eigen::MatrixXd>(stored("separator_factor"));
       const auto held = arrays.find("separator_held_inverse");
       if (held != arrays.end())
         p.separator_held_inverse = unpacked_lower(held->second, expressions);
       p.separator_held_inverse.triangularView<Eigen::StrictlyUpper>() =
           p.separator_held_inverse.transpose();
-      if (p.separator_factor.rows() == unknowns) p.separator_stamp = stamp->second.col(0);
+      if (p.separator_factor->rows() == unknowns) p.separator_stamp = stamp->second.col(0);
     }
   }
   if (p.smoothness_gram.size() != packed_size(unknowns)) {

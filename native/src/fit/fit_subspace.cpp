@@ -397,7 +397,7 @@ NormalEquations SubspaceFitter::normal_equations(const Eigen::MatrixX3d& targets
 void SubspaceFitter::adopt_factor(const Eigen::VectorXd& weights, const StoredFactor& stored) {
   State& st = *state_;
   const int unknowns = st.ng * st.modes;
-  if (stored.factor.rows() != unknowns || stored.factor.cols() != unknowns ||
+  if (!stored.factor || stored.factor->rows() != unknowns || stored.factor->cols() != unknowns ||
       weights.size() != problem_.basis.rows())
     throw Error("fit_subspace: the stored factor does not fit this system");
   set_scales(weights);
@@ -417,7 +417,7 @@ StoredFactor SubspaceFitter::factor(const Eigen::VectorXd& weights) {
     st.factored_weights = weights;
   }
   StoredFactor out;
-  out.factor = st.held.matrix();
+  out.factor = std::make_shared<const Eigen::MatrixXd>(st.held.factor());
   if (options_.nonnegative_expressions && st.n_ex > 0)
     out.held_inverse = st.held.held_inverse({st.ng, st.modes, st.n_id, st.n_ex});
   out.mean_diagonal = st.mean_diagonal;

@@ -9,34 +9,37 @@ namespace tsplinemm::fit {
 
 bool HeldSolver::factorise() {
   held_inverse_.resize(0, 0);
+  adopted_.reset();
   return geometry::llt_in_place(factor_);
 }
 
-void HeldSolver::adopt(Eigen::MatrixXd factor, Eigen::MatrixXd held_inverse) {
-  factor_ = std::move(factor);
+void HeldSolver::adopt(std::shared_ptr<const Eigen::MatrixXd> factor,
+                       Eigen::MatrixXd held_inverse) {
+  factor_.resize(0, 0);
+  adopted_ = std::move(factor);
   held_inverse_ = std::move(held_inverse);
 }
 
 Eigen::VectorXd HeldSolver::solve(const Eigen::VectorXd& b) const {
-  return factor_.transpose().triangularView<Eigen::Upper>().solve(
-      Eigen::VectorXd(factor_.triangularView<Eigen::Lower>().solve(b)));
+  return factor().transpose().triangularView<Eigen::Upper>().solve(
+      Eigen::VectorXd(factor().triangularView<Eigen::Lower>().solve(b)));
 }
 
 Eigen::VectorXd HeldSolver::multiply(const Eigen::VectorXd& v) const {
-  return factor_.triangularView<Eigen::Lower>() *
-         Eigen::VectorXd(factor_.transpose().triangularView<Eigen::Upper>() * v);
+  return factor().triangularView<Eigen::Lower>() *
+         Eigen::VectorXd(factor().transpose().triangularView<Eigen::Upper>() * v);
 }
 
 const Eigen::MatrixXd& HeldSolver::held_inverse(const ExpressionLayout& layout) {
   const Eigen::Index count = static_cast<Eigen::Index>(layout.groups) * layout.count;
   if (held_inverse_.rows() == count) return held_inverse_;
   // Y = L⁻¹ E, then M = YᵀY (the lower triangle by a rank update, mirrored).
-  Eigen::MatrixXd y = Eigen::MatrixXd::Zero(factor_.rows(), count);
+  Eigen::MatrixXd y = Eigen::MatrixXd::Zero(factor().rows(), count);
   for (int g = 0; g < layout.groups; ++g)
     for (int e = 0; e < layout.count; ++e)
       y(static_cast<Eigen::Index>(g) * layout.modes + layout.first + e,
         static_cast<Eigen::Index>(g) * layout.count + e) = 1;
-  factor_.triangularView<Eigen::Lower>().solveInPlace(y);
+  factor().triangularView<Eigen::Lower>().solveInPlace(y);
   held_inverse_.setZero(count, count);
   held_inverse_.selfadjointView<Eigen::Lower>().rankUpdate(y.transpose());
   held_inverse_.triangularView<Eigen::StrictlyUpper>() = held_inverse_.transpose();

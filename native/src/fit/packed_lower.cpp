@@ -18,8 +18,8 @@ Eigen::MatrixXd unpacked_lower(const Eigen::MatrixXd& packed, Eigen::Index n) {
   return a;
 }
 
-void assign_packed_lower(const Eigen::VectorXd& packed, double scale,
-                         const Eigen::VectorXd* added, Eigen::Index n, Eigen::MatrixXd& a) {
+void assign_packed_lower(const Eigen::VectorXd& packed, double scale, const Eigen::VectorXd* added,
+                         Eigen::Index n, Eigen::MatrixXd& a) {
   if (a.rows() != n || a.cols() != n) a.resize(n, n);
   for (Eigen::Index j = 0, at = 0; j < n; at += n - j, ++j) {
     if (added)

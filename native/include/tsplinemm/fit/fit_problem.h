@@ -70,8 +70,10 @@ struct FitProblem {
   /// this model: fits with the same landmark set reuse its factorisation.
   std::shared_ptr<registration::LaplacianEditor> laplacian_editor;
   /// The identity separation's factorised normal matrix as stored with the model
-  /// (separate_identity.h: separator_stamp; empty: none stored, the separator factorises).
-  Eigen::MatrixXd separator_factor, separator_held_inverse;
+  /// (separate_identity.h: separator_stamp; empty: none stored, the separator factorises); the
+  /// separator shares the factor, not a copy.
+  std::shared_ptr<const Eigen::MatrixXd> separator_factor;
+  Eigen::MatrixXd separator_held_inverse;
   Eigen::VectorXd separator_stamp;  ///< the options it was made for, then its mean diagonal
   /// Algorithm 2's sparsity pattern and term positions (refine_details.h).
   std::shared_ptr<const DetailOperators> detail_operators;

@@ -69,7 +69,7 @@ struct NormalEquations {
 
 /// A factorised normal matrix of Eq. (7) as a SubspaceFitter keeps it (to store and adopt).
 struct StoredFactor {
-  Eigen::MatrixXd factor;        ///< L of A = L Lᵀ, in the lower triangle
+  std::shared_ptr<const Eigen::MatrixXd> factor;  ///< L of A = L Lᵀ, in the lower triangle
   Eigen::MatrixXd held_inverse;  ///< HeldSolver::held_inverse (empty: made when needed)
   double mean_diagonal = 0;      ///< A's mean diagonal without priors and gap term
 };

@@ -6,6 +6,7 @@
 // one solve through the factor. Blend-shape weights held >= 0 by it (Algorithm 1's identity
 // separation, the sequence fit's expressions).
 #include <Eigen/Core>
+#include <memory>
 #include <vector>
 
 namespace tsplinemm::fit {
@@ -22,7 +23,12 @@ struct ExpressionLayout {
 class HeldSolver {
  public:
   /// The matrix to factorise: fill its lower triangle, then factorise().
-  Eigen::MatrixXd& matrix() { return factor_; }
+  Eigen::MatrixXd& matrix() {
+    adopted_.reset();
+    return factor_;
+  }
+  /// L, in the lower triangle (factorise()'s or the adopted one).
+  const Eigen::MatrixXd& factor() const { return adopted_ ? *adopted_ : factor_; }
   /// A = L Lᵀ in place (both cores); false when A is not positive definite. Forgets the kept
   /// columns of the previous factor.
   bool factorise();
@@ -35,12 +41,14 @@ class HeldSolver {
   /// M = Eᵀ A⁻¹ E of `layout`'s weights (group-major: group g's weight e at g · count + e),
   /// made now if it is not yet.
   const Eigen::MatrixXd& held_inverse(const ExpressionLayout& layout);
-  /// Takes a factor made before (`factor`: L in the lower triangle, as factorise() leaves it)
-  /// and, when not empty, its held_inverse() for the layout hold_expressions() will be given.
-  void adopt(Eigen::MatrixXd factor, Eigen::MatrixXd held_inverse);
+  /// Shares a factor made before (`factor`: L in the lower triangle, as factorise() leaves it;
+  /// not copied) and takes, when not empty, its held_inverse() for the layout
+  /// hold_expressions() will be given.
+  void adopt(std::shared_ptr<const Eigen::MatrixXd> factor, Eigen::MatrixXd held_inverse);
 
  private:
-  Eigen::MatrixXd factor_;        // L in the lower triangle
+  Eigen::MatrixXd factor_;  // L in the lower triangle (when nothing is adopted)
+  std::shared_ptr<const Eigen::MatrixXd> adopted_;
   Eigen::MatrixXd held_inverse_;  // M (both triangles), or empty: not made yet
 };
 

@@ -7,7 +7,9 @@
 namespace tsplinemm::fit {
 
 /// n (n + 1) / 2.
-inline Eigen::Index packed_size(Eigen::Index n) { return n * (n + 1) / 2; }
+inline Eigen::Index packed_size(Eigen::Index n) {
+  return n * (n + 1) / 2;
+}
 
 /// The lower triangle of a square matrix (the upper is not read).
 Eigen::VectorXd packed_lower(const Eigen::MatrixXd& a);
@@ -19,7 +21,7 @@ Eigen::MatrixXd unpacked_lower(const Eigen::MatrixXd& packed, Eigen::Index n);
 /// The lower triangle of `a` (n x n, resized when it is not) set to scale · packed (+ added, a
 /// second packed triangle of the same size, when not null), entry by entry; the upper part is
 /// left as it is.
-void assign_packed_lower(const Eigen::VectorXd& packed, double scale,
-                         const Eigen::VectorXd* added, Eigen::Index n, Eigen::MatrixXd& a);
+void assign_packed_lower(const Eigen::VectorXd& packed, double scale, const Eigen::VectorXd* added,
+                         Eigen::Index n, Eigen::MatrixXd& a);
 
 }  // namespace tsplinemm::fit
