@@ -569,6 +569,9 @@ void bind_correspond(py::module_& m) {
                      "epsilon as a fraction of the template bounding-box diagonal (0.05)")
       .def_readwrite("max_normal_angle_degrees",
                      &registration::NicpOptions::max_normal_angle_degrees)
+      .def_readwrite("compatible_neighbors", &registration::NicpOptions::compatible_neighbors,
+                     "closest points searched for a compatible one when the closest fails the "
+                     "normal test (0: none)")
       .def_readwrite("auto_flip_normals", &registration::NicpOptions::auto_flip_normals)
       .def_readwrite("project_to_tangent_plane",
                      &registration::NicpOptions::project_to_tangent_plane)

@@ -319,13 +319,16 @@ struct Rules {
   bool auto_flip = true;
   bool project = true;
   bool parallel = true;
+  int compatible_neighbors = 0;  // k nearest searched for a compatible point; 0: none
 };
 
 // Pairs every vertex with its closest target point and decides w. `flip` is -1 while undecided.
+// `search`, when given, limits the compatible-point search to the vertices it weights > 0 (the
+// others' w is decided elsewhere).
 void pair_up(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX3d& normals,
              const geometry::PointCloudIndex& target, const Eigen::MatrixX3d& target_normals,
              const BoolVector& boundary, const Eigen::VectorXd& prior, const Rules& rules,
-             int& flip, Correspondences& out) {
+             int& flip, Correspondences& out, const Eigen::VectorXd* search = nullptr) {
   const Eigen::Index n = vertices.rows();
   Eigen::VectorXd squared;
   // `out` from the last iteration of a loop holds that iteration's pairs: hints for the search.
@@ -357,14 +360,40 @@ void pair_up(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX3d& normals,
     Eigen::Vector3d u = points.row(t).transpose();
     bool valid = squared[i] <= rules.max_distance * rules.max_distance;
     if (prior.size() && !(prior[i] > 0)) valid = false;
+    const bool valid_except_normal = valid;
     if (boundary.size() && boundary[t]) valid = false;
     if (target_normals.rows() > 0) {
-      const Eigen::Vector3d nt = target_normals.row(t).transpose();
-      if (test_normals) {
-        const Eigen::Vector3d ns = normals.row(i).transpose();
-        const double len = std::sqrt(ns.squaredNorm() * nt.squaredNorm());
-        if (len > 0 && sign * ns.dot(nt) < rules.cos_limit * len) valid = false;
+      const Eigen::Vector3d ns =
+          test_normals ? Eigen::Vector3d(normals.row(i).transpose()) : Eigen::Vector3d::Zero();
+      auto compatible = [&](int k) {
+        const Eigen::Vector3d nk = target_normals.row(k).transpose();
+        const double len = std::sqrt(ns.squaredNorm() * nk.squaredNorm());
+        return !(len > 0 && sign * ns.dot(nk) < rules.cos_limit * len);
+      };
+      int chosen = t;
+      if (test_normals && !compatible(t)) {
+        valid = false;
+        // The closest compatible point (Allen, Curless, Popović 2003): the nearest of the k
+        // closest target points whose normal agrees and that the vertex lies over (its offset
+        // within the same angle of that normal), so at a concave crease a vertex is paired with
+        // the wall it runs along, never slid sideways onto it.
+        if (rules.compatible_neighbors > 1 && valid_except_normal &&
+            !(search && !((*search)[i] > 0))) {
+          for (const auto& [k, d2] : target.nearest_k(x, rules.compatible_neighbors)) {
+            if (d2 > rules.max_distance * rules.max_distance) break;
+            if ((boundary.size() && boundary[k]) || !compatible(k)) continue;
+            const Eigen::Vector3d nk = target_normals.row(k).transpose();
+            const Eigen::Vector3d offset = x - points.row(k).transpose();
+            if (std::abs(offset.dot(nk)) < rules.cos_limit * std::sqrt(d2 * nk.squaredNorm()))
+              continue;
+            chosen = k;
+            valid = true;
+            break;
+          }
+        }
       }
+      if (chosen != t) u = points.row(chosen).transpose();
+      const Eigen::Vector3d nt = target_normals.row(chosen).transpose();
       if (project && nt.squaredNorm() > 0) u = x - (x - u).dot(nt) / nt.squaredNorm() * nt;
     }
     out.points.row(i) = u.transpose();
@@ -419,6 +448,7 @@ Rules rules_of(const NicpOptions& o, const Eigen::MatrixX3d& vertices) {
   r.auto_flip = o.auto_flip_normals;
   r.project = o.project_to_tangent_plane;
   r.parallel = o.parallel;
+  r.compatible_neighbors = o.compatible_neighbors;
   return r;
 }
 
@@ -578,8 +608,11 @@ Correspondences nonrigid_icp(
       phase = Clock::now();
       const Eigen::MatrixX3d deformed = deform(x);
       const Eigen::MatrixX3d normals = geometry::vertex_normals(deformed, template_faces);
+      // Later inner iterations keep the step's weights: only vertices weighted in it may use a
+      // compatible point.
+      const bool kept = !options.reweight_every_iteration && inner > 0;
       pair_up(deformed, normals, target, target_normals, target_boundary, vertex_weights, rules,
-              flip, pairs);
+              flip, pairs, kept ? &factored_weights : nullptr);
       Eigen::VectorXd weights = pairs.weights;
       if (vertex_weights.size()) weights = weights.cwiseProduct(vertex_weights);
       if (!options.reweight_every_iteration && inner > 0) {

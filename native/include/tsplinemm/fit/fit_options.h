@@ -200,6 +200,9 @@ void describe_options(V& v, Of<registration::NicpOptions>) {
           "pairs farther than this fraction of the template's size are dropped");
   v.field("max_normal_angle_degrees", &T::max_normal_angle_degrees, Range{0, 180},
           "pairs whose normals differ by more are dropped");
+  v.field("compatible_neighbors", &T::compatible_neighbors, Range{0, 64},
+          "a pair failing the normal test takes the nearest compatible of this many closest points "
+          "(0: off)");
   v.field("max_nodes", &T::max_nodes, at_least(1), "deformation-graph nodes at most");
 }
 

@@ -57,6 +57,10 @@ struct NicpOptions {
   /// Pairs whose normals differ by more than this angle get w = 0 (when the target has
   /// normals); 60 by default, >= 180 disables.
   double max_normal_angle_degrees = 60;
+  /// A vertex whose closest target point fails the normal test is paired with the nearest of
+  /// this many closest points that passes it and whose normal its offset is within that angle
+  /// of (the closest compatible point); 0 (default) or 1: none.
+  int compatible_neighbors = 0;
   /// Flip the target normals when most close pairs disagree in sign; true by default.
   bool auto_flip_normals = true;
   /// u_i is the closest target point moved into its tangent plane (the closest point on the
