@@ -572,6 +572,10 @@ void bind_correspond(py::module_& m) {
       .def_readwrite("compatible_neighbors", &registration::NicpOptions::compatible_neighbors,
                      "closest points searched for a compatible one when the closest fails the "
                      "normal test (0: none)")
+      .def_readwrite("compatible_boundary_rings",
+                     &registration::NicpOptions::compatible_boundary_rings,
+                     "edge rings from the template's outer boundary within which vertices search "
+                     "for a compatible point (< 0: all)")
       .def_readwrite("auto_flip_normals", &registration::NicpOptions::auto_flip_normals)
       .def_readwrite("project_to_tangent_plane",
                      &registration::NicpOptions::project_to_tangent_plane)

@@ -382,10 +382,13 @@ def test_nicp_rejects_bad_options(tsm, ict_face, deformed_target):
 
 def test_closest_compatible_point_at_a_concave_crease(tsm):
     """A floor (normal +y, x <= 0) meets a wall (normal -x, y >= 0) at a right-angled crease. A
-    template strip 0.05 above the floor running into the crease has its closest points on the
-    wall, whose normal is 90° off: without the compatible-point search they get w = 0; with it
-    they are paired with the floor below them. A vertex past the wall (inside the solid) whose
-    only compatible points lie beside it, not under it, stays at w = 0."""
+    template plate 0.03 above the floor runs across the crease (z rows -0.18..0.18, its outer
+    boundary at the first and last rows). Its vertices just before the wall have their closest
+    points on the wall, whose normal is 90° off: without the compatible-point search they get
+    w = 0; with it those within 3 rings of the plate's boundary are paired with the floor below
+    them, the ones farther inside keep w = 0 (the search is for the template's edge), unless the
+    rings are unlimited. Vertices past the wall (inside the solid), whose only compatible points
+    lie beside them, not under them, stay at w = 0."""
     s = np.arange(-1.0, 1e-9, 0.02)
     a, b = np.meshgrid(s, np.arange(-0.2, 0.2001, 0.02))
     floor = np.column_stack([a.ravel(), np.zeros(a.size), b.ravel()])
@@ -393,20 +396,23 @@ def test_closest_compatible_point_at_a_concave_crease(tsm):
     points = np.vstack([floor, wall])
     normals = np.vstack([np.tile([0.0, 1, 0], (len(floor), 1)), np.tile([-1.0, 0, 0], (len(wall), 1))])
     index = tsm.PointCloudIndex(points)
-    xs = np.concatenate([np.arange(-0.5, -0.011, 0.03), [0.3]])
-    strip = np.array([[x, 0.03, z] for x in xs for z in (-0.03, 0.03)])
-    faces = np.array([[2 * i, 2 * i + 1, 2 * i + 2] for i in range(len(xs) - 1)] +
-                     [[2 * i + 1, 2 * i + 3, 2 * i + 2] for i in range(len(xs) - 1)])
-    crease = strip[:, 0] > -0.035
-    past = strip[:, 0] > 0
-    def pairs(k):
-        return tsm.closest_correspondences(strip, faces, index, target_normals=normals, options=tsm.NicpOptions(
-            max_distance=0.5, compatible_neighbors=k, auto_flip_normals=False))
-    plain, searched = pairs(0), pairs(16)
-    near_wall = crease & ~past
-    assert near_wall.sum() >= 2 and not plain.weights[near_wall].any()
-    assert searched.weights[near_wall].min() == 1
-    np.testing.assert_allclose(searched.points[near_wall][:, 1], 0, atol=1e-12)  # on the floor
-    assert searched.weights[~crease].min() == 1
+    xs, zs = np.arange(-0.5, 0.3, 0.03), np.linspace(-0.18, 0.18, 13)
+    plate = np.array([[x, 0.03, z] for x in xs for z in zs])
+    at = lambda i, j: i * len(zs) + j
+    faces = np.array([f for i in range(len(xs) - 1) for j in range(len(zs) - 1) for f in
+                      ([at(i, j), at(i, j + 1), at(i + 1, j)], [at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)])])
+    ring = np.tile(np.minimum(np.arange(13), 12 - np.arange(13)), len(xs))  # from the z edges
+    near_wall = (plate[:, 0] > -0.035) & (plate[:, 0] < 0)
+    away, past = plate[:, 0] < -0.035, plate[:, 0] > 0.1
+    def pairs(k, rings=3):
+        return tsm.closest_correspondences(plate, faces, index, target_normals=normals, options=tsm.NicpOptions(
+            max_distance=0.5, compatible_neighbors=k, compatible_boundary_rings=rings, auto_flip_normals=False))
+    plain, searched, everywhere = pairs(0), pairs(16), pairs(16, -1)
+    edge, inside = near_wall & (ring <= 3), near_wall & (ring > 3)
+    assert edge.sum() >= 8 and inside.sum() >= 5 and not plain.weights[near_wall].any()
+    assert searched.weights[edge].min() == 1 and not searched.weights[inside].any()
+    assert everywhere.weights[near_wall].min() == 1
+    np.testing.assert_allclose(searched.points[edge][:, 1], 0, atol=1e-12)  # on the floor
+    assert searched.weights[away].min() == 1
     np.testing.assert_array_equal(searched.target_indices, plain.target_indices)  # still the closest
-    assert not searched.weights[past].any()
+    assert not everywhere.weights[past].any()

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <numeric>
 #include <string>
 #include <vector>
 
@@ -82,6 +83,54 @@ Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary_vertex_mask(const Eigen::MatrixX
       Eigen::Matrix<bool, Eigen::Dynamic, 1>::Constant(vertex_count, false);
   for (Eigen::Index e = 0; e < edges.rows(); ++e) boundary[edges(e, 0)] = boundary[edges(e, 1)] = true;
   return boundary;
+}
+
+Eigen::VectorXi outer_boundary_rings(const Eigen::MatrixXi& faces, Eigen::Index vertex_count) {
+  const Eigen::MatrixX2i loops = boundary_edges(faces, vertex_count);
+  // Boundary loops: components of the boundary edges (union-find), the longest by edge count.
+  std::vector<int> parent(static_cast<size_t>(vertex_count));
+  std::iota(parent.begin(), parent.end(), 0);
+  auto root = [&](int v) {
+    while (parent[v] != v) v = parent[v] = parent[parent[v]];
+    return v;
+  };
+  for (Eigen::Index e = 0; e < loops.rows(); ++e) parent[root(loops(e, 0))] = root(loops(e, 1));
+  std::vector<int> edges_of(static_cast<size_t>(vertex_count), 0);
+  int outer = -1;
+  for (Eigen::Index e = 0; e < loops.rows(); ++e) {
+    const int r = root(loops(e, 0));
+    if (++edges_of[r] > (outer < 0 ? 0 : edges_of[outer])) outer = r;
+  }
+  // Breadth-first search over the mesh edges from the outer loop.
+  Eigen::VectorXi ring = Eigen::VectorXi::Constant(vertex_count, -1);
+  std::vector<int> front;
+  for (Eigen::Index e = 0; e < loops.rows(); ++e) {
+    if (root(loops(e, 0)) != outer) continue;
+    for (int c = 0; c < 2; ++c) {
+      if (ring[loops(e, c)] < 0) front.push_back(loops(e, c));
+      ring[loops(e, c)] = 0;
+    }
+  }
+  const Eigen::MatrixX2i edges = mesh_edges(faces, vertex_count);
+  std::vector<int> offset(static_cast<size_t>(vertex_count) + 1, 0), neighbor(2 * edges.rows());
+  for (Eigen::Index e = 0; e < edges.rows(); ++e) ++offset[edges(e, 0) + 1], ++offset[edges(e, 1) + 1];
+  for (Eigen::Index v = 0; v < vertex_count; ++v) offset[v + 1] += offset[v];
+  std::vector<int> fill(offset.begin(), offset.end() - 1);
+  for (Eigen::Index e = 0; e < edges.rows(); ++e) {
+    neighbor[fill[edges(e, 0)]++] = edges(e, 1);
+    neighbor[fill[edges(e, 1)]++] = edges(e, 0);
+  }
+  for (int r = 1; !front.empty(); ++r) {
+    std::vector<int> next;
+    for (int v : front)
+      for (int a = offset[v]; a < offset[v + 1]; ++a)
+        if (ring[neighbor[a]] < 0) {
+          ring[neighbor[a]] = r;
+          next.push_back(neighbor[a]);
+        }
+    front.swap(next);
+  }
+  return ring;
 }
 
 }  // namespace tsplinemm::geometry

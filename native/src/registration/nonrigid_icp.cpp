@@ -320,6 +320,7 @@ struct Rules {
   bool project = true;
   bool parallel = true;
   int compatible_neighbors = 0;  // k nearest searched for a compatible point; 0: none
+  BoolVector compatible_at;      // the vertices that may search; empty: all
 };
 
 // Pairs every vertex with its closest target point and decides w. `flip` is -1 while undecided.
@@ -378,7 +379,8 @@ void pair_up(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX3d& normals,
         // within the same angle of that normal), so at a concave crease a vertex is paired with
         // the wall it runs along, never slid sideways onto it.
         if (rules.compatible_neighbors > 1 && valid_except_normal &&
-            !(search && !((*search)[i] > 0))) {
+            !(search && !((*search)[i] > 0)) &&
+            !(rules.compatible_at.size() && !rules.compatible_at[i])) {
           for (const auto& [k, d2] : target.nearest_k(x, rules.compatible_neighbors)) {
             if (d2 > rules.max_distance * rules.max_distance) break;
             if ((boundary.size() && boundary[k]) || !compatible(k)) continue;
@@ -439,6 +441,12 @@ void check_common(const Eigen::MatrixX3d& vertices, const Eigen::MatrixXi& faces
     throw Error(caller + ": max_normal_angle_degrees must be > 0");
 }
 
+// The vertices within options.compatible_boundary_rings of the outer boundary (empty: all).
+BoolVector compatible_at(const Eigen::VectorXi& rings, const NicpOptions& o) {
+  if (o.compatible_boundary_rings < 0 || o.compatible_neighbors <= 1) return {};
+  return (rings.array() >= 0 && rings.array() <= o.compatible_boundary_rings).matrix();
+}
+
 Rules rules_of(const NicpOptions& o, const Eigen::MatrixX3d& vertices) {
   Rules r;
   const double diagonal = (vertices.colwise().maxCoeff() - vertices.colwise().minCoeff()).norm();
@@ -461,7 +469,10 @@ Correspondences closest_correspondences(
     const Eigen::VectorXd& vertex_weights, const NicpOptions& options, bool* normals_flipped) {
   check_common(vertices, faces, target, target_points, target_normals, target_boundary,
                vertex_weights, options, "closest_correspondences");
-  const Rules rules = rules_of(options, vertices);
+  Rules rules = rules_of(options, vertices);
+  if (faces.rows() && options.compatible_boundary_rings >= 0 && options.compatible_neighbors > 1)
+    rules.compatible_at =
+        compatible_at(geometry::outer_boundary_rings(faces, vertices.rows()), options);
   const Eigen::MatrixX3d normals =
       faces.rows() ? geometry::vertex_normals(vertices, faces) : Eigen::MatrixX3d(0, 3);
   int flip = -1;
@@ -476,6 +487,7 @@ Correspondences closest_correspondences(
 struct NicpGraph {
   int vertices = 0, max_nodes = 0, node_neighbors = 0;
   Eigen::MatrixXi faces;
+  Eigen::VectorXi outer_rings;  // geometry::outer_boundary_rings of the faces
   Graph graph;
   Pattern pattern;
 };
@@ -490,6 +502,7 @@ std::shared_ptr<NicpGraph> build_graph(const Eigen::MatrixX3d& vertices,
   out->max_nodes = options.max_nodes;
   out->node_neighbors = options.node_neighbors;
   out->faces = faces;
+  out->outer_rings = geometry::outer_boundary_rings(faces, n);
   const Eigen::MatrixX2i edges = geometry::mesh_edges(faces, n);
   out->graph = options.max_nodes >= n
                    ? per_vertex_graph(n, edges)
@@ -535,7 +548,7 @@ Correspondences nonrigid_icp(
   if (!landmark_targets.allFinite()) throw Error(caller + ": landmark targets must be finite");
 
   NicpReport local;
-  const Rules rules = rules_of(options, template_vertices);
+  Rules rules = rules_of(options, template_vertices);
   local.max_distance = rules.max_distance;
 
   // Normalised frame: centroid at 0, RMS radius 1.
@@ -554,6 +567,7 @@ Correspondences nonrigid_icp(
       cached->faces.cols() != template_faces.cols() || cached->faces != template_faces)
     cached = build_graph(normalised, template_faces, options);
   local.graph = cached;
+  rules.compatible_at = compatible_at(cached->outer_rings, options);
   const Graph& graph = cached->graph;
   Pattern pattern = cached->pattern;  // its values are rewritten per factorisation
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Upper, Eigen::NaturalOrdering<int>>

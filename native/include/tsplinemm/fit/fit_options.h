@@ -203,6 +203,9 @@ void describe_options(V& v, Of<registration::NicpOptions>) {
   v.field("compatible_neighbors", &T::compatible_neighbors, Range{0, 64},
           "a pair failing the normal test takes the nearest compatible of this many closest points "
           "(0: off)");
+  v.field("compatible_boundary_rings", &T::compatible_boundary_rings, Range{-1, 1000},
+          "only vertices within this many edge rings of the template's outer boundary search for "
+          "a compatible point (-1: all)");
   v.field("max_nodes", &T::max_nodes, at_least(1), "deformation-graph nodes at most");
 }
 

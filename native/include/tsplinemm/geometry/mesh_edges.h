@@ -35,4 +35,12 @@ Eigen::MatrixX2i boundary_edges(const Eigen::MatrixXi& faces, Eigen::Index verte
 Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary_vertex_mask(const Eigen::MatrixXi& faces,
                                                             Eigen::Index vertex_count);
 
+/// Edge rings from a mesh's outer boundary: per vertex the fewest mesh edges to a vertex of its
+/// longest boundary loop (the outline where a template ends; its holes, e.g. a face's eyes and
+/// mouth, are shorter loops), -1 where no path reaches it (no boundary, another component).
+/// @param faces        F x 3 triangles, 0-based.
+/// @param vertex_count number of vertices V.
+/// @return V ring numbers (0 on the outer boundary).
+Eigen::VectorXi outer_boundary_rings(const Eigen::MatrixXi& faces, Eigen::Index vertex_count);
+
 }  // namespace tsplinemm::geometry

@@ -61,6 +61,12 @@ struct NicpOptions {
   /// this many closest points that passes it and whose normal its offset is within that angle
   /// of (the closest compatible point); 0 (default) or 1: none.
   int compatible_neighbors = 0;
+  /// The compatible point is searched for only by template vertices within this many edge rings
+  /// of the template's outer boundary (geometry::outer_boundary_rings: where the template ends
+  /// and a scan goes on, at the neck and ears; not at holes such as the eyes and mouth, nor over
+  /// closed surface such as the nostrils, where a scan bridges what the template's walls hide);
+  /// 3 by default (about one deformation-graph node spacing on a face); < 0: every vertex.
+  int compatible_boundary_rings = 3;
   /// Flip the target normals when most close pairs disagree in sign; true by default.
   bool auto_flip_normals = true;
   /// u_i is the closest target point moved into its tangent plane (the closest point on the
