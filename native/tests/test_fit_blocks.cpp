@@ -6,6 +6,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -333,6 +334,21 @@ TEST(FitNonrigidIcp, GraphOfAnEarlierCallIsReused) {
   registration::NicpReport other;
   run(grid.vertices, fewer, reuse, &other);
   EXPECT_NE(other.graph, first.graph);
+}
+
+TEST(FitMeshEdges, OuterBoundaryRingsCountFromTheLongestLoopNotAHole) {
+  // A 9 x 9 grid with the centre cell's two triangles cut out: a 4-edge hole inside the 32-edge
+  // outline. Rings count grid steps from the outline; the hole's corners keep theirs (3 and 4),
+  // not 0.
+  const Grid grid = bumpy_grid(9, 9);
+  Eigen::MatrixXi faces(grid.faces.rows() - 2, 3);
+  const int centre = 2 * (3 * 8 + 3);  // the first triangle of the cell (3, 3)-(4, 4)
+  faces << grid.faces.topRows(centre), grid.faces.bottomRows(grid.faces.rows() - centre - 2);
+  ASSERT_EQ(geometry::boundary_edges(faces, 81).rows(), 36);
+  const Eigen::VectorXi ring = geometry::outer_boundary_rings(faces, 81);
+  for (int j = 0; j < 9; ++j)
+    for (int i = 0; i < 9; ++i)
+      EXPECT_EQ(ring[j * 9 + i], std::min(std::min(i, 8 - i), std::min(j, 8 - j))) << i << ", " << j;
 }
 
 TEST(FitNonrigidIcp, PairsBeyondEpsilonHaveZeroWeight) {
