@@ -92,18 +92,29 @@ Eigen::MatrixX3d weighted_median(const std::vector<Eigen::MatrixX3d>& frames,
   return out;
 }
 
-// The similarity that maps `source` onto `target` (rows), robustly: Umeyama, then again with the
-// rows that disagree most (an expression one of them has and the other lacks) weighted down by
-// 1 / (1 + (r / median r)²).
+// The similarity that maps `source` onto `target` (rows), robustly: Umeyama, then iteratively
+// reweighted with the rows that disagree most (an expression one of them has and the other
+// lacks) weighted down by 1 / (1 + (r / median r)²), r their distances after the last similarity
+// (until no row moves by 1 % of the median r, at most 10 reweightings: a single one leaves the
+// similarity part-way to the rows that agree).
 registration::Similarity robust_similarity(const Eigen::MatrixX3d& source,
                                            const Eigen::MatrixX3d& target) {
   registration::Similarity t = registration::umeyama(source, target, true);
-  const Eigen::VectorXd r = (t.apply(source) - target).rowwise().norm();
-  std::vector<double> sorted(r.data(), r.data() + r.size());
-  std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
-  const double scale = std::max(1e-12, sorted[sorted.size() / 2]);
-  const Eigen::VectorXd weights = (1.0 + (r / scale).array().square()).inverse().matrix();
-  return registration::umeyama(source, target, true, &weights);
+  Eigen::MatrixX3d moved = t.apply(source);
+  std::vector<double> sorted(source.rows());
+  for (int k = 0; k < 10; ++k) {
+    const Eigen::VectorXd r = (moved - target).rowwise().norm();
+    std::copy(r.data(), r.data() + r.size(), sorted.begin());
+    std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+    const double scale = std::max(1e-12, sorted[sorted.size() / 2]);
+    const Eigen::VectorXd weights = (1.0 + (r / scale).array().square()).inverse().matrix();
+    t = registration::umeyama(source, target, true, &weights);
+    const Eigen::MatrixX3d next = t.apply(source);
+    const double step = (next - moved).rowwise().norm().maxCoeff();
+    moved = next;
+    if (step < 0.01 * scale) break;
+  }
+  return t;
 }
 
 // Similarities T_f that bring the frames' own neutral faces (samples) onto their mean: the
@@ -256,10 +267,11 @@ SequenceFit join_sequence(const FitProblem& problem, const FitOptions& options,
     }
     // Frames nearer neutral leave less of their expression in their neutral (the separation
     // under-reads a weight more the stronger it is), and only where that expression moves the
-    // face: frame f counts 1 / (0.1 + Σ_e w_f,e u_e(i)) at control point i.
+    // face: frame f counts 1 / (0.3 + Σ_e w_f,e u_e(i)) at control point i (0.3: a gentle
+    // preference, a sharper one leaves the median to the few frames nearest neutral).
     Eigen::MatrixXd trust(count, reach.cols());
     for (int f = 0; f < count; ++f)
-      trust.row(f) = (0.1 + (out.frames[f].weights.transpose() * reach).array()).inverse().matrix();
+      trust.row(f) = (0.3 + (out.frames[f].weights.transpose() * reach).array()).inverse().matrix();
     neutral = weighted_median(neutral_of, trust);
   }
   // The details: ξ_id shared, each frame's ξ_ex what is left of its fit.

@@ -51,7 +51,7 @@ struct SequenceFit {
 
 /// Joins frames fitted alone into one identity; each frame's fitted surface stays what it was:
 /// 0. one model frame: each frame's fit moved by the similarity that brings its own neutral
-///    face onto the others' (robustly), π_f with it;
+///    face onto the others' (robustly: iteratively reweighted), π_f with it;
 /// 1. the identity separation's normal equations A x = b_f of every frame
 ///    (separate_identity.h: the targets the frame's fitted surface; x = per unit α, β);
 /// 2. `rounds` times: α from Σ_f (A_αα α + A_αβ β_f) = Σ_f b_αf (the identity's normal equations
@@ -59,7 +59,7 @@ struct SequenceFit {
 ///    (A_ββ + d_f s) β_f = b_βf - A_βα α + s Σ_n β_n over the d_f neighbours n of frame f in its
 ///    shot (none across a cut), β held >= 0 as the separation holds it;
 /// 3. the neutral face: per control point i the weighted median over the frames of
-///    P_f - Σ β_f P_ex - ξ_ex,f, frame f weighted 1 / (0.1 + Σ_e w_f,e u_e(i)), u_e(i) how far
+///    P_f - Σ β_f P_ex - ξ_ex,f, frame f weighted 1 / (0.3 + Σ_e w_f,e u_e(i)), u_e(i) how far
 ///    mode e moves point i of the most it moves any (robust to an expression the model lacks in
 ///    fewer than half of the frames; frames nearer neutral where their expressions move the face
 ///    count more);
