@@ -906,20 +906,34 @@ def test_cli_writes_the_fitted_landmarks_and_warns_on_a_doubtful_fit(tsm, cli, m
     assert (out_dir / "scan_landmarks.txt").exists() and "warning" in run.stderr
 
 
-def test_identity_coupling_makes_the_shape_units_agree(tsm, fitter, facekit, neutral_scan):
+def test_identity_coupling_makes_the_coupled_shape_units_agree(tsm, fitter, facekit, neutral_scan):
     s = neutral_scan
-    spread, surface = {}, {}
-    for coupling in (0.0, 1e3):
-        options = tsm.FitOptions.from_dict({"subspace": {"identity_coupling": coupling}})
-        r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], method="tsmm-su",
-                       identity_only=True, options=options)
-        alpha = np.asarray(r["identity"])  # identity modes x shape units
-        assert alpha.shape[1] == 9
-        spread[coupling] = np.abs(alpha - alpha.mean(axis=1, keepdims=True)).max()
-        surface[coupling] = score(tsm, facekit, r, s)["surface_pct"]
-    # Strongly coupled, the units' α are one global identity; the fit stays a face on the scan.
-    assert spread[1e3] < 0.01 * spread[0.0]
-    assert surface[0.0] < surface[1e3] < 2.0
+    names = ["A", "B1", "B2", "C", "D1", "D2", "E", "F", "G"]
+    free = [names.index(u) for u in tsm.FitOptions().subspace.free_identity_units]
+    coupled = [u for u in range(9) if u not in free]
+    alpha, surface = {}, {}
+    for key, subspace in (("uncoupled", {"identity_coupling": 0.0}),
+                          ("default_free", {"identity_coupling": 1e3}),
+                          ("none_free", {"identity_coupling": 1e3, "free_identity_units": []})):
+        r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True,
+                       options={"subspace": subspace})
+        alpha[key] = np.asarray(r["identity"])  # identity modes x shape units (Algorithm 1's)
+        assert alpha[key].shape[1] == 9
+        surface[key] = score(tsm, facekit, r, s)["surface_pct"]
+
+    def spread(a, units):
+        part = a[:, units]
+        return np.abs(part - part.mean(axis=1, keepdims=True)).max()
+
+    # Strongly coupled, the coupled units' α are one identity and the free ones keep their own;
+    # with none free all nine agree. The fit stays a face on the scan.
+    assert free and spread(alpha["default_free"], coupled) < 0.01 * spread(alpha["uncoupled"], coupled)
+    assert spread(alpha["default_free"], list(range(9))) > 0.1 * spread(alpha["uncoupled"], list(range(9)))
+    assert spread(alpha["none_free"], list(range(9))) < 0.01 * spread(alpha["uncoupled"], list(range(9)))
+    assert max(surface.values()) < 2.0
     with pytest.raises(ValueError, match="identity_coupling"):
         fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"],
                    options={"subspace": {"identity_coupling": -1}})
+    with pytest.raises(ValueError, match="'H' is not a shape unit"):
+        fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"],
+                   options={"subspace": {"free_identity_units": ["E", "H"]}})

@@ -1,7 +1,10 @@
 #include "tsplinemm/fit/fit_options.h"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
+
+#include "tsplinemm/model/morphable_model.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -41,6 +44,13 @@ struct Validator {
   }
   void check(const std::string& path, const std::vector<double>& values, const Range& range) const {
     for (double value : values) check_number(path, value, range);
+  }
+  void check(const std::string& path, const std::vector<std::string>& units, const Range&) const {
+    const std::vector<std::string>& names = model::shape_unit_names();
+    for (const std::string& unit : units)
+      if (std::find(names.begin(), names.end(), unit) == names.end())
+        throw Error("fit option '" + path + "': '" + unit +
+                    "' is not a shape unit (A, B1, B2, C, D1, D2, E, F, G)");
   }
   void check(const std::string& path, const Eigen::Vector3d& value, const Range&) const {
     if (!value.allFinite() || value.norm() == 0)

@@ -7,9 +7,19 @@
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/held_solve.h"
 #include "tsplinemm/fit/packed_lower.h"
+#include "tsplinemm/model/morphable_model.h"
 
 namespace tsplinemm::fit {
 namespace {
+
+// One flag per shape unit: whether it is named in `names` (validate() has checked the names).
+std::vector<bool> unit_flags(const std::vector<std::string>& names) {
+  const std::vector<std::string>& units = model::shape_unit_names();
+  std::vector<bool> out(units.size(), false);
+  for (size_t u = 0; u < units.size(); ++u)
+    out[u] = std::find(names.begin(), names.end(), units[u]) != names.end();
+  return out;
+}
 
 // out += scale x the (groups · used) square block matrix made of the top-left used x used
 // corners of the blocks of `full` (block size `modes`): the identity-only system from the
@@ -164,17 +174,25 @@ void SubspaceFitter::assemble(const Eigen::VectorXd& weights) {
         .setConstant(options.expression_prior * mean_diagonal);
   }
   a.diagonal() += st.prior_diagonal;
-  // c Σ_g |x_g - x̄|² over a range of each group's coefficients (x̄ their mean over the groups).
-  auto couple = [&](double strength, int first, int count) {
-    if (strength <= 0 || count == 0 || ng < 2) return;
-    const double c = strength * mean_diagonal;
+  // c Σ_g |x_g - x̄|² over a range of each group's coefficients (x̄ their mean over the coupled
+  // groups: those of the units not free).
+  auto couple = [&](double strength, int first, int count, const std::vector<bool>& free_unit) {
+    std::vector<int> coupled;
     for (int g = 0; g < ng; ++g)
-      for (int k = 0; k <= g; ++k)
+      if (!free_unit[(*st.group_unit)[g]]) coupled.push_back(g);
+    const int m = static_cast<int>(coupled.size());
+    if (strength <= 0 || count == 0 || m < 2) return;
+    const double c = strength * mean_diagonal;
+    for (int gi = 0; gi < m; ++gi)
+      for (int ki = 0; ki <= gi; ++ki)
         for (int e = first; e < first + count; ++e)
-          a(g * modes + e, k * modes + e) += c * ((g == k ? 1.0 : 0.0) - 1.0 / ng);
+          a(coupled[gi] * modes + e, coupled[ki] * modes + e) +=
+              c * ((gi == ki ? 1.0 : 0.0) - 1.0 / m);
   };
-  couple(options.expression_coupling, n_id, n_ex);
-  couple(options.identity_coupling, 0, n_id);
+  const std::vector<bool> none_free(model::kShapeUnitCount, false);
+  couple(options.expression_coupling, n_id, n_ex, none_free);
+  couple(options.identity_coupling, 0, n_id,
+         options.per_unit ? unit_flags(options.free_identity_units) : none_free);
 }
 
 // Eq. (7): with P(x) = P̄ + Σ_g mask_g ⊙ (Y x_g), E_M is quadratic in x. Its normal matrix is

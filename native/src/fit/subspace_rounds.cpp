@@ -39,6 +39,9 @@ SurfaceState run_subspace_rounds(const FitProblem& problem, TargetFinder& target
         std::make_unique<VertexBaseline>(problem, baseline_segments(options), options.expressions);
   SubspaceOptions so = options.subspace;
   so.expressions = options.expressions;
+  // The coupling trades Algorithm 1's closeness for correspondence, which Algorithm 2 restores:
+  // T-splineMM_SUs (Algorithm 1 alone) keeps the paper's independent units.
+  if (options.method != FitMethod::tsmm_ref) so.identity_coupling = 0;
   std::unique_ptr<SubspaceFitter> subspace_fitter;
   if (tspline) subspace_fitter = std::make_unique<SubspaceFitter>(problem, so);
   SurfaceState state;

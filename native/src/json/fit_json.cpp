@@ -38,6 +38,9 @@ json value_json(double v) {
 json value_json(const std::vector<double>& v) {
   return v;
 }
+json value_json(const std::vector<std::string>& v) {
+  return v;
+}
 json value_json(const Eigen::Vector3d& v) {
   return vector3(v);
 }
@@ -63,6 +66,15 @@ void read_value(const std::string& path, const json& j, std::vector<double>& v) 
   for (const json& e : j) {
     if (!e.is_number()) wrong_type(path, "a list of numbers", j);
     out.push_back(e.get<double>());
+  }
+  v = out;
+}
+void read_value(const std::string& path, const json& j, std::vector<std::string>& v) {
+  if (!j.is_array()) wrong_type(path, "a list of names", j);
+  std::vector<std::string> out;
+  for (const json& e : j) {
+    if (!e.is_string()) wrong_type(path, "a list of names", j);
+    out.push_back(e.get<std::string>());
   }
   v = out;
 }

@@ -240,6 +240,8 @@ void describe_options(V& v, Of<SubspaceOptions>) {
           "Tikhonov prior on the expression coefficients β");
   v.field("identity_coupling", &T::identity_coupling, kNonNegative,
           "how strongly the shape units agree on the identity coefficients α");
+  v.field("free_identity_units", &T::free_identity_units, kAny,
+          "shape units whose α the identity coupling leaves free (the features' units)");
   v.field("tolerance", &T::tolerance, kFraction,
           "relative residual at which the conjugate gradients stop");
   v.field("max_iterations", &T::max_iterations, Range{1, 10000}, "conjugate-gradient steps");

@@ -3,6 +3,8 @@
 // minimise E_M = λ1 E_f + λ2 E_s for fixed correspondences.
 #include <Eigen/Core>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "tsplinemm/fit/fit_problem.h"
 
@@ -23,10 +25,16 @@ struct SubspaceOptions {
   /// blend shapes, so units that disagree about an expression's weight are more likely fitting
   /// something else (used by the identity separation; 0 in Algorithm 1).
   double expression_coupling = 0.0;
-  /// The same for the identity coefficients α: c Σ_g |α_g - ᾱ|². Independent units can slide
-  /// their part of the face along a scan whose surface does not say where it lies (scanner-like
-  /// scans: docs/evaluation.md); coupled, they fit a face the global modes cannot less closely.
-  double identity_coupling = 0.0;
+  /// The same for the identity coefficients α: c Σ_g |α_g - ᾱ|² (ᾱ over the coupled units).
+  /// Independent units slide their part of the face along a scan whose surface does not say
+  /// where it lies (the nose unit narrows the inner eye corners, docs/evaluation.md); coupled,
+  /// they fit less closely what the modes lack, which Algorithm 2 takes up: used by tsmm-ref
+  /// only (T-splineMM_SUs keeps the paper's independent units).
+  double identity_coupling = 0.1;
+  /// The shape units (by name, model::shape_unit_names) whose α the coupling leaves free.
+  /// Coupled, the mouth unit E tucks a closed mouth's lip seam up to 2 mm behind the scan,
+  /// where its normals face across the slit and no pair pulls it out.
+  std::vector<std::string> free_identity_units = {"E"};
   /// Weight of a contour-opening term |G (P - P_g)|² (FitProblem::contour_gaps = GᵀG; P_g given
   /// to solve), relative to E_f by their traces like `smoothness`: the identity separation holds
   /// the neutral's mouth and eye openings to its identity part's (0: no such term).
