@@ -91,6 +91,17 @@ struct MeanFace {
   double eye_distance = 0;
 };
 
+}  // namespace
+
+std::vector<int> modelled_landmarks(const FitProblem& problem, const io::Landmarks& landmarks) {
+  std::vector<int> rows;
+  for (int k = 0; k < landmarks.indices.size(); ++k)
+    if (problem.landmark_samples(landmarks.indices(k)) >= 0) rows.push_back(k);
+  return rows;
+}
+
+namespace {
+
 // π from the landmarks (Umeyama, with a check that they are not mirrored).
 Similarity landmark_start(const FitProblem& problem, const MeanFace& mean,
                           const PreparedScan& prepared, const io::Landmarks& landmarks,
@@ -98,9 +109,7 @@ Similarity landmark_start(const FitProblem& problem, const MeanFace& mean,
   io::validate_landmarks(landmarks, "the landmarks");
   check_required_landmarks(landmarks);
   const Similarity from_scan = prepared.to_scan.inverse();
-  std::vector<int> rows;
-  for (int k = 0; k < landmarks.indices.size(); ++k)
-    if (problem.landmark_samples(landmarks.indices(k)) >= 0) rows.push_back(k);
+  const std::vector<int> rows = modelled_landmarks(problem, landmarks);
   out.landmark_samples.resize(rows.size());
   out.landmark_targets.resize(rows.size(), 3);
   Eigen::MatrixX3d model_landmarks(rows.size(), 3);

@@ -29,6 +29,30 @@ ScanSummary summarise(const PreparedScan& p) {
   return {p.input_points, p.welded_points, p.dropped_faces, p.points.rows(), p.subsampled};
 }
 
+// The first round's Laplacian edit (Sec. 3.3.3) moves the mean face's landmark samples: its
+// normal matrix depends only on the mean face (up to the pose) and those samples, so it is
+// factorised on a thread of its own while the scan is prepared and aligned. (Failures are left
+// to the edit itself, which reports them.)
+std::future<void> prepare_laplacian_edit(const FitProblem& problem, const io::Landmarks* landmarks,
+                                         const FitOptions& options) {
+  const registration::CorrespondOptions& co = options.targets.first_round;
+  const std::shared_ptr<registration::LaplacianEditor> editor =
+      co.editor ? co.editor : problem.laplacian_editor;
+  if (!landmarks || !co.laplacian_edit || !editor) return {};
+  return std::async(std::launch::async, [&problem, landmarks, editor] {
+    try {
+      io::validate_landmarks(*landmarks, "the landmarks");
+      const std::vector<int> rows = modelled_landmarks(problem, *landmarks);
+      if (rows.empty()) return;
+      Eigen::VectorXi handles(rows.size());
+      for (size_t k = 0; k < rows.size(); ++k)
+        handles(k) = problem.landmark_samples(landmarks->indices(rows[k]));
+      editor->prepare(problem.basis * problem.model->mean, handles);
+    } catch (...) {
+    }
+  });
+}
+
 }  // namespace
 
 FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::Landmarks* landmarks,
@@ -43,6 +67,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   StageTimes& times = report.stages;
   report.method = fit_method_name(options.method);
   report_progress(options, "preparing the scan", 0.0);
+  const std::future<void> laplacian_ready = prepare_laplacian_edit(problem, landmarks, options);
 
   // 1. The scan welded, normalised, subsampled, with normals, boundary flags (w = 0 at scan
   // boundaries, Sec. 3.3.3) and its KD-tree; everything below works in its normalised frame.

@@ -110,6 +110,17 @@ DetailOperators make_detail_operators(const FitProblem& problem) {
   }
   std::fill(ops.pattern.valuePtr(), ops.pattern.valuePtr() + ops.pattern.nonZeros(), 0.0);
   ops.solver_pool = std::make_shared<DetailSolverPool>();
+  // The first fit's solvers analysed here (the orderings and elimination trees read only the
+  // patterns: that of the total and the split systems, and Q_s's with its diagonal for the
+  // preconditioner), so a one-shot fit does not pay for it.
+  auto solvers = std::make_unique<DetailSolvers>();
+  solvers->total.analyzePattern(ops.pattern);
+  solvers->split.analyzePattern(ops.pattern);
+  Sparse preconditioner = 0.0 * problem.smoothness;
+  preconditioner.diagonal() += Eigen::VectorXd::Ones(n);
+  solvers->preconditioner.analyzePattern(preconditioner);
+  solvers->total_analysed = solvers->split_analysed = solvers->preconditioner_analysed = true;
+  ops.solver_pool->give_back(std::move(solvers));
   return ops;
 }
 

@@ -111,44 +111,34 @@ LaplacianEditor::LaplacianEditor(const Eigen::MatrixXi& faces, int vertex_count,
   st.boundary = geometry::boundary_vertex_mask(faces, vertex_count);
 }
 
-Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
-                                       const Eigen::VectorXi& handles,
-                                       const Eigen::MatrixX3d& targets,
-                                       LaplacianEditReport* report) {
-  const auto start = Clock::now();
-  State& st = *state_;
-  const std::lock_guard<std::mutex> lock(st.mutex);
+namespace {
+
+void check_handles(const Eigen::VectorXi& handles, int n) {
+  if (handles.size() == 0)
+    throw Error("laplacian_edit: no handles; pass at least one vertex index with its target");
+  std::vector<char> seen(n, 0);
+  for (Eigen::Index k = 0; k < handles.size(); ++k) {
+    const int h = handles[k];
+    if (h < 0 || h >= n)
+      throw Error("laplacian_edit: handle " + std::to_string(k) + " is vertex " +
+                  std::to_string(h) + ", outside 0.." + std::to_string(n - 1));
+    if (seen[h]) throw Error("laplacian_edit: vertex " + std::to_string(h) + " is a handle twice");
+    seen[h] = 1;
+  }
+}
+
+}  // namespace
+
+// L = I - D^-1 W of the rest shape (its normalised edge weights per ring entry in `weights`).
+Eigen::SparseMatrix<double> LaplacianEditor::laplacian(
+    const Eigen::MatrixX3d& vertices, std::vector<std::vector<double>>& weights) const {
+  const State& st = *state_;
   const int n = st.vertex_count;
   const auto& rings_ = st.rings;
   const auto& faces_ = st.faces;
   const auto& options_ = st.options;
-  const auto& edges_ = st.edges;
-  auto& solver_ = st.solver;
-  if (vertices.rows() != n)
-    throw Error("laplacian_edit: " + std::to_string(vertices.rows()) +
-                " vertices given for a triangulation of " + std::to_string(n));
-  if (!vertices.allFinite()) throw Error("laplacian_edit: vertices must be finite");
-  if (handles.size() == 0)
-    throw Error("laplacian_edit: no handles; pass at least one vertex index with its target");
-  if (targets.rows() != handles.size())
-    throw Error("laplacian_edit: " + std::to_string(handles.size()) + " handles but " +
-                std::to_string(targets.rows()) + " targets");
-  if (!targets.allFinite()) throw Error("laplacian_edit: targets must be finite");
-  {
-    std::vector<char> seen(n, 0);
-    for (Eigen::Index k = 0; k < handles.size(); ++k) {
-      const int h = handles[k];
-      if (h < 0 || h >= n)
-        throw Error("laplacian_edit: handle " + std::to_string(k) + " is vertex " +
-                    std::to_string(h) + ", outside 0.." + std::to_string(n - 1));
-      if (seen[h])
-        throw Error("laplacian_edit: vertex " + std::to_string(h) + " is a handle twice");
-      seen[h] = 1;
-    }
-  }
-
   // Edge weights (cotangent accumulated per face corner, or uniform), per ring entry.
-  std::vector<std::vector<double>> weights(n);
+  weights.assign(n, {});
   for (int i = 0; i < n; ++i) weights[i].assign(rings_[i].size(), 0.0);
   auto slot = [&](int i, int j) -> double& {
     const auto& ring = rings_[i];
@@ -169,7 +159,7 @@ Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
     }
   }
   std::vector<Eigen::Triplet<double>> triplets;
-  triplets.reserve(static_cast<size_t>(n) + 2 * static_cast<size_t>(edges_.rows()));
+  triplets.reserve(static_cast<size_t>(n) + 2 * static_cast<size_t>(st.edges.rows()));
   for (int i = 0; i < n; ++i) {
     auto& w = weights[i];
     double sum = 0;
@@ -187,15 +177,23 @@ Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
       triplets.emplace_back(i, rings_[i][k], -w[k]);
     }
   }
-  Eigen::SparseMatrix<double> laplacian(n, n);
-  laplacian.setFromTriplets(triplets.begin(), triplets.end());
-  const Eigen::MatrixX3d delta = laplacian * vertices;
+  Eigen::SparseMatrix<double> out(n, n);
+  out.setFromTriplets(triplets.begin(), triplets.end());
+  return out;
+}
 
-  // Unknowns: the displacements d = V' - V (so round-off scales with the motion, not with the
-  // coordinates): min |L d - (delta' - delta)|^2 + h^2 sum_k |d_k - (c_k - v_k)|^2
-  //                   + b^2 sum_(boundary) |d_i|^2.
-  const double h2 = options_.handle_weight * options_.handle_weight;
-  const double b2 = options_.boundary_weight * options_.boundary_weight;
+// Unknowns: the displacements d = V' - V (so round-off scales with the motion, not with the
+// coordinates): min |L d - (delta' - delta)|^2 + h^2 sum_k |d_k - (c_k - v_k)|^2
+//                   + b^2 sum_(boundary) |d_i|^2.
+// Its normal matrix is factorised unless it is the one factorised last (up to round-off): true
+// when reused, else the time taken in `factorize_ms`. (The caller holds the mutex.)
+bool LaplacianEditor::factorise(const Eigen::SparseMatrix<double>& laplacian,
+                                const Eigen::VectorXi& handles, double& factorize_ms) {
+  State& st = *state_;
+  const int n = st.vertex_count;
+  auto& solver_ = st.solver;
+  const double h2 = st.options.handle_weight * st.options.handle_weight;
+  const double b2 = st.options.boundary_weight * st.options.boundary_weight;
   std::vector<char> is_handle(n, 0);
   for (Eigen::Index k = 0; k < handles.size(); ++k) is_handle[handles[k]] = 1;
   Eigen::SparseMatrix<double> normal = laplacian.transpose() * laplacian;
@@ -223,16 +221,56 @@ Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
   const bool reuse = st.factored_values.size() == values.size() &&
                      (st.factored_values - values).cwiseAbs().maxCoeff() <=
                          1e-12 * st.factored_values.cwiseAbs().maxCoeff();
+  factorize_ms = 0;
+  if (reuse) return true;
+  const auto factor_start = Clock::now();
+  st.factored_values.resize(0);
+  solver_.factorize(normal);
+  if (solver_.info() != Eigen::Success)
+    throw Error("laplacian_edit: the normal equations could not be factorised");
+  st.factored_values = values;
+  factorize_ms = ms_since(factor_start);
+  return false;
+}
+
+void LaplacianEditor::prepare(const Eigen::MatrixX3d& vertices, const Eigen::VectorXi& handles) {
+  State& st = *state_;
+  const std::lock_guard<std::mutex> lock(st.mutex);
+  if (vertices.rows() != st.vertex_count || !vertices.allFinite()) return;
+  check_handles(handles, st.vertex_count);
+  std::vector<std::vector<double>> weights;
   double factorize_ms = 0;
-  if (!reuse) {
-    const auto factor_start = Clock::now();
-    st.factored_values.resize(0);
-    solver_.factorize(normal);
-    factorize_ms = ms_since(factor_start);
-    if (solver_.info() != Eigen::Success)
-      throw Error("laplacian_edit: the normal equations could not be factorised");
-    st.factored_values = values;
-  }
+  factorise(laplacian(vertices, weights), handles, factorize_ms);
+}
+
+Eigen::MatrixX3d LaplacianEditor::edit(const Eigen::MatrixX3d& vertices,
+                                       const Eigen::VectorXi& handles,
+                                       const Eigen::MatrixX3d& targets,
+                                       LaplacianEditReport* report) {
+  const auto start = Clock::now();
+  State& st = *state_;
+  const std::lock_guard<std::mutex> lock(st.mutex);
+  const int n = st.vertex_count;
+  const auto& rings_ = st.rings;
+  const auto& faces_ = st.faces;
+  const auto& options_ = st.options;
+  auto& solver_ = st.solver;
+  if (vertices.rows() != n)
+    throw Error("laplacian_edit: " + std::to_string(vertices.rows()) +
+                " vertices given for a triangulation of " + std::to_string(n));
+  if (!vertices.allFinite()) throw Error("laplacian_edit: vertices must be finite");
+  if (targets.rows() != handles.size())
+    throw Error("laplacian_edit: " + std::to_string(handles.size()) + " handles but " +
+                std::to_string(targets.rows()) + " targets");
+  if (!targets.allFinite()) throw Error("laplacian_edit: targets must be finite");
+  check_handles(handles, n);
+
+  std::vector<std::vector<double>> weights;
+  const Eigen::SparseMatrix<double> laplacian = this->laplacian(vertices, weights);
+  const Eigen::MatrixX3d delta = laplacian * vertices;
+  const double h2 = options_.handle_weight * options_.handle_weight;
+  double factorize_ms = 0;
+  const bool reuse = factorise(laplacian, handles, factorize_ms);
 
   Eigen::MatrixX3d fixed_rhs = Eigen::MatrixX3d::Zero(n, 3);
   for (Eigen::Index k = 0; k < handles.size(); ++k)

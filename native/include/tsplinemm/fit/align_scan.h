@@ -5,6 +5,7 @@
 #include <Eigen/Core>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "tsplinemm/fit/fit_options.h"
 #include "tsplinemm/fit/fit_problem.h"
@@ -33,6 +34,10 @@ struct ScanAlignment {
 /// Without landmarks a point cloud's normals are turned toward the axes that found the face.
 ScanAlignment align_scan(const FitProblem& problem, PreparedScan& prepared,
                          const io::Landmarks* landmarks, const AlignmentOptions& options);
+
+/// The rows of (validated) landmarks the model has samples for, in order: ScanAlignment's
+/// landmark_samples are problem.landmark_samples at their indices.
+std::vector<int> modelled_landmarks(const FitProblem& problem, const io::Landmarks& landmarks);
 
 /// What to tell a user whose scan did not look like a face.
 std::string not_a_face_hint(bool with_landmarks);

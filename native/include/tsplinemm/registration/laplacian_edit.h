@@ -12,7 +12,9 @@
 // 1-ring (Kabsch) and solving again with the same factorisation (rotation_iterations), which stays
 // exact for large rotations.
 #include <Eigen/Core>
+#include <Eigen/SparseCore>
 #include <memory>
+#include <vector>
 
 namespace tsplinemm::registration {
 
@@ -77,6 +79,12 @@ class LaplacianEditor {
   Eigen::MatrixX3d edit(const Eigen::MatrixX3d& vertices, const Eigen::VectorXi& handles,
                         const Eigen::MatrixX3d& targets, LaplacianEditReport* report = nullptr);
 
+  /// Factorises the normal matrix of edits of this rest shape (up to a similarity) with these
+  /// handles ahead of them, so an edit() that finds it reuses it (a fit calls this on another
+  /// thread while it aligns the scan). Does nothing for vertices of the wrong size or not finite.
+  /// @throws tsplinemm::Error for bad or repeated handles, or a failed factorisation.
+  void prepare(const Eigen::MatrixX3d& vertices, const Eigen::VectorXi& handles);
+
   /// Number of vertices V of the triangulation.
   int vertex_count() const;
   /// The triangles and options it was made with.
@@ -85,6 +93,10 @@ class LaplacianEditor {
 
  private:
   struct State;
+  Eigen::SparseMatrix<double> laplacian(const Eigen::MatrixX3d& vertices,
+                                        std::vector<std::vector<double>>& weights) const;
+  bool factorise(const Eigen::SparseMatrix<double>& laplacian, const Eigen::VectorXi& handles,
+                 double& factorize_ms);
   std::unique_ptr<State> state_;
 };
 
