@@ -12,6 +12,7 @@
 
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/scan_features.h"
+#include "tsplinemm/geometry/block_cholesky.h"
 #include "tsplinemm/geometry/dense_cholesky.h"
 #include "tsplinemm/geometry/kdtree.h"
 #include "tsplinemm/geometry/mesh_edges.h"
@@ -129,6 +130,52 @@ TEST(FitDenseCholesky, EqualsEigensLltAndLeavesTheUpperTriangle) {
   Eigen::MatrixXd indefinite = Eigen::MatrixXd::Identity(200, 200);
   indefinite(199, 199) = -1;
   EXPECT_FALSE(geometry::llt_in_place(indefinite, 64));
+}
+
+// A sparse SPD matrix of 4 x 4 blocks (a chain with random long-range couplings, so the factor
+// fills in): the block factorisation solves it as a dense LLT does.
+TEST(FitBlockCholesky, SolvesASparseBlockSystemLikeADenseFactorisation) {
+  std::mt19937 random(4);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  const int nodes = 40;
+  std::vector<std::vector<int>> upper(nodes);  // rows above the diagonal, per block column
+  for (int c = 1; c < nodes; ++c) upper[c].push_back(c - 1);
+  for (int k = 0; k < 30; ++k) {
+    const int a = static_cast<int>(random() % nodes), b = static_cast<int>(random() % nodes);
+    if (a != b) upper[std::max(a, b)].push_back(std::min(a, b));
+  }
+  std::vector<int> offsets{0}, rows;
+  for (int c = 0; c < nodes; ++c) {
+    std::sort(upper[c].begin(), upper[c].end());
+    upper[c].erase(std::unique(upper[c].begin(), upper[c].end()), upper[c].end());
+    rows.insert(rows.end(), upper[c].begin(), upper[c].end());
+    rows.push_back(c);
+    offsets.push_back(static_cast<int>(rows.size()));
+  }
+  // Random symmetric blocks on the pattern, made diagonally dominant (so positive definite).
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(4 * nodes, 4 * nodes);
+  for (int c = 0; c < nodes; ++c)
+    for (int p = offsets[c]; p < offsets[c + 1]; ++p)
+      for (int e = 0; e < 16; ++e) a(4 * rows[p] + e / 4, 4 * c + e % 4) = normal(random);
+  a = Eigen::MatrixXd(a + a.transpose());
+  a.diagonal().array() += a.cwiseAbs().rowwise().sum().array();
+  std::vector<geometry::BlockCholesky::Block> blocks;
+  for (int c = 0; c < nodes; ++c)
+    for (int p = offsets[c]; p < offsets[c + 1]; ++p)
+      blocks.push_back(a.block<4, 4>(4 * rows[p], 4 * c));
+  geometry::BlockCholesky solver;
+  solver.analyse(offsets, rows);
+  ASSERT_TRUE(solver.factorise(blocks));
+  EXPECT_GT(solver.factor_blocks(), static_cast<int>(rows.size()));  // fill-in happened
+  Eigen::MatrixXd b(4 * nodes, 3);
+  for (Eigen::Index i = 0; i < b.size(); ++i) b.data()[i] = normal(random);
+  const Eigen::MatrixXd expected = a.llt().solve(b);
+  EXPECT_LT((solver.solve(b) - expected).cwiseAbs().maxCoeff(), 1e-10 * expected.norm());
+  // Indefinite: reported. A pattern without its diagonal block: refused.
+  blocks.back() = -blocks.back();
+  EXPECT_FALSE(solver.factorise(blocks));
+  rows.back() = nodes - 2;
+  EXPECT_THROW(solver.analyse(offsets, rows), tsplinemm::Error);
 }
 
 TEST(FitSimilarity, UmeyamaIsExact) {
@@ -261,6 +308,16 @@ TEST(FitLaplacianEdit, EditorReusesItsFactorisationForTheSameHandlesAndShape) {
   const Eigen::VectorXi other = (Eigen::VectorXi(3) << 1, 300, 624).finished();
   editor.edit(grid.vertices, other, targets, &third);
   EXPECT_FALSE(third.reused_factorisation);
+
+  // prepare() factorises ahead: the first edit (the shape moved) reuses it, with the same result.
+  registration::LaplacianEditor prepared(grid.faces, static_cast<int>(grid.vertices.rows()));
+  prepared.prepare(grid.vertices, handles);
+  registration::LaplacianEditReport after_prepare;
+  const Eigen::MatrixX3d edited =
+      prepared.edit(move(grid.vertices), handles, move(targets), &after_prepare);
+  EXPECT_TRUE(after_prepare.reused_factorisation);
+  EXPECT_LT((edited - fresh).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_THROW(prepared.prepare(grid.vertices, Eigen::VectorXi::Zero(2)), tsplinemm::Error);
 }
 
 // The grid deformed (deform), with what nonrigid ICP needs of a target.

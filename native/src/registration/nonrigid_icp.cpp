@@ -1,10 +1,8 @@
 #include "tsplinemm/registration/nonrigid_icp.h"
 
 #include <Eigen/OrderingMethods>
-#include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 #include <algorithm>
-#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -17,6 +15,7 @@
 
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
+#include "tsplinemm/geometry/block_cholesky.h"
 #include "tsplinemm/geometry/mesh_edges.h"
 #include "tsplinemm/geometry/normals.h"
 
@@ -254,11 +253,12 @@ void reorder_nodes(Graph& g, int n) {
 }
 
 struct Pattern {
-  Eigen::SparseMatrix<double> matrix;            // upper triangle, 4K x 4K, column-major
-  std::vector<std::array<int, 16>> value_index;  // per block: (a, b) -> value slot, -1 unused
-  std::vector<int> diagonal_block;               // per node
-  std::vector<int> edge_block;                   // per graph edge
-  std::vector<int> pair_offset, pair_block;      // per vertex: blocks of its support pairs
+  // Upper block triangle by block columns (geometry::BlockCholesky's layout): per block its
+  // row, blocks of column c from offsets[c]; the blocks in the order of coupled_node_pairs.
+  std::vector<int> offsets, rows;
+  std::vector<int> diagonal_block;           // per node
+  std::vector<int> edge_block;               // per graph edge
+  std::vector<int> pair_offset, pair_block;  // per vertex: blocks of its support pairs
 };
 
 Pattern build_pattern(const Graph& g, int n) {
@@ -268,34 +268,13 @@ Pattern build_pattern(const Graph& g, int n) {
                             keys.begin());
   };
   Pattern p;
-  const int size = 4 * g.nodes;
-  p.value_index.assign(keys.size(), {});
-  for (auto& v : p.value_index) v.fill(-1);
-  std::vector<int> outer(size + 1, 0);
-  std::vector<int> inner;
-  inner.reserve(keys.size() * 16);
-  size_t block_begin = 0;
-  for (int c = 0; c < g.nodes; ++c) {
-    size_t block_end = block_begin;
-    while (block_end < keys.size() && static_cast<int>(keys[block_end] >> 32) == c) ++block_end;
-    for (int b = 0; b < 4; ++b) {
-      for (size_t blk = block_begin; blk < block_end; ++blk) {
-        const int r = static_cast<int>(keys[blk] & 0xffffffffu);
-        for (int a = 0; a < (r == c ? b + 1 : 4); ++a) {
-          p.value_index[blk][a * 4 + b] = static_cast<int>(inner.size());
-          inner.push_back(4 * r + a);
-        }
-      }
-      outer[4 * c + b + 1] = static_cast<int>(inner.size());
-    }
-    block_begin = block_end;
+  p.offsets.assign(g.nodes + 1, 0);
+  p.rows.reserve(keys.size());
+  for (uint64_t key : keys) {
+    ++p.offsets[(key >> 32) + 1];
+    p.rows.push_back(static_cast<int>(key & 0xffffffffu));
   }
-  p.matrix.resize(size, size);
-  p.matrix.makeCompressed();
-  p.matrix.resizeNonZeros(static_cast<Eigen::Index>(inner.size()));
-  std::copy(outer.begin(), outer.end(), p.matrix.outerIndexPtr());
-  std::copy(inner.begin(), inner.end(), p.matrix.innerIndexPtr());
-  std::fill(p.matrix.valuePtr(), p.matrix.valuePtr() + inner.size(), 0.0);
+  for (int c = 0; c < g.nodes; ++c) p.offsets[c + 1] += p.offsets[c];
 
   p.diagonal_block.resize(g.nodes);
   for (int k = 0; k < g.nodes; ++k) p.diagonal_block[k] = find(k, k);
@@ -490,6 +469,7 @@ struct NicpGraph {
   Eigen::VectorXi outer_rings;  // geometry::outer_boundary_rings of the faces
   Graph graph;
   Pattern pattern;
+  geometry::BlockCholesky analysed;  // the normal equations' symbolic analysis
 };
 
 namespace {
@@ -509,6 +489,7 @@ std::shared_ptr<NicpGraph> build_graph(const Eigen::MatrixX3d& vertices,
                    : sampled_graph(vertices, edges, options.max_nodes, options.node_neighbors);
   reorder_nodes(out->graph, n);
   out->pattern = build_pattern(out->graph, n);
+  out->analysed.analyse(out->pattern.offsets, out->pattern.rows);
   return out;
 }
 }  // namespace
@@ -569,10 +550,8 @@ Correspondences nonrigid_icp(
   local.graph = cached;
   rules.compatible_at = compatible_at(cached->outer_rings, options);
   const Graph& graph = cached->graph;
-  Pattern pattern = cached->pattern;  // its values are rewritten per factorisation
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Upper, Eigen::NaturalOrdering<int>>
-      solver;
-  solver.analyzePattern(pattern.matrix);
+  const Pattern& pattern = cached->pattern;
+  geometry::BlockCholesky solver = cached->analysed;
   local.graph_ms = ms_since(phase);
   local.nodes = graph.nodes;
   const int unknowns = 4 * graph.nodes;
@@ -604,7 +583,7 @@ Correspondences nonrigid_icp(
   const double landmark_scale =
       landmark_vertices.size() ? 1.0 / static_cast<double>(landmark_vertices.size()) : 0.0;
   const Eigen::Vector4d g2(1, 1, 1, options.gamma * options.gamma);
-  std::vector<Eigen::Matrix4d> blocks(pattern.value_index.size());
+  std::vector<Eigen::Matrix4d> blocks(pattern.rows.size());
   Eigen::VectorXd factored_weights;
   double factored_alpha = -1, factored_beta = -1;
   int flip = -1;
@@ -668,22 +647,14 @@ Correspondences nonrigid_icp(
           add_vertex(landmark_vertices[l], beta * beta * landmark_scale);
         for (int k = 0; k < graph.nodes; ++k)
           blocks[pattern.diagonal_block[k]].diagonal().array() += kRegularisation;
-        double* values = pattern.matrix.valuePtr();
-        for (size_t blk = 0; blk < blocks.size(); ++blk) {
-          for (int e = 0; e < 16; ++e) {
-            const int slot = pattern.value_index[blk][e];
-            if (slot >= 0) values[slot] = blocks[blk](e / 4, e % 4);
-          }
-        }
       }
       local.assemble_ms += ms_since(phase);
       if (refactor) {
         phase = Clock::now();
-        solver.factorize(pattern.matrix);
+        const bool factorised = solver.factorise(blocks);
         local.factorize_ms += ms_since(phase);
         ++local.factorizations;
-        if (solver.info() != Eigen::Success)
-          throw Error(caller + ": the normal equations could not be factorised");
+        if (!factorised) throw Error(caller + ": the normal equations could not be factorised");
         factored_alpha = alpha;
         factored_beta = beta;
         factored_weights = weights;
