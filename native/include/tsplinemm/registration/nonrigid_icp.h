@@ -17,8 +17,8 @@
 // template fast (the per-vertex system, 4 V unknowns, is costly to factorise). All
 // coordinates are normalised by the template's centroid and RMS radius, so the options are unit
 // free. The sparsity pattern is fixed: it is analysed once, each stiffness step (or change of
-// weights) only refactorises numerically, and inner iterations with unchanged weights only
-// re-solve.
+// weights) only refactorises numerically (by 4 x 4 node blocks, geometry/block_cholesky.h), and
+// inner iterations with unchanged weights only re-solve.
 #include <Eigen/Core>
 #include <memory>
 #include <vector>
