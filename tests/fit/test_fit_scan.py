@@ -571,9 +571,11 @@ def test_cli_detail_rounds_sets_algorithm_2s_rounds(tsm, cli, model_path, neutra
         vertices, rep = cli_identity_fit(tsm, cli, model_path, scan, lm, tmp_path / name, *args)
         return vertices, [r["stage"] for r in rep["rounds"]].count("details")
 
+    uncoupled = tmp_path / "uncoupled.json"  # tsmm-su's Algorithm 1 keeps the units uncoupled
+    uncoupled.write_text('{"subspace": {"identity_coupling": 0}}')
     default, rounds_default = fit("default")
     two, rounds_two = fit("two", "--detail-rounds", "2")
-    none, rounds_none = fit("none", "--detail-rounds", "0")
+    none, rounds_none = fit("none", "--detail-rounds", "0", "--options", str(uncoupled))
     su, _ = fit("su", "--method", "tsmm-su")
     assert (rounds_default, rounds_two, rounds_none) == (1, 2, 0)
     # No detail round is Algorithm 1 alone; detail rounds change the surface.
@@ -864,11 +866,12 @@ def test_reliability_thresholds_are_options(tsm, fitter, neutral_scan):
     r = fitter.fit(s["vertices"], s["faces"], s["indices"], s["landmarks"], identity_only=True,
                    options={"reliability": {"max_nose_tip_offset_pct": 1e-6, "max_lip_line_offset_pct": 1e-6}})
     rel = r["report"]["reliability"]
-    # The lip line lies between the fitted inner lips (offset 0: within any threshold); the nose tip
-    # is a little off the scan's most prominent point.
-    assert rel["lip_line_offset_pct"] == 0 and rel["nose_tip_offset_pct"] > 1e-6
+    # Both features lie near where the scan shows them, yet beyond such thresholds: each reason given.
+    assert 1e-6 < rel["nose_tip_offset_pct"] < 5 and 1e-6 < rel["lip_line_offset_pct"] < 5
     assert rel["reasons"] == [f"the nose tip lies {rel['nose_tip_offset_pct']:.0f} % of the eye distance "
-                              "from the scan's most prominent point"]
+                              "from the scan's most prominent point",
+                              f"the mouth lies {rel['lip_line_offset_pct']:.0f} % of the eye distance "
+                              "from the scan's lip line"]
 
 
 def test_cli_writes_the_fitted_landmarks_and_warns_on_a_doubtful_fit(tsm, cli, model_path, neutral_scan, tmp_path):
