@@ -416,3 +416,34 @@ def test_closest_compatible_point_at_a_concave_crease(tsm):
     assert searched.weights[away].min() == 1
     np.testing.assert_array_equal(searched.target_indices, plain.target_indices)  # still the closest
     assert not everywhere.weights[past].any()
+
+
+def test_no_compatible_point_past_the_scans_edge(tsm):
+    """A floor (normal +y) cropped at x = 0, its edge row's normals turned 56° back (-x), as a
+    crop edge's one-sided normals on a coarse scan can be. A template strip just past the edge
+    (x = 0.02, 0.03 up, its normal 55° toward +x) has its closest points on the edge, in their
+    tangent plane (beside the scan, not over it), and fails the normal test there; the floor
+    inside passes it and lies under the strip. With the compatible point searched by every vertex
+    the strip keeps w = 0 rather than being pulled back onto the floor; the same points with the
+    edge not flagged (a scan going on, seen this far) are paired with the floor."""
+    a, b = np.meshgrid(np.arange(-0.4, 1e-9, 0.02), np.arange(-0.2, 0.2001, 0.02))
+    points = np.column_stack([a.ravel(), np.zeros(a.size), b.ravel()])
+    edge = points[:, 0] > -1e-9
+    normals = np.tile([0.0, 1, 0], (len(points), 1))
+    normals[edge] = [-np.sin(np.radians(56)), np.cos(np.radians(56)), 0]
+    index = tsm.PointCloudIndex(points)
+    along = np.array([np.cos(np.radians(55)), -np.sin(np.radians(55)), 0])  # in the strip's plane
+    strip = np.array([[0.02, 0.03, 0] + s * along + [0, 0, z] for s in (-0.002, 0, 0.002)
+                      for z in np.linspace(-0.04, 0.04, 5)])
+    at = lambda i, j: i * 5 + j  # noqa: E731
+    faces = np.array([f for i in range(2) for j in range(4) for f in
+                      ([at(i, j), at(i, j + 1), at(i + 1, j)], [at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)])])
+    options = tsm.NicpOptions(max_distance=0.5, compatible_neighbors=16, compatible_boundary_rings=-1,
+                              auto_flip_normals=False)
+    def pairs(boundary):
+        return tsm.closest_correspondences(strip, faces, index, target_normals=normals, target_boundary=boundary,
+                                           options=options)
+    cropped, going_on = pairs(edge), pairs(np.zeros(len(points), bool))
+    assert edge[cropped.target_indices].all() and not cropped.weights.any()
+    assert going_on.weights.min() == 1
+    np.testing.assert_allclose(going_on.points[:, 1], 0, atol=1e-12)  # on the floor

@@ -30,6 +30,10 @@ constexpr double kPi = 3.14159265358979323846;
 // definite for nodes no data reaches (an isolated vertex), negligible otherwise.
 constexpr double kRegularisation = 1e-8;
 
+// A vertex lies past a scan's edge when its offset from the edge point is within 15° of that
+// point's tangent plane: sin 15°.
+constexpr double kPastEdgeSine = 0.25881904510252074;
+
 // ---------------------------------------------------------------------------------------------
 // Deformation graph
 
@@ -371,22 +375,31 @@ void pair_up(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX3d& normals,
         const double len = std::sqrt(ns.squaredNorm() * nk.squaredNorm());
         return !(len > 0 && sign * ns.dot(nk) < rules.cos_limit * len);
       };
+      // The vertex's offset from target point k leaves k's tangent plane at an angle whose sine
+      // is at least `sine` (the vertex lies over k rather than beside it).
+      auto over = [&](int k, double sine) {
+        const Eigen::Vector3d nk = target_normals.row(k).transpose();
+        const Eigen::Vector3d offset = x - points.row(k).transpose();
+        return !(std::abs(offset.dot(nk)) <
+                 sine * std::sqrt(offset.squaredNorm() * nk.squaredNorm()));
+      };
       int chosen = t;
       if (test_normals && !compatible(t)) {
         valid = false;
         // The closest compatible point (Allen, Curless, Popović 2003): the nearest of the k
         // closest target points whose normal agrees and that the vertex lies over (its offset
         // within the same angle of that normal), so at a concave crease a vertex is paired with
-        // the wall it runs along, never slid sideways onto it.
+        // the wall it runs along, never slid sideways onto it. It is for a scan going on past
+        // the template's edge: a vertex past the scan's own edge (its closest point on the
+        // boundary, its offset from it within 15° of that point's tangent plane, as where a crop
+        // ends short of the template) searches not.
         if (rules.compatible_neighbors > 1 && valid_except_normal &&
+            !(boundary.size() && boundary[t] && !over(t, kPastEdgeSine)) &&
             !(search && !((*search)[i] > 0)) &&
             !(rules.compatible_at.size() && !rules.compatible_at[i])) {
           for (const auto& [k, d2] : target.nearest_k(x, rules.compatible_neighbors)) {
             if (d2 > rules.max_distance * rules.max_distance) break;
-            if ((boundary.size() && boundary[k]) || !compatible(k)) continue;
-            const Eigen::Vector3d nk = target_normals.row(k).transpose();
-            const Eigen::Vector3d offset = x - points.row(k).transpose();
-            if (std::abs(offset.dot(nk)) < rules.cos_limit * std::sqrt(d2 * nk.squaredNorm()))
+            if ((boundary.size() && boundary[k]) || !compatible(k) || !over(k, rules.cos_limit))
               continue;
             chosen = k;
             valid = true;

@@ -59,7 +59,9 @@ struct NicpOptions {
   double max_normal_angle_degrees = 60;
   /// A vertex whose closest target point fails the normal test is paired with the nearest of
   /// this many closest points that passes it and whose normal its offset is within that angle
-  /// of (the closest compatible point); 0 (default) or 1: none.
+  /// of (the closest compatible point); 0 (default) or 1: none. A vertex whose closest point is
+  /// on the target's boundary with its offset within 15° of that point's tangent plane (past the
+  /// scan's edge, as where a crop ends short of the template) searches not.
   int compatible_neighbors = 0;
   /// The compatible point is searched for only by template vertices within this many edge rings
   /// of the template's outer boundary (geometry::outer_boundary_rings: where the template ends
