@@ -131,12 +131,28 @@ DenseSubspace dense_subspace(const fit::FitProblem& p, const Data& d,
   for (int g = 0; g < ng; ++g)
     for (int k = 0; k < modes; ++k)
       a(g * modes + k, g * modes + k) += (k < n_id ? o.prior : o.expression_prior) * mean_diagonal;
-  // c Σ_g |β_g - β̄|² = c βᵀ ((I - 11ᵀ/ng) ⊗ I) β.
+  // c Σ_g |β_g - β̄|² = c βᵀ ((I - 11ᵀ/ng) ⊗ I) β, and the same for α over the units not free.
+  const std::vector<std::string>& names = model::shape_unit_names();
+  std::vector<int> coupled;
+  for (int g = 0; g < ng; ++g) {
+    const std::string& unit = names[p.group_unit[g]];
+    if (std::find(o.free_identity_units.begin(), o.free_identity_units.end(), unit) ==
+        o.free_identity_units.end())
+      coupled.push_back(g);
+  }
+  const double nc = static_cast<double>(coupled.size());
   for (int g = 0; g < ng; ++g)
-    for (int h = 0; h < ng; ++h)
+    for (int h = 0; h < ng; ++h) {
       for (int k = n_id; k < modes; ++k)
         a(g * modes + k, h * modes + k) +=
             o.expression_coupling * mean_diagonal * ((g == h ? 1.0 : 0.0) - 1.0 / ng);
+      const bool both = std::count(coupled.begin(), coupled.end(), g) &&
+                        std::count(coupled.begin(), coupled.end(), h);
+      if (both && nc > 1)
+        for (int k = 0; k < n_id; ++k)
+          a(g * modes + k, h * modes + k) +=
+              o.identity_coupling * mean_diagonal * ((g == h ? 1.0 : 0.0) - 1.0 / nc);
+    }
   Eigen::VectorXd rhs =
       masked.transpose() * (b.transpose() * w3.asDiagonal() * (flat(d.targets) - b * flat(m.mean)) +
                             mu * qs * (flat(reference) - flat(m.mean)));
@@ -256,6 +272,9 @@ TEST(FitSubspace, PerUnitSolutionEqualsDenseSolveOfEquation7) {
       o.expressions = expressions;
       o.prior = 1e-3;
       o.expression_prior = 3e-2;
+      o.identity_coupling = 0.5;
+      // One of the model's units left free of the identity coupling on the second pass.
+      if (!expressions) o.free_identity_units = {model::shape_unit_names()[p.group_unit[1]]};
       const fit::SubspaceSolution sol = fit::fit_subspace(p, d.targets, d.weights, reference, o);
       const DenseSubspace expected = dense_subspace(p, d, d.weights, reference, o);
       const double scale = expected.control_points.norm();
@@ -463,6 +482,7 @@ fit::SubspaceOptions with_separation_priors(fit::SubspaceOptions o,
   o.expression_prior = separation.expression_prior;
   o.expression_coupling = separation.expression_coupling;
   o.contour_gaps = separation.contour_gaps;
+  o.identity_coupling = 0;  // as separation_subspace: the separation keeps its units uncoupled
   return o;
 }
 
