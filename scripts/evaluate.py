@@ -70,6 +70,7 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
     for _ in range(samples):
         for case_name, case in scanner.CASES.items():
             scan = scanner.scanner_scan(fk, rng, case)
+            seen = scanner.seen_vertices(tsm, scan)
             for m in runs:
                 free = m.endswith("landmark-free")
                 row = {"case": case_name, "turn_deg": scan["turn"], "scan_vertices": len(scan["vertices"])}
@@ -85,6 +86,9 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
                     runs[m].append(row)
                     continue
                 row.update(syn.scores(tsm, r["fitted"], scan["truth"], tris, tris, scan["eye"]))
+                where_seen = syn.scores(tsm, r["fitted"], scan["truth"], tris, tris, scan["eye"], mask=seen)
+                row.update(seen_share=float(seen.mean()), surface_seen_pct=where_seen["surface_pct"],
+                           correspondence_seen_pct=where_seen["correspondence_pct"])
                 row["landmarks_pct"] = landmark_errors(fk, r["fitted"], scan["truth"], scan["eye"])
                 row["doubtful"] = bool(r["report"]["reliability"]["doubtful"])
                 row["landmark_shifts_pct"] = landmark_shifts(fk, r["fitted"], scan["truth"], scan["eye"],
@@ -100,13 +104,16 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
     lines = ["Scanner-like scans (tests/fit/scanner.py; % of the eye distance; held-out = mean of iBUG "
              "39, 42, 51, 57; worst = the largest scored landmark error of any scan; offsets in the head's "
              "frame, x to the subject's left, y up, z forward):", "",
-             "| method | surface % | per-vertex correspondence % | held-out landmarks % | worst landmark % | "
-             "refused |", "|---|---|---|---|---|---|"]
+             "| method | surface % | per-vertex correspondence % | surface where seen % | per vertex where seen % | "
+             "held-out landmarks % | worst landmark % | refused |", "|---|---|---|---|---|---|---|---|"]
     def figures_of(rows):
         ok = scored(rows)
         mean = lambda values: float(np.mean(values)) if ok else None  # noqa: E731
         return {"surface_pct": mean([r["surface_pct"] for r in ok]),
                 "correspondence_pct": mean([r["correspondence_pct"] for r in ok]),
+                "surface_seen_pct": mean([r["surface_seen_pct"] for r in ok]),
+                "correspondence_seen_pct": mean([r["correspondence_seen_pct"] for r in ok]),
+                "seen_share": mean([r["seen_share"] for r in ok]),
                 "held_out_pct": mean([held_out(r) for r in ok]),
                 "worst_landmark_pct": float(max(max(r["landmarks_pct"].values()) for r in ok)) if ok else None,
                 "refused": len(rows) - len(ok), "scans": len(rows)}
@@ -117,10 +124,11 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
         summary[m] = figures_of(rows)
         s = summary[m]
         if ok:
-            lines.append(f"| {m} | {s['surface_pct']:.3f} | {s['correspondence_pct']:.2f} | {s['held_out_pct']:.2f} | "
+            lines.append(f"| {m} | {s['surface_pct']:.3f} | {s['correspondence_pct']:.2f} | "
+                         f"{s['surface_seen_pct']:.3f} | {s['correspondence_seen_pct']:.2f} | {s['held_out_pct']:.2f} | "
                          f"{s['worst_landmark_pct']:.1f} | {s['refused']}/{s['scans']} |")
         else:
-            lines.append(f"| {m} | | | | | {s['refused']}/{s['scans']} |")
+            lines.append(f"| {m} | | | | | | | {s['refused']}/{s['scans']} |")
     # Per case, T-splineMM_Ref with five landmarks and landmark-free.
     lines += ["", "| case (T-splineMM_Ref) | surface % | per vertex % | held-out % | worst % | landmark-free: "
               "surface % | per vertex % | held-out % | worst % |", "|---|---|---|---|---|---|---|---|---|"]
@@ -144,6 +152,36 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
     lines += ["", f"Doubtful (T-splineMM_Ref, five given and landmark-free): {flagged(fits)} of {len(fits)} fits; "
               f"of the {len(bad)} with a landmark beyond 15 %, {flagged(bad)} flagged; of the others, "
               f"{flagged(fits) - flagged(bad)} of {len(fits) - len(bad)}."]
+    # The issue's landmark bars split as it splits them: the detailed scans' held-out mean, and on
+    # the low-resolution crop no landmark beyond 15 % unless the fit is flagged.
+    detailed = [c for c, case in scanner.CASES.items() if not case["crop"]]
+    crops = [c for c in scanner.CASES if c not in detailed]
+    by_cases = {}
+    for m in ("tsmm-ref", "tsmm-ref, landmark-free"):
+        rows = scored(runs[m])
+        crop_rows = [r for r in rows if r["case"] in crops]
+        by_cases[m] = {
+            "detailed_held_out_pct": float(np.mean([held_out(r) for r in rows if r["case"] in detailed])),
+            "crop_worst_landmark_pct": float(max((max(r["landmarks_pct"].values()) for r in crop_rows),
+                                                 default=float("nan"))),
+            "crop_unflagged_beyond_15": sum(max(r["landmarks_pct"].values()) > 15 and not r["doubtful"]
+                                            for r in crop_rows)}
+    lines += ["", "| T-splineMM_Ref | held-out %, the detailed cases (all but the crop) | crop: worst landmark % | "
+              "crop: fits with a landmark beyond 15 % not flagged |", "|---|---|---|---|"]
+    for m, f in by_cases.items():
+        lines.append(f"| {'five given' if m == 'tsmm-ref' else 'landmark-free'} | {f['detailed_held_out_pct']:.2f} | "
+                     f"{f['crop_worst_landmark_pct']:.1f} | {f['crop_unflagged_beyond_15']} |")
+    # Where the scanner saw the face (SEEN_WITHIN_PCT) against all of it.
+    lines += ["", "| case (T-splineMM_Ref) | narrow area seen | five given: surface where seen % | per vertex where "
+              "seen % | landmark-free: surface where seen % | per vertex where seen % |", "|---|---|---|---|---|---|"]
+    for case_name in scanner.CASES:
+        cells = []
+        for m in ("tsmm-ref", "tsmm-ref, landmark-free"):
+            f = per_case[f"{m}: {case_name}"]
+            cells += ([f"{f['surface_seen_pct']:.3f}", f"{f['correspondence_seen_pct']:.2f}"]
+                      if f["refused"] < f["scans"] else ["", ""])
+        share = per_case[f"tsmm-ref: {case_name}"]["seen_share"]
+        lines.append(f"| {case_name} | {'' if share is None else f'{100 * share:.0f} %'} | " + " | ".join(cells) + " |")
     # Per landmark, T-splineMM_Ref, mean over the scans (given ones marked).
     lines += ["", "| iBUG landmark (T-splineMM_Ref) | five given: mean % | max % | mean offset x, y, z % | "
               "landmark-free: mean % | max % | mean offset x, y, z % |", "|---|---|---|---|---|---|---|"]
@@ -162,7 +200,7 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
         given = " (given)" if k in scanner.REQUIRED_FIVE else ""
         lines.append(f"| {k}{given} | " + " | ".join(cells) + " |")
     return "\n".join(lines), {"summary": summary, "per_case": per_case, "per_landmark": per_landmark,
-                              "scans": runs}
+                              "by_cases": by_cases, "scans": runs}
 
 
 def main():

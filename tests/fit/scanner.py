@@ -11,7 +11,8 @@ similarity into mm, cm or m. Landmarks are clicked on the true surface with 0.5 
 distance of noise.
 
 scanner_scan(facekit, rng, case) returns the scan and its truth; CASES names the cases that
-scripts/evaluate.py fits.
+scripts/evaluate.py fits; seen_vertices(tsm, scan) the true vertices the scan covers, over which
+it also scores the fits.
 """
 import numpy as np
 from scipy.spatial import Delaunay
@@ -229,3 +230,16 @@ def scanner_scan(facekit, rng, case):
     return dict(vertices=syn.apply(world, scan), faces=tris, indices=idx, landmarks=clicks, truth=truth,
                 up=rot @ [0.0, 1.0, 0.0], forward=rot @ [0.0, 0.0, 1.0], eye=eye * case["units"],
                 head_frame=np.linalg.inv(head_to_file), turn=turn)
+
+
+# A true vertex counts as seen when the scan's surface passes within this (% of the eye
+# distance, 2.5 times the scanner's depth noise) of it.
+SEEN_WITHIN_PCT = 0.5
+
+
+def seen_vertices(tsm, scan):
+    """The narrow face area's true vertices the scan's surface passes near: what the scanner saw,
+    not the insides of the nostrils, lips and eyelids it bridges, the far side of a turned head,
+    what lies under hair or outside a crop. There the fit has only the model's prior to go by."""
+    distance = syn.SurfaceDistance(tsm, scan["vertices"], scan["faces"])(scan["truth"][:syn.NARROW_VERTICES])
+    return distance < SEEN_WITHIN_PCT / 100 * scan["eye"]

@@ -234,13 +234,16 @@ class SurfaceDistance:
 
 
 def scores(tsm, fitted, truth_vertices, truth_triangles, fitted_triangles, eye_distance,
-           region=NARROW_VERTICES):
+           region=NARROW_VERTICES, mask=None):
     """Paper-style errors in % of the eye-corner distance over the narrow face area: surface
-    distance both ways and per-vertex correspondence error."""
-    to_truth = SurfaceDistance(tsm, truth_vertices, truth_triangles)(fitted[:region])
+    distance both ways and per-vertex correspondence error. `mask` (booleans over the region's
+    vertices) scores only those vertices: the fitted ones to the true surface, the true ones to
+    the fitted surface, and their correspondence."""
+    keep = np.ones(region, bool) if mask is None else np.asarray(mask, bool)
+    to_truth = SurfaceDistance(tsm, truth_vertices, truth_triangles)(fitted[:region][keep])
     narrow_tris = fitted_triangles[(fitted_triangles < region).all(axis=1)]
-    from_truth = SurfaceDistance(tsm, fitted, narrow_tris)(truth_vertices[:region])
-    correspondence = np.linalg.norm(fitted[:region] - truth_vertices[:region], axis=1)
+    from_truth = SurfaceDistance(tsm, fitted, narrow_tris)(truth_vertices[:region][keep])
+    correspondence = np.linalg.norm(fitted[:region][keep] - truth_vertices[:region][keep], axis=1)
     pct = 100.0 / eye_distance
     return {
         "surface_pct": pct * 0.5 * (to_truth.mean() + from_truth.mean()),

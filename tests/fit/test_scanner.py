@@ -85,3 +85,26 @@ def test_units_axes_pixels_and_clicks(tsm, facekit):
     vertical = step[frontal_edges & (step[:, 0] < 0.3 * step[:, 1]), 1]
     ratio = np.median(vertical) / np.median(horizontal)
     assert 0.6 * FRONTAL["aspect"] < ratio < 1.4 * FRONTAL["aspect"]
+
+
+def test_seen_vertices_are_what_the_view_covers_and_scores_keep_to_them(tsm, facekit):
+    case = scanner.CASES["neck+shoulders, eyes closed, turned <15°, cm"]  # no hair over the forehead
+    scan = scanner.scanner_scan(facekit, np.random.default_rng(1), case)
+    seen = scanner.seen_vertices(tsm, scan)
+    truth = syn.apply(scan["head_frame"], scan["truth"][:syn.NARROW_VERTICES])
+    eye = scan["eye"] / case["units"]
+    lm = facekit.landmarks68
+    forehead = near(truth, truth[lm[27]] + [0, 0.3 * eye, 0], 0.15 * eye) & (truth[:, 2] > truth[lm[27], 2] - 0.2 * eye)
+    assert forehead.sum() > 20 and seen[forehead].all()
+    # Behind the line between the nostril wings (the nostrils' insides, bridged over) little is seen.
+    alar = truth[lm[[31, 35]]].mean(axis=0)
+    nostrils = (np.linalg.norm(truth - alar, axis=1) < 0.15 * eye) & (truth[:, 2] < alar[2])
+    assert nostrils.sum() > 20 and seen[nostrils].mean() < 0.2
+    # Scores over the seen vertices only do not move when the unseen ones do.
+    tris = syn.face_triangles(facekit)
+    fitted = scan["truth"].copy()
+    fitted[:syn.NARROW_VERTICES][~seen] += 0.1 * scan["eye"] * np.array([0.0, 0.0, 1.0])
+    masked = syn.scores(tsm, fitted, scan["truth"], tris, tris, scan["eye"], mask=seen)
+    whole = syn.scores(tsm, fitted, scan["truth"], tris, tris, scan["eye"])
+    assert masked["correspondence_pct"] < 1e-9 and whole["correspondence_pct"] > 1.0
+    assert masked["fit_to_truth_pct"] < 0.05 < whole["fit_to_truth_pct"]
