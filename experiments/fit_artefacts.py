@@ -3,7 +3,10 @@
 the ears, the neck edge and the rest of the skin, each with
 
 * fitted -> scan: mean distance of the region's fitted vertices to the scan's surface (mm; what
-  the heat map colours), and the share above 0.5 mm (the heat map's red);
+  the heat map colours), and the share above 0.5 mm (the heat map's red), over the vertices the
+  scan reaches: those past the scan's own edge (`past_scan_edge`: their closest point on the
+  scan's surface lies on its boundary; grey on the heat map) are counted apart (beyond the
+  scan), and the mean over all the region's vertices is given too;
 * scan -> fitted: mean distance of the scan's vertices nearest to the region (within 5 mm of the
   fitted face) to the fitted surface (mm);
 * folded: the share of the region's fitted triangles whose normal is turned more than 90° from
@@ -111,6 +114,7 @@ def main():
     parts = regions(fk, f, n)
 
     to_scan = np.asarray(tsm.MeshDistance(scan.vertices, scan.faces).distances(v))
+    past = np.asarray(tsm.past_scan_edge(v, scan.vertices, scan.faces))
     scan_points = np.asarray(scan.vertices, np.float64)
     from_scan = np.asarray(tsm.MeshDistance(v, f).distances(scan_points))
     nearest = cKDTree(v).query(scan_points)[1]
@@ -122,10 +126,13 @@ def main():
     for name, mask in parts.items():
         tri = mask[f].all(axis=1)
         back = covered & mask[nearest]
+        seen = mask & ~past
         out[name] = {
             "vertices": int(mask.sum()),
-            "fitted_to_scan_mm": round(float(to_scan[mask].mean()), 3),
-            "above_0_5_mm": round(float((to_scan[mask] > 0.5).mean()), 3),
+            "beyond_the_scan": int((mask & past).sum()),
+            "fitted_to_scan_mm": round(float(to_scan[seen].mean()), 3),
+            "above_0_5_mm": round(float((to_scan[seen] > 0.5).mean()), 3),
+            "fitted_to_scan_all_vertices_mm": round(float(to_scan[mask].mean()), 3),
             "scan_to_fitted_mm": round(float(from_scan[back].mean()), 3),
             "folded": round(float(turned[tri].mean()), 4),
         }

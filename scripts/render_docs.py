@@ -1,5 +1,6 @@
 """Renders the README's pictures with the Blender add-on: the MeshMonk demo scan, the T-spline face
-fitted to it (with its control cage) and its error heat map (docs/images/fit.png), a few of the
+fitted to it (with its control cage) and its error heat map from the front and the side, grey
+where the face goes on past the scan's edge (docs/images/fit.png), a few of the
 fitted face's shape keys (docs/images/shape_keys.png), and the whole head around it with its
 default materials: neutral, jawOpen with a smile, a half blink looking left, and a frame of a
 played-back ARKit capture (docs/images/whole_head.png), and the eyes close up looking left, right,
@@ -7,7 +8,7 @@ up and down (docs/images/eyes.png), and the control cage whole and per shape uni
 (docs/images/cage_units.png).
 
     blender -b --factory-startup --python scripts/render_docs.py -- \
-        [--model out/model.tsmm] [--out docs/images] [--tile 256] [--samples 32]
+        [--model out/model.tsmm] [--out docs/images] [--tile 256] [--samples 32] [--only-fit]
 
 It uses the add-on straight from addon/ with the native module of the build folder
 ($TSPLINEMM_BUILD_DIR, default build/), as blend_samples/make_samples.py does, and drives it
@@ -36,6 +37,7 @@ ICT = os.path.abspath(os.environ.get("TSPLINEMM_ICT_DIR", os.path.join(REPO, "..
 SCANS = os.path.abspath(os.environ.get("TSPLINEMM_SCAN_DIR", os.path.join(REPO, "..", "shared", "scans", "meshmonk")))
 SCAN_LANDMARKS = (39, 42, 30, 48, 54)  # the rows of DemoFaceLandmarks.csv, iBUG-68
 HEAT_RED_M = 0.0005  # the heat map's red: 0.5 mm from the scan (Blender units are metres here)
+HEAT_SIDE_TURN_DEG = 70.0  # the side view of the heat map: the camera turned toward the left ear
 TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])  # +Y up -> +Z up
 # (tile name, caption, shape-key values); every other key is 0, so Basis = the fitted neutral.
 HEAD_TILES = [
@@ -72,6 +74,7 @@ def parse():
     ap.add_argument("--out", default=os.path.join(REPO, "docs", "images"))
     ap.add_argument("--tile", type=int, default=200, help="tile width in pixels (shape keys: 3/4 of it)")
     ap.add_argument("--samples", type=int, default=32, help="Cycles samples per pixel")
+    ap.add_argument("--only-fit", action="store_true", help="render docs/images/fit.png only")
     return ap.parse_args(argv)
 
 
@@ -298,7 +301,13 @@ def main():
     tiles.append(render_tile(scene, os.path.join(tmp, "fit.png"), [face, cage]))
     set_material(face, heat)
     tiles.append(render_tile(scene, os.path.join(tmp, "heat.png"), [face]))
-    save_grid(tiles, 3, os.path.join(args.out, "fit.png"))
+    # The heat map from the subject's left side too: the ear, the jaw and the neck's edge.
+    frame_camera(scene, face_points, tile_w / tile_h, turn_deg=HEAT_SIDE_TURN_DEG)
+    tiles.append(render_tile(scene, os.path.join(tmp, "heat_side.png"), [face]))
+    frame_camera(scene, face_points, tile_w / tile_h)
+    save_grid(tiles, 4, os.path.join(args.out, "fit.png"))
+    if args.only_fit:
+        return
 
     # 2. Shape keys on the fitted identity, four smaller tiles in a row.
     tile_w = args.tile * 3 // 4

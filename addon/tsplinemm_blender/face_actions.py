@@ -252,19 +252,28 @@ def show_cage_unit(face, entry, unit="ALL"):
     return int(shown.sum())
 
 
-def heat_colors(distance, maximum):
-    """Blue (0) - cyan - green - yellow - red (>= maximum) as (n, 4) linear RGBA."""
+NO_DATA_GREY = (0.2, 0.2, 0.2, 1.0)  # linear RGBA of the vertices past the scan's own edge
+
+
+def heat_colors(distance, maximum, no_data=None):
+    """Blue (0) - cyan - green - yellow - red (>= maximum) as (n, 4) linear RGBA; the rows
+    `no_data` flags (past the scan's own edge: no scan there, so no fit error) neutral grey."""
     t = np.clip(np.asarray(distance, np.float64) / max(maximum, 1e-30), 0.0, 1.0)
     stops = np.linspace(0.0, 1.0, 5)
     r = np.interp(t, stops, [0, 0, 0, 1, 1])
     g = np.interp(t, stops, [0, 1, 1, 1, 0])
     b = np.interp(t, stops, [1, 1, 0, 0, 0])
-    return np.column_stack([r, g, b, np.ones_like(t)])
+    rgba = np.column_stack([r, g, b, np.ones_like(t)])
+    if no_data is not None:
+        rgba[np.asarray(no_data, bool)] = NO_DATA_GREY
+    return rgba
 
 
 def apply_fit(face, entry, cage, result, heat_map=False, heat_max=0.0):
     """Puts a Fitter result on the face: coefficients, cage = fitted control points (model frame),
-    expression detail, surface, and object matrix = model_to_scan (the scan's world frame)."""
+    expression detail, surface, and object matrix = model_to_scan (the scan's world frame); with
+    heat_map the distance to the scan as colours (red at heat_max, 0: the 95th percentile of the
+    vertices the scan reaches), the vertices past the scan's own edge grey."""
     control_points = np.asarray(result["control_points"], np.float64)
     with face_data.suspended():
         set_coefficients(face, result["identity"], result["expression"], sync_now=False, cage_follows=False)
@@ -272,11 +281,14 @@ def apply_fit(face, entry, cage, result, heat_map=False, heat_max=0.0):
         mesh_data.set_point_attribute(cage.data, EXPRESSION_DETAIL, result["expression_detail"])
         face.matrix_world = Matrix(np.asarray(result["model_to_scan"], np.float64).tolist())
         distance = np.asarray(result["vertex_distance"], np.float64)
+        past = np.asarray(result.get("vertex_past_scan_edge", ()), bool)
+        if len(past) != len(distance):
+            past = np.zeros(len(distance), bool)
         if heat_map and len(distance) == entry.vertex_count:
-            finite = distance[np.isfinite(distance)]
+            finite = distance[np.isfinite(distance) & ~past]
             top = heat_max if heat_max > 0 else (np.percentile(finite, 95) if len(finite) else 1.0)
             mesh_data.set_point_attribute(face.data, HEAT_DISTANCE, np.nan_to_num(distance), kind="FLOAT")
-            mesh_data.set_point_colors(face.data, HEAT_COLOR, heat_colors(np.nan_to_num(distance), top))
+            mesh_data.set_point_colors(face.data, HEAT_COLOR, heat_colors(np.nan_to_num(distance), top, past))
         else:
             mesh_data.remove_attribute(face.data, HEAT_DISTANCE)
             mesh_data.remove_attribute(face.data, HEAT_COLOR)

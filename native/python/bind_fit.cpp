@@ -137,6 +137,7 @@ py::dict result_dict(const fit::FitResult& r, const fit::FitProblem& problem) {
   out["neutral"] = r.neutral;
   out["vertex_distance"] = r.vertex_distance;
   out["vertex_weight"] = r.vertex_weight;
+  out["vertex_past_scan_edge"] = r.vertex_past_scan_edge;
   out["identity"] = r.identity;
   out["expression"] = r.expression;
   out["control_points"] = r.control_points;
@@ -353,7 +354,8 @@ void bind_fit(py::module_& m) {
           "given. progress(stage, fraction) may return False to cancel (raises FitCancelled).\n"
           "Returns a dict: fitted, neutral (template vertices in the scan frame), "
           "vertex_distance,\n"
-          "vertex_weight, coefficients, control points, model_to_scan, converged, report\n"
+          "vertex_weight, vertex_past_scan_edge (past the scan's own edge: no data, not fit\n"
+          "error), coefficients, control points, model_to_scan, converged, report\n"
           "(its 'expressions': the weights by ARKit name), expression_weights (model order).")
       .def(
           "fit_sequence",

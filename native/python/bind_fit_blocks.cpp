@@ -1,5 +1,6 @@
 // Bindings of the fitting layer's building blocks (fit/kdtree.h, similarity.h, align.h,
-// landmark_align.h, laplacian_edit.h, nonrigid_icp.h, correspond.h, normals.h, mesh_edges.h).
+// landmark_align.h, laplacian_edit.h, nonrigid_icp.h, correspond.h, past_scan_edge.h, normals.h,
+// mesh_edges.h).
 // Arrays going in are shape-checked here so a wrong shape or dtype is a ValueError, never a
 // crash; options are plain classes whose constructors take the fields as keywords.
 #include <pybind11/eigen.h>
@@ -24,6 +25,7 @@
 #include "tsplinemm/registration/landmark_align.h"
 #include "tsplinemm/registration/laplacian_edit.h"
 #include "tsplinemm/registration/nonrigid_icp.h"
+#include "tsplinemm/registration/past_scan_edge.h"
 #include "tsplinemm/registration/similarity.h"
 
 namespace tsplinemm::python {
@@ -708,6 +710,21 @@ void bind_correspond(py::module_& m) {
       py::arg("vertex_weights") = py::none(), py::arg("options") = py::none(),
       "T(u_j), w(u_j) of a surface as it is (Peng et al. Sec. 3.3.3): closest target points with "
       "the epsilon / boundary / normal rules of NicpOptions. Returns Correspondences.");
+
+  m.def(
+      "past_scan_edge",
+      [](const py::object& points, const py::object& scan_vertices, const py::object& scan_faces) {
+        const Eigen::MatrixX3d p = points3(points, "points");
+        const Eigen::MatrixX3d v = points3(scan_vertices, "scan_vertices");
+        const Eigen::MatrixXi f = int_matrix(scan_faces, "scan_faces", 3);
+        if (!p.allFinite()) throw Error("past_scan_edge: non-finite points");
+        py::gil_scoped_release release;
+        const geometry::MeshDistance surface(v, f);
+        return registration::past_scan_edge(surface.closest_points(p), v, f);
+      },
+      py::arg("points"), py::arg("scan_vertices"), py::arg("scan_faces"),
+      "(n,) bool: points whose closest point on the scan's surface lies on its boundary (past\n"
+      "the scan's own edge: no data there, so their distance is not fit error).");
 
   m.def(
       "find_correspondences",

@@ -369,7 +369,16 @@ def test_vertex_distance_is_to_the_scan_surface_or_its_points(tsm, fitter, neutr
     assert np.quantile(np.abs(mesh["vertex_distance"] - exact), 0.99) < 1e-9 * s["eye"]
     nearest_vertex = np.sqrt(tsm.PointCloudIndex(s["vertices"]).nearest(mesh["fitted"])[1])
     assert np.median(mesh["vertex_distance"]) < 0.5 * np.median(nearest_vertex)
+    # The vertices past the scan's edge: the scan is the template's own surface, so only a
+    # rim (the outline, the eye and mouth openings) slides past where the scan ends; its
+    # distance there is to the edge (211 vertices, median 1.3 mm against 0.035 mm).
+    past = mesh["vertex_past_scan_edge"]
+    assert past.dtype == bool and past.shape == (9409,)
+    assert (past == tsm.past_scan_edge(mesh["fitted"], s["vertices"], s["faces"])).mean() > 0.995
+    assert 50 < past.sum() < 500, past.sum()
+    assert np.median(mesh["vertex_distance"][past]) > 10 * np.median(mesh["vertex_distance"][~past])
     cloud = fitter.fit(s["vertices"], None, s["indices"], s["landmarks"], identity_only=True)
+    assert not cloud["vertex_past_scan_edge"].any()
     assert cloud["report"]["distance_to"] == "points"
     nearest = np.sqrt(tsm.PointCloudIndex(s["vertices"]).nearest(cloud["fitted"])[1])
     assert np.allclose(cloud["vertex_distance"], nearest, rtol=1e-9, atol=1e-12 * s["eye"])

@@ -151,6 +151,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   }
   const FitMeasures measures = measure_fit(prepared, targets.surface(), out.fitted, rounds.weights);
   out.vertex_distance = measures.vertex_distance;
+  out.vertex_past_scan_edge = measures.past_scan_edge;
   out.vertex_weight = rounds.weights;
   out.converged = alignment.icp.inlier_fraction >= 0.5 && rounds.weights.mean() >= 0.3;
   report.landmarks = fitted_landmarks(problem, out.fitted);

@@ -1,5 +1,7 @@
 #include "tsplinemm/fit/measure_fit.h"
 
+#include "tsplinemm/registration/past_scan_edge.h"
+
 namespace tsplinemm::fit {
 
 FitMeasures measure_fit(const PreparedScan& prepared, const geometry::MeshDistance* surface,
@@ -7,9 +9,11 @@ FitMeasures measure_fit(const PreparedScan& prepared, const geometry::MeshDistan
   FitMeasures m;
   const Eigen::MatrixX3d normalised = prepared.to_scan.inverse().apply(fitted);
   if (surface) {
-    m.vertex_distance = prepared.to_scan.scale *
-                        (surface->closest_points_near(normalised) - normalised).rowwise().norm();
+    const Eigen::MatrixX3d closest = surface->closest_points_near(normalised);
+    m.vertex_distance = prepared.to_scan.scale * (closest - normalised).rowwise().norm();
+    m.past_scan_edge = registration::past_scan_edge(closest, prepared.points, prepared.faces);
   } else {
+    m.past_scan_edge.setConstant(fitted.rows(), false);
     m.vertex_distance =
         prepared.to_scan.scale * prepared.index->nearest(normalised).squared_distances.cwiseSqrt();
   }
