@@ -16,7 +16,8 @@ the ears, the neck edge and the rest of the skin, each with
 Regions are ICT-FaceKit template vertices, in its neutral face's frame (cm): nostrils = within
 1.5 cm of iBUG 31-35; ears = more than 6.5 cm from the midline, behind z = 3 cm, 4 cm below to
 6 cm above the origin; neck edge = two rings of the template's boundary below the chin; skin =
-the rest of ICT's fitting set in the narrow face area (demo.py's skin).
+the rest of ICT's fitting set in the narrow face area (demo.py's skin); the nostrils split into
+their insides (outside ICT's fitting set: the walls a scan does not see) and their skin.
 
     /usr/bin/python3 experiments/fit_artefacts.py [--fit FIT.obj] [--options OPTIONS.json]
 
@@ -76,7 +77,8 @@ def regions(fk, faces, n):
     fs = np.asarray(fk.vertex_sets["idx_to_fitting_verts"])
     fitting[fs[fs < n]] = True
     skin = fitting & (np.arange(n) < NARROW_VERTICES) & ~nostrils & ~ears & ~neck
-    return {"nostrils": nostrils, "ears": ears, "neck_edge": neck, "skin": skin}
+    return {"nostrils": nostrils, "nostril_insides": nostrils & ~fitting, "nostril_skin": nostrils & fitting,
+            "ears": ears, "neck_edge": neck, "skin": skin}
 
 
 def main():
