@@ -21,7 +21,8 @@ struct FitResult {
   /// triangles, else to its nearest point) and validity (w).
   Eigen::VectorXd vertex_distance, vertex_weight;
   /// Per vertex: past the scan's own edge (registration::past_scan_edge): no data there, so its
-  /// distance is not fit error (the heat map greys it).
+  /// distance is not fit error (the heat map greys it); all false when the distances are to the
+  /// scan's points.
   Eigen::Matrix<bool, Eigen::Dynamic, 1> vertex_past_scan_edge;
   /// Coefficients α (N_id x 9, or x 1 for the global method) and β.
   Eigen::MatrixXd identity, expression;
