@@ -169,9 +169,12 @@ int run_fit(const FitArgs& a) {
   // A model without head parts is refused before the fit.
   if (needs_head && !m.head) fit::make_head_rig(m);
   const fit::FitOptions options = fit_options(a);
-  const fit::FitProblem problem = fit::make_fit_problem(m);
-  // The stored operators are the problem's now: their pages go to the fit's matrices.
-  m.operators.reset();
+  // The operators' set-up runs while the scan is prepared, aligned and matched (fit_scan waits
+  // for it before Algorithm 1). The stored operators are the problem's then: freed, their pages
+  // go to the fit's matrices.
+  const std::unique_ptr<fit::FitProblem> set_up =
+      fit::start_fit_problem(m, {}, [&m] { m.operators.reset(); });
+  const fit::FitProblem& problem = *set_up;
   // The head's rig is prepared while the scan is fitted, on one thread (the fit has the cores).
   std::shared_future<fit::HeadRig> rig;
   if (needs_head)

@@ -4,6 +4,7 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <atomic>
 #include <random>
 
 #include "tsplinemm/fit/fit_problem.h"
@@ -216,6 +217,48 @@ TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndO
   plain.operators.reset();
   EXPECT_EQ(fit::make_fit_problem(stored, other).smoothness_gram,
             fit::make_fit_problem(plain, other).smoothness_gram);
+}
+
+// The sparse matrices' patterns and values, as one dense comparison.
+template <class Sparse>
+Eigen::MatrixXd dense(const Sparse& m) {
+  return Eigen::MatrixXd(m);
+}
+
+TEST(FitProblem, StartedSetUpMakesTheSameOperatorsAndRunsItsCallbackAfter) {
+  model::Model m = named_small_model();
+  fit::store_operators(m, fit::make_fit_problem(m));
+  const fit::FitProblem whole = fit::make_fit_problem(m);
+  std::atomic<bool> done{false};
+  const std::unique_ptr<fit::FitProblem> started = fit::start_fit_problem(m, {}, [&] {
+    m.operators.reset();  // what the CLI does: nothing else reads them meanwhile
+    done = true;
+  });
+  // The sample operators are there at once.
+  EXPECT_EQ(dense(started->basis), dense(whole.basis));
+  EXPECT_EQ(started->sample_faces, whole.sample_faces);
+  EXPECT_EQ(started->sample_mirror, whole.sample_mirror);
+  ASSERT_NE(started->laplacian_editor, nullptr);
+  started->wait_complete();
+  EXPECT_TRUE(done);
+  EXPECT_FALSE(m.operators.has_value());
+  EXPECT_EQ(dense(started->smoothness), dense(whole.smoothness));
+  EXPECT_EQ(dense(started->contour), dense(whole.contour));
+  EXPECT_EQ(started->modes, whole.modes);
+  ASSERT_EQ(started->data_modes.values.size(), whole.data_modes.values.size());
+  for (size_t g = 0; g < whole.data_modes.values.size(); ++g)
+    EXPECT_EQ(started->data_modes.values[g], whole.data_modes.values[g]);
+  EXPECT_EQ(started->smoothness_gram, whole.smoothness_gram);  // read from the stored block
+  EXPECT_EQ(started->data_gram, whole.data_gram);
+  EXPECT_EQ(*started->separator_factor, *whole.separator_factor);
+  EXPECT_EQ(started->detail_operators->smoothness_values, whole.detail_operators->smoothness_values);
+  // A problem dropped while its set-up runs waits for it (no thread left writing freed memory).
+  const model::Model other = named_small_model();
+  fit::start_fit_problem(other).reset();
+  // The set-up's errors come at once for bad inputs.
+  fit::FitProblemOptions bad;
+  bad.smoothness_grid = 2;
+  EXPECT_THROW(fit::start_fit_problem(m, bad), std::exception);
 }
 
 TEST(FitProblem, StoredSeparatorFactorSeparatesAsAComputedOneAndOnlyForItsOptions) {

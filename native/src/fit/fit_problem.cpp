@@ -1,5 +1,7 @@
 #include "tsplinemm/fit/fit_problem.h"
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -132,13 +134,18 @@ void store_operators(model::Model& model, const FitProblem& problem,
   model.operators = std::move(o);
 }
 
-FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& options) {
+namespace {
+
+void check_problem_inputs(const model::Model& model, const FitProblemOptions& options) {
   if (options.smoothness_grid < 4) throw Error("smoothness_grid must be at least 4");
   if (model.identity_modes() < 1)
     throw Error("the model has no identity modes: rebuild it with --identity-modes 1 or more");
-  FitProblem p;
+}
+
+// What the scan's preparation, alignment and correspondences read: the basis at the samples,
+// their triangles, landmarks and mirror pairs, and the Laplacian editor.
+void make_sample_operators(FitProblem& p, const model::Model& model, const spline::Basis& basis) {
   p.model = &model;
-  const spline::Basis basis(model.tmesh);
   p.basis = basis.matrix(model.template_params);
   p.sample_faces = io::triangulate_polygons(model.template_faces);
   p.landmark_samples = model.landmark_vertices;
@@ -152,6 +159,12 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   }
   p.laplacian_editor = std::make_shared<registration::LaplacianEditor>(
       p.sample_faces, static_cast<int>(p.basis.rows()));
+}
+
+// The rest: E_s, E_c, Algorithm 1's per-unit modes and Gram matrices, Algorithm 2's pattern.
+// Writes no member make_sample_operators makes.
+void make_solver_operators(FitProblem& p, const model::Model& model, const spline::Basis& basis,
+                           const FitProblemOptions& options) {
 
   // E_s (Eq. 5) on a uniform grid over the whole domain, so control points no sample reaches
   // (holes, the domain's corners) stay smooth too.
@@ -309,6 +322,34 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   }
   p.detail_operators = std::make_shared<const DetailOperators>(details.get());
   p.separator_slot = std::make_shared<SeparatorSlot>();
+}
+
+}  // namespace
+
+FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& options) {
+  check_problem_inputs(model, options);
+  FitProblem p;
+  const spline::Basis basis(model.tmesh);
+  make_sample_operators(p, model, basis);
+  make_solver_operators(p, model, basis, options);
+  return p;
+}
+
+std::unique_ptr<FitProblem> start_fit_problem(const model::Model& model,
+                                              const FitProblemOptions& options,
+                                              std::function<void()> done) {
+  check_problem_inputs(model, options);
+  auto p = std::make_unique<FitProblem>();
+  auto basis = std::make_shared<const spline::Basis>(model.tmesh);
+  make_sample_operators(*p, model, *basis);
+  FitProblem* q = p.get();
+  q->completion = std::async(std::launch::async, [q, &model, basis, options,
+                                                  done = std::move(done)] {
+                    // One thread: the fit's own parallel regions have the cores.
+                    omp_set_num_threads(1);
+                    make_solver_operators(*q, model, *basis, options);
+                    if (done) done();
+                  }).share();
   return p;
 }
 

@@ -81,10 +81,6 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   check_scan_size(prepared.points.rows(), " distinct points");
   const bool separate = is_tspline_method(options.method) && options.expressions &&
                         options.separation.enabled && model.expression_modes() > 0;
-  // The separation's factorisation meanwhile (its destructor waits, also when the fit throws).
-  const std::future<void> separator_ready =
-      separate ? factorise_separator_in_background(problem, options.subspace, options.separation)
-               : std::future<void>();
 
   // 2. π (Sec. 3.3.1): landmarks or the automatic start, robust ICP, the "is it a face" check.
   report_progress(options, "aligning", 0.05);
@@ -104,13 +100,24 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     report.auto_alignment->jaw_scores = start.jaw_scores;
   }
 
-  // 4. Algorithm 1: rounds of correspondences (Sec. 3.3.3), α and β per shape unit, π.
+  // 4. Algorithm 1: rounds of correspondences (Sec. 3.3.3), α and β per shape unit, π. The
+  // first round's correspondences read only the problem's sample operators: a problem still
+  // being set up (start_fit_problem) is waited for after them.
   TargetFinder targets(problem, prepared, alignment, options.targets);
   RoundsState rounds;
   rounds.pose = start.pose;
   t0 = Clock::now();
-  const SurfaceState subspace =
-      run_subspace_rounds(problem, targets, start, options, alignment.with_landmarks, rounds);
+  report_progress(options, "fitting the shape units", 0.1);
+  RoundTargets first;
+  if (options.subspace_rounds > 0)
+    first = targets.find(problem.basis * start.control_points, rounds.pose, Round::first);
+  problem.wait_complete();
+  // The separation's factorisation meanwhile (its destructor waits, also when the fit throws).
+  const std::future<void> separator_ready =
+      separate ? factorise_separator_in_background(problem, options.subspace, options.separation)
+               : std::future<void>();
+  const SurfaceState subspace = run_subspace_rounds(problem, targets, start, std::move(first),
+                                                    options, alignment.with_landmarks, rounds);
   times.subspace_ms = ms_since(t0);
   report.subspace_rounds = static_cast<int>(rounds.rounds.size());
 

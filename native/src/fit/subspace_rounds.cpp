@@ -29,8 +29,9 @@ bool is_tspline_method(FitMethod method) {
 }
 
 SurfaceState run_subspace_rounds(const FitProblem& problem, TargetFinder& targets,
-                                 const StartShape& start, const FitOptions& options,
-                                 bool with_landmarks, RoundsState& rounds) {
+                                 const StartShape& start, RoundTargets first,
+                                 const FitOptions& options, bool with_landmarks,
+                                 RoundsState& rounds) {
   const model::Model& model = *problem.model;
   const bool tspline = is_tspline_method(options.method);
   std::unique_ptr<VertexBaseline> baseline;
@@ -50,9 +51,10 @@ SurfaceState run_subspace_rounds(const FitProblem& problem, TargetFinder& target
   state.control_points = start.control_points;
   state.identity_control_points = model.mean;
   for (int r = 0; r < options.subspace_rounds; ++r) {
-    report_progress(options, "fitting the shape units", 0.1 + 0.5 * r / options.subspace_rounds);
+    if (r > 0)
+      report_progress(options, "fitting the shape units", 0.1 + 0.5 * r / options.subspace_rounds);
     const RoundTargets t =
-        targets.find(state.full, rounds.pose, r == 0 ? Round::first : Round::subspace);
+        r == 0 ? std::move(first) : targets.find(state.full, rounds.pose, Round::subspace);
     rounds.weights = t.weights;
     Eigen::MatrixX3d target_points = rounds.pose.inverse().apply(t.pairs.points);
     Eigen::VectorXd solve_weights = rounds.weights;

@@ -4,6 +4,8 @@
 // (Eq. 5) and the contour operator of E_c (Eq. 8).
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
+#include <functional>
+#include <future>
 #include <memory>
 #include <string>
 
@@ -79,11 +81,32 @@ struct FitProblem {
   std::shared_ptr<const DetailOperators> detail_operators;
   /// The identity separator of this model's fits (separate_identity.h), made at first use.
   std::shared_ptr<SeparatorSlot> separator_slot;
+  /// Valid while start_fit_problem's thread makes the members from `smoothness` on (all but the
+  /// basis, sample_faces, landmark_samples, sample_mirror and laplacian_editor). Last, so a
+  /// problem destroyed early waits for that thread first.
+  std::shared_future<void> completion;
+
+  /// Returns once every member is made (at once for make_fit_problem's); rethrows the set-up's
+  /// error.
+  void wait_complete() const {
+    if (completion.valid()) completion.get();
+  }
 };
 
 /// Builds the operators for a model. Those the model holds under this build's key for the model
 /// and `options` (store_operators: Algorithm 1's Gram matrices) are read, not computed.
 FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& options = {});
+
+/// make_fit_problem in two parts, for a one-shot fit: the members the scan's preparation,
+/// alignment and first correspondences read (the basis, sample_faces, landmark_samples,
+/// sample_mirror, laplacian_editor) are made here, the rest on a thread of its own (one OpenMP
+/// thread) meanwhile: fit_scan waits for them (FitProblem::wait_complete) before Algorithm 1.
+/// The same operators, bit for bit, as make_fit_problem's. `done` (if any) runs on that thread
+/// after it, e.g. to free the model's stored operators (which nothing else may touch meanwhile).
+/// The problem stays where it is (hence the pointer); `model` must outlive it.
+std::unique_ptr<FitProblem> start_fit_problem(const model::Model& model,
+                                              const FitProblemOptions& options = {},
+                                              std::function<void()> done = {});
 
 /// The key stored operators must carry for make_fit_problem to read them: the operators'
 /// version (kept in step with their computation), `options`, and a fingerprint of the model's

@@ -11,10 +11,13 @@
 namespace tsplinemm::fit {
 
 /// Runs up to options.subspace_rounds rounds from `start`; `rounds.pose` must hold the start's
-/// pose. Throws Error when the first round finds almost nothing of the scan to match.
+/// pose and `first` the first round's targets (targets.find of the start's surface B P_start in
+/// that pose, Round::first). Throws Error when the first round finds almost nothing of the scan
+/// to match.
 SurfaceState run_subspace_rounds(const FitProblem& problem, TargetFinder& targets,
-                                 const StartShape& start, const FitOptions& options,
-                                 bool with_landmarks, RoundsState& rounds);
+                                 const StartShape& start, RoundTargets first,
+                                 const FitOptions& options, bool with_landmarks,
+                                 RoundsState& rounds);
 
 /// The T-spline methods (tsmm-ref, tsmm-su) as opposed to the vertex baselines.
 bool is_tspline_method(FitMethod method);
