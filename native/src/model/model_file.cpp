@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <future>
 #include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -336,25 +337,10 @@ uint64_t model_file_checksum(std::string_view body, unsigned version) {
   return version <= 1 ? fnv1a(body) : xxh64(body);
 }
 
-Model parse_model(std::string_view bytes, const std::string& what, const LoadOptions& options) {
-  if (bytes.size() < kPrefix + 8 || std::memcmp(bytes.data(), kMagic, 8) != 0)
-    throw Error(what +
-                " is not a tsplinemm model (no TSMMODEL header); build one with "
-                "`tsplinemm build-model`");
-  // The version comes first: a newer layout may change everything after it.
-  const uint32_t version = get<uint32_t>(bytes, 8);
-  if (version > kModelFileVersion)
-    throw Error(what + " was written by a newer tsplinemm (format version " +
-                std::to_string(version) + "); this build reads version " +
-                std::to_string(kModelFileVersion) + ": upgrade tsplinemm");
-  if (version == 0) throw Error(what + " has an invalid format version 0");
-  const uint64_t header_size = get<uint64_t>(bytes, 12);
-  if (header_size > kMaxHeader || header_size > bytes.size() - kPrefix - 8)
-    throw Error(what + " is truncated (its header runs past the end of the file)");
-  const uint64_t stored = get<uint64_t>(bytes, bytes.size() - 8);
-  if (stored != model_file_checksum(bytes.substr(0, bytes.size() - 8), version))
-    throw Error(what + " is corrupt or truncated (checksum mismatch)");
+namespace {
 
+Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::string& what,
+                       const LoadOptions& options) {
   nlohmann::json header;
   try {
     const auto limit_depth = [&](int depth, nlohmann::json::parse_event_t, nlohmann::json&) {
@@ -456,6 +442,47 @@ Model parse_model(std::string_view bytes, const std::string& what, const LoadOpt
   }
   return m;
 }
+
+}  // namespace
+
+Model parse_model(std::string_view bytes, const std::string& what, const LoadOptions& options) {
+  if (bytes.size() < kPrefix + 8 || std::memcmp(bytes.data(), kMagic, 8) != 0)
+    throw Error(what +
+                " is not a tsplinemm model (no TSMMODEL header); build one with "
+                "`tsplinemm build-model`");
+  // The version comes first: a newer layout may change everything after it.
+  const uint32_t version = get<uint32_t>(bytes, 8);
+  if (version > kModelFileVersion)
+    throw Error(what + " was written by a newer tsplinemm (format version " +
+                std::to_string(version) + "); this build reads version " +
+                std::to_string(kModelFileVersion) + ": upgrade tsplinemm");
+  if (version == 0) throw Error(what + " has an invalid format version 0");
+  const uint64_t header_size = get<uint64_t>(bytes, 12);
+  if (header_size > kMaxHeader || header_size > bytes.size() - kPrefix - 8)
+    throw Error(what + " is truncated (its header runs past the end of the file)");
+  // The checksum of a large file is computed on a thread of its own while its body is parsed
+  // (the parser checks every size and index itself: the fuzzers feed it files with valid
+  // checksums). A mismatch is the error either way, also when the parse fails.
+  const uint64_t stored = get<uint64_t>(bytes, bytes.size() - 8);
+  const std::string_view body = bytes.substr(0, bytes.size() - 8);
+  constexpr size_t kAsyncChecksumBytes = 4u << 20;
+  std::future<uint64_t> sum =
+      std::async(body.size() >= kAsyncChecksumBytes ? std::launch::async : std::launch::deferred,
+                 [body, version] { return model_file_checksum(body, version); });
+  const auto check_sum = [&] {
+    if (sum.get() != stored) throw Error(what + " is corrupt or truncated (checksum mismatch)");
+  };
+  Model m;
+  try {
+    m = parse_model_body(bytes, header_size, what, options);
+  } catch (...) {
+    check_sum();
+    throw;
+  }
+  check_sum();
+  return m;
+}
+
 
 Model load_model(const std::string& path, const LoadOptions& options) {
   const io::MappedFile file(path);
