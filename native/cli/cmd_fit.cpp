@@ -170,10 +170,12 @@ int run_fit(const FitArgs& a) {
   if (needs_head && !m.head) fit::make_head_rig(m);
   const fit::FitOptions options = fit_options(a);
   // The operators' set-up runs while the scan is prepared, aligned and matched (fit_scan waits
-  // for it before Algorithm 1). The stored operators are the problem's then: freed, their pages
-  // go to the fit's matrices.
+  // for it before Algorithm 1), without the data rows one fit does not need. The stored
+  // operators are the problem's then: freed, their pages go to the fit's matrices.
+  fit::FitProblemOptions one_shot;
+  one_shot.keep_data_rows = false;
   const std::unique_ptr<fit::FitProblem> set_up =
-      fit::start_fit_problem(m, {}, [&m] { m.operators.reset(); });
+      fit::start_fit_problem(m, one_shot, [&m] { m.operators.reset(); });
   const fit::FitProblem& problem = *set_up;
   // The head's rig is prepared while the scan is fitted, on one thread (the fit has the cores).
   std::shared_future<fit::HeadRig> rig;

@@ -9,6 +9,7 @@
 
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
+#include "tsplinemm/fit/masked_modes.h"
 #include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
@@ -251,7 +252,8 @@ TEST(FitProblem, StartedSetUpMakesTheSameOperatorsAndRunsItsCallbackAfter) {
   EXPECT_EQ(started->smoothness_gram, whole.smoothness_gram);  // read from the stored block
   EXPECT_EQ(started->data_gram, whole.data_gram);
   EXPECT_EQ(*started->separator_factor, *whole.separator_factor);
-  EXPECT_EQ(started->detail_operators->smoothness_values, whole.detail_operators->smoothness_values);
+  EXPECT_EQ(started->detail_operators->smoothness_values,
+            whole.detail_operators->smoothness_values);
   // A problem dropped while its set-up runs waits for it (no thread left writing freed memory).
   const model::Model other = named_small_model();
   fit::start_fit_problem(other).reset();
@@ -259,6 +261,32 @@ TEST(FitProblem, StartedSetUpMakesTheSameOperatorsAndRunsItsCallbackAfter) {
   fit::FitProblemOptions bad;
   bad.smoothness_grid = 2;
   EXPECT_THROW(fit::start_fit_problem(m, bad), std::exception);
+}
+
+TEST(MaskedModes, RowsComputedWhereNeededEqualTheStoredOnes) {
+  const model::Model m = named_small_model();
+  fit::FitProblemOptions lean;
+  lean.keep_data_rows = false;
+  const fit::FitProblem kept = fit::make_fit_problem(m), computed = fit::make_fit_problem(m, lean);
+  EXPECT_TRUE(computed.data_modes.values.empty());
+  ASSERT_FALSE(kept.data_modes.values.empty());
+  EXPECT_EQ(computed.data_gram, kept.data_gram);  // every row, weight 1
+  // Weighted (some rows 0), on fewer modes: the same Gram matrix and rows, bit for bit.
+  const int ng = static_cast<int>(kept.unit_groups.size()), used = kept.data_modes.modes - 1;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  Eigen::VectorXd w(kept.basis.rows());
+  for (Eigen::Index j = 0; j < w.size(); ++j) w(j) = unit(rng) < 0.3 ? 0.0 : unit(rng);
+  Dense a = Dense::Zero(ng * used, ng * used), b = a;
+  fit::add_masked_gram(kept.data_modes, {kept.basis, kept.modes}, w, used, 0.5, a);
+  fit::add_masked_gram(computed.data_modes, {computed.basis, computed.modes}, w, used, 0.5, b);
+  EXPECT_EQ(a, b);
+  EXPECT_GT(a.norm(), 0.0);
+  const std::vector<int> at = {0, 2, 3};
+  Dense ra, rb;
+  fit::masked_rows(kept.data_modes, {kept.basis, kept.modes}, 1, at, w, used, ra);
+  fit::masked_rows(computed.data_modes, {computed.basis, computed.modes}, 1, at, w, used, rb);
+  EXPECT_EQ(ra.topRows(9), rb.topRows(9));
 }
 
 TEST(FitProblem, StoredSeparatorFactorSeparatesAsAComputedOneAndOnlyForItsOptions) {

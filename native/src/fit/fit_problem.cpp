@@ -1,7 +1,5 @@
 #include "tsplinemm/fit/fit_problem.h"
 
-#include <omp.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -165,7 +163,6 @@ void make_sample_operators(FitProblem& p, const model::Model& model, const splin
 // Writes no member make_sample_operators makes.
 void make_solver_operators(FitProblem& p, const model::Model& model, const spline::Basis& basis,
                            const FitProblemOptions& options) {
-
   // E_s (Eq. 5) on a uniform grid over the whole domain, so control points no sample reaches
   // (holes, the domain's corners) stay smooth too.
   const spline::Rect& d = model.tmesh.domain;
@@ -278,7 +275,7 @@ void make_solver_operators(FitProblem& p, const model::Model& model, const splin
 
   p.expression_activity = expression_activity(model);
   p.modes = stacked_modes(model, true);
-  p.data_modes = masked_mode_rows(p.basis, p.modes, p.unit_groups);
+  p.data_modes = masked_mode_rows(p.basis, p.modes, p.unit_groups, options.keep_data_rows);
   const int unknowns = static_cast<int>(p.unit_groups.size()) * p.data_modes.modes;
   // Algorithm 1's Gram matrices: stored with the model (store_operators) or computed.
   if (model.operators && model.operators->key == operators_key(model, options)) {
@@ -317,7 +314,8 @@ void make_solver_operators(FitProblem& p, const model::Model& model, const splin
   }
   if (p.data_gram.size() != packed_size(unknowns)) {
     Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(unknowns, unknowns);
-    add_masked_gram(p.data_modes, Eigen::VectorXd(), p.data_modes.modes, 1.0, gram);
+    add_masked_gram(p.data_modes, {p.basis, p.modes}, Eigen::VectorXd(), p.data_modes.modes, 1.0,
+                    gram);
     p.data_gram = packed_lower(gram);
   }
   p.detail_operators = std::make_shared<const DetailOperators>(details.get());
@@ -343,13 +341,12 @@ std::unique_ptr<FitProblem> start_fit_problem(const model::Model& model,
   auto basis = std::make_shared<const spline::Basis>(model.tmesh);
   make_sample_operators(*p, model, *basis);
   FitProblem* q = p.get();
-  q->completion = std::async(std::launch::async, [q, &model, basis, options,
-                                                  done = std::move(done)] {
-                    // One thread: the fit's own parallel regions have the cores.
-                    omp_set_num_threads(1);
-                    make_solver_operators(*q, model, *basis, options);
-                    if (done) done();
-                  }).share();
+  q->completion =
+      std::async(std::launch::async, [q, &model, basis, options, done = std::move(done)] {
+        // (As many OpenMP threads as make_fit_problem's: the same rounding.)
+        make_solver_operators(*q, model, *basis, options);
+        if (done) done();
+      }).share();
   return p;
 }
 

@@ -159,10 +159,11 @@ void SubspaceFitter::assemble(const Eigen::VectorXd& weights) {
     add_leading_blocks(*st.smoothness_gram, ng, data_modes.modes, modes, st.mu, a);
     if (subtract) add_leading_blocks(*st.full_data_gram, ng, data_modes.modes, modes, 1.0, a);
   }
+  const MaskedModeSource source{problem.basis, problem.modes};
   if (subtract) {
-    add_masked_gram(data_modes, shortfall, modes, -1.0, a);
+    add_masked_gram(data_modes, source, shortfall, modes, -1.0, a);
   } else {
-    add_masked_gram(data_modes, weights, modes, 1.0, a);
+    add_masked_gram(data_modes, source, weights, modes, 1.0, a);
   }
   const double mean_diagonal = st.mean_diagonal = a.diagonal().mean();
   // (After the mean diagonal: the priors stay what they are without the gap term.)
@@ -255,17 +256,14 @@ SubspaceSolution SubspaceFitter::solve(const Eigen::MatrixX3d& targets,
   }
   for (int g = 0; g < ng; ++g) {
     ChangedRows& cg = gathered[g];
-    cg.rows.resize(3 * cg.sample.size(), modes);
     std::vector<int> position;  // the changed sample's position among the group's rows
     for (int k : cg.sample)
       for (auto [h, q] : st.sample_rows[changed[k]])
         if (h == g) position.push_back(q);
-    for (int m = 0; m < modes; ++m) {
-      const double* column = data_modes.values[g].col(m).data();
-      double* out = cg.rows.col(m).data();
-      for (size_t i = 0; i < position.size(); ++i)
-        for (int c = 0; c < 3; ++c) out[3 * i + c] = column[3 * position[i] + c];
-    }
+    cg.rows.resize(3 * cg.sample.size(), modes);
+    if (!position.empty())
+      masked_rows(data_modes, {problem.basis, problem.modes}, g, position, Eigen::VectorXd(), modes,
+                  cg.rows);
   }
   auto apply = [&](const Eigen::VectorXd& v) -> Eigen::VectorXd {
     Eigen::VectorXd y = st.held.multiply(v);

@@ -17,16 +17,34 @@ RowMajorMatrix stacked_modes(const model::Model& model, bool expressions) {
   return y;
 }
 
+namespace {
+
+// Adds the coordinate rows of O_r (mask_g ⊙ Y) to rows at_row.. at_row + 2 of `tile` (zero
+// beforehand): one accumulation order for the stored and the computed rows.
+void accumulate_masked_row(const MaskedModeSource& source, const std::vector<int>& group_of, int g,
+                           int r, RowMajorMatrix& tile, Eigen::Index at_row) {
+  for (spline::SparseMatrixR::InnerIterator it(source.op, r); it; ++it) {
+    if (group_of[it.col()] != g) continue;
+    for (int c = 0; c < 3; ++c)
+      tile.row(at_row + c) += it.value() * source.modes.row(3 * it.col() + c);
+  }
+}
+
+constexpr int kTileRows = 32;  // operator rows per tile (3 coordinate rows each)
+
+}  // namespace
+
 MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorMatrix& modes,
-                                const std::vector<std::vector<int>>& groups) {
+                                const std::vector<std::vector<int>>& groups, bool values) {
   const int n = static_cast<int>(op.cols());
   if (modes.rows() != 3 * n) throw Error("masked_mode_rows: modes do not match the operator");
-  std::vector<int> group_of(n, -1);
+  MaskedModeRows out;
+  out.group_of.assign(n, -1);
   for (size_t g = 0; g < groups.size(); ++g)
-    for (int i : groups[g]) group_of[i] = static_cast<int>(g);
+    for (int i : groups[g]) out.group_of[i] = static_cast<int>(g);
+  const std::vector<int>& group_of = out.group_of;
 
   const int ng = static_cast<int>(groups.size());
-  MaskedModeRows out;
   out.modes = static_cast<int>(modes.cols());
   out.rows.assign(ng, {});
   // Position of each (row, group) entry in its group, found in one pass over the operator.
@@ -46,25 +64,23 @@ MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorM
   // contiguous row of modes), then copied into the column-major result the Gram products want.
   // (No group-sized row-major copy: on this scale, first touches of fresh pages cost as much as
   // the arithmetic.)
-  out.values.resize(ng);
+  if (values) {
+    out.values.resize(ng);
+    const MaskedModeSource source{op, modes};
 #pragma omp parallel for schedule(dynamic, 1)
-  for (int g = 0; g < ng; ++g) {
-    constexpr int kTileRows = 32;  // operator rows per tile (3 coordinate rows each)
-    const std::vector<int>& group_rows = out.rows[g];
-    const Eigen::Index count = static_cast<Eigen::Index>(group_rows.size());
-    Eigen::MatrixXd& values = out.values[g];
-    values.resize(3 * count, out.modes);
-    RowMajorMatrix tile(3 * kTileRows, out.modes);
-    for (Eigen::Index q0 = 0; q0 < count; q0 += kTileRows) {
-      const Eigen::Index q1 = std::min(count, q0 + kTileRows);
-      tile.setZero();
-      for (Eigen::Index q = q0; q < q1; ++q)
-        for (spline::SparseMatrixR::InnerIterator it(op, group_rows[q]); it; ++it) {
-          if (group_of[it.col()] != g) continue;
-          for (int c = 0; c < 3; ++c)
-            tile.row(3 * (q - q0) + c) += it.value() * modes.row(3 * it.col() + c);
-        }
-      values.middleRows(3 * q0, 3 * (q1 - q0)) = tile.topRows(3 * (q1 - q0));
+    for (int g = 0; g < ng; ++g) {
+      const std::vector<int>& group_rows = out.rows[g];
+      const Eigen::Index count = static_cast<Eigen::Index>(group_rows.size());
+      Eigen::MatrixXd& v = out.values[g];
+      v.resize(3 * count, out.modes);
+      RowMajorMatrix tile(3 * kTileRows, out.modes);
+      for (Eigen::Index q0 = 0; q0 < count; q0 += kTileRows) {
+        const Eigen::Index q1 = std::min(count, q0 + kTileRows);
+        tile.setZero();
+        for (Eigen::Index q = q0; q < q1; ++q)
+          accumulate_masked_row(source, group_of, g, group_rows[q], tile, 3 * (q - q0));
+        v.middleRows(3 * q0, 3 * (q1 - q0)) = tile.topRows(3 * (q1 - q0));
+      }
     }
   }
 
@@ -88,19 +104,6 @@ MaskedModeRows masked_mode_rows(const spline::SparseMatrixR& op, const RowMajorM
 }
 
 namespace {
-
-// The rows at positions `at` of a group's values, each coordinate row scaled by √w of its
-// operator row, written into `out` (reused across calls: no fresh pages per round).
-void weighted_rows(const Eigen::MatrixXd& values, const std::vector<int>& group_rows,
-                   const std::vector<int>& at, const Eigen::VectorXd& weights, int used_modes,
-                   Eigen::MatrixXd& out) {
-  if (out.rows() < static_cast<Eigen::Index>(3 * at.size()) || out.cols() != used_modes)
-    out.resize(3 * at.size(), used_modes);
-  for (size_t q = 0; q < at.size(); ++q) {
-    const double w = weights.size() ? std::sqrt(weights(group_rows[at[q]])) : 1.0;
-    out.middleRows<3>(3 * q) = w * values.block(3 * at[q], 0, 3, used_modes);
-  }
-}
 
 // Positions q of a group's rows whose weight is not 0 (all of them without weights).
 std::vector<int> weighted_positions(const std::vector<int>& group_rows,
@@ -127,8 +130,38 @@ void weighted_shared(const MaskedModeRows& rows, const MaskedModeRows::SharedRow
 
 }  // namespace
 
-void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights, int used_modes,
-                     double scale, Eigen::MatrixXd& gram) {
+void masked_rows(const MaskedModeRows& rows, const MaskedModeSource& source, int g,
+                 const std::vector<int>& at, const Eigen::VectorXd& weights, int used_modes,
+                 Eigen::MatrixXd& out) {
+  if (out.rows() < static_cast<Eigen::Index>(3 * at.size()) || out.cols() != used_modes)
+    out.resize(3 * at.size(), used_modes);
+  const std::vector<int>& group_rows = rows.rows[g];
+  const auto weight = [&](size_t q) {
+    return weights.size() ? std::sqrt(weights(group_rows[at[q]])) : 1.0;
+  };
+  if (!rows.values.empty()) {
+    const Eigen::MatrixXd& values = rows.values[g];
+    for (size_t q = 0; q < at.size(); ++q)
+      out.middleRows<3>(3 * q) = weight(q) * values.block(3 * at[q], 0, 3, used_modes);
+    return;
+  }
+  static thread_local RowMajorMatrix tile;
+  tile.resize(3 * kTileRows, rows.modes);
+  for (size_t q0 = 0; q0 < at.size(); q0 += kTileRows) {
+    const size_t q1 = std::min(at.size(), q0 + kTileRows);
+    tile.setZero();
+    for (size_t q = q0; q < q1; ++q)
+      accumulate_masked_row(source, rows.group_of, g, group_rows[at[q]], tile,
+                            static_cast<Eigen::Index>(3 * (q - q0)));
+    for (size_t q = q0; q < q1; ++q)
+      out.middleRows<3>(3 * q) =
+          weight(q) * tile.block(static_cast<Eigen::Index>(3 * (q - q0)), 0, 3, used_modes);
+  }
+}
+
+void add_masked_gram(const MaskedModeRows& rows, const MaskedModeSource& source,
+                     const Eigen::VectorXd& weights, int used_modes, double scale,
+                     Eigen::MatrixXd& gram) {
   const int ng = static_cast<int>(rows.rows.size());
   if (gram.rows() != ng * used_modes || gram.cols() != ng * used_modes || used_modes > rows.modes)
     throw Error("add_masked_gram: the Gram matrix has the wrong size");
@@ -138,13 +171,19 @@ void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights,
     static thread_local Eigen::MatrixXd x, block;
     block.setZero(used_modes, used_modes);
     if (weights.size() == 0 && used_modes == rows.modes) {
-      block.selfadjointView<Eigen::Lower>().rankUpdate(rows.values[g].transpose(), scale);
+      // Every row: the group's rows as stored, or computed into a matrix of their size (the
+      // product's blocking, hence its rounding, follows the operand's shape).
+      const std::vector<int> at = weighted_positions(rows.rows[g], weights);
+      if (rows.values.empty()) x.resize(3 * static_cast<Eigen::Index>(at.size()), used_modes);
+      if (rows.values.empty()) masked_rows(rows, source, g, at, weights, used_modes, x);
+      block.selfadjointView<Eigen::Lower>().rankUpdate(
+          (rows.values.empty() ? x : rows.values[g]).transpose(), scale);
     } else {
       // Rows of weight 0 add nothing: skipped (a scan's missing parts, or the few rows whose
       // weight changed when the caller updates a Gram matrix).
       const std::vector<int> at = weighted_positions(rows.rows[g], weights);
       if (at.empty()) continue;  // (an empty product would trip Eigen's blocking heuristic)
-      weighted_rows(rows.values[g], rows.rows[g], at, weights, used_modes, x);
+      masked_rows(rows, source, g, at, weights, used_modes, x);
       block.selfadjointView<Eigen::Lower>().rankUpdate(
           x.topRows(3 * static_cast<Eigen::Index>(at.size())).transpose(), scale);
     }
@@ -157,8 +196,8 @@ void add_masked_gram(const MaskedModeRows& rows, const Eigen::VectorXd& weights,
   for (const auto& s : rows.shared) {
     weighted_shared(rows, s, weights, in_g, in_k);
     if (in_g.empty()) continue;
-    weighted_rows(rows.values[s.g], rows.rows[s.g], in_g, weights, used_modes, xg);
-    weighted_rows(rows.values[s.k], rows.rows[s.k], in_k, weights, used_modes, xk);
+    masked_rows(rows, source, s.g, in_g, weights, used_modes, xg);
+    masked_rows(rows, source, s.k, in_k, weights, used_modes, xk);
     const Eigen::Index count = 3 * static_cast<Eigen::Index>(in_g.size());
     gram.block(s.g * used_modes, s.k * used_modes, used_modes, used_modes).noalias() +=
         scale * xg.topRows(count).transpose() * xk.topRows(count);

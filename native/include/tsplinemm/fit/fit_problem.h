@@ -27,6 +27,11 @@ struct FitProblemOptions {
   double zeta = 0.05;
   /// Samples per landmark segment along the eye and mouth contours (E_c, Fig. 3).
   int contour_samples_per_segment = 6;
+  /// Keep Algorithm 1's data rows B (mask ⊙ Y) of every sample (data_modes.values, ~60 MB for
+  /// the default model) for the problem's fits; without, each fit computes the few it needs (the
+  /// samples the scan misses, those whose weight changes), bit for bit the same: a one-shot fit
+  /// touches that much less fresh memory, and repeated fits take a little longer.
+  bool keep_data_rows = true;
 };
 
 /// Precomputed operators. Sampling points u_j are the template vertices' parameter points, so
@@ -61,7 +66,7 @@ struct FitProblem {
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> modes;  ///< 3n x modes
   std::vector<std::vector<int>> unit_groups;  ///< the non-empty units' control points
   std::vector<int> group_unit;                ///< the shape unit of each group
-  MaskedModeRows data_modes;                  ///< B (mask_g ⊙ Y)
+  MaskedModeRows data_modes;  ///< B (mask_g ⊙ Y) (FitProblemOptions::keep_data_rows)
   /// Σ_c (R mask ⊙ Y_c)ᵀ(R mask ⊙ Y_c), its lower triangle packed (packed_lower.h).
   Eigen::VectorXd smoothness_gram;
   /// Σ_c (B mask ⊙ Y_c)ᵀ(B mask ⊙ Y_c) over every sample (w = 1), packed likewise: a scan that
@@ -99,11 +104,11 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
 
 /// make_fit_problem in two parts, for a one-shot fit: the members the scan's preparation,
 /// alignment and first correspondences read (the basis, sample_faces, landmark_samples,
-/// sample_mirror, laplacian_editor) are made here, the rest on a thread of its own (one OpenMP
-/// thread) meanwhile: fit_scan waits for them (FitProblem::wait_complete) before Algorithm 1.
-/// The same operators, bit for bit, as make_fit_problem's. `done` (if any) runs on that thread
-/// after it, e.g. to free the model's stored operators (which nothing else may touch meanwhile).
-/// The problem stays where it is (hence the pointer); `model` must outlive it.
+/// sample_mirror, laplacian_editor) are made here, the rest on a thread of its own meanwhile:
+/// fit_scan waits for them (FitProblem::wait_complete) before Algorithm 1. The same operators, bit
+/// for bit, as make_fit_problem's. `done` (if any) runs on that thread after it, e.g. to free the
+/// model's stored operators (which nothing else may touch meanwhile). The problem stays where it is
+/// (hence the pointer); `model` must outlive it.
 std::unique_ptr<FitProblem> start_fit_problem(const model::Model& model,
                                               const FitProblemOptions& options = {},
                                               std::function<void()> done = {});
