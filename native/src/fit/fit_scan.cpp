@@ -133,7 +133,29 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
     out.control_points = subspace.control_points + details.identity + details.expression;
     out.identity_control_points = subspace.identity_control_points + details.identity;
   }
-  // 6. The neutral face: the expression the separation finds taken away (the fit stays).
+  // 6. The fit back in the scan's own frame and units, measured there and assessed (can it be
+  // trusted?) on a thread of its own while the separation runs: neither writes what the other
+  // reads.
+  out.model_to_scan = prepared.to_scan.compose(rounds.pose);
+  out.fitted = is_tspline_method(options.method)
+                   ? out.model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.control_points))
+                   : out.model_to_scan.apply(subspace.full);
+  struct Assessment {
+    FitMeasures measures;
+    io::Landmarks landmarks;
+    FitReliability reliability;
+  };
+  std::future<Assessment> assessed = std::async(std::launch::async, [&] {
+    Assessment a;
+    a.measures = measure_fit(prepared, targets.surface(), out.fitted, rounds.weights);
+    a.landmarks = fitted_landmarks(problem, out.fitted);
+    a.reliability =
+        assess_fit(problem, prepared, out.fitted, a.measures.vertex_distance, rounds.weights,
+                   alignment.with_landmarks ? landmarks : nullptr, options.reliability);
+    return a;
+  });
+
+  // 7. The neutral face: the expression the separation finds taken away (the fit stays).
   t0 = Clock::now();
   if (separate) {
     const NeutralFace neutral = separate_neutral(problem, options, out.control_points, details);
@@ -145,27 +167,18 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   times.separation_ms = ms_since(t0);
   out.identity_detail = details.identity;
   out.expression_detail = details.expression;
+  out.neutral =
+      is_tspline_method(options.method)
+          ? out.model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.identity_control_points))
+          : out.model_to_scan.apply(subspace.identity);
 
-  // 7. Back to the scan's own frame and units, and measured there.
-  out.model_to_scan = prepared.to_scan.compose(rounds.pose);
-  if (is_tspline_method(options.method)) {
-    out.fitted = out.model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.control_points));
-    out.neutral =
-        out.model_to_scan.apply(Eigen::MatrixX3d(problem.basis * out.identity_control_points));
-  } else {
-    out.fitted = out.model_to_scan.apply(subspace.full);
-    out.neutral = out.model_to_scan.apply(subspace.identity);
-  }
-  const FitMeasures measures = measure_fit(prepared, targets.surface(), out.fitted, rounds.weights);
+  Assessment assessment = assessed.get();
+  const FitMeasures& measures = assessment.measures;
   out.vertex_distance = measures.vertex_distance;
   out.vertex_weight = rounds.weights;
   out.converged = alignment.icp.inlier_fraction >= 0.5 && rounds.weights.mean() >= 0.3;
-  report.landmarks = fitted_landmarks(problem, out.fitted);
-
-  // 8. Whether the fit can be trusted.
-  report.reliability =
-      assess_fit(problem, prepared, out.fitted, measures.vertex_distance, rounds.weights,
-                 alignment.with_landmarks ? landmarks : nullptr, options.reliability);
+  report.landmarks = std::move(assessment.landmarks);
+  report.reliability = std::move(assessment.reliability);
 
   const TargetTimes& target_times = targets.times();
   times.correspond_ms = target_times.correspond_ms;
