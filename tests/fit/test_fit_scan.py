@@ -498,6 +498,27 @@ def test_cli_fit_writes_outputs_in_the_scan_frame(tsm, cli, model_path, neutral_
     assert rep["converged"] is True and len(rep["rounds"]) >= 2
 
 
+def test_cli_one_shot_fit_equals_a_fitters(tsm, cli, fitter, model_path, neutral_scan, tmp_path):
+    """`fit` sets the operators up while the scan is matched and computes only the data rows it
+    needs; a Fitter sets them up first and keeps them all: the same fit (to rounding: the command's
+    allocations sit elsewhere, which moves the vectorised sums' split)."""
+    s = neutral_scan
+    scan, lm = scan_files(tsm, s, tmp_path)
+    out, neutral, report = tmp_path / "fit.obj", tmp_path / "neutral.obj", tmp_path / "report.json"
+    run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
+                          "--out", str(out), "--neutral-out", str(neutral), "--report", str(report)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    scan_mesh, marks = tsm.read_mesh(str(scan)), tsm.read_landmarks(str(lm))
+    r = fitter.fit(scan_mesh.vertices, scan_mesh.faces, marks.indices, marks.positions)
+    size = np.abs(r["fitted"]).max()
+    assert np.abs(tsm.read_mesh(str(out)).vertices - r["fitted"]).max() < 1e-12 * size
+    assert np.abs(tsm.read_mesh(str(neutral)).vertices - r["neutral"]).max() < 1e-12 * size
+    rep = json.loads(report.read_text())
+    assert rep["mean_distance"] == pytest.approx(r["report"]["mean_distance"], rel=1e-12)
+    assert [x["iterations"] for x in rep["rounds"]] == [x["iterations"] for x in r["report"]["rounds"]]
+
+
 def test_one_fitter_fits_from_several_threads_at_once(tsm, fitter, facekit, neutral_scan):
     # The model's shared state (Laplacian editor, pooled detail solvers, the identity separator)
     # must not mix up fits running at once: each equals the same fit run alone, neutral included.
