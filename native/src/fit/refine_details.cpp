@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdint>
 #include <exception>
+#include <future>
 #include <mutex>
 #include <unordered_map>
 
@@ -263,15 +264,17 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
 #pragma omp section
     factorize_guarded(solvers_->total, solvers_->total_analysed, a1);
 #pragma omp section
-    {
-      factorize_guarded(solvers_->preconditioner, solvers_->preconditioner_analysed,
-                        preconditioner);
-      if (o.contour_reference_mean)
-        factorize_guarded(solvers_->split, solvers_->split_analysed,
-                          on_pattern(c_values, ridge_a + ridge_e));
-    }
+    factorize_guarded(solvers_->preconditioner, solvers_->preconditioner_analysed, preconditioner);
   }
   if (failure) std::rethrow_exception(failure);
+  // The split's factorisation is read only after the conjugate gradients: made meanwhile, on a
+  // thread of its own when there are two (its future waits for it, also when they throw).
+  std::future<void> split_ready;
+  if (o.contour_reference_mean)
+    split_ready = std::async(omp_get_max_threads() > 1 ? std::launch::async : std::launch::deferred,
+                             [this, m = on_pattern(c_values, ridge_a + ridge_e)] {
+                               factorize(solvers_->split, solvers_->split_analysed, m);
+                             });
   auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
     // (C + R_e) v - C A1⁻¹ C v, C v computed once.
     const Eigen::MatrixX3d cv = c * v;
@@ -306,6 +309,7 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   const Eigen::MatrixX3d s = geometry::solve_three(s1, Eigen::MatrixX3d(b1 + b2 + c * e));
   out.unsplit_expression_detail = e;
   if (o.contour_reference_mean) {
+    split_ready.get();
     // For the fitted detail s, the split minimising Eq. (8) solves (C + R_e) ξ_ex = C s - b2.
     // With E_c's C̄ the mean face's contours instead of the identity part's own, b2 gains
     // μ4 Q_c (P̄ - P_α): the fit stays the same (a real scan's contours are not pulled to the
