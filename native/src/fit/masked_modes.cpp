@@ -190,10 +190,12 @@ void add_masked_gram(const MaskedModeRows& rows, const MaskedModeSource& source,
     gram.block(g * used_modes, g * used_modes, used_modes, used_modes)
         .triangularView<Eigen::Lower>() += block;
   }
-  // Off-diagonal blocks (g > k): only the rows the two units share.
-  Eigen::MatrixXd xg, xk;
-  std::vector<int> in_g, in_k;
-  for (const auto& s : rows.shared) {
+  // Off-diagonal blocks (g > k): only the rows the two units share (each pair its own block).
+#pragma omp parallel for schedule(dynamic, 1)
+  for (size_t p = 0; p < rows.shared.size(); ++p) {
+    const MaskedModeRows::SharedRows& s = rows.shared[p];
+    static thread_local Eigen::MatrixXd xg, xk;
+    static thread_local std::vector<int> in_g, in_k;
     weighted_shared(rows, s, weights, in_g, in_k);
     if (in_g.empty()) continue;
     masked_rows(rows, source, s.g, in_g, weights, used_modes, xg);
