@@ -4,6 +4,8 @@
 // (Eq. 5) and the contour operator of E_c (Eq. 8).
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
+#include <functional>
+#include <future>
 #include <memory>
 #include <string>
 
@@ -25,6 +27,11 @@ struct FitProblemOptions {
   double zeta = 0.05;
   /// Samples per landmark segment along the eye and mouth contours (E_c, Fig. 3).
   int contour_samples_per_segment = 6;
+  /// Keep Algorithm 1's data rows B (mask ⊙ Y) of every sample (data_modes.values, ~60 MB for
+  /// the default model) for the problem's fits; without, each fit computes the few it needs (the
+  /// samples the scan misses, those whose weight changes), bit for bit the same: a one-shot fit
+  /// touches that much less fresh memory, and repeated fits take a little longer.
+  bool keep_data_rows = true;
 };
 
 /// Precomputed operators. Sampling points u_j are the template vertices' parameter points, so
@@ -59,7 +66,7 @@ struct FitProblem {
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> modes;  ///< 3n x modes
   std::vector<std::vector<int>> unit_groups;  ///< the non-empty units' control points
   std::vector<int> group_unit;                ///< the shape unit of each group
-  MaskedModeRows data_modes;                  ///< B (mask_g ⊙ Y)
+  MaskedModeRows data_modes;  ///< B (mask_g ⊙ Y) (FitProblemOptions::keep_data_rows)
   /// Σ_c (R mask ⊙ Y_c)ᵀ(R mask ⊙ Y_c), its lower triangle packed (packed_lower.h).
   Eigen::VectorXd smoothness_gram;
   /// Σ_c (B mask ⊙ Y_c)ᵀ(B mask ⊙ Y_c) over every sample (w = 1), packed likewise: a scan that
@@ -79,11 +86,32 @@ struct FitProblem {
   std::shared_ptr<const DetailOperators> detail_operators;
   /// The identity separator of this model's fits (separate_identity.h), made at first use.
   std::shared_ptr<SeparatorSlot> separator_slot;
+  /// Valid while start_fit_problem's thread makes the members from `smoothness` on (all but the
+  /// basis, sample_faces, landmark_samples, sample_mirror and laplacian_editor). Last, so a
+  /// problem destroyed early waits for that thread first.
+  std::shared_future<void> completion;
+
+  /// Returns once every member is made (at once for make_fit_problem's); rethrows the set-up's
+  /// error.
+  void wait_complete() const {
+    if (completion.valid()) completion.get();
+  }
 };
 
 /// Builds the operators for a model. Those the model holds under this build's key for the model
 /// and `options` (store_operators: Algorithm 1's Gram matrices) are read, not computed.
 FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& options = {});
+
+/// make_fit_problem in two parts, for a one-shot fit: the members the scan's preparation,
+/// alignment and first correspondences read (the basis, sample_faces, landmark_samples,
+/// sample_mirror, laplacian_editor) are made here, the rest on a thread of its own meanwhile:
+/// fit_scan waits for them (FitProblem::wait_complete) before Algorithm 1. The same operators, bit
+/// for bit, as make_fit_problem's. `done` (if any) runs on that thread after it, e.g. to free the
+/// model's stored operators (which nothing else may touch meanwhile). The problem stays where it is
+/// (hence the pointer); `model` must outlive it.
+std::unique_ptr<FitProblem> start_fit_problem(const model::Model& model,
+                                              const FitProblemOptions& options = {},
+                                              std::function<void()> done = {});
 
 /// The key stored operators must carry for make_fit_problem to read them: the operators'
 /// version (kept in step with their computation), `options`, and a fingerprint of the model's
