@@ -62,11 +62,16 @@ def landmark_shifts(fk, fitted, truth, eye, head_frame):
     return {int(k): [float(c) for c in v] for k, v in zip(scanner.SCORED, shift)}
 
 
+COVERED = "tsmm-ref, the inner landmarks it covers given"
+
+
 def scanner_scans(tsm, fitter, fk, tris, samples, seed):
     """Scanner-like scans, each case of scanner.CASES once per sample: every method with the five
-    landmarks, and T-splineMM_Ref landmark-free. Returns the tables (markdown) and the figures."""
+    landmarks, and T-splineMM_Ref landmark-free and with every inner landmark the scan covers
+    (scanner.covered_clicks). Returns the tables (markdown) and the figures."""
     rng = np.random.default_rng(seed)
-    runs = {m: [] for m in METHODS + ["tsmm-ref, landmark-free"]}
+    clicks_rng = np.random.default_rng(seed + 1)  # its own stream: the scans stay as they are
+    runs = {m: [] for m in METHODS + ["tsmm-ref, landmark-free", COVERED]}
     for _ in range(samples):
         for case_name, case in scanner.CASES.items():
             scan = scanner.scanner_scan(fk, rng, case)
@@ -78,6 +83,9 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
                     if free:
                         r = fitter.fit(scan["vertices"], scan["faces"], None, None, method="tsmm-ref",
                                        up=scan["up"], forward=scan["forward"])
+                    elif m == COVERED:
+                        r = fitter.fit(scan["vertices"], scan["faces"],
+                                       *scanner.covered_clicks(tsm, fk, scan, clicks_rng), method="tsmm-ref")
                     else:
                         r = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"],
                                        method=m)
@@ -125,7 +133,8 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
         s = summary[m]
         if ok:
             lines.append(f"| {m} | {s['surface_pct']:.3f} | {s['correspondence_pct']:.2f} | "
-                         f"{s['surface_seen_pct']:.3f} | {s['correspondence_seen_pct']:.2f} | {s['held_out_pct']:.2f} | "
+                         f"{s['surface_seen_pct']:.3f} | {s['correspondence_seen_pct']:.2f} | {s['held_out_pct']:.2f}"
+                         f"{' (mostly given)' if m == COVERED else ''} | "
                          f"{s['worst_landmark_pct']:.1f} | {s['refused']}/{s['scans']} |")
         else:
             lines.append(f"| {m} | | | | | | | {s['refused']}/{s['scans']} |")

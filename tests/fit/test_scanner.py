@@ -108,3 +108,14 @@ def test_seen_vertices_are_what_the_view_covers_and_scores_keep_to_them(tsm, fac
     whole = syn.scores(tsm, fitted, scan["truth"], tris, tris, scan["eye"])
     assert masked["correspondence_pct"] < 1e-9 and whole["correspondence_pct"] > 1.0
     assert masked["fit_to_truth_pct"] < 0.05 < whole["fit_to_truth_pct"]
+
+
+def test_covered_clicks_are_the_inner_landmarks_the_scan_covers(tsm, facekit):
+    case = scanner.CASES["neck+hair, eyes open, turned 30-40°, mm"]
+    scan = scanner.scanner_scan(facekit, np.random.default_rng(3), case)
+    idx, clicks = scanner.covered_clicks(tsm, facekit, scan, np.random.default_rng(0))
+    assert set(scanner.REQUIRED_FIVE) <= set(idx.tolist()) and idx.min() >= 17
+    assert {27, 28, 29, 30, 51} <= set(idx.tolist())  # the nose ridge and the upper lip face the view
+    assert 20 < len(idx) < 51  # the turn and the bridged creases hide some
+    off = np.linalg.norm(clicks - scan["truth"][facekit.landmarks68[idx]], axis=1) / scan["eye"] * 100
+    assert off.max() < 2.0 and 0.1 < off.mean() < 0.6  # 0.5 % click noise
