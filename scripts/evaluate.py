@@ -75,7 +75,8 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
     for _ in range(samples):
         for case_name, case in scanner.CASES.items():
             scan = scanner.scanner_scan(fk, rng, case)
-            seen = scanner.seen_vertices(tsm, scan)
+            surface = scanner.scan_surface(tsm, scan)
+            seen = scanner.seen_vertices(tsm, scan, surface)
             for m in runs:
                 free = m.endswith("landmark-free")
                 row = {"case": case_name, "turn_deg": scan["turn"], "scan_vertices": len(scan["vertices"])}
@@ -85,7 +86,8 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
                                        up=scan["up"], forward=scan["forward"])
                     elif m == COVERED:
                         r = fitter.fit(scan["vertices"], scan["faces"],
-                                       *scanner.covered_clicks(tsm, fk, scan, clicks_rng), method="tsmm-ref")
+                                       *scanner.covered_clicks(tsm, fk, scan, clicks_rng, surface=surface),
+                                       method="tsmm-ref")
                     else:
                         r = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"],
                                        method=m)

@@ -237,20 +237,25 @@ def scanner_scan(facekit, rng, case):
 SEEN_WITHIN_PCT = 0.5
 
 
-def seen_vertices(tsm, scan):
+def scan_surface(tsm, scan):
+    """Distances to the scan's surface (syn.SurfaceDistance), for seen_vertices and covered_clicks."""
+    return syn.SurfaceDistance(tsm, scan["vertices"], scan["faces"])
+
+
+def seen_vertices(tsm, scan, surface=None):
     """The narrow face area's true vertices the scan's surface passes near: what the scanner saw,
     not the insides of the nostrils, lips and eyelids it bridges, the far side of a turned head,
     what lies under hair or outside a crop. There the fit has only the model's prior to go by."""
-    distance = syn.SurfaceDistance(tsm, scan["vertices"], scan["faces"])(scan["truth"][:syn.NARROW_VERTICES])
+    distance = (surface or scan_surface(tsm, scan))(scan["truth"][:syn.NARROW_VERTICES])
     return distance < SEEN_WITHIN_PCT / 100 * scan["eye"]
 
 
-def covered_clicks(tsm, facekit, scan, rng, within_pct=3.0):
+def covered_clicks(tsm, facekit, scan, rng, within_pct=3.0, surface=None):
     """More landmarks, as a user who clicks all they can see would give: the five the CLI needs
     and every inner iBUG point (17-67: brows, nose, eyes, mouth) whose true position the scan's
     surface passes within `within_pct` % of the eye distance of, clicked with 0.5 % noise.
     Returns (indices, positions)."""
-    distance = syn.SurfaceDistance(tsm, scan["vertices"], scan["faces"])(scan["truth"][facekit.landmarks68])
+    distance = (surface or scan_surface(tsm, scan))(scan["truth"][facekit.landmarks68])
     covered = np.flatnonzero(distance < within_pct / 100 * scan["eye"])
     idx = np.union1d(covered[covered >= 17], REQUIRED_FIVE)
     return syn.landmark_clicks(facekit, scan["truth"], rng, noise_fraction=0.005, indices=idx)
