@@ -578,6 +578,13 @@ void bind_correspond(py::module_& m) {
                      &registration::NicpOptions::compatible_boundary_rings,
                      "edge rings from the template's outer boundary within which vertices search "
                      "for a compatible point (< 0: all)")
+      .def_readwrite("edge_normal_angle_degrees",
+                     &registration::NicpOptions::edge_normal_angle_degrees,
+                     "the normal test's angle within edge_normal_rings of the template's outer "
+                     "boundary (0: max_normal_angle_degrees)")
+      .def_readwrite("edge_normal_rings", &registration::NicpOptions::edge_normal_rings,
+                     "edge rings of the template's outer boundary that edge_normal_angle_degrees "
+                     "holds for (2)")
       .def_readwrite("auto_flip_normals", &registration::NicpOptions::auto_flip_normals)
       .def_readwrite("project_to_tangent_plane",
                      &registration::NicpOptions::project_to_tangent_plane)

@@ -447,3 +447,29 @@ def test_no_compatible_point_past_the_scans_edge(tsm):
     assert edge[cropped.target_indices].all() and not cropped.weights.any()
     assert going_on.weights.min() == 1
     np.testing.assert_allclose(going_on.points[:, 1], 0, atol=1e-12)  # on the floor
+
+
+def test_edge_normal_angle_holds_only_at_the_templates_edge(tsm):
+    """A template plate over a floor whose normals are turned 75° from the plate's (as the
+    normals at the neck, where the template ends, can be while it is still off the scan): the
+    default normal test (60°) drops every pair; `edge_normal_angle_degrees` 90 keeps the pairs of
+    the vertices within `edge_normal_rings` of the plate's outer boundary and only those."""
+    a, b = np.meshgrid(np.arange(-0.5, 0.5001, 0.02), np.arange(-0.5, 0.5001, 0.02))
+    points = np.column_stack([a.ravel(), np.zeros(a.size), b.ravel()])
+    normals = np.tile([np.sin(np.radians(75)), np.cos(np.radians(75)), 0], (len(points), 1))
+    index = tsm.PointCloudIndex(points)
+    s = np.linspace(-0.3, 0.3, 13)
+    plate = np.array([[x, 0.02, z] for x in s for z in s])
+    at = lambda i, j: i * 13 + j  # noqa: E731
+    faces = np.array([f for i in range(12) for j in range(12) for f in
+                      ([at(i, j), at(i, j + 1), at(i + 1, j)], [at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)])])
+    i, j = np.divmod(np.arange(len(plate)), 13)
+    ring = np.minimum.reduce([i, j, 12 - i, 12 - j])
+    def weights(**kw):
+        return tsm.closest_correspondences(plate, faces, index, target_normals=normals, options=tsm.NicpOptions(
+            max_distance=0.5, auto_flip_normals=False, **kw)).weights
+    assert not weights().any()
+    edge = weights(edge_normal_angle_degrees=90)
+    np.testing.assert_array_equal(edge > 0, ring <= 2)
+    np.testing.assert_array_equal(weights(edge_normal_angle_degrees=90, edge_normal_rings=0) > 0, ring == 0)
+    assert not weights(edge_normal_angle_degrees=70).any()  # 75° off fails a 70° test there too

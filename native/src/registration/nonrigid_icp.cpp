@@ -304,6 +304,8 @@ struct Rules {
   bool parallel = true;
   int compatible_neighbors = 0;  // k nearest searched for a compatible point; 0: none
   BoolVector compatible_at;      // the vertices that may search; empty: all
+  double edge_cos_limit = -2;    // the normal test's limit at the vertices of edge_at
+  BoolVector edge_at;            // the template's edge rings; empty: none
 };
 
 // Pairs every vertex with its closest target point and decides w. `flip` is -1 while undecided.
@@ -349,10 +351,12 @@ void pair_up(const Eigen::MatrixX3d& vertices, const Eigen::MatrixX3d& normals,
     if (target_normals.rows() > 0) {
       const Eigen::Vector3d ns =
           test_normals ? Eigen::Vector3d(normals.row(i).transpose()) : Eigen::Vector3d::Zero();
+      const double cos_limit =
+          rules.edge_at.size() && rules.edge_at[i] ? rules.edge_cos_limit : rules.cos_limit;
       auto compatible = [&](int k) {
         const Eigen::Vector3d nk = target_normals.row(k).transpose();
         const double len = std::sqrt(ns.squaredNorm() * nk.squaredNorm());
-        return !(len > 0 && sign * ns.dot(nk) < rules.cos_limit * len);
+        return !(len > 0 && sign * ns.dot(nk) < cos_limit * len);
       };
       // The vertex's offset from target point k leaves k's tangent plane at an angle whose sine
       // is at least `sine` (the vertex lies over k rather than beside it).
@@ -439,12 +443,21 @@ BoolVector compatible_at(const Eigen::VectorXi& rings, const NicpOptions& o) {
   return (rings.array() >= 0 && rings.array() <= o.compatible_boundary_rings).matrix();
 }
 
+// The vertices within options.edge_normal_rings of the outer boundary when their normal test
+// has an angle of its own (empty: none).
+BoolVector edge_at(const Eigen::VectorXi& rings, const NicpOptions& o) {
+  if (!(o.edge_normal_angle_degrees > 0) || o.edge_normal_rings < 0) return {};
+  return (rings.array() >= 0 && rings.array() <= o.edge_normal_rings).matrix();
+}
+
+double cos_of_limit(double degrees) { return degrees < 180 ? std::cos(degrees * kPi / 180) : -2.0; }
+
 Rules rules_of(const NicpOptions& o, const Eigen::MatrixX3d& vertices) {
   Rules r;
   const double diagonal = (vertices.colwise().maxCoeff() - vertices.colwise().minCoeff()).norm();
   r.max_distance = o.max_distance > 0 ? o.max_distance : o.max_distance_relative * diagonal;
-  r.cos_limit =
-      o.max_normal_angle_degrees < 180 ? std::cos(o.max_normal_angle_degrees * kPi / 180) : -2.0;
+  r.cos_limit = cos_of_limit(o.max_normal_angle_degrees);
+  r.edge_cos_limit = cos_of_limit(o.edge_normal_angle_degrees);
   r.auto_flip = o.auto_flip_normals;
   r.project = o.project_to_tangent_plane;
   r.parallel = o.parallel;
@@ -462,9 +475,12 @@ Correspondences closest_correspondences(
   check_common(vertices, faces, target, target_points, target_normals, target_boundary,
                vertex_weights, options, "closest_correspondences");
   Rules rules = rules_of(options, vertices);
-  if (faces.rows() && options.compatible_boundary_rings >= 0 && options.compatible_neighbors > 1)
-    rules.compatible_at =
-        compatible_at(geometry::outer_boundary_rings(faces, vertices.rows()), options);
+  if (faces.rows() && ((options.compatible_boundary_rings >= 0 && options.compatible_neighbors > 1) ||
+                       options.edge_normal_angle_degrees > 0)) {
+    const Eigen::VectorXi rings = geometry::outer_boundary_rings(faces, vertices.rows());
+    rules.compatible_at = compatible_at(rings, options);
+    rules.edge_at = edge_at(rings, options);
+  }
   const Eigen::MatrixX3d normals =
       faces.rows() ? geometry::vertex_normals(vertices, faces) : Eigen::MatrixX3d(0, 3);
   int flip = -1;
@@ -562,6 +578,7 @@ Correspondences nonrigid_icp(
     cached = build_graph(normalised, template_faces, options);
   local.graph = cached;
   rules.compatible_at = compatible_at(cached->outer_rings, options);
+  rules.edge_at = edge_at(cached->outer_rings, options);
   const Graph& graph = cached->graph;
   const Pattern& pattern = cached->pattern;
   geometry::BlockCholesky solver = cached->analysed;

@@ -68,7 +68,14 @@ struct AlignmentOptions {
 struct TargetOptions {
   /// The first round's correspondences (Laplacian editing + nonrigid ICP, full stiffness
   /// schedule); later rounds start from a surface that already carries the scan's expression.
-  registration::CorrespondOptions first_round;
+  /// Within two rings of the template's outer boundary (the neck's edge) any pair facing the
+  /// same way passes the normal test: a scan going on past that edge turns away from it
+  /// while the edge is still off, and the 60° test would leave the edge without data for good.
+  registration::CorrespondOptions first_round = [] {
+    registration::CorrespondOptions o;
+    o.nicp.edge_normal_angle_degrees = 90;
+    return o;
+  }();
   /// Nonrigid ICP stiffness schedule of Algorithm 1's later rounds and of Algorithm 2's rounds.
   std::vector<double> subspace_stiffness = {0.02}, detail_stiffness = {0.05, 0.02};
   /// After the first round, pairs farther than this many times the median pair distance get
@@ -206,6 +213,11 @@ void describe_options(V& v, Of<registration::NicpOptions>) {
   v.field("compatible_boundary_rings", &T::compatible_boundary_rings, Range{-1, 1000},
           "only vertices within this many edge rings of the template's outer boundary search for "
           "a compatible point (-1: all)");
+  v.field("edge_normal_angle_degrees", &T::edge_normal_angle_degrees, Range{0, 180},
+          "the normal test's angle within edge_normal_rings of the template's outer boundary "
+          "(0: max_normal_angle_degrees)");
+  v.field("edge_normal_rings", &T::edge_normal_rings, Range{-1, 1000},
+          "edge rings of the template's outer boundary edge_normal_angle_degrees holds for");
   v.field("max_nodes", &T::max_nodes, at_least(1), "deformation-graph nodes at most");
 }
 

@@ -69,6 +69,12 @@ struct NicpOptions {
   /// closed surface such as the nostrils, where a scan bridges what the template's walls hide);
   /// 3 by default (about one deformation-graph node spacing on a face); < 0: every vertex.
   int compatible_boundary_rings = 3;
+  /// The normal test's angle for template vertices within edge_normal_rings of its outer
+  /// boundary (where the template ends and a scan goes on, at the neck); 0 (default): the
+  /// same test as everywhere (max_normal_angle_degrees).
+  double edge_normal_angle_degrees = 0;
+  /// Edge rings of the template's outer boundary that edge_normal_angle_degrees holds for; 2.
+  int edge_normal_rings = 2;
   /// Flip the target normals when most close pairs disagree in sign; true by default.
   bool auto_flip_normals = true;
   /// u_i is the closest target point moved into its tangent plane (the closest point on the
