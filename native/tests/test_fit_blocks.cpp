@@ -6,6 +6,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Geometry>
+#include <Eigen/SparseCholesky>
 #include <algorithm>
 #include <cmath>
 #include <random>
@@ -17,6 +18,7 @@
 #include "tsplinemm/geometry/kdtree.h"
 #include "tsplinemm/geometry/mesh_edges.h"
 #include "tsplinemm/geometry/normals.h"
+#include "tsplinemm/geometry/supernodal_cholesky.h"
 #include "tsplinemm/registration/align.h"
 #include "tsplinemm/registration/landmark_align.h"
 #include "tsplinemm/registration/laplacian_edit.h"
@@ -176,6 +178,67 @@ TEST(FitBlockCholesky, SolvesASparseBlockSystemLikeADenseFactorisation) {
   EXPECT_FALSE(solver.factorise(blocks));
   rows.back() = nodes - 2;
   EXPECT_THROW(solver.analyse(offsets, rows), tsplinemm::Error);
+}
+
+// A random SPD matrix on a grid's 5 x 5 stencil (Algorithm 2's systems couple control points so),
+// both triangles given: the supernodal factor has SimplicialLLT's nonzeros (the same ordering)
+// and solves as it does; a matrix of another pattern is analysed anew; indefinite is reported.
+Eigen::SparseMatrix<double> grid_system(int side, int reach, std::mt19937& random) {
+  std::normal_distribution<double> normal(0.0, 1.0);
+  std::vector<Eigen::Triplet<double>> t;
+  const int n = side * side;
+  for (int i = 0; i < n; ++i)
+    for (int dy = -reach; dy <= reach; ++dy)
+      for (int dx = -reach; dx <= reach; ++dx) {
+        const int x = i % side + dx, y = i / side + dy, j = y * side + x;
+        if (x < 0 || y < 0 || x >= side || y >= side || j >= i) continue;
+        const double v = normal(random);
+        t.emplace_back(i, j, v);
+        t.emplace_back(j, i, v);
+      }
+  Eigen::SparseMatrix<double> a(n, n);
+  a.setFromTriplets(t.begin(), t.end());
+  Eigen::VectorXd dominance = Eigen::VectorXd::Zero(n);
+  for (int c = 0; c < n; ++c)
+    for (Eigen::SparseMatrix<double>::InnerIterator it(a, c); it; ++it)
+      dominance(c) += std::abs(it.value());
+  Eigen::SparseMatrix<double> d(n, n);
+  d.setIdentity();
+  return a + Eigen::SparseMatrix<double>(d * (dominance + Eigen::VectorXd::Ones(n)).asDiagonal());
+}
+
+TEST(FitSupernodalCholesky, FactorisesAsSimplicialLltAndSolvesThreeColumns) {
+  std::mt19937 random(5);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  const Eigen::SparseMatrix<double> a = grid_system(30, 2, random);
+  Eigen::MatrixX3d b(a.rows(), 3);
+  for (Eigen::Index i = 0; i < b.size(); ++i) b.data()[i] = normal(random);
+  const Eigen::SimplicialLLT<Eigen::SparseMatrix<double>> reference(a);
+  ASSERT_EQ(reference.info(), Eigen::Success);
+  const Eigen::MatrixX3d expected = reference.solve(b);
+  geometry::SupernodalCholesky solver;
+  solver.analyse(a);
+  ASSERT_TRUE(solver.factorise(a));
+  EXPECT_EQ(solver.factor_nonzeros(), reference.matrixL().nestedExpression().nonZeros());
+  EXPECT_LT(solver.supernodes(), solver.rows() / 2);  // columns do share panels
+  EXPECT_LT((solver.solve(b) - expected).cwiseAbs().maxCoeff(), 1e-12 * expected.norm());
+  // The lower triangle alone is the same matrix.
+  const Eigen::SparseMatrix<double> lower = a.triangularView<Eigen::Lower>();
+  ASSERT_TRUE(solver.factorise(lower));
+  EXPECT_LT((solver.solve(b) - expected).cwiseAbs().maxCoeff(), 1e-12 * expected.norm());
+  // Another pattern (a wider stencil) without a call to analyse: analysed anew.
+  const Eigen::SparseMatrix<double> wider = grid_system(20, 3, random);
+  ASSERT_TRUE(solver.factorise(wider));
+  const Eigen::MatrixX3d small = b.topRows(wider.rows());
+  const Eigen::MatrixX3d wider_expected =
+      Eigen::SimplicialLLT<Eigen::SparseMatrix<double>>(wider).solve(small);
+  EXPECT_LT((solver.solve(small) - wider_expected).cwiseAbs().maxCoeff(),
+            1e-12 * wider_expected.norm());
+  // Indefinite: reported, and no solve with the failed factor.
+  Eigen::SparseMatrix<double> indefinite = wider;
+  indefinite.coeffRef(7, 7) = -1.0;
+  EXPECT_FALSE(solver.factorise(indefinite));
+  EXPECT_THROW(solver.solve(small), tsplinemm::Error);
 }
 
 TEST(FitSimilarity, UmeyamaIsExact) {
@@ -405,7 +468,8 @@ TEST(FitMeshEdges, OuterBoundaryRingsCountFromTheLongestLoopNotAHole) {
   const Eigen::VectorXi ring = geometry::outer_boundary_rings(faces, 81);
   for (int j = 0; j < 9; ++j)
     for (int i = 0; i < 9; ++i)
-      EXPECT_EQ(ring[j * 9 + i], std::min(std::min(i, 8 - i), std::min(j, 8 - j))) << i << ", " << j;
+      EXPECT_EQ(ring[j * 9 + i], std::min(std::min(i, 8 - i), std::min(j, 8 - j)))
+          << i << ", " << j;
 }
 
 TEST(FitNonrigidIcp, PairsBeyondEpsilonHaveZeroWeight) {

@@ -10,13 +10,13 @@
 #include <unordered_map>
 
 #include "tsplinemm/core/error.h"
-#include "tsplinemm/geometry/cholesky_solve.h"
+#include "tsplinemm/geometry/supernodal_cholesky.h"
 
 namespace tsplinemm::fit {
 namespace {
 
 using Sparse = Eigen::SparseMatrix<double>;
-using Solver = Eigen::SimplicialLLT<Sparse>;
+using Solver = geometry::SupernodalCholesky;
 
 // Column-wise inner products of two n x 3 matrices.
 Eigen::RowVector3d dots(const Eigen::MatrixX3d& a, const Eigen::MatrixX3d& b) {
@@ -24,10 +24,9 @@ Eigen::RowVector3d dots(const Eigen::MatrixX3d& a, const Eigen::MatrixX3d& b) {
 }
 
 void factorize(Solver& solver, bool& analysed, const Sparse& m) {
-  if (!analysed) solver.analyzePattern(m);
+  if (!analysed) solver.analyse(m);
   analysed = true;
-  solver.factorize(m);
-  if (solver.info() != Eigen::Success) throw Error("refine_details: factorisation failed");
+  if (!solver.factorise(m)) throw Error("refine_details: factorisation failed");
 }
 
 }  // namespace
@@ -115,11 +114,11 @@ DetailOperators make_detail_operators(const FitProblem& problem) {
   // patterns: that of the total and the split systems, and Q_s's with its diagonal for the
   // preconditioner), so a one-shot fit does not pay for it.
   auto solvers = std::make_unique<DetailSolvers>();
-  solvers->total.analyzePattern(ops.pattern);
-  solvers->split.analyzePattern(ops.pattern);
+  solvers->total.analyse(ops.pattern);
+  solvers->split = solvers->total;  // (the same pattern)
   Sparse preconditioner = 0.0 * problem.smoothness;
   preconditioner.diagonal() += Eigen::VectorXd::Ones(n);
-  solvers->preconditioner.analyzePattern(preconditioner);
+  solvers->preconditioner.analyse(preconditioner);
   solvers->total_analysed = solvers->split_analysed = solvers->preconditioner_analysed = true;
   ops.solver_pool->give_back(std::move(solvers));
   return ops;
@@ -234,7 +233,7 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   if (!o.expressions) {
     factorize(solvers_->total, solvers_->total_analysed, a1);
     // Neutral scan: ξ_ex = 0, so the system is A1 s = b1 + b2.
-    out.identity_detail = geometry::solve_three(s1, Eigen::MatrixX3d(b1 + b2));
+    out.identity_detail = s1.solve(Eigen::MatrixX3d(b1 + b2));
     out.expression_detail = Eigen::MatrixX3d::Zero(n, 3);
     if (!out.identity_detail.allFinite())
       throw Error("refine_details: the system could not be solved");
@@ -278,9 +277,9 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   auto schur = [&](const Eigen::MatrixX3d& v) -> Eigen::MatrixX3d {
     // (C + R_e) v - C A1⁻¹ C v, C v computed once.
     const Eigen::MatrixX3d cv = c * v;
-    return cv + ridge_e.asDiagonal() * v - c * geometry::solve_three(s1, cv);
+    return cv + ridge_e.asDiagonal() * v - c * s1.solve(cv);
   };
-  const Eigen::MatrixX3d rhs = -b2 + c * geometry::solve_three(s1, Eigen::MatrixX3d(b1 + b2));
+  const Eigen::MatrixX3d rhs = -b2 + c * s1.solve(Eigen::MatrixX3d(b1 + b2));
 
   // Preconditioned conjugate gradients, one independent run per coordinate (column).
   Eigen::MatrixX3d e = Eigen::MatrixX3d::Zero(n, 3);
@@ -288,7 +287,7 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     e = start->unsplit_expression_detail.rows() == n ? start->unsplit_expression_detail
                                                      : start->expression_detail;
   Eigen::MatrixX3d r = rhs - schur(e);
-  Eigen::MatrixX3d z = geometry::solve_three(s2, r);
+  Eigen::MatrixX3d z = s2.solve(r);
   Eigen::MatrixX3d d = z;
   Eigen::RowVector3d rz = dots(r, z);
   const Eigen::RowVector3d rhs_norm = rhs.colwise().norm().cwiseMax(1e-300);
@@ -300,13 +299,13 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     const Eigen::RowVector3d step = (dq.array() > 0).select(rz.array() / dq.array(), 0.0);
     e += d * step.asDiagonal();
     r -= q * step.asDiagonal();
-    z = geometry::solve_three(s2, r);
+    z = s2.solve(r);
     const Eigen::RowVector3d rz_next = dots(r, z);
     const Eigen::RowVector3d beta = (rz.array() > 0).select(rz_next.array() / rz.array(), 0.0);
     d = z + d * beta.asDiagonal();
     rz = rz_next;
   }
-  const Eigen::MatrixX3d s = geometry::solve_three(s1, Eigen::MatrixX3d(b1 + b2 + c * e));
+  const Eigen::MatrixX3d s = s1.solve(Eigen::MatrixX3d(b1 + b2 + c * e));
   out.unsplit_expression_detail = e;
   if (o.contour_reference_mean) {
     split_ready.get();
@@ -314,8 +313,8 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
     // With E_c's C̄ the mean face's contours instead of the identity part's own, b2 gains
     // μ4 Q_c (P̄ - P_α): the fit stays the same (a real scan's contours are not pulled to the
     // mean face's) and only which part of it is expression moves.
-    e -= geometry::solve_three(
-        solvers_->split, Eigen::MatrixX3d(mu4 * (p.contour * (p.model->mean - identity_base))));
+    e -= solvers_->split.solve(
+        Eigen::MatrixX3d(mu4 * (p.contour * (p.model->mean - identity_base))));
   }
   out.identity_detail = s - e;
   out.expression_detail = e;
