@@ -168,12 +168,18 @@ int run_fit(const FitArgs& a) {
   model::Model m = model::load_model(a.model, {needs_head});
   // A model without head parts is refused before the fit.
   if (needs_head && !m.head) fit::make_head_rig(m);
-  const fit::FitOptions options = fit_options(a);
+  fit::FitOptions options = fit_options(a);
+  // The identity separation (the neutral face, the report's weights) only for the outputs that
+  // show it: the fitted face is the same without.
+  const bool needs_neutral = !a.neutral_out.empty() || !a.report.empty() || needs_head;
+  if (!needs_neutral) options.separation.enabled = false;
   // The operators' set-up runs while the scan is prepared, aligned and matched (fit_scan waits
-  // for it before Algorithm 1), without the data rows one fit does not need. The stored
-  // operators are the problem's then: freed, their pages go to the fit's matrices.
+  // for it before Algorithm 1), without the data rows one fit does not need (nor the stored
+  // separation's factor when there is none). The stored operators are the problem's then:
+  // freed, their pages go to the fit's matrices.
   fit::FitProblemOptions one_shot;
   one_shot.keep_data_rows = false;
+  one_shot.stored_separator = needs_neutral;
   const std::unique_ptr<fit::FitProblem> set_up =
       fit::start_fit_problem(m, one_shot, [&m] { m.operators.reset(); });
   const fit::FitProblem& problem = *set_up;

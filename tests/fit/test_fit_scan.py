@@ -526,6 +526,15 @@ def test_cli_one_shot_fit_equals_a_fitters(tsm, cli, fitter, model_path, neutral
     rep = json.loads(report.read_text())
     assert rep["mean_distance"] == pytest.approx(r["report"]["mean_distance"], rel=1e-12)
     assert [x["iterations"] for x in rep["rounds"]] == [x["iterations"] for x in r["report"]["rounds"]]
+    # The fitted face alone skips the identity separation (no output shows it): the same bytes.
+    alone = tmp_path / "alone.obj"
+    run_alone = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks",
+                                str(lm), "--out", str(alone)], capture_output=True, text=True)
+    assert run_alone.returncode == 0, run_alone.stderr
+    assert alone.read_bytes() == out.read_bytes()
+    line, line_alone = json.loads(run.stdout), json.loads(run_alone.stdout)
+    assert {k: v for k, v in line.items() if k not in ("output", "total_ms")} == {
+        k: v for k, v in line_alone.items() if k not in ("output", "total_ms")}
 
 
 def test_one_fitter_fits_from_several_threads_at_once(tsm, fitter, facekit, neutral_scan):

@@ -297,7 +297,7 @@ void make_solver_operators(FitProblem& p, const model::Model& model, const splin
     const auto stamp = arrays.find("separator_stamp");
     const Eigen::Index expressions =
         static_cast<Eigen::Index>(p.unit_groups.size()) * model.expression_modes();
-    if (stamp != arrays.end() && stamp->second.cols() == 1) {
+    if (options.stored_separator && stamp != arrays.end() && stamp->second.cols() == 1) {
       p.separator_factor = std::make_shared<const Eigen::MatrixXd>(stored("separator_factor"));
       const auto held = arrays.find("separator_held_inverse");
       if (held != arrays.end())

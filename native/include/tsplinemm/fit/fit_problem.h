@@ -32,6 +32,10 @@ struct FitProblemOptions {
   /// samples the scan misses, those whose weight changes), bit for bit the same: a one-shot fit
   /// touches that much less fresh memory, and repeated fits take a little longer.
   bool keep_data_rows = true;
+  /// Read the identity separation's factor stored with the model (15 MB unpacked for the
+  /// default model). A one-shot fit whose outputs do not need the neutral face (FitOptions'
+  /// separation disabled) leaves it; a separation on a problem without it factorises its own.
+  bool stored_separator = true;
 };
 
 /// Precomputed operators. Sampling points u_j are the template vertices' parameter points, so
