@@ -5,6 +5,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/OrderingMethods>
 #include <algorithm>
+#include <array>
 
 #include "tsplinemm/core/error.h"
 
@@ -109,15 +110,6 @@ void SupernodalCholesky::analyse(const Sparse& input) {
   };
   std::vector<int> count(n, 1);
   for (int k = 0; k < n; ++k) for_row_of_l(k, [&](int j) { ++count[j]; });
-  std::vector<int> column_begin(n + 1, 0);
-  for (int j = 0; j < n; ++j) column_begin[j + 1] = column_begin[j] + count[j];
-  std::vector<int> column_rows(column_begin[n]);
-  {
-    std::vector<int> at(column_begin.begin(), column_begin.end() - 1);
-    for (int j = 0; j < n; ++j) column_rows[at[j]++] = j;
-    std::fill(mark.begin(), mark.end(), -1);
-    for (int k = 0; k < n; ++k) for_row_of_l(k, [&](int j) { column_rows[at[j]++] = k; });
-  }
   // Supernodes: column j + 1 joins j's when it is j's parent and j's pattern is its own plus j.
   first_.clear();
   for (int j = 0; j < n; ++j)
@@ -125,26 +117,48 @@ void SupernodalCholesky::analyse(const Sparse& input) {
   first_.push_back(n);
   const int supernodes = static_cast<int>(first_.size()) - 1;
   supernode_of_.resize(n);
-  row_begin_.assign(1, 0);
-  rows_.clear();
-  value_begin_.assign(1, 0);
+  row_begin_.assign(supernodes + 1, 0);
+  value_begin_.assign(supernodes + 1, 0);
   for (int s = 0; s < supernodes; ++s) {
     const int f = first_[s], width = first_[s + 1] - f;
     for (int j = f; j < first_[s + 1]; ++j) supernode_of_[j] = s;
-    rows_.insert(rows_.end(), column_rows.begin() + column_begin[f],
-                 column_rows.begin() + column_begin[f + 1]);
-    row_begin_.push_back(static_cast<int>(rows_.size()));
-    value_begin_.push_back(value_begin_.back() + static_cast<int64_t>(count[f]) * width);
+    row_begin_[s + 1] = row_begin_[s] + count[f];
+    value_begin_[s + 1] = value_begin_[s] + static_cast<int64_t>(count[f]) * width;
   }
-  // Where each entry of a on or below the diagonal goes in the panels.
+  // A supernode's rows are its first column's pattern: filled in ascending row order.
+  rows_.resize(row_begin_[supernodes]);
+  {
+    std::vector<int> at(row_begin_.begin(), row_begin_.end() - 1);
+    for (int s = 0; s < supernodes; ++s) rows_[at[s]++] = first_[s];
+    std::fill(mark.begin(), mark.end(), -1);
+    for (int k = 0; k < n; ++k)
+      for_row_of_l(k, [&](int j) {
+        const int s = supernode_of_[j];
+        if (first_[s] == j) rows_[at[s]++] = k;
+      });
+  }
+  // Where each entry of a on or below the diagonal goes in the panels: the entries taken by
+  // supernode, each supernode's rows numbered once.
   target_.assign(a.nonZeros(), -1);
-  for_lower_entries([&](int k, int row, int col) {
-    const int s = supernode_of_[col];
-    const int* begin = rows_.data() + row_begin_[s];
-    const int* end = rows_.data() + row_begin_[s + 1];
-    const int64_t at = std::lower_bound(begin, end, row) - begin;
-    target_[k] = value_begin_[s] + static_cast<int64_t>(col - first_[s]) * (end - begin) + at;
-  });
+  {
+    std::vector<int> bucket_begin(supernodes + 1, 0);
+    for_lower_entries([&](int, int, int col) { ++bucket_begin[supernode_of_[col] + 1]; });
+    for (int s = 0; s < supernodes; ++s) bucket_begin[s + 1] += bucket_begin[s];
+    std::vector<int> at(bucket_begin.begin(), bucket_begin.end() - 1);
+    std::vector<std::array<int, 3>> bucket(bucket_begin[supernodes]);  // entry, row, column
+    for_lower_entries([&](int k, int row, int col) {
+      bucket[at[supernode_of_[col]]++] = {k, row, col};
+    });
+    std::vector<int> relative(n, 0);
+    for (int s = 0; s < supernodes; ++s) {
+      const int m = row_begin_[s + 1] - row_begin_[s];
+      for (int i = 0; i < m; ++i) relative[rows_[row_begin_[s] + i]] = i;
+      for (int e = bucket_begin[s]; e < bucket_begin[s + 1]; ++e) {
+        const auto [k, row, col] = bucket[e];
+        target_[k] = value_begin_[s] + static_cast<int64_t>(col - first_[s]) * m + relative[row];
+      }
+    }
+  }
   values_.assign(value_begin_.back(), 0.0);
 }
 

@@ -118,7 +118,10 @@ struct IcpProblem {
 void make_pairs(const IcpProblem& p, const Similarity& t, const IcpOptions& o, int& flip,
                 Pairs& out) {
   out.moved = t.apply(p.source);
-  p.target.nearest_into(out.moved, out.index, out.squared, o.parallel);
+  // The previous iteration's pairs (the transform moves little) bound the search: the same
+  // nearest points, found with fewer visits.
+  const bool hinted = out.index.size() == p.source.rows();
+  p.target.nearest_into(out.moved, out.index, out.squared, o.parallel, hinted);
   const Eigen::Index n = p.source.rows();
   out.weight = Eigen::VectorXd::Ones(n);
   if (p.coverage)
