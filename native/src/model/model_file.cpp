@@ -358,6 +358,14 @@ Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::
   const auto head_block = header.find("head");
   const bool with_head = options.head && head_block != header.end();
   const Reader r{bytes, data_begin, check_table(header, data_end - data_begin, what, with_head)};
+  // The operators block (24 MB for the default model) is copied on a thread of its own while the
+  // model's arrays are read and checked; its errors still come after theirs.
+  const auto block = header.find("operators");
+  std::future<StoredOperators> operators;
+  if (block != header.end())
+    operators = std::async(std::launch::async, [&] {
+      return read_operators(header, *block, data_end - data_begin, r, what);
+    });
 
   Model m;
   const Eigen::MatrixXd domain = r.get_array<double>("tmesh_domain");
@@ -433,8 +441,7 @@ Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::
               m.expression_basis.allFinite() && m.template_params.allFinite() &&
               m.landmark_params.allFinite(),
           "non-finite values");
-  if (const auto block = header.find("operators"); block != header.end())
-    m.operators = read_operators(header, *block, data_end - data_begin, r, what);
+  if (operators.valid()) m.operators = operators.get();
   if (with_head) {
     m.head = read_head(r, *head_block, what);
     validate_head_parts(*m.head, static_cast<int>(v), m.identity_modes(), m.expression_modes(),
