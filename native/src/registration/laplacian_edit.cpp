@@ -4,7 +4,6 @@
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <Eigen/SVD>
-#include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 #include <algorithm>
 #include <chrono>
@@ -17,6 +16,7 @@
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/geometry/mesh_edges.h"
 #include "tsplinemm/geometry/normals.h"
+#include "tsplinemm/geometry/supernodal_cholesky.h"
 
 namespace tsplinemm::registration {
 namespace {
@@ -66,7 +66,7 @@ struct LaplacianEditor::State {
   Eigen::MatrixX2i edges;
   std::vector<std::vector<int>> rings;  // sorted 1-ring neighbours per vertex
   Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary;
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
+  geometry::SupernodalCholesky solver;
   Eigen::VectorXi analysed_outer, analysed_inner;  // the pattern the solver analysed
   Eigen::VectorXd factored_values;                 // the matrix the solver factorised
   std::mutex mutex;                                // one edit at a time
@@ -211,7 +211,7 @@ bool LaplacianEditor::factorise(const Eigen::SparseMatrix<double>& laplacian,
                       inner == st.analysed_inner;
   if (!same_pattern) {
     st.factored_values.resize(0);
-    solver_.analyzePattern(normal);
+    solver_.analyse(normal);
     st.analysed_outer = outer;
     st.analysed_inner = inner;
   }
@@ -225,8 +225,7 @@ bool LaplacianEditor::factorise(const Eigen::SparseMatrix<double>& laplacian,
   if (reuse) return true;
   const auto factor_start = Clock::now();
   st.factored_values.resize(0);
-  solver_.factorize(normal);
-  if (solver_.info() != Eigen::Success)
+  if (!solver_.factorise(normal))
     throw Error("laplacian_edit: the normal equations could not be factorised");
   st.factored_values = values;
   factorize_ms = ms_since(factor_start);

@@ -6,8 +6,9 @@
 // so the deformed S carries the scan's expression.
 //
 // Solved as sparse least squares min |L V' - delta'|^2 + h^2 sum_k |v'_k - c_k|^2 (soft
-// handles, in displacement form), normal equations factorised with Eigen::SimplicialLDLT (pattern
-// analysed once per editor). Instead of Sorkine et al.'s linearised per-vertex similarity,
+// handles, in displacement form), normal equations factorised by supernodes
+// (geometry/supernodal_cholesky.h; pattern analysed once per editor), the three coordinates
+// solved together. Instead of Sorkine et al.'s linearised per-vertex similarity,
 // rotations are handled by re-orienting delta with per-vertex rotations fitted to each deformed
 // 1-ring (Kabsch) and solving again with the same factorisation (rotation_iterations), which stays
 // exact for large rotations.
