@@ -190,7 +190,7 @@ int run_bench_fit(const BenchFitArgs& a) {
   nlohmann::json out;
   auto t0 = Clock::now();
   // As `fit` loads it: the head block only for the head's outputs.
-  model::Model m = model::load_model(a.model, {a.head_glb});
+  model::Model m = model::load_model(a.model, {a.head_glb, true});
   out["model_load_ms"] = ms_since(t0);
   t0 = Clock::now();
   const fit::FitProblem problem = fit::make_fit_problem(m);

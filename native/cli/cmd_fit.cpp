@@ -164,8 +164,9 @@ int run_fit(const FitArgs& a) {
       std::async(std::launch::async, read_scan_input, a.scan, "", !a.texture_out.empty());
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) ||
                           io::is_glb_path(a.neutral_out) || !a.texture_out.empty();
-  // The head block (a third of the file) is read only for the outputs that wear it.
-  model::Model m = model::load_model(a.model, {needs_head});
+  // The head block (a third of the file) is read only for the outputs that wear it; the stored
+  // operators are read in place (views into the mapped file).
+  model::Model m = model::load_model(a.model, {needs_head, true});
   // A model without head parts is refused before the fit.
   if (needs_head && !m.head) fit::make_head_rig(m);
   fit::FitOptions options = fit_options(a);
@@ -176,7 +177,7 @@ int run_fit(const FitArgs& a) {
   // The operators' set-up runs while the scan is prepared, aligned and matched (fit_scan waits
   // for it before Algorithm 1), without the data rows one fit does not need (nor the stored
   // separation's factor when there is none). The stored operators are the problem's then:
-  // freed, their pages go to the fit's matrices.
+  // released, and the file with them.
   fit::FitProblemOptions one_shot;
   one_shot.keep_data_rows = false;
   one_shot.stored_separator = needs_neutral;

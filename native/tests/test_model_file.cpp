@@ -4,8 +4,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <tuple>
 #include <vector>
@@ -59,7 +61,8 @@ Parts split(const std::string& file) {
 
 // Reassembles a file with a (possibly edited) header and a correct checksum.
 std::string join(const Parts& p, uint32_t version = kModelFileVersion) {
-  const std::string text = p.header.dump();
+  std::string text = p.header.dump();
+  text.append((8 - (20 + text.size()) % 8) % 8, ' ');  // as serialise_model pads it
   std::string out("TSMMODEL", 8);
   out.append(reinterpret_cast<const char*>(&version), 4);
   const uint64_t size = text.size();
@@ -94,6 +97,41 @@ TEST(ModelFile, RoundTripIsBitExactAndTheSplitterReassemblesIt) {
   EXPECT_EQ(back.template_vertices(), 3);
   EXPECT_EQ(serialise_model(back), bytes);
   EXPECT_EQ(join(split(bytes)), bytes);  // the helpers below edit exactly what they change
+}
+
+// Operators read in place (LoadOptions::map_operators) are views into the file, which stays
+// mapped while any copy of the model holds them: the same values, written back as they were.
+TEST(ModelFile, OperatorsReadInPlaceStayValidWithTheModel) {
+  Model m = tiny_model();
+  m.operators = StoredOperators{"test key", {}, {}, {}};
+  m.operators->arrays["gram"] = Eigen::VectorXd::LinSpaced(37, -1.0, 2.0);
+  m.operators->arrays["stamp"] = Eigen::VectorXd::Constant(3, 0.25);
+  const std::string path = ::testing::TempDir() + "in_place.tsmm";
+  save_model(m, path);
+  const std::string bytes = serialise_model(m);
+  uint64_t header_size;
+  std::memcpy(&header_size, bytes.data() + 12, 8);
+  EXPECT_EQ((20 + header_size) % 8, 0u);  // the data region starts 8-byte aligned
+  std::optional<Model> copy;
+  {
+    const Model mapped = load_model(path, {true, true});
+    ASSERT_TRUE(mapped.operators.has_value());
+    EXPECT_TRUE(mapped.operators->arrays.empty());
+    EXPECT_EQ(mapped.operators->views.size(), 2u);
+    copy = mapped;
+  }
+  std::remove(path.c_str());  // (the mapping outlives the name)
+  const auto gram = copy->operators->find("gram");
+  ASSERT_TRUE(gram.has_value());
+  EXPECT_EQ(Eigen::MatrixXd(*gram), m.operators->arrays["gram"]);
+  EXPECT_FALSE(copy->operators->find("none").has_value());
+  EXPECT_EQ(serialise_model(*copy), bytes);
+  // Loaded as copies (the default), the same arrays own their values.
+  save_model(m, path);
+  const Model copied = load_model(path);
+  std::remove(path.c_str());
+  EXPECT_TRUE(copied.operators->views.empty());
+  EXPECT_EQ(copied.operators->arrays.at("gram"), m.operators->arrays["gram"]);
 }
 
 // Version 2's checksum is XXH64 with seed 0: the reference library's values (libxxhash 0.8.1)

@@ -279,32 +279,30 @@ void make_solver_operators(FitProblem& p, const model::Model& model, const splin
   const int unknowns = static_cast<int>(p.unit_groups.size()) * p.data_modes.modes;
   // Algorithm 1's Gram matrices: stored with the model (store_operators) or computed.
   if (model.operators && model.operators->key == operators_key(model, options)) {
-    const auto& arrays = model.operators->arrays;
+    const model::StoredOperators& arrays = *model.operators;
     const auto stored = [&](const char* name) {
-      const auto it = arrays.find(name);
-      return it == arrays.end() ? Eigen::MatrixXd() : unpacked_lower(it->second, unknowns);
+      const auto a = arrays.find(name);
+      return a ? unpacked_lower(*a, unknowns) : Eigen::MatrixXd();
     };
     // The Gram matrices stay packed, as stored.
     const auto stored_packed = [&](const char* name) {
-      const auto it = arrays.find(name);
-      return it == arrays.end() || it->second.cols() != 1 ||
-                     it->second.rows() != packed_size(unknowns)
+      const auto a = arrays.find(name);
+      return !a || a->cols() != 1 || a->rows() != packed_size(unknowns)
                  ? Eigen::VectorXd()
-                 : Eigen::VectorXd(it->second.col(0));
+                 : Eigen::VectorXd(a->col(0));
     };
     p.smoothness_gram = stored_packed("smoothness_gram");
     p.data_gram = stored_packed("data_gram");
     const auto stamp = arrays.find("separator_stamp");
     const Eigen::Index expressions =
         static_cast<Eigen::Index>(p.unit_groups.size()) * model.expression_modes();
-    if (options.stored_separator && stamp != arrays.end() && stamp->second.cols() == 1) {
+    if (options.stored_separator && stamp && stamp->cols() == 1) {
       p.separator_factor = std::make_shared<const Eigen::MatrixXd>(stored("separator_factor"));
       const auto held = arrays.find("separator_held_inverse");
-      if (held != arrays.end())
-        p.separator_held_inverse = unpacked_lower(held->second, expressions);
+      if (held) p.separator_held_inverse = unpacked_lower(*held, expressions);
       p.separator_held_inverse.triangularView<Eigen::StrictlyUpper>() =
           p.separator_held_inverse.transpose();
-      if (p.separator_factor->rows() == unknowns) p.separator_stamp = stamp->second.col(0);
+      if (p.separator_factor->rows() == unknowns) p.separator_stamp = stamp->col(0);
     }
   }
   if (p.smoothness_gram.size() != packed_size(unknowns)) {

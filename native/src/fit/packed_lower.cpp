@@ -10,7 +10,7 @@ Eigen::VectorXd packed_lower(const Eigen::MatrixXd& a) {
   return out;
 }
 
-Eigen::MatrixXd unpacked_lower(const Eigen::MatrixXd& packed, Eigen::Index n) {
+Eigen::MatrixXd unpacked_lower(const Eigen::Ref<const Eigen::MatrixXd>& packed, Eigen::Index n) {
   if (packed.cols() != 1 || packed.rows() != packed_size(n)) return {};
   Eigen::MatrixXd a = Eigen::MatrixXd::Zero(n, n);
   for (Eigen::Index j = 0, at = 0; j < n; at += n - j, ++j)

@@ -257,8 +257,10 @@ std::vector<std::string> operator_names(const nlohmann::json& block, const std::
   return header_names(block, "names", what + "'s operators block");
 }
 
+// `file` (not null: LoadOptions::map_operators) holds the bytes: the arrays are views into it.
 StoredOperators read_operators(const nlohmann::json& header, const nlohmann::json& block,
-                               uint64_t span, const Reader& r, const std::string& what) {
+                               uint64_t span, const Reader& r, const std::string& what,
+                               const std::shared_ptr<const void>& file) {
   StoredOperators o;
   o.key = block["key"].get<std::string>();
   const auto& arrays = header["arrays"];
@@ -268,10 +270,21 @@ StoredOperators read_operators(const nlohmann::json& header, const nlohmann::jso
                                     [&](const nlohmann::json& e) { return e["name"] == full; });
     if (entry == arrays.end()) throw Error(what + " has no array '" + full + "'");
     const ArraySpec spec{full.c_str(), "f8", 0};
-    Reader one{r.bytes, r.data_begin, {{full, check_entry(*entry, spec, span, what)}}};
+    const ArrayEntry e = check_entry(*entry, spec, span, what);
+    const char* at = r.bytes.data() + r.data_begin + e.offset;
+    // (Read in place only as one column: a row-major array of several is another layout.)
+    if (file && e.cols == 1 && reinterpret_cast<uintptr_t>(at) % alignof(double) == 0) {
+      const auto view = o.views.emplace(
+          name, Eigen::Map<const Eigen::MatrixXd>(reinterpret_cast<const double*>(at), e.rows, 1));
+      if (!view.first->second.allFinite())
+        throw Error(what + " is inconsistent: non-finite operators");
+      continue;
+    }
+    Reader one{r.bytes, r.data_begin, {{full, e}}};
     o.arrays[name] = one.get_array<double>(full);
     if (!o.arrays[name].allFinite()) throw Error(what + " is inconsistent: non-finite operators");
   }
+  if (!o.views.empty()) o.file = file;
   return o;
 }
 
@@ -303,8 +316,10 @@ std::string serialise_model(const Model& m) {
   w.add("landmark_vertices", m.landmark_vertices);
   w.add("landmark_params", m.landmark_params);
   if (m.head) add_head(w, *m.head);
-  if (m.operators)
+  if (m.operators) {
     for (const auto& [name, array] : m.operators->arrays) w.add(kOperatorPrefix + name, array);
+    for (const auto& [name, array] : m.operators->views) w.add(kOperatorPrefix + name, array);
+  }
 
   nlohmann::json header;
   header["arrays"] = w.table;
@@ -315,11 +330,15 @@ std::string serialise_model(const Model& m) {
   if (m.operators) {
     std::vector<std::string> names;
     for (const auto& entry : m.operators->arrays) names.push_back(entry.first);
+    for (const auto& entry : m.operators->views) names.push_back(entry.first);
     header["operators"] = {{"key", m.operators->key}, {"names", names}};
   }
   header["metadata"] =
       m.metadata_json.empty() ? nlohmann::json::object() : nlohmann::json::parse(m.metadata_json);
-  const std::string text = header.dump();
+  // Spaces after the header put the data region on an 8-byte boundary: its f8 arrays can be
+  // read in place (LoadOptions::map_operators).
+  std::string text = header.dump();
+  text.append((8 - (kPrefix + text.size()) % 8) % 8, ' ');
   std::string out(kMagic, 8);
   put<uint32_t>(out, kModelFileVersion);
   put<uint64_t>(out, text.size());
@@ -340,7 +359,7 @@ uint64_t model_file_checksum(std::string_view body, unsigned version) {
 namespace {
 
 Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::string& what,
-                       const LoadOptions& options) {
+                       const LoadOptions& options, const std::shared_ptr<const void>& file) {
   nlohmann::json header;
   try {
     const auto limit_depth = [&](int depth, nlohmann::json::parse_event_t, nlohmann::json&) {
@@ -364,7 +383,7 @@ Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::
   std::future<StoredOperators> operators;
   if (block != header.end())
     operators = std::async(std::launch::async, [&] {
-      return read_operators(header, *block, data_end - data_begin, r, what);
+      return read_operators(header, *block, data_end - data_begin, r, what, file);
     });
 
   Model m;
@@ -450,9 +469,9 @@ Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::
   return m;
 }
 
-}  // namespace
-
-Model parse_model(std::string_view bytes, const std::string& what, const LoadOptions& options) {
+// `file` holds `bytes` when the operators may be views into them (LoadOptions::map_operators).
+Model parse_model_bytes(std::string_view bytes, const std::string& what, const LoadOptions& options,
+                        const std::shared_ptr<const void>& file) {
   if (bytes.size() < kPrefix + 8 || std::memcmp(bytes.data(), kMagic, 8) != 0)
     throw Error(what +
                 " is not a tsplinemm model (no TSMMODEL header); build one with "
@@ -481,7 +500,7 @@ Model parse_model(std::string_view bytes, const std::string& what, const LoadOpt
   };
   Model m;
   try {
-    m = parse_model_body(bytes, header_size, what, options);
+    m = parse_model_body(bytes, header_size, what, options, file);
   } catch (...) {
     check_sum();
     throw;
@@ -490,10 +509,16 @@ Model parse_model(std::string_view bytes, const std::string& what, const LoadOpt
   return m;
 }
 
+}  // namespace
+
+Model parse_model(std::string_view bytes, const std::string& what, const LoadOptions& options) {
+  return parse_model_bytes(bytes, what, options, nullptr);
+}
 
 Model load_model(const std::string& path, const LoadOptions& options) {
-  const io::MappedFile file(path);
-  return parse_model(file.bytes(), "'" + path + "'", options);
+  const auto file = std::make_shared<const io::MappedFile>(path);
+  return parse_model_bytes(file->bytes(), "'" + path + "'", options,
+                           options.map_operators ? file : nullptr);
 }
 
 }  // namespace tsplinemm::model

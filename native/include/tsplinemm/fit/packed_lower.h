@@ -16,7 +16,7 @@ Eigen::VectorXd packed_lower(const Eigen::MatrixXd& a);
 
 /// The n x n matrix of a packed lower triangle (zero above the diagonal); empty when `packed`
 /// is not one column of packed_size(n) entries.
-Eigen::MatrixXd unpacked_lower(const Eigen::MatrixXd& packed, Eigen::Index n);
+Eigen::MatrixXd unpacked_lower(const Eigen::Ref<const Eigen::MatrixXd>& packed, Eigen::Index n);
 
 /// The lower triangle of `a` (n x n, resized when it is not) set to scale · packed (+ added, a
 /// second packed triangle of the same size, when not null), entry by entry; the upper part is

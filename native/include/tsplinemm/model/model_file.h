@@ -3,7 +3,8 @@
 //   bytes 0..7   magic "TSMMODEL"
 //   bytes 8..11  uint32 format version (kModelFileVersion)
 //   bytes 12..19 uint64 length H of the JSON header
-//   H bytes      JSON header: {"arrays": [{"name", "dtype" ("f8" | "f4" | "i4"), "shape",
+//   H bytes      JSON header (padded with spaces so the data after it starts 8-byte aligned):
+//   {"arrays": [{"name", "dtype" ("f8" | "f4" | "i4"), "shape",
 //                "offset", "nbytes"}], "identity_names", "expression_names", "metadata", and
 //                optionally "head": {"version", "names"} with the head_* arrays (head_parts.h;
 //                readers without it ignore the block, files without it load with no head),
@@ -27,6 +28,10 @@ constexpr unsigned kModelFileVersion = 2;
 /// What a load reads of the optional blocks.
 struct LoadOptions {
   bool head = true;  ///< the head block (false: the model comes without its head parts)
+  /// The operators block's arrays as views into the file (StoredOperators::views), which stays
+  /// mapped while the model holds them, instead of copies: a one-shot fit reads them once, with
+  /// no memory of its own. (A file whose data region is not 8-byte aligned is copied.)
+  bool map_operators = false;
 };
 
 /// The checksum a file of format `version` ends in, of the bytes before it.

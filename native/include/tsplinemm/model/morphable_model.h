@@ -4,6 +4,7 @@
 // control point (Sec. 3.1.2). Built by reverse computation from a vertex 3DMM (ICT-FaceKit).
 #include <Eigen/Core>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -24,6 +25,19 @@ const std::vector<std::string>& shape_unit_names();
 struct StoredOperators {
   std::string key;  ///< the operators' version, the options and a fingerprint of the model
   std::map<std::string, Eigen::MatrixXd> arrays;  ///< by name
+  /// Arrays read in place (LoadOptions::map_operators): views into the model file, which `file`
+  /// keeps mapped. A name is in `arrays` or here.
+  std::map<std::string, Eigen::Map<const Eigen::MatrixXd>> views;
+  std::shared_ptr<const void> file;
+
+  /// The array of that name, owned or viewed; nullopt when there is none.
+  std::optional<Eigen::Map<const Eigen::MatrixXd>> find(const std::string& name) const {
+    if (const auto it = arrays.find(name); it != arrays.end())
+      return Eigen::Map<const Eigen::MatrixXd>(it->second.data(), it->second.rows(),
+                                               it->second.cols());
+    if (const auto it = views.find(name); it != views.end()) return it->second;
+    return std::nullopt;
+  }
 };
 
 /// Control-point bases are stored flattened: column i of a basis is the (3n) vector
