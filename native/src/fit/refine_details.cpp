@@ -105,8 +105,23 @@ DetailOperators make_detail_operators(const FitProblem& problem) {
     }
     first_with.emplace(h, j);
     ops.pair_offset[j] = static_cast<int>(ops.pair_at.size());
-    for (const int* k = begin; k < end; ++k)
-      for (const int* l = begin; l < end; ++l) ops.pair_at.push_back(slot(*k, *l));
+    if (!std::is_sorted(begin, end)) {
+      for (const int* k = begin; k < end; ++k)
+        for (const int* l = begin; l < end; ++l) ops.pair_at.push_back(slot(*k, *l));
+      continue;
+    }
+    // Pair (k, l)'s slot, column l walked once for the ascending k (the pattern holds every
+    // pair of a sample's basis functions, so each k is there).
+    const int count = static_cast<int>(end - begin);
+    const size_t first = ops.pair_at.size();
+    ops.pair_at.resize(first + static_cast<size_t>(count) * count);
+    for (int l = 0; l < count; ++l) {
+      const int* at = inner + outer[begin[l]];
+      for (int k = 0; k < count; ++k) {
+        while (*at < begin[k]) ++at;
+        ops.pair_at[first + static_cast<size_t>(k) * count + l] = static_cast<int>(at - inner);
+      }
+    }
   }
   std::fill(ops.pattern.valuePtr(), ops.pattern.valuePtr() + ops.pattern.nonZeros(), 0.0);
   ops.solver_pool = std::make_shared<DetailSolverPool>();
