@@ -15,6 +15,7 @@
 #include "tsplinemm/fit/scan_features.h"
 #include "tsplinemm/geometry/block_cholesky.h"
 #include "tsplinemm/geometry/dense_cholesky.h"
+#include "tsplinemm/geometry/elimination_tree.h"
 #include "tsplinemm/geometry/kdtree.h"
 #include "tsplinemm/geometry/mesh_edges.h"
 #include "tsplinemm/geometry/normals.h"
@@ -136,6 +137,18 @@ TEST(FitDenseCholesky, EqualsEigensLltAndLeavesTheUpperTriangle) {
 
 // A sparse SPD matrix of 4 x 4 blocks (a chain with random long-range couplings, so the factor
 // fills in): the block factorisation solves it as a dense LLT does.
+// A 5 x 5 pattern: 0-2, 1-2, 2-4, 3-4 above the diagonal. Eliminating 0 and 1 fills nothing new,
+// so parent = 2 for both, 2 -> 4, 3 -> 4, 4 the root; a tridiagonal pattern gives a path.
+TEST(FitEliminationTree, ParentsOfAKnownPatternAndAPath) {
+  // For each column k, the rows i < k of its entries above the diagonal.
+  const std::vector<int> offsets = {0, 0, 0, 2, 2, 4}, rows = {0, 1, 2, 3};
+  EXPECT_EQ(tsplinemm::geometry::elimination_tree(offsets, rows),
+            (std::vector<int>{2, 2, 4, 4, -1}));
+  const std::vector<int> path_offsets = {0, 0, 1, 2, 3}, path_rows = {0, 1, 2};
+  EXPECT_EQ(tsplinemm::geometry::elimination_tree(path_offsets, path_rows),
+            (std::vector<int>{1, 2, 3, -1}));
+}
+
 TEST(FitBlockCholesky, SolvesASparseBlockSystemLikeADenseFactorisation) {
   std::mt19937 random(4);
   std::normal_distribution<double> normal(0.0, 1.0);

@@ -4,6 +4,7 @@
 #include <string>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/geometry/elimination_tree.h"
 
 namespace tsplinemm::geometry {
 namespace {
@@ -47,17 +48,7 @@ void BlockCholesky::analyse(const std::vector<int>& offsets, const std::vector<i
   nodes_ = n;
   offsets_ = offsets;
   rows_ = rows;
-  // Elimination tree (cs_etree, with path compression through `ancestor`).
-  parent_.assign(n, -1);
-  std::vector<int> ancestor(n, -1);
-  for (int k = 0; k < n; ++k)
-    for (int p = offsets[k]; p < offsets[k + 1]; ++p)
-      for (int i = rows[p]; i != -1 && i < k;) {
-        const int next = ancestor[i];
-        ancestor[i] = k;
-        if (next == -1) parent_[i] = k;
-        i = next;
-      }
+  parent_ = elimination_tree(offsets, rows);
   // Column counts of L, then its row indices (each column's in ascending order, as rows come).
   std::vector<int> count(n, 1);  // the diagonal
   std::vector<char> marked(n, 0);

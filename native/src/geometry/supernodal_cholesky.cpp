@@ -8,6 +8,7 @@
 #include <array>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/geometry/elimination_tree.h"
 
 namespace tsplinemm::geometry {
 namespace {
@@ -87,16 +88,7 @@ void SupernodalCholesky::analyse(const Sparse& input) {
       if (row != col) above[at[row]++] = col;
     });
   }
-  // Elimination tree (Davis, cs_etree, with path compression through `ancestor`).
-  std::vector<int> parent(n, -1), ancestor(n, -1);
-  for (int k = 0; k < n; ++k)
-    for (int p = above_begin[k]; p < above_begin[k + 1]; ++p)
-      for (int i = above[p]; i != -1 && i < k;) {
-        const int next = ancestor[i];
-        ancestor[i] = k;
-        if (next == -1) parent[i] = k;
-        i = next;
-      }
+  const std::vector<int> parent = elimination_tree(above_begin, above);
   // L's pattern by columns: row k of L is the subtree of the elimination tree that the rows
   // above[k] reach (cs_ereach); counted first, then filled in ascending row order.
   std::vector<int> mark(n, -1);
