@@ -473,3 +473,5 @@ def test_edge_normal_angle_holds_only_at_the_templates_edge(tsm):
     np.testing.assert_array_equal(edge > 0, ring <= 2)
     np.testing.assert_array_equal(weights(edge_normal_angle_degrees=90, edge_normal_rings=0) > 0, ring == 0)
     assert not weights(edge_normal_angle_degrees=70).any()  # 75° off fails a 70° test there too
+    with pytest.raises(ValueError, match="edge_normal_angle_degrees must be in"):
+        weights(edge_normal_angle_degrees=-1)

@@ -435,6 +435,8 @@ void check_common(const Eigen::MatrixX3d& vertices, const Eigen::MatrixXi& faces
     throw Error(caller + ": max_distance_relative must be > 0");
   if (!(o.max_normal_angle_degrees > 0))
     throw Error(caller + ": max_normal_angle_degrees must be > 0");
+  if (!(o.edge_normal_angle_degrees >= 0 && o.edge_normal_angle_degrees <= 180))
+    throw Error(caller + ": edge_normal_angle_degrees must be in [0, 180] (0: off)");
 }
 
 // The vertices within options.compatible_boundary_rings of the outer boundary (empty: all).
