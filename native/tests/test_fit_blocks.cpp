@@ -633,6 +633,18 @@ TEST(FitScanFeatures, FindTheNoseTipAndTheLipLineNearAMisplacedFit) {
       fit::detect_scan_features(profile_face(0.005, true), frame, {0, 0, 0.2});
   ASSERT_TRUE(shallow.lip_line_below_nose);
   EXPECT_NEAR(*shallow.lip_line_below_nose, 0.39, 0.01);
+  // A hole in the band one step below the tip that shows a point far behind the surface (as a
+  // scanner's hole shows the nostril's wall): a dip in the profile, not the subnasale.
+  std::vector<Eigen::Index> kept;
+  for (Eigen::Index i = 0; i < face.rows(); ++i)
+    if (!(std::abs(face(i, 0)) < 0.05 && face(i, 1) < -0.06 && face(i, 1) > -0.07))
+      kept.push_back(i);
+  Eigen::MatrixX3d holed(kept.size() + 1, 3);
+  for (size_t k = 0; k < kept.size(); ++k) holed.row(k) = face.row(kept[k]);
+  holed.row(kept.size()) << 0, -0.065, -0.15;
+  const fit::ScanFeatures dipped = fit::detect_scan_features(holed, frame, {0, 0, 0.2});
+  ASSERT_TRUE(dipped.lip_line_below_nose);
+  EXPECT_NEAR(*dipped.lip_line_below_nose, 0.38, 0.01);
   // A scan too coarse for the crease: the nose tip, no lip line; no points: nothing.
   const fit::ScanFeatures coarse = fit::detect_scan_features(profile_face(0.04), frame, {0, 0, 0});
   EXPECT_TRUE(coarse.nose_tip && !coarse.lip_line_below_nose);

@@ -25,6 +25,10 @@ constexpr double kLipConvexity = 0.01, kMinLipBetween = 0.01;
 // The lip line is sought only where at least this fraction of the profile's steps down to
 // kResolved hold scan points (a coarser scan does not resolve the crease).
 constexpr double kMinFilled = 0.5, kResolved = 0.6;
+// A step whose front-most point lies this far behind both neighbours' holds no point of the front
+// surface (a hole, a gap in the band): what shows there is a wall behind it, and the one-step dip
+// would make a concavity peak deeper than any crease.
+constexpr double kMaxDip = 0.03;
 
 }  // namespace
 
@@ -77,6 +81,8 @@ ScanFeatures detect_scan_features(const Eigen::MatrixX3d& points, const FaceFram
   if (std::count_if(z.begin(), z.begin() + resolved, [](double v) { return !std::isnan(v); }) <
       kMinFilled * resolved)
     return out;
+  for (int k = 1; k + 1 < steps; ++k)
+    if (z[k] < std::min(z[k - 1], z[k + 1]) - kMaxDip) z[k] = nan;  // NaN neighbours: false
   // Empty steps between found ones interpolated; beyond the last found one, none.
   int last = -1;
   for (int k = 0; k < steps; ++k) {

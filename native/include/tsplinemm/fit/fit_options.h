@@ -66,13 +66,18 @@ struct AlignmentOptions {
 
 /// Correspondences T(u_j), w(u_j) of each round (Sec. 3.3.3) and what the solves take of them.
 struct TargetOptions {
-  /// The first round's correspondences (Laplacian editing + nonrigid ICP, full stiffness
-  /// schedule); later rounds start from a surface that already carries the scan's expression.
+  /// The first round's correspondences (Laplacian editing + nonrigid ICP); later rounds start
+  /// from a surface that already carries the scan's expression.
+  /// Nonrigid ICP takes one stiffness, 0.1: the Laplacian edit (or, without landmarks, the
+  /// aligned start) already puts the template near the scan, and the soft end of a decreasing
+  /// schedule (down to 0.02) lets the template slide along the scan, onto the skin a scanner
+  /// stretches over the nostrils, eyes and lips (docs/method.md).
   /// Within two rings of the template's outer boundary (the neck's edge) any pair facing the
   /// same way passes the normal test: a scan going on past that edge turns away from it
   /// while the edge is still off, and the 60° test would leave the edge without data for good.
   registration::CorrespondOptions first_round = [] {
     registration::CorrespondOptions o;
+    o.nicp.stiffness = {0.1};
     o.nicp.edge_normal_angle_degrees = 90;
     return o;
   }();

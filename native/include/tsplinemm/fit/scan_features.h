@@ -6,7 +6,8 @@
 //  - the nose tip: the scan's most prominent point along the face's forward axis within
 //    kNoseSearch of the fitted nose tip (measured across that axis);
 //  - the lip line (stomion): on the scan's midline profile below that nose tip (the front-most
-//    point z(y) per height step in a narrow band about the tip's x), the concavity
+//    point z(y) per height step in a narrow band about the tip's x; a step whose point lies far
+//    behind both neighbours' is taken as empty: a hole's far wall, not the profile), the concavity
 //    c(y) = (z(y - h) + z(y + h)) / 2 - z(y) peaks at the subnasale (the strongest peak just below
 //    the nose), at the lip line and at the mentolabial sulcus: the lip line is the first peak of
 //    at least kMinLipConcavity below the subnasale, or a shallower one (kMinLipBetween) above it
