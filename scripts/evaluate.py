@@ -100,7 +100,11 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
                 row.update(seen_share=float(seen.mean()), surface_seen_pct=where_seen["surface_pct"],
                            correspondence_seen_pct=where_seen["correspondence_pct"])
                 row["landmarks_pct"] = landmark_errors(fk, r["fitted"], scan["truth"], scan["eye"])
-                row["doubtful"] = bool(r["report"]["reliability"]["doubtful"])
+                rel = r["report"]["reliability"]
+                row["doubtful"] = bool(rel["doubtful"])
+                # What the report's check saw (docs/reliability.md quotes their ranges).
+                row["reliability"] = {k: rel[k] for k in ("score", "nose_tip_offset_pct", "lip_line_offset_pct")
+                                      if rel.get(k) is not None}
                 row["landmark_shifts_pct"] = landmark_shifts(fk, r["fitted"], scan["truth"], scan["eye"],
                                                              scan["head_frame"])
                 runs[m].append(row)
