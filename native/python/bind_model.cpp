@@ -31,6 +31,8 @@ void bind_model(py::module_& m) {
       .def_readonly("template_vertex_ids", &Model::template_vertex_ids)
       .def_readonly("landmark_vertices", &Model::landmark_vertices)
       .def_readonly("landmark_params", &Model::landmark_params)
+      .def_readonly("interior_vertices", &Model::interior_vertices,
+                    "template vertices inside the nose (the nasal passage no scan sees), ascending")
       .def_readonly("metadata_json", &Model::metadata_json)
       .def_readonly("head", &Model::head, "HeadParts of the whole head, or None")
       .def_property_readonly(

@@ -260,6 +260,17 @@ TEST(ModelFile, IndicesThatWouldBeUsedOutOfRangeAreRefused) {
   expect_refused(serialise_model(m), "inconsistent: non-finite values");
 }
 
+TEST(ModelFile, InteriorVerticesRoundTripAndAreOptional) {
+  Model m = tiny_model();
+  m.interior_vertices = Eigen::VectorXi::LinSpaced(2, 1, 2);
+  const Model back = parse_model(serialise_model(m));
+  EXPECT_EQ(back.interior_vertices, m.interior_vertices);
+  // A file without the array (written before it existed) loads with none.
+  EXPECT_EQ(parse_model(serialise_model(tiny_model())).interior_vertices.size(), 0);
+  m.interior_vertices[1] = 3;  // there are 3 template vertices
+  expect_refused(serialise_model(m), "inconsistent: interior vertices");
+}
+
 TEST(ModelFile, DeeplyNestedHeadersAreRefused) {
   Parts p = split(serialise_model(tiny_model()));
   nlohmann::json nested = 0;

@@ -1,15 +1,26 @@
 #include "tsplinemm/fit/round_targets.h"
 
+#include <cmath>
 #include <vector>
 
 #include "tsplinemm/core/median.h"
 #include "tsplinemm/core/timing.h"
+#include "tsplinemm/geometry/normals.h"
 
 namespace tsplinemm::fit {
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+}  // namespace
 
 TargetFinder::TargetFinder(const FitProblem& problem, const PreparedScan& prepared,
                            const ScanAlignment& alignment, const TargetOptions& options)
     : problem_(problem), prepared_(prepared), alignment_(alignment), options_(options) {
+  const Eigen::VectorXi& interior = problem.model->interior_vertices;
+  if (options.interior_in_details_only && interior.size() > 0) {
+    before_details_ = Eigen::VectorXd::Ones(problem.basis.rows());
+    for (const int v : interior)
+      if (v < before_details_.size()) before_details_(v) = 0;
+  }
   if (options.project_to_scan_surface && prepared.faces.rows() > 0)
     surface_ = std::make_unique<geometry::MeshDistance>(prepared.points, prepared.faces);
 }
@@ -29,12 +40,23 @@ RoundTargets TargetFinder::find(const Eigen::MatrixX3d& surface,
   registration::CorrespondReport cr;
   RoundTargets out;
   registration::Correspondences& c = out.pairs;
-  c = registration::find_correspondences(pose.apply(surface), problem_.sample_faces,
-                                         *prepared_.index, prepared_.points, prepared_.normals,
-                                         prepared_.boundary, alignment_.landmark_samples,
-                                         alignment_.landmark_targets, Eigen::VectorXd(), co, &cr);
+  c = registration::find_correspondences(
+      pose.apply(surface), problem_.sample_faces, *prepared_.index, prepared_.points,
+      prepared_.normals, prepared_.boundary, alignment_.landmark_samples,
+      alignment_.landmark_targets, round == Round::detail ? Eigen::VectorXd() : before_details_, co,
+      &cr);
   out.weights = c.weights;
   Eigen::VectorXd& weights = out.weights;
+  if (round == Round::detail && before_details_.size() && prepared_.normals.rows()) {
+    // The nose interior's pairs: only where the scan faces as the wall does (a bridge over the
+    // nostrils faces out, the passage's walls sideways).
+    const Eigen::MatrixX3d normals = geometry::vertex_normals(c.deformed, problem_.sample_faces);
+    const double min_cos = std::cos(options_.interior_normal_angle_degrees * kPi / 180);
+    for (int j = 0; j < weights.size(); ++j)
+      if (before_details_(j) == 0 && weights(j) > 0 &&
+          std::abs(normals.row(j).dot(prepared_.normals.row(c.target_indices(j)))) < min_cos)
+        weights(j) = 0;
+  }
   nicp_graph_ = cr.nicp.graph;
   if (cr.laplacian_used) times_.laplacian_edit_ms += cr.laplacian.elapsed_ms;
   times_.nicp_ms += cr.nicp.total_ms;

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <nlohmann/json.hpp>
 
 #include "tsplinemm/core/error.h"
@@ -99,6 +100,28 @@ const char* landmark_group(int landmark) {
   return "mouth";
 }
 
+// The nose interior (Model::interior_vertices): template vertices outside the FaceKit's fitting
+// set (the surfaces it does not fit to scans) nearer to a nostril landmark (iBUG 31-35) than to
+// any eye or mouth landmark (36-67). None without a fitting set.
+Eigen::VectorXi nose_interior(const FaceKit& facekit, int region_vertices) {
+  const auto set = facekit.vertex_sets.find("idx_to_fitting_verts");
+  if (set == facekit.vertex_sets.end()) return {};
+  std::vector<bool> fitted(region_vertices, false);
+  for (int v : set->second)
+    if (v >= 0 && v < region_vertices) fitted[v] = true;
+  const Eigen::MatrixX3d& x = facekit.neutral;
+  const auto nearest = [&](int v, int first, int last) {
+    double best = std::numeric_limits<double>::infinity();
+    for (int k = first; k <= last; ++k)
+      best = std::min(best, (x.row(v) - x.row(facekit.landmarks68(k))).norm());
+    return best;
+  };
+  std::vector<int> inside;
+  for (int v = 0; v < region_vertices; ++v)
+    if (!fitted[v] && nearest(v, 31, 35) < nearest(v, 36, 67)) inside.push_back(v);
+  return Eigen::Map<const Eigen::VectorXi>(inside.data(), static_cast<Eigen::Index>(inside.size()));
+}
+
 }  // namespace
 
 // Paper Sec. 3.2 "Building model": parameterise, build the T-mesh, then reversely compute the
@@ -142,6 +165,7 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   if (uv(facekit.landmarks68(ibug::kNoseTip), 1) > 0) uv.col(1) *= -1.0;
   model.template_params = uv;
   model.landmark_vertices = facekit.landmarks68;
+  model.interior_vertices = nose_interior(facekit, region_vertices);
   model.landmark_params.resize(68, 2);
   for (int k = 0; k < 68; ++k) {
     const int v = facekit.landmarks68(k);

@@ -96,6 +96,8 @@ constexpr ArraySpec kArrays[] = {
     {"identity_basis", "f8", 0},    {"expression_basis", "f8", 0}, {"shape_unit", "i4", 1},
     {"template_faces", "i4", 4},    {"template_params", "f8", 2},  {"template_vertex_ids", "i4", 1},
     {"landmark_vertices", "i4", 1}, {"landmark_params", "f8", 2}};
+// Optional arrays of the model itself, read when the table has them (older files do not).
+constexpr ArraySpec kOptionalArrays[] = {{"interior_vertices", "i4", 1}};
 // The optional "head" block (head_parts.h), read when the header has "head": float32 positions
 // and modes keep it to a few MB.
 constexpr ArraySpec kHeadArrays[] = {{"head_vertex_begin", "i4", 1},
@@ -194,6 +196,8 @@ std::map<std::string, ArrayEntry> check_table(const nlohmann::json& header, uint
     checked[spec.name] = check_entry(*it->second, spec, span, what);
   };
   for (const ArraySpec& spec : kArrays) check(spec);
+  for (const ArraySpec& spec : kOptionalArrays)
+    if (by_name.count(spec.name)) check(spec);
   if (with_head)
     for (const ArraySpec& spec : kHeadArrays) check(spec);
   return checked;
@@ -315,6 +319,7 @@ std::string serialise_model(const Model& m) {
   w.add("template_vertex_ids", m.template_vertex_ids);
   w.add("landmark_vertices", m.landmark_vertices);
   w.add("landmark_params", m.landmark_params);
+  if (m.interior_vertices.size()) w.add("interior_vertices", m.interior_vertices);
   if (m.head) add_head(w, *m.head);
   if (m.operators) {
     for (const auto& [name, array] : m.operators->arrays) w.add(kOperatorPrefix + name, array);
@@ -411,6 +416,8 @@ Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::
   m.template_vertex_ids = r.get_array<int>("template_vertex_ids");
   m.landmark_vertices = r.get_array<int>("landmark_vertices");
   m.landmark_params = r.get_array<double>("landmark_params");
+  if (r.entries.count("interior_vertices"))
+    m.interior_vertices = r.get_array<int>("interior_vertices");
   m.identity_names = header_names(header, "identity_names", what);
   m.expression_names = header_names(header, "expression_names", what);
   const auto metadata = header.find("metadata");
@@ -448,6 +455,9 @@ Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::
           "boundary copies");
   require((m.landmark_vertices.array() >= -1).all() && (m.landmark_vertices.array() < v).all(),
           "landmark vertices");
+  require(m.interior_vertices.size() == 0 ||
+              ((m.interior_vertices.array() >= 0).all() && (m.interior_vertices.array() < v).all()),
+          "interior vertices");
   const auto finite_cells = [&] {
     for (const auto& c : t.cells)
       if (!std::isfinite(c.s0) || !std::isfinite(c.t0) || !std::isfinite(c.s1) ||

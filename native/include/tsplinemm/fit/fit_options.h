@@ -92,6 +92,15 @@ struct TargetOptions {
   /// On a mesh, targets on its triangles (exact closest points) rather than on tangent planes
   /// at its vertices.
   bool project_to_scan_surface = true;
+  /// The model's nose-interior samples (Model::interior_vertices: the nasal passage, which no
+  /// scan sees) take no part in the first round and Algorithm 1, only in Algorithm 2's rounds,
+  /// where the surface is close and the trimming drops what they meet on a scan that bridges the
+  /// nostrils. Matched from the start, they pull the nostril walls onto that bridge, and the
+  /// nose unit's coefficients with them (folded nostril wings, the face sliding along the scan).
+  bool interior_in_details_only = true;
+  /// There, a nose-interior sample keeps its pair only where the scan's normal lies within this
+  /// of its own: the passage's walls face sideways, a bridge over the nostrils faces out.
+  double interior_normal_angle_degrees = 20;
 };
 
 struct FitOptions {
@@ -349,6 +358,10 @@ void describe_options(V& v, Of<TargetOptions>) {
           "weight of mirrored targets where the scan misses one side (0: off)");
   v.field("project_to_scan_surface", &T::project_to_scan_surface, kAny,
           "targets on a mesh scan's triangles rather than tangent planes");
+  v.field("interior_in_details_only", &T::interior_in_details_only, kAny,
+          "the model's nose-interior samples matched only in Algorithm 2's rounds");
+  v.field("interior_normal_angle_degrees", &T::interior_normal_angle_degrees, Range{0, 90},
+          "there, the largest angle between such a sample's normal and the scan's");
 }
 
 template <class V>

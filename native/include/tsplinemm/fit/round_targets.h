@@ -58,6 +58,9 @@ class TargetFinder {
   const ScanAlignment& alignment_;
   const TargetOptions& options_;
   std::unique_ptr<geometry::MeshDistance> surface_;
+  // Prior weights of the first round and Algorithm 1 (0 at the model's interior samples; empty:
+  // none held back).
+  Eigen::VectorXd before_details_;
   std::shared_ptr<const registration::NicpGraph> nicp_graph_;  // the first round's
   TargetTimes times_;
 };

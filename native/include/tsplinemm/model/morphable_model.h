@@ -63,6 +63,10 @@ struct Model {
   /// iBUG-68 landmarks: template vertex index (-1 if outside the region) and parameter point.
   Eigen::VectorXi landmark_vertices;
   Eigen::MatrixX2d landmark_params;
+  /// Template vertices inside the nose (the nasal passage: outside the FaceKit's fitting set,
+  /// nearer to a nostril landmark, iBUG 31-35, than to any eye or mouth landmark): surfaces no
+  /// scan sees, ascending. Empty in models built without a fitting set and in older files.
+  Eigen::VectorXi interior_vertices;
   /// Free-form metadata: source attribution and licence, build options, build statistics.
   std::string metadata_json;
   /// The other ICT-FaceKit parts of the whole head (none in models built without them, e.g.
