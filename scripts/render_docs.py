@@ -1,6 +1,6 @@
 """Renders the README's pictures with the Blender add-on: the MeshMonk demo scan, the T-spline face
 fitted to it (with its control cage) and its error heat map from the front and the side, grey
-where the face goes on past the scan's edge (docs/images/fit.png), a few of the
+where the face goes on past the scan's edge or into the nose (docs/images/fit.png), a few of the
 fitted face's shape keys (docs/images/shape_keys.png), and the whole head around it with its
 default materials: neutral, jawOpen with a smile, a half blink looking left, and a frame of a
 played-back ARKit capture (docs/images/whole_head.png), and the eyes close up looking left, right,

@@ -252,7 +252,7 @@ def show_cage_unit(face, entry, unit="ALL"):
     return int(shown.sum())
 
 
-NO_DATA_GREY = (0.2, 0.2, 0.2, 1.0)  # linear RGBA of the vertices past the scan's own edge
+NO_DATA_GREY = (0.2, 0.2, 0.2, 1.0)  # linear RGBA of the vertices no scan data reaches
 
 
 def heat_colors(distance, maximum, no_data=None):
@@ -273,7 +273,8 @@ def apply_fit(face, entry, cage, result, heat_map=False, heat_max=0.0):
     """Puts a Fitter result on the face: coefficients, cage = fitted control points (model frame),
     expression detail, surface, and object matrix = model_to_scan (the scan's world frame); with
     heat_map the distance to the scan as colours (red at heat_max, 0: the 95th percentile of the
-    vertices the scan reaches), the vertices past the scan's own edge grey."""
+    vertices the scan reaches), the vertices past the scan's own edge and the model's nose
+    interior (the nasal passage's walls, which lie inside the nose behind any scan) grey."""
     control_points = np.asarray(result["control_points"], np.float64)
     with face_data.suspended():
         set_coefficients(face, result["identity"], result["expression"], sync_now=False, cage_follows=False)
@@ -284,6 +285,8 @@ def apply_fit(face, entry, cage, result, heat_map=False, heat_max=0.0):
         past = np.asarray(result.get("vertex_past_scan_edge", ()), bool)
         if len(past) != len(distance):
             past = np.zeros(len(distance), bool)
+        interior = np.asarray(entry.model.interior_vertices, np.int64)
+        past[interior[interior < len(past)]] = True
         if heat_map and len(distance) == entry.vertex_count:
             finite = distance[np.isfinite(distance) & ~past]
             top = heat_max if heat_max > 0 else (np.percentile(finite, 95) if len(finite) else 1.0)

@@ -255,12 +255,16 @@ def test_fit_scan_matches_the_fitter_then_exports_and_undoes(tsm, model, facekit
     np.testing.assert_allclose(world(face.tsplinemm.cage), syn.apply(np.asarray(direct["model_to_scan"]), direct["control_points"]),
                                atol=0.01 * scan_data["eye"])
     assert "tsm_fit_error" in face.data.color_attributes and "tsm_fit_distance" in face.data.attributes
-    # The heat map greys the vertices past the scan's own edge (no data there; the colour map
-    # never has all three channels below 1 otherwise).
+    # The heat map greys the vertices past the scan's own edge and the model's nose interior (no
+    # data there; the colour map never has all three channels below 1 otherwise).
     colors = np.empty(len(face.data.vertices) * 4, np.float32)
     face.data.color_attributes["tsm_fit_error"].data.foreach_get("color", colors)
     grey = np.all(np.abs(colors.reshape(-1, 4) - sub("face_actions").NO_DATA_GREY) < 1e-6, axis=1)
-    assert 50 < grey.sum() and (grey == direct["vertex_past_scan_edge"]).mean() > 0.99, grey.sum()
+    interior = np.asarray(model.interior_vertices)
+    no_data = np.asarray(direct["vertex_past_scan_edge"], bool).copy()
+    no_data[interior] = True
+    assert len(interior) > 100 and grey[interior].all()
+    assert 50 < grey.sum() and (grey == no_data).mean() > 0.99, grey.sum()
     assert face.tsplinemm.fit_summary.startswith("tsmm-ref")
     assert fingerprint(scan) == scan_before  # the scan is never modified
     entry = sub("model_cache").get_model(sub("model_cache").model_path_of(face))
