@@ -62,6 +62,23 @@ def test_boundary_and_edges_of_a_square(tsm):
     assert tsm.boundary_vertex_mask(faces, 5).tolist() == [True] * 4 + [False]
 
 
+def test_edges_and_boundary_of_a_scrambled_mesh_match_a_sort(tsm, ict_face):
+    """On ICT's face with its vertices renumbered at random, degenerate and repeated faces added:
+    the unique sorted edges and the boundary (edges of one face) that numpy's sort gives."""
+    _vertices, faces = ict_face
+    rng = np.random.default_rng(3)
+    n = faces.max() + 1
+    faces = rng.permutation(n)[faces]
+    faces = np.vstack([faces, faces[:5], [[7, 7, 9]], [[n - 1, 2, n - 1]]])
+    sides = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    sides = sides[sides[:, 0] != sides[:, 1]]
+    unique, count = np.unique(sides, axis=0, return_counts=True)
+    np.testing.assert_array_equal(tsm.mesh_edges(faces, n), unique)
+    once = np.zeros(n, bool)
+    once[unique[count == 1].ravel()] = True
+    np.testing.assert_array_equal(tsm.boundary_vertex_mask(faces, n), once)
+
+
 def test_normals(tsm, ict_face):
     vertices, faces = ict_face
     normals = tsm.vertex_normals(vertices, faces)

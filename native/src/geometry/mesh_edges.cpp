@@ -12,19 +12,29 @@ namespace tsplinemm::geometry {
 namespace {
 
 // Directed-edge keys (min << 32 | max), one per face side, sorted: equal keys are one edge.
+// Counted out by the smaller vertex, then each (short) run sorted by the larger: std::sort's
+// order in linear time (the faces are checked, so every index lies in 0..max).
 std::vector<uint64_t> sorted_edge_keys(const Eigen::MatrixXi& faces) {
-  std::vector<uint64_t> keys;
-  keys.reserve(static_cast<size_t>(faces.rows()) * 3);
-  for (Eigen::Index f = 0; f < faces.rows(); ++f) {
-    for (int c = 0; c < 3; ++c) {
-      const int a = faces(f, c), b = faces(f, (c + 1) % 3);
-      if (a == b) continue;
-      const uint64_t lo = static_cast<uint32_t>(std::min(a, b));
-      const uint64_t hi = static_cast<uint32_t>(std::max(a, b));
-      keys.push_back(lo << 32 | hi);
-    }
+  const Eigen::Index vertices = faces.size() ? faces.maxCoeff() + 1 : 0;
+  std::vector<int> begin(static_cast<size_t>(vertices) + 1, 0);
+  const auto for_each_side = [&](auto&& visit) {
+    for (Eigen::Index f = 0; f < faces.rows(); ++f)
+      for (int c = 0; c < 3; ++c) {
+        const int a = faces(f, c), b = faces(f, (c + 1) % 3);
+        if (a != b) visit(std::min(a, b), std::max(a, b));
+      }
+  };
+  for_each_side([&](int lo, int) { ++begin[lo + 1]; });
+  for (Eigen::Index v = 0; v < vertices; ++v) begin[v + 1] += begin[v];
+  std::vector<uint32_t> larger(begin.back());
+  std::vector<int> at(begin.begin(), begin.end() - 1);
+  for_each_side([&](int lo, int hi) { larger[at[lo]++] = static_cast<uint32_t>(hi); });
+  std::vector<uint64_t> keys(larger.size());
+  for (Eigen::Index v = 0; v < vertices; ++v) {
+    std::sort(larger.begin() + begin[v], larger.begin() + begin[v + 1]);
+    for (int k = begin[v]; k < begin[v + 1]; ++k)
+      keys[k] = static_cast<uint64_t>(static_cast<uint32_t>(v)) << 32 | larger[k];
   }
-  std::sort(keys.begin(), keys.end());
   return keys;
 }
 
@@ -81,7 +91,8 @@ Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary_vertex_mask(const Eigen::MatrixX
   const Eigen::MatrixX2i edges = boundary_edges(faces, vertex_count);
   Eigen::Matrix<bool, Eigen::Dynamic, 1> boundary =
       Eigen::Matrix<bool, Eigen::Dynamic, 1>::Constant(vertex_count, false);
-  for (Eigen::Index e = 0; e < edges.rows(); ++e) boundary[edges(e, 0)] = boundary[edges(e, 1)] = true;
+  for (Eigen::Index e = 0; e < edges.rows(); ++e)
+    boundary[edges(e, 0)] = boundary[edges(e, 1)] = true;
   return boundary;
 }
 
@@ -113,7 +124,8 @@ Eigen::VectorXi outer_boundary_rings(const Eigen::MatrixXi& faces, Eigen::Index 
   }
   const Eigen::MatrixX2i edges = mesh_edges(faces, vertex_count);
   std::vector<int> offset(static_cast<size_t>(vertex_count) + 1, 0), neighbor(2 * edges.rows());
-  for (Eigen::Index e = 0; e < edges.rows(); ++e) ++offset[edges(e, 0) + 1], ++offset[edges(e, 1) + 1];
+  for (Eigen::Index e = 0; e < edges.rows(); ++e)
+    ++offset[edges(e, 0) + 1], ++offset[edges(e, 1) + 1];
   for (Eigen::Index v = 0; v < vertex_count; ++v) offset[v + 1] += offset[v];
   std::vector<int> fill(offset.begin(), offset.end() - 1);
   for (Eigen::Index e = 0; e < edges.rows(); ++e) {
