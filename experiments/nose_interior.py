@@ -48,15 +48,11 @@ def main():
     rng = np.random.default_rng(a.seed)
     scores = {"held back": [], "matched from the start": []}
     for _ in range(a.samples):
-        posed, _neutral = syn.draw_face(fk, rng)
-        verts, faces = syn.subdivide(posed, tris, rng)
-        pose = syn.random_pose(rng, units=float(rng.choice([10.0, 1.0, 0.01])))
-        truth = syn.apply(pose, posed)
-        eye = np.linalg.norm(truth[syn.EYE_CORNERS[0]] - truth[syn.EYE_CORNERS[1]])
-        idx, lm = syn.landmark_clicks(fk, truth, rng)
+        scan = syn.neutral_scan(fk, tris, rng)
+        truth, eye = scan["truth"], scan["eye"]
         for name, held_back in (("held back", True), ("matched from the start", False)):
-            fit = fitter.fit(syn.apply(pose, verts), faces, idx, lm, method="tsmm-ref", identity_only=True,
-                             options={"targets": {"interior_in_details_only": held_back}})
+            fit = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"], method="tsmm-ref",
+                             identity_only=True, options={"targets": {"interior_in_details_only": held_back}})
             every = syn.scores(tsm, fit["fitted"], truth, tris, tris, eye)
             rest = syn.scores(tsm, fit["fitted"], truth, tris, tris, eye, mask=outside)
             scores[name].append([every["surface_pct"], rest["surface_pct"], every["correspondence_pct"],

@@ -265,15 +265,12 @@ def main():
     held_out_floor = []
     for sample in range(a.samples):
         # Table 2: neutral.
-        posed, neutral = syn.draw_face(fk, rng)
-        verts, faces = syn.subdivide(posed, tris, rng)
-        pose = syn.random_pose(rng, units=float(rng.choice([10.0, 1.0, 0.01])))
-        truth = syn.apply(pose, posed)
-        eye = np.linalg.norm(truth[syn.EYE_CORNERS[0]] - truth[syn.EYE_CORNERS[1]])
-        idx, lm = syn.landmark_clicks(fk, truth, rng)
+        scan = syn.neutral_scan(fk, tris, rng)
+        truth, eye = scan["truth"], scan["eye"]
         for m in METHODS:
             t0 = time.time()
-            r = fitter.fit(syn.apply(pose, verts), faces, idx, lm, method=m, identity_only=True)
+            r = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"], method=m,
+                           identity_only=True)
             results["seconds"][m].append(time.time() - t0)
             s = syn.scores(tsm, r["fitted"], truth, tris, tris, eye)
             results["table2"][m].append(s)

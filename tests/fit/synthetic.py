@@ -81,6 +81,20 @@ def landmark_clicks(facekit, posed_vertices, rng, noise_fraction=0.01, indices=N
     return indices, pos + rng.normal(scale=noise_fraction * eye / np.sqrt(3), size=pos.shape)
 
 
+def neutral_scan(facekit, triangles, rng):
+    """The scan of the paper's Table 2: a random neutral face re-triangulated, in a random pose and
+    in mm, cm or m, with its iBUG-68 landmarks clicked. Returns a dict: vertices, faces (the
+    scan), truth (the posed template vertices), eye (eye-corner distance), indices, landmarks."""
+    posed, _neutral = draw_face(facekit, rng)
+    verts, faces = subdivide(posed, triangles, rng)
+    pose = random_pose(rng, units=float(rng.choice([10.0, 1.0, 0.01])))
+    truth = apply(pose, posed)
+    eye = np.linalg.norm(truth[EYE_CORNERS[0]] - truth[EYE_CORNERS[1]])
+    indices, landmarks = landmark_clicks(facekit, truth, rng)
+    return dict(vertices=apply(pose, verts), faces=faces, truth=truth, eye=eye, indices=indices,
+                landmarks=landmarks)
+
+
 def depth_camera(vertices, triangles, rng, view=(0.0, 0.0, 1.0), noise_fraction=0.003, holes=4):
     """Front-view depth-camera-like point cloud: visible side only (normal toward the camera and
     first hit along the view ray on a 2D grid), Gaussian noise, a few holes."""
