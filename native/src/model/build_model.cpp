@@ -102,10 +102,11 @@ const char* landmark_group(int landmark) {
 
 // The nose interior (Model::interior_vertices): template vertices outside the FaceKit's fitting
 // set (the surfaces it does not fit to scans) nearer to a nostril landmark (iBUG 31-35) than to
-// any eye or mouth landmark (36-67). None without a fitting set.
+// any eye or mouth landmark (36-67). None without a fitting set (or with an empty one, which
+// would make the nose's skin interior too).
 Eigen::VectorXi nose_interior(const FaceKit& facekit, int region_vertices) {
   const auto set = facekit.vertex_sets.find("idx_to_fitting_verts");
-  if (set == facekit.vertex_sets.end()) return {};
+  if (set == facekit.vertex_sets.end() || set->second.size() == 0) return {};
   std::vector<bool> fitted(region_vertices, false);
   for (int v : set->second)
     if (v >= 0 && v < region_vertices) fitted[v] = true;
