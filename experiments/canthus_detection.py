@@ -20,7 +20,6 @@ distance): held-out (39, 42, 51, 57), surface and per-vertex errors.
 """
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from scipy.spatial import cKDTree
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 import scanner  # noqa: E402
 import synthetic as syn  # noqa: E402
 
@@ -110,9 +110,7 @@ def main():
     ap.add_argument("--seed", type=int, default=2017 + 3000, help="scripts/evaluate.py's scanner-like stream")
     ap.add_argument("--radius", type=float, default=0.05)
     ap.add_argument("--noise", type=float, nargs="+", default=[0.5, 2.0, 4.0])
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--model", default=str(REPO / "out" / "evaluation" / "model_id10.tsmm"),
                     help="scripts/evaluate.py builds it")
     a = ap.parse_args()

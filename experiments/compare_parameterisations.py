@@ -5,18 +5,17 @@ control-point budgets (README table). Errors: % of the eye-corner distance over 
     /usr/bin/python3 experiments/compare_parameterisations.py [--budgets 1000 2000 3000]
 """
 import argparse
-import os
 import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--budgets", type=int, nargs="+", default=[1000, 2000, 3000])
     a = ap.parse_args()
     sys.path.insert(0, a.build)

@@ -26,7 +26,6 @@ Prints JSON.
 """
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -36,6 +35,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 NARROW_VERTICES = 6706
 
 
@@ -83,11 +84,7 @@ def regions(fk, faces, n):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
-    ap.add_argument("--scans", default=os.environ.get("TSPLINEMM_SCAN_DIR",
-                                                      str(REPO.parent / "shared" / "scans" / "meshmonk")))
+    data_paths.add_arguments(ap, scans=True)
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
     ap.add_argument("--fit", help="a fitted face (template vertex order) to score instead of fitting")
     ap.add_argument("--options", help="fit options JSON for the fit")

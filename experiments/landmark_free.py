@@ -17,7 +17,6 @@ about one face wide: how many started more than 10 mm (median over the face) off
 """
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -25,14 +24,13 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 import synthetic as syn  # noqa: E402
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
     ap.add_argument("--samples", type=int, default=8)
     ap.add_argument("--lip-holes", type=int, default=0)

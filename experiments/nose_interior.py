@@ -12,27 +12,25 @@ Prints JSON.
 """
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--model", default=str(REPO / "out" / "evaluation" / "model_id10.tsmm"),
                     help="a model with the interior marked (build-model writes it)")
     ap.add_argument("--samples", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args()
     sys.path.insert(0, a.build)
-    sys.path.insert(0, str(REPO / "tests" / "fit"))
     import _tsplinemm as tsm
     import synthetic as syn
 

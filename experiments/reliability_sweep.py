@@ -13,7 +13,6 @@ tests' small model; built into --out if missing).
 """
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 sys.path.insert(0, str(REPO / "scripts"))
 import scanner  # noqa: E402
 import synthetic as syn  # noqa: E402
@@ -30,9 +30,7 @@ from evaluate import build  # noqa: E402
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--faces", type=int, default=4)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--out", default=str(REPO / "out" / "reliability_sweep"))
     a = ap.parse_args()
     sys.path.insert(0, a.build)

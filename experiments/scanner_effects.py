@@ -7,13 +7,14 @@ eye distance), and the inner eye corners' mean offset in the head's frame.
     /usr/bin/python3 experiments/scanner_effects.py [--samples 4] [--model out/evaluation/model_id10.tsmm]
 """
 import argparse
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 sys.path.insert(0, str(REPO / "scripts"))
 import evaluate as ev  # noqa: E402
 
@@ -34,9 +35,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--seed", type=int, default=29)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--model", default=str(REPO / "out" / "evaluation" / "model_id10.tsmm"),
                     help="the evaluation's model (scripts/evaluate.py builds it)")
     a = ap.parse_args()

@@ -19,6 +19,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 sys.path.insert(0, str(REPO / "python"))
 import synthetic as syn  # noqa: E402
 from tsplinemm_dask.local import LocalCluster  # noqa: E402
@@ -50,9 +51,7 @@ def rate(count, seconds, cores):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
     ap.add_argument("--scans", type=int, default=12)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])

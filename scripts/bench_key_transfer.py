@@ -19,7 +19,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "fit"))
-BUILD = Path(os.environ.get("TSPLINEMM_BUILD_DIR", REPO / "build"))
+import data_paths  # noqa: E402
+BUILD = data_paths.BUILD_DIR
 sys.path.insert(0, str(BUILD))
 
 import _tsplinemm as tsm  # noqa: E402

@@ -18,8 +18,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 sys.path.insert(0, str(REPO / "tests"))  # gltf_check.py, which test_texture imports
-BUILD = Path(os.environ.get("TSPLINEMM_BUILD_DIR", REPO / "build"))
+BUILD = data_paths.BUILD_DIR
 sys.path.insert(0, str(BUILD))
 
 import _tsplinemm as tsm  # noqa: E402
@@ -54,7 +55,7 @@ def write_generated_scan(folder, ict, texels=2048):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR", str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap, build=False)
     ap.add_argument("--size", type=int, default=2048)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
@@ -66,9 +67,9 @@ def main():
         _, fit_mb = peak_mb([str(BUILD / "tsplinemm"), "fit", *common, "--out", str(tmp / "fit.obj")])
         runs = []
         for _ in range(args.repeats):
-            run = subprocess.run([str(BUILD / "tsplinemm"), "bake-texture", *common, "--size", str(args.size),
-                                  "--out", str(tmp / "face.png"), "--report", str(tmp / "r.json")],
-                                 capture_output=True, text=True, check=True)
+            subprocess.run([str(BUILD / "tsplinemm"), "bake-texture", *common, "--size", str(args.size),
+                            "--out", str(tmp / "face.png"), "--report", str(tmp / "r.json")],
+                           capture_output=True, text=True, check=True)
             runs.append(json.loads((tmp / "r.json").read_text())["texture"])
         bake_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     best = min(runs, key=lambda r: r["bake_ms"])

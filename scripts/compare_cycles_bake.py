@@ -25,8 +25,11 @@ import bpy
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-BUILD = Path(os.environ.get("TSPLINEMM_BUILD_DIR", REPO / "build"))
-sys.path[:0] = [str(BUILD), str(REPO / "tests" / "fit"), str(REPO / "tests"), str(REPO / "scripts")]
+sys.path[:0] = [str(REPO / "tests" / "fit"), str(REPO / "tests"), str(REPO / "scripts")]
+import data_paths  # noqa: E402
+
+BUILD = data_paths.BUILD_DIR
+sys.path.insert(0, str(BUILD))
 
 import _tsplinemm as tsm  # noqa: E402
 from bench_texture import write_generated_scan  # noqa: E402
@@ -191,7 +194,7 @@ def main():
     argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR", str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap, build=False)
     ap.add_argument("--sizes", type=int, nargs="+", default=[512, 2048])
     ap.add_argument("--samples", type=int, default=1, help="Cycles samples per texel")
     ap.add_argument("--repeats", type=int, default=2, help="native bakes per size (the best is kept)")

@@ -8,7 +8,6 @@ summary with the accuracy against the generated scan's ground truth.
 """
 import argparse
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +16,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 import synthetic as syn  # noqa: E402
 
 
@@ -32,10 +32,7 @@ def fit(cli, model, scan, landmarks, out, extra=()):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
-    ap.add_argument("--scans", default=os.environ.get("TSPLINEMM_SCAN_DIR", str(REPO.parent / "shared" / "scans" / "meshmonk")))
+    data_paths.add_arguments(ap, scans=True)
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
     ap.add_argument("--out", default=str(REPO / "out"))
     a = ap.parse_args()

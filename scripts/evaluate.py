@@ -18,7 +18,6 @@ Errors are % of the outer-eye-corner distance over the narrow face area (vertice
 """
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -28,6 +27,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 import scanner  # noqa: E402
 import synthetic as syn  # noqa: E402
 
@@ -221,9 +221,7 @@ def scanner_scans(tsm, fitter, fk, tris, samples, seed):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=5)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--out", default=str(REPO / "out" / "evaluation"))
     ap.add_argument("--seed", type=int, default=2017)
     ap.add_argument("--options", default="{}",

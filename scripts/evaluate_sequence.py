@@ -12,7 +12,6 @@ per frame against a single-scan fit.
 """
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 sys.path.insert(0, str(REPO / "scripts"))
 import synthetic as syn  # noqa: E402
 from evaluate import build  # noqa: E402
@@ -34,9 +34,7 @@ def main():
     ap.add_argument("--sequences", type=int, default=2)
     ap.add_argument("--seed", type=int, default=31)
     ap.add_argument("--smooth", type=float, default=None, help="the temporal weight (default: the binding's)")
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap)
     ap.add_argument("--out", default=str(REPO / "out" / "evaluation"))
     a = ap.parse_args()
     sys.path.insert(0, a.build)

@@ -9,23 +9,21 @@ of the five-landmark fit's outer-eye-corner distance (the benchmark has no outer
 """
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 FIVE = (39, 42, 30, 48, 54)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
-    ap.add_argument("--scans", default=os.environ.get("TSPLINEMM_SCAN_DIR", str(REPO.parent / "shared" / "scans" / "meshmonk")))
-    ap.add_argument("--ict", default=os.environ.get("TSPLINEMM_ICT_DIR",
-                                                    str(REPO.parent / "shared" / "ict-facekit" / "FaceXModel")))
+    data_paths.add_arguments(ap, scans=True)
     ap.add_argument("--midline", default=str(REPO / "tests" / "data" / "meshmonk_midline_landmarks.txt"))
     ap.add_argument("--options", default="{}", help="JSON fit options for both fits, by name (FitOptions)")
     ap.add_argument("--json", help="also write the figures here")

@@ -20,13 +20,14 @@ plane (the scan within 60 mm of the nose tip matched with its mirror image, from
         --out tests/data/meshmonk_profile_landmarks.txt
 """
 import argparse
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests" / "fit"))
+import data_paths  # noqa: E402
 FIVE = (39, 42, 30, 48, 54)  # the MeshMonk landmark file's rows, in iBUG numbering
 
 
@@ -113,7 +114,7 @@ def main():
     ap.add_argument("--scan", required=True)
     ap.add_argument("--landmarks", required=True, help="the scan's five (rows 39, 42, 30, 48, 54), CSV")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--build", default=os.environ.get("TSPLINEMM_BUILD_DIR", str(REPO / "build")))
+    data_paths.add_arguments(ap, ict=False)
     a = ap.parse_args()
     sys.path.insert(0, a.build)
     import _tsplinemm

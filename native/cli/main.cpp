@@ -14,26 +14,27 @@
 namespace {
 
 // A fit's per-model set-up fills ~100 MB of fresh matrices once, and on a VM whose page faults
-// are slow (~12 µs per 4 KB page on the machine this was measured on) first touches cost ~0.3 s
-// of a one-shot call. glibc backs its heap with transparent huge pages (the kernel's "madvise"
-// mode, Debian's default) when GLIBC_TUNABLES asks at start-up, so the command restarts itself
-// once with that tunable; TSPLINEMM_HUGEPAGES=0 (or a hugetlb tunable of the caller's own)
-// leaves the process as it is. Results are the same either way; only page sizes differ.
+// are slow first touches cost a good part of a one-shot call. glibc backs its heap with
+// transparent huge pages (the kernel's "madvise" mode, Debian's default) when GLIBC_TUNABLES asks
+// at start-up, so the command restarts itself once with that tunable; TSPLINEMM_HUGEPAGES=0 (or a
+// hugetlb tunable of the caller's own) keeps the tunables as they are. Results are the same
+// either way; only page sizes differ (docs/benchmarks.md: which is faster depends on the machine).
 // Only the main arena's heap is advised: the threads' own arenas (the scan reader, the identity
-// separation, OpenMP workers) would fault in ~70 MB of 4 KB pages (~17,000 faults, ~0.15-0.4 s),
-// so the restart also keeps every thread on the main arena (glibc.malloc.arena_max=1).
+// separation, OpenMP workers) would fault in ~70 MB of 4 KB pages, so the restart also keeps
+// every thread on the main arena (glibc.malloc.arena_max=1).
 // It also sets OMP_WAIT_POLICY=PASSIVE unless the caller set a policy: OpenMP's threads then
 // sleep between parallel regions instead of spinning, which on a machine busy with other work
 // (a batch, Blender, another fit) took the MeshMonk one-shot fit from 2.2-2.9 s to 0.8-1.1 s of
-// wall time; libgomp reads the policy only at start-up, hence the restart.
-void restart_on_huge_pages(char** argv) {
+// wall time; libgomp reads the policy only at start-up, hence the restart (also with
+// TSPLINEMM_HUGEPAGES=0). After the restart both are set, so it happens once.
+void restart_with_settings(char** argv) {
   const char* setting = std::getenv("TSPLINEMM_HUGEPAGES");
-  if (setting && std::string(setting) == "0") return;
   const char* current = std::getenv("GLIBC_TUNABLES");
   const std::string before = current ? current : "";
-  if (before.find("glibc.malloc.hugetlb") != std::string::npos) return;
-  const std::string tunables =
-      before + (before.empty() ? "" : ":") + "glibc.malloc.hugetlb=1:glibc.malloc.arena_max=1";
+  const bool huge_pages = !(setting && std::string(setting) == "0") &&
+                          before.find("glibc.malloc.hugetlb") == std::string::npos;
+  const bool policy_given = std::getenv("OMP_WAIT_POLICY") != nullptr;
+  if (!huge_pages && policy_given) return;
   // Started through the dynamic loader (`ld-linux-x86-64.so.2 tsplinemm ...`), /proc/self/exe
   // is the loader, which would take the subcommand for the program: no restart then.
   char self[4096];
@@ -42,8 +43,11 @@ void restart_on_huge_pages(char** argv) {
   const std::string exe(self, static_cast<size_t>(length));
   const std::string name = exe.substr(exe.find_last_of('/') + 1);
   if (name.rfind("ld-", 0) == 0 || name.rfind("ld.so", 0) == 0) return;
-  if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
-  const bool policy_given = std::getenv("OMP_WAIT_POLICY") != nullptr;
+  if (huge_pages) {
+    const std::string tunables =
+        before + (before.empty() ? "" : ":") + "glibc.malloc.hugetlb=1:glibc.malloc.arena_max=1";
+    if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
+  }
   if (!policy_given) setenv("OMP_WAIT_POLICY", "PASSIVE", 1);
   execv(exe.c_str(), argv);
   // Not restarted: run on as started.
@@ -57,7 +61,7 @@ void restart_on_huge_pages(char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  restart_on_huge_pages(argv);
+  restart_with_settings(argv);
   // Keep freed blocks up to 32 MB in the heap instead of returning them to the kernel, so the
   // fitting's per-round matrices reuse pages rather than fault in fresh ones each round.
   mallopt(M_MMAP_THRESHOLD, 32 << 20);

@@ -565,12 +565,15 @@ def test_one_fitter_fits_from_several_threads_at_once(tsm, fitter, facekit, neut
 
 def test_cli_restarts_on_huge_pages_with_the_same_fit(tsm, cli, model_path, neutral_scan, tmp_path):
     """The command line asks glibc for transparent huge pages (a restart with GLIBC_TUNABLES) unless
-    TSPLINEMM_HUGEPAGES=0 or the caller set the tunable: the fit is the same byte for byte."""
+    TSPLINEMM_HUGEPAGES=0 or the caller set the tunable, and OpenMP for sleeping threads unless
+    the caller set a policy (also then): the fit is the same byte for byte."""
     s = neutral_scan
     scan, lm = scan_files(tsm, s, tmp_path)
-    base = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "TSPLINEMM_HUGEPAGES")}
-    outputs, flags = [], []
-    for extra in ({}, {"TSPLINEMM_HUGEPAGES": "0"}, {"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"}):
+    base = {k: v for k, v in os.environ.items()
+            if k not in ("GLIBC_TUNABLES", "TSPLINEMM_HUGEPAGES", "OMP_WAIT_POLICY")}
+    outputs, flags, policies = [], [], []
+    for extra in ({}, {"TSPLINEMM_HUGEPAGES": "0"}, {"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"},
+                  {"OMP_WAIT_POLICY": "ACTIVE"}, {"TSPLINEMM_HUGEPAGES": "0", "OMP_WAIT_POLICY": "ACTIVE"}):
         out, report = tmp_path / f"fit{len(outputs)}.obj", tmp_path / f"fit{len(outputs)}.json"
         run = subprocess.run([cli, "fit", "--model", str(model_path), "--scan", str(scan), "--landmarks", str(lm),
                               "--out", str(out), "--report", str(report), "--identity-only"],
@@ -578,8 +581,10 @@ def test_cli_restarts_on_huge_pages_with_the_same_fit(tsm, cli, model_path, neut
         assert run.returncode == 0, run.stderr
         outputs.append(out.read_bytes())
         flags.append(json.loads(report.read_text())["huge_pages"])
-    assert flags == [True, False, False]
-    assert outputs[0] == outputs[1] == outputs[2]
+        policies.append(json.loads(report.read_text())["omp_wait_policy"])
+    assert flags == [True, False, False, True, False]
+    assert policies == ["PASSIVE", "PASSIVE", "PASSIVE", "ACTIVE", "ACTIVE"]
+    assert all(output == outputs[0] for output in outputs)
     # Started through the dynamic loader, /proc/self/exe is the loader: the command runs as started.
     loaders = sorted(Path("/lib64").glob("ld-linux*.so.*")) + sorted(Path("/lib").glob("ld-linux*.so.*"))
     if loaders:
@@ -589,6 +594,7 @@ def test_cli_restarts_on_huge_pages_with_the_same_fit(tsm, cli, model_path, neut
                              capture_output=True, text=True, env=base)
         assert run.returncode == 0, run.stderr
         assert json.loads(report.read_text())["huge_pages"] is False
+        assert json.loads(report.read_text())["omp_wait_policy"] == ""
         assert out.read_bytes() == outputs[0]
 
 

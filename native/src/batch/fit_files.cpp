@@ -118,6 +118,8 @@ nlohmann::json fit_report_json(const model::Model& m, const fit::FitResult& resu
   report["expressions"] = json::expression_weights_json(result.report, m.expression_names, names);
   report["output"] = output;
   report["huge_pages"] = on_huge_pages();  // the run's memory setting, with its times
+  const char* policy = std::getenv("OMP_WAIT_POLICY");
+  report["omp_wait_policy"] = policy ? policy : "";  // and its threads' (empty: libgomp's default)
   return report;
 }
 
