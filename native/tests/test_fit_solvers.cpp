@@ -436,9 +436,16 @@ fit::DetailSolution dense_details(const fit::FitProblem& p, const Data& d,
   const double mu2 = o.smoothness * f.trace() / qs.trace(),
                mu3 = o.identity_smoothness * f.trace() / qs.trace();
   const double mu4 = o.contour * f.trace() / qc.trace();
-  // With unobserved_ridge = 0 the ridges are ρ and ρ + x (1 - activity) + y activity.
+  // The ridges: ρ + r (1 - seen)^power, with seen a control point's share of basis mass on
+  // valid correspondences, and on ξ_ex that plus x (1 - activity) + y activity.
   const Eigen::VectorXd act = p.expression_activity;
-  const Eigen::VectorXd ra = Eigen::VectorXd::Constant(n, unit * o.ridge);
+  const Dense squares = b.cwiseAbs2();
+  const Eigen::VectorXd seen = (squares.transpose() * d.weights)
+                                   .cwiseQuotient(squares.colwise().sum().transpose().cwiseMax(1e-300));
+  Eigen::VectorXd ra(n);
+  for (int i = 0; i < n; ++i)
+    ra(i) = unit * (o.ridge + o.unobserved_ridge *
+                                  std::pow(std::clamp(1.0 - seen(i), 0.0, 1.0), o.unobserved_power));
   const Eigen::VectorXd re =
       ra + unit * (o.expression_ridge * (1 - act.array()) + o.active_expression_ridge * act.array())
                       .matrix();
@@ -485,10 +492,17 @@ TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
   const Eigen::MatrixX3d identity = m.mean + 0.01 * Eigen::MatrixX3d::Random(n, 3);
   const Eigen::MatrixX3d ref_full = full + 0.005 * Eigen::MatrixX3d::Random(n, 3);
   const Eigen::MatrixX3d ref_id = identity + 0.005 * Eigen::MatrixX3d::Random(n, 3);
-  for (auto [expressions, to_mean] : {std::pair{true, true}, {true, false}, {false, true}}) {
+  struct Case {
+    bool expressions, to_mean;
+    double unobserved_ridge, unobserved_power;
+  };
+  for (const Case c : {Case{true, true, 0, 1}, Case{true, false, 0, 1}, Case{false, true, 0, 1},
+                       Case{true, true, 1.5, 1}, Case{true, true, 1.5, 3}}) {
+    const auto [expressions, to_mean, unobserved_ridge, unobserved_power] = c;
     fit::DetailOptions o;
     o.contour_reference_mean = to_mean;
-    o.unobserved_ridge = 0;
+    o.unobserved_ridge = unobserved_ridge;
+    o.unobserved_power = unobserved_power;
     o.ridge = 1e-4;
     o.active_expression_ridge = 0.05;
     o.expressions = expressions;
@@ -500,9 +514,9 @@ TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
     const double scale = want.identity_detail.norm() + want.expression_detail.norm();
     ASSERT_GT(scale, 1e-6);
     EXPECT_LT((got.identity_detail - want.identity_detail).norm(), 1e-7 * scale)
-        << expressions << to_mean;
+        << expressions << to_mean << unobserved_power;
     EXPECT_LT((got.expression_detail - want.expression_detail).norm(), 1e-7 * scale)
-        << expressions << to_mean;
+        << expressions << to_mean << unobserved_power;
     if (expressions) {
       EXPECT_GT(got.iterations, 0);
       EXPECT_LT(got.iterations, o.max_iterations);

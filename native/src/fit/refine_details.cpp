@@ -221,7 +221,7 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   Eigen::VectorXd ridge_a(n), ridge_e(n);
   for (int i = 0; i < n; ++i) {
     const double unseen = std::clamp(1.0 - seen(i), 0.0, 1.0);
-    ridge_a(i) = unit * (o.ridge + o.unobserved_ridge * unseen);
+    ridge_a(i) = unit * (o.ridge + o.unobserved_ridge * std::pow(unseen, o.unobserved_power));
     const double active = p.expression_activity.size() ? p.expression_activity(i) : 0.0;
     ridge_e(i) = ridge_a(i) +
                  unit * (o.expression_ridge * (1.0 - active) + o.active_expression_ridge * active);

@@ -285,6 +285,8 @@ void describe_options(V& v, Of<DetailOptions>) {
   v.field("ridge", &T::ridge, kNonNegative, "small ridge on ξ_id and ξ_ex");
   v.field("unobserved_ridge", &T::unobserved_ridge, kNonNegative,
           "ridge where a control point meets no valid correspondence");
+  v.field("unobserved_power", &T::unobserved_power, Range{1, 8},
+          "the unobserved ridge grows as the unmatched share to this power");
   v.field("expression_ridge", &T::expression_ridge, kNonNegative,
           "ridge on ξ_ex where the expressions do not move the face");
   v.field("active_expression_ridge", &T::active_expression_ridge, kNonNegative,
