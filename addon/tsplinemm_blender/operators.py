@@ -46,6 +46,15 @@ def _face_poll(cls, context):
     return True
 
 
+def _landmarks_poll(cls, context):
+    if not _face_poll(cls, context):
+        return False
+    if not landmarks.landmark_objects(face_data.active_face(context)):
+        cls.poll_message_set("Place landmarks first")
+        return False
+    return True
+
+
 class _OnFace:
     """An operator on the active face (Object Mode)."""
 
@@ -1023,12 +1032,7 @@ class TSPLINEMM_OT_select_landmark(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not _face_poll(cls, context):
-            return False
-        if not landmarks.landmark_objects(face_data.active_face(context)):
-            cls.poll_message_set("Place landmarks first")
-            return False
-        return True
+        return _landmarks_poll(cls, context)
 
     def execute(self, context):
         face = face_data.active_face(context)
@@ -1068,12 +1072,7 @@ class TSPLINEMM_OT_mirror_landmarks(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not _face_poll(cls, context):
-            return False
-        if not landmarks.landmark_objects(face_data.active_face(context)):
-            cls.poll_message_set("Place landmarks first")
-            return False
-        return True
+        return _landmarks_poll(cls, context)
 
     def execute(self, context):
         face = face_data.active_face(context)
