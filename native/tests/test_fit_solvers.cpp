@@ -10,6 +10,7 @@
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
 #include "tsplinemm/fit/masked_modes.h"
+#include "tsplinemm/model/facekit.h"
 #include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
@@ -437,15 +438,20 @@ fit::DetailSolution dense_details(const fit::FitProblem& p, const Data& d,
                mu3 = o.identity_smoothness * f.trace() / qs.trace();
   const double mu4 = o.contour * f.trace() / qc.trace();
   // The ridges: ρ + r (1 - seen)^power, with seen a control point's share of basis mass on
-  // valid correspondences, and on ξ_ex that plus x (1 - activity) + y activity.
+  // valid correspondences and the power the face's and the outer one mixed by its share of
+  // basis mass on the face; on ξ_ex that plus x (1 - activity) + y activity.
   const Eigen::VectorXd act = p.expression_activity;
   const Dense squares = b.cwiseAbs2();
-  const Eigen::VectorXd seen = (squares.transpose() * d.weights)
-                                   .cwiseQuotient(squares.colwise().sum().transpose().cwiseMax(1e-300));
+  const Eigen::VectorXd mass = squares.colwise().sum().transpose().cwiseMax(1e-300);
+  const Eigen::VectorXd seen = (squares.transpose() * d.weights).cwiseQuotient(mass);
+  const Eigen::VectorXd face = (squares.transpose() * p.sample_in_face).cwiseQuotient(mass);
   Eigen::VectorXd ra(n);
-  for (int i = 0; i < n; ++i)
-    ra(i) = unit * (o.ridge + o.unobserved_ridge *
-                                  std::pow(std::clamp(1.0 - seen(i), 0.0, 1.0), o.unobserved_power));
+  for (int i = 0; i < n; ++i) {
+    const double power =
+        face(i) * o.unobserved_power + (1 - face(i)) * o.outer_unobserved_power;
+    ra(i) = unit * (o.ridge +
+                    o.unobserved_ridge * std::pow(std::clamp(1.0 - seen(i), 0.0, 1.0), power));
+  }
   const Eigen::VectorXd re =
       ra + unit * (o.expression_ridge * (1 - act.array()) + o.active_expression_ridge * act.array())
                       .matrix();
@@ -484,8 +490,13 @@ fit::DetailSolution dense_details(const fit::FitProblem& p, const Data& d,
 }
 
 TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
-  const model::Model m = small_model(3, 2, 7);
+  // ICT's template ids, the upper half of the grid around the face (ears, neck, scalp).
+  model::Model m = small_model(3, 2, 7);
+  const int samples = m.template_vertices();
+  m.template_vertex_ids = Eigen::VectorXi::LinSpaced(samples, 0, samples - 1);
+  m.template_vertex_ids.tail(samples / 2).array() += model::kNarrowFaceVertices;
   const fit::FitProblem p = fit::make_fit_problem(m);
+  ASSERT_EQ(p.sample_in_face.sum(), samples - samples / 2);
   const Data d = random_data(p, 8);
   const int n = m.control_points();
   const Eigen::MatrixX3d full = m.mean + 0.02 * Eigen::MatrixX3d::Random(n, 3);
@@ -494,15 +505,17 @@ TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
   const Eigen::MatrixX3d ref_id = identity + 0.005 * Eigen::MatrixX3d::Random(n, 3);
   struct Case {
     bool expressions, to_mean;
-    double unobserved_ridge, unobserved_power;
+    double unobserved_ridge, unobserved_power, outer_unobserved_power;
   };
-  for (const Case c : {Case{true, true, 0, 1}, Case{true, false, 0, 1}, Case{false, true, 0, 1},
-                       Case{true, true, 1.5, 1}, Case{true, true, 1.5, 3}}) {
-    const auto [expressions, to_mean, unobserved_ridge, unobserved_power] = c;
+  for (const Case c : {Case{true, true, 0, 1, 1}, Case{true, false, 0, 1, 1},
+                       Case{false, true, 0, 1, 1}, Case{true, true, 1.5, 1, 1},
+                       Case{true, true, 1.5, 3, 1}, Case{true, true, 1.5, 1, 6}}) {
+    const auto [expressions, to_mean, unobserved_ridge, unobserved_power, outer_power] = c;
     fit::DetailOptions o;
     o.contour_reference_mean = to_mean;
     o.unobserved_ridge = unobserved_ridge;
     o.unobserved_power = unobserved_power;
+    o.outer_unobserved_power = outer_power;
     o.ridge = 1e-4;
     o.active_expression_ridge = 0.05;
     o.expressions = expressions;
@@ -514,9 +527,9 @@ TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
     const double scale = want.identity_detail.norm() + want.expression_detail.norm();
     ASSERT_GT(scale, 1e-6);
     EXPECT_LT((got.identity_detail - want.identity_detail).norm(), 1e-7 * scale)
-        << expressions << to_mean << unobserved_power;
+        << expressions << to_mean << unobserved_power << outer_power;
     EXPECT_LT((got.expression_detail - want.expression_detail).norm(), 1e-7 * scale)
-        << expressions << to_mean << unobserved_power;
+        << expressions << to_mean << unobserved_power << outer_power;
     if (expressions) {
       EXPECT_GT(got.iterations, 0);
       EXPECT_LT(got.iterations, o.max_iterations);

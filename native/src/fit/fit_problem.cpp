@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/model/facekit.h"
 #include "tsplinemm/core/median.h"
 #include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/fit/refine_details.h"
@@ -147,6 +148,10 @@ void make_sample_operators(FitProblem& p, const model::Model& model, const splin
   p.basis = basis.matrix(model.template_params);
   p.sample_faces = io::triangulate_polygons(model.template_faces);
   p.landmark_samples = model.landmark_vertices;
+  p.sample_in_face = Eigen::VectorXd::Ones(p.basis.rows());
+  if (model.template_vertex_ids.size() == p.basis.rows())
+    for (int j = 0; j < p.basis.rows(); ++j)
+      if (model.template_vertex_ids(j) >= model::kNarrowFaceVertices) p.sample_in_face(j) = 0;
   {
     // Mirror pairs of the mean face, within 0.5 % of its size of an exact reflection.
     const Eigen::MatrixX3d mean_surface = p.basis * model.mean;

@@ -190,13 +190,17 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   const spline::SparseMatrixR& b = p.basis;
   Eigen::VectorXd data_values = Eigen::VectorXd::Zero(ops.pattern.nonZeros());
   Eigen::VectorXd all = Eigen::VectorXd::Zero(n), seen = Eigen::VectorXd::Zero(n);
+  Eigen::VectorXd on_face = Eigen::VectorXd::Zero(n);
+  const bool faced = p.sample_in_face.size() == b.rows();
   for (int j = 0; j < b.rows(); ++j) {
     const int begin = b.outerIndexPtr()[j], end = b.outerIndexPtr()[j + 1];
     const double* value = b.valuePtr();
     const int* col = b.innerIndexPtr();
+    const double face = faced ? p.sample_in_face(j) : 1.0;
     for (int k = begin; k < end; ++k) {
       all(col[k]) += value[k] * value[k];
       seen(col[k]) += weights(j) * value[k] * value[k];
+      on_face(col[k]) += face * value[k] * value[k];
     }
     if (weights(j) == 0) continue;
     const int* at = ops.pair_at.data() + ops.pair_offset[j];
@@ -218,10 +222,13 @@ DetailSolution DetailRefiner::solve(const Eigen::MatrixX3d& targets, const Eigen
   // correspondences (holes, unseen sides, eye sockets) gets a strong ridge, so the surface
   // there stays the subspace fit instead of drifting.
   seen = seen.cwiseQuotient(all.cwiseMax(1e-300));
+  on_face = on_face.cwiseQuotient(all.cwiseMax(1e-300));
   Eigen::VectorXd ridge_a(n), ridge_e(n);
   for (int i = 0; i < n; ++i) {
     const double unseen = std::clamp(1.0 - seen(i), 0.0, 1.0);
-    ridge_a(i) = unit * (o.ridge + o.unobserved_ridge * std::pow(unseen, o.unobserved_power));
+    const double face = std::clamp(on_face(i), 0.0, 1.0);
+    const double power = face * o.unobserved_power + (1.0 - face) * o.outer_unobserved_power;
+    ridge_a(i) = unit * (o.ridge + o.unobserved_ridge * std::pow(unseen, power));
     const double active = p.expression_activity.size() ? p.expression_activity(i) : 0.0;
     ridge_e(i) = ridge_a(i) +
                  unit * (o.expression_ridge * (1.0 - active) + o.active_expression_ridge * active);

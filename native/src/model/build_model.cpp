@@ -20,8 +20,6 @@
 namespace tsplinemm::model {
 namespace {
 
-constexpr int kFullFaceVertices = 9409;    // ICT face area: vertices 0..9408
-constexpr int kNarrowFaceVertices = 6706;  // ICT narrow face area: vertices 0..6705
 
 // The ICT notice that travels with everything derived from ICT-FaceKit (MIT).
 constexpr const char* kIctNotice =

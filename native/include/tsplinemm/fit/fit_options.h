@@ -286,7 +286,9 @@ void describe_options(V& v, Of<DetailOptions>) {
   v.field("unobserved_ridge", &T::unobserved_ridge, kNonNegative,
           "ridge where a control point meets no valid correspondence");
   v.field("unobserved_power", &T::unobserved_power, Range{1, 8},
-          "the unobserved ridge grows as the unmatched share to this power");
+          "the unobserved ridge grows as the unmatched share to this power (on the face)");
+  v.field("outer_unobserved_power", &T::outer_unobserved_power, Range{1, 8},
+          "the same power around the face (ears, neck, scalp)");
   v.field("expression_ridge", &T::expression_ridge, kNonNegative,
           "ridge on ξ_ex where the expressions do not move the face");
   v.field("active_expression_ridge", &T::active_expression_ridge, kNonNegative,

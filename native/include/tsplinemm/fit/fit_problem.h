@@ -45,6 +45,9 @@ struct FitProblem {
   spline::SparseMatrixR basis;       ///< B: samples x control points
   Eigen::MatrixXi sample_faces;      ///< triangles over the samples (the template's faces)
   Eigen::VectorXi landmark_samples;  ///< sample index of each iBUG-68 landmark (-1: none)
+  /// 1 for a sample on the face itself (ICT-FaceKit's narrow face area), 0 for one around it
+  /// (ears, neck, scalp); 1 everywhere when the template's vertex ids are not ICT's.
+  Eigen::VectorXd sample_in_face;
   /// Q_s = RᵀR: the quadratic form of E_s on control points (ΔS on a uniform grid and at every
   /// cell centre, ζ Δ²S by a 5-point stencil of ΔS sized to each cell), area-weighted.
   Eigen::SparseMatrix<double> smoothness;

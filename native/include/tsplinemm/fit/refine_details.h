@@ -29,9 +29,13 @@ struct DetailOptions {
   /// Extra ridge, at full strength where a control point's basis meets no valid
   /// correspondence (relative to the data term's mean diagonal).
   double unobserved_ridge = 1.0;
-  /// The unobserved ridge grows as (unmatched share)^power: above 1, control points matched in
-  /// part (a scan's ragged edge, an ear) keep more of their detail, unmatched ones all of the ridge.
+  /// The unobserved ridge grows as (unmatched share)^power on the face itself: above 1, control
+  /// points matched in part keep more of their detail, unmatched ones all of the ridge.
   double unobserved_power = 1.0;
+  /// The same power around the face (ears, neck, scalp: FitProblem::sample_in_face = 0), where
+  /// a scan's ragged edges and creases leave points matched in part and no feature can slide;
+  /// a control point between the two gets the mean of the powers weighted by its basis mass.
+  double outer_unobserved_power = 4.0;
   /// Ridge on ξ_ex where the model's expressions do not move the face
   /// (FitProblem::expression_activity = 0), fading to `ridge` where they do: detail on the
   /// forehead, nose or cheekbones is identity, detail at the mouth and eyes may be either.

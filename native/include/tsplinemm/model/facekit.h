@@ -18,6 +18,11 @@ namespace tsplinemm::model {
 /// definition (MIT).
 extern const int kIctLandmarks68[68];
 
+/// ICT-FaceKit's face areas: vertices 0..9408 (full: with the ears, neck and scalp around the
+/// face) and 0..6705 (narrow: the face itself).
+inline constexpr int kFullFaceVertices = 9409;
+inline constexpr int kNarrowFaceVertices = 6706;
+
 /// A vertex morphable model read from an ICT-FaceKit FaceXModel folder.
 struct FaceKit {
   /// The folder the model was read from.
