@@ -10,11 +10,11 @@
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
 #include "tsplinemm/fit/masked_modes.h"
-#include "tsplinemm/model/facekit.h"
 #include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/geometry/mesh_distance.h"
+#include "tsplinemm/model/facekit.h"
 #include "tsplinemm/model/model_file.h"
 
 namespace {
@@ -447,10 +447,9 @@ fit::DetailSolution dense_details(const fit::FitProblem& p, const Data& d,
   const Eigen::VectorXd face = (squares.transpose() * p.sample_in_face).cwiseQuotient(mass);
   Eigen::VectorXd ra(n);
   for (int i = 0; i < n; ++i) {
-    const double power =
-        face(i) * o.unobserved_power + (1 - face(i)) * o.outer_unobserved_power;
-    ra(i) = unit * (o.ridge +
-                    o.unobserved_ridge * std::pow(std::clamp(1.0 - seen(i), 0.0, 1.0), power));
+    const double power = face(i) * o.unobserved_power + (1 - face(i)) * o.outer_unobserved_power;
+    ra(i) = unit *
+            (o.ridge + o.unobserved_ridge * std::pow(std::clamp(1.0 - seen(i), 0.0, 1.0), power));
   }
   const Eigen::VectorXd re =
       ra + unit * (o.expression_ridge * (1 - act.array()) + o.active_expression_ridge * act.array())
@@ -507,9 +506,9 @@ TEST(RefineDetails, SchurConjugateGradientsEqualDenseSolveOfEquation8) {
     bool expressions, to_mean;
     double unobserved_ridge, unobserved_power, outer_unobserved_power;
   };
-  for (const Case c : {Case{true, true, 0, 1, 1}, Case{true, false, 0, 1, 1},
-                       Case{false, true, 0, 1, 1}, Case{true, true, 1.5, 1, 1},
-                       Case{true, true, 1.5, 3, 1}, Case{true, true, 1.5, 1, 6}}) {
+  for (const Case c :
+       {Case{true, true, 0, 1, 1}, Case{true, false, 0, 1, 1}, Case{false, true, 0, 1, 1},
+        Case{true, true, 1.5, 1, 1}, Case{true, true, 1.5, 3, 1}, Case{true, true, 1.5, 1, 6}}) {
     const auto [expressions, to_mean, unobserved_ridge, unobserved_power, outer_power] = c;
     fit::DetailOptions o;
     o.contour_reference_mean = to_mean;

@@ -9,12 +9,12 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
-#include "tsplinemm/model/facekit.h"
 #include "tsplinemm/core/median.h"
 #include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/io/mesh_io.h"
+#include "tsplinemm/model/facekit.h"
 #include "tsplinemm/registration/mirror_targets.h"
 
 namespace tsplinemm::fit {

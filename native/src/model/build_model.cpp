@@ -20,7 +20,6 @@
 namespace tsplinemm::model {
 namespace {
 
-
 // The ICT notice that travels with everything derived from ICT-FaceKit (MIT).
 constexpr const char* kIctNotice =
     "ICT-FaceKit, Copyright (c) 2020 USC Institute for Creative Technologies. MIT License: "
