@@ -12,7 +12,7 @@ a virtual machine the pages the process touches first may have to be backed by t
 (docs/benchmarks.md).
 
     /usr/bin/python3 scripts/bench_one_shot.py --runs 10 --pause 4 \\
-        --variant huge-pages --variant small-pages:TSPLINEMM_HUGEPAGES=0,OMP_WAIT_POLICY=PASSIVE
+        --variant huge-pages --variant small-pages:TSPLINEMM_HUGEPAGES=0
 """
 import argparse
 import json
@@ -58,7 +58,12 @@ def main():
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--pause", type=float, default=0.0, help="seconds idle before each call")
     args = ap.parse_args()
+    if args.runs < 1 or args.pause < 0:
+        sys.exit("bench_one_shot.py: --runs must be at least 1 and --pause at least 0")
     variants = [parse_variant(v, args.model) for v in (args.variant or ["default"])]
+    labels = [v[0] for v in variants]
+    if len(set(labels)) != len(labels):
+        sys.exit(f"bench_one_shot.py: each --variant needs a label of its own (got {', '.join(labels)})")
     for label, binary, model, _ in variants:
         for path, what in ((binary, "build"), (model, "model"), (args.scan, "scan"), (args.landmarks, "landmarks")):
             if not Path(path).is_file():
