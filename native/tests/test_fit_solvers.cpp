@@ -6,6 +6,11 @@
 #include <algorithm>
 #include <atomic>
 #include <random>
+#ifdef __linux__
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+#endif
 
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_subspace.h"
@@ -232,8 +237,12 @@ TEST(FitProblem, StartedSetUpMakesTheSameOperatorsAndRunsItsCallbackAfter) {
   fit::store_operators(m, fit::make_fit_problem(m));
   const fit::FitProblem whole = fit::make_fit_problem(m);
   std::atomic<bool> done{false};
+  std::atomic<int> set_up_nice{-100};
   const std::unique_ptr<fit::FitProblem> started = fit::start_fit_problem(m, {}, [&] {
     m.operators.reset();  // what the CLI does: nothing else reads them meanwhile
+#ifdef __linux__
+    set_up_nice = getpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)));
+#endif
     done = true;
   });
   // The sample operators are there at once.
@@ -243,6 +252,12 @@ TEST(FitProblem, StartedSetUpMakesTheSameOperatorsAndRunsItsCallbackAfter) {
   ASSERT_NE(started->laplacian_editor, nullptr);
   started->wait_complete();
   EXPECT_TRUE(done);
+#ifdef __linux__
+  // The set-up yields to the fit beside it: its thread's nice value 5 (never raised from the
+  // caller's), the caller's left as it was.
+  const int caller_nice = getpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)));
+  EXPECT_EQ(set_up_nice.load(), std::max(caller_nice, 5));
+#endif
   EXPECT_FALSE(m.operators.has_value());
   EXPECT_EQ(dense(started->smoothness), dense(whole.smoothness));
   EXPECT_EQ(dense(started->contour), dense(whole.contour));
@@ -253,11 +268,18 @@ TEST(FitProblem, StartedSetUpMakesTheSameOperatorsAndRunsItsCallbackAfter) {
   EXPECT_EQ(started->smoothness_gram, whole.smoothness_gram);  // read from the stored block
   EXPECT_EQ(started->data_gram, whole.data_gram);
   EXPECT_EQ(*started->separator_factor, *whole.separator_factor);
-  EXPECT_EQ(started->detail_operators->smoothness_values,
-            whole.detail_operators->smoothness_values);
-  // A problem dropped while its set-up runs waits for it (no thread left writing freed memory).
+  ASSERT_NE(started->detail_operators(), nullptr);
+  EXPECT_EQ(started->detail_operators()->smoothness_values,
+            whole.detail_operators()->smoothness_values);
+  EXPECT_EQ(started->detail_operators()->pair_at, whole.detail_operators()->pair_at);
+  // A problem dropped while its set-up runs waits for it, Algorithm 2's operators included (no
+  // thread left writing freed memory), also once wait_complete has returned.
   const model::Model other = named_small_model();
   fit::start_fit_problem(other).reset();
+  {
+    const std::unique_ptr<fit::FitProblem> waited = fit::start_fit_problem(other);
+    waited->wait_complete();
+  }
   // The set-up's errors come at once for bad inputs.
   fit::FitProblemOptions bad;
   bad.smoothness_grid = 2;

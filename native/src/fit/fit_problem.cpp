@@ -10,6 +10,7 @@
 
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/median.h"
+#include "tsplinemm/core/thread_priority.h"
 #include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/fit/refine_details.h"
 #include "tsplinemm/fit/separate_identity.h"
@@ -87,6 +88,11 @@ struct Fingerprint {
 // Bump when the stored operators' computation (or anything they are computed from) changes:
 // files with another version compute them again.
 constexpr int kOperatorsVersion = 1;
+
+// start_fit_problem's set-up thread (and the threads it starts): 5 lets the fit's own threads
+// take three turns in four on a core they share with it, and still keeps it going when other
+// processes keep the cores busy.
+constexpr int kSetUpNice = 5;
 
 }  // namespace
 
@@ -166,8 +172,10 @@ void make_sample_operators(FitProblem& p, const model::Model& model, const splin
 
 // The rest: E_s, E_c, Algorithm 1's per-unit modes and Gram matrices, Algorithm 2's pattern.
 // Writes no member make_sample_operators makes.
+// `details_later`: return before Algorithm 2's operators are made (a problem that stays where
+// it is: their thread reads its members); else they are made before it returns.
 void make_solver_operators(FitProblem& p, const model::Model& model, const spline::Basis& basis,
-                           const FitProblemOptions& options) {
+                           const FitProblemOptions& options, bool details_later) {
   // E_s (Eq. 5) on a uniform grid over the whole domain, so control points no sample reaches
   // (holes, the domain's corners) stay smooth too.
   const spline::Rect& d = model.tmesh.domain;
@@ -266,9 +274,12 @@ void make_solver_operators(FitProblem& p, const model::Model& model, const splin
   }
 
   // Algorithm 2's operators read only the basis, E_s and E_c: they are made on a thread of their
-  // own while the modes are set up (which writes none of those members).
-  std::future<DetailOperators> details =
-      std::async(std::launch::async, [&p] { return make_detail_operators(p); });
+  // own while the modes are set up (which writes none of those members), and while the fit runs
+  // Algorithm 1 (which does not read them).
+  p.detail_operators_ready =
+      std::async(std::launch::async, [&p] {
+        return std::make_shared<const DetailOperators>(make_detail_operators(p));
+      }).share();
 
   p.unit_rows.assign(model::kShapeUnitCount, {});
   for (int i = 0; i < model.control_points(); ++i) p.unit_rows[model.shape_unit(i)].push_back(i);
@@ -321,8 +332,8 @@ void make_solver_operators(FitProblem& p, const model::Model& model, const splin
                     gram);
     p.data_gram = packed_lower(gram);
   }
-  p.detail_operators = std::make_shared<const DetailOperators>(details.get());
   p.separator_slot = std::make_shared<SeparatorSlot>();
+  if (!details_later) p.detail_operators_ready.wait();
 }
 
 }  // namespace
@@ -332,7 +343,7 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
   FitProblem p;
   const spline::Basis basis(model.tmesh);
   make_sample_operators(p, model, basis);
-  make_solver_operators(p, model, basis, options);
+  make_solver_operators(p, model, basis, options, false);
   return p;
 }
 
@@ -347,7 +358,9 @@ std::unique_ptr<FitProblem> start_fit_problem(const model::Model& model,
   q->completion =
       std::async(std::launch::async, [q, &model, basis, options, done = std::move(done)] {
         // (As many OpenMP threads as make_fit_problem's: the same rounding.)
-        make_solver_operators(*q, model, *basis, options);
+        // The set-up yields to the fit it runs beside: it is needed only at Algorithm 1.
+        lower_thread_priority(kSetUpNice);
+        make_solver_operators(*q, model, *basis, options, true);
         if (done) done();
       }).share();
   return p;

@@ -142,8 +142,8 @@ DetailOperators make_detail_operators(const FitProblem& problem) {
 DetailRefiner::DetailRefiner(const FitProblem& problem, const DetailOptions& options)
     : problem_(problem),
       options_(options),
-      operators_(problem.detail_operators
-                     ? problem.detail_operators
+      operators_(problem.detail_operators()
+                     ? problem.detail_operators()
                      : std::make_shared<const DetailOperators>(make_detail_operators(problem))),
       solvers_(operators_->solver_pool->take()) {}
 

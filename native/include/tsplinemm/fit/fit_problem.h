@@ -89,8 +89,9 @@ struct FitProblem {
   std::shared_ptr<const Eigen::MatrixXd> separator_factor;
   Eigen::MatrixXd separator_held_inverse;
   Eigen::VectorXd separator_stamp;  ///< the options it was made for, then its mean diagonal
-  /// Algorithm 2's sparsity pattern and term positions (refine_details.h).
-  std::shared_ptr<const DetailOperators> detail_operators;
+  /// Algorithm 2's sparsity pattern and term positions (refine_details.h), made on a thread of
+  /// their own that wait_complete does not wait for: only Algorithm 2 reads them.
+  std::shared_future<std::shared_ptr<const DetailOperators>> detail_operators_ready;
   /// The identity separator of this model's fits (separate_identity.h), made at first use.
   std::shared_ptr<SeparatorSlot> separator_slot;
   /// Valid while start_fit_problem's thread makes the members from `smoothness` on (all but the
@@ -103,6 +104,11 @@ struct FitProblem {
   void wait_complete() const {
     if (completion.valid()) completion.get();
   }
+  /// Algorithm 2's operators once they are made (after wait_complete; null when none are made);
+  /// rethrows their set-up's error.
+  std::shared_ptr<const DetailOperators> detail_operators() const {
+    return detail_operators_ready.valid() ? detail_operators_ready.get() : nullptr;
+  }
 };
 
 /// Builds the operators for a model. Those the model holds under this build's key for the model
@@ -112,10 +118,12 @@ FitProblem make_fit_problem(const model::Model& model, const FitProblemOptions& 
 /// make_fit_problem in two parts, for a one-shot fit: the members the scan's preparation,
 /// alignment and first correspondences read (the basis, sample_faces, landmark_samples,
 /// sample_mirror, laplacian_editor) are made here, the rest on a thread of its own meanwhile:
-/// fit_scan waits for them (FitProblem::wait_complete) before Algorithm 1. The same operators, bit
+/// fit_scan waits for them (FitProblem::wait_complete) before Algorithm 1, and for Algorithm 2's
+/// (FitProblem::detail_operators) before Algorithm 2. The same operators, bit
 /// for bit, as make_fit_problem's. `done` (if any) runs on that thread after it, e.g. to free the
 /// model's stored operators (which nothing else may touch meanwhile). The problem stays where it is
-/// (hence the pointer); `model` must outlive it.
+/// (hence the pointer) and is not copied (a copy would not wait for the threads that read it);
+/// `model` must outlive it.
 std::unique_ptr<FitProblem> start_fit_problem(const model::Model& model,
                                               const FitProblemOptions& options = {},
                                               std::function<void()> done = {});
