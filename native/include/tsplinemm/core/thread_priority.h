@@ -1,10 +1,11 @@
 #pragma once
 // Scheduling priority of the calling thread.
 #ifdef __linux__
-#include <cerrno>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
+
+#include <cerrno>
 #endif
 
 namespace tsplinemm {
