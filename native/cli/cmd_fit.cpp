@@ -123,9 +123,12 @@ nlohmann::json fit_and_write(const model::Model& m, const fit::FitProblem& probl
                              model::NameStyle names,
                              const std::shared_future<fit::HeadRig>* head_rig = nullptr,
                              bool whole_head = false, const std::string& texture_out = "",
-                             const texture::BakeOptions& bake = {}) {
+                             const texture::BakeOptions& bake = {},
+                             std::optional<fit::PreparedScan> prepared = std::nullopt) {
+  const io::Landmarks* landmarks = input.landmarks ? &*input.landmarks : nullptr;
   const fit::FitResult result =
-      fit::fit_scan(problem, input.scan, input.landmarks ? &*input.landmarks : nullptr, options);
+      prepared ? fit::fit_prepared_scan(problem, std::move(*prepared), landmarks, options)
+               : fit::fit_scan(problem, input.scan, landmarks, options);
   batch::HeadOutputs head{head_rig ? &head_rig->get() : nullptr, whole_head, &input.scan,
                           &input.textures, bake};
   return batch::write_fit_files(
@@ -160,8 +163,14 @@ int run_fit(const FitArgs& a) {
   // first.
   std::optional<io::Landmarks> landmarks;
   if (!a.landmarks.empty()) landmarks = io::read_landmarks(a.landmarks);
-  std::future<ScanInput> reading =
-      std::async(std::launch::async, read_scan_input, a.scan, "", !a.texture_out.empty());
+  fit::FitOptions options = fit_options(a);
+  // The scan is prepared there too (fit_scan's first stage needs no model).
+  std::future<std::pair<ScanInput, fit::PreparedScan>> reading =
+      std::async(std::launch::async, [&a, options] {
+        ScanInput input = read_scan_input(a.scan, "", !a.texture_out.empty());
+        fit::PreparedScan prepared = fit::prepare_fit_scan(input.scan, options);
+        return std::pair(std::move(input), std::move(prepared));
+      });
   const bool needs_head = a.whole_head || io::is_glb_path(a.out) ||
                           io::is_glb_path(a.neutral_out) || !a.texture_out.empty();
   // The head block (a third of the file) is read only for the outputs that wear it; the stored
@@ -169,7 +178,6 @@ int run_fit(const FitArgs& a) {
   model::Model m = model::load_model(a.model, {needs_head, true});
   // A model without head parts is refused before the fit.
   if (needs_head && !m.head) fit::make_head_rig(m);
-  fit::FitOptions options = fit_options(a);
   // The identity separation (the neutral face, the report's weights) only for the outputs that
   // show it: the fitted face is the same without.
   const bool needs_neutral = !a.neutral_out.empty() || !a.report.empty() || needs_head;
@@ -191,12 +199,12 @@ int run_fit(const FitArgs& a) {
       omp_set_num_threads(1);
       return fit::make_head_rig(problem);
     });
-  ScanInput input = reading.get();
+  auto [input, prepared] = reading.get();
   input.landmarks = std::move(landmarks);
   const nlohmann::json line =
       fit_and_write(m, problem, options, input, a.out, a.neutral_out, a.report, a.landmarks_out,
                     model::name_style_from_name(a.names), needs_head ? &rig : nullptr, a.whole_head,
-                    a.texture_out, a.bake);
+                    a.texture_out, a.bake, std::move(prepared));
   std::printf("%s\n", line.dump().c_str());
   warn_if_doubtful(line, a.scan);
   return 0;

@@ -358,6 +358,86 @@ Eigen::MatrixX3d deform(const Eigen::MatrixX3d& v) {
 // An editor reuses its factorisation for the same handles on the same rest shape moved by a
 // similarity (the cotangent Laplacian does not change), with the same result as a fresh editor;
 // other handles refactorise.
+TEST(FitSupernodalCholesky, PackedSolverSolvesBitForBitAndRefactorisesWithoutItsPattern) {
+  std::mt19937 random(7);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  const Eigen::SparseMatrix<double> a = grid_system(20, 2, random);
+  Eigen::MatrixX3d b(a.rows(), 3);
+  for (Eigen::Index i = 0; i < b.size(); ++i) b.data()[i] = normal(random);
+  geometry::SupernodalCholesky solver;
+  ASSERT_TRUE(solver.factorise(a));
+  const Eigen::MatrixX3d expected = solver.solve(b);
+  for (const bool with_pattern : {true, false}) {
+    geometry::SupernodalCholesky copy =
+        geometry::SupernodalCholesky::unpacked(solver.packed(with_pattern));
+    EXPECT_TRUE(copy.factorised());
+    EXPECT_EQ(copy.solve(b), expected);  // bit for bit
+    EXPECT_EQ(copy.factor_nonzeros(), solver.factor_nonzeros());
+    // Another matrix of the same pattern: factorised as a fresh solver factorises it.
+    Eigen::SparseMatrix<double> shifted = a;
+    shifted.diagonal().array() += 0.5;
+    geometry::SupernodalCholesky fresh;
+    ASSERT_TRUE(fresh.factorise(shifted));
+    ASSERT_TRUE(copy.factorise(shifted));
+    EXPECT_EQ(copy.solve(b), fresh.solve(b));
+  }
+  // Analysed only: unpacked, it factorises.
+  geometry::SupernodalCholesky analysed;
+  analysed.analyse(a);
+  geometry::SupernodalCholesky later = geometry::SupernodalCholesky::unpacked(analysed.packed());
+  EXPECT_FALSE(later.factorised());
+  ASSERT_TRUE(later.factorise(a));
+  EXPECT_EQ(later.solve(b), expected);
+  // Damaged or foreign arrays are refused, not read past their end.
+  Eigen::VectorXd packed = solver.packed();
+  EXPECT_THROW(geometry::SupernodalCholesky::unpacked(packed.head(packed.size() - 1)),
+               tsplinemm::Error);
+  packed(3) += 1;  // the pattern's length
+  EXPECT_THROW(geometry::SupernodalCholesky::unpacked(packed), tsplinemm::Error);
+  EXPECT_THROW(geometry::SupernodalCholesky::unpacked(Eigen::VectorXd::Constant(8, 2.0)),
+               tsplinemm::Error);
+}
+
+TEST(FitLaplacianEdit, AdoptedPreparedFactorIsReusedForItsHandlesOnly) {
+  const Grid grid = bumpy_grid(20, 20);
+  const int n = static_cast<int>(grid.vertices.rows());
+  const Eigen::VectorXi handles = (Eigen::VectorXi(3) << 0, 210, 399).finished();
+  Eigen::MatrixX3d targets(3, 3);
+  for (int k = 0; k < 3; ++k)
+    targets.row(k) = grid.vertices.row(handles(k)) + Eigen::RowVector3d(0.1 * k, 0, 0.1);
+  registration::LaplacianEditor original(grid.faces, n);
+  EXPECT_EQ(original.prepared_factor().size(), 0);  // nothing factorised yet
+  original.prepare(grid.vertices, handles);
+  const Eigen::VectorXd stored = original.prepared_factor();
+  ASSERT_GT(stored.size(), 0);
+  const Eigen::MatrixX3d expected = original.edit(grid.vertices, handles, targets);
+
+  registration::LaplacianEditor adopter(grid.faces, n);
+  ASSERT_TRUE(adopter.adopt_prepared_factor(stored));
+  registration::LaplacianEditReport report;
+  EXPECT_EQ(adopter.edit(grid.vertices, handles, targets, &report), expected);  // bit for bit
+  EXPECT_TRUE(report.reused_factorisation);
+  // Adopted again (the next fit of the same model): still reused, the same edit.
+  ASSERT_TRUE(adopter.adopt_prepared_factor(stored));
+  registration::LaplacianEditReport again;
+  EXPECT_EQ(adopter.edit(grid.vertices, handles, targets, &again), expected);
+  EXPECT_TRUE(again.reused_factorisation);
+  // Other handles: factorised anew, as a fresh editor does.
+  const Eigen::VectorXi other = (Eigen::VectorXi(3) << 1, 210, 399).finished();
+  registration::LaplacianEditor fresh(grid.faces, n), adopted_again(grid.faces, n);
+  ASSERT_TRUE(adopted_again.adopt_prepared_factor(stored));
+  registration::LaplacianEditReport other_report;
+  EXPECT_EQ(adopted_again.edit(grid.vertices, other, targets, &other_report),
+            fresh.edit(grid.vertices, other, targets));
+  EXPECT_FALSE(other_report.reused_factorisation);
+  // An editor of other options or size does not take it; a damaged array is refused.
+  registration::LaplacianEditOptions stiffer;
+  stiffer.handle_weight = 20;
+  registration::LaplacianEditor other_options(grid.faces, n, stiffer);
+  EXPECT_FALSE(other_options.adopt_prepared_factor(stored));
+  EXPECT_THROW(adopter.adopt_prepared_factor(stored.head(stored.size() - 3)), tsplinemm::Error);
+}
+
 TEST(FitLaplacianEdit, EditorReusesItsFactorisationForTheSameHandlesAndShape) {
   const Grid grid = bumpy_grid(25, 25);
   const Eigen::VectorXi handles = (Eigen::VectorXi(3) << 0, 300, 624).finished();

@@ -21,6 +21,7 @@
 #include "tsplinemm/geometry/mesh_distance.h"
 #include "tsplinemm/model/facekit.h"
 #include "tsplinemm/model/model_file.h"
+#include "tsplinemm/registration/laplacian_edit.h"
 
 namespace {
 
@@ -224,6 +225,45 @@ TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndO
   plain.operators.reset();
   EXPECT_EQ(fit::make_fit_problem(stored, other).smoothness_gram,
             fit::make_fit_problem(plain, other).smoothness_gram);
+}
+
+TEST(FitProblem, StoredLaplacianFactorsAreTheFiveLandmarkSetsAndSpareTheEditsFactorisation) {
+  model::Model m = named_small_model();
+  // The landmarks of the two five-point sets on template vertices (the rest are not modelled).
+  const std::vector<std::pair<int, int>> placed{{30, 112}, {36, 46},  {39, 51}, {42, 54},
+                                                {45, 58},  {48, 155}, {54, 163}};
+  for (auto [landmark, vertex] : placed) m.landmark_vertices(landmark) = vertex;
+  fit::store_operators(m, fit::make_fit_problem(m));
+  model::Model plain = m;
+  plain.operators.reset();
+  EXPECT_TRUE(fit::make_fit_problem(plain).stored_laplacian_factors.empty());
+  // Through the file, read in place; still there once the model lets go of its operators.
+  const std::string path = ::testing::TempDir() + "/stored_laplacian.tsmm";
+  model::save_model(m, path);
+  model::Model mapped = model::load_model(path, {false, true});
+  ASSERT_FALSE(mapped.operators->views.empty());
+  const std::unique_ptr<fit::FitProblem> problem =
+      fit::start_fit_problem(mapped, {}, [&mapped] { mapped.operators.reset(); });
+  problem->wait_complete();
+  ASSERT_FALSE(mapped.operators.has_value());
+  ASSERT_EQ(problem->stored_laplacian_factors.size(), 2u);
+  const Eigen::VectorXi inner = (Eigen::VectorXi(5) << 51, 54, 112, 155, 163).finished();
+  const Eigen::VectorXi outer = (Eigen::VectorXi(5) << 46, 58, 112, 155, 163).finished();
+  EXPECT_EQ(problem->stored_laplacian_factors[0].handles, inner);
+  EXPECT_EQ(problem->stored_laplacian_factors[1].handles, outer);
+  // An editor that adopts one edits the mean face with those handles without factorising, as
+  // one that factorises does, bit for bit.
+  const Eigen::MatrixX3d surface = problem->basis * m.mean;
+  const Eigen::VectorXi handles = (Eigen::VectorXi(5) << 58, 112, 46, 163, 155).finished();
+  const Eigen::MatrixX3d targets = surface(handles, Eigen::all).array() + 0.01;
+  const auto& f = problem->stored_laplacian_factors[1];
+  registration::LaplacianEditor adopter(problem->sample_faces, static_cast<int>(surface.rows()));
+  ASSERT_TRUE(adopter.adopt_prepared_factor(Eigen::Map<const Eigen::VectorXd>(f.data, f.size)));
+  registration::LaplacianEditReport report;
+  const Eigen::MatrixX3d edited = adopter.edit(surface, handles, targets, &report);
+  EXPECT_TRUE(report.reused_factorisation);
+  registration::LaplacianEditor fresh(problem->sample_faces, static_cast<int>(surface.rows()));
+  EXPECT_EQ(edited, fresh.edit(surface, handles, targets));
 }
 
 // The sparse matrices' patterns and values, as one dense comparison.

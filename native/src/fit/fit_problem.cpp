@@ -1,6 +1,7 @@
 #include "tsplinemm/fit/fit_problem.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -9,6 +10,7 @@
 #include <vector>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/ibug.h"
 #include "tsplinemm/core/median.h"
 #include "tsplinemm/core/thread_priority.h"
 #include "tsplinemm/fit/packed_lower.h"
@@ -89,6 +91,9 @@ struct Fingerprint {
 // files with another version compute them again.
 constexpr int kOperatorsVersion = 1;
 
+// Stored Laplacian-edit factorisations: laplacian_factor_0, _1, ... (StoredLaplacianFactor).
+const std::string kLaplacianFactorName = "laplacian_factor_";
+
 // start_fit_problem's set-up thread (and the threads it starts): 5 lets the fit's own threads
 // take three turns in four on a core they share with it, and still keeps it going when other
 // processes keep the cores busy.
@@ -124,6 +129,31 @@ void store_operators(model::Model& model, const FitProblem& problem,
                      const FitProblemOptions& options) {
   model::StoredOperators o;
   o.key = operators_key(model, options);
+  // The first round's Laplacian edit's factorisation for the landmark sets fits are most often
+  // given: the five with the inner (the MeshMonk scan's) or the outer eye corners.
+  int stored_factors = 0;
+  for (const std::array<int, 5> five :
+       {std::array<int, 5>{ibug::kRightEyeInner, ibug::kLeftEyeInner, ibug::kNoseTip,
+                           ibug::kMouthRight, ibug::kMouthLeft},
+        std::array<int, 5>{ibug::kRightEyeOuter, ibug::kLeftEyeOuter, ibug::kNoseTip,
+                           ibug::kMouthRight, ibug::kMouthLeft}}) {
+    std::vector<int> handles;
+    for (int landmark : five)
+      if (problem.landmark_samples.size() > landmark && problem.landmark_samples(landmark) >= 0)
+        handles.push_back(problem.landmark_samples(landmark));
+    if (handles.size() != five.size() || !problem.laplacian_editor) continue;
+    std::sort(handles.begin(), handles.end());
+    const Eigen::VectorXi h = Eigen::Map<const Eigen::VectorXi>(handles.data(), 5);
+    registration::LaplacianEditor editor(problem.laplacian_editor->faces(),
+                                         problem.laplacian_editor->vertex_count(),
+                                         problem.laplacian_editor->options());
+    editor.prepare(problem.basis * model.mean, h);
+    const Eigen::VectorXd factor = editor.prepared_factor();
+    if (factor.size() == 0) continue;
+    Eigen::VectorXd stored(1 + h.size() + factor.size());
+    stored << static_cast<double>(h.size()), h.cast<double>(), factor;
+    o.arrays[kLaplacianFactorName + std::to_string(stored_factors++)] = stored;
+  }
   o.arrays["smoothness_gram"] = problem.smoothness_gram;
   o.arrays["data_gram"] = problem.data_gram;
   // The identity separation's factor for the default options (the one every fit uses unless
@@ -168,6 +198,26 @@ void make_sample_operators(FitProblem& p, const model::Model& model, const splin
   }
   p.laplacian_editor = std::make_shared<registration::LaplacianEditor>(
       p.sample_faces, static_cast<int>(p.basis.rows()));
+  // The editor's stored factorisations (read by the Laplacian edit's own thread, perhaps after
+  // the CLI has released the model's stored operators: the file's mapping, or a copy, stays
+  // with them). No key needed: the editor reuses one only for a normal matrix equal to its own.
+  if (model.operators)
+    for (int k = 0;; ++k) {
+      const std::string name = kLaplacianFactorName + std::to_string(k);
+      const auto stored = model.operators->find(name);
+      if (!stored || stored->cols() != 1 || stored->size() < 1) break;
+      const Eigen::Index count = static_cast<Eigen::Index>((*stored)(0));
+      if (count < 1 || count + 1 >= stored->size()) break;
+      FitProblem::StoredLaplacianFactor f;
+      f.handles = stored->col(0).segment(1, count).cast<int>();
+      const bool viewed = model.operators->views.count(name) > 0;
+      std::shared_ptr<const Eigen::VectorXd> copy;
+      if (!viewed) copy = std::make_shared<const Eigen::VectorXd>(stored->col(0));
+      f.data = (viewed ? stored->data() : copy->data()) + count + 1;
+      f.size = stored->size() - count - 1;
+      f.keep = viewed ? model.operators->file : std::shared_ptr<const void>(copy);
+      p.stored_laplacian_factors.push_back(std::move(f));
+    }
 }
 
 // The rest: E_s, E_c, Algorithm 1's per-unit modes and Gram matrices, Algorithm 2's pattern.

@@ -1,5 +1,6 @@
 #include "tsplinemm/fit/fit_scan.h"
 
+#include <algorithm>
 #include <future>
 #include <string>
 
@@ -47,6 +48,14 @@ std::future<void> prepare_laplacian_edit(const FitProblem& problem, const io::La
       Eigen::VectorXi handles(rows.size());
       for (size_t k = 0; k < rows.size(); ++k)
         handles(k) = problem.landmark_samples(landmarks->indices(rows[k]));
+      // A factorisation stored with the model for these handles spares the editor its own.
+      Eigen::VectorXi sorted = handles;
+      std::sort(sorted.begin(), sorted.end());
+      for (const FitProblem::StoredLaplacianFactor& f : problem.stored_laplacian_factors)
+        if (editor == problem.laplacian_editor && f.handles == sorted) {
+          editor->adopt_prepared_factor(Eigen::Map<const Eigen::VectorXd>(f.data, f.size));
+          break;
+        }
       editor->prepare(problem.basis * problem.model->mean, handles);
     } catch (...) {
     }
@@ -55,36 +64,48 @@ std::future<void> prepare_laplacian_edit(const FitProblem& problem, const io::La
 
 }  // namespace
 
+// 1. The scan welded, normalised, subsampled, with normals, boundary flags (w = 0 at scan
+// boundaries, Sec. 3.3.3) and its KD-tree; everything below works in its normalised frame.
+PreparedScan prepare_fit_scan(const io::Mesh& scan, const FitOptions& options) {
+  const auto t0 = Clock::now();
+  validate(options);
+  io::validate_mesh(scan, "the scan");
+  check_scan_size(scan.vertices.rows(), " points");
+  PrepareScanOptions prepare = options.prepare;
+  prepare.forward = options.alignment.forward;
+  PreparedScan prepared = prepare_scan(scan, prepare);
+  check_scan_size(prepared.points.rows(), " distinct points");
+  prepared.prepare_ms = ms_since(t0);
+  return prepared;
+}
+
 FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::Landmarks* landmarks,
                    const FitOptions& options) {
+  report_progress(options, "preparing the scan", 0.0);
+  return fit_prepared_scan(problem, prepare_fit_scan(scan, options), landmarks, options);
+}
+
+FitResult fit_prepared_scan(const FitProblem& problem, PreparedScan prepared,
+                            const io::Landmarks* landmarks, const FitOptions& options) {
   const auto t_start = Clock::now();
   const model::Model& model = *problem.model;
-  io::validate_mesh(scan, "the scan");
   validate(options);
-  check_scan_size(scan.vertices.rows(), " points");
+  if (!prepared.index || prepared.points.rows() == 0)
+    throw Error("fit_prepared_scan: the scan was not prepared (prepare_fit_scan)");
   FitResult out;
   FitReport& report = out.report;
   StageTimes& times = report.stages;
   report.method = fit_method_name(options.method);
-  report_progress(options, "preparing the scan", 0.0);
   const std::future<void> laplacian_ready = prepare_laplacian_edit(problem, landmarks, options);
-
-  // 1. The scan welded, normalised, subsampled, with normals, boundary flags (w = 0 at scan
-  // boundaries, Sec. 3.3.3) and its KD-tree; everything below works in its normalised frame.
-  auto t0 = Clock::now();
-  PrepareScanOptions prepare = options.prepare;
-  prepare.forward = options.alignment.forward;
-  PreparedScan prepared = prepare_scan(scan, prepare);
-  times.prepare_ms = ms_since(t0);
+  times.prepare_ms = prepared.prepare_ms;
   times.kdtree_ms = prepared.index_ms;
   report.scan = summarise(prepared);
-  check_scan_size(prepared.points.rows(), " distinct points");
   const bool separate = is_tspline_method(options.method) && options.expressions &&
                         options.separation.enabled && model.expression_modes() > 0;
 
   // 2. π (Sec. 3.3.1): landmarks or the automatic start, robust ICP, the "is it a face" check.
   report_progress(options, "aligning", 0.05);
-  t0 = Clock::now();
+  auto t0 = Clock::now();
   const ScanAlignment alignment = align_scan(problem, prepared, landmarks, options.alignment);
   times.align_ms = ms_since(t0);
   report.landmark_rms = alignment.landmark_rms;
@@ -187,7 +208,7 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   times.nicp_ms = target_times.nicp_ms;
   times.surface_projection_ms = target_times.surface_projection_ms;
   times.solve_ms = rounds.solve_ms;
-  times.total_ms = ms_since(t_start);
+  times.total_ms = prepared.prepare_ms + ms_since(t_start);
   report.rounds = rounds.rounds;
   report.model_to_scan = out.model_to_scan;
   report.mean_distance = measures.mean_distance;

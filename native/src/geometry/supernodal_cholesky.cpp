@@ -280,4 +280,80 @@ int64_t SupernodalCholesky::factor_nonzeros() const {
   return total;
 }
 
+namespace {
+
+// packed(): a format number, the unknowns, whether factorised, then each array as its length
+// and its entries.
+constexpr double kPackedFormat = 1;
+
+template <typename T>
+void put(std::vector<double>& out, const std::vector<T>& values) {
+  out.push_back(static_cast<double>(values.size()));
+  out.insert(out.end(), values.begin(), values.end());
+}
+
+template <typename T>
+std::vector<T> take(const Eigen::Ref<const Eigen::VectorXd>& in, Eigen::Index& at) {
+  const auto fail = [] { throw Error("SupernodalCholesky: the packed solver is damaged"); };
+  if (at >= in.size()) fail();
+  const double count = in(at++);
+  if (!(count >= 0) || count > static_cast<double>(in.size() - at)) fail();
+  std::vector<T> values(static_cast<size_t>(count));
+  for (T& v : values) v = static_cast<T>(in(at++));
+  return values;
+}
+
+}  // namespace
+
+Eigen::VectorXd SupernodalCholesky::packed(bool with_pattern) const {
+  std::vector<double> out{kPackedFormat, static_cast<double>(n_), factorised_ ? 1.0 : 0.0};
+  const std::vector<int> none;
+  put(out, with_pattern ? pattern_outer_ : none);
+  put(out, with_pattern ? pattern_inner_ : none);
+  put(out, permutation_);
+  put(out, first_);
+  put(out, row_begin_);
+  put(out, rows_);
+  put(out, supernode_of_);
+  put(out, value_begin_);
+  put(out, with_pattern ? target_ : std::vector<int64_t>());
+  put(out, factorised_ ? values_ : std::vector<double>());
+  return Eigen::Map<const Eigen::VectorXd>(out.data(), static_cast<Eigen::Index>(out.size()));
+}
+
+SupernodalCholesky SupernodalCholesky::unpacked(const Eigen::Ref<const Eigen::VectorXd>& packed) {
+  if (packed.size() < 3 || packed(0) != kPackedFormat)
+    throw Error("SupernodalCholesky: the packed solver is of another format");
+  SupernodalCholesky s;
+  s.n_ = static_cast<int>(packed(1));
+  s.factorised_ = packed(2) != 0;
+  Eigen::Index at = 3;
+  s.pattern_outer_ = take<int>(packed, at);
+  s.pattern_inner_ = take<int>(packed, at);
+  s.permutation_ = take<int>(packed, at);
+  s.first_ = take<int>(packed, at);
+  s.row_begin_ = take<int>(packed, at);
+  s.rows_ = take<int>(packed, at);
+  s.supernode_of_ = take<int>(packed, at);
+  s.value_begin_ = take<int64_t>(packed, at);
+  s.target_ = take<int64_t>(packed, at);
+  s.values_ = take<double>(packed, at);
+  if (!s.factorised_ && s.values_.empty() && !s.value_begin_.empty())
+    s.values_.assign(static_cast<size_t>(std::max<int64_t>(0, s.value_begin_.back())), 0.0);
+  const size_t n = static_cast<size_t>(s.n_), supernodes = s.first_.size();
+  // (Without the pattern, a factorise() analyses again: its pattern is never the empty one.)
+  const bool with_pattern = !s.pattern_outer_.empty();
+  const bool consistent =
+      at == packed.size() && s.n_ >= 0 && (!with_pattern || s.pattern_outer_.size() == n + 1) &&
+      s.permutation_.size() == n && s.supernode_of_.size() == n && supernodes >= 1 &&
+      s.row_begin_.size() == supernodes && s.value_begin_.size() == supernodes &&
+      (with_pattern ? static_cast<int64_t>(s.pattern_inner_.size()) == s.pattern_outer_.back()
+                    : s.pattern_inner_.empty()) &&
+      s.target_.size() == s.pattern_inner_.size() &&
+      static_cast<int64_t>(s.rows_.size()) == s.row_begin_.back() &&
+      static_cast<int64_t>(s.values_.size()) == s.value_begin_.back();
+  if (!consistent) throw Error("SupernodalCholesky: the packed solver is damaged");
+  return s;
+}
+
 }  // namespace tsplinemm::geometry

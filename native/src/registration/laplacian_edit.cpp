@@ -232,6 +232,82 @@ bool LaplacianEditor::factorise(const Eigen::SparseMatrix<double>& laplacian,
   return false;
 }
 
+namespace {
+
+// prepared_factor(): a format number and what the normal matrix depends on besides the rest
+// shape and the handles, then the analysed pattern, the factorised values and the solver, each
+// as its length and its entries.
+constexpr double kPreparedFormat = 1;
+
+Eigen::VectorXd normal_matrix_stamp(int vertex_count, const LaplacianEditOptions& o) {
+  Eigen::VectorXd stamp(6);
+  stamp << kPreparedFormat, vertex_count, static_cast<double>(o.weighting), o.handle_weight,
+      o.boundary_weight, kRestRegularisation;
+  return stamp;
+}
+
+}  // namespace
+
+Eigen::VectorXd LaplacianEditor::prepared_factor() const {
+  const State& st = *state_;
+  const std::lock_guard<std::mutex> lock(state_->mutex);
+  if (st.factored_values.size() == 0 || !st.solver.factorised()) return {};
+  const Eigen::VectorXd stamp = normal_matrix_stamp(st.vertex_count, st.options);
+  // (The pattern is the editor's own copy: the solver analyses again if it ever refactorises.)
+  const Eigen::VectorXd solver = st.solver.packed(false);
+  std::vector<double> out(stamp.data(), stamp.data() + stamp.size());
+  auto put = [&out](const auto& values) {
+    out.push_back(static_cast<double>(values.size()));
+    out.insert(out.end(), values.data(), values.data() + values.size());
+  };
+  put(st.analysed_outer);
+  put(st.analysed_inner);
+  put(st.factored_values);
+  put(solver);
+  return Eigen::Map<const Eigen::VectorXd>(out.data(), static_cast<Eigen::Index>(out.size()));
+}
+
+bool LaplacianEditor::adopt_prepared_factor(const Eigen::Ref<const Eigen::VectorXd>& stored) {
+  State& st = *state_;
+  const Eigen::VectorXd stamp = normal_matrix_stamp(st.vertex_count, st.options);
+  if (stored.size() < stamp.size() || stored(0) != kPreparedFormat) return false;
+  if (stored.head(stamp.size()) != stamp) return false;
+  Eigen::Index at = stamp.size();
+  auto take = [&](Eigen::Index& begin) {
+    if (at >= stored.size() || !(stored(at) >= 0) ||
+        stored(at) > static_cast<double>(stored.size() - at - 1))
+      throw Error("laplacian_edit: the stored factorisation is damaged");
+    const Eigen::Index count = static_cast<Eigen::Index>(stored(at));
+    begin = at + 1;
+    at = begin + count;
+    return count;
+  };
+  Eigen::Index outer_at = 0, inner_at = 0, values_at = 0, solver_at = 0;
+  const Eigen::Index outer = take(outer_at), inner = take(inner_at), values = take(values_at),
+                     solver = take(solver_at);
+  if (at != stored.size() || outer != st.vertex_count + 1 || values != inner)
+    throw Error("laplacian_edit: the stored factorisation is damaged");
+  {
+    // Already this factorisation (a later fit of the same model): nothing to unpack.
+    const std::lock_guard<std::mutex> lock(st.mutex);
+    if (st.factored_values.size() == values &&
+        st.factored_values == stored.segment(values_at, values) &&
+        st.analysed_inner.size() == inner &&
+        st.analysed_inner == stored.segment(inner_at, inner).cast<int>())
+      return true;
+  }
+  geometry::SupernodalCholesky adopted =
+      geometry::SupernodalCholesky::unpacked(stored.segment(solver_at, solver));
+  if (adopted.rows() != st.vertex_count || !adopted.factorised())
+    throw Error("laplacian_edit: the stored factorisation is damaged");
+  const std::lock_guard<std::mutex> lock(st.mutex);
+  st.analysed_outer = stored.segment(outer_at, outer).cast<int>();
+  st.analysed_inner = stored.segment(inner_at, inner).cast<int>();
+  st.factored_values = stored.segment(values_at, values);
+  st.solver = std::move(adopted);
+  return true;
+}
+
 void LaplacianEditor::prepare(const Eigen::MatrixX3d& vertices, const Eigen::VectorXi& handles) {
   State& st = *state_;
   const std::lock_guard<std::mutex> lock(st.mutex);

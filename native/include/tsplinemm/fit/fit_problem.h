@@ -83,6 +83,17 @@ struct FitProblem {
   /// Laplacian editor of the samples' triangulation (default options), shared by the fits of
   /// this model: fits with the same landmark set reuse its factorisation.
   std::shared_ptr<registration::LaplacianEditor> laplacian_editor;
+  /// The editor's factorisations stored with the model for the landmark sets fits are most often
+  /// given (store_operators: the five with the inner or the outer eye corners), read in place:
+  /// per set its sorted landmark samples and the editor's prepared_factor(), kept alive by
+  /// `keep` (the mapped model file, or a copy).
+  struct StoredLaplacianFactor {
+    Eigen::VectorXi handles;
+    const double* data = nullptr;
+    Eigen::Index size = 0;
+    std::shared_ptr<const void> keep;
+  };
+  std::vector<StoredLaplacianFactor> stored_laplacian_factors;
   /// The identity separation's factorised normal matrix as stored with the model
   /// (separate_identity.h: separator_stamp; empty: none stored, the separator factorises); the
   /// separator shares the factor, not a copy.

@@ -7,6 +7,7 @@
 #include "tsplinemm/fit/fit_options.h"
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_report.h"
+#include "tsplinemm/fit/prepare_scan.h"
 #include "tsplinemm/io/landmarks.h"
 #include "tsplinemm/io/mesh_io.h"
 #include "tsplinemm/registration/similarity.h"
@@ -42,5 +43,15 @@ struct FitResult {
 /// @param options   validated first (validate()); see FitOptions
 FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::Landmarks* landmarks,
                    const FitOptions& options = {});
+
+/// fit_scan's first stage alone (needs no model): the scan validated and prepared as `options`
+/// say, e.g. while the model loads; fit_prepared_scan goes on from there.
+/// @throws tsplinemm::Error for a scan or options fit_scan refuses
+PreparedScan prepare_fit_scan(const io::Mesh& scan, const FitOptions& options = {});
+
+/// fit_scan of a scan prepare_fit_scan prepared with the same options: the same result (the
+/// alignment may turn a point cloud's normals: the prepared scan is the fit's own).
+FitResult fit_prepared_scan(const FitProblem& problem, PreparedScan prepared,
+                            const io::Landmarks* landmarks, const FitOptions& options = {});
 
 }  // namespace tsplinemm::fit

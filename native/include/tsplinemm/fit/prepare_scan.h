@@ -34,7 +34,8 @@ struct PreparedScan {
   int input_points = 0, welded_points = 0;
   int dropped_faces = 0;  ///< degenerate (also after welding) or repeats of an earlier face
   bool subsampled = false;
-  double index_ms = 0;  ///< time to build the KD-tree
+  double index_ms = 0;    ///< time to build the KD-tree
+  double prepare_ms = 0;  ///< time to prepare it all (fit::prepare_fit_scan)
 };
 
 /// Prepares a scan (validated with io::validate_mesh first).

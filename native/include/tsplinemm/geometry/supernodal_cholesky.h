@@ -32,6 +32,16 @@ class SupernodalCholesky {
   int supernodes() const { return static_cast<int>(first_.size()) - 1; }
   /// Nonzeros of L (the diagonal included; a panel's zeros above its diagonal not counted).
   int64_t factor_nonzeros() const;
+  /// Whether a matrix has been factorised (and solve() may be called).
+  bool factorised() const { return factorised_; }
+
+  /// The analysis and the factor (if any) as one array (the integers held exactly as doubles),
+  /// to store with a model and adopt later. Without `with_pattern` the analysed pattern is left
+  /// out (about a fifth of it): the unpacked solver solves, and analyses again if it factorises.
+  Eigen::VectorXd packed(bool with_pattern = true) const;
+  /// A solver equal, bit for bit, to the one that packed `packed`.
+  /// @throws tsplinemm::Error for an array that packed() did not make (sizes that disagree).
+  static SupernodalCholesky unpacked(const Eigen::Ref<const Eigen::VectorXd>& packed);
 
  private:
   int n_ = 0;

@@ -86,6 +86,15 @@ class LaplacianEditor {
   /// @throws tsplinemm::Error for bad or repeated handles, or a failed factorisation.
   void prepare(const Eigen::MatrixX3d& vertices, const Eigen::VectorXi& handles);
 
+  /// What prepare() (or the last edit) factorised, as one array to store with a model; empty
+  /// before any.
+  Eigen::VectorXd prepared_factor() const;
+  /// Takes over an editor's prepared_factor(), so an edit() of the same rest shape and handles
+  /// does not factorise (any other edit factorises its own, as always).
+  /// @return false (and nothing changes) when it is from an editor of another size or options
+  /// @throws tsplinemm::Error for an array prepared_factor() did not make.
+  bool adopt_prepared_factor(const Eigen::Ref<const Eigen::VectorXd>& stored);
+
   /// Number of vertices V of the triangulation.
   int vertex_count() const;
   /// The triangles and options it was made with.
