@@ -4,6 +4,7 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <cmath>
 #include <atomic>
 #include <random>
 #ifdef __linux__
@@ -237,6 +238,14 @@ TEST(FitProblem, StoredLaplacianFactorsAreTheFiveLandmarkSetsAndSpareTheEditsFac
   model::Model plain = m;
   plain.operators.reset();
   EXPECT_TRUE(fit::make_fit_problem(plain).stored_laplacian_factors.empty());
+  // Arrays of another shape are skipped (a handle count or handles out of range, not numbers).
+  for (const double bad : {std::nan(""), 1e9, -1.0}) {
+    for (const int at : {0, 2}) {
+      model::Model odd = m;
+      odd.operators->arrays.at("laplacian_factor_0")(at) = bad;
+      EXPECT_TRUE(fit::make_fit_problem(odd).stored_laplacian_factors.empty());
+    }
+  }
   // Through the file, read in place; still there once the model lets go of its operators.
   const std::string path = ::testing::TempDir() + "/stored_laplacian.tsmm";
   model::save_model(m, path);

@@ -206,10 +206,14 @@ void make_sample_operators(FitProblem& p, const model::Model& model, const splin
       const std::string name = kLaplacianFactorName + std::to_string(k);
       const auto stored = model.operators->find(name);
       if (!stored || stored->cols() != 1 || stored->size() < 1) break;
-      const Eigen::Index count = static_cast<Eigen::Index>((*stored)(0));
-      if (count < 1 || count + 1 >= stored->size()) break;
+      // (An array of another shape is skipped: the casts below read only in-range integers.)
+      const double first = (*stored)(0);
+      if (!(first >= 1) || first + 1 >= static_cast<double>(stored->size())) break;
+      const Eigen::Index count = static_cast<Eigen::Index>(first);
+      const auto handles = stored->col(0).segment(1, count).array();
+      if (!(handles >= 0).all() || !(handles < static_cast<double>(p.basis.rows())).all()) break;
       FitProblem::StoredLaplacianFactor f;
-      f.handles = stored->col(0).segment(1, count).cast<int>();
+      f.handles = handles.cast<int>();
       const bool viewed = model.operators->views.count(name) > 0;
       std::shared_ptr<const Eigen::VectorXd> copy;
       if (!viewed) copy = std::make_shared<const Eigen::VectorXd>(stored->col(0));

@@ -6,6 +6,9 @@
 #include <Eigen/OrderingMethods>
 #include <algorithm>
 #include <array>
+#include <cmath>
+#include <limits>
+#include <type_traits>
 
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/geometry/elimination_tree.h"
@@ -299,7 +302,15 @@ std::vector<T> take(const Eigen::Ref<const Eigen::VectorXd>& in, Eigen::Index& a
   const double count = in(at++);
   if (!(count >= 0) || count > static_cast<double>(in.size() - at)) fail();
   std::vector<T> values(static_cast<size_t>(count));
-  for (T& v : values) v = static_cast<T>(in(at++));
+  for (T& v : values) {
+    const double x = in(at++);
+    // Integers only where they fit (a cast of anything else is undefined).
+    if constexpr (std::is_integral_v<T>)
+      if (!(x >= -1 && x <= static_cast<double>(std::numeric_limits<T>::max()) &&
+            x == std::floor(x)))
+        fail();
+    v = static_cast<T>(x);
+  }
   return values;
 }
 

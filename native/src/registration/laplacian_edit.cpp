@@ -285,7 +285,12 @@ bool LaplacianEditor::adopt_prepared_factor(const Eigen::Ref<const Eigen::Vector
   Eigen::Index outer_at = 0, inner_at = 0, values_at = 0, solver_at = 0;
   const Eigen::Index outer = take(outer_at), inner = take(inner_at), values = take(values_at),
                      solver = take(solver_at);
-  if (at != stored.size() || outer != st.vertex_count + 1 || values != inner)
+  const auto indices = [&](Eigen::Index begin, Eigen::Index count) {
+    const auto a = stored.segment(begin, count).array();
+    return (a >= 0).all() && (a <= static_cast<double>(inner)).all() && (a == a.floor()).all();
+  };
+  if (at != stored.size() || outer != st.vertex_count + 1 || values != inner ||
+      !indices(outer_at, outer) || !indices(inner_at, inner))
     throw Error("laplacian_edit: the stored factorisation is damaged");
   {
     // Already this factorisation (a later fit of the same model): nothing to unpack.
