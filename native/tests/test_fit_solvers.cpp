@@ -4,8 +4,8 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
-#include <cmath>
 #include <atomic>
+#include <cmath>
 #include <random>
 #ifdef __linux__
 #include <sys/resource.h>
