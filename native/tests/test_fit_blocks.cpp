@@ -193,6 +193,14 @@ TEST(FitBlockCholesky, SolvesASparseBlockSystemLikeADenseFactorisation) {
   EXPECT_THROW(solver.analyse(offsets, rows), tsplinemm::Error);
 }
 
+// n x 3 right-hand sides of independent standard normal entries.
+Eigen::MatrixX3d random_columns(Eigen::Index n, std::mt19937& random) {
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Eigen::MatrixX3d b(n, 3);
+  for (Eigen::Index i = 0; i < b.size(); ++i) b.data()[i] = normal(random);
+  return b;
+}
+
 // A random SPD matrix on a grid's 5 x 5 stencil (Algorithm 2's systems couple control points so),
 // both triangles given: the supernodal factor has SimplicialLLT's nonzeros (the same ordering)
 // and solves as it does; a matrix of another pattern is analysed anew; indefinite is reported.
@@ -222,10 +230,8 @@ Eigen::SparseMatrix<double> grid_system(int side, int reach, std::mt19937& rando
 
 TEST(FitSupernodalCholesky, FactorisesAsSimplicialLltAndSolvesThreeColumns) {
   std::mt19937 random(5);
-  std::normal_distribution<double> normal(0.0, 1.0);
   const Eigen::SparseMatrix<double> a = grid_system(30, 2, random);
-  Eigen::MatrixX3d b(a.rows(), 3);
-  for (Eigen::Index i = 0; i < b.size(); ++i) b.data()[i] = normal(random);
+  const Eigen::MatrixX3d b = random_columns(a.rows(), random);
   const Eigen::SimplicialLLT<Eigen::SparseMatrix<double>> reference(a);
   ASSERT_EQ(reference.info(), Eigen::Success);
   const Eigen::MatrixX3d expected = reference.solve(b);
@@ -355,15 +361,10 @@ Eigen::MatrixX3d deform(const Eigen::MatrixX3d& v) {
   return out;
 }
 
-// An editor reuses its factorisation for the same handles on the same rest shape moved by a
-// similarity (the cotangent Laplacian does not change), with the same result as a fresh editor;
-// other handles refactorise.
 TEST(FitSupernodalCholesky, PackedSolverSolvesBitForBitAndRefactorisesWithoutItsPattern) {
   std::mt19937 random(7);
-  std::normal_distribution<double> normal(0.0, 1.0);
   const Eigen::SparseMatrix<double> a = grid_system(20, 2, random);
-  Eigen::MatrixX3d b(a.rows(), 3);
-  for (Eigen::Index i = 0; i < b.size(); ++i) b.data()[i] = normal(random);
+  const Eigen::MatrixX3d b = random_columns(a.rows(), random);
   geometry::SupernodalCholesky solver;
   ASSERT_TRUE(solver.factorise(a));
   const Eigen::MatrixX3d expected = solver.solve(b);
@@ -438,6 +439,9 @@ TEST(FitLaplacianEdit, AdoptedPreparedFactorIsReusedForItsHandlesOnly) {
   EXPECT_THROW(adopter.adopt_prepared_factor(stored.head(stored.size() - 3)), tsplinemm::Error);
 }
 
+// An editor reuses its factorisation for the same handles on the same rest shape moved by a
+// similarity (the cotangent Laplacian does not change), with the same result as a fresh editor;
+// other handles refactorise.
 TEST(FitLaplacianEdit, EditorReusesItsFactorisationForTheSameHandlesAndShape) {
   const Grid grid = bumpy_grid(25, 25);
   const Eigen::VectorXi handles = (Eigen::VectorXi(3) << 0, 300, 624).finished();
