@@ -79,24 +79,21 @@ PreparedScan prepare_fit_scan(const io::Mesh& scan, const FitOptions& options) {
   return prepared;
 }
 
-FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::Landmarks* landmarks,
-                   const FitOptions& options) {
-  report_progress(options, "preparing the scan", 0.0);
-  return fit_prepared_scan(problem, prepare_fit_scan(scan, options), landmarks, options);
-}
+namespace {
 
-FitResult fit_prepared_scan(const FitProblem& problem, PreparedScan prepared,
-                            const io::Landmarks* landmarks, const FitOptions& options) {
+// fit_prepared_scan, with the Laplacian edit's preparation already started (it is waited for
+// when the future goes).
+FitResult fit_from_prepared(const FitProblem& problem, PreparedScan prepared,
+                            const io::Landmarks* landmarks, const FitOptions& options,
+                            std::future<void> laplacian_ready) {
   const auto t_start = Clock::now();
   const model::Model& model = *problem.model;
-  validate(options);
   if (!prepared.index || prepared.points.rows() == 0)
     throw Error("fit_prepared_scan: the scan was not prepared (prepare_fit_scan)");
   FitResult out;
   FitReport& report = out.report;
   StageTimes& times = report.stages;
   report.method = fit_method_name(options.method);
-  const std::future<void> laplacian_ready = prepare_laplacian_edit(problem, landmarks, options);
   times.prepare_ms = prepared.prepare_ms;
   times.kdtree_ms = prepared.index_ms;
   report.scan = summarise(prepared);
@@ -222,6 +219,26 @@ FitResult fit_prepared_scan(const FitProblem& problem, PreparedScan prepared,
   }
   report_progress(options, "done", 1.0);
   return out;
+}
+
+}  // namespace
+
+FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::Landmarks* landmarks,
+                   const FitOptions& options) {
+  validate(options);
+  // The Laplacian edit's factorisation on a thread of its own while the scan is prepared.
+  std::future<void> laplacian_ready = prepare_laplacian_edit(problem, landmarks, options);
+  report_progress(options, "preparing the scan", 0.0);
+  PreparedScan prepared = prepare_fit_scan(scan, options);
+  return fit_from_prepared(problem, std::move(prepared), landmarks, options,
+                           std::move(laplacian_ready));
+}
+
+FitResult fit_prepared_scan(const FitProblem& problem, PreparedScan prepared,
+                            const io::Landmarks* landmarks, const FitOptions& options) {
+  validate(options);
+  return fit_from_prepared(problem, std::move(prepared), landmarks, options,
+                           prepare_laplacian_edit(problem, landmarks, options));
 }
 
 }  // namespace tsplinemm::fit
