@@ -397,6 +397,17 @@ TEST(FitSupernodalCholesky, PackedSolverSolvesBitForBitAndRefactorisesWithoutIts
   EXPECT_THROW(geometry::SupernodalCholesky::unpacked(packed), tsplinemm::Error);
   EXPECT_THROW(geometry::SupernodalCholesky::unpacked(Eigen::VectorXd::Constant(8, 2.0)),
                tsplinemm::Error);
+  // Lengths that agree but indices that do not (a permutation with a repeat, or past the end):
+  // refused before a solve could follow them.
+  const Eigen::VectorXd whole = solver.packed(false);  // no pattern: the permutation at 6
+  ASSERT_EQ(whole(3), 0);
+  ASSERT_EQ(whole(4), 0);
+  ASSERT_EQ(whole(5), a.rows());
+  for (const double bad : {whole(7), static_cast<double>(a.rows())}) {
+    Eigen::VectorXd broken = whole;
+    broken(6) = bad;
+    EXPECT_THROW(geometry::SupernodalCholesky::unpacked(broken), tsplinemm::Error);
+  }
 }
 
 TEST(FitLaplacianEdit, AdoptedPreparedFactorIsReusedForItsHandlesOnly) {

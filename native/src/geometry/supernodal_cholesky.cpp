@@ -316,6 +316,43 @@ std::vector<T> take(const Eigen::Ref<const Eigen::VectorXd>& in, Eigen::Index& a
 
 }  // namespace
 
+// Every index a solve or a factorisation follows stays inside its array: the permutation is
+// one, the supernodes tile the columns in order, each panel's rows are its columns' and rows
+// below them, its values sit where its size says, and the entries of a land inside the factor.
+bool SupernodalCholesky::indices_fit() const {
+  const int n = n_, supernodes = static_cast<int>(first_.size()) - 1;
+  std::vector<char> seen(n, 0);
+  for (int p : permutation_) {
+    if (p < 0 || p >= n || seen[p]) return false;
+    seen[p] = 1;
+  }
+  if (first_.front() != 0 || first_.back() != n || row_begin_.front() != 0 ||
+      value_begin_.front() != 0)
+    return false;
+  for (int sn = 0; sn < supernodes; ++sn) {
+    const int width = first_[sn + 1] - first_[sn], m = row_begin_[sn + 1] - row_begin_[sn];
+    if (width < 1 || m < width ||
+        value_begin_[sn + 1] - value_begin_[sn] != static_cast<int64_t>(m) * width)
+      return false;
+    for (int k = row_begin_[sn]; k < row_begin_[sn + 1]; ++k) {
+      const int row = rows_[k];
+      if (row < 0 || row >= n || (k > row_begin_[sn] && row <= rows_[k - 1])) return false;
+      if (k - row_begin_[sn] < width && row != first_[sn] + (k - row_begin_[sn])) return false;
+    }
+  }
+  for (int c = 0; c < n; ++c)
+    if (supernode_of_[c] < 0 || supernode_of_[c] >= supernodes || c < first_[supernode_of_[c]] ||
+        c >= first_[supernode_of_[c] + 1])
+      return false;
+  for (int64_t t : target_)
+    if (t < -1 || t >= static_cast<int64_t>(values_.size())) return false;
+  for (size_t j = 0; j + 1 < pattern_outer_.size(); ++j)
+    if (pattern_outer_[j] < 0 || pattern_outer_[j] > pattern_outer_[j + 1]) return false;
+  for (int i : pattern_inner_)
+    if (i < 0 || i >= n) return false;
+  return true;
+}
+
 Eigen::VectorXd SupernodalCholesky::packed(bool with_pattern) const {
   std::vector<double> out{kPackedFormat, static_cast<double>(n_), factorised_ ? 1.0 : 0.0};
   const std::vector<int> none;
@@ -335,6 +372,9 @@ Eigen::VectorXd SupernodalCholesky::packed(bool with_pattern) const {
 SupernodalCholesky SupernodalCholesky::unpacked(const Eigen::Ref<const Eigen::VectorXd>& packed) {
   if (packed.size() < 3 || packed(0) != kPackedFormat)
     throw Error("SupernodalCholesky: the packed solver is of another format");
+  if (!(packed(1) >= 0 && packed(1) <= std::numeric_limits<int>::max() &&
+        packed(1) == std::floor(packed(1))))
+    throw Error("SupernodalCholesky: the packed solver is damaged");
   SupernodalCholesky s;
   s.n_ = static_cast<int>(packed(1));
   s.factorised_ = packed(2) != 0;
@@ -363,7 +403,8 @@ SupernodalCholesky SupernodalCholesky::unpacked(const Eigen::Ref<const Eigen::Ve
       s.target_.size() == s.pattern_inner_.size() &&
       static_cast<int64_t>(s.rows_.size()) == s.row_begin_.back() &&
       static_cast<int64_t>(s.values_.size()) == s.value_begin_.back();
-  if (!consistent) throw Error("SupernodalCholesky: the packed solver is damaged");
+  if (!consistent || !s.indices_fit())
+    throw Error("SupernodalCholesky: the packed solver is damaged");
   return s;
 }
 

@@ -56,6 +56,9 @@ class SupernodalCholesky {
   std::vector<int64_t> target_;  // per entry of a: its place in values_ (-1: above the diagonal)
   std::vector<double> values_;
   bool factorised_ = false;
+
+  // For unpacked(): every stored index inside the array it indexes.
+  bool indices_fit() const;
 };
 
 }  // namespace tsplinemm::geometry
