@@ -21,6 +21,7 @@
 #include "tsplinemm/geometry/normals.h"
 #include "tsplinemm/geometry/supernodal_cholesky.h"
 #include "tsplinemm/registration/align.h"
+#include "tsplinemm/registration/correspond.h"
 #include "tsplinemm/registration/landmark_align.h"
 #include "tsplinemm/registration/laplacian_edit.h"
 #include "tsplinemm/registration/mirror_targets.h"
@@ -349,6 +350,30 @@ TEST(FitLaplacianEdit, TranslatesExactlyAndMovesHandles) {
   EXPECT_THROW(registration::laplacian_edit(grid.vertices, grid.faces, Eigen::VectorXi(0),
                                             Eigen::MatrixX3d(0, 3)),
                tsplinemm::Error);
+}
+
+TEST(FitCorrespondences, OnlyTheFirstLaplacianHandlesEditTheSurface) {
+  // Five landmarks: the corners stay, the centre is lifted. With the first four as the edit's
+  // only handles the centre stays down (the fifth is left to nonrigid ICP, off here).
+  const Grid grid = bumpy_grid(30, 30);
+  Eigen::VectorXi landmarks(5);
+  landmarks << 0, 29, 870, 899, 435;
+  Eigen::MatrixX3d targets(5, 3);
+  for (int k = 0; k < 5; ++k) targets.row(k) = grid.vertices.row(landmarks[k]);
+  targets(4, 2) += 0.5;
+  const geometry::PointCloudIndex index(grid.vertices);
+  registration::CorrespondOptions options;
+  options.nonrigid = false;
+  const auto lifted_centre = [&](int handles) {
+    options.laplacian_handles = handles;
+    const registration::Correspondences c = registration::find_correspondences(
+        grid.vertices, grid.faces, index, grid.vertices, Eigen::MatrixX3d(),
+        Eigen::Matrix<bool, Eigen::Dynamic, 1>(), landmarks, targets, Eigen::VectorXd(), options);
+    return c.deformed(435, 2) - grid.vertices(435, 2);
+  };
+  EXPECT_NEAR(lifted_centre(-1), 0.5, 0.01);
+  EXPECT_NEAR(lifted_centre(5), 0.5, 0.01);
+  EXPECT_LT(std::abs(lifted_centre(4)), 1e-6);
 }
 
 // Smooth nonrigid deformation of the grid: a bend and a bump.
@@ -693,20 +718,24 @@ namespace {
 // sulcus 0.58 below, on a gently curved face; sampled every `spacing`. With `shallow_crease` the
 // lips are two bumps (0.33 and 0.45 below the tip) that meet in a valley 0.39 below it, shallower
 // than a deeper sulcus.
+double profile_height(double x, double y, bool shallow_crease = false) {
+  const auto g = [](double t, double s) { return std::exp(-t * t / (2 * s * s)); };
+  const double nose = 0.25 * g(x, 0.06) * g(y, 0.06);
+  const double lips =
+      g(x, 0.15) *
+      (shallow_crease
+           ? 0.03 * g(y + 0.33, 0.035) + 0.03 * g(y + 0.45, 0.035) - 0.05 * g(y + 0.58, 0.02)
+           : 0.06 * g(y + 0.38, 0.09) - 0.03 * g(y + 0.38, 0.012) - 0.03 * g(y + 0.58, 0.02));
+  return nose + lips - 0.3 * y * y - 0.5 * x * x;
+}
+
 Eigen::MatrixX3d profile_face(double spacing, bool shallow_crease = false) {
   const int n = static_cast<int>(std::lround(2 / spacing)) + 1;
   Eigen::MatrixX3d p(n * n, 3);
-  const auto g = [](double t, double s) { return std::exp(-t * t / (2 * s * s)); };
   for (int j = 0; j < n; ++j)
     for (int i = 0; i < n; ++i) {
       const double x = -1 + spacing * i, y = -1 + spacing * j;
-      const double nose = 0.25 * g(x, 0.06) * g(y, 0.06);
-      const double lips =
-          g(x, 0.15) *
-          (shallow_crease
-               ? 0.03 * g(y + 0.33, 0.035) + 0.03 * g(y + 0.45, 0.035) - 0.05 * g(y + 0.58, 0.02)
-               : 0.06 * g(y + 0.38, 0.09) - 0.03 * g(y + 0.38, 0.012) - 0.03 * g(y + 0.58, 0.02));
-      p.row(j * n + i) << x, y, nose + lips - 0.3 * y * y - 0.5 * x * x;
+      p.row(j * n + i) << x, y, profile_height(x, y, shallow_crease);
     }
   return p;
 }
@@ -744,6 +773,35 @@ TEST(FitScanFeatures, FindTheNoseTipAndTheLipLineNearAMisplacedFit) {
   const fit::ScanFeatures coarse = fit::detect_scan_features(profile_face(0.04), frame, {0, 0, 0});
   EXPECT_TRUE(coarse.nose_tip && !coarse.lip_line_below_nose);
   EXPECT_FALSE(fit::detect_scan_features(Eigen::MatrixX3d(0, 3), frame, {0, 0, 0}).nose_tip);
+}
+
+TEST(FitScanFeatures, TheSubnasaleAndTheLipLineArePointsOfTheProfileInTheScansFrame) {
+  // The height field turned, scaled to mm and moved: the points found come back in that frame,
+  // on the surface, on the midline, at the heights found.
+  const Eigen::Matrix3d turn =
+      Eigen::AngleAxisd(0.4, Eigen::Vector3d(0.2, 1, 0.1).normalized()).toRotationMatrix();
+  const double scale = 80;
+  const Eigen::Vector3d shift(5, -3, 100);
+  const Eigen::MatrixX3d scan =
+      ((scale * profile_face(0.005)) * turn.transpose()).rowwise() + shift.transpose();
+  fit::FaceFrame frame;
+  frame.axes = turn.transpose();  // rows: the field's x, y, z in the scan's frame
+  frame.eye = scale;
+  const fit::ScanFeatures found = fit::detect_scan_features(
+      scan, frame, scale * turn * Eigen::Vector3d(0.02, -0.01, 0.2) + shift);
+  ASSERT_TRUE(found.subnasale && found.lip_line && found.lip_line_below_nose);
+  const auto local = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d {
+    return turn.transpose() * (p - shift) / scale;
+  };
+  const Eigen::Vector3d line = local(*found.lip_line), below_nose = local(*found.subnasale);
+  EXPECT_NEAR(line.x(), 0, 0.01);
+  EXPECT_NEAR(line.y(), -*found.lip_line_below_nose, 0.006);
+  EXPECT_NEAR(line.y(), -0.38, 0.015);
+  EXPECT_NEAR(line.z(), profile_height(line.x(), line.y()), 0.01);  // a step's front-most point
+  EXPECT_NEAR(below_nose.x(), 0, 0.01);
+  EXPECT_GT(below_nose.y(), -0.3);
+  EXPECT_LT(below_nose.y(), -0.05);
+  EXPECT_NEAR(below_nose.z(), profile_height(below_nose.x(), below_nose.y()), 0.01);
 }
 
 TEST(FitScanFeatures, FaceFrameFromTheLandmarks) {

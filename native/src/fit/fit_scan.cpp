@@ -10,6 +10,7 @@
 #include "tsplinemm/fit/assess_fit.h"
 #include "tsplinemm/fit/detail_rounds.h"
 #include "tsplinemm/fit/expression_weights.h"
+#include "tsplinemm/fit/feature_landmarks.h"
 #include "tsplinemm/fit/measure_fit.h"
 #include "tsplinemm/fit/neutral_face.h"
 #include "tsplinemm/fit/prepare_scan.h"
@@ -124,11 +125,24 @@ FitResult fit_from_prepared(const FitProblem& problem, PreparedScan prepared,
   TargetFinder targets(problem, prepared, alignment, options.targets);
   RoundsState rounds;
   rounds.pose = start.pose;
+  const Eigen::MatrixX3d start_surface = problem.basis * start.control_points;
+  // 3b. Landmarks the scan's own profile places near where the start puts them (not the given
+  // ones), for nonrigid ICP.
+  {
+    std::vector<int> given;
+    if (landmarks && alignment.with_landmarks)
+      for (Eigen::Index k = 0; k < landmarks->indices.size(); ++k)
+        given.push_back(landmarks->indices(k));
+    const FeatureLandmarks features =
+        find_feature_landmarks(problem, prepared, rounds.pose.apply(start_surface), given,
+                               options.targets.feature_landmarks);
+    targets.add_feature_landmarks(features);
+    report.feature_landmarks = features.ibug;
+  }
   t0 = Clock::now();
   report_progress(options, "fitting the shape units", 0.1);
   RoundTargets first;
-  if (options.subspace_rounds > 0)
-    first = targets.find(problem.basis * start.control_points, rounds.pose, Round::first);
+  if (options.subspace_rounds > 0) first = targets.find(start_surface, rounds.pose, Round::first);
   problem.wait_complete();
   // The separation's factorisation meanwhile (its destructor waits, also when the fit throws).
   const std::future<void> separator_ready =

@@ -25,6 +25,10 @@ TargetFinder::TargetFinder(const FitProblem& problem, const PreparedScan& prepar
     surface_ = std::make_unique<geometry::MeshDistance>(prepared.points, prepared.faces);
 }
 
+void TargetFinder::add_feature_landmarks(const FeatureLandmarks& features) {
+  features_ = features;
+}
+
 RoundTargets TargetFinder::find(const Eigen::MatrixX3d& surface,
                                 const registration::Similarity& pose, Round round) {
   const bool first = round == Round::first;
@@ -32,19 +36,34 @@ RoundTargets TargetFinder::find(const Eigen::MatrixX3d& surface,
   registration::CorrespondOptions co = options_.first_round;
   if (!co.nicp.graph) co.nicp.graph = nicp_graph_;  // the first round's, for the later ones
   if (!co.editor) co.editor = problem_.laplacian_editor;
+  co.laplacian_handles = static_cast<int>(alignment_.landmark_samples.size());
   if (!first) {
     co.laplacian_edit = false;  // the surface already carries the scan's expression
     co.nicp.stiffness =
         round == Round::detail ? options_.detail_stiffness : options_.subspace_stiffness;
   }
+  const Eigen::MatrixX3d posed = pose.apply(surface);
+  // The alignment's landmarks, then (up to their last round) the features found on the scan.
+  const int round_number = first ? 0 : round == Round::subspace ? 1 : 2;
+  const Eigen::Index given = alignment_.landmark_samples.size(),
+                     found = round_number <= options_.feature_landmarks.last_round
+                                 ? features_.samples.size()
+                                 : 0;
+  Eigen::VectorXi landmark_samples(given + found);
+  Eigen::MatrixX3d landmark_targets(given + found, 3);
+  landmark_samples.head(given) = alignment_.landmark_samples;
+  landmark_targets.topRows(given) = alignment_.landmark_targets;
+  if (found) {
+    landmark_samples.tail(found) = features_.samples;
+    landmark_targets.bottomRows(found) = feature_targets(features_, posed);
+  }
   registration::CorrespondReport cr;
   RoundTargets out;
   registration::Correspondences& c = out.pairs;
   c = registration::find_correspondences(
-      pose.apply(surface), problem_.sample_faces, *prepared_.index, prepared_.points,
-      prepared_.normals, prepared_.boundary, alignment_.landmark_samples,
-      alignment_.landmark_targets, round == Round::detail ? Eigen::VectorXd() : before_details_, co,
-      &cr);
+      posed, problem_.sample_faces, *prepared_.index, prepared_.points, prepared_.normals,
+      prepared_.boundary, landmark_samples, landmark_targets,
+      round == Round::detail ? Eigen::VectorXd() : before_details_, co, &cr);
   out.weights = c.weights;
   Eigen::VectorXd& weights = out.weights;
   if (round == Round::detail && before_details_.size() && prepared_.normals.rows()) {

@@ -104,6 +104,12 @@ ScanFeatures detect_scan_features(const Eigen::MatrixX3d& points, const FaceFram
         (subnasale < 0 || c[k] > c[subnasale]))
       subnasale = k;
   if (subnasale < 0) return out;
+  // A profile step back in the points' frame: at the tip's x, the step's middle height.
+  const auto profile_point = [&](int k) -> Eigen::Vector3d {
+    const Eigen::Vector3d local(q(tip, 0), q(tip, 1) - (k + 0.5) * kStep, z[k]);
+    return nose_tip + frame.eye * (frame.axes.transpose() * local);
+  };
+  out.subnasale = profile_point(subnasale);
   const auto below_gap = [&](int k) { return (k - subnasale) * kStep >= kLipGap; };
   int lip = -1;
   for (int k = subnasale + 1; k < steps && lip < 0; ++k)
@@ -120,7 +126,9 @@ ScanFeatures detect_scan_features(const Eigen::MatrixX3d& points, const FaceFram
   for (int j = upper_lip_end; k < lip && j < k; ++j)
     if (below_gap(j) && peak(j) && c[j] >= kMinLipBetween && (between < 0 || c[j] > c[between]))
       between = j;
-  out.lip_line_below_nose = ((between >= 0 ? between : lip) + 0.5) * kStep;  // the step's middle
+  const int line = between >= 0 ? between : lip;
+  out.lip_line_below_nose = (line + 0.5) * kStep;  // the step's middle
+  out.lip_line = profile_point(line);
   return out;
 }
 

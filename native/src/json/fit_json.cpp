@@ -166,6 +166,7 @@ json to_json(const fit::FitReport& r) {
                  {"fitted_points", r.scan.fitted_points},
                  {"subsampled", r.scan.subsampled}};
   if (r.landmark_rms) out["landmark_rms"] = *r.landmark_rms;
+  out["feature_landmarks"] = r.feature_landmarks;
   out["icp"] = {{"iterations", r.icp.iterations},
                 {"converged", r.icp.converged},
                 {"rms", r.icp.rms},

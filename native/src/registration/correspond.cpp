@@ -1,5 +1,6 @@
 #include "tsplinemm/registration/correspond.h"
 
+#include <algorithm>
 #include <chrono>
 #include <string>
 
@@ -38,15 +39,21 @@ Correspondences find_correspondences(const Eigen::MatrixX3d& template_vertices,
                 " landmark targets");
   CorrespondReport local;
   Eigen::MatrixX3d surface = template_vertices;
-  if (options.laplacian_edit && landmark_vertices.size() > 0) {
+  const Eigen::Index handles =
+      options.laplacian_handles < 0
+          ? landmark_vertices.size()
+          : std::min<Eigen::Index>(options.laplacian_handles, landmark_vertices.size());
+  if (options.laplacian_edit && handles > 0) {
+    const Eigen::VectorXi handle_vertices = landmark_vertices.head(handles);
+    const Eigen::MatrixX3d handle_targets = landmark_targets.topRows(handles);
     const LaplacianEditor* kept = options.editor.get();
     if (kept && made_for(*kept, template_faces, static_cast<int>(template_vertices.rows()),
                          options.laplacian))
-      surface = options.editor->edit(template_vertices, landmark_vertices, landmark_targets,
+      surface = options.editor->edit(template_vertices, handle_vertices, handle_targets,
                                      &local.laplacian);
     else
-      surface = laplacian_edit(template_vertices, template_faces, landmark_vertices,
-                               landmark_targets, options.laplacian, &local.laplacian);
+      surface = laplacian_edit(template_vertices, template_faces, handle_vertices, handle_targets,
+                               options.laplacian, &local.laplacian);
     local.laplacian_used = true;
   }
   Correspondences out;

@@ -65,6 +65,30 @@ struct AlignmentOptions {
 };
 
 /// Correspondences T(u_j), w(u_j) of each round (Sec. 3.3.3) and what the solves take of them.
+/// Landmarks found on the scan's own midline profile (feature_landmarks.h), matched by nonrigid
+/// ICP in every round (not Laplacian-edit handles: the edit stays the user's landmarks').
+struct FeatureLandmarkOptions {
+  /// The nose tip, iBUG 30: the scan's most prominent point near the start's.
+  bool nose_tip = false;
+  /// The subnasale, iBUG 33: a tall upper lip otherwise lets the template's nose base slide down
+  /// it.
+  bool subnasale = true;
+  /// The lip line, as both inner lips' height (62 and 66), where the start's inner lips meet. Off:
+  /// ICT-FaceKit's inner lips need not lie at the crease's height (generated scans' 62 / 66 moved
+  /// 1-2.5 % of the eye distance off when it was matched).
+  bool lip_line = false;
+  /// The inner lips meet when they lie within this (outer-eye-corner distances).
+  double closed_lips_gap = 0.02;
+  /// The lip line counts only within this height of the start's inner lips (eye-corner
+  /// distances): farther, the profile's crease is another one (the mentolabial sulcus below a
+  /// crease a scanner bridged).
+  double max_lip_line_shift = 0.04;
+  /// The last round that matches them: 0 the first round (the default: later rounds start from
+  /// a surface already on the feature, and keeping it there in them loosened the MeshMonk scan's
+  /// skin), 1 Algorithm 1's rounds, 2 Algorithm 2's too.
+  int last_round = 0;
+};
+
 struct TargetOptions {
   /// The first round's correspondences (Laplacian editing + nonrigid ICP); later rounds start
   /// from a surface that already carries the scan's expression.
@@ -101,6 +125,7 @@ struct TargetOptions {
   /// There, a nose-interior sample keeps its pair only where the scan's normal lies within this
   /// of its own: the passage's walls face sideways, a bridge over the nostrils faces out.
   double interior_normal_angle_degrees = 20;
+  FeatureLandmarkOptions feature_landmarks = {};
 };
 
 struct FitOptions {
@@ -349,6 +374,21 @@ void describe_options(V& v, Of<AlignmentOptions>) {
 }
 
 template <class V>
+void describe_options(V& v, Of<FeatureLandmarkOptions>) {
+  using T = FeatureLandmarkOptions;
+  v.field("nose_tip", &T::nose_tip, kAny, "the scan's most prominent point as landmark 30");
+  v.field("subnasale", &T::subnasale, kAny, "the scan profile's subnasale as landmark 33");
+  v.field("lip_line", &T::lip_line, kAny,
+          "the scan profile's lip line as landmarks 62 and 66 where the start's lips meet");
+  v.field("closed_lips_gap", &T::closed_lips_gap, kFraction,
+          "the start's lips meet within this, in eye-corner distances");
+  v.field("max_lip_line_shift", &T::max_lip_line_shift, kFraction,
+          "the lip line counts within this height of the start's lips, in eye-corner distances");
+  v.field("last_round", &T::last_round, Range{0, 2},
+          "the last round matching them: 0 the first, 1 Algorithm 1's, 2 Algorithm 2's too");
+}
+
+template <class V>
 void describe_options(V& v, Of<TargetOptions>) {
   using T = TargetOptions;
   v.group("first_round", &T::first_round, "the first round's correspondences");
@@ -366,6 +406,8 @@ void describe_options(V& v, Of<TargetOptions>) {
           "the model's nose-interior samples matched only in Algorithm 2's rounds");
   v.field("interior_normal_angle_degrees", &T::interior_normal_angle_degrees, Range{0, 90},
           "there, the largest angle between such a sample's normal and the scan's");
+  v.group("feature_landmarks", &T::feature_landmarks,
+          "landmarks found on the scan's midline profile, for nonrigid ICP");
 }
 
 template <class V>

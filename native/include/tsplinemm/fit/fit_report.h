@@ -82,6 +82,8 @@ struct FitReport {
   std::string method;  ///< fit_method_name
   ScanSummary scan;
   std::optional<double> landmark_rms;  ///< Umeyama residual of the landmarks (with landmarks)
+  /// The iBUG-68 landmarks found on the scan's own profile and matched (feature_landmarks.h).
+  std::vector<int> feature_landmarks;
   IcpSummary icp;
   std::optional<AutoAlignmentSummary> auto_alignment;  ///< without landmarks
   StageTimes stages;

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "tsplinemm/fit/align_scan.h"
+#include "tsplinemm/fit/feature_landmarks.h"
 #include "tsplinemm/fit/fit_options.h"
 #include "tsplinemm/fit/fit_problem.h"
 #include "tsplinemm/fit/fit_report.h"
@@ -44,6 +45,10 @@ class TargetFinder {
   TargetFinder(const FitProblem& problem, const PreparedScan& prepared,
                const ScanAlignment& alignment, const TargetOptions& options);
 
+  /// Landmarks found on the scan (feature_landmarks.h) that nonrigid ICP matches from now on,
+  /// after the alignment's (which alone are the Laplacian edit's handles).
+  void add_feature_landmarks(const FeatureLandmarks& features);
+
   /// Correspondences for `surface` (samples x 3, model frame) posed by `pose`.
   RoundTargets find(const Eigen::MatrixX3d& surface, const registration::Similarity& pose,
                     Round round);
@@ -58,6 +63,7 @@ class TargetFinder {
   const ScanAlignment& alignment_;
   const TargetOptions& options_;
   std::unique_ptr<geometry::MeshDistance> surface_;
+  FeatureLandmarks features_;  // found on the scan, matched after the alignment's landmarks
   // Prior weights of the first round and Algorithm 1 (0 at the model's interior samples; empty:
   // none held back).
   Eigen::VectorXd before_details_;

@@ -37,6 +37,8 @@ struct ScanFeatures {
   std::optional<Eigen::Vector3d> nose_tip;  ///< the scan point found (the points' frame)
   /// Height of the lip line below the found nose tip (eye-corner distances, along the frame's y).
   std::optional<double> lip_line_below_nose;
+  /// The profile's points at the subnasale and at the lip line (the points' frame).
+  std::optional<Eigen::Vector3d> subnasale, lip_line;
 };
 
 /// The scan's nose tip and lip line near a face with `frame` whose nose tip is at `nose_tip`

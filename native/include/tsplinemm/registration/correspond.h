@@ -20,6 +20,9 @@ struct CorrespondOptions {
   /// An editor kept across calls (for these triangles and `laplacian` options; otherwise a fresh
   /// one per call): it skips the factorisation when handles and rest shape repeat.
   std::shared_ptr<LaplacianEditor> editor;
+  /// The first this many landmarks are the Laplacian edit's handles (-1: all); the others guide
+  /// nonrigid ICP only.
+  int laplacian_handles = -1;
   /// Run nonrigid ICP; true by default (false: closest points of the edited surface only).
   bool nonrigid = true;
   NicpOptions nicp = {};
