@@ -7,6 +7,7 @@ eye distance), and the inner eye corners' mean offset in the head's frame.
     /usr/bin/python3 experiments/scanner_effects.py [--samples 4] [--model out/evaluation/model_id10.tsmm]
 """
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -38,6 +39,7 @@ def main():
     data_paths.add_arguments(ap)
     ap.add_argument("--model", default=str(REPO / "out" / "evaluation" / "model_id10.tsmm"),
                     help="the evaluation's model (scripts/evaluate.py builds it)")
+    ap.add_argument("--options", default="{}", help="JSON fit options for every fit, by name (FitOptions)")
     a = ap.parse_args()
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
@@ -51,7 +53,8 @@ def main():
         rows = []
         for sample in range(a.samples):  # the same identities and poses for every variant
             scan = ev.scanner.scanner_scan(fk, np.random.default_rng(a.seed + sample), {**BASE, **change})
-            r = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"], method="tsmm-ref")
+            r = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"], method="tsmm-ref",
+                           options=json.loads(a.options))
             s = ev.syn.scores(tsm, r["fitted"], scan["truth"], tris, tris, scan["eye"])
             e = ev.landmark_errors(fk, r["fitted"], scan["truth"], scan["eye"])
             o = ev.landmark_shifts(fk, r["fitted"], scan["truth"], scan["eye"], scan["head_frame"])
