@@ -66,3 +66,12 @@ def test_the_lip_line_sets_the_inner_lips_height_on_a_closed_mouth(meshmonk):
     # The subnasale alone draws the upper lip up with the nose base; the lip line holds the lips.
     _, sub = fit(meshmonk, [36, 45, 30, 48, 54], {"targets": {"feature_landmarks": {"last_round": 2}}})
     assert np.mean([on[k] for k in (51, 57, 62)]) < np.mean([sub[k] for k in (51, 57, 62)])
+
+
+def test_a_feature_far_from_the_start_is_not_the_faces(meshmonk):
+    # The scan's subnasale lies some mm above where the start puts the template's: with the
+    # shift allowed smaller than that, it is left out and the fit is the one without it.
+    found, on = fit(meshmonk, [36, 45, 30, 48, 54], {"targets": {"feature_landmarks": {"max_shift": 0.01}}})
+    _, off = fit(meshmonk, [36, 45, 30, 48, 54], OFF)
+    assert found["report"]["feature_landmarks"] == []
+    assert on == off

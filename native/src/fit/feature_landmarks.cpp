@@ -34,7 +34,9 @@ FeatureLandmarks find_feature_landmarks(const FitProblem& problem, const Prepare
   };
   std::vector<Placed> placed;
   const auto place = [&](int landmark, const Eigen::Vector3d& target, bool height_only) {
-    if (std::find(given.begin(), given.end(), landmark) == given.end() && at(landmark))
+    const std::optional<Eigen::Vector3d> start = at(landmark);
+    if (std::find(given.begin(), given.end(), landmark) == given.end() && start &&
+        (target - *start).norm() <= options.max_shift * frame.eye)
       placed.push_back({landmark, target, height_only});
   };
   out.up = frame.axes.row(1).transpose();

@@ -31,7 +31,8 @@ Eigen::MatrixX3d feature_targets(const FeatureLandmarks& features, const Eigen::
 /// The subnasale (iBUG 33) and, where `surface`'s inner lips meet (a closed mouth), the lip line
 /// (62 and 66, height only) found on the prepared scan near `surface` (the posed samples, the
 /// prepared scan's frame). Landmarks in `given` (iBUG indices the user placed) are left to the
-/// user's.
+/// user's; a feature farther than options.max_shift from `surface`'s is not the face's and is left
+/// out.
 FeatureLandmarks find_feature_landmarks(const FitProblem& problem, const PreparedScan& prepared,
                                         const Eigen::MatrixX3d& surface,
                                         const std::vector<int>& given,

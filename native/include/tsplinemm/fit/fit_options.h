@@ -73,6 +73,9 @@ struct FeatureLandmarkOptions {
   /// The subnasale, iBUG 33: a tall upper lip otherwise lets the template's nose base slide down
   /// it.
   bool subnasale = true;
+  /// A feature counts only within this of where the start puts it (eye-corner distances): farther,
+  /// the profile found is not the face's (a hole, hair, a hand in front of the mouth).
+  double max_shift = 0.15;
   /// The lip line, as both inner lips' height (62 and 66), where the start's inner lips meet. Off:
   /// ICT-FaceKit's inner lips need not lie at the crease's height (generated scans' 62 / 66 moved
   /// 1-2.5 % of the eye distance off when it was matched).
@@ -378,6 +381,8 @@ void describe_options(V& v, Of<FeatureLandmarkOptions>) {
   using T = FeatureLandmarkOptions;
   v.field("nose_tip", &T::nose_tip, kAny, "the scan's most prominent point as landmark 30");
   v.field("subnasale", &T::subnasale, kAny, "the scan profile's subnasale as landmark 33");
+  v.field("max_shift", &T::max_shift, kPositive,
+          "a feature counts within this of the start's, in eye-corner distances");
   v.field("lip_line", &T::lip_line, kAny,
           "the scan profile's lip line as landmarks 62 and 66 where the start's lips meet");
   v.field("closed_lips_gap", &T::closed_lips_gap, kFraction,
