@@ -92,11 +92,18 @@ def rasterise(points, faces, size):
     return triangle, weights
 
 
-def read_scan(build, path):
+def native(build):
     sys.path.insert(0, build)
     import _tsplinemm
 
-    mesh = _tsplinemm.read_mesh(str(path))
+    return _tsplinemm
+
+
+def read_scan(tsm, path):
+    try:
+        mesh = tsm.read_mesh(str(path))
+    except ValueError as e:
+        sys.exit(f"landmark_renders.py: {e}")
     return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
 
 
@@ -216,10 +223,14 @@ def main():
         parser.add_argument("--scan", default=str(data_paths.SCAN_DIR / "DemoFace_10K.obj"))
         data_paths.add_arguments(parser, ict=False)
     a = ap.parse_args()
-    vertices, faces = read_scan(a.build, a.scan)
+    tsm = native(a.build)
+    vertices, faces = read_scan(tsm, a.scan)
     if a.command == "render":
         if a.view:
-            view = json.loads(Path(a.view).read_text())
+            try:
+                view = json.loads(Path(a.view).read_text())
+            except (OSError, ValueError) as e:
+                sys.exit(f"landmark_renders.py: --view: cannot read {a.view} ({e})")
             a.centre, a.width, a.yaw, a.pitch = view["centre"], view["width_mm"], view["yaw_degrees"], view["pitch_degrees"]
             a.pixels, a.light, a.no_grid = view["pixels"], view.get("light", "left"), not view.get("grid", True)
         if a.centre is None or a.width is None:
@@ -228,12 +239,11 @@ def main():
             sys.exit("landmark_renders.py: --width must be positive and --pixels within 16-4000")
         marks = []
         for path in a.mark:
-            points = {}
-            for line in Path(path).read_text().splitlines():
-                fields = line.split("#", 1)[0].split()
-                if len(fields) == 4:
-                    points[int(fields[0])] = [float(f) for f in fields[1:]]
-            marks.append(points)
+            try:
+                landmarks = tsm.read_landmarks(path)
+            except ValueError as e:
+                sys.exit(f"landmark_renders.py: --mark: {e}")
+            marks.append(dict(zip(landmarks.indices.tolist(), np.asarray(landmarks.positions))))
         view = {"centre": list(a.centre), "width_mm": a.width, "yaw_degrees": a.yaw, "pitch_degrees": a.pitch,
                 "pixels": a.pixels, "light": a.light}
         if a.no_grid:

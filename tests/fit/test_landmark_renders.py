@@ -61,6 +61,14 @@ def test_bad_picks_are_refused_in_one_line(scan_dir, tmp_path):
     assert not (tmp_path / "a.txt").exists() and not (tmp_path / "b.txt").exists()
     done = run("render", "--scan", scan, "--centre", "0", "0", "0", "--width", "-1", "--out", str(tmp_path / "c.png"))
     assert done.returncode != 0 and "--width must be positive" in done.stderr
+    for flag, what in (("--view", "--view: cannot read"), ("--mark", "--mark:")):
+        arguments = ["--centre", "0", "0", "0", "--width", "10"] if flag == "--mark" else []
+        done = run("render", "--scan", scan, flag, str(tmp_path / "missing.txt"), *arguments, "--out", str(tmp_path / "d.png"))
+        assert done.returncode != 0 and what in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    done = run("render", "--scan", str(tmp_path / "missing.obj"), "--centre", "0", "0", "0", "--width", "10",
+               "--out", str(tmp_path / "e.png"))
+    assert done.returncode != 0 and len(done.stderr.strip().splitlines()) == 1
+    assert not any(tmp_path.glob("*.png"))
 
 
 @pytest.mark.parametrize("placement", ["a", "b"])
