@@ -757,6 +757,10 @@ TEST(FitScanFeatures, FindTheNoseTipAndTheLipLineNearAMisplacedFit) {
       fit::detect_scan_features(profile_face(0.005, true), frame, {0, 0, 0.2});
   ASSERT_TRUE(shallow.lip_line_below_nose);
   EXPECT_NEAR(*shallow.lip_line_below_nose, 0.39, 0.01);
+  // Its upper lip's apex: the upper bump's top, 0.33 below the tip (not the nose's slope above).
+  ASSERT_TRUE(shallow.upper_lip);
+  EXPECT_NEAR(shallow.upper_lip->y(), -0.33, 0.015);
+  EXPECT_NEAR(shallow.upper_lip->x(), 0, 0.006);
   // A hole in the band one step below the tip that shows a point far behind the surface (as a
   // scanner's hole shows the nostril's wall): a dip in the profile, not the subnasale.
   std::vector<Eigen::Index> kept;
@@ -771,7 +775,7 @@ TEST(FitScanFeatures, FindTheNoseTipAndTheLipLineNearAMisplacedFit) {
   EXPECT_NEAR(*dipped.lip_line_below_nose, 0.38, 0.01);
   // A scan too coarse for the crease: the nose tip, no lip line; no points: nothing.
   const fit::ScanFeatures coarse = fit::detect_scan_features(profile_face(0.04), frame, {0, 0, 0});
-  EXPECT_TRUE(coarse.nose_tip && !coarse.lip_line_below_nose);
+  EXPECT_TRUE(coarse.nose_tip && !coarse.lip_line_below_nose && !coarse.upper_lip);
   EXPECT_FALSE(fit::detect_scan_features(Eigen::MatrixX3d(0, 3), frame, {0, 0, 0}).nose_tip);
 }
 
@@ -789,7 +793,7 @@ TEST(FitScanFeatures, TheSubnasaleAndTheLipLineArePointsOfTheProfileInTheScansFr
   frame.eye = scale;
   const fit::ScanFeatures found = fit::detect_scan_features(
       scan, frame, scale * turn * Eigen::Vector3d(0.02, -0.01, 0.2) + shift);
-  ASSERT_TRUE(found.subnasale && found.lip_line && found.lip_line_below_nose);
+  ASSERT_TRUE(found.subnasale && found.lip_line && found.lip_line_below_nose && found.upper_lip);
   const auto local = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d {
     return turn.transpose() * (p - shift) / scale;
   };
@@ -802,6 +806,12 @@ TEST(FitScanFeatures, TheSubnasaleAndTheLipLineArePointsOfTheProfileInTheScansFr
   EXPECT_GT(below_nose.y(), -0.3);
   EXPECT_LT(below_nose.y(), -0.05);
   EXPECT_NEAR(below_nose.z(), profile_height(below_nose.x(), below_nose.y()), 0.01);
+  // The upper lip's apex between the two, on the surface.
+  const Eigen::Vector3d apex = local(*found.upper_lip);
+  EXPECT_NEAR(apex.x(), 0, 0.01);
+  EXPECT_LT(apex.y(), below_nose.y() - 0.05);
+  EXPECT_GT(apex.y(), line.y() + 0.01);
+  EXPECT_NEAR(apex.z(), profile_height(apex.x(), apex.y()), 0.01);
 }
 
 TEST(FitScanFeatures, FaceFrameFromTheLandmarks) {

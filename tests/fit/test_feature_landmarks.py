@@ -1,7 +1,8 @@
 """Landmarks found on the scan's own midline profile (targets.feature_landmarks): on the MeshMonk
 scan, whose short columella over a tall upper lip lets the template's nose base slide down the
 lip, the fitted subnasale lands where the placements by eye put it; given landmarks stay the
-user's; the report lists what was found (the lip line, off by default, only on a closed mouth)."""
+user's; the report lists what was found (the lip line, off by default, only on a closed mouth); the
+upper lip's apex, off by default, sets the upper lip's height."""
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent.parent
 HAND = REPO / "tests" / "data" / "meshmonk_hand_landmarks"
 OFF = {"targets": {"feature_landmarks": {"subnasale": False, "lip_line": False}}}
+UPPER_LIP = {"targets": {"feature_landmarks": {"upper_lip": True}}}
 LIP_LINE = {"targets": {"feature_landmarks": {"lip_line": True, "last_round": 2}}}
 
 
@@ -75,3 +77,19 @@ def test_a_feature_far_from_the_start_is_not_the_faces(meshmonk):
     _, off = fit(meshmonk, [36, 45, 30, 48, 54], OFF)
     assert found["report"]["feature_landmarks"] == []
     assert on == off
+
+
+def test_the_upper_lips_apex_sets_its_height(meshmonk):
+    # The template's upper lip is shorter than this scan's: by default its vermilion border
+    # (50-52) sits above the placements by eye; the apex matched by height brings it down onto
+    # them; the surface stays as close to the scan (this small test model; the default model's
+    # MeshMonk skin comes closer, docs/landmark_benchmark.md).
+    with_apex, on = fit(meshmonk, [36, 45, 30, 48, 54], UPPER_LIP)
+    without, off = fit(meshmonk, [36, 45, 30, 48, 54])
+    assert with_apex["report"]["feature_landmarks"] == [33, 51]
+    _, by_eye, rows, _ = meshmonk
+    height = {name: np.mean([r["fitted"][rows[k]][1] - by_eye[k][1] for k in (50, 51, 52)])
+              for name, r in (("on", with_apex), ("off", without))}
+    assert height["off"] > 0.5 and abs(height["on"]) < 0.7 * height["off"]
+    assert np.mean([on[k] for k in (50, 51, 52)]) < np.mean([off[k] for k in (50, 51, 52)])
+    assert with_apex["report"]["mean_distance"] < 1.02 * without["report"]["mean_distance"]

@@ -14,7 +14,8 @@ FeatureLandmarks find_feature_landmarks(const FitProblem& problem, const Prepare
                                         const std::vector<int>& given,
                                         const FeatureLandmarkOptions& options) {
   FeatureLandmarks out;
-  if (!options.nose_tip && !options.subnasale && !options.lip_line) return out;
+  if (!options.nose_tip && !options.subnasale && !options.upper_lip && !options.lip_line)
+    return out;
   const auto at = [&](int landmark) -> std::optional<Eigen::Vector3d> {
     const int sample =
         landmark < problem.landmark_samples.size() ? problem.landmark_samples(landmark) : -1;
@@ -42,6 +43,7 @@ FeatureLandmarks find_feature_landmarks(const FitProblem& problem, const Prepare
   out.up = frame.axes.row(1).transpose();
   if (options.nose_tip && found.nose_tip) place(ibug::kNoseTip, *found.nose_tip, false);
   if (options.subnasale && found.subnasale) place(ibug::kNoseBottom, *found.subnasale, false);
+  if (options.upper_lip && found.upper_lip) place(ibug::kUpperLipTop, *found.upper_lip, true);
   // The lip line stands for both inner lips only where they meet: an open mouth's line is one
   // lip's edge, and both inner lips on it would close the mouth.
   if (options.lip_line && found.lip_line && upper && lower &&

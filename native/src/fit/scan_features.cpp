@@ -121,6 +121,12 @@ ScanFeatures detect_scan_features(const Eigen::MatrixX3d& points, const FaceFram
   while (k < lip && !convex(k)) ++k;
   while (k < lip && !std::isnan(c[k]) && c[k] < 0) ++k;
   const int upper_lip_end = k;
+  // The upper lip's apex: its convexity's strongest point (the lip slopes back in the face frame,
+  // so its most anterior point there can be the subnasale's edge).
+  int apex = -1;
+  for (int j = subnasale + 1; j < upper_lip_end; ++j)
+    if (convex(j) && (apex < 0 || c[j] < c[apex])) apex = j;
+  if (apex >= 0) out.upper_lip = profile_point(apex);
   while (k < lip && !convex(k)) ++k;
   int between = -1;
   for (int j = upper_lip_end; k < lip && j < k; ++j)

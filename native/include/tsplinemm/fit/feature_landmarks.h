@@ -3,8 +3,8 @@
 // alone lets the template slide along the scan where its proportions differ from the scan's (a
 // short columella over a tall upper lip: the template's nose base slides down the lip while the
 // surface still lies on the scan). The scan's midline profile (scan_features.h), read near where
-// the aligned start puts the face, fixes the subnasale and the lip line; nonrigid ICP then
-// matches them as landmarks.
+// the aligned start puts the face, fixes the subnasale, the upper lip's apex and the lip line;
+// nonrigid ICP then matches them as landmarks.
 #include <Eigen/Core>
 #include <vector>
 
@@ -28,11 +28,11 @@ struct FeatureLandmarks {
 /// is its sample moved along `up` to the target's height.
 Eigen::MatrixX3d feature_targets(const FeatureLandmarks& features, const Eigen::MatrixX3d& surface);
 
-/// The subnasale (iBUG 33) and, where `surface`'s inner lips meet (a closed mouth), the lip line
-/// (62 and 66, height only) found on the prepared scan near `surface` (the posed samples, the
-/// prepared scan's frame). Landmarks in `given` (iBUG indices the user placed) are left to the
-/// user's; a feature farther than options.max_shift from `surface`'s is not the face's and is left
-/// out.
+/// The subnasale (iBUG 33), the upper lip's apex (51, height only) and, where `surface`'s inner
+/// lips meet (a closed mouth), the lip line (62 and 66, height only) found on the prepared scan
+/// near `surface` (the posed samples, the prepared scan's frame). Landmarks in `given` (iBUG
+/// indices the user placed) are left to the user's; a feature farther than options.max_shift from
+/// `surface`'s is not the face's and is left out.
 FeatureLandmarks find_feature_landmarks(const FitProblem& problem, const PreparedScan& prepared,
                                         const Eigen::MatrixX3d& surface,
                                         const std::vector<int>& given,

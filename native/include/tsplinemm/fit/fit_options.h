@@ -73,6 +73,11 @@ struct FeatureLandmarkOptions {
   /// The subnasale, iBUG 33: a tall upper lip otherwise lets the template's nose base slide down
   /// it.
   bool subnasale = true;
+  /// The upper lip's apex on the profile (labrale superius) as 51, height only: with the subnasale
+  /// it sets how tall the upper lip is, which the template otherwise keeps. Off: the apex lies
+  /// about 0.5 % of the eye distance below ICT-FaceKit's 51 (generated scans' 51 moved that far
+  /// down), and on a tall upper lip it draws the nose base down with it.
+  bool upper_lip = false;
   /// A feature counts only within this of where the start puts it (eye-corner distances): farther,
   /// the profile found is not the face's (a hole, hair, a hand in front of the mouth).
   double max_shift = 0.15;
@@ -381,6 +386,8 @@ void describe_options(V& v, Of<FeatureLandmarkOptions>) {
   using T = FeatureLandmarkOptions;
   v.field("nose_tip", &T::nose_tip, kAny, "the scan's most prominent point as landmark 30");
   v.field("subnasale", &T::subnasale, kAny, "the scan profile's subnasale as landmark 33");
+  v.field("upper_lip", &T::upper_lip, kAny,
+          "the scan profile's upper-lip apex as landmark 51, height only");
   v.field("max_shift", &T::max_shift, kPositive,
           "a feature counts within this of the start's, in eye-corner distances");
   v.field("lip_line", &T::lip_line, kAny,

@@ -15,6 +15,8 @@
 //    subnasale; closed lips can meet in a crease shallower than the sulcus). A crease between
 //    closed lips and a gap the scanner bridged both make it; a scan too coarse to resolve it
 //    (fewer than half the profile's steps hold a point) has none.
+//  - the upper lip (labrale superius): the strongest convexity of the upper lip's run above the
+//    lip line.
 #include <Eigen/Core>
 #include <optional>
 
@@ -39,6 +41,9 @@ struct ScanFeatures {
   std::optional<double> lip_line_below_nose;
   /// The profile's points at the subnasale and at the lip line (the points' frame).
   std::optional<Eigen::Vector3d> subnasale, lip_line;
+  /// The upper lip's apex on the profile (labrale superius, where the vermilion border crosses the
+  /// midline), found with the lip line.
+  std::optional<Eigen::Vector3d> upper_lip;
 };
 
 /// The scan's nose tip and lip line near a face with `frame` whose nose tip is at `nose_tip`
