@@ -51,6 +51,8 @@ def main():
     ap.add_argument("--midline", default=str(REPO / "tests" / "data" / "meshmonk_midline_landmarks.txt"))
     ap.add_argument("--options", default="{}", help="JSON fit options for every fit, by name (FitOptions)")
     ap.add_argument("--json", help="also write the figures here")
+    ap.add_argument("--landmarks-out", help="also write each fit's landmarks at the points placed by eye "
+                    "here (a folder: files_five.txt, cli_five.txt, landmark_free.txt)")
     a = ap.parse_args()
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
@@ -77,6 +79,12 @@ def main():
                                        np.array([by_eye[k] for k in CLI_FIVE]), options=options),
         "landmark-free": fitter.fit(mesh.vertices, mesh.faces, None, None, options=options),
     }
+    if a.landmarks_out:
+        out = Path(a.landmarks_out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, stem in zip(fitted, ("files_five", "cli_five", "landmark_free")):
+            tsm.write_landmarks(str(out / f"{stem}.txt"), np.array(both),
+                                fitted[name]["fitted"][np.asarray(rows)[both]])
     references = {"by eye": by_eye, "scan file": file_five, "profile": midline}
     errors = {ref: {name: {k: float(np.linalg.norm(r["fitted"][rows[k]] - p)) for k, p in points.items()}
                     for name, r in fitted.items()} for ref, points in references.items()}

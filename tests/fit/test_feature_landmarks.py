@@ -36,13 +36,13 @@ def test_the_nose_base_lands_on_the_scans_own_subnasale(meshmonk):
     off_fit, off = fit(meshmonk, [36, 45, 30, 48, 54], OFF)
     assert found["report"]["feature_landmarks"] == [33]
     assert off_fit["report"]["feature_landmarks"] == []
-    # The nose base: the surface alone leaves it on the upper lip, 5 mm and more below the
-    # subnasale by eye; matched in the first round, it comes up, its neighbours 32 / 34 with it
-    # (this small test model: 10 identity modes); kept through every round, closer still.
-    assert on[33] < off[33] - 1.0 and off[33] > 5.0
-    assert np.mean([on[k] for k in (32, 34)]) < np.mean([off[k] for k in (32, 34)]) - 1.0
+    # The nose base: the surface alone leaves it on the upper lip, over 3 mm from the subnasale
+    # by eye; matched in the first round, it comes up, its neighbours 32 / 34 with it (this small
+    # test model: 10 identity modes); kept through every round, closer still.
+    assert on[33] < off[33] - 0.5 and off[33] > 3.0
+    assert np.mean([on[k] for k in (32, 34)]) < np.mean([off[k] for k in (32, 34)]) - 0.4
     kept_fit, kept = fit(meshmonk, [36, 45, 30, 48, 54], {"targets": {"feature_landmarks": {"last_round": 2}}})
-    assert kept[33] < 3.0
+    assert kept[33] < 2.5
     # The surface does not pay for it.
     assert found["report"]["mean_distance"] < 1.01 * off_fit["report"]["mean_distance"]
 

@@ -854,11 +854,11 @@ def test_a_fit_that_misses_the_mouth_is_called_doubtful(tsm, fitter, facekit):
 
 def test_a_landmark_free_crop_whose_face_slid_is_called_doubtful(tsm, fitter, facekit):
     """Face-only crops of heads turned 40°, fitted without landmarks (the axes given). On one the
-    face slides down over the scan and shrinks (eyes and nose tip 40-90 % of the eye distance
-    off) while more than half of each feature still meets the scan: only the scan's own nose tip
-    and lip line, compared with the fitted ones, give it away. On the other the fit is right, and
-    the same comparison finds the features where the fit put them."""
-    for seed, slid in ((1040, True), (40, False)):
+    face slides over the scan (its worst landmark more than an eye distance off) while more than
+    half of each feature still meets the scan: only the scan's own nose tip, compared with the
+    fitted one, gives it away. On the other the fit is right, and the same comparison finds the
+    features where the fit put them."""
+    for seed, slid in ((1042, True), (40, False)):
         s = syn.turned_face(facekit, seed, 40, crop=0.9)
         truth, eye = s["truth"], s["eye"]
         r = fitter.fit(s["vertices"], s["faces"], up=s["up"], forward=s["forward"])

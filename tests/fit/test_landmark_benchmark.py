@@ -1,5 +1,6 @@
 """The MeshMonk benchmark's midline landmarks (tests/data/meshmonk_midline_landmarks.txt) are what
 scripts/profile_landmarks.py places on the scan, and lie on it between the scan's own landmarks."""
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -31,3 +32,26 @@ def test_the_stored_midline_landmarks_are_what_the_script_places(tsm, scan_dir, 
     index = tsm.PointCloudIndex(mesh.vertices)
     _, squared = index.nearest(np.array(list(points.values())))
     assert np.sqrt(squared).max() < 3.0
+
+
+def test_the_benchmark_writes_each_fits_landmarks(tsm, cli, small_model, scan_dir, ict_dir, tmp_path):
+    # The benchmark with the small model: the figures as JSON, and each fit's landmarks at the 19
+    # points placed by eye; the fit given the CLI's five keeps them within 3 mm of where they were
+    # given (other rows of the 68 lie centimetres away).
+    out = tmp_path / "landmarks"
+    run = subprocess.run([sys.executable, str(REPO / "scripts" / "landmark_benchmark.py"), "--model",
+                          str(small_model[0]), "--build", str(Path(cli).parent), "--scans", str(scan_dir), "--ict",
+                          str(ict_dir), "--json", str(tmp_path / "figures.json"), "--landmarks-out", str(out)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    figures = json.loads((tmp_path / "figures.json").read_text())
+    assert 0 < figures["means_mm"]["by eye, held out: CLI's five given"] < 10
+    hand = REPO / "tests" / "data" / "meshmonk_hand_landmarks"
+    first, second = (tsm.read_landmarks(str(hand / f"{p}.txt")) for p in "ab")
+    by_eye = dict(zip(first.indices.tolist(), (np.asarray(first.positions) + np.asarray(second.positions)) / 2))
+    for stem in ("files_five", "cli_five", "landmark_free"):
+        written = tsm.read_landmarks(str(out / f"{stem}.txt"))
+        assert sorted(written.indices.tolist()) == sorted(by_eye)
+    cli = tsm.read_landmarks(str(out / "cli_five.txt"))
+    cli_points = dict(zip(cli.indices.tolist(), cli.positions))
+    assert max(np.linalg.norm(cli_points[k] - by_eye[k]) for k in (36, 45, 30, 48, 54)) < 3.0

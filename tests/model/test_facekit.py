@@ -15,6 +15,8 @@ README_LANDMARKS = [
     6207, 6470, 5517, 5966,
 ]
 
+PRONASALE = 4841  # the model's nose tip, iBUG 30
+
 
 def parse_v_lines(path):
     """Reference parse with Python floats (correctly rounded, like the C++ reader's from_chars)."""
@@ -63,7 +65,8 @@ def test_faces_uvs_and_landmarks_match_the_files(kit, ict_dir):
     assert kit.face_uvs[0].tolist() == [int(c[1]) - 1 for c in corners]
     first_vt = next(line for line in lines if line.startswith("vt "))
     assert kit.uvs[0].tolist() == [float(x) for x in first_vt.split()[1:3]]
-    assert kit.landmarks68.tolist() == README_LANDMARKS
+    # The README's landmarks but the nose tip, which is the pronasale (below).
+    assert kit.landmarks68.tolist() == README_LANDMARKS[:30] + [PRONASALE] + README_LANDMARKS[31:]
     with open(ict_dir / "vertex_indices.json") as f:
         indices = json.load(f)
     assert kit.vertex_sets["idx_to_landmark_verts"].tolist() == README_LANDMARKS
@@ -206,3 +209,13 @@ def test_bad_options(tsm, tmp_path):
         tsm.read_facekit(tmp_path, expressions=["smile", "smile"])
     with pytest.raises(ValueError, match=r"unknown expression 'identity000'.*available: blink, smile$"):
         tsm.read_facekit(tmp_path, expressions=["identity000"])
+
+
+def test_the_nose_tip_is_the_neutral_faces_most_anterior_point(kit):
+    # Pronasale, the tip people place: the most anterior vertex (+Z) of the neutral face's nose
+    # within 1 cm of the README's 30, which lies about 3 mm above it on the tip's dome.
+    neutral = np.asarray(kit.neutral)
+    listed = neutral[README_LANDMARKS[30]]
+    near = np.flatnonzero(np.linalg.norm(neutral - listed, axis=1) < 1.0)
+    assert near[np.argmax(neutral[near, 2])] == PRONASALE == kit.landmarks68[30]
+    assert 0.25 < listed[1] - neutral[PRONASALE, 1] < 0.4  # cm

@@ -27,9 +27,30 @@ std::string one_decimal(double value) {
   return text;
 }
 
+// Where the most prominent point along the face frame's forward axis (scan_features.h) lies from
+// landmark 30 on the model's mean face, in that frame (eye distances): the axis is the normal of
+// the eyes-and-mouth plane, tilted from the head's forward, so on the mean face it finds a point
+// up the tip's dome from the pronasale the model takes for 30.
+Eigen::Vector3d mean_tip_bias(const FitProblem& problem) {
+  const Eigen::MatrixX3d mean = problem.basis * problem.model->mean;
+  const auto at = [&](int landmark) -> std::optional<Eigen::Vector3d> {
+    const int sample = problem.landmark_samples(landmark);
+    if (sample < 0 || sample >= mean.rows()) return std::nullopt;
+    return Eigen::Vector3d(mean.row(sample).transpose());
+  };
+  const auto e36 = at(ibug::kRightEyeOuter), e45 = at(ibug::kLeftEyeOuter),
+             m48 = at(ibug::kMouthRight), m54 = at(ibug::kMouthLeft), tip = at(ibug::kNoseTip);
+  if (!e36 || !e45 || !m48 || !m54 || !tip) return Eigen::Vector3d::Zero();
+  const FaceFrame frame = face_frame(*e36, *e45, *m48, *m54, *tip);
+  const ScanFeatures own = detect_scan_features(mean, frame, *tip);
+  if (!own.nose_tip || !(frame.eye > 0)) return Eigen::Vector3d::Zero();
+  return frame.axes * (*own.nose_tip - *tip) / frame.eye;
+}
+
 // The scan's own nose tip and lip line against the fitted face's (scan_features.h), in the
 // scan's normalised frame (the offsets are ratios to the eye distance): r.nose_tip_offset_pct
-// and r.lip_line_offset_pct, each left empty where the scan does not show the feature.
+// and r.lip_line_offset_pct, each left empty where the scan does not show the feature. The nose
+// tip's offset counts from where the mean face has the point found (mean_tip_bias).
 void compare_features(const FitProblem& problem, const PreparedScan& prepared,
                       const Eigen::MatrixX3d& fitted, FitReliability& r) {
   const auto at = [&](int landmark) -> std::optional<Eigen::Vector3d> {
@@ -44,7 +65,8 @@ void compare_features(const FitProblem& problem, const PreparedScan& prepared,
   const FaceFrame frame = face_frame(*e36, *e45, *m48, *m54, *tip);
   const ScanFeatures found = detect_scan_features(prepared.points, frame, *tip);
   if (!found.nose_tip) return;
-  const Eigen::Vector3d offset = frame.axes * (*tip - *found.nose_tip) / frame.eye;
+  const Eigen::Vector3d offset =
+      frame.axes * (*tip - *found.nose_tip) / frame.eye + mean_tip_bias(problem);
   r.nose_tip_offset_pct = 100 * offset.head<2>().norm();
   if (!found.lip_line_below_nose || !upper || !lower) return;
   // The lip line (a closed mouth's crease, or a crease at an open mouth's edge) belongs anywhere
@@ -52,7 +74,8 @@ void compare_features(const FitProblem& problem, const PreparedScan& prepared,
   const auto below = [&](const Eigen::Vector3d& p) {
     return frame.axes.row(1).dot(*found.nose_tip - p) / frame.eye;
   };
-  const double top = std::min(below(*upper), below(*lower)), bottom = std::max(below(*upper), below(*lower));
+  const double top = std::min(below(*upper), below(*lower)),
+               bottom = std::max(below(*upper), below(*lower));
   const double line = *found.lip_line_below_nose;
   r.lip_line_offset_pct = 100 * std::max({0.0, top - line, line - bottom});
 }

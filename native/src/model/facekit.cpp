@@ -12,6 +12,7 @@
 #include <string_view>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/core/ibug.h"
 #include "tsplinemm/io/files.h"
 
 namespace tsplinemm::model {
@@ -370,6 +371,7 @@ FaceKit read_facekit(const std::string& folder, const FaceKitOptions& options) {
       throw Error("'" + json_path.string() +
                   "': idx_to_landmark_verts disagrees with the ICT-FaceKit README's 68 landmarks");
     }
+    kit.landmarks68(ibug::kNoseTip) = kIctPronasale;
   } else if (json_has_landmarks && json_landmarks->second.size() == 68) {
     kit.landmarks68 = json_landmarks->second;  // another topology that defines its own landmarks
   }

@@ -75,7 +75,7 @@ struct FeatureLandmarkOptions {
   bool subnasale = true;
   /// The upper lip's apex on the profile (labrale superius) as 51, height only: with the subnasale
   /// it sets how tall the upper lip is, which the template otherwise keeps. Off: the apex lies
-  /// about 0.5 % of the eye distance below ICT-FaceKit's 51 (generated scans' 51 moved that far
+  /// about 0.6 % of the eye distance below ICT-FaceKit's 51 (generated scans' 51 moved that far
   /// down), and on a tall upper lip it draws the nose base down with it.
   bool upper_lip = false;
   /// A feature counts only within this of where the start puts it (eye-corner distances): farther,

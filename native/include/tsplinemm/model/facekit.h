@@ -18,6 +18,11 @@ namespace tsplinemm::model {
 /// definition (MIT).
 extern const int kIctLandmarks68[68];
 
+/// The nose tip as people place it (pronasale: the neutral face's most anterior vertex), which the
+/// model takes for iBUG 30. ICT-FaceKit's listed 30 (vertex 4857) lies on the tip's dome 3 mm
+/// above it: a fit given the tip people click would pull the template's nose down by that much.
+inline constexpr int kIctPronasale = 4841;
+
 /// ICT-FaceKit's face areas: vertices 0..9408 (full: with the ears, neck and scalp around the
 /// face) and 0..6705 (narrow: the face itself).
 inline constexpr int kFullFaceVertices = 9409;
@@ -44,8 +49,8 @@ struct FaceKit {
   /// Expression modes: NAME - neutral, each N x 3.
   std::vector<Eigen::MatrixX3d> expression_modes;
   /// 68 iBUG landmark vertex indices: kIctLandmarks68 for the ICT topology (26,719 vertices;
-  /// vertex_indices.json must agree), otherwise the json's idx_to_landmark_verts when it has 68
-  /// entries, otherwise empty.
+  /// vertex_indices.json must agree) with kIctPronasale as 30, otherwise the json's
+  /// idx_to_landmark_verts when it has 68 entries, otherwise empty.
   Eigen::VectorXi landmarks68;
   /// Every integer list in vertex_indices.json by its key: "idx_to_fitting_verts",
   /// "idx_to_rigid_verts", "idx_to_lap_rigid_verts", "idx_to_landmark_verts" (vertex indices,
