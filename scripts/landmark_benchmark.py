@@ -54,6 +54,11 @@ def main():
     ap.add_argument("--landmarks-out", help="also write each fit's landmarks at the points placed by eye "
                     "here (a folder: files_five.txt, cli_five.txt, landmark_free.txt)")
     a = ap.parse_args()
+    if a.landmarks_out:
+        try:  # before the fits: a bad folder is a one-line error, not a traceback after them
+            Path(a.landmarks_out).mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            sys.exit(f"landmark_benchmark.py: cannot make the folder {a.landmarks_out}: {e.strerror}")
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
 
@@ -81,7 +86,6 @@ def main():
     }
     if a.landmarks_out:
         out = Path(a.landmarks_out)
-        out.mkdir(parents=True, exist_ok=True)
         for name, stem in zip(fitted, ("files_five", "cli_five", "landmark_free")):
             tsm.write_landmarks(str(out / f"{stem}.txt"), np.array(both),
                                 fitted[name]["fitted"][np.asarray(rows)[both]])

@@ -55,3 +55,13 @@ def test_the_benchmark_writes_each_fits_landmarks(tsm, cli, small_model, scan_di
     cli = tsm.read_landmarks(str(out / "cli_five.txt"))
     cli_points = dict(zip(cli.indices.tolist(), cli.positions))
     assert max(np.linalg.norm(cli_points[k] - by_eye[k]) for k in (36, 45, 30, 48, 54)) < 3.0
+
+
+def test_a_landmarks_folder_that_cannot_be_made_is_a_one_line_error(tmp_path):
+    taken = tmp_path / "a file"
+    taken.write_text("not a folder")
+    run = subprocess.run([sys.executable, str(REPO / "scripts" / "landmark_benchmark.py"), "--landmarks-out",
+                          str(taken / "landmarks")], capture_output=True, text=True)
+    assert run.returncode != 0
+    assert run.stderr.strip().count("\n") == 0 and "cannot make the folder" in run.stderr, run.stderr
+    assert taken.read_text() == "not a folder"
