@@ -9,6 +9,7 @@
 
 #include "tsplinemm/core/ibug.h"
 #include "tsplinemm/core/median.h"
+#include "tsplinemm/fit/feature_landmarks.h"
 #include "tsplinemm/fit/scan_features.h"
 #include "tsplinemm/model/shape_units.h"
 
@@ -25,26 +26,6 @@ std::string one_decimal(double value) {
   char text[32];
   std::snprintf(text, sizeof text, "%.1f", value);
   return text;
-}
-
-// Where the most prominent point along the face frame's forward axis (scan_features.h) lies from
-// landmark 30 on the model's mean face, in that frame (eye distances): the axis is the normal of
-// the eyes-and-mouth plane, tilted from the head's forward, so on the mean face it finds a point
-// up the tip's dome from the pronasale the model takes for 30.
-Eigen::Vector3d mean_tip_bias(const FitProblem& problem) {
-  const Eigen::MatrixX3d mean = problem.basis * problem.model->mean;
-  const auto at = [&](int landmark) -> std::optional<Eigen::Vector3d> {
-    const int sample = problem.landmark_samples(landmark);
-    if (sample < 0 || sample >= mean.rows()) return std::nullopt;
-    return Eigen::Vector3d(mean.row(sample).transpose());
-  };
-  const auto e36 = at(ibug::kRightEyeOuter), e45 = at(ibug::kLeftEyeOuter),
-             m48 = at(ibug::kMouthRight), m54 = at(ibug::kMouthLeft), tip = at(ibug::kNoseTip);
-  if (!e36 || !e45 || !m48 || !m54 || !tip) return Eigen::Vector3d::Zero();
-  const FaceFrame frame = face_frame(*e36, *e45, *m48, *m54, *tip);
-  const ScanFeatures own = detect_scan_features(mean, frame, *tip);
-  if (!own.nose_tip || !(frame.eye > 0)) return Eigen::Vector3d::Zero();
-  return frame.axes * (*own.nose_tip - *tip) / frame.eye;
 }
 
 // The scan's own nose tip and lip line against the fitted face's (scan_features.h), in the

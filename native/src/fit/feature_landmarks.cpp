@@ -9,6 +9,22 @@
 
 namespace tsplinemm::fit {
 
+Eigen::Vector3d mean_tip_bias(const FitProblem& problem) {
+  const Eigen::MatrixX3d mean = problem.basis * problem.model->mean;
+  const auto at = [&](int landmark) -> std::optional<Eigen::Vector3d> {
+    const int sample = problem.landmark_samples(landmark);
+    if (sample < 0 || sample >= mean.rows()) return std::nullopt;
+    return Eigen::Vector3d(mean.row(sample).transpose());
+  };
+  const auto e36 = at(ibug::kRightEyeOuter), e45 = at(ibug::kLeftEyeOuter),
+             m48 = at(ibug::kMouthRight), m54 = at(ibug::kMouthLeft), tip = at(ibug::kNoseTip);
+  if (!e36 || !e45 || !m48 || !m54 || !tip) return Eigen::Vector3d::Zero();
+  const FaceFrame frame = face_frame(*e36, *e45, *m48, *m54, *tip);
+  const ScanFeatures own = detect_scan_features(mean, frame, *tip);
+  if (!own.nose_tip || !(frame.eye > 0)) return Eigen::Vector3d::Zero();
+  return frame.axes * (*own.nose_tip - *tip) / frame.eye;
+}
+
 FeatureLandmarks find_feature_landmarks(const FitProblem& problem, const PreparedScan& prepared,
                                         const Eigen::MatrixX3d& surface,
                                         const std::vector<int>& given,
@@ -41,7 +57,9 @@ FeatureLandmarks find_feature_landmarks(const FitProblem& problem, const Prepare
       placed.push_back({landmark, target, height_only});
   };
   out.up = frame.axes.row(1).transpose();
-  if (options.nose_tip && found.nose_tip) place(ibug::kNoseTip, *found.nose_tip, false);
+  if (options.nose_tip && found.nose_tip)  // 30 where the mean face has it from the point found
+    place(ibug::kNoseTip,
+          *found.nose_tip - frame.eye * (frame.axes.transpose() * mean_tip_bias(problem)), false);
   if (options.subnasale && found.subnasale) place(ibug::kNoseBottom, *found.subnasale, false);
   if (options.upper_lip && found.upper_lip) place(ibug::kUpperLipTop, *found.upper_lip, true);
   // The lip line stands for both inner lips only where they meet: an open mouth's line is one

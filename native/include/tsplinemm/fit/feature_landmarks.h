@@ -28,6 +28,13 @@ struct FeatureLandmarks {
 /// is its sample moved along `up` to the target's height.
 Eigen::MatrixX3d feature_targets(const FeatureLandmarks& features, const Eigen::MatrixX3d& surface);
 
+/// Where the scan-feature search (detect_scan_features) finds the nose tip on the model's mean
+/// face, from its landmark 30, in that face's frame (eye-corner distances): the search runs along
+/// the normal of the eyes-and-mouth plane, tilted from the head's forward, so it lands up the
+/// tip's dome from the pronasale the model takes for 30. A tip found on a scan is that far from
+/// where the scan's 30 is.
+Eigen::Vector3d mean_tip_bias(const FitProblem& problem);
+
 /// The subnasale (iBUG 33), the upper lip's apex (51, height only) and, where `surface`'s inner
 /// lips meet (a closed mouth), the lip line (62 and 66, height only) found on the prepared scan
 /// near `surface` (the posed samples, the prepared scan's frame). Landmarks in `given` (iBUG
