@@ -90,6 +90,7 @@ def main():
                 continue
             scores = r["report"]["auto_alignment"]["jaw_scores"]
             hole.update(jaw_open=r["report"]["auto_alignment"]["jaw_open"],
+                        smile=r["report"]["auto_alignment"]["smile"],
                         best_gain_pct=100 * (1 - min(scores) / scores[0]))
             holes.append(hole)
     crops = {}
@@ -115,8 +116,10 @@ def main():
                for k, v in rows.items() if v}
     fitted = [h for h in holes if "error" not in h]
     opened = sum(h["jaw_open"] > 0 for h in fitted)
+    smiling = sum(h["smile"] > 0 for h in fitted)
     print(json.dumps({"samples": a.samples, "seed": a.seed, "mean": summary,
                       "lip_holes_opened": f"{opened} of {len(fitted)} ({len(holes) - len(fitted)} failed)",
+                      "lip_holes_smiling": f"{smiling} of {len(fitted)}",
                       "lip_holes_best_gain_pct": max((h["best_gain_pct"] for h in fitted), default=None),
                       "face_area_crops": crops, "scans": scans, "lip_holes": holes}, indent=1))
 

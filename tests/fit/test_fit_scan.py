@@ -204,8 +204,9 @@ def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, faceki
     its jaw 0.6 open)."""
     errors, reports = landmark_free_mouth_errors(fitter, facekit, 23, {"jawOpen": 0.7}, {"jaw_start": False})
     assert "jaw_open" not in reports[0] and reports[1]["jaw_open"] >= 0.4
-    # The mean face, five openings, two smiles with the mouth closed and two with the opening.
-    assert len(reports[1]["jaw_scores"]) == 10
+    # The mean face, five openings, then with the mouth closed and with the opening two smiles
+    # (the test model has one side) and at most one more where their parabola is lowest.
+    assert 10 <= len(reports[1]["jaw_scores"]) <= 12
     assert errors[1] < 0.6 * errors[0], errors
     # A closed mouth stays closed, also when the scanner left a hole between the lips.
     s = neutral_scan
@@ -218,12 +219,22 @@ def test_landmark_free_fit_starts_with_the_scans_jaw_opening(tsm, fitter, faceki
 
 def test_landmark_free_fit_starts_with_the_scans_smile(tsm, fitter, facekit):
     """A smile moves the mouth corners up and back along the surface, which closest points do
-    not see: from the mean face they stayed where a neutral mouth has them. The start now tries
-    a smile too (the test model has mouthSmile_L only; with its 10 identity modes the smile wins
-    its margin on 1 of 8 such scans, seeds 0-7: this one)."""
-    errors, reports = landmark_free_mouth_errors(fitter, facekit, 4, {"mouthSmile_L": 0.9}, {"jaw": {"smile_weights": []}})
-    assert reports[0]["smile"] == 0 and reports[1]["smile"] > 0
-    assert errors[1] < 0.7 * errors[0], errors
+    not see: from the mean face they stayed where a neutral mouth has them. The start tries
+    smiles too, each judged where smiles move the face: over the whole face a smile's better
+    match there was lost in the rest, and it won on 1 of 8 such scans (seeds 0-7); now on 5 of
+    them (the test model has mouthSmile_L only and 10 identity modes)."""
+    errors, won = {0: [], 1: []}, 0
+    for seed in range(6):
+        e, reports = landmark_free_mouth_errors(fitter, facekit, seed, {"mouthSmile_L": 0.9},
+                                                {"jaw": {"smile_weights": []}})
+        assert reports[0]["smile"] == 0
+        won += reports[1]["smile"] > 0
+        if reports[1]["smile"] > 0:
+            assert reports[1]["smile_expressions"] == ["mouthSmile_L"]
+        for on in (0, 1):
+            errors[on].append(e[on])
+    assert won >= 3, errors
+    assert np.mean(errors[1]) < 0.75 * np.mean(errors[0]), errors
 
 
 def test_landmark_free_fit_of_a_smiling_face_with_a_hole_between_the_lips(tsm, fitter, ict_dir):

@@ -116,6 +116,7 @@ FitResult fit_from_prepared(const FitProblem& problem, PreparedScan prepared,
   if (start.jaw_open) {
     report.auto_alignment->jaw_open = start.jaw_open;
     report.auto_alignment->smile = start.smile;
+    report.auto_alignment->smile_expressions = start.smile_expressions;
     report.auto_alignment->jaw_scores = start.jaw_scores;
   }
 

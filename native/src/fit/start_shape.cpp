@@ -21,20 +21,27 @@ StartShape choose_start(const FitProblem& problem, const PreparedScan& prepared,
     return start;
   const auto t0 = Clock::now();
   const int jaw_mode = static_cast<int>(jaw - names.begin());
+  // Both sides together, then each alone (a one-sided smile is a smile too).
   std::vector<int> smile_modes;
   for (const char* name : {"mouthSmile_L", "mouthSmile_R"}) {
     const auto it = std::find(names.begin(), names.end(), name);
     if (it != names.end()) smile_modes.push_back(static_cast<int>(it - names.begin()));
   }
+  std::vector<std::vector<int>> smile_sides;
+  if (!smile_modes.empty()) smile_sides.push_back(smile_modes);
+  if (smile_modes.size() == 2)
+    smile_sides.insert(smile_sides.end(), {{smile_modes[0]}, {smile_modes[1]}});
   const JawStart js =
-      choose_jaw_start(problem, jaw_mode, smile_modes, *prepared.index, prepared.points,
+      choose_jaw_start(problem, jaw_mode, smile_sides, *prepared.index, prepared.points,
                        prepared.normals, prepared.boundary, alignment.pose, options.alignment.icp,
                        options.targets.first_round.nicp, options.jaw);
-  if (js.weight != 0 || js.smile != 0) {
-    start.pose = js.pose;
-    start.control_points += js.weight * model::basis_mode(model.expression_basis, jaw_mode);
-    for (int k : smile_modes)
+  start.pose = js.pose;
+  start.control_points += js.weight * model::basis_mode(model.expression_basis, jaw_mode);
+  if (js.smile_side >= 0) {
+    for (int k : smile_sides[js.smile_side]) {
       start.control_points += js.smile * model::basis_mode(model.expression_basis, k);
+      start.smile_expressions.push_back(names[k]);
+    }
   }
   start.jaw_open = js.weight;
   start.smile = js.smile;

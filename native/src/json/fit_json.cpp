@@ -182,6 +182,7 @@ json to_json(const fit::FitReport& r) {
     if (a.jaw_open) {
       j["jaw_open"] = *a.jaw_open;
       j["smile"] = a.smile.value_or(0.0);
+      j["smile_expressions"] = a.smile_expressions;
       j["jaw_scores"] = a.jaw_scores;
     }
   }

@@ -287,7 +287,12 @@ void describe_options(V& v, Of<JawStartOptions>) {
           "a start wins over the mean face only if it meets the scan this much better");
   v.field("icp_iterations", &T::icp_iterations, Range{0, 100}, "robust ICP steps per candidate");
   v.field("smile_weights", &T::smile_weights, kFraction,
-          "smile weights tried (empty: no smile start)");
+          "smile weights tried, both sides and each alone (empty: no smile start)");
+  v.field("smile_margin", &T::smile_margin, kFraction,
+          "a smile wins only if it meets the scan this much better where smiles move");
+  v.field("smile_moved", &T::smile_moved, kFraction,
+          "a smile is judged on the samples it moves more than this fraction of the eye "
+          "distance");
 }
 
 template <class V>

@@ -39,6 +39,7 @@ struct AutoAlignmentSummary {
   Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};  ///< the scan axes that found the face
   /// The jaw / smile start (jaw_start.h), when it ran.
   std::optional<double> jaw_open, smile;
+  std::vector<std::string> smile_expressions;  ///< the smile's expressions (ICT-FaceKit names)
   std::vector<double> jaw_scores;
 };
 
