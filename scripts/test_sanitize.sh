@@ -39,7 +39,9 @@ ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$
 # --mirror-weight pair (the mirrored targets run in every fit); and (fifteenth session) the
 # flattening of ICT's face area (every model build here runs the same ARAP on it) and the
 # separation's with/without comparison (the separation runs in every fit with expressions, e.g.
-# the jaw-start fits, and in the native SeparateIdentity tests). The plain run keeps them all.
+# the jaw-start fits, and in the native SeparateIdentity tests); and the smile start's choice of
+# sides, with a model of both smiles built for it (the smile start runs in
+# test_landmark_free_fit_starts_with_the_scans_smile). The plain run keeps them all.
 SLOW_TESTS=(
   test_expression_scan_separates_identity
   test_inside_out_and_non_manifold_meshes_fit
@@ -62,6 +64,7 @@ SLOW_TESTS=(
   test_cli_mirror_weight_turns_the_mirrored_targets_off
   test_ict_face_area_is_flattened_without_folds
   test_separation_changes_only_the_split_and_stays_consistent
+  test_landmark_free_smile_start_takes_the_scans_sides
 )
 SLOW=$(printf ' or %s' "${SLOW_TESTS[@]}")
 SLOW=${SLOW# or }

@@ -237,6 +237,31 @@ def test_landmark_free_fit_starts_with_the_scans_smile(tsm, fitter, facekit):
     assert np.mean(errors[1]) < 0.75 * np.mean(errors[0]), errors
 
 
+def test_landmark_free_smile_start_takes_the_scans_sides(tsm, cli, ict_dir, tmp_path):
+    """With both smiles in the model the start tries each side alone and both together, judged on
+    the same samples (those any smile moves): a one-sided smile starts from that side's smile
+    alone, a smile of both sides from both (seeds 0-3; a one-sided smile judged on its own half
+    beat both sides on two-sided smiles)."""
+    model = tmp_path / "smiles.tsmm"
+    run = subprocess.run([cli, "build-model", "--ict", str(ict_dir), "--out", str(model), "--identity-modes",
+                          "10", "--expressions", "jawOpen,mouthSmile_L,mouthSmile_R"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    facekit = tsm.read_facekit(ict_dir, identity_modes=100, expressions=["jawOpen", "mouthSmile_L", "mouthSmile_R"])
+    fitter = tsm.Fitter(tsm.load_model(str(model)))
+    for expressions, least in (({"mouthSmile_R": 0.9}, 2), ({"mouthSmile_L": 0.8, "mouthSmile_R": 0.8}, 3)):
+        errors, smiled = {0: [], 1: []}, 0
+        for seed in range(4):
+            e, reports = landmark_free_mouth_errors(fitter, facekit, seed, expressions,
+                                                    {"jaw": {"smile_weights": []}})
+            if reports[1]["smile"] > 0:
+                smiled += 1
+                assert reports[1]["smile_expressions"] == sorted(expressions), (seed, reports[1])
+            for on in (0, 1):
+                errors[on].append(e[on])
+        assert smiled >= least, (expressions, errors)
+        assert np.mean(errors[1]) < 0.75 * np.mean(errors[0]), (expressions, errors)
+
+
 def test_landmark_free_fit_of_a_smiling_face_with_a_hole_between_the_lips(tsm, fitter, ict_dir):
     """Smiling faces with a hole of 35 % of the eye distance between the lips, without landmarks:
     the automatic alignment took a model a tenth of the face's size (the wrong unit), the
