@@ -33,11 +33,10 @@ ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$
 # the scan facing the other way (the CLI's axis search still runs each candidate's alignment
 # here), the comparison of two separations on jaw-open scans (the separation with its contour-gap
 # term runs in test_separation_changes_only_the_split_and_stays_consistent and in the native
-# SeparateIdentity tests) and the CLI's --detail-rounds pair of fits; and (thirteenth session, on a
-# VM where this run took 19 min) the fits from several threads at once (ASan does not see races),
-# the point budget's subsampling with its baseline fit, the scan missing one side and the CLI's
-# --mirror-weight pair (the mirrored targets run in every fit); and (fifteenth session) the
-# flattening of ICT's face area (every model build here runs the same ARAP on it) and the
+# SeparateIdentity tests) and the CLI's --detail-rounds pair of fits; the fits from several
+# threads at once (ASan does not see races), the point budget's subsampling with its baseline
+# fit, the scan missing one side and the CLI's --mirror-weight pair (the mirrored targets run in
+# every fit); the flattening of ICT's face area (every model build here runs the same ARAP on it) and the
 # separation's with/without comparison (the separation runs in every fit with expressions, e.g.
 # the jaw-start fits, and in the native SeparateIdentity tests); and the smile start's choice of
 # sides, with a model of both smiles built for it (the smile start runs in
