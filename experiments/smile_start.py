@@ -34,6 +34,8 @@ def main():
     ap.add_argument("--options", default="{}", help="fit options as JSON")
     data_paths.add_arguments(ap)
     a = ap.parse_args()
+    if a.faces < 1 or a.first_face < 0:
+        sys.exit("smile_start.py: --faces must be at least 1 and --first-face at least 0")
     try:
         options = json.loads(a.options)
     except json.JSONDecodeError as e:
