@@ -115,9 +115,10 @@ JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode,
   // wins if it beats the margin and the best so far, and c is no worse over the whole face than
   // the start the jaw chose (or, on an opening that has not won its margin, better than the mean
   // face by it).
-  auto consider = [&](const Candidate& c, const Candidate& plain, const std::vector<int>& differs) {
-    const double here = masked_mean(c.clamped, differs),
-                 there = masked_mean(plain.clamped, differs);
+  auto consider = [&](const Candidate& c, const Candidate& plain,
+                      const std::vector<int>& smile_region) {
+    const double here = masked_mean(c.clamped, smile_region),
+                 there = masked_mean(plain.clamped, smile_region);
     const double gain = there > 0 ? 1 - here / there : 0;
     const double overall = plain.jaw == base.jaw || plain.jaw == 0
                                ? base.score()
@@ -133,14 +134,14 @@ JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode,
   const std::vector<double>& weights = options.smile_weights;
   // Every smile is judged on the same samples: those the largest smile of any side moves (a
   // smile of one side judged on its own half would beat both sides on a smile of both).
-  std::vector<int> differs;
+  std::vector<int> smile_region;
   if (!weights.empty()) {
     const double largest_weight = *std::max_element(weights.begin(), weights.end());
     for (int j = 0; j < mean.rows(); ++j)
       if (std::any_of(smiles.begin(), smiles.end(), [&](const Eigen::MatrixX3d& smile) {
             return largest_weight * smile.row(j).norm() > moved;
           }))
-        differs.push_back(j);
+        smile_region.push_back(j);
   }
   for (const Candidate* plain : unsmiling)
     for (size_t side = 0; side < smiles.size() && !weights.empty(); ++side) {
@@ -158,7 +159,7 @@ JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode,
       f(0) = 1;
       for (size_t k = 0; k < tried.size(); ++k) {
         a.row(k + 1) << 1, tried[k].smile, tried[k].smile * tried[k].smile;
-        f(k + 1) = consider(tried[k], *plain, differs);
+        f(k + 1) = consider(tried[k], *plain, smile_region);
       }
       if (weights.size() < 2) continue;
       const Eigen::Vector3d q = a.colPivHouseholderQr().solve(f);
@@ -167,7 +168,7 @@ JawStart choose_jaw_start(const FitProblem& problem, int jaw_mode,
       if (std::none_of(weights.begin(), weights.end(),
                        [&](double w) { return std::abs(w - lowest) < 0.05; }) &&
           lowest > 0.05)
-        consider(evaluate(jaw_weight, lowest, static_cast<int>(side)), *plain, differs);
+        consider(evaluate(jaw_weight, lowest, static_cast<int>(side)), *plain, smile_region);
     }
   return best;
 }

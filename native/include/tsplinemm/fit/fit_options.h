@@ -291,8 +291,8 @@ void describe_options(V& v, Of<JawStartOptions>) {
   v.field("smile_margin", &T::smile_margin, kFraction,
           "a smile wins only if it meets the scan this much better where smiles move");
   v.field("smile_moved", &T::smile_moved, kFraction,
-          "a smile is judged on the samples it moves more than this fraction of the eye "
-          "distance");
+          "smiles are judged on the samples the largest smile of any side moves more than this "
+          "fraction of the eye distance");
 }
 
 template <class V>

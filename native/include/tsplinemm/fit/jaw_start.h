@@ -34,8 +34,8 @@ struct JawStartOptions {
   /// if it meets the scan better by smile_margin on the samples smiles move (and no worse over
   /// the whole face). Empty: no smile start.
   std::vector<double> smile_weights = {0.5, 1.0};
-  /// Samples that move more than this fraction of the eye-corner distance between a smile and
-  /// the jaw's choice are where the two are compared.
+  /// Smiles are compared with the unsmiling mouth on the samples that the largest smile of any
+  /// side moves by more than this fraction of the eye-corner distance (one set for every side).
   double smile_moved = 0.05;
   /// A smile wins only if it meets the scan this much better (relative) where smiles move.
   double smile_margin = 0.25;
