@@ -2,7 +2,8 @@
 """Throughput of the Dask entry (python/tsplinemm_dask) with one and with two local workers (one
 thread and one OpenMP thread each), beside `tsplinemm fit-batch` on the same cores: scans per
 second and per second per core, for a first run (each worker loads the model) and a second run
-on the same workers (warm). Prints JSON (docs/batches.md).
+on the same workers (warm); with more than one worker also fit-batch fitting one scan at a time
+on all the cores (`--jobs 1`). Prints JSON (docs/batches.md).
 
     /usr/bin/python3 scripts/bench_dask.py [--model out/model.tsmm] [--scans 12]
 """
@@ -72,6 +73,12 @@ def main():
                             "--out-dir", str(tmp / f"batch{workers}"), "--jobs", str(workers)],
                            env=dict(env, OMP_NUM_THREADS=str(workers)), check=True, capture_output=True)
             runs = {"fit_batch": rate(a.scans, time.perf_counter() - start, workers)}
+            if workers > 1:  # one fit at a time on all the cores: what --jobs' default avoids
+                start = time.perf_counter()
+                subprocess.run([str(Path(a.build) / "tsplinemm"), "fit-batch", "--model", a.model, "--list",
+                                str(listing), "--out-dir", str(tmp / f"single{workers}"), "--jobs", "1"],
+                               env=dict(env, OMP_NUM_THREADS=str(workers)), check=True, capture_output=True)
+                runs["fit_batch_one_at_a_time"] = rate(a.scans, time.perf_counter() - start, workers)
             with open(tmp / "dask.log", "w") as log, LocalCluster(workers, env, log) as cluster:
                 for run in ("dask_first", "dask_warm"):
                     start = time.perf_counter()

@@ -59,7 +59,7 @@ def main():
 
     rows = {k: [] for k in ("glb_identity", "ref_identity", "sequence_identity", "ref_weights",
                             "sequence_weights", "unsmoothed_weights", "single_ms", "frame_ms",
-                            "frame_ms_jobs2")}
+                            "frame_ms_jobs1")}
     warm = syn.sequence(fk, 0, frames=1)[0]  # the first fit of a model pays the separation's set-up
     fitter.fit(warm["vertices"], warm["faces"], warm["landmark_indices"], warm["landmark_positions"])
     for s in range(a.sequences):
@@ -75,11 +75,11 @@ def main():
             fitter.fit(f["vertices"], f["faces"], f["landmark_indices"], f["landmark_positions"])
             rows["single_ms"].append(1000 * (time.time() - t0))
         t0 = time.time()
-        seq = fitter.fit_sequence(frames, **smooth)
+        seq = fitter.fit_sequence(frames, **smooth)  # one frame per core at a time
         rows["frame_ms"].append(1000 * (time.time() - t0) / len(frames))
         t0 = time.time()
-        fitter.fit_sequence(frames, jobs=2, **smooth)
-        rows["frame_ms_jobs2"].append(1000 * (time.time() - t0) / len(frames))
+        fitter.fit_sequence(frames, jobs=1, **smooth)  # one frame at a time, on every core
+        rows["frame_ms_jobs1"].append(1000 * (time.time() - t0) / len(frames))
         flat = fitter.fit_sequence(frames, smooth=0.0)
         for f, r, u in zip(frames, seq["frames"], flat["frames"]):
             rows["ref_identity"].append(identity_error(r["own_neutral"], f))
@@ -101,7 +101,7 @@ def main():
                         "sequence, smooth 0": mean["unsmoothed_weights"]},
         "weights_mae_per_expression": per_expression,
         "ms": {"single-scan fit (mean over the frames)": mean["single_ms"], "sequence per frame": mean["frame_ms"],
-               "sequence per frame, jobs 2": mean["frame_ms_jobs2"]},
+               "sequence per frame, jobs 1": mean["frame_ms_jobs1"]},
     }
     print(json.dumps(result, indent=1))
 

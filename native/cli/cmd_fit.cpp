@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <future>
@@ -18,6 +19,7 @@
 #include "tsplinemm/batch/fit_files.h"
 #include "tsplinemm/batch/key_transfer.h"
 #include "tsplinemm/batch/sequence_files.h"
+#include "tsplinemm/core/concurrent_jobs.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/fit_scan.h"
@@ -66,7 +68,7 @@ struct TransferArgs {
 struct BatchArgs {
   FitArgs fit;  // model, method, axes, identity_only, detail_rounds, mirror_weight
   std::string list, out_dir;
-  int jobs = 1;
+  int jobs = 0;                  // 0: automatic (core/concurrent_jobs.h)
   bool write_landmarks = false;  // <name>_landmarks.txt per scan
 };
 
@@ -288,9 +290,22 @@ void check_list_outputs(const std::string& list, const std::string& model,
   if (std::filesystem::is_directory(dir, ec)) check_outputs(outputs, inputs);
 }
 
+// The most points a scan of the list can have, from the largest file (a binary PLY point cloud,
+// the densest of the formats read, takes 12 bytes a point): what an automatic --jobs budgets
+// each fit's memory by, before any scan is read.
+std::uint64_t most_scan_points(const std::vector<batch::BatchEntry>& entries) {
+  std::uint64_t bytes = 0;
+  for (const batch::BatchEntry& e : entries) {
+    std::error_code ec;
+    const std::uintmax_t size = std::filesystem::file_size(e.scan, ec);
+    if (!ec) bytes = std::max<std::uint64_t>(bytes, size);
+  }
+  return bytes / 12;
+}
+
 // Fits every scan of the list with one model set-up, `jobs` scans at a time (each fit uses its
-// share of the cores). A scan that cannot be fitted is reported and skipped (no file of it is
-// written); the exit code is 2 when any failed.
+// share of the cores; 0: automatic). A scan that cannot be fitted is reported and skipped (no file
+// of it is written); the exit code is 2 when any failed.
 int run_fit_batch(const BatchArgs& a) {
   const auto start = Clock::now();
   const std::vector<batch::BatchEntry> entries = batch::read_batch_list(a.list);
@@ -307,7 +322,8 @@ int run_fit_batch(const BatchArgs& a) {
   std::vector<nlohmann::json> results(entries.size());
   std::atomic<size_t> next{0};
   std::mutex print;
-  const int jobs = std::clamp(a.jobs, 1, static_cast<int>(entries.size()));
+  const int jobs = concurrent_jobs(a.jobs, static_cast<int>(entries.size()),
+                                   fit_memory_bytes(most_scan_points(entries)));
   const int threads_per_fit = std::max(1, omp_get_num_procs() / jobs);
   auto worker = [&] {
     omp_set_num_threads(threads_per_fit);
@@ -361,7 +377,7 @@ struct SequenceArgs {
   std::string list, out_dir, neutral = "neutral.obj";
   fit::SequenceOptions sequence;
   double fps = 30;
-  int jobs = 1;
+  int jobs = 0;  // 0: automatic (core/concurrent_jobs.h)
   bool frames_out = false;
 };
 
@@ -558,9 +574,12 @@ void register_fit(CLI::App& app, Action& action) {
       ->required();
   batch->add_option("--out-dir", b.out_dir, "Folder for the outputs (created if missing)")
       ->required();
-  batch->add_option("--jobs", b.jobs, "Scans fitted at once (they share the cores)")
+  batch
+      ->add_option("--jobs", b.jobs,
+                   "Scans fitted at once, sharing the cores (0: one per core, as many as half "
+                   "the free memory holds)")
       ->capture_default_str()
-      ->check(CLI::Range(1, 64));
+      ->check(CLI::Range(0, 64));
   batch->add_flag("--write-landmarks", b.write_landmarks,
                   "Also write each scan's fitted landmarks, OUT_DIR/<name>_landmarks.txt");
   batch->callback([&action] { action = [] { return run_fit_batch(b); }; });
@@ -589,9 +608,11 @@ void register_fit(CLI::App& app, Action& action) {
   seq->add_option("--fps", q.fps, "The frames' rate, for the CSV's timecodes")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  seq->add_option("--jobs", q.jobs, "Frames fitted at once (they share the cores)")
+  seq->add_option("--jobs", q.jobs,
+                  "Frames fitted at once, sharing the cores (0: one per core, as many as half "
+                  "the free memory holds)")
       ->capture_default_str()
-      ->check(CLI::Range(1, 64));
+      ->check(CLI::Range(0, 64));
   seq->add_flag("--frames-out", q.frames_out, "Also write each frame's fitted face, <name>.obj");
   seq->callback([&action] { action = [] { return run_fit_sequence(q); }; });
 

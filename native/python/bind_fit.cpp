@@ -394,14 +394,15 @@ void bind_fit(py::module_& m) {
           },
           py::arg("frames"), py::arg("options") = py::none(),
           py::arg("smooth") = fit::SequenceOptions().smoothness,
-          py::arg("cuts") = std::vector<int>(), py::arg("jobs") = 1,
+          py::arg("cuts") = std::vector<int>(), py::arg("jobs") = 0,
           py::arg("rounds") = fit::SequenceOptions().rounds,
           py::arg("expression_prior") = fit::SequenceOptions().expression_prior,
           py::arg("progress") = py::none(),
           "Fit the frames of one person (a list of dicts: vertices, optional faces,\n"
           "landmark_indices, landmark_positions, name: the frame's in an error) with one identity: "
           "each frame fitted alone\n"
-          "(jobs at a time), then the shared α and ξ_id and per-frame β with the weights'\n"
+          "(jobs at a time; 0: one per core, as many as memory allows), then the shared α and ξ_id "
+          "and per-frame β with the weights'\n"
           "frame-to-frame change weighted by smooth (none across the frames listed in cuts, each\n"
           "starting a new shot). progress(stage, fraction) may return False to cancel (raises\n"
           "FitCancelled). Returns a dict: neutral (the shared neutral in frame 0's scan frame),\n"

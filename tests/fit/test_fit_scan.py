@@ -752,6 +752,19 @@ def test_cli_fit_batch_fits_a_list_and_skips_bad_scans(tsm, cli, model_path, neu
     first, second = (tsm.read_mesh(str(out / f"{n}.obj")).vertices for n in ("first", "second"))
     assert np.abs(first - tsm.read_mesh(str(single)).vertices).max() < 1e-6 * s["eye"]
     assert np.abs((second - first).mean(axis=0) - [5.0, 0.0, 0.0]).max() < 0.05
+    # Without --jobs as many scans as there are cores (and memory) are fitted at once, each on its
+    # share of the cores: the faces are those of --jobs 2, to the byte; --jobs below 0 is refused.
+    listing.write_text("first.ply first.lm\nsecond.stl second.lm\n")
+    auto = tmp_path / "auto"
+    run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(listing),
+                          "--out-dir", str(auto), "--identity-only"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    for name in ("first.obj", "second.obj", "second_neutral.obj"):
+        assert (auto / name).read_bytes() == (out / name).read_bytes(), name
+    run = subprocess.run([cli, "fit-batch", "--model", str(model_path), "--list", str(listing),
+                          "--out-dir", str(tmp_path / "never"), "--jobs", "-1"], capture_output=True, text=True)
+    assert run.returncode == 2 and "--jobs" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "never").exists()
     # Scans whose outputs would overwrite each other (the same name, a name like another's neutral
     # face or like the summary) are refused before anything is fitted; so is an unusable folder.
     again = tmp_path / "again"

@@ -76,6 +76,8 @@ def test_smoothing_in_time_stops_at_cuts(tsm, fitter, frames, fitted):
     # A strong temporal weight pulls neighbours together, but not across the cut.
     assert np.abs(np.diff(w(smooth), axis=0)).max() < 0.05
     assert np.abs(w(cut)[2] - w(cut)[1]).max() > 2 * np.abs(w(smooth)[2] - w(smooth)[1]).max()
+    with pytest.raises(ValueError, match="jobs must be 0 .* not -1"):
+        fitter.fit_sequence(few, jobs=-1)
     with pytest.raises(ValueError, match="cut 9 is not a frame"):
         fitter.fit_sequence(few, cuts=[9])
     with pytest.raises(ValueError, match="frame 2: .*too few"):
@@ -158,6 +160,12 @@ def test_cli_reads_a_folder_of_frames(tsm, cli, small_model, frames, tmp_path):
     summary = json.loads((tmp_path / "o" / "weights.json").read_text())
     assert [Path(f["scan"]).name for f in summary["frames"]] == ["b0.ply", "b1.ply"]
     assert all(f["converged"] for f in summary["frames"])
+    # The frames are fitted one per core by default; one at a time, the files are the same.
+    one = subprocess.run(base + ["--out-dir", str(tmp_path / "one"), "--smooth", "0", "--jobs", "1"],
+                         capture_output=True, text=True)
+    assert one.returncode == 0, one.stderr
+    for name in ("neutral.obj", "weights.csv"):
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "o" / name).read_bytes(), name
 
 
 def test_frames_fitted_apart_and_joined_equal_the_sequence(tsm, fitter, frames, tmp_path):

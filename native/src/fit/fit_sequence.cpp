@@ -10,6 +10,7 @@
 #include <mutex>
 #include <thread>
 
+#include "tsplinemm/core/concurrent_jobs.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/fit/expression_weights.h"
@@ -295,14 +296,27 @@ std::vector<FitResult> fit_frames(const FitProblem& problem, const std::vector<i
   const int count = static_cast<int>(scans.size());
   if (count == 0) throw Error("the sequence has no frame");
   if (landmarks.size() != scans.size()) throw Error("fit_frames: one landmark set per frame");
+  if (jobs < 0) throw Error("jobs must be 0 (one per core) or more, not " + std::to_string(jobs));
   validate(options);
   std::vector<FitResult> out(count);
-  std::atomic<int> next{0}, done{0};
+  std::atomic<int> next{0};
   std::atomic<bool> stop{false}, cancelled{false};
-  std::mutex mutex;  // the first error, and the progress callback
+  std::mutex mutex;  // the first error, and the progress callback and its fractions
+  // The sequence's fraction is the sum of the frames' (a finished frame's is 1): with frames
+  // fitted at once it still only grows, as a progress bar needs.
+  std::vector<double> frame_fraction(count, 0.0);
+  double fraction_sum = 0;
+  auto advance = [&](int f, double fraction) {
+    fraction = std::max(frame_fraction[f], std::min(fraction, 1.0));
+    fraction_sum += fraction - frame_fraction[f];
+    frame_fraction[f] = fraction;
+    return std::min(fraction_sum / count, 1.0);  // (the sum of the steps may round past 1)
+  };
   std::exception_ptr error;
   int error_frame = count;
-  jobs = std::clamp(jobs, 1, count);
+  Eigen::Index points = 0;
+  for (const io::Mesh& scan : scans) points = std::max(points, scan.vertices.rows());
+  jobs = concurrent_jobs(jobs, count, fit_memory_bytes(static_cast<std::uint64_t>(points)));
   const int threads = std::max(1, omp_get_num_procs() / jobs);
   auto worker = [&] {
     omp_set_num_threads(threads);
@@ -312,14 +326,18 @@ std::vector<FitResult> fit_frames(const FitProblem& problem, const std::vector<i
         if (stop) return false;
         if (!options.progress) return true;
         const std::lock_guard<std::mutex> lock(mutex);
-        return options.progress("frame " + std::to_string(f + 1) + ": " + stage,
-                                (done + fraction) / count);
+        if (stop) return false;  // (another frame's callback cancelled while this one waited)
+        // A cancel stops every frame at once: no frame reports after the one that cancelled.
+        if (!options.progress("frame " + std::to_string(f + 1) + ": " + stage,
+                              advance(f, fraction)))
+          cancelled = stop = true;
+        return !stop;
       };
       try {
         out[f] = fit_scan(problem, scans[f], landmarks[f], o);
-        ++done;
-      } catch (const Cancelled&) {
-        cancelled = cancelled || !stop;  // (not when another frame's error stopped this one)
+        const std::lock_guard<std::mutex> lock(mutex);
+        advance(f, 1.0);
+      } catch (const Cancelled&) {  // the user's cancel, or another frame's error
         stop = true;
       } catch (...) {
         const std::lock_guard<std::mutex> lock(mutex);

@@ -75,13 +75,14 @@ SequenceFit join_sequence(const FitProblem& problem, const FitOptions& options,
                           const std::vector<FitResult>& frames, const std::vector<bool>& cuts = {},
                           const SequenceOptions& sequence = {});
 
-/// Fits the frames alone, `jobs` at a time (each with its share of the cores), with `options`;
+/// Fits the frames alone, `jobs` at a time (each with its share of the cores; 0: one per core,
+/// as many as memory allows, core/concurrent_jobs.h), with `options`;
 /// options.progress hears the sequence's stage and fraction (returning false cancels: Cancelled).
 /// @param names  how to name each frame in an error ("frame 3 ('scan.obj'): ..."; empty: by number)
 /// @throws Error naming the first frame that cannot be fitted, Cancelled when asked to stop
 std::vector<FitResult> fit_frames(const FitProblem& problem, const std::vector<io::Mesh>& scans,
                                   const std::vector<const io::Landmarks*>& landmarks,
-                                  const FitOptions& options, int jobs = 1,
+                                  const FitOptions& options, int jobs = 0,
                                   const std::vector<std::string>& names = {});
 
 }  // namespace tsplinemm::fit
