@@ -18,6 +18,7 @@
 #include "tsplinemm/batch/batch_list.h"
 #include "tsplinemm/batch/fit_files.h"
 #include "tsplinemm/batch/key_transfer.h"
+#include "tsplinemm/batch/resume.h"
 #include "tsplinemm/batch/sequence_files.h"
 #include "tsplinemm/core/concurrent_jobs.h"
 #include "tsplinemm/core/error.h"
@@ -70,6 +71,7 @@ struct BatchArgs {
   std::string list, out_dir;
   int jobs = 0;                  // 0: automatic (core/concurrent_jobs.h)
   bool write_landmarks = false;  // <name>_landmarks.txt per scan
+  bool resume = false;           // scans an earlier run left complete are not fitted again
 };
 
 bool is_png_path(const std::string& path) {
@@ -318,6 +320,8 @@ int run_fit_batch(const BatchArgs& a) {
   io::make_folder(a.out_dir);
   const model::Model m = model::load_model(a.fit.model);
   const fit::FitOptions options = fit_options(a.fit);
+  const model::NameStyle names = model::name_style_from_name(a.fit.names);
+  const std::string run_key = batch::batch_run_key(a.fit.model, options, names);
   const fit::FitProblem problem = fit::make_fit_problem(m);
   std::vector<nlohmann::json> results(entries.size());
   std::atomic<size_t> next{0};
@@ -331,13 +335,21 @@ int run_fit_batch(const BatchArgs& a) {
       const batch::BatchEntry& e = entries[k];
       nlohmann::json line;
       try {
-        const std::vector<std::string> files = batch::batch_outputs(e.stem, a.write_landmarks);
-        line = batch::fit_scan_files(
-            problem, e.scan, e.landmarks, options,
-            {(dir / files[0]).string(), (dir / files[1]).string(), (dir / files[2]).string(),
-             a.write_landmarks ? (dir / files[3]).string() : std::string()},
-            model::name_style_from_name(a.fit.names));
-        line["ok"] = true;
+        std::optional<nlohmann::json> resumed;
+        if (a.resume) resumed = batch::resumed_line(e, dir, a.write_landmarks, run_key);
+        if (resumed) {
+          line = std::move(*resumed);
+        } else {
+          const std::vector<std::string> files = batch::batch_outputs(e.stem, a.write_landmarks);
+          batch::FitFiles out;
+          out.out = (dir / files[0]).string();
+          out.neutral_out = (dir / files[1]).string();
+          out.report = (dir / files[2]).string();
+          if (a.write_landmarks) out.landmarks_out = (dir / files[3]).string();
+          out.run_key = run_key;
+          line = batch::fit_scan_files(problem, e.scan, e.landmarks, options, out, names);
+          line["ok"] = true;
+        }
       } catch (const std::bad_alloc&) {
         line = {{"ok", false}, {"error", "out of memory"}};
       } catch (const std::exception& ex) {
@@ -582,6 +594,9 @@ void register_fit(CLI::App& app, Action& action) {
       ->check(CLI::Range(0, 64));
   batch->add_flag("--write-landmarks", b.write_landmarks,
                   "Also write each scan's fitted landmarks, OUT_DIR/<name>_landmarks.txt");
+  batch->add_flag("--resume", b.resume,
+                  "Leave the scans an earlier run with this model and these options left complete "
+                  "in OUT_DIR (their report there, newer than the scan), and fit the rest");
   batch->callback([&action] { action = [] { return run_fit_batch(b); }; });
 
   static SequenceArgs q;

@@ -6,11 +6,13 @@
 #include <pybind11/stl.h>
 
 #include <deque>
+#include <optional>
 #include <string>
 
 #include "bindings.h"
 #include "convert.h"
 #include "tsplinemm/batch/fit_files.h"
+#include "tsplinemm/batch/resume.h"
 #include "tsplinemm/batch/sequence_files.h"
 #include "tsplinemm/core/error.h"
 #include "tsplinemm/fit/expression_weights.h"
@@ -475,26 +477,61 @@ void bind_fit(py::module_& m) {
           [](Fitter& self, const std::string& scan, const std::string& out,
              const std::string& landmarks, const std::string& neutral_out,
              const std::string& report, const std::string& landmarks_out, py::object options,
-             const std::string& names, const std::string& report_output) {
+             const std::string& names, const std::string& report_output,
+             const std::string& run_key) {
             const fit::FitOptions o = options_from(options);
             const model::NameStyle style = model::name_style_from_name(names);
+            batch::FitFiles files;
+            files.out = out;
+            files.neutral_out = neutral_out;
+            files.report = report;
+            files.landmarks_out = landmarks_out;
+            files.report_output = report_output;
+            files.run_key = run_key;
             nlohmann::json line;
             {
               py::gil_scoped_release release;
-              line = batch::fit_scan_files(self.problem, scan, landmarks, o,
-                                           {out, neutral_out, report, landmarks_out, report_output},
-                                           style);
+              line = batch::fit_scan_files(self.problem, scan, landmarks, o, files, style);
             }
             return to_python(line);
           },
           py::arg("scan"), py::arg("out"), py::arg("landmarks") = "", py::arg("neutral_out") = "",
           py::arg("report") = "", py::arg("landmarks_out") = "", py::arg("options") = py::none(),
-          py::arg("names") = "arkit", py::arg("report_output") = "",
+          py::arg("names") = "arkit", py::arg("report_output") = "", py::arg("run_key") = "",
           "Fit a scan file (and its landmark file) and write its files as `tsplinemm fit-batch`\n"
           "does (out: .obj, .ply or .stl; an empty path is not written; each file atomic, all or\n"
           "none). report_output: the report's 'output' when the files are written under temporary\n"
-          "names (default out). Returns fit-batch's line for the scan as a dict.");
+          "names (default out); run_key: the report's (batch_run_key). Returns fit-batch's line\n"
+          "for the scan as a dict.");
 
+  m.def(
+      "batch_run_key",
+      [](const std::string& model, py::object options, const std::string& names) {
+        return batch::batch_run_key(model, options_from(options),
+                                    model::name_style_from_name(names));
+      },
+      py::arg("model"), py::arg("options") = py::none(), py::arg("names") = "arkit",
+      "What makes a batch's fits the same (batch/resume.h): the model file's checksum, the\n"
+      "options (None, a FitOptions or a dict) and the name style, as 16 hex digits; each batch\n"
+      "report carries it as 'run_key'.");
+  m.def(
+      "batch_resumed_line",
+      [](const std::string& scan, const std::string& landmarks, const std::string& stem,
+         const std::string& out_dir, bool write_landmarks,
+         const std::string& run_key) -> py::object {
+        batch::BatchEntry entry;
+        entry.scan = scan;
+        entry.landmarks = landmarks;
+        entry.stem = stem;
+        const std::optional<nlohmann::json> line =
+            batch::resumed_line(entry, out_dir, write_landmarks, run_key);
+        return line ? to_python(*line) : py::none();
+      },
+      py::arg("scan"), py::arg("landmarks"), py::arg("stem"), py::arg("out_dir"),
+      py::arg("write_landmarks"), py::arg("run_key"),
+      "fit-batch --resume's test for one scan: its line (a dict, 'resumed': True) when a run\n"
+      "with run_key left all its files in out_dir, its report no older than the scan and its\n"
+      "landmarks; None when it must be fitted.");
   m.def(
       "expression_weights",
       [](const model::Model& model, const Eigen::MatrixXd& beta) {

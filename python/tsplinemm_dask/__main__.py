@@ -26,6 +26,9 @@ def parse(argv):
                    help="Names of the reports' expression weights")
     p.add_argument("--options", default="", help="JSON file of fit options by name; the flags above override it")
     p.add_argument("--write-landmarks", action="store_true", help="Also write OUT_DIR/<name>_landmarks.txt")
+    p.add_argument("--resume", action="store_true",
+                   help="Leave the scans an earlier run with this model and these options left complete in "
+                        "OUT_DIR (as fit-batch --resume), and fit the rest")
     p.add_argument("--sequence", action="store_true",
                    help="--list is a sequence (fit-sequence's list or folder of frames): the frames fitted on "
                         "the cluster, joined here into OUT_DIR/neutral.obj, weights.csv, weights.json")
@@ -85,7 +88,7 @@ def main(argv=None):
                 print(json.dumps(line, sort_keys=True), flush=True)
                 return 0
             summary = run_batch(client, a.model, a.list, a.out_dir, options, method=a.method or "tsmm-ref",
-                                names=a.names, write_landmarks=a.write_landmarks)
+                                names=a.names, write_landmarks=a.write_landmarks, resume=a.resume)
     except (ValueError, OSError) as error:
         print(f"tsplinemm_dask: error: {error}", file=sys.stderr)
         return 2

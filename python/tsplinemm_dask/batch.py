@@ -46,11 +46,13 @@ def check_batch(model, listing, out_dir, write_landmarks=False):
 
 
 def run_batch(client, model, listing, out_dir, options, method="tsmm-ref", names="arkit",
-              write_landmarks=False, out=sys.stdout, err=sys.stderr):
+              write_landmarks=False, resume=False, out=sys.stdout, err=sys.stderr):
     """Fits every scan of `listing` on the cluster of `client` (a distributed.Client) and writes
     fit-batch's files into `out_dir`; `options` is a dict of FitOptions by name (as
-    _tsplinemm.command_line_options(...).to_dict() gives it), `method` the summary's method.
-    Returns the summary (a dict); its 'failed' counts the scans that could not be fitted."""
+    _tsplinemm.command_line_options(...).to_dict() gives it), `method` the summary's method;
+    `resume`: as fit-batch --resume, the scans an earlier run of the same model and options left
+    complete are not sent to the cluster. Returns the summary (a dict); its 'failed' counts the
+    scans that could not be fitted."""
     import _tsplinemm
     from distributed import as_completed
 
@@ -63,31 +65,42 @@ def run_batch(client, model, listing, out_dir, options, method="tsmm-ref", names
     # The workers' working folders are their own: they are given absolute paths.
     staging = os.path.join(os.path.abspath(out_dir), f".tsplinemm-dask-{uuid.uuid4().hex}")
     os.mkdir(staging)
-    jobs = [dict(model=os.path.abspath(model), scan=os.path.abspath(scan),
-                 landmarks=os.path.abspath(marks) if marks else "", stem=stem,
+    run_key = _tsplinemm.batch_run_key(model, options, names)
+    results = [None] * len(entries)
+
+    def report(k, line):
+        line["scan"] = entries[k][0]
+        results[k] = line
+        print(json.dumps(line, sort_keys=True), file=out, flush=True)
+        if not line["ok"]:
+            print(f"tsplinemm: error: {line['scan']}: {line['error']}", file=err)
+        elif line.get("doubtful"):
+            print(f"tsplinemm: warning: {line['scan']}: the fit may be wrong "
+                  f"({'; '.join(line['warnings'])}): give landmarks (--landmarks), or check the scan",
+                  file=err)
+
+    to_fit = []
+    for k, (scan, marks, stem) in enumerate(entries):
+        done = resume and _tsplinemm.batch_resumed_line(scan, marks, stem, out_dir, write_landmarks, run_key)
+        if done:
+            report(k, done)
+        else:
+            to_fit.append(k)
+    jobs = [dict(model=os.path.abspath(model), scan=os.path.abspath(entries[k][0]),
+                 landmarks=os.path.abspath(entries[k][1]) if entries[k][1] else "", stem=entries[k][2],
                  out_dir=os.path.abspath(out_dir), shown_dir=out_dir, staging=staging,
-                 options=options, names=names, write_landmarks=write_landmarks)
-            for scan, marks, stem in entries]
+                 options=options, names=names, write_landmarks=write_landmarks, run_key=run_key)
+            for k in to_fit]
     try:
         # pure=False: every task its own key (two runs of one list are two runs).
         futures = client.map(fit_scan, jobs, pure=False)
-        index = {f.key: k for k, f in enumerate(futures)}
-        results = [None] * len(entries)
+        index = {f.key: k for k, f in zip(to_fit, futures)}
         for future in as_completed(futures):
-            k = index[future.key]
             try:
                 line = future.result()
             except Exception as error:  # the task itself was lost too often (KilledWorker), ...
                 line = {"ok": False, "error": f"the task failed on the cluster: {error!r}"}
-            line["scan"] = entries[k][0]
-            results[k] = line
-            print(json.dumps(line, sort_keys=True), file=out, flush=True)
-            if not line["ok"]:
-                print(f"tsplinemm: error: {line['scan']}: {line['error']}", file=err)
-            elif line.get("doubtful"):
-                print(f"tsplinemm: warning: {line['scan']}: the fit may be wrong "
-                      f"({'; '.join(line['warnings'])}): give landmarks (--landmarks), or check the scan",
-                      file=err)
+            report(index[future.key], line)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     failed = sum(not r["ok"] for r in results)

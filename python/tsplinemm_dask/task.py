@@ -39,8 +39,9 @@ def fit_scan(job):
     """Fits one scan of a batch; `job` is a dict: model, scan, landmarks ('' for none), stem,
     out_dir (absolute), shown_dir (the output folder as the user gave it, for the report's
     'output'), staging (the run's staging folder), options (a dict of FitOptions by name),
-    names, write_landmarks. Returns the scan's line as fit-batch prints it (without 'scan'), with
-    'ok' and, on failure, 'error'."""
+    names, write_landmarks and optionally run_key (the report's: _tsplinemm.batch_run_key).
+    Returns the scan's line as fit-batch prints it (without 'scan'), with 'ok' and, on failure,
+    'error'."""
     import _tsplinemm
 
     marker = os.path.join(job["staging"], job["stem"] + ".done")
@@ -56,7 +57,7 @@ def fit_scan(job):
             job["scan"], staged[0], landmarks=job["landmarks"], neutral_out=staged[1],
             report=staged[2], landmarks_out=staged[3] if job["write_landmarks"] else "",
             options=job["options"], names=job["names"],
-            report_output=os.path.join(job["shown_dir"], names[0]))
+            report_output=os.path.join(job["shown_dir"], names[0]), run_key=job.get("run_key", ""))
         # The report last: a scan whose report is there has all of its files.
         for name in names[:2] + names[3:] + names[2:3]:
             os.replace(os.path.join(own, name), os.path.join(job["out_dir"], name))

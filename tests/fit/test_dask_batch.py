@@ -93,6 +93,21 @@ def test_a_batch_on_dask_survives_a_lost_worker_and_writes_what_fit_batch_writes
             assert np.array_equal(ma.faces, mb.faces) and np.allclose(ma.vertices, mb.vertices, rtol=0, atol=1e-9)
         else:
             assert np.allclose(np.loadtxt(a), np.loadtxt(b), rtol=0, atol=1e-9), name
+    # Resumed (--resume) after face1's report went: only face1 and the broken scan go to the
+    # cluster; the other scans' files are left as they were, their lines from their reports.
+    (tmp_path / "dask" / "face1.json").unlink()
+    kept = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "dask").iterdir() if not p.name.startswith("face1")}
+    again = subprocess.run([sys.executable, "-m", "tsplinemm_dask", "--scheduler", cluster.address, "--out-dir", "dask",
+                            "--resume", *common], cwd=tmp_path, env=cluster.env, capture_output=True, text=True,
+                           timeout=300)
+    assert again.returncode == 2, again.stderr
+    resumed = {Path(r["scan"]).name: r.get("resumed", False) for r in map(json.loads, again.stdout.splitlines())}
+    assert resumed == {"broken.ply": False, "face1.ply": False, **{f"face{k}.ply": True for k in range(SCANS) if k != 1}}
+    assert {n: t for n, t in kept.items() if n != "batch.json"} == {
+        p.name: p.stat().st_mtime_ns for p in (tmp_path / "dask").iterdir()
+        if not p.name.startswith("face1") and p.name != "batch.json"}
+    assert same_report(json.loads((tmp_path / "dask" / "face1.json").read_text()),
+                       json.loads((tmp_path / "batch" / "face1.json").read_text()))
 
 
 def same_report(a, b, key=""):

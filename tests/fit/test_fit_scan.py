@@ -784,6 +784,50 @@ def test_cli_fit_batch_fits_a_list_and_skips_bad_scans(tsm, cli, model_path, neu
     assert len(run.stderr.strip().splitlines()) == 1
 
 
+def test_cli_fit_batch_resume_fits_only_what_an_earlier_run_left_undone(tsm, cli, model_path, neutral_scan,
+                                                                       tmp_path):
+    s = neutral_scan
+    for name in ("a", "b", "c"):
+        tsm.write_ply(str(tmp_path / f"{name}.ply"), tsm.Mesh(s["vertices"], s["faces"]))
+    tsm.write_landmarks(str(tmp_path / "a.lm"), s["indices"], s["landmarks"])
+    listing = tmp_path / "list.txt"
+    listing.write_text("a.ply a.lm\nb.ply\nc.ply\n")
+    out = tmp_path / "out"
+    batch = [cli, "fit-batch", "--model", str(model_path), "--list", str(listing), "--out-dir", str(out),
+             "--identity-only", "--method", "tsmm-su", "--write-landmarks"]
+
+    def run(*extra):
+        done = subprocess.run(batch + list(extra), capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        return {Path(r["scan"]).name: r for r in map(json.loads, done.stdout.splitlines())}
+
+    first = run()
+    assert not any(r.get("resumed") for r in first.values())
+    # An interrupted run: b's report never written, c's neutral face lost.
+    (out / "b.json").unlink()
+    (out / "c_neutral.obj").unlink()
+    kept = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.iterdir() if p.name.startswith("a")}
+    second = run("--resume")
+    assert {n: r.get("resumed", False) for n, r in second.items()} == {"a.ply": True, "b.ply": False, "c.ply": False}
+    # The resumed scan's line is the one its fit printed; its files are not touched.
+    assert {k: v for k, v in second["a.ply"].items() if k != "resumed"} == first["a.ply"]
+    assert kept == {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.iterdir() if p.name.startswith("a")}
+    summary = json.loads((out / "batch.json").read_text())
+    assert [r.get("resumed", False) for r in summary["scans"]] == [True, False, False]
+    assert (summary["fitted"], summary["failed"]) == (3, 0)
+    # Other options, a rebuilt model or a scan changed since: fitted again.
+    assert not any(r.get("resumed") for r in run("--resume", "--detail-rounds", "2").values())
+    assert all(r.get("resumed") for r in run("--resume", "--detail-rounds", "2").values())
+    later = (out / "a.json").stat().st_mtime + 5
+    os.utime(tmp_path / "a.lm", (later, later))
+    assert {n: r.get("resumed", False) for n, r in run("--resume", "--detail-rounds", "2").items()} == {
+        "a.ply": False, "b.ply": True, "c.ply": True}
+    # The same model written again without its stored operators: another file, so another run.
+    tsm.load_model(str(model_path)).without_stored_operators().save(str(tmp_path / "rebuilt.tsmm"))
+    batch[batch.index("--model") + 1] = str(tmp_path / "rebuilt.tsmm")
+    assert not any(r.get("resumed") for r in run("--resume", "--detail-rounds", "2").values())
+
+
 def test_cli_fit_that_cannot_write_its_report_leaves_no_face(tsm, cli, model_path, neutral_scan, tmp_path):
     # The fit succeeds, the report cannot be written: the face files written before it go too.
     s = neutral_scan

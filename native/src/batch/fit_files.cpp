@@ -123,6 +123,18 @@ nlohmann::json fit_report_json(const model::Model& m, const fit::FitResult& resu
   return report;
 }
 
+nlohmann::json report_line(const nlohmann::json& report) {
+  const nlohmann::json& reliability = report.at("reliability");
+  const bool doubtful = reliability.at("doubtful").get<bool>();
+  nlohmann::json line = {{"output", report.at("output")},
+                         {"mean_distance", report.at("mean_distance")},
+                         {"converged", report.at("converged")},
+                         {"doubtful", doubtful},
+                         {"total_ms", report.at("stages").at("total_ms")}};
+  if (doubtful) line["warnings"] = reliability.at("reasons");
+  return line;
+}
+
 nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& result,
                                const FitFiles& files, model::NameStyle names,
                                const HeadOutputs& head_outputs) {
@@ -139,6 +151,7 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
   }
   nlohmann::json report = fit_report_json(
       m, result, files.report_output.empty() ? files.out : files.report_output, names);
+  if (!files.run_key.empty()) report["run_key"] = files.run_key;
   // The texture, baked on the fitted pose's head (it lies on the scan), worn by the neutral's.
   std::string texture_png;
   nlohmann::json texture_line;
@@ -202,13 +215,8 @@ nlohmann::json write_fit_files(const model::Model& m, const fit::FitResult& resu
     for (const std::string& path : written) io::remove_written(path);
     throw;
   }
-  nlohmann::json line = {{"output", report["output"]},
-                         {"mean_distance", report["mean_distance"]},
-                         {"converged", report["converged"]},
-                         {"doubtful", result.report.reliability.doubtful},
-                         {"total_ms", report["stages"]["total_ms"]}};
+  nlohmann::json line = report_line(report);
   if (!texture_line.is_null()) line["texture"] = texture_line;
-  if (result.report.reliability.doubtful) line["warnings"] = result.report.reliability.reasons;
   return line;
 }
 

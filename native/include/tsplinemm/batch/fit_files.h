@@ -24,6 +24,8 @@ struct FitFiles {
                               ///< a temporary name and renamed later
   std::string texture_out;    ///< the scan's colour baked onto the head's face UVs (PNG); a .glb
                               ///< output then wears it
+  std::string run_key;        ///< the report's "run_key" when not empty: a batch run's
+                              ///< (batch/resume.h)
 };
 
 /// What the whole-head outputs need (none: the face only; a .glb output then is refused).
@@ -44,9 +46,14 @@ bool on_huge_pages();
 nlohmann::json fit_report_json(const model::Model& model, const fit::FitResult& result,
                                const std::string& output, model::NameStyle names);
 
+/// The line the CLI prints for a fit, from its report: {"output", "mean_distance", "converged",
+/// "doubtful", "total_ms"} and "warnings" (the reliability's reasons) when doubtful.
+/// @throws nlohmann::json::exception for a report without those
+nlohmann::json report_line(const nlohmann::json& report);
+
 /// Writes a fit's files (everything is computed first; each file is atomic, and should a later
-/// one fail the earlier ones go too) and returns the line the CLI prints for it: {"output",
-/// "mean_distance", "converged", "doubtful", "total_ms"} and "warnings" when doubtful.
+/// one fail the earlier ones go too) and returns the line the CLI prints for it (report_line,
+/// with "texture" when one is baked).
 /// @throws tsplinemm::Error when a file cannot be written (no file of the fit is left).
 nlohmann::json write_fit_files(const model::Model& model, const fit::FitResult& result,
                                const FitFiles& files, model::NameStyle names,
