@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """Throughput of the Dask entry (python/tsplinemm_dask) with one and with two local workers (one
-thread and one OpenMP thread each), beside `tsplinemm fit-batch` on the same cores: scans per
+thread and one OpenMP thread each, under a nanny as `dask worker` starts them), beside `tsplinemm fit-batch` on the same cores: scans per
 second and per second per core, for a first run (each worker loads the model) and a second run
 on the same workers (warm); with more than one worker also fit-batch fitting one scan at a time
 on all the cores (`--jobs 1`). Prints JSON (docs/batches.md).
 
-    /usr/bin/python3 scripts/bench_dask.py [--model out/model.tsmm] [--scans 12]
+    /usr/bin/python3 scripts/bench_dask.py [--model out/model.tsmm] [--scans 12] [--no-nanny]
 """
 import argparse
 import json
@@ -56,11 +56,13 @@ def main():
     ap.add_argument("--model", default=str(REPO / "out" / "model.tsmm"))
     ap.add_argument("--scans", type=int, default=12)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--nanny", action=argparse.BooleanOptionalAction, default=True,
+                    help="workers under a nanny, as `dask worker` starts them (--no-nanny: bare processes)")
     a = ap.parse_args()
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
 
-    out = {"scans": a.scans, "model": a.model, "cpu_cores": os.cpu_count()}
+    out = {"scans": a.scans, "model": a.model, "cpu_cores": os.cpu_count(), "nanny": a.nanny}
     env = dict(os.environ, PYTHONPATH=f"{REPO / 'python'}:{a.build}", OMP_NUM_THREADS="1",
                OMP_WAIT_POLICY="PASSIVE", GLIBC_TUNABLES="glibc.malloc.hugetlb=1")
     with tempfile.TemporaryDirectory() as tmp:
@@ -79,7 +81,7 @@ def main():
                                 str(listing), "--out-dir", str(tmp / f"single{workers}"), "--jobs", "1"],
                                env=dict(env, OMP_NUM_THREADS=str(workers)), check=True, capture_output=True)
                 runs["fit_batch_one_at_a_time"] = rate(a.scans, time.perf_counter() - start, workers)
-            with open(tmp / "dask.log", "w") as log, LocalCluster(workers, env, log) as cluster:
+            with open(tmp / "dask.log", "w") as log, LocalCluster(workers, env, log, nanny=a.nanny) as cluster:
                 for run in ("dask_first", "dask_warm"):
                     start = time.perf_counter()
                     subprocess.run([sys.executable, "-m", "tsplinemm_dask", "--scheduler", cluster.address,

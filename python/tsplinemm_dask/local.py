@@ -16,11 +16,12 @@ def stop(process):
 
 
 class LocalCluster:
-    """`workers` dask-worker processes (`threads` threads each, no nanny) and their scheduler,
-    with `env` as their environment and their output in `log` (a file). Use as a context
-    manager; .address is the scheduler's, .workers the worker processes (stop() one to lose it)."""
+    """`workers` dask-worker processes (`threads` threads each; without a nanny unless `nanny`,
+    as `dask worker` starts them by default) and their scheduler, with `env` as their environment
+    and their output in `log` (a file). Use as a context manager; .address is the scheduler's,
+    .workers the worker processes (stop() one to lose it)."""
 
-    def __init__(self, workers, env, log, threads=1, timeout=60):
+    def __init__(self, workers, env, log, threads=1, timeout=60, nanny=False):
         self.env, self.log, self.processes = env, log, []
         folder = tempfile.mkdtemp(prefix="tsplinemm-dask-")
         file = os.path.join(folder, "scheduler.json")
@@ -34,7 +35,8 @@ class LocalCluster:
             with open(file) as f:
                 self.address = json.load(f)["address"]
             self.workers = [self._start(["dask-worker", self.address, "--nthreads", str(threads),
-                                         "--no-dashboard", "--no-nanny", "--name", f"w{k}"])
+                                         "--no-dashboard", "--nanny" if nanny else "--no-nanny",
+                                         "--name", f"w{k}"])
                             for k in range(workers)]
             from distributed import Client
 

@@ -5,6 +5,7 @@ A scan's files are written under a folder of its own inside the run's staging fo
 into the output folder (the report last), and then a marker `<stem>.done` holding the scan's
 line is written atomically. A task run again for the same run (its worker was lost after the fit,
 or its result was) finds the marker and returns the line without fitting or writing again."""
+import ctypes
 import json
 import os
 import shutil
@@ -13,16 +14,34 @@ import uuid
 
 _FITTERS = {}  # (model path, size, mtime) -> Fitter: one model set-up per worker process
 _LOCK = threading.Lock()
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+
+
+def keep_heap():
+    """Lets glibc keep freed memory for the next fit. Dask's nanny starts each worker with
+    MALLOC_TRIM_THRESHOLD_=65536 (distributed.nanny.pre-spawn-environ), which also pins the mmap
+    threshold at 128 KB: every large matrix of a fit is then a new mapping whose pages the kernel
+    must clear, and a fit took 1.3-1.8x as long here (docs/batches.md). This trims only past
+    512 MB and maps only blocks of 32 MB or more (glibc's own dynamic ceiling). Returns whether
+    glibc took both (False on another C library)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(_M_TRIM_THRESHOLD, 512 << 20) and libc.mallopt(_M_MMAP_THRESHOLD, 32 << 20))
+    except (OSError, AttributeError):
+        return False
 
 
 def fitter(model_path):
-    """The worker's Fitter of `model_path`, made on first use (a changed file is loaded anew)."""
+    """The worker's Fitter of `model_path`, made on first use (a changed file is loaded anew);
+    the first one also keeps the worker's heap (keep_heap)."""
     import _tsplinemm
 
     info = os.stat(model_path)
     key = (os.path.realpath(model_path), info.st_size, info.st_mtime_ns)
     with _LOCK:
         if key not in _FITTERS:
+            if not _FITTERS:
+                keep_heap()
             _FITTERS[key] = _tsplinemm.Fitter(_tsplinemm.load_model(model_path))
         return _FITTERS[key]
 

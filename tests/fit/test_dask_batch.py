@@ -125,6 +125,41 @@ def same_report(a, b, key=""):
     return a == b
 
 
+HEAP_PROBE = """
+import ctypes, sys
+import numpy as np
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                                "fsmblks", "uordblks", "fordblks", "keepcost")]
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = MallInfo2
+from tsplinemm_dask.task import keep_heap
+if sys.argv[1] == "keep":
+    assert keep_heap()
+first = np.ones(1 << 20)  # 8 MB, then freed: a fit's matrices come and go like this
+del first
+second = np.ones(1 << 20)
+print(libc.mallinfo2().hblkhd >= 8 << 20)  # the second one a new mapping (pages to clear)?
+"""
+
+
+def test_a_worker_keeps_its_heap_for_the_next_fit():
+    """Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which pins glibc's mmap
+    threshold: every large block is mapped anew. keep_heap (called with a worker's first Fitter)
+    lets the heap serve them again, as a plain process does."""
+    # glibc's own malloc (not the sanitizer run's, which LD_PRELOAD puts in its place).
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "MALLOC_TRIM_THRESHOLD_")}
+    env["PYTHONPATH"] = str(REPO / "python")
+    mapped = {}
+    for trim in ("", "65536"):
+        for keep in ("none", "keep"):
+            run_env = dict(env, MALLOC_TRIM_THRESHOLD_=trim) if trim else env
+            out = subprocess.run([sys.executable, "-c", HEAP_PROBE, keep], env=run_env, capture_output=True,
+                                 text=True, check=True).stdout.split()
+            mapped[trim, keep] = out[-1] == "True"
+    assert mapped == {("", "none"): False, ("", "keep"): False, ("65536", "none"): True, ("65536", "keep"): False}
+
+
 def test_a_task_run_again_for_a_finished_scan_neither_fits_nor_writes(tmp_path):
     from tsplinemm_dask.task import fit_scan
 
