@@ -326,9 +326,10 @@ int run_fit_batch(const BatchArgs& a) {
   std::vector<nlohmann::json> results(entries.size());
   std::atomic<size_t> next{0};
   std::mutex print;
+  const int cores = fit_cores();
   const int jobs = concurrent_jobs(a.jobs, static_cast<int>(entries.size()),
-                                   fit_memory_bytes(most_scan_points(entries)));
-  const int threads_per_fit = std::max(1, omp_get_num_procs() / jobs);
+                                   fit_memory_bytes(most_scan_points(entries)), cores);
+  const int threads_per_fit = std::max(1, cores / jobs);
   auto worker = [&] {
     omp_set_num_threads(threads_per_fit);
     for (size_t k; (k = next++) < entries.size();) {

@@ -20,10 +20,21 @@ TEST(ConcurrentJobs, ARequestIsKeptButNeverAboveTheTasks) {
 }
 
 TEST(ConcurrentJobs, AutomaticIsOnePerCoreAndNoMoreThanTheTasks) {
-  const int cores = omp_get_num_procs();
-  EXPECT_EQ(concurrent_jobs(0, 1000, 1), cores);
-  EXPECT_EQ(concurrent_jobs(0, 1, 1), 1);
-  EXPECT_EQ(concurrent_jobs(0, 2, 1), std::min(cores, 2));
+  EXPECT_EQ(concurrent_jobs(0, 1000, 1, 3), 3);
+  EXPECT_EQ(concurrent_jobs(0, 2, 1, 3), 2);
+  EXPECT_EQ(concurrent_jobs(0, 1, 1, 3), 1);
+  EXPECT_EQ(concurrent_jobs(0, 5, 1, 0), 1);  // never none
+}
+
+TEST(ConcurrentJobs, TheCoresAreOpenMPsThreadCount) {
+  // OMP_NUM_THREADS (here: the calling thread's count) limits the cores fits share.
+  const int before = omp_get_max_threads();
+  EXPECT_EQ(fit_cores(), before);
+  EXPECT_EQ(concurrent_jobs(0, 1000, 1), before);
+  omp_set_num_threads(1);
+  EXPECT_EQ(fit_cores(), 1);
+  EXPECT_EQ(concurrent_jobs(0, 1000, 1), 1);
+  omp_set_num_threads(before);
 }
 
 TEST(ConcurrentJobs, AutomaticIsBoundByHalfTheAvailableMemory) {
@@ -32,8 +43,8 @@ TEST(ConcurrentJobs, AutomaticIsBoundByHalfTheAvailableMemory) {
   // Tasks larger than half the memory: one at a time, never none.
   EXPECT_EQ(concurrent_jobs(0, 1000, available), 1);
   EXPECT_EQ(concurrent_jobs(0, 1000, ~std::uint64_t{0}), 1);
-  // Tasks just over a sixth of the memory: two fit in half of it (the cores may allow fewer).
-  EXPECT_EQ(concurrent_jobs(0, 1000, available / 6 + 1), std::min(omp_get_num_procs(), 2));
+  // Tasks just over a sixth of the memory: two fit in half of it.
+  EXPECT_EQ(concurrent_jobs(0, 1000, available / 6 + 1, 8), 2);
 }
 
 TEST(ConcurrentJobs, AFitsMemoryGrowsWithItsPointsUpToTheThinningLimit) {

@@ -1,6 +1,7 @@
 """Sequence fitting (fit/fit_sequence.h): the frames of one person fitted with one identity, in the
 binding and on the command line (fit-sequence), on sequences generated from ICT-FaceKit
 (synthetic.sequence). Figures on larger sequences: scripts/evaluate_sequence.py."""
+import ctypes
 import importlib.util
 import json
 import subprocess
@@ -78,6 +79,14 @@ def test_smoothing_in_time_stops_at_cuts(tsm, fitter, frames, fitted):
     assert np.abs(w(cut)[2] - w(cut)[1]).max() > 2 * np.abs(w(smooth)[2] - w(smooth)[1]).max()
     with pytest.raises(ValueError, match="jobs must be 0 .* not -1"):
         fitter.fit_sequence(few, jobs=-1)
+    # Frames fitted two at a time leave the caller's OpenMP thread count as it was (the next
+    # automatic jobs count it as the cores to share).
+    gomp = ctypes.CDLL("libgomp.so.1")
+    before = gomp.omp_get_max_threads()
+    gomp.omp_set_num_threads(2)
+    fitter.fit_sequence(few[:2], jobs=2)
+    assert gomp.omp_get_max_threads() == 2
+    gomp.omp_set_num_threads(before)
     with pytest.raises(ValueError, match="cut 9 is not a frame"):
         fitter.fit_sequence(few, cuts=[9])
     with pytest.raises(ValueError, match="frame 2: .*too few"):

@@ -316,8 +316,9 @@ std::vector<FitResult> fit_frames(const FitProblem& problem, const std::vector<i
   int error_frame = count;
   Eigen::Index points = 0;
   for (const io::Mesh& scan : scans) points = std::max(points, scan.vertices.rows());
-  jobs = concurrent_jobs(jobs, count, fit_memory_bytes(static_cast<std::uint64_t>(points)));
-  const int threads = std::max(1, omp_get_num_procs() / jobs);
+  const int cores = fit_cores();
+  jobs = concurrent_jobs(jobs, count, fit_memory_bytes(static_cast<std::uint64_t>(points)), cores);
+  const int threads = std::max(1, cores / jobs);
   auto worker = [&] {
     omp_set_num_threads(threads);
     for (int f; !stop && (f = next++) < count;) {
@@ -350,6 +351,7 @@ std::vector<FitResult> fit_frames(const FitProblem& problem, const std::vector<i
   for (int j = 1; j < jobs; ++j) pool.emplace_back(worker);
   worker();
   for (std::thread& t : pool) t.join();
+  omp_set_num_threads(cores);  // the calling thread's count as it was (worker() changed it)
   if (error) {
     try {
       std::rethrow_exception(error);

@@ -1,8 +1,8 @@
 #pragma once
 // How many fits to run at once. One fit keeps about 1.5 cores busy however many it is given (its
 // serial stages, the waits between parallel ones), so a list of scans or frames goes fastest as
-// one fit per core, each on one thread: on two cores 1.3-1.4x the scans per second of one fit
-// on both (docs/batches.md). The memory each fit holds bounds how many can run.
+// one fit per core, each on one thread (docs/batches.md measures it). The memory each fit holds
+// bounds how many can run.
 #include <omp.h>
 
 #include <algorithm>
@@ -31,13 +31,20 @@ inline std::uint64_t available_memory_bytes() {
   return 0;
 }
 
-/// `requested` (clamped to [1, tasks]) when it is 1 or more; for 0, automatic: one per core
-/// this process may run on, no more than `tasks`, and no more than fit in half the available
-/// memory at `task_bytes` each. At least 1.
-inline int concurrent_jobs(int requested, int tasks, std::uint64_t task_bytes) {
+/// The cores fits run at once may share: OpenMP's thread count for the calling thread
+/// (OMP_NUM_THREADS when set, else every core this process may run on).
+inline int fit_cores() {
+  return std::max(1, omp_get_max_threads());
+}
+
+/// `requested` (clamped to [1, tasks]) when it is 1 or more; for 0, automatic: one per core of
+/// `cores`, no more than `tasks`, and no more than fit in half the available memory at
+/// `task_bytes` each. At least 1.
+inline int concurrent_jobs(int requested, int tasks, std::uint64_t task_bytes,
+                           int cores = fit_cores()) {
   tasks = std::max(tasks, 1);
   if (requested >= 1) return std::min(requested, tasks);
-  int jobs = std::min(omp_get_num_procs(), tasks);
+  int jobs = std::min(std::max(cores, 1), tasks);
   const std::uint64_t available = available_memory_bytes();
   if (available > 0 && task_bytes > 0)
     jobs = static_cast<int>(
