@@ -306,8 +306,9 @@ std::uint64_t most_scan_points(const std::vector<batch::BatchEntry>& entries) {
 }
 
 // Fits every scan of the list with one model set-up, `jobs` scans at a time (each fit uses its
-// share of the cores; 0: automatic). A scan that cannot be fitted is reported and skipped (no file
-// of it is written); the exit code is 2 when any failed.
+// share of the cores; 0: automatic); with --resume, not those an earlier run left complete
+// (batch/resume.h). A scan that cannot be fitted is reported and skipped (no file of it is
+// written); the exit code is 2 when any failed.
 int run_fit_batch(const BatchArgs& a) {
   const auto start = Clock::now();
   const std::vector<batch::BatchEntry> entries = batch::read_batch_list(a.list);
@@ -318,29 +319,50 @@ int run_fit_batch(const BatchArgs& a) {
       outputs.push_back({"an output of scan '" + e.scan + "'", (dir / name).string()});
   check_list_outputs(a.list, a.fit.model, entries, dir, outputs);
   io::make_folder(a.out_dir);
-  const model::Model m = model::load_model(a.fit.model);
   const fit::FitOptions options = fit_options(a.fit);
   const model::NameStyle names = model::name_style_from_name(a.fit.names);
   const std::string run_key = batch::batch_run_key(a.fit.model, options, names);
-  const fit::FitProblem problem = fit::make_fit_problem(m);
   std::vector<nlohmann::json> results(entries.size());
-  std::atomic<size_t> next{0};
   std::mutex print;
-  const int cores = fit_cores();
-  const int jobs = concurrent_jobs(a.jobs, static_cast<int>(entries.size()),
-                                   fit_memory_bytes(most_scan_points(entries)), cores);
-  const int threads_per_fit = std::max(1, cores / jobs);
-  auto worker = [&] {
-    omp_set_num_threads(threads_per_fit);
-    for (size_t k; (k = next++) < entries.size();) {
-      const batch::BatchEntry& e = entries[k];
-      nlohmann::json line;
-      try {
-        std::optional<nlohmann::json> resumed;
-        if (a.resume) resumed = batch::resumed_line(e, dir, a.write_landmarks, run_key);
-        if (resumed) {
-          line = std::move(*resumed);
-        } else {
+  auto report = [&](size_t k, nlohmann::json line) {
+    const batch::BatchEntry& e = entries[k];
+    line["scan"] = e.scan;
+    const std::lock_guard<std::mutex> lock(print);
+    std::printf("%s\n", line.dump().c_str());
+    std::fflush(stdout);
+    if (!line["ok"].get<bool>())
+      std::fprintf(stderr, "tsplinemm: error: %s: %s\n", e.scan.c_str(),
+                   line["error"].get<std::string>().c_str());
+    warn_if_doubtful(line, e.scan);
+    results[k] = std::move(line);
+  };
+  // Resumed scans first (their lines from their reports), then the rest are fitted; the model
+  // is loaded and set up only when something is left to fit.
+  std::vector<size_t> pending;
+  for (size_t k = 0; k < entries.size(); ++k) {
+    std::optional<nlohmann::json> resumed;
+    if (a.resume) resumed = batch::resumed_line(entries[k], dir, a.write_landmarks, run_key);
+    if (resumed)
+      report(k, std::move(*resumed));
+    else
+      pending.push_back(k);
+  }
+  if (!pending.empty()) {
+    const model::Model m = model::load_model(a.fit.model);
+    const fit::FitProblem problem = fit::make_fit_problem(m);
+    std::vector<batch::BatchEntry> to_fit;
+    for (size_t k : pending) to_fit.push_back(entries[k]);
+    const int cores = fit_cores();
+    const int jobs = concurrent_jobs(a.jobs, static_cast<int>(pending.size()),
+                                     fit_memory_bytes(most_scan_points(to_fit)), cores);
+    const int threads_per_fit = std::max(1, cores / jobs);
+    std::atomic<size_t> next{0};
+    auto worker = [&] {
+      omp_set_num_threads(threads_per_fit);
+      for (size_t p; (p = next++) < pending.size();) {
+        const batch::BatchEntry& e = entries[pending[p]];
+        nlohmann::json line;
+        try {
           const std::vector<std::string> files = batch::batch_outputs(e.stem, a.write_landmarks);
           batch::FitFiles out;
           out.out = (dir / files[0]).string();
@@ -350,27 +372,19 @@ int run_fit_batch(const BatchArgs& a) {
           out.run_key = run_key;
           line = batch::fit_scan_files(problem, e.scan, e.landmarks, options, out, names);
           line["ok"] = true;
+        } catch (const std::bad_alloc&) {
+          line = {{"ok", false}, {"error", "out of memory"}};
+        } catch (const std::exception& ex) {
+          line = {{"ok", false}, {"error", ex.what()}};
         }
-      } catch (const std::bad_alloc&) {
-        line = {{"ok", false}, {"error", "out of memory"}};
-      } catch (const std::exception& ex) {
-        line = {{"ok", false}, {"error", ex.what()}};
+        report(pending[p], std::move(line));
       }
-      line["scan"] = e.scan;
-      const std::lock_guard<std::mutex> lock(print);
-      std::printf("%s\n", line.dump().c_str());
-      std::fflush(stdout);
-      if (!line["ok"].get<bool>())
-        std::fprintf(stderr, "tsplinemm: error: %s: %s\n", e.scan.c_str(),
-                     line["error"].get<std::string>().c_str());
-      warn_if_doubtful(line, e.scan);
-      results[k] = std::move(line);
-    }
-  };
-  std::vector<std::thread> pool;
-  for (int j = 1; j < jobs; ++j) pool.emplace_back(worker);
-  worker();
-  for (std::thread& t : pool) t.join();
+    };
+    std::vector<std::thread> pool;
+    for (int j = 1; j < jobs; ++j) pool.emplace_back(worker);
+    worker();
+    for (std::thread& t : pool) t.join();
+  }
   const auto failed = std::count_if(results.begin(), results.end(),
                                     [](const nlohmann::json& r) { return !r["ok"].get<bool>(); });
   const auto doubtful = std::count_if(results.begin(), results.end(), [](const nlohmann::json& r) {

@@ -1,9 +1,10 @@
 #include "tsplinemm/batch/resume.h"
 
-#include <array>
+#include <algorithm>
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
-#include <sstream>
 
 #define XXH_INLINE_ALL
 #include <xxhash.h>
@@ -16,17 +17,17 @@ namespace tsplinemm::batch {
 namespace {
 
 // The last 8 bytes of a model file: its checksum of everything before them (model_file.h), so
-// a rebuilt model at the same path is another model.
+// a rebuilt model at the same path is another model. (A file too short to be a model keys as
+// it is; loading it says what is wrong.)
 std::string model_checksum_bytes(const std::string& path) {
   std::ifstream in(path, std::ios::binary | std::ios::ate);
-  if (!in) throw Error("cannot read the model '" + path + "'");
+  if (!in) throw Error("cannot read '" + path + "': " + std::strerror(errno));
   const std::streamoff size = in.tellg();
-  std::array<char, 8> tail{};
-  if (size < static_cast<std::streamoff>(tail.size()) ||
-      !in.seekg(size - static_cast<std::streamoff>(tail.size())) ||
-      !in.read(tail.data(), tail.size()))
-    throw Error("cannot read the model '" + path + "'");
-  return std::string(tail.data(), tail.size());
+  const std::streamoff tail = std::min<std::streamoff>(size, 8);
+  std::string bytes(static_cast<size_t>(std::max<std::streamoff>(tail, 0)), '\0');
+  in.seekg(size - tail);
+  in.read(bytes.data(), tail);
+  return bytes;
 }
 
 // A file older than the report's: the fit is of it as it is now.
