@@ -818,6 +818,11 @@ def test_cli_fit_batch_resume_fits_only_what_an_earlier_run_left_undone(tsm, cli
     # Other options, a rebuilt model or a scan changed since: fitted again.
     assert not any(r.get("resumed") for r in run("--resume", "--detail-rounds", "2").values())
     assert all(r.get("resumed") for r in run("--resume", "--detail-rounds", "2").values())
+    # A report edited by hand into another shape is fitted again, not trusted.
+    report = json.loads((out / "b.json").read_text())
+    (out / "b.json").write_text(json.dumps(dict(report, run_key=5, reliability="?")))
+    assert {n: r.get("resumed", False) for n, r in run("--resume", "--detail-rounds", "2").items()} == {
+        "a.ply": True, "b.ply": False, "c.ply": True}
     later = (out / "a.json").stat().st_mtime + 5
     os.utime(tmp_path / "a.lm", (later, later))
     assert {n: r.get("resumed", False) for n, r in run("--resume", "--detail-rounds", "2").items()} == {

@@ -63,13 +63,14 @@ std::optional<nlohmann::json> resumed_line(const BatchEntry& entry,
     return std::nullopt;
   std::ifstream in(report_path);
   const nlohmann::json report = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
-  if (!report.is_object() || report.value("run_key", std::string()) != run_key) return std::nullopt;
+  if (!report.is_object()) return std::nullopt;
   try {
+    if (report.value("run_key", std::string()) != run_key) return std::nullopt;
     nlohmann::json line = report_line(report);
     line["ok"] = true;
     line["resumed"] = true;
     return line;
-  } catch (const nlohmann::json::exception&) {  // a report of another shape: fit again
+  } catch (const nlohmann::json::exception&) {  // a report of another shape (edited): fit again
     return std::nullopt;
   }
 }
