@@ -21,7 +21,7 @@ def keep_heap():
     """Lets glibc keep freed memory for the next fit. Dask's nanny starts each worker with
     MALLOC_TRIM_THRESHOLD_=65536 (distributed.nanny.pre-spawn-environ), which also pins the mmap
     threshold at 128 KB: every large matrix of a fit is then a new mapping whose pages the kernel
-    must clear, and a fit took 1.3-1.8x as long here (docs/batches.md). This trims only past
+    must clear, and fits run slower (docs/batches.md measures it). This trims only past
     512 MB and maps only blocks of 32 MB or more (glibc's own dynamic ceiling). Returns whether
     glibc took both (False on another C library)."""
     try:
