@@ -1,7 +1,7 @@
 // Fitting-layer building blocks on synthetic data (no files): KD-tree against brute force,
 // Umeyama exactness, ICP on a smooth bumpy surface, Laplacian editing of a grid, nonrigid ICP in
-// per-vertex and graph mode, the boundary / epsilon rules of the correspondences, and the scan
-// features the reliability check compares (nose tip, lip line).
+// per-vertex and graph mode, the boundary / epsilon rules of the correspondences, the scan
+// features the reliability check compares (nose tip, lip line) and the crease targets' bounds.
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
@@ -12,6 +12,7 @@
 #include <random>
 
 #include "tsplinemm/core/error.h"
+#include "tsplinemm/fit/crease_targets.h"
 #include "tsplinemm/fit/scan_features.h"
 #include "tsplinemm/geometry/block_cholesky.h"
 #include "tsplinemm/geometry/dense_cholesky.h"
@@ -820,6 +821,76 @@ TEST(FitScanFeatures, FaceFrameFromTheLandmarks) {
   EXPECT_DOUBLE_EQ(f.eye, 2);
   EXPECT_TRUE(f.axes.isApprox(Eigen::Matrix3d::Identity(), 1e-12));
   EXPECT_EQ(fit::face_frame({0, 0, 0}, {0, 0, 0}, {0, -1, 0}, {0, -1, 0}, {0, 0, 1}).eye, 0);
+}
+
+// A 41 x 41 grid on [-1, 1]^2 facing +Z with a groove z = -0.3 exp(-(x / 0.08)^2) along y: the
+// groove's floor is a crease, the flat sides are not.
+Grid grooved_grid() {
+  Grid g = bumpy_grid(41, 41);
+  for (Eigen::Index v = 0; v < g.vertices.rows(); ++v) {
+    const double x = g.vertices(v, 0);
+    g.vertices(v, 2) = -0.3 * std::exp(-(x / 0.08) * (x / 0.08));
+  }
+  return g;
+}
+
+TEST(FitCreaseTargets, TheGroovesFloorIsACreaseAndTheFlatIsNot) {
+  const Grid g = grooved_grid();
+  const int centre = 20 * 41 + 20;  // (0, 0), on the groove's floor
+  const fit::Creases creases = fit::find_creases(g.vertices, g.faces, centre,
+                                                 static_cast<int>(g.vertices.rows()), 0.15, 0.08);
+  ASSERT_FALSE(creases.samples.empty());
+  for (const int j : creases.samples) EXPECT_LT(std::abs(g.vertices(j, 0)), 0.2) << j;
+  EXPECT_NE(std::find(creases.samples.begin(), creases.samples.end(), centre),
+            creases.samples.end());
+  // The same grid with the groove turned into a ridge has none on it (its feet are creases).
+  Grid ridge = g;
+  ridge.vertices.col(2) *= -1;
+  const fit::Creases none = fit::find_creases(ridge.vertices, ridge.faces, centre,
+                                              static_cast<int>(ridge.vertices.rows()), 0.15, 0.08);
+  for (const int j : none.samples) EXPECT_GT(std::abs(ridge.vertices(j, 0)), 0.06) << j;
+  // Only the first `candidates` samples are looked at.
+  EXPECT_TRUE(fit::find_creases(g.vertices, g.faces, centre, 10, 0.15, 0.08).samples.empty());
+}
+
+TEST(FitCreaseTargets, ABridgesTargetInFrontOfACreaseIsBroughtBackToTheDepth) {
+  const Grid g = grooved_grid();
+  const int centre = 20 * 41 + 20, flat = 20 * 41 + 2;
+  fit::Creases creases = fit::find_creases(g.vertices, g.faces, centre,
+                                           static_cast<int>(g.vertices.rows()), 0.15, 0.08);
+  creases.samples.push_back(flat);  // a crease sample whose target lies behind it, below
+  const Eigen::Index n = g.vertices.rows();
+  Eigen::MatrixX3d targets = g.vertices;
+  targets(centre, 2) = 0.0;  // on a bridge over the groove, 0.3 in front
+  targets(flat, 2) = -0.2;   // behind the surface
+  const Eigen::VectorXi target_index = Eigen::VectorXi::LinSpaced(n, 0, static_cast<int>(n) - 1);
+  const Eigen::VectorXd weights = Eigen::VectorXd::Ones(n);
+  std::vector<double> longest = fit::longest_vertex_edges(g.vertices, g.faces);
+  EXPECT_NEAR(fit::median_edge_length(g.vertices, g.faces), 0.05, 0.03);
+  Eigen::MatrixX3d capped = targets;
+  // Every target counts as on a bridge (bridge length 0): the crease's moves back to 0.05 in front.
+  fit::cap_crease_targets(creases, g.vertices, g.faces, target_index, weights, longest, 0, 0.05,
+                          capped);
+  EXPECT_NEAR(capped(centre, 2), g.vertices(centre, 2) + 0.05, 1e-9);
+  EXPECT_NEAR(capped(centre, 0), 0.0, 1e-9);
+  EXPECT_EQ(capped.row(flat), targets.row(flat));  // behind: left as it is
+  // Other samples are not creases and keep their targets.
+  capped.row(centre) = targets.row(centre);
+  EXPECT_EQ(capped, targets);
+  // A target whose scan vertex has no edge longer than the bridge length is the scan's own crease.
+  Eigen::MatrixX3d kept = targets;
+  fit::cap_crease_targets(creases, g.vertices, g.faces, target_index, weights, longest,
+                          longest[centre] + 1, 0.05, kept);
+  EXPECT_EQ(kept, targets);
+  // Nor is a target with no weight moved.
+  Eigen::VectorXd unweighted = weights;
+  unweighted(centre) = 0;
+  fit::cap_crease_targets(creases, g.vertices, g.faces, target_index, unweighted, longest, 0, 0.05,
+                          kept);
+  EXPECT_EQ(kept, targets);
+  // Nor are a point cloud's (no edges: no bridges).
+  fit::cap_crease_targets(creases, g.vertices, g.faces, target_index, weights, {}, 0, 0.05, kept);
+  EXPECT_EQ(kept, targets);
 }
 
 }  // namespace

@@ -3,9 +3,11 @@
 #include <cmath>
 #include <vector>
 
+#include "tsplinemm/core/ibug.h"
 #include "tsplinemm/core/median.h"
 #include "tsplinemm/core/timing.h"
 #include "tsplinemm/geometry/normals.h"
+#include "tsplinemm/model/facekit.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -23,6 +25,22 @@ TargetFinder::TargetFinder(const FitProblem& problem, const PreparedScan& prepar
   }
   if (options.project_to_scan_surface && prepared.faces.rows() > 0)
     surface_ = std::make_unique<geometry::MeshDistance>(prepared.points, prepared.faces);
+  const Eigen::VectorXi& lm = problem.landmark_samples;
+  if (options.crease_depth > 0 && lm.size() == 68 && lm(ibug::kRightEyeOuter) >= 0 &&
+      lm(ibug::kLeftEyeOuter) >= 0) {
+    const Eigen::MatrixX3d mean = problem.basis * problem.model->mean;
+    const double eye =
+        (mean.row(lm(ibug::kRightEyeOuter)) - mean.row(lm(ibug::kLeftEyeOuter))).norm();
+    // The face itself: the ears' folds are creases a scan shows, not bridges.
+    creases_ =
+        find_creases(mean, problem.sample_faces, lm(ibug::kNoseTip), model::kNarrowFaceVertices,
+                     options.crease_radius * eye, options.crease_concavity);
+    if (prepared.faces.rows() > 0) {  // a point cloud has no bridges
+      longest_edges_ = longest_vertex_edges(prepared.points, prepared.faces);
+      bridge_edge_ =
+          options.crease_bridge_edge * median_edge_length(prepared.points, prepared.faces);
+    }
+  }
 }
 
 void TargetFinder::add_feature_landmarks(const FeatureLandmarks& features) {
@@ -92,6 +110,13 @@ RoundTargets TargetFinder::find(const Eigen::MatrixX3d& surface,
     for (size_t k = 0; k < valid.size(); ++k) c.points.row(valid[k]) = on_surface.row(k);
   }
   times_.surface_projection_ms += ms_since(tp);
+  if (!first && !creases_.samples.empty()) {
+    const Eigen::VectorXi& lm = problem_.landmark_samples;
+    const double eye =
+        (posed.row(lm(ibug::kRightEyeOuter)) - posed.row(lm(ibug::kLeftEyeOuter))).norm();
+    cap_crease_targets(creases_, posed, problem_.sample_faces, c.target_indices, weights,
+                       longest_edges_, bridge_edge_, options_.crease_depth * eye, c.points);
+  }
   times_.correspond_ms += ms_since(tc);
   if (!first) {
     // Once the surface is close, pairs much farther than the typical one are wrong matches

@@ -133,6 +133,19 @@ struct TargetOptions {
   /// There, a nose-interior sample keeps its pair only where the scan's normal lies within this
   /// of its own: the passage's walls face sideways, a bridge over the nostrils faces out.
   double interior_normal_angle_degrees = 20;
+  /// After the first round, at the template's creases (crease_targets.h: the inner eye corners,
+  /// the alar creases) a target on a bridge (crease_bridge_edge) further in front of the surface
+  /// than this (eye-corner distances) pulls it out only this far: a scanner spans a crease from
+  /// outside (0: off).
+  double crease_depth = 0.002;
+  /// A crease: a sample of the mean face whose neighbours within crease_radius (eye-corner
+  /// distances) have their centroid crease_concavity x crease_radius in front of it.
+  double crease_radius = 0.035;
+  double crease_concavity = 0.08;  ///< see crease_radius
+  /// A bridge: the scan vertex nearest the target has an edge longer than this many times the
+  /// scan's median edge (a single view's triangles over a pit; 0: every target of a mesh
+  /// counts). A point cloud has none.
+  double crease_bridge_edge = 1.5;
   FeatureLandmarkOptions feature_landmarks = {};
 };
 
@@ -423,6 +436,15 @@ void describe_options(V& v, Of<TargetOptions>) {
           "the model's nose-interior samples matched only in Algorithm 2's rounds");
   v.field("interior_normal_angle_degrees", &T::interior_normal_angle_degrees, Range{0, 90},
           "there, the largest angle between such a sample's normal and the scan's");
+  v.field("crease_depth", &T::crease_depth, kNonNegative,
+          "at the template's creases, how far in front a bridge's target pulls the surface out "
+          "(eye-corner distances; 0: off)");
+  v.field("crease_radius", &T::crease_radius, kNonNegative,
+          "the mean-face neighbourhood that finds a crease (eye-corner distances)");
+  v.field("crease_concavity", &T::crease_concavity, kNonNegative,
+          "how far in front, in radii, a crease's neighbourhood lies");
+  v.field("crease_bridge_edge", &T::crease_bridge_edge, kNonNegative,
+          "a bridge: the target's scan vertex has an edge this many median edges long (0: any)");
   v.group("feature_landmarks", &T::feature_landmarks,
           "landmarks found on the scan's midline profile, for nonrigid ICP");
 }

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "tsplinemm/fit/align_scan.h"
+#include "tsplinemm/fit/crease_targets.h"
 #include "tsplinemm/fit/feature_landmarks.h"
 #include "tsplinemm/fit/fit_options.h"
 #include "tsplinemm/fit/fit_problem.h"
@@ -67,6 +68,10 @@ class TargetFinder {
   // Prior weights of the first round and Algorithm 1 (0 at the model's interior samples; empty:
   // none held back).
   Eigen::VectorXd before_details_;
+  // The template's creases and, per scan vertex, its longest edge (TargetOptions::crease_depth).
+  Creases creases_;
+  std::vector<double> longest_edges_;
+  double bridge_edge_ = 0;                                     // scan units (normalised frame)
   std::shared_ptr<const registration::NicpGraph> nicp_graph_;  // the first round's
   TargetTimes times_;
 };
