@@ -145,7 +145,7 @@ struct TargetOptions {
   /// A bridge: the scan vertex nearest the target has an edge longer than this many times the
   /// scan's median edge (a single view's triangles over a pit; 0: every target of a mesh
   /// counts). A point cloud has none.
-  double crease_bridge_edge = 1.5;
+  double crease_bridge_edge = 1.75;
   FeatureLandmarkOptions feature_landmarks = {};
 };
 
