@@ -111,8 +111,7 @@ def main():
     ap.add_argument("--radius", type=float, default=0.05)
     ap.add_argument("--noise", type=float, nargs="+", default=[0.5, 2.0, 4.0])
     data_paths.add_arguments(ap)
-    ap.add_argument("--model", default=str(REPO / "out" / "evaluation" / "model_id10.tsmm"),
-                    help="scripts/evaluate.py builds it")
+    data_paths.add_evaluation_model(ap, options=False)
     a = ap.parse_args()
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm

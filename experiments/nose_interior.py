@@ -25,8 +25,7 @@ import data_paths  # noqa: E402
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     data_paths.add_arguments(ap)
-    ap.add_argument("--model", default=str(REPO / "out" / "evaluation" / "model_id10.tsmm"),
-                    help="a model with the interior marked (build-model writes it)")
+    data_paths.add_evaluation_model(ap, options=False)
     ap.add_argument("--samples", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args()

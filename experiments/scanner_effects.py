@@ -37,9 +37,7 @@ def main():
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--seed", type=int, default=29)
     data_paths.add_arguments(ap)
-    ap.add_argument("--model", default=str(REPO / "out" / "evaluation" / "model_id10.tsmm"),
-                    help="the evaluation's model (scripts/evaluate.py builds it)")
-    ap.add_argument("--options", default="{}", help="JSON fit options for every fit, by name (FitOptions)")
+    data_paths.add_evaluation_model(ap)
     a = ap.parse_args()
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm

@@ -19,3 +19,12 @@ def add_arguments(parser, build=True, ict=True, scans=False):
     if scans:
         parser.add_argument("--scans", default=str(SCAN_DIR),
                             help="the MeshMonk demo scan's folder ($TSPLINEMM_SCAN_DIR)")
+
+
+def add_evaluation_model(parser, options=True):
+    """Adds --model, the evaluation's model (scripts/evaluate.py builds it), and with options
+    --options, JSON fit options for every fit."""
+    parser.add_argument("--model", default=str(REPO / "out" / "evaluation" / "model_id10.tsmm"),
+                        help="the evaluation's model (scripts/evaluate.py builds it)")
+    if options:
+        parser.add_argument("--options", default="{}", help="JSON fit options for every fit, by name (FitOptions)")
