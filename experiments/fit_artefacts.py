@@ -11,13 +11,18 @@ the ears, the neck edge and the rest of the skin, each with
   fitted face) to the fitted surface (mm);
 * folded: the share of the region's fitted triangles whose normal is turned more than 90° from
   the same triangle of ICT-FaceKit's neutral face under the best rotation (a flap or a fold: a
-  face does not turn a nostril wall or an ear over).
+  face does not turn a nostril wall or an ear over);
+* behind: of the region's vertices the scan reaches lying more than 0.5 mm from it, the share
+  behind the scan (their closest scan vertex in front of them along the fitted head's forward
+  axis).
 
 Regions are ICT-FaceKit template vertices, in its neutral face's frame (cm): nostrils = within
 1.5 cm of iBUG 31-35; ears = more than 6.5 cm from the midline, behind z = 3 cm, 4 cm below to
 6 cm above the origin; neck edge = two rings of the template's boundary below the chin; skin =
 the rest of ICT's fitting set in the narrow face area (demo.py's skin); the nostrils split into
-their insides (outside ICT's fitting set: the walls a scan does not see) and their skin.
+their insides (outside ICT's fitting set: the walls a scan does not see) and their skin; the lip
+seam = the skin's vertices whose nearest landmark is on the inner lip line (iBUG 60-67), part of
+the skin, where ICT's lips roll in toward the mouth (and the skin off the lip seam).
 
     /usr/bin/python3 experiments/fit_artefacts.py [--fit FIT.obj] [--options OPTIONS.json]
 
@@ -78,8 +83,20 @@ def regions(fk, faces, n):
     fs = np.asarray(fk.vertex_sets["idx_to_fitting_verts"])
     fitting[fs[fs < n]] = True
     skin = fitting & (np.arange(n) < NARROW_VERTICES) & ~nostrils & ~ears & ~neck
+    nearest_landmark = cKDTree(neutral[lm]).query(neutral)[1]
+    lip_seam = skin & (nearest_landmark >= 60) & (nearest_landmark <= 67)
     return {"nostrils": nostrils, "nostril_insides": nostrils & ~fitting, "nostril_skin": nostrils & fitting,
-            "ears": ears, "neck_edge": neck, "skin": skin}
+            "ears": ears, "neck_edge": neck, "skin": skin, "lip_seam": lip_seam,
+            "skin_off_the_lip_seam": skin & ~lip_seam}
+
+
+def forward_axis(v, lm):
+    """The fitted head's forward axis: normal to the eye line and the eyes-to-mouth line, toward
+    the nose tip."""
+    eyes, mouth = (v[lm[36]] + v[lm[45]]) / 2, (v[lm[48]] + v[lm[54]]) / 2
+    axis = np.cross(v[lm[45]] - v[lm[36]], eyes - mouth)
+    axis /= np.linalg.norm(axis)
+    return axis if (v[lm[30]] - eyes) @ axis > 0 else -axis
 
 
 def main():
@@ -117,6 +134,7 @@ def main():
     scan_points = np.asarray(scan.vertices, np.float64)
     from_scan = np.asarray(tsm.MeshDistance(v, f).distances(scan_points))
     nearest = cKDTree(v).query(scan_points)[1]
+    behind = (scan_points[cKDTree(scan_points).query(v)[1]] - v) @ forward_axis(v, np.asarray(fk.landmarks68)) > 0
     covered = from_scan < 5.0
     neutral = np.asarray(fk.neutral)[:n]
     rotation = best_rotation(neutral[:NARROW_VERTICES], v[:NARROW_VERTICES])
@@ -134,6 +152,7 @@ def main():
             "fitted_to_scan_all_vertices_mm": round(float(to_scan[mask].mean()), 3),
             "scan_to_fitted_mm": round(float(from_scan[back].mean()), 3),
             "folded": round(float(turned[tri].mean()), 4),
+            "behind": round(float(behind[seen & (to_scan > 0.5)].mean()), 3) if (seen & (to_scan > 0.5)).any() else None,
         }
     print(json.dumps(out, indent=2))
 
