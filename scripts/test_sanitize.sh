@@ -42,8 +42,11 @@ ASAN_OPTIONS=detect_leaks=1 ctest --test-dir build-asan --output-on-failure -j"$
 # sides, with a model of both smiles built for it (the smile start runs in
 # test_landmark_free_fit_starts_with_the_scans_smile); and the crease bound's comparison over three
 # scanner-like scans (its functions run in the native FitCreaseTargets tests, its gating in
-# test_only_targets_on_long_edges_are_bounded_and_a_point_cloud_has_none). The plain run keeps
-# them all.
+# test_only_targets_on_long_edges_are_bounded_and_a_point_cloud_has_none); and the lip seam's
+# comparison over three scanner-like scans with the default model built for it (its function runs
+# in the native FitCreaseTargets tests, its gating in
+# test_only_pairs_on_long_edges_are_dropped_and_a_point_cloud_has_none). The plain run keeps them
+# all.
 SLOW_TESTS=(
   test_expression_scan_separates_identity
   test_inside_out_and_non_manifold_meshes_fit
@@ -68,6 +71,7 @@ SLOW_TESTS=(
   test_separation_changes_only_the_split_and_stays_consistent
   test_landmark_free_smile_start_takes_the_scans_sides
   test_the_inner_eye_corners_stay_behind_the_bridge
+  test_the_mouth_stays_behind_the_triangles_across_the_lips
 )
 SLOW=$(printf ' or %s' "${SLOW_TESTS[@]}")
 SLOW=${SLOW# or }

@@ -33,6 +33,8 @@ void bind_model(py::module_& m) {
       .def_readonly("landmark_params", &Model::landmark_params)
       .def_readonly("interior_vertices", &Model::interior_vertices,
                     "template vertices inside the nose (the nasal passage no scan sees), ascending")
+      .def_readonly("lip_seam_vertices", &Model::lip_seam_vertices,
+                    "template vertices along the closed lips' seam, ascending")
       .def_readonly("metadata_json", &Model::metadata_json)
       .def_readonly("head", &Model::head, "HeadParts of the whole head, or None")
       .def_property_readonly(

@@ -1,7 +1,8 @@
 // Fitting-layer building blocks on synthetic data (no files): KD-tree against brute force,
 // Umeyama exactness, ICP on a smooth bumpy surface, Laplacian editing of a grid, nonrigid ICP in
 // per-vertex and graph mode, the boundary / epsilon rules of the correspondences, the scan
-// features the reliability check compares (nose tip, lip line) and the crease targets' bounds.
+// features the reliability check compares (nose tip, lip line), the crease targets' bounds and the
+// bridged pairs dropped.
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
@@ -891,6 +892,19 @@ TEST(FitCreaseTargets, ABridgesTargetInFrontOfACreaseIsBroughtBackToTheDepth) {
   // Nor are a point cloud's (no edges: no bridges).
   fit::cap_crease_targets(creases, g.vertices, g.faces, target_index, weights, {}, 0, 0.05, kept);
   EXPECT_EQ(kept, targets);
+}
+
+TEST(FitCreaseTargets, OnlyTheListedSamplesPairsOnLongEdgesAreDropped) {
+  const Eigen::VectorXi target_indices = (Eigen::VectorXi(5) << 0, 1, 2, 3, 1).finished();
+  const std::vector<double> longest = {0.5, 2.0, 0.9, 3.0};  // per scan vertex
+  Eigen::VectorXd weights = (Eigen::VectorXd(5) << 1, 1, 1, 0, 1).finished();
+  // Samples 0-3 are listed: 1 is on a long edge, 3 is on one but has no pair; 4 is not listed.
+  fit::drop_bridged_pairs({0, 1, 2, 3}, target_indices, longest, 1.0, weights);
+  EXPECT_EQ(weights, (Eigen::VectorXd(5) << 1, 0, 1, 0, 1).finished());
+  // A point cloud (no edges) keeps every pair.
+  Eigen::VectorXd cloud = Eigen::VectorXd::Ones(5);
+  fit::drop_bridged_pairs({0, 1, 2, 3}, target_indices, {}, 1.0, cloud);
+  EXPECT_EQ(cloud, Eigen::VectorXd::Ones(5));
 }
 
 }  // namespace

@@ -271,6 +271,17 @@ TEST(ModelFile, InteriorVerticesRoundTripAndAreOptional) {
   expect_refused(serialise_model(m), "inconsistent: interior vertices");
 }
 
+TEST(ModelFile, LipSeamVerticesRoundTripAndAreOptional) {
+  Model m = tiny_model();
+  m.lip_seam_vertices = Eigen::VectorXi::LinSpaced(2, 0, 1);
+  const Model back = parse_model(serialise_model(m));
+  EXPECT_EQ(back.lip_seam_vertices, m.lip_seam_vertices);
+  EXPECT_EQ(back.interior_vertices.size(), 0);
+  EXPECT_EQ(parse_model(serialise_model(tiny_model())).lip_seam_vertices.size(), 0);
+  m.lip_seam_vertices[0] = -1;
+  expect_refused(serialise_model(m), "inconsistent: lip seam vertices");
+}
+
 TEST(ModelFile, DeeplyNestedHeadersAreRefused) {
   Parts p = split(serialise_model(tiny_model()));
   nlohmann::json nested = 0;

@@ -97,5 +97,6 @@ def test_bad_frames_and_a_cancelled_fit_leave_the_scene_unchanged(tsm, model, fr
     stages = []
     sub("fitting").PROGRESS_HOOKS.append(lambda stage, fraction: stages.append(stage) or not stage.startswith("frame 2"))
     assert bpy.ops.tsplinemm.fit_sequence(filepath=str(frames_dir)) == {"CANCELLED"}
-    assert any(s.startswith("frame 1") for s in stages) and stages[-1].startswith("frame 2")
+    # (Frames may be fitted at once, so frame 2 can report before frame 1 does.)
+    assert stages and stages[-1].startswith("frame 2")
     assert scene_state(face) == before

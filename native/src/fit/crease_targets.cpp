@@ -69,4 +69,16 @@ void cap_crease_targets(const Creases& creases, const Eigen::MatrixX3d& surface,
   }
 }
 
+void drop_bridged_pairs(const std::vector<int>& samples, const Eigen::VectorXi& target_indices,
+                        const std::vector<double>& longest_edges, double bridge_edge,
+                        Eigen::VectorXd& weights) {
+  if (longest_edges.empty()) return;
+  for (const int j : samples) {
+    if (j < 0 || j >= weights.size() || !(weights(j) > 0)) continue;
+    const int k = target_indices(j);
+    if (k >= 0 && static_cast<size_t>(k) < longest_edges.size() && longest_edges[k] > bridge_edge)
+      weights(j) = 0;
+  }
+}
+
 }  // namespace tsplinemm::fit

@@ -35,11 +35,16 @@ TargetFinder::TargetFinder(const FitProblem& problem, const PreparedScan& prepar
     creases_ =
         find_creases(mean, problem.sample_faces, lm(ibug::kNoseTip), model::kNarrowFaceVertices,
                      options.crease_radius * eye, options.crease_concavity);
-    if (prepared.faces.rows() > 0) {  // a point cloud has no bridges
-      longest_edges_ = longest_vertex_edges(prepared.points, prepared.faces);
-      bridge_edge_ =
-          options.crease_bridge_edge * median_edge_length(prepared.points, prepared.faces);
-    }
+  }
+  if (options.lip_seam_bridge_edge > 0)
+    for (const int v : problem.model->lip_seam_vertices)
+      if (v < problem.basis.rows()) lip_seam_.push_back(v);
+  if ((!creases_.samples.empty() || !lip_seam_.empty()) && prepared.faces.rows() > 0) {
+    // A point cloud has no bridges.
+    longest_edges_ = longest_vertex_edges(prepared.points, prepared.faces);
+    const double median_edge = median_edge_length(prepared.points, prepared.faces);
+    bridge_edge_ = options.crease_bridge_edge * median_edge;
+    lip_seam_bridge_ = options.lip_seam_bridge_edge * median_edge;
   }
 }
 
@@ -94,6 +99,8 @@ RoundTargets TargetFinder::find(const Eigen::MatrixX3d& surface,
           std::abs(normals.row(j).dot(prepared_.normals.row(c.target_indices(j)))) < min_cos)
         weights(j) = 0;
   }
+  if (round == Round::subspace)
+    drop_bridged_pairs(lip_seam_, c.target_indices, longest_edges_, lip_seam_bridge_, weights);
   nicp_graph_ = cr.nicp.graph;
   if (cr.laplacian_used) times_.laplacian_edit_ms += cr.laplacian.elapsed_ms;
   times_.nicp_ms += cr.nicp.total_ms;

@@ -120,6 +120,28 @@ Eigen::VectorXi nose_interior(const FaceKit& facekit, int region_vertices) {
   return Eigen::Map<const Eigen::VectorXi>(inside.data(), static_cast<Eigen::Index>(inside.size()));
 }
 
+// The lip seam (Model::lip_seam_vertices): template vertices in the FaceKit's fitting set whose
+// nearest landmark is on the inner lip line (iBUG 60-67). None without a fitting set.
+Eigen::VectorXi lip_seam(const FaceKit& facekit, int region_vertices) {
+  const auto set = facekit.vertex_sets.find("idx_to_fitting_verts");
+  if (set == facekit.vertex_sets.end()) return {};
+  const Eigen::MatrixX3d& x = facekit.neutral;
+  std::vector<int> seam;
+  for (int v : set->second) {
+    if (v < 0 || v >= region_vertices) continue;
+    int nearest = 0;
+    double best = std::numeric_limits<double>::infinity();
+    for (int k = 0; k < 68; ++k) {
+      const double d = (x.row(v) - x.row(facekit.landmarks68(k))).squaredNorm();
+      if (d < best) best = d, nearest = k;
+    }
+    if (nearest >= ibug::kInnerLipFirst && nearest <= ibug::kInnerLipLast) seam.push_back(v);
+  }
+  std::sort(seam.begin(), seam.end());
+  seam.erase(std::unique(seam.begin(), seam.end()), seam.end());
+  return Eigen::Map<const Eigen::VectorXi>(seam.data(), static_cast<Eigen::Index>(seam.size()));
+}
+
 }  // namespace
 
 // Paper Sec. 3.2 "Building model": parameterise, build the T-mesh, then reversely compute the
@@ -164,6 +186,7 @@ Model build_model(const FaceKit& facekit, const BuildOptions& options, BuildRepo
   model.template_params = uv;
   model.landmark_vertices = facekit.landmarks68;
   model.interior_vertices = nose_interior(facekit, region_vertices);
+  model.lip_seam_vertices = lip_seam(facekit, region_vertices);
   model.landmark_params.resize(68, 2);
   for (int k = 0; k < 68; ++k) {
     const int v = facekit.landmarks68(k);

@@ -97,7 +97,8 @@ constexpr ArraySpec kArrays[] = {
     {"template_faces", "i4", 4},    {"template_params", "f8", 2},  {"template_vertex_ids", "i4", 1},
     {"landmark_vertices", "i4", 1}, {"landmark_params", "f8", 2}};
 // Optional arrays of the model itself, read when the table has them (older files do not).
-constexpr ArraySpec kOptionalArrays[] = {{"interior_vertices", "i4", 1}};
+constexpr ArraySpec kOptionalArrays[] = {{"interior_vertices", "i4", 1},
+                                         {"lip_seam_vertices", "i4", 1}};
 // The optional "head" block (head_parts.h), read when the header has "head": float32 positions
 // and modes keep it to a few MB.
 constexpr ArraySpec kHeadArrays[] = {{"head_vertex_begin", "i4", 1},
@@ -320,6 +321,7 @@ std::string serialise_model(const Model& m) {
   w.add("landmark_vertices", m.landmark_vertices);
   w.add("landmark_params", m.landmark_params);
   if (m.interior_vertices.size()) w.add("interior_vertices", m.interior_vertices);
+  if (m.lip_seam_vertices.size()) w.add("lip_seam_vertices", m.lip_seam_vertices);
   if (m.head) add_head(w, *m.head);
   if (m.operators) {
     for (const auto& [name, array] : m.operators->arrays) w.add(kOperatorPrefix + name, array);
@@ -418,6 +420,8 @@ Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::
   m.landmark_params = r.get_array<double>("landmark_params");
   if (r.entries.count("interior_vertices"))
     m.interior_vertices = r.get_array<int>("interior_vertices");
+  if (r.entries.count("lip_seam_vertices"))
+    m.lip_seam_vertices = r.get_array<int>("lip_seam_vertices");
   m.identity_names = header_names(header, "identity_names", what);
   m.expression_names = header_names(header, "expression_names", what);
   const auto metadata = header.find("metadata");
@@ -458,6 +462,9 @@ Model parse_model_body(std::string_view bytes, uint64_t header_size, const std::
   require(m.interior_vertices.size() == 0 ||
               ((m.interior_vertices.array() >= 0).all() && (m.interior_vertices.array() < v).all()),
           "interior vertices");
+  require(m.lip_seam_vertices.size() == 0 ||
+              ((m.lip_seam_vertices.array() >= 0).all() && (m.lip_seam_vertices.array() < v).all()),
+          "lip seam vertices");
   const auto finite_cells = [&] {
     for (const auto& c : t.cells)
       if (!std::isfinite(c.s0) || !std::isfinite(c.t0) || !std::isfinite(c.s1) ||

@@ -38,4 +38,11 @@ void cap_crease_targets(const Creases& creases, const Eigen::MatrixX3d& surface,
                         const Eigen::VectorXd& weights, const std::vector<double>& longest_edges,
                         double bridge_edge, double depth, Eigen::MatrixX3d& points);
 
+/// Sets weights(j) = 0 for each sample j of `samples` whose scan vertex `target_indices(j)` has
+/// an edge longer than `bridge_edge` (`longest_edges`, per scan vertex; empty: none): the pairs
+/// of a concavity the scan's triangles span rather than show (the lips' seam).
+void drop_bridged_pairs(const std::vector<int>& samples, const Eigen::VectorXi& target_indices,
+                        const std::vector<double>& longest_edges, double bridge_edge,
+                        Eigen::VectorXd& weights);
+
 }  // namespace tsplinemm::fit

@@ -146,6 +146,12 @@ struct TargetOptions {
   /// scan's median edge (a single view's triangles over a pit; 0: every target of a mesh
   /// counts). A point cloud has none.
   double crease_bridge_edge = 1.75;
+  /// In Algorithm 1's later rounds, a sample of the model's lip seam (Model::lip_seam_vertices:
+  /// where ICT's lips roll in toward the slit) drops its pair when the scan vertex nearest its
+  /// target has an edge longer than this many median edges: a single view's triangles across
+  /// the parted lips, whose pairs pull the mouth forward onto them and fold the seam (0: off).
+  /// Algorithm 2 matches the seam again, and a point cloud has no bridges.
+  double lip_seam_bridge_edge = 1.5;
   FeatureLandmarkOptions feature_landmarks = {};
 };
 
@@ -445,6 +451,9 @@ void describe_options(V& v, Of<TargetOptions>) {
           "how far in front, in radii, a crease's neighbourhood lies");
   v.field("crease_bridge_edge", &T::crease_bridge_edge, kNonNegative,
           "a bridge: the target's scan vertex has an edge this many median edges long (0: any)");
+  v.field("lip_seam_bridge_edge", &T::lip_seam_bridge_edge, kNonNegative,
+          "in Algorithm 1's later rounds the lip seam's pairs on edges this many median edges "
+          "long are dropped (0: off)");
   v.group("feature_landmarks", &T::feature_landmarks,
           "landmarks found on the scan's midline profile, for nonrigid ICP");
 }

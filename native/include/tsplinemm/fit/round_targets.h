@@ -68,10 +68,12 @@ class TargetFinder {
   // Prior weights of the first round and Algorithm 1 (0 at the model's interior samples; empty:
   // none held back).
   Eigen::VectorXd before_details_;
-  // The template's creases and, per scan vertex, its longest edge (TargetOptions::crease_depth).
+  // The template's creases, the model's lip-seam samples and, per scan vertex, its longest edge
+  // (TargetOptions::crease_depth, lip_seam_bridge_edge).
   Creases creases_;
+  std::vector<int> lip_seam_;
   std::vector<double> longest_edges_;
-  double bridge_edge_ = 0;                                     // scan units (normalised frame)
+  double bridge_edge_ = 0, lip_seam_bridge_ = 0;               // scan units (normalised frame)
   std::shared_ptr<const registration::NicpGraph> nicp_graph_;  // the first round's
   TargetTimes times_;
 };

@@ -67,6 +67,9 @@ struct Model {
   /// nearer to a nostril landmark, iBUG 31-35, than to any eye or mouth landmark): surfaces no
   /// scan sees, ascending. Empty in models built without a fitting set and in older files.
   Eigen::VectorXi interior_vertices;
+  /// Template vertices along the closed lips' seam (in the FaceKit's fitting set, nearest to an
+  /// inner-lip landmark, iBUG 60-67), ascending; empty as interior_vertices is.
+  Eigen::VectorXi lip_seam_vertices;
   /// Free-form metadata: source attribution and licence, build options, build statistics.
   std::string metadata_json;
   /// The other ICT-FaceKit parts of the whole head (none in models built without them, e.g.
