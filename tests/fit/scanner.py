@@ -12,7 +12,8 @@ distance of noise.
 
 scanner_scan(facekit, rng, case) returns the scan and its truth; CASES names the cases that
 scripts/evaluate.py fits; seen_vertices(tsm, scan) the true vertices the scan covers, over which
-it also scores the fits.
+it also scores the fits; check_bridge_rule(...) that a rule on a scan's bridges leaves a fit
+without them alone.
 """
 import numpy as np
 from scipy.spatial import Delaunay
@@ -259,3 +260,16 @@ def covered_clicks(tsm, facekit, scan, rng, within_pct=3.0, surface=None):
     covered = np.flatnonzero(distance < within_pct / 100 * scan["eye"])
     idx = np.union1d(covered[covered >= 17], REQUIRED_FIVE)
     return syn.landmark_clicks(facekit, scan["truth"], rng, noise_fraction=0.005, indices=idx)
+
+
+def check_bridge_rule(fitter, scan, inert, off):
+    """A rule on a scan's bridges (its long triangles) leaves the fit alone where there are none:
+    with the `inert` options (no edge long enough) and on the scan's points alone (a point cloud)
+    the fit equals the one with the rule `off`, while on the mesh by default it moves it."""
+    for faces, options in ((scan["faces"], inert), (None, {})):
+        ruled = fitter.fit(scan["vertices"], faces, scan["indices"], scan["landmarks"], options=options)
+        free = fitter.fit(scan["vertices"], faces, scan["indices"], scan["landmarks"], options=off)
+        np.testing.assert_array_equal(np.asarray(ruled["fitted"]), np.asarray(free["fitted"]))
+    ruled = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"])
+    free = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"], options=off)
+    assert np.abs(np.asarray(ruled["fitted"]) - np.asarray(free["fitted"])).max() > 1e-3 * scan["eye"]

@@ -48,12 +48,5 @@ def test_only_targets_on_long_edges_are_bounded_and_a_point_cloud_has_none(tsm, 
     fitter = tsm.Fitter(tsm.load_model(str(small_model[0])))
     scan = scanner.scanner_scan(facekit, np.random.default_rng(4),
                                 scanner.CASES["hair+shoulders, eyes open, frontal, mm"])
-    none = {"targets": {"crease_depth": 0}}
-    for faces, options in ((scan["faces"], {"targets": {"crease_bridge_edge": 1e6}}), (None, {})):
-        bounded = fitter.fit(scan["vertices"], faces, scan["indices"], scan["landmarks"], options=options)
-        free = fitter.fit(scan["vertices"], faces, scan["indices"], scan["landmarks"], options=none)
-        np.testing.assert_array_equal(np.asarray(bounded["fitted"]), np.asarray(free["fitted"]))
-    # and the bound does move a fit of the same scan by default
-    bounded = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"])
-    free = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"], options=none)
-    assert np.abs(np.asarray(bounded["fitted"]) - np.asarray(free["fitted"])).max() > 1e-3 * scan["eye"]
+    scanner.check_bridge_rule(fitter, scan, {"targets": {"crease_bridge_edge": 1e6}},
+                              {"targets": {"crease_depth": 0}})

@@ -72,10 +72,4 @@ def test_only_pairs_on_long_edges_are_dropped_and_a_point_cloud_has_none(tsm, sm
     fitter = tsm.Fitter(tsm.load_model(str(small_model[0])))
     scan = scanner.scanner_scan(facekit, np.random.default_rng(6),
                                 scanner.CASES["hair+shoulders, eyes open, frontal, mm"])
-    for faces, options in ((scan["faces"], {"targets": {"lip_seam_bridge_edge": 1e6}}), (None, {})):
-        dropped = fitter.fit(scan["vertices"], faces, scan["indices"], scan["landmarks"], options=options)
-        kept = fitter.fit(scan["vertices"], faces, scan["indices"], scan["landmarks"], options=OFF)
-        np.testing.assert_array_equal(np.asarray(dropped["fitted"]), np.asarray(kept["fitted"]))
-    dropped = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"])
-    kept = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"], options=OFF)
-    assert np.abs(np.asarray(dropped["fitted"]) - np.asarray(kept["fitted"])).max() > 1e-3 * scan["eye"]
+    scanner.check_bridge_rule(fitter, scan, {"targets": {"lip_seam_bridge_edge": 1e6}}, OFF)
