@@ -12,8 +12,8 @@ distance of noise.
 
 scanner_scan(facekit, rng, case) returns the scan and its truth; CASES names the cases that
 scripts/evaluate.py fits; seen_vertices(tsm, scan) the true vertices the scan covers, over which
-it also scores the fits; check_bridge_rule(...) that a rule on a scan's bridges leaves a fit
-without them alone.
+it also scores the fits; compare_rule(...) a rule's figures on and off over a few scans;
+check_bridge_rule(...) that a rule on a scan's bridges leaves a fit without them alone.
 """
 import numpy as np
 from scipy.spatial import Delaunay
@@ -273,3 +273,21 @@ def check_bridge_rule(fitter, scan, inert, off):
     ruled = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"])
     free = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"], options=off)
     assert np.abs(np.asarray(ruled["fitted"]) - np.asarray(free["fitted"])).max() > 1e-3 * scan["eye"]
+
+
+# Three of the cases with the face whole (no crop), to compare a rule over a few scans.
+WHOLE_FACE_CASES = ("hair+shoulders, eyes open, frontal, mm", "neck+hair, eyes open, turned 30-40°, mm",
+                    "neck+shoulders, eyes closed, turned <15°, cm")
+
+
+def compare_rule(fitter, facekit, rng, off, figures):
+    """figures(fit, scan) (a tuple of numbers) averaged over one scan of each of WHOLE_FACE_CASES,
+    fitted by default and with the rule `off` (fit options): (the default's means, off's)."""
+    runs = {True: [], False: []}
+    for case in WHOLE_FACE_CASES:
+        scan = scanner_scan(facekit, rng, CASES[case])
+        for on in (True, False):
+            fit = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"],
+                             options={} if on else off)
+            runs[on].append(figures(fit, scan))
+    return np.mean(runs[True], axis=0), np.mean(runs[False], axis=0)

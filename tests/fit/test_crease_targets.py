@@ -25,17 +25,13 @@ def corner_figures(facekit, fit, scan):
 
 def test_the_inner_eye_corners_stay_behind_the_bridge(tsm, small_model, facekit):
     fitter = tsm.Fitter(tsm.load_model(str(small_model[0])))
-    rng = np.random.default_rng(3)
-    figures = {True: [], False: []}
-    for case in ("hair+shoulders, eyes open, frontal, mm", "neck+hair, eyes open, turned 30-40°, mm",
-                 "neck+shoulders, eyes closed, turned <15°, cm"):
-        scan = scanner.scanner_scan(facekit, rng, scanner.CASES[case])
-        for capped in (True, False):
-            fit = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"],
-                             options={} if capped else {"targets": {"crease_depth": 0}})
-            per_vertex = np.linalg.norm(np.asarray(fit["fitted"]) - scan["truth"], axis=1).mean() / scan["eye"]
-            figures[capped].append((*corner_figures(facekit, fit, scan), per_vertex))
-    capped, free = np.mean(figures[True], axis=0), np.mean(figures[False], axis=0)
+
+    def figures(fit, scan):
+        per_vertex = np.linalg.norm(np.asarray(fit["fitted"]) - scan["truth"], axis=1).mean() / scan["eye"]
+        return (*corner_figures(facekit, fit, scan), per_vertex)
+
+    capped, free = scanner.compare_rule(fitter, facekit, np.random.default_rng(3),
+                                        {"targets": {"crease_depth": 0}}, figures)
     assert free[1] > 0.004  # without the bound the corners sit in front of where they are
     assert capped[1] < 0.5 * free[1]
     assert capped[0] < free[0]

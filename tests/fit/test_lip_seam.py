@@ -52,16 +52,8 @@ def seam_figures(fit, scan, seam):
 def test_the_mouth_stays_behind_the_triangles_across_the_lips(tsm, default_model, facekit):
     model = tsm.load_model(str(default_model))
     fitter, seam = tsm.Fitter(model), np.asarray(model.lip_seam_vertices)
-    rng = np.random.default_rng(21)
-    figures = {True: [], False: []}
-    for case in ("hair+shoulders, eyes open, frontal, mm", "neck+hair, eyes open, turned 30-40°, mm",
-                 "neck+shoulders, eyes closed, turned <15°, cm"):
-        scan = scanner.scanner_scan(facekit, rng, scanner.CASES[case])
-        for dropped in (True, False):
-            fit = fitter.fit(scan["vertices"], scan["faces"], scan["indices"], scan["landmarks"],
-                             options={} if dropped else OFF)
-            figures[dropped].append(seam_figures(fit, scan, seam))
-    dropped, kept = np.mean(figures[True], axis=0), np.mean(figures[False], axis=0)
+    dropped, kept = scanner.compare_rule(fitter, facekit, np.random.default_rng(21), OFF,
+                                         lambda fit, scan: seam_figures(fit, scan, seam))
     assert kept[1] > 0.005  # with the bridge's pairs the seam sits in front of where it is
     assert dropped[1] < 0.6 * kept[1]
     assert dropped[0] < 0.9 * kept[0]
