@@ -56,8 +56,11 @@ def main():
     sys.path.insert(0, a.build)
     import _tsplinemm as tsm
 
-    facekit = tsm.read_facekit(a.ict)
-    model = tsm.load_model(a.model)
+    try:
+        facekit = tsm.read_facekit(a.ict)
+        model = tsm.load_model(a.model)
+    except ValueError as e:
+        sys.exit(f"lip_seam.py: {e}")
     seam = np.asarray(model.lip_seam_vertices)
     if len(seam) == 0:
         sys.exit(f"lip_seam.py: {a.model} has no lip seam (build it with this build's build-model)")
