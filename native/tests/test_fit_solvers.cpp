@@ -210,7 +210,7 @@ TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndO
   EXPECT_EQ(read.data_gram, computed.data_gram);
   auto& packed = back.operators->arrays.at("data_gram");
   packed(0, 0) += 1.0;
-  EXPECT_EQ(fit::make_fit_problem(back).data_gram(0, 0), computed.data_gram(0, 0) + 1.0);
+  EXPECT_EQ(fit::make_fit_problem(back).data_gram.values()(0), computed.data_gram.values()(0) + 1.0);
   // Another model's arrays, or other options, miss the key: the operators are computed.
   back.identity_basis(0, 0) += 1e-3;
   const fit::FitProblem changed = fit::make_fit_problem(back);
@@ -260,6 +260,13 @@ TEST(FitProblem, StoredLaplacianFactorsAreTheFiveLandmarkSetsAndSpareTheEditsFac
   const Eigen::VectorXi outer = (Eigen::VectorXi(5) << 46, 58, 112, 155, 163).finished();
   EXPECT_EQ(problem->stored_laplacian_factors[0].handles, inner);
   EXPECT_EQ(problem->stored_laplacian_factors[1].handles, outer);
+  // Algorithm 1's Gram matrices are read in place too, the values computed ones have.
+  const fit::FitProblem computed = fit::make_fit_problem(plain);
+  EXPECT_TRUE(problem->smoothness_gram.in_place());
+  EXPECT_TRUE(problem->data_gram.in_place());
+  EXPECT_FALSE(computed.data_gram.in_place());
+  EXPECT_EQ(problem->smoothness_gram, computed.smoothness_gram);
+  EXPECT_EQ(problem->data_gram, computed.data_gram);
   // An editor that adopts one edits the mean face with those handles without factorising, as
   // one that factorises does, bit for bit.
   const Eigen::MatrixX3d surface = problem->basis * m.mean;

@@ -154,8 +154,8 @@ void store_operators(model::Model& model, const FitProblem& problem,
     stored << static_cast<double>(h.size()), h.cast<double>(), factor;
     o.arrays[kLaplacianFactorName + std::to_string(stored_factors++)] = stored;
   }
-  o.arrays["smoothness_gram"] = problem.smoothness_gram;
-  o.arrays["data_gram"] = problem.data_gram;
+  o.arrays["smoothness_gram"] = problem.smoothness_gram.values();
+  o.arrays["data_gram"] = problem.data_gram.values();
   // The identity separation's factor for the default options (the one every fit uses unless
   // told otherwise), with the options it is for.
   const SubspaceOptions separation = separation_subspace(SubspaceOptions(), SeparationOptions());
@@ -354,12 +354,13 @@ void make_solver_operators(FitProblem& p, const model::Model& model, const splin
       const auto a = arrays.find(name);
       return a ? unpacked_lower(*a, unknowns) : Eigen::MatrixXd();
     };
-    // The Gram matrices stay packed, as stored.
-    const auto stored_packed = [&](const char* name) {
+    // The Gram matrices stay packed, as stored, and are read in place from a mapped file (kept
+    // mapped by the problem after the CLI releases the model's stored operators).
+    const auto stored_packed = [&](const char* name) -> PackedLower {
       const auto a = arrays.find(name);
-      return !a || a->cols() != 1 || a->rows() != packed_size(unknowns)
-                 ? Eigen::VectorXd()
-                 : Eigen::VectorXd(a->col(0));
+      if (!a || a->cols() != 1 || a->rows() != packed_size(unknowns)) return {};
+      if (arrays.views.count(name) && arrays.file) return {a->data(), a->rows(), arrays.file};
+      return Eigen::VectorXd(a->col(0));
     };
     p.smoothness_gram = stored_packed("smoothness_gram");
     p.data_gram = stored_packed("data_gram");

@@ -37,8 +37,9 @@ void add_leading_blocks(const Eigen::MatrixXd& full, int groups, int modes, int 
 }
 
 // The same from a packed lower triangle (packed_lower.h) of order groups · modes.
-void add_leading_blocks(const Eigen::VectorXd& packed, int groups, int modes, int used,
+void add_leading_blocks(const PackedLower& packed_lower, int groups, int modes, int used,
                         double scale, Eigen::MatrixXd& out) {
+  const auto packed = packed_lower.values();
   const Eigen::Index n = static_cast<Eigen::Index>(groups) * modes;
   for (int k = 0; k < groups; ++k)
     for (int c = 0; c < used; ++c) {
@@ -56,14 +57,14 @@ void add_leading_blocks(const Eigen::VectorXd& packed, int groups, int modes, in
 struct SubspaceFitter::State {
   // Groups: the shape units (precomputed in the problem) or one global group (computed here).
   MaskedModeRows global_data;
-  Eigen::VectorXd global_smoothness;  // packed
+  PackedLower global_smoothness;
   std::vector<std::vector<int>> global_groups;
   std::vector<int> global_units{0};
   const std::vector<std::vector<int>>* groups = nullptr;
   const std::vector<int>* group_unit = nullptr;
   const MaskedModeRows* data_modes = nullptr;
-  const Eigen::VectorXd* smoothness_gram = nullptr;  // packed lower triangles
-  const Eigen::VectorXd* full_data_gram = nullptr;   // per unit only (null: not precomputed)
+  const PackedLower* smoothness_gram = nullptr;
+  const PackedLower* full_data_gram = nullptr;  // per unit only (null: not precomputed)
   Eigen::MatrixXd gap_gram;  // Σ_c (G mask ⊙ Y_c)ᵀ(G mask ⊙ Y_c), lower (contour_gaps > 0)
   double gap_mu = 0;
   int n_id = 0, n_ex = 0, modes = 0, ng = 0;

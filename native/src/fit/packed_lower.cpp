@@ -18,14 +18,15 @@ Eigen::MatrixXd unpacked_lower(const Eigen::Ref<const Eigen::MatrixXd>& packed, 
   return a;
 }
 
-void assign_packed_lower(const Eigen::VectorXd& packed, double scale, const Eigen::VectorXd* added,
+void assign_packed_lower(const PackedLower& packed, double scale, const PackedLower* added,
                          Eigen::Index n, Eigen::MatrixXd& a) {
   if (a.rows() != n || a.cols() != n) a.resize(n, n);
+  const auto p = packed.values();
   for (Eigen::Index j = 0, at = 0; j < n; at += n - j, ++j) {
     if (added)
-      a.col(j).tail(n - j) = scale * packed.segment(at, n - j) + added->segment(at, n - j);
+      a.col(j).tail(n - j) = scale * p.segment(at, n - j) + added->values().segment(at, n - j);
     else
-      a.col(j).tail(n - j) = scale * packed.segment(at, n - j);
+      a.col(j).tail(n - j) = scale * p.segment(at, n - j);
   }
 }
 

@@ -10,6 +10,7 @@
 #include <string>
 
 #include "tsplinemm/fit/masked_modes.h"
+#include "tsplinemm/fit/packed_lower.h"
 #include "tsplinemm/model/morphable_model.h"
 #include "tsplinemm/registration/laplacian_edit.h"
 #include "tsplinemm/spline/basis.h"
@@ -74,12 +75,13 @@ struct FitProblem {
   std::vector<std::vector<int>> unit_groups;  ///< the non-empty units' control points
   std::vector<int> group_unit;                ///< the shape unit of each group
   MaskedModeRows data_modes;  ///< B (mask_g ⊙ Y) (FitProblemOptions::keep_data_rows)
-  /// Σ_c (R mask ⊙ Y_c)ᵀ(R mask ⊙ Y_c), its lower triangle packed (packed_lower.h).
-  Eigen::VectorXd smoothness_gram;
+  /// Σ_c (R mask ⊙ Y_c)ᵀ(R mask ⊙ Y_c), its lower triangle packed (packed_lower.h; read in
+  /// place from a mapped model file's stored operators).
+  PackedLower smoothness_gram;
   /// Σ_c (B mask ⊙ Y_c)ᵀ(B mask ⊙ Y_c) over every sample (w = 1), packed likewise: a scan that
   /// covers most of the face gets its data Gram matrix as this minus the few missing samples'
   /// part.
-  Eigen::VectorXd data_gram;
+  PackedLower data_gram;
   /// Laplacian editor of the samples' triangulation (default options), shared by the fits of
   /// this model: fits with the same landmark set reuse its factorisation.
   std::shared_ptr<registration::LaplacianEditor> laplacian_editor;
