@@ -8,9 +8,9 @@
 //   --preset demo    rigid 40, pyramid 10 iterations (demo/pyramid_demo.py, demo/e2e_demo.py)
 //   --preset matlab  rigid 80, pyramid 90 (params.hpp's defaults, the MATLAB demo's values)
 //   --flag-boundary both|target  flag 0 on the meshes' boundary vertices (MATLAB ShapeMapper)
-//   --time-only      register and write --out, no quality figures (a one-shot run to time)
-// Prints one JSON object: stage times in ms and, unless --time-only, the registered template's
-// distance to the scan's surface and its five landmarks' distance to the scan's landmark file.
+// Writes the registered template to --out and prints one JSON object: the stages' times in ms,
+// the setting, and the template vertices of its five landmarks (nearest TemplateLandmarks.csv),
+// which experiments/meshmonk/compare.py scores.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -89,67 +89,6 @@ static bool write_obj(const std::string& path, const FeatureMat& X, const FacesM
   return true;
 }
 
-// Exact point-triangle distance (Ericson, Real-Time Collision Detection 5.1.5), double precision.
-static double point_triangle_dist(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
-                                  const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
-  Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
-  double d1 = ab.dot(ap), d2 = ac.dot(ap);
-  if (d1 <= 0 && d2 <= 0) return (p - a).norm();
-  Eigen::Vector3d bp = p - b;
-  double d3 = ab.dot(bp), d4 = ac.dot(bp);
-  if (d3 >= 0 && d4 <= d3) return (p - b).norm();
-  double vc = d1 * d4 - d3 * d2;
-  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
-    double v = d1 / (d1 - d3);
-    return (p - (a + v * ab)).norm();
-  }
-  Eigen::Vector3d cp = p - c;
-  double d5 = ab.dot(cp), d6 = ac.dot(cp);
-  if (d6 >= 0 && d5 <= d6) return (p - c).norm();
-  double vb = d5 * d2 - d1 * d6;
-  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
-    double w = d2 / (d2 - d6);
-    return (p - (a + w * ac)).norm();
-  }
-  double va = d3 * d6 - d5 * d4;
-  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
-    double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-    return (p - (b + w * (c - b))).norm();
-  }
-  double denom = 1.0 / (va + vb + vc);
-  double v = vb * denom, w = vc * denom;
-  return (p - (a + ab * v + ac * w)).norm();
-}
-
-// Distance from each query point to the target surface (closest point over all triangles;
-// triangles whose bounding box is farther than the current best are skipped).
-static std::vector<double> surface_distances(const FeatureMat& Q, const Vec3Mat& TV,
-                                             const FacesMat& TF) {
-  const Eigen::Index nf = TF.rows();
-  std::vector<Eigen::Vector3d> A(nf), B(nf), C(nf), lo(nf), hi(nf);
-  for (Eigen::Index t = 0; t < nf; ++t) {
-    A[t] = TV.row(TF(t, 0)).cast<double>().transpose();
-    B[t] = TV.row(TF(t, 1)).cast<double>().transpose();
-    C[t] = TV.row(TF(t, 2)).cast<double>().transpose();
-    lo[t] = A[t].cwiseMin(B[t]).cwiseMin(C[t]);
-    hi[t] = A[t].cwiseMax(B[t]).cwiseMax(C[t]);
-  }
-  std::vector<double> out(Q.rows());
-  for (Eigen::Index i = 0; i < Q.rows(); ++i) {
-    Eigen::Vector3d p(Q(i, 0), Q(i, 1), Q(i, 2));
-    double best = 1e300;
-    for (Eigen::Index k = 0; k < TV.rows(); ++k)
-      best = std::min(best, (TV.row(k).cast<double>().transpose() - p).norm());  // upper bound
-    for (Eigen::Index t = 0; t < nf; ++t) {
-      Eigen::Vector3d d = (lo[t] - p).cwiseMax(p - hi[t]).cwiseMax(0.0);
-      if (d.squaredNorm() >= best * best) continue;
-      best = std::min(best, point_triangle_dist(p, A[t], B[t], C[t]));
-    }
-    out[i] = best;
-  }
-  return out;
-}
-
 // Vertices on mesh boundary edges (edges used by exactly one face) -> flag 0,
 // like MATLAB ShapeMapper's FlagFloatingBoundary/FlagTargetBoundary (getBoundary).
 static int flag_boundary(const FacesMat& F, VecDynFloat& flags) {
@@ -190,7 +129,7 @@ int main(int argc, char** argv) {
   std::string dir = scan_dir ? scan_dir : "../shared/scans/meshmonk";
   std::string out_path;
   int rigid_iters = 40, pyr_iters = 10, pyr_layers = 3;
-  bool landmark_init = false, verbose = false, time_only = false;
+  bool landmark_init = false, verbose = false;
   std::string flag_mode = "none";  // none | target | both
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
@@ -229,8 +168,6 @@ int main(int argc, char** argv) {
       landmark_init = true;  // not done by MeshMonk's demos; off by default
     else if (a == "--verbose")
       verbose = true;
-    else if (a == "--time-only")
-      time_only = true;  // a one-shot run: register, write --out, no quality figures
     else if (a == "--flag-boundary")
       flag_mode = next();  // not done by the Python demos; off by default
     else {
@@ -331,73 +268,25 @@ int main(int argc, char** argv) {
   }
   const FeatureMat& result = pr->aligned_features;
   std::cout.rdbuf(cout_buf);
-  if (time_only) {
-    if (!out_path.empty() && !write_obj(out_path, result, FF)) return 1;
-    std::printf("{\"load_ms\":%.1f,\"rigid_ms\":%.1f,\"pyramid_ms\":%.1f,\"total_ms\":%.1f}\n",
-                load_ms, rigid_ms, pyr_ms, total_ms);
-    return 0;
-  }
-
-  // ---------------- quality (not timed) ----------------
-  auto dist = surface_distances(result, TV, TF);
-  auto dist_rigid = surface_distances(after_rigid, TV, TF);
-  auto mean_p95 = [](std::vector<double> d, double& mean, double& p95) {
-    mean = 0;
-    for (double x : d) mean += x;
-    mean /= d.size();
-    std::sort(d.begin(), d.end());
-    double pos = 0.95 * (d.size() - 1);
-    size_t lo = (size_t)std::floor(pos);
-    size_t hi = std::min(lo + 1, d.size() - 1);
-    p95 = d[lo] + (pos - lo) * (d[hi] - d[lo]);  // linear interpolation (numpy default)
-  };
-  double mean_d, p95_d, mean_r, p95_r;
-  mean_p95(dist, mean_d, p95_d);
-  mean_p95(dist_rigid, mean_r, p95_r);
-  // Supplementary: distance to the nearest target VERTEX (not surface), for comparison with
-  // tools that report vertex-to-vertex distances.
-  std::vector<double> vdist(result.rows());
-  for (Eigen::Index i = 0; i < result.rows(); ++i)
-    vdist[i] = std::sqrt(
-        (double)(TV.rowwise() - result.row(i).head(3)).rowwise().squaredNorm().minCoeff());
-  double mean_v, p95_v;
-  mean_p95(vdist, mean_v, p95_v);
-  double lm_err = 0, lm_err_rigid = 0, lm_err_before = 0;
-  for (size_t k = 0; k < lm_idx.size() && k < lmT.size(); ++k) {
-    lm_err += (result.row(lm_idx[k]).head(3).transpose() - lmT[k]).norm();
-    lm_err_rigid += (after_rigid.row(lm_idx[k]).head(3).transpose() - lmT[k]).norm();
-    lm_err_before += (FV.row(lm_idx[k]).transpose() - lmT[k]).norm();
-  }
-  size_t nlm = std::min(lm_idx.size(), lmT.size());
-  if (nlm) {
-    lm_err /= nlm;
-    lm_err_rigid /= nlm;
-    lm_err_before /= nlm;
-  }
 
   bool wrote = true;
   if (!out_path.empty()) wrote = write_obj(out_path, result, FF);
 
-  const char* omp = std::getenv("OMP_NUM_THREADS");
+  if (!wrote) {
+    std::fprintf(stderr, "cannot write %s\n", out_path.c_str());
+    return 1;
+  }
   std::printf(
-      "{\"impl\":\"meshmonk (TheWebMonks/meshmonk library/)\","
-      "\"load_ms\":%.1f,\"landmark_init_ms\":%.1f,\"rigid_ms\":%.1f,\"pyramid_ms\":%.1f,\"total_"
-      "ms\":%.1f,"
-      "\"threads\":1,\"openmp\":false,\"OMP_NUM_THREADS\":\"%s\","
+      "{\"impl\":\"meshmonk (TheWebMonks/meshmonk library/)\",\"load_ms\":%.1f,"
+      "\"landmark_init_ms\":%.1f,\"rigid_ms\":%.1f,\"pyramid_ms\":%.1f,\"total_ms\":%.1f,"
       "\"params\":{\"rigid_iterations\":%d,\"use_scaling\":true,\"pyramid_iterations\":%d,"
-      "\"pyramid_layers\":%d,"
-      "\"pyramid_flag_threshold\":0.999,\"landmark_init\":%s,\"flag_boundary\":\"%s\",\"n_flagged_"
-      "float\":%d,\"n_flagged_target\":%d},"
-      "\"n_float\":%ld,\"n_target\":%ld,"
-      "\"mean_dist_mm\":%.4f,\"p95_dist_mm\":%.4f,\"landmark_err_mm\":%.4f,"
-      "\"mean_vertex_dist_mm\":%.4f,\"p95_vertex_dist_mm\":%.4f,"
-      "\"after_rigid\":{\"mean_dist_mm\":%.4f,\"p95_dist_mm\":%.4f,\"landmark_err_mm\":%.4f},"
-      "\"landmark_err_before_mm\":%.4f,\"landmark_vertex_idx\":[",
-      load_ms, lm_init_ms, rigid_ms, pyr_ms, total_ms, omp ? omp : "unset", rigid_iters, pyr_iters,
-      pyr_layers, landmark_init ? "true" : "false", flag_mode.c_str(), n_flag_f, n_flag_t,
-      (long)FV.rows(), (long)TV.rows(), mean_d, p95_d, lm_err, mean_v, p95_v, mean_r, p95_r,
-      lm_err_rigid, lm_err_before);
+      "\"pyramid_layers\":%d,\"pyramid_flag_threshold\":0.999,\"landmark_init\":%s,"
+      "\"flag_boundary\":\"%s\",\"n_flagged_float\":%d,\"n_flagged_target\":%d},"
+      "\"n_float\":%ld,\"n_target\":%ld,\"landmark_vertex_idx\":[",
+      load_ms, lm_init_ms, rigid_ms, pyr_ms, total_ms, rigid_iters, pyr_iters, pyr_layers,
+      landmark_init ? "true" : "false", flag_mode.c_str(), n_flag_f, n_flag_t, (long)FV.rows(),
+      (long)TV.rows());
   for (size_t k = 0; k < lm_idx.size(); ++k) std::printf("%s%d", k ? "," : "", lm_idx[k]);
-  std::printf("],\"out\":\"%s\",\"wrote_out\":%s}\n", out_path.c_str(), wrote ? "true" : "false");
+  std::printf("],\"out\":\"%s\"}\n", out_path.c_str());
   return 0;
 }
