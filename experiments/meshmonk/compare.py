@@ -68,9 +68,13 @@ def main():
                                  capture_output=True, text=True)
             if run.returncode != 0:
                 sys.exit(f"compare.py: {name} failed: {(run.stderr.strip().splitlines() or ['?'])[-1]}")
-            report = json.loads(run.stdout)
+            try:
+                report = json.loads(run.stdout)
+                landmark_vertices = report["landmark_vertex_idx"]
+            except (ValueError, KeyError):
+                sys.exit(f"compare.py: {a.register} printed no landmark vertices: is it build.sh's register?")
             registered = np.asarray(tsm.read_mesh(str(out)).vertices)
-            placed[name] = dict(zip(FIVE, registered[report["landmark_vertex_idx"]]))
+            placed[name] = dict(zip(FIVE, registered[landmark_vertices]))
             d = surface.distances(registered)
             distance[name] = (float(d.mean()), float(np.percentile(d, 95)))
     fit = tsm.Fitter(tsm.load_model(a.model)).fit(mesh.vertices, mesh.faces, None, None)

@@ -210,7 +210,8 @@ TEST(FitProblem, StoredOperatorsSurviveTheFileAndAreReadOnlyForTheirOwnModelAndO
   EXPECT_EQ(read.data_gram, computed.data_gram);
   auto& packed = back.operators->arrays.at("data_gram");
   packed(0, 0) += 1.0;
-  EXPECT_EQ(fit::make_fit_problem(back).data_gram.values()(0), computed.data_gram.values()(0) + 1.0);
+  EXPECT_EQ(fit::make_fit_problem(back).data_gram.values()(0),
+            computed.data_gram.values()(0) + 1.0);
   // Another model's arrays, or other options, miss the key: the operators are computed.
   back.identity_basis(0, 0) += 1e-3;
   const fit::FitProblem changed = fit::make_fit_problem(back);
