@@ -463,10 +463,11 @@ void add_fit_options(CLI::App* cmd, FitArgs& a) {
   a.method_option =
       cmd->add_option("--method", a.method, "tsmm-ref | tsmm-su | 3dmm-global | 3dmm-segments")
           ->capture_default_str();
-  a.up_option = cmd->add_option("--up", a.up,
-                                "Scan up axis (x y z) for the landmark-free start (not given: "
-                                "+Y, then other common conventions if no face is found)")
-                    ->expected(3);
+  a.up_option =
+      cmd->add_option("--up", a.up,
+                      "Scan up axis (x y z) for the landmark-free start (not given: "
+                      "+Y, then other common conventions if it finds no face or a doubtful fit)")
+          ->expected(3);
   a.forward_option =
       cmd->add_option("--forward", a.forward, "Scan forward axis (x y z)")->expected(3);
   a.identity_option =

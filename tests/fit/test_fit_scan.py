@@ -141,6 +141,38 @@ def test_point_clouds_in_other_axis_conventions(tsm, fitter, facekit, neutral_sc
         assert r["report"]["auto_alignment"]["forward"] == forward
 
 
+def test_a_doubtful_fit_in_the_default_axes_is_made_again_in_the_closest_other_axes(tsm, scan_dir, small_model):
+    """A real scan with shoulders and hair exported Z-up (face toward -y) in metres: the default
+    axes turn the head onto its back and still meet it, so the face check passes and the fit
+    comes out doubtful. Not told the axes, the other conventions are aligned after that fit, and
+    the fit made again in the closest (Z-up) is kept: as told those axes, and the report says so.
+    A scan no convention fits (upside down) keeps its doubtful fit, with the time spent."""
+    mesh = tsm.read_mesh(str(scan_dir / "DemoFace_10K.obj"))
+    z_up = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+    vertices = mesh.vertices @ z_up.T * 0.001
+    fitter = tsm.Fitter(tsm.load_model(str(small_model[0])))
+    search = {"alignment": {"try_common_axes": True}}
+    default = fitter.fit(vertices, mesh.faces)
+    assert default["report"]["reliability"]["doubtful"]
+    assert "other_axes_ms" not in default["report"]["stages"]
+    told = fitter.fit(vertices, mesh.faces, up=np.array([0.0, 0.0, 1.0]), forward=np.array([0.0, -1.0, 0.0]))
+    assert not told["report"]["reliability"]["doubtful"]
+    found = fitter.fit(vertices, mesh.faces, options=search)
+    report = found["report"]
+    assert not report["reliability"]["doubtful"]
+    assert report["auto_alignment"]["default_axes_doubtful"]
+    assert (report["auto_alignment"]["up"], report["auto_alignment"]["forward"]) == ([0.0, 0.0, 1.0], [0.0, -1.0, 0.0])
+    assert np.abs(found["fitted"] - told["fitted"]).max() < 1e-9
+    assert report["stages"]["total_ms"] > report["stages"]["other_axes_ms"] > report["stages"]["align_ms"]
+    assert "default_axes_doubtful" not in told["report"]["auto_alignment"]
+    upside_down = mesh.vertices * [-1.0, -1.0, 1.0]
+    kept = fitter.fit(upside_down, mesh.faces, options=search)
+    assert kept["report"]["reliability"]["doubtful"]
+    assert "default_axes_doubtful" not in kept["report"]["auto_alignment"]
+    assert kept["report"]["stages"]["other_axes_ms"] > 0
+    assert np.array_equal(kept["fitted"], fitter.fit(upside_down, mesh.faces)["fitted"])
+
+
 def test_cli_tries_other_axes_only_when_not_given(tsm, cli, model_path, neutral_scan, tmp_path):
     s = neutral_scan
     scan = tmp_path / "camera.ply"

@@ -201,21 +201,28 @@ Similarity automatic_start(const MeanFace& mean, const PreparedScan& prepared,
   return pose;
 }
 
+}  // namespace
+
+std::vector<ScanAxes> candidate_axes(const AlignmentOptions& options) {
+  std::vector<ScanAxes> axes = {{options.up, options.forward}};
+  if (options.try_common_axes)
+    for (const ScanAxes& a : {ScanAxes{options.up.normalized(), -options.forward.normalized()},
+                              ScanAxes{{0, -1, 0}, {0, 0, -1}}, ScanAxes{{0, 0, 1}, {0, -1, 0}},
+                              ScanAxes{{0, 0, 1}, {0, 1, 0}}})
+      if (!(a.up.isApprox(options.up.normalized()) &&
+            a.forward.isApprox(options.forward.normalized())))
+        axes.push_back(a);
+  return axes;
+}
+
+namespace {
+
 // Without landmarks the axes matter. When none were given, other common conventions are tried
-// if the default does not find a face: the face toward -z, a depth camera's own frame (y down,
-// face toward -z) and Z-up exports facing -y or +y. A point cloud's normals, oriented toward
+// if the default does not find a face (candidate_axes). A point cloud's normals, oriented toward
 // `forward` when the scan was prepared, turn toward each candidate's forward axis.
 void landmark_free_alignment(const MeanFace& mean, PreparedScan& prepared,
                              const AlignmentOptions& options, ScanAlignment& out) {
-  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> axes = {{options.up, options.forward}};
-  if (options.try_common_axes)
-    for (const auto& [u, f] : {std::pair{Eigen::Vector3d(options.up.normalized()),
-                                         Eigen::Vector3d(-options.forward.normalized())},
-                               std::pair{Eigen::Vector3d(0, -1, 0), Eigen::Vector3d(0, 0, -1)},
-                               std::pair{Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0, -1, 0)},
-                               std::pair{Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(0, 1, 0)}})
-      if (!(u.isApprox(options.up.normalized()) && f.isApprox(options.forward.normalized())))
-        axes.emplace_back(u, f);
+  const std::vector<ScanAxes> axes = candidate_axes(options);
   // The given (or default) axes win when they find a face; otherwise the candidate that finds
   // one closest (lowest median distance after ICP: a wrong frame can pass the check) ...
   struct Found {
@@ -234,11 +241,11 @@ void landmark_free_alignment(const MeanFace& mean, PreparedScan& prepared,
   };
   for (size_t k = 0; k < axes.size() && !settled(k); ++k) {
     try {
-      if (prepared.faces.rows() == 0) geometry::orient_normals(prepared.normals, axes[k].second);
+      if (prepared.faces.rows() == 0) geometry::orient_normals(prepared.normals, axes[k].forward);
       ScanAlignment candidate = out;
       AutoAlignmentSummary summary;
       const Similarity start =
-          automatic_start(mean, prepared, axes[k].first, axes[k].second, options, summary);
+          automatic_start(mean, prepared, axes[k].up, axes[k].forward, options, summary);
       candidate.auto_alignment = summary;
       refine_and_check(mean, prepared, start, options, candidate);
       if (k == 0) default_opposed = candidate.icp.target_normals_flipped;
@@ -254,7 +261,7 @@ void landmark_free_alignment(const MeanFace& mean, PreparedScan& prepared,
   }
   if (!best) throw Error(first_error);
   if (prepared.faces.rows() == 0)
-    geometry::orient_normals(prepared.normals, axes[best->axes].second);
+    geometry::orient_normals(prepared.normals, axes[best->axes].forward);
   out = std::move(best->alignment);
 }
 

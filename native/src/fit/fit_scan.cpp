@@ -18,6 +18,7 @@
 #include "tsplinemm/fit/separate_identity.h"
 #include "tsplinemm/fit/start_shape.h"
 #include "tsplinemm/fit/subspace_rounds.h"
+#include "tsplinemm/geometry/normals.h"
 
 namespace tsplinemm::fit {
 namespace {
@@ -84,7 +85,7 @@ namespace {
 
 // fit_prepared_scan, with the Laplacian edit's preparation already started (it is waited for
 // when the future goes).
-FitResult fit_from_prepared(const FitProblem& problem, PreparedScan prepared,
+FitResult fit_from_prepared(const FitProblem& problem, PreparedScan& prepared,
                             const io::Landmarks* landmarks, const FitOptions& options,
                             std::future<void> laplacian_ready) {
   const auto t_start = Clock::now();
@@ -236,6 +237,75 @@ FitResult fit_from_prepared(const FitProblem& problem, PreparedScan prepared,
   return out;
 }
 
+// Whether fit a is more to be trusted than fit b: not doubtful where b is, else the higher
+// reliability score.
+bool more_reliable(const FitResult& a, const FitResult& b) {
+  const FitReliability &ra = a.report.reliability, &rb = b.report.reliability;
+  if (ra.doubtful != rb.doubtful) return !ra.doubtful;
+  return ra.score > rb.score;
+}
+
+// Not told the scan's axes (AlignmentOptions::try_common_axes), a landmark-free fit can come out
+// doubtful because the default axes "found" a face on a scan in another convention: a Z-up
+// export of a head with shoulders, turned onto its back, still meets the model. The other
+// conventions are then aligned too, the fit is made again in the one whose alignment lies
+// closest to the scan (if closer than the first's), and the more reliable of the two is kept.
+FitResult fit_in_other_axes_if_doubtful(const FitProblem& problem, PreparedScan& prepared,
+                                        const io::Landmarks* landmarks, const FitOptions& options,
+                                        FitResult first) {
+  const AlignmentOptions& given = options.alignment;
+  const std::optional<AutoAlignmentSummary>& used = first.report.auto_alignment;
+  if (!given.try_common_axes || !first.report.reliability.doubtful || !used ||
+      (landmarks && landmarks->indices.size() > 0) || !used->up.isApprox(given.up) ||
+      !used->forward.isApprox(given.forward))
+    return first;
+  const auto t0 = Clock::now();
+  const std::vector<ScanAxes> axes = candidate_axes(given);
+  std::optional<ScanAxes> closest;
+  double closest_median = first.report.icp.median_distance_pct_of_eye_distance;
+  for (size_t k = 1; k < axes.size(); ++k) {
+    AlignmentOptions other = given;
+    other.up = axes[k].up;
+    other.forward = axes[k].forward;
+    other.try_common_axes = false;
+    try {
+      const ScanAlignment a = align_scan(problem, prepared, nullptr, other);
+      if (a.icp_summary.median_distance_pct_of_eye_distance < closest_median) {
+        closest_median = a.icp_summary.median_distance_pct_of_eye_distance;
+        closest = axes[k];
+      }
+    } catch (const Cancelled&) {
+      throw;
+    } catch (const Error&) {
+      // No face in these axes.
+    }
+  }
+  const auto spent = [&](FitResult& kept, double other_ms) {
+    kept.report.stages.other_axes_ms = other_ms;
+    kept.report.stages.total_ms += other_ms;
+  };
+  if (!closest) {
+    spent(first, ms_since(t0));
+    return first;
+  }
+  FitOptions in_closest = options;
+  in_closest.alignment.up = closest->up;
+  in_closest.alignment.forward = closest->forward;
+  in_closest.alignment.try_common_axes = false;
+  const double aligning_ms = ms_since(t0);
+  FitResult second = fit_from_prepared(problem, prepared, nullptr, in_closest, {});
+  if (more_reliable(second, first)) {
+    second.report.auto_alignment->default_axes_doubtful = true;
+    // (The second fit's total counts the preparation again: the first's counts it once.)
+    spent(second, first.report.stages.total_ms + aligning_ms - prepared.prepare_ms);
+    return second;
+  }
+  // Back to the first fit's axes: a point cloud's normals face its forward axis again.
+  if (prepared.faces.rows() == 0) geometry::orient_normals(prepared.normals, used->forward);
+  spent(first, aligning_ms + second.report.stages.total_ms - prepared.prepare_ms);
+  return first;
+}
+
 }  // namespace
 
 FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::Landmarks* landmarks,
@@ -245,15 +315,17 @@ FitResult fit_scan(const FitProblem& problem, const io::Mesh& scan, const io::La
   std::future<void> laplacian_ready = prepare_laplacian_edit(problem, landmarks, options);
   report_progress(options, "preparing the scan", 0.0);
   PreparedScan prepared = prepare_fit_scan(scan, options);
-  return fit_from_prepared(problem, std::move(prepared), landmarks, options,
-                           std::move(laplacian_ready));
+  FitResult first =
+      fit_from_prepared(problem, prepared, landmarks, options, std::move(laplacian_ready));
+  return fit_in_other_axes_if_doubtful(problem, prepared, landmarks, options, std::move(first));
 }
 
 FitResult fit_prepared_scan(const FitProblem& problem, PreparedScan prepared,
                             const io::Landmarks* landmarks, const FitOptions& options) {
   validate(options);
-  return fit_from_prepared(problem, std::move(prepared), landmarks, options,
-                           prepare_laplacian_edit(problem, landmarks, options));
+  FitResult first = fit_from_prepared(problem, prepared, landmarks, options,
+                                      prepare_laplacian_edit(problem, landmarks, options));
+  return fit_in_other_axes_if_doubtful(problem, prepared, landmarks, options, std::move(first));
 }
 
 }  // namespace tsplinemm::fit

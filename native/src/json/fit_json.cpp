@@ -179,6 +179,7 @@ json to_json(const fit::FitReport& r) {
     j = {{"converged", a.converged}, {"inlier_fraction", a.inlier_fraction},
          {"starts", a.starts},       {"scan_units_per_meter", a.scan_units_per_meter},
          {"up", vector3(a.up)},      {"forward", vector3(a.forward)}};
+    if (a.default_axes_doubtful) j["default_axes_doubtful"] = true;
     if (a.jaw_open) {
       j["jaw_open"] = *a.jaw_open;
       j["smile"] = a.smile.value_or(0.0);
@@ -201,6 +202,7 @@ json to_json(const fit::FitReport& r) {
             {"solve_ms", t.solve_ms},
             {"total_ms", t.total_ms}};
   if (t.jaw_start_ms) stages["jaw_start_ms"] = *t.jaw_start_ms;
+  if (t.other_axes_ms) stages["other_axes_ms"] = *t.other_axes_ms;
   json rounds = json::array();
   for (const fit::RoundReport& round : r.rounds) {
     json j = {{"stage", round.stage},

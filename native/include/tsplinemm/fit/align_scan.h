@@ -29,6 +29,16 @@ struct ScanAlignment {
   std::optional<AutoAlignmentSummary> auto_alignment;
 };
 
+/// A scan's up and forward axes (the head's, in the scan's frame).
+struct ScanAxes {
+  Eigen::Vector3d up, forward;
+};
+
+/// The axes a landmark-free alignment tries: options.up / options.forward first, then with
+/// try_common_axes the reversed forward axis, a depth camera's own frame (-Y up, -Z forward) and
+/// Z-up exports facing -Y or +Y (those equal to the first left out).
+std::vector<ScanAxes> candidate_axes(const AlignmentOptions& options);
+
 /// Aligns the model's mean face to the prepared scan. Throws Error with a message a user can
 /// act on for wrong landmarks (missing, mirrored, off the scan) and for scans that are no face.
 /// Without landmarks a point cloud's normals are turned toward the axes that found the face.

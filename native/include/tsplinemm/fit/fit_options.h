@@ -48,7 +48,9 @@ struct AlignmentOptions {
   /// Scan axes for the landmark-free start (default +Y up, +Z forward).
   Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};
   /// Without landmarks, when `up` / `forward` find no face, also try a depth camera's own frame
-  /// (-Y up, -Z forward) and Z-up exports facing -Y or +Y.
+  /// (-Y up, -Z forward) and Z-up exports facing -Y or +Y (align_scan.h: candidate_axes); when
+  /// they find one but the fit is doubtful, fit_scan aligns those too and fits again in the
+  /// closest.
   bool try_common_axes = false;
   /// "Not a face" when the aligned mean face's median distance to the scan exceeds this % of
   /// the eye-corner distance.
@@ -398,7 +400,8 @@ void describe_options(V& v, Of<AlignmentOptions>) {
   v.field("up", &T::up, kAny, "scan up axis for the landmark-free start");
   v.field("forward", &T::forward, kAny, "scan forward axis (toward the viewer)");
   v.field("try_common_axes", &T::try_common_axes, kAny,
-          "without landmarks, also try other axis conventions when these find no face");
+          "without landmarks, also try other axis conventions when these find no face or a "
+          "doubtful fit");
   v.field("max_residual_pct", &T::max_residual_pct, kPositive,
           "'not a face' beyond this median distance, % of the eye-corner distance");
   v.group("icp", &T::icp, "the robust similarity ICP after the start");

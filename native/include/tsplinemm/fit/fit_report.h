@@ -37,6 +37,9 @@ struct AutoAlignmentSummary {
   int starts = 0;                   ///< coarse starts tried
   double scan_units_per_meter = 0;  ///< the scan's units as the found scale implies them
   Eigen::Vector3d up{0, 1, 0}, forward{0, 0, 1};  ///< the scan axes that found the face
+  /// The fit in the default axes was doubtful and these, other common axes, gave a more
+  /// reliable one (fit_scan: not told the scan's axes).
+  bool default_axes_doubtful = false;
   /// The jaw / smile start (jaw_start.h), when it ran.
   std::optional<double> jaw_open, smile;
   std::vector<std::string> smile_expressions;  ///< the smile's expressions (ICT-FaceKit names)
@@ -56,6 +59,9 @@ struct RoundReport {
 struct StageTimes {
   double prepare_ms = 0, kdtree_ms = 0, align_ms = 0;
   std::optional<double> jaw_start_ms;
+  /// Not told the scan's axes, after a doubtful fit in the default axes: the other axes'
+  /// alignments and the other fit (the one not returned); total_ms includes it.
+  std::optional<double> other_axes_ms;
   double subspace_ms = 0, details_ms = 0, separation_ms = 0;
   double correspond_ms = 0, laplacian_edit_ms = 0, nicp_ms = 0, surface_projection_ms = 0;
   double solve_ms = 0, total_ms = 0;
