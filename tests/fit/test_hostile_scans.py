@@ -153,3 +153,48 @@ def test_sparse_point_clouds_fit(tsm, fitter, scan_dir):
     icp = r["report"]["icp"]
     assert icp["median_distance_pct_of_eye_distance"] > 6 and icp["scan_spacing_pct_of_eye_distance"] > 5
     assert surface.distances(r["fitted"][:syn.NARROW_VERTICES]).mean() < 1.5
+
+
+def test_a_face_only_crop_just_beyond_the_eye_corners_fits(tsm, fitter, scan_dir):
+    """The MeshMonk scan cropped to the face, 45 mm either side of the nose tip (5 mm beyond
+    the outer eye corners), from below the chin to the forehead: more than half of the model
+    (the ears, the neck, the sides of the head) then lies past the crop's edge, and the "is it a
+    face" check, reading the median over all the model's samples, refused it even with its own
+    landmarks ("check the landmarks"). The check now also reads the median over the samples
+    whose nearest scan point is inside the mesh (not on its boundary): the crop fits, keeps its
+    landmarks and lies where the full scan's fit lies inside the crop. Non-faces with an edge
+    (a sheet, a dome, a bump) are still refused."""
+    mesh = tsm.read_mesh(str(scan_dir / "DemoFace_10K.obj"))
+    rows = np.loadtxt(scan_dir / "DemoFaceLandmarks.csv", delimiter=",")
+    five = np.array(tsm.ibug.FIVE_POINTS)
+    vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    nose = rows[list(five).index(tsm.ibug.NOSE_TIP)]
+
+    def inside(points):
+        return ((np.abs(points[:, 0] - nose[0]) < 45) & (points[:, 1] > nose[1] - 75)
+                & (points[:, 1] < nose[1] + 55))
+
+    keep = inside(vertices)
+    renumber = np.cumsum(keep) - 1
+    crop_faces = renumber[faces[keep[faces].all(axis=1)]]
+    full = fitter.fit(vertices, faces, five, rows, identity_only=True)
+    crop = fitter.fit(vertices[keep], crop_faces, five, rows, identity_only=True)
+    icp = crop["report"]["icp"]
+    assert icp["median_distance_pct_of_eye_distance"] > 8 > icp["median_inside_pct_of_eye_distance"]
+    fitted, reference = np.asarray(crop["fitted"]), np.asarray(full["fitted"])
+    seen = inside(reference) & (np.arange(len(reference)) < syn.NARROW_VERTICES)
+    assert np.linalg.norm(fitted[seen] - reference[seen], axis=1).mean() < 3.0
+    surface = tsm.MeshDistance(vertices[keep], crop_faces)
+    assert np.median(surface.distances(fitted[seen])) < 0.2
+    # Shapes with an edge that are no face stay refused, given face-like landmarks or none.
+    grid = np.linspace(-1.0, 1.0, 60)
+    u, v = (a.ravel() for a in np.meshgrid(grid, grid))
+    at = np.arange(60 * 60).reshape(60, 60)
+    quads = np.stack([at[:-1, :-1], at[1:, :-1], at[:-1, 1:], at[1:, 1:]], axis=-1).reshape(-1, 4)
+    triangles = np.concatenate([quads[:, [0, 1, 2]], quads[:, [2, 1, 3]]])
+    for depth in (0 * u, np.sqrt(np.clip(1 - u * u - v * v, 0, None)) * 90, 40 * np.exp(-(u * u + v * v) * 8)):
+        shape = np.stack([u * 100, v * 100, depth], axis=1)
+        on_shape = shape[np.argmin(np.linalg.norm(shape[None, :, :2] - (rows - nose)[:, None, :2], axis=2), axis=1)]
+        for given in ((five, on_shape), (None, None)):
+            with pytest.raises(ValueError, match="does not look like a face"):
+                fitter.fit(shape, triangles, *given, identity_only=True)

@@ -138,6 +138,10 @@ Similarity landmark_start(const FitProblem& problem, const MeanFace& mean,
 // Robust ICP from `start`, then the "is it a face" check: a face scan meets the aligned mean
 // face within a few % of the eye-corner distance (identity differences); anything else is not
 // a face, or the alignment failed.
+// The least share of the model's samples whose nearest scan point is inside a mesh scan (not
+// on its boundary) for the face check to read their median.
+constexpr double kInsideShare = 0.3;
+
 void refine_and_check(const MeanFace& mean, const PreparedScan& prepared, const Similarity& start,
                       const AlignmentOptions& options, ScanAlignment& out) {
   const geometry::PointCloudIndex& index = *prepared.index;
@@ -152,7 +156,24 @@ void refine_and_check(const MeanFace& mean, const PreparedScan& prepared, const 
   s.scan_spacing_pct_of_eye_distance = 100.0 * point_spacing(out.pose.apply(mean.surface), index) /
                                        (out.pose.scale * mean.eye_distance);
   // (The allowance is capped: a spacing of a quarter of the eye distance is no face scan.)
-  const double median_pct = s.median_distance_pct_of_eye_distance;
+  double median_pct = s.median_distance_pct_of_eye_distance;
+  // A face-only crop leaves much of the model (the ears, the neck, the sides of the head) past
+  // the scan's edge, where its nearest scan points lie on the mesh's boundary: those say
+  // nothing of whether the scan is a face. So the check also reads the median over the samples
+  // whose nearest point is inside the scan, when they are enough of the model to be a face.
+  if (prepared.boundary.size() == prepared.points.rows()) {
+    Eigen::VectorXi nearest;
+    Eigen::VectorXd squared;
+    index.nearest_into(out.pose.apply(mean.surface), nearest, squared);
+    std::vector<double> inside;
+    for (Eigen::Index i = 0; i < nearest.size(); ++i)
+      if (!prepared.boundary(nearest(i))) inside.push_back(std::sqrt(squared(i)));
+    if (inside.size() >= kInsideShare * static_cast<double>(nearest.size())) {
+      s.median_inside_pct_of_eye_distance =
+          100.0 * median(inside) / (out.pose.scale * mean.eye_distance);
+      median_pct = std::min(median_pct, *s.median_inside_pct_of_eye_distance);
+    }
+  }
   const double allowed_pct =
       options.max_residual_pct +
       0.5 * std::min(s.scan_spacing_pct_of_eye_distance, 4 * options.max_residual_pct);

@@ -173,6 +173,8 @@ json to_json(const fit::FitReport& r) {
                 {"inlier_fraction", r.icp.inlier_fraction},
                 {"median_distance_pct_of_eye_distance", r.icp.median_distance_pct_of_eye_distance},
                 {"scan_spacing_pct_of_eye_distance", r.icp.scan_spacing_pct_of_eye_distance}};
+  if (r.icp.median_inside_pct_of_eye_distance)
+    out["icp"]["median_inside_pct_of_eye_distance"] = *r.icp.median_inside_pct_of_eye_distance;
   if (r.auto_alignment) {
     const fit::AutoAlignmentSummary& a = *r.auto_alignment;
     json& j = out["auto_alignment"];

@@ -28,6 +28,9 @@ struct IcpSummary {
   double inlier_fraction = 0;  ///< inlier pairs / model samples used
   double median_distance_pct_of_eye_distance = 0;
   double scan_spacing_pct_of_eye_distance = 0;  ///< the scan's point spacing there
+  /// The median over the model's samples whose nearest point is inside a mesh scan (not on its
+  /// boundary), when they are at least 30 % of them: the face check reads the lower median.
+  std::optional<double> median_inside_pct_of_eye_distance;
 };
 
 /// The landmark-free start: the automatic alignment and the jaw / smile start.
