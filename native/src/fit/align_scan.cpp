@@ -135,13 +135,13 @@ Similarity landmark_start(const FitProblem& problem, const MeanFace& mean,
   return pose;
 }
 
-// Robust ICP from `start`, then the "is it a face" check: a face scan meets the aligned mean
-// face within a few % of the eye-corner distance (identity differences); anything else is not
-// a face, or the alignment failed.
 // The least share of the model's samples whose nearest scan point is inside a mesh scan (not
 // on its boundary) for the face check to read their median.
 constexpr double kInsideShare = 0.3;
 
+// Robust ICP from `start`, then the "is it a face" check: a face scan meets the aligned mean
+// face within a few % of the eye-corner distance (identity differences); anything else is not
+// a face, or the alignment failed.
 void refine_and_check(const MeanFace& mean, const PreparedScan& prepared, const Similarity& start,
                       const AlignmentOptions& options, ScanAlignment& out) {
   const geometry::PointCloudIndex& index = *prepared.index;
