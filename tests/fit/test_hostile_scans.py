@@ -181,6 +181,8 @@ def test_a_face_only_crop_just_beyond_the_eye_corners_fits(tsm, fitter, scan_dir
     crop = fitter.fit(vertices[keep], crop_faces, five, rows, identity_only=True)
     icp = crop["report"]["icp"]
     assert icp["median_distance_pct_of_eye_distance"] > 8 > icp["median_inside_pct_of_eye_distance"]
+    fitted_landmarks = {m["index"]: np.asarray(m["position"]) for m in crop["report"]["landmarks"]}
+    assert max(np.linalg.norm(fitted_landmarks[k] - p) for k, p in zip(five, rows)) < 2.0
     fitted, reference = np.asarray(crop["fitted"]), np.asarray(full["fitted"])
     seen = inside(reference) & (np.arange(len(reference)) < syn.NARROW_VERTICES)
     assert np.linalg.norm(fitted[seen] - reference[seen], axis=1).mean() < 3.0
